@@ -1,0 +1,54 @@
+"""What a bake did, as plain data: counts, residual, stop reason, timings and effect decisions."""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+
+@dataclass
+class EffectDecision:
+    """Whether one effect (occlusion, colour, interreflection, ...) was simulated, and why."""
+
+    name: str
+    enabled: bool
+    reason: str
+    forced: bool = False  # True when the user overrode the automatic decision
+
+    def describe(self) -> str:
+        state = "on" if self.enabled else "off"
+        how = "forced" if self.forced else "auto"
+        return f"{self.name}: {state} ({how}), {self.reason}"
+
+
+@dataclass
+class BakeReport:
+    """Summary of one bake. `residual` is the bound on the relative error still unshot:
+    remaining unshot power x rho_max / (1 - rho_max) over the emitted power."""
+
+    vpl_count: int = 0
+    patch_count: int = 0
+    shots: int = 0
+    rays_cast: int = 0
+    residual: float = 0.0
+    unshot_fraction: float = 0.0
+    stop_reason: str = ""
+    converged: bool = False
+    emitted_power: float = 0.0
+    seconds: dict[str, float] = field(default_factory=dict)
+    effects: list[EffectDecision] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)  # objects or materials left out, with why
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def total_seconds(self) -> float:
+        return float(sum(self.seconds.values()))
+
+    def to_dict(self) -> dict:
+        data = asdict(self)
+        data["total_seconds"] = self.total_seconds
+        return data
+
+    def to_json(self, **extra: object) -> str:
+        data = self.to_dict()
+        data.update(extra)
+        return json.dumps(data, indent=2, sort_keys=False)

@@ -1,0 +1,106 @@
+"""Plain-data scene model: surfaces made of patches, with lightmap UVs and materials.
+
+A *patch* is one face of the input mesh: a triangle or a quad (possibly non-planar).
+Quads are rendered, traced and sampled as the two triangles (0,1,2) and (0,2,3), which is
+what Blender's renderer and Embree see too, so a VPL always lies on the traced surface.
+N-gons are fan-split into triangle patches by the caller (see `triangulate_polygons`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+NO_CORNER = -1  # fourth corner index of a triangle patch
+
+
+@dataclass
+class Surface:
+    """One object to bake: its patches in world space and their materials.
+
+    positions:     (V, 3) float64 world-space vertex positions.
+    patch_corners: (P, 4) int, vertex indices of each patch; triangles have corner 3 == NO_CORNER.
+    reflectance:   (P, 3) float64 diffuse reflectance per patch, RGB in [0, 1].
+    emission:      (P, 3) float64 emitted exitance per patch (W/m^2 per channel, i.e. pi x radiance).
+    lightmap_uv:   (P, 4, 2) float64 lightmap UV of each patch corner in [0, 1] (unused slots 0), or None
+                   to have `lightmap.parametrize` make them with xatlas.
+    lightmap_size: (width, height) of the lightmap in texels, or None with lightmap_uv None.
+    patch_source:  (P,) int, index of the input face each patch came from (n-gons give several patches).
+    """
+
+    name: str
+    positions: np.ndarray
+    patch_corners: np.ndarray
+    reflectance: np.ndarray
+    emission: np.ndarray
+    lightmap_uv: np.ndarray | None = None
+    lightmap_size: tuple[int, int] | None = None
+    patch_source: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
+        self.patch_corners = np.asarray(self.patch_corners, dtype=np.int64).reshape(-1, 4)
+        count = len(self.patch_corners)
+        self.reflectance = np.broadcast_to(np.asarray(self.reflectance, dtype=np.float64), (count, 3)).copy()
+        self.emission = np.broadcast_to(np.asarray(self.emission, dtype=np.float64), (count, 3)).copy()
+        if self.lightmap_uv is not None:
+            self.lightmap_uv = np.asarray(self.lightmap_uv, dtype=np.float64).reshape(count, 4, 2)
+        if self.patch_source is None:
+            self.patch_source = np.arange(count)
+        else:
+            self.patch_source = np.asarray(self.patch_source, dtype=np.int64).reshape(count)
+
+    @property
+    def patch_count(self) -> int:
+        return len(self.patch_corners)
+
+    @property
+    def is_quad(self) -> np.ndarray:
+        return self.patch_corners[:, 3] != NO_CORNER
+
+    def triangles(self) -> tuple[np.ndarray, np.ndarray]:
+        """Split patches into triangles: (T, 3) vertex indices and (T,) patch index, plus the
+        corner slots used (needed to look up per-corner UVs)."""
+        corners = self.patch_corners
+        quad = corners[:, 3] != NO_CORNER
+        first = np.stack([corners[:, 0], corners[:, 1], corners[:, 2]], axis=1)
+        second = np.stack([corners[quad, 0], corners[quad, 2], corners[quad, 3]], axis=1)
+        tris = np.concatenate([first, second])
+        patch_of_tri = np.concatenate([np.arange(len(corners)), np.flatnonzero(quad)])
+        return tris, patch_of_tri
+
+    def triangle_corner_slots(self) -> np.ndarray:
+        """(T, 3) which of the patch's 4 corner slots each triangle corner is (matches `triangles`)."""
+        quad_count = int(self.is_quad.sum())
+        first = np.tile([0, 1, 2], (self.patch_count, 1))
+        second = np.tile([0, 2, 3], (quad_count, 1))
+        return np.concatenate([first, second])
+
+
+def triangulate_polygons(polygons: list[list[int]] | list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Turn faces of any size into patches: triangles and quads are kept, n-gons are fan-split.
+
+    Returns (P, 4) patch corners and (P,) index of the source polygon.
+    """
+    corners: list[list[int]] = []
+    source: list[int] = []
+    for index, polygon in enumerate(polygons):
+        poly = [int(v) for v in polygon]
+        if len(poly) == 3:
+            corners.append(poly + [NO_CORNER])
+            source.append(index)
+        elif len(poly) == 4:
+            corners.append(poly)
+            source.append(index)
+        elif len(poly) > 4:
+            for k in range(1, len(poly) - 1):
+                corners.append([poly[0], poly[k], poly[k + 1], NO_CORNER])
+                source.append(index)
+    return np.asarray(corners, dtype=np.int64).reshape(-1, 4), np.asarray(source, dtype=np.int64)
+
+
+@dataclass
+class Scene:
+    """Everything the engine bakes: a list of surfaces (one lightmap each)."""
+
+    surfaces: list[Surface] = field(default_factory=list)

@@ -1,0 +1,60 @@
+"""Bake settings and the errors a bad scene or setting raises."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+AUTO_ON_OFF = ("auto", "on", "off")
+
+
+class BakeInputError(ValueError):
+    """A scene or setting the engine cannot bake; the message names the object or setting at fault."""
+
+
+class BakeCancelled(RuntimeError):
+    """The bake was cancelled by the caller before it finished; nothing was produced."""
+
+
+@dataclass
+class BakeSettings:
+    """How to bake.
+
+    spacing:       lightmap texel size in scene units (one VPL per texel).
+    threshold:     stop when the bound on what the unshot power can still add, relative to the
+                   emitted power, falls below this; None picks it from the 8-bit display step.
+    visibility, colour, interreflection: "auto" lets the engine decide from the scene, "on"/"off" force.
+    max_shots, time_limit: caps; a bake stopped by one says so in its report.
+    dilation:      texels the lightmap is grown past chart borders so filtering never pulls in black.
+    padding:       texels between charts in the atlas.
+    max_memory_bytes: refuse settings whose estimated memory exceeds this (None: 3/4 of physical memory).
+    """
+
+    spacing: float = 0.05
+    threshold: float | None = None
+    visibility: str = "auto"
+    colour: str = "auto"
+    interreflection: str = "auto"
+    max_shots: int | None = None
+    time_limit: float | None = None
+    dilation: int = 4
+    padding: int = 2
+    max_memory_bytes: int | None = None
+
+    def validate(self) -> None:
+        """Raise BakeInputError naming the first setting out of range."""
+        import math
+
+        if not (isinstance(self.spacing, (int, float)) and math.isfinite(self.spacing) and self.spacing > 0):
+            raise BakeInputError(f"setting 'spacing' must be a positive number of scene units, got {self.spacing!r}")
+        if self.threshold is not None and not (math.isfinite(self.threshold) and 0 < self.threshold < 1):
+            raise BakeInputError(f"setting 'threshold' must be in (0, 1), got {self.threshold!r}")
+        for name in ("visibility", "colour", "interreflection"):
+            if getattr(self, name) not in AUTO_ON_OFF:
+                raise BakeInputError(f"setting '{name}' must be one of {AUTO_ON_OFF}, got {getattr(self, name)!r}")
+        if self.max_shots is not None and self.max_shots < 1:
+            raise BakeInputError(f"setting 'max_shots' must be at least 1, got {self.max_shots!r}")
+        if self.time_limit is not None and not self.time_limit > 0:
+            raise BakeInputError(f"setting 'time_limit' must be positive seconds, got {self.time_limit!r}")
+        if not 0 <= self.dilation <= 64:
+            raise BakeInputError(f"setting 'dilation' must be 0..64 texels, got {self.dilation!r}")
+        if not 0 <= self.padding <= 64:
+            raise BakeInputError(f"setting 'padding' must be 0..64 texels, got {self.padding!r}")
