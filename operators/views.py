@@ -1,0 +1,100 @@
+"""The seed's three views: flat diffuse colour, radiosity points, baked textures.
+
+Diffuse / baked / original shading is a switch in each baked material (see result_io.apply_view). The
+points are drawn by a viewport draw handler (never in background mode) from the last bake's VPLs,
+kept in memory per scene.
+"""
+from __future__ import annotations
+
+import bpy
+import numpy as np
+from bpy.props import EnumProperty
+
+from . import names
+
+_points: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # scene name -> (positions, RGBA colours)
+_handle = None
+_batch_cache: dict[str, object] = {}
+
+
+def store_points(scene: bpy.types.Scene, result) -> None:
+    """Keep the VPLs of a bake (or forget them with result None) for the point view."""
+    _batch_cache.pop(scene.name, None)
+    if result is None or result.vpl_positions is None or len(result.vpl_positions) == 0:
+        _points.pop(scene.name, None)
+        return
+    radiance = np.asarray(result.vpl_radiosity, dtype=np.float64).reshape(-1, 3) / np.pi
+    scale = max(float(np.percentile(radiance.max(axis=1), 99)), 1e-12)
+    display = np.clip(radiance / scale, 0.0, 1.0) ** (1 / 2.2)
+    colours = np.concatenate([display, np.ones((len(display), 1))], axis=1).astype(np.float32)
+    _points[scene.name] = (np.asarray(result.vpl_positions, dtype=np.float32).reshape(-1, 3), colours)
+
+
+def _draw() -> None:
+    context = bpy.context
+    scene = context.scene
+    props = getattr(scene, names.SCENE_PROPERTY, None)
+    if props is None or not props.show_points or scene.name not in _points:
+        return
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+
+    batch = _batch_cache.get(scene.name)
+    shader = gpu.shader.from_builtin("POINT_FLAT_COLOR")
+    if batch is None:
+        positions, colours = _points[scene.name]
+        batch = batch_for_shader(shader, "POINTS", {"pos": positions, "color": colours})
+        _batch_cache[scene.name] = batch
+    gpu.state.point_size_set(5.0)
+    gpu.state.depth_test_set("LESS_EQUAL")
+    batch.draw(shader)
+    gpu.state.depth_test_set("NONE")
+
+
+class RADIOSITY_OT_set_view(bpy.types.Operator):
+    """Show the baked textures, the flat diffuse colours or the original shading"""
+
+    bl_idname = names.SET_VIEW
+    bl_label = "Radiosity View"
+    bl_options = {"REGISTER", "UNDO"}
+
+    mode: EnumProperty(items=[("BAKED", "Baked", ""), ("DIFFUSE", "Diffuse", ""), ("ORIGINAL", "Original", "")])
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        getattr(context.scene, names.SCENE_PROPERTY).view = self.mode  # its update sets the switches
+        return {"FINISHED"}
+
+
+class RADIOSITY_OT_toggle_points(bpy.types.Operator):
+    """Draw the radiosity points in the viewport, coloured by their radiosity"""
+
+    bl_idname = names.TOGGLE_POINTS
+    bl_label = "Toggle Radiosity Points"
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        props = getattr(context.scene, names.SCENE_PROPERTY)
+        props.show_points = not props.show_points
+        if props.show_points and context.scene.name not in _points:
+            self.report({"WARNING"}, "No radiosity points yet: bake first (points are kept for this session)")
+        for area in context.screen.areas if context.screen else []:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
+        return {"FINISHED"}
+
+
+classes = (RADIOSITY_OT_set_view, RADIOSITY_OT_toggle_points)
+
+
+def register() -> None:
+    global _handle
+    if not bpy.app.background and _handle is None:
+        _handle = bpy.types.SpaceView3D.draw_handler_add(_draw, (), "WINDOW", "POST_VIEW")
+
+
+def unregister() -> None:
+    global _handle
+    if _handle is not None:
+        bpy.types.SpaceView3D.draw_handler_remove(_handle, "WINDOW")
+        _handle = None
+    _points.clear()
+    _batch_cache.clear()

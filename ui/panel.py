@@ -1,0 +1,91 @@
+"""The "Radiosity" sidebar tab: settings, Bake / Cancel / Clear, progress, views and the last report."""
+from __future__ import annotations
+
+import bpy
+
+from ..operators import names
+from ..operators.bake import BakeJob
+
+
+class RADIOSITY_PT_bake(bpy.types.Panel):
+    bl_label = "Radiosity Bake"
+    bl_idname = "RADIOSITY_PT_bake"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Radiosity"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.layout
+        props = getattr(context.scene, names.SCENE_PROPERTY)
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        column = layout.column()
+        column.enabled = not props.is_baking
+        column.prop(props, "quality")
+        column.prop(props, "spacing")
+        column.prop(props, "threshold")
+        column.prop(props, "visibility")
+        column.prop(props, "time_limit")
+        column.prop(props, "save_exr")
+
+        if BakeJob.current is not None:
+            layout.progress(factor=props.progress, type="BAR", text=props.progress_text or "Baking...")
+            layout.operator(names.CANCEL, icon="CANCEL")
+        else:
+            row = layout.row(align=True)
+            row.scale_y = 1.4
+            row.operator(names.BAKE, icon="RENDER_STILL")
+            row.operator(names.CLEAR, icon="TRASH", text="")
+
+
+class RADIOSITY_PT_view(bpy.types.Panel):
+    bl_label = "View"
+    bl_idname = "RADIOSITY_PT_view"
+    bl_parent_id = "RADIOSITY_PT_bake"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Radiosity"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        props = getattr(context.scene, names.SCENE_PROPERTY)
+        layout = self.layout
+        layout.row().prop(props, "view", expand=True)
+        layout.operator(names.TOGGLE_POINTS, icon="POINTCLOUD_DATA" if props.show_points else "DOT",
+                        depress=props.show_points, text="Points")
+        if props.view != "ORIGINAL":
+            layout.label(text="Use Material Preview or Rendered shading", icon="INFO")
+
+
+class RADIOSITY_PT_report(bpy.types.Panel):
+    bl_label = "Last Bake"
+    bl_idname = "RADIOSITY_PT_report"
+    bl_parent_id = "RADIOSITY_PT_bake"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Radiosity"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        props = getattr(context.scene, names.SCENE_PROPERTY)
+        layout = self.layout
+        if not props.last_report_json:
+            layout.label(text="No bake yet")
+            return
+        grid = layout.grid_flow(columns=2, even_columns=True)
+        grid.label(text="Points")
+        grid.label(text=str(props.last_vpls))
+        grid.label(text="Shots")
+        grid.label(text=str(props.last_shots))
+        grid.label(text="Residual")
+        grid.label(text=f"{100 * props.last_residual:.3f} %")
+        grid.label(text="Seconds")
+        grid.label(text=f"{props.last_seconds:.2f}")
+        if props.last_stop_reason:
+            layout.label(text=f"Stopped: {props.last_stop_reason}")
+        box = layout.box()
+        for line in props.last_effects.splitlines():
+            box.label(text=line)
+        for line in props.last_skipped.splitlines():
+            layout.label(text=line, icon="INFO")
+
+
+classes = (RADIOSITY_PT_bake, RADIOSITY_PT_view, RADIOSITY_PT_report)
