@@ -1,0 +1,134 @@
+"""The built-in demo scene (a Cornell-like box with two blocks) and small scene-building helpers.
+
+Used by scripts/bake.py when no .blend is given, and by the Blender tests.
+"""
+from __future__ import annotations
+
+import math
+
+import bmesh
+import bpy
+from mathutils import Euler, Vector
+
+
+def principled_material(name: str, colour: tuple[float, float, float]) -> bpy.types.Material:
+    material = bpy.data.materials.new(name)
+    material.use_nodes = True
+    bsdf = material.node_tree.nodes.get("Principled BSDF")
+    bsdf.inputs["Base Color"].default_value = (*colour, 1.0)
+    bsdf.inputs["Roughness"].default_value = 1.0
+    material.diffuse_color = (*colour, 1.0)
+    return material
+
+
+def emission_material(name: str, colour: tuple[float, float, float], strength: float) -> bpy.types.Material:
+    """A material whose surface is an Emission shader (Blender strength = radiance)."""
+    material = bpy.data.materials.new(name)
+    material.use_nodes = True
+    tree = material.node_tree
+    for node in list(tree.nodes):
+        if node.type != "OUTPUT_MATERIAL":
+            tree.nodes.remove(node)
+    output = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
+    emit = tree.nodes.new("ShaderNodeEmission")
+    emit.inputs["Color"].default_value = (*colour, 1.0)
+    emit.inputs["Strength"].default_value = strength
+    tree.links.new(emit.outputs["Emission"], output.inputs["Surface"])
+    return material
+
+
+def mesh_object(name: str, vertices, faces, material: bpy.types.Material | None,
+                collection: bpy.types.Collection | None = None) -> bpy.types.Object:
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([tuple(v) for v in vertices], [], [tuple(f) for f in faces])
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    if material is not None:
+        mesh.materials.append(material)
+    (collection or bpy.context.scene.collection).objects.link(obj)
+    return obj
+
+
+def quad_object(name: str, corners, material, collection=None) -> bpy.types.Object:
+    """One quad face; corners counter-clockwise seen from the side it faces."""
+    return mesh_object(name, corners, [(0, 1, 2, 3)], material, collection)
+
+
+def box_object(name: str, size: tuple[float, float, float], location, rotation_z_degrees: float,
+               material, collection=None) -> bpy.types.Object:
+    mesh = bpy.data.meshes.new(name)
+    bm = bmesh.new()
+    bmesh.ops.create_cube(bm, size=1.0)
+    bm.to_mesh(mesh)
+    bm.free()
+    obj = bpy.data.objects.new(name, mesh)
+    obj.scale = size
+    obj.location = location
+    obj.rotation_euler = Euler((0.0, 0.0, math.radians(rotation_z_degrees)))
+    mesh.materials.append(material)
+    (collection or bpy.context.scene.collection).objects.link(obj)
+    return obj
+
+
+def clear_scene(scene: bpy.types.Scene | None = None) -> None:
+    scene = scene or bpy.context.scene
+    for obj in list(scene.objects):
+        bpy.data.objects.remove(obj, do_unlink=True)
+
+
+def build_demo_scene(light_strength: float = 40.0) -> bpy.types.Scene:
+    """Cornell-like box: x, y in [-1, 1], z in [0, 2], open towards -y where the camera stands."""
+    scene = bpy.context.scene
+    clear_scene(scene)
+    white = principled_material("White", (0.73, 0.73, 0.73))
+    red = principled_material("Red", (0.63, 0.065, 0.05))
+    green = principled_material("Green", (0.14, 0.45, 0.091))
+    light = emission_material("Ceiling Light", (1.0, 0.85, 0.65), light_strength)
+
+    quad_object("Floor", [(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], white)
+    quad_object("Ceiling", [(-1, -1, 2), (-1, 1, 2), (1, 1, 2), (1, -1, 2)], white)
+    quad_object("Back Wall", [(-1, 1, 0), (1, 1, 0), (1, 1, 2), (-1, 1, 2)], white)
+    quad_object("Left Wall", [(-1, -1, 0), (-1, 1, 0), (-1, 1, 2), (-1, -1, 2)], red)
+    quad_object("Right Wall", [(1, 1, 0), (1, -1, 0), (1, -1, 2), (1, 1, 2)], green)
+    h = 0.25
+    quad_object("Light", [(-h, -h, 1.98), (-h, h, 1.98), (h, h, 1.98), (h, -h, 1.98)], light)
+    box_object("Tall Block", (0.55, 0.55, 1.2), (-0.35, 0.3, 0.6), 20.0, white)
+    box_object("Short Block", (0.55, 0.55, 0.55), (0.4, -0.3, 0.275), -18.0, white)
+
+    camera_data = bpy.data.cameras.new("Camera")
+    camera_data.lens = 38.0
+    camera = bpy.data.objects.new("Camera", camera_data)
+    camera.location = (0.0, -3.7, 1.0)
+    camera.rotation_euler = Euler((math.radians(90.0), 0.0, 0.0))
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+
+    world = scene.world or bpy.data.worlds.new("World")
+    scene.world = world
+    world.use_nodes = True
+    background = world.node_tree.nodes.get("Background")
+    if background is not None:
+        background.inputs["Strength"].default_value = 0.0
+    scene.render.resolution_x = scene.render.resolution_y = 512
+    scene.render.resolution_percentage = 100
+    scene.view_settings.view_transform = "Standard"
+    return scene
+
+
+def default_camera(scene: bpy.types.Scene) -> bpy.types.Object:
+    """A temporary camera framing every visible mesh from the front-above (-y, +z) side."""
+    points = [obj.matrix_world @ Vector(c) for obj in scene.objects if obj.type == "MESH"
+              and obj.visible_get() for c in obj.bound_box]
+    if not points:
+        points = [Vector((0, 0, 0))]
+    low = Vector((min(p.x for p in points), min(p.y for p in points), min(p.z for p in points)))
+    high = Vector((max(p.x for p in points), max(p.y for p in points), max(p.z for p in points)))
+    centre = (low + high) / 2
+    radius = max((high - low).length / 2, 1e-3)
+    data = bpy.data.cameras.new("Radiosity Render Camera")
+    camera = bpy.data.objects.new("Radiosity Render Camera", data)
+    direction = Vector((0.0, -1.0, 0.5)).normalized()
+    camera.location = centre + direction * radius * 3.0
+    camera.rotation_euler = (-direction).to_track_quat("-Z", "Y").to_euler()
+    scene.collection.objects.link(camera)
+    return camera
