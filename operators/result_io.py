@@ -64,13 +64,16 @@ def scene_linear_colorspace() -> str:
 
 
 def _atlas_image(width: int, height: int) -> bpy.types.Image:
+    """The bake's atlas image, made once and resized in place on a re-bake."""
     image = bpy.data.images.get(names.IMAGE)
-    if image is not None and image.get(names.TAG):
-        if tuple(image.size) != (width, height):
-            image.scale(width, height)
-        return image
-    image = bpy.data.images.new(names.IMAGE, width, height, float_buffer=True, alpha=True)
-    image[names.TAG] = True
+    if image is None or not image.get(names.TAG):
+        image = bpy.data.images.new(names.IMAGE, width, height, float_buffer=True, alpha=True)
+        image[names.TAG] = True
+    colorspace = scene_linear_colorspace()
+    if image.colorspace_settings.name != colorspace:  # changing it reloads the buffer: do it before writing
+        image.colorspace_settings.name = colorspace
+    if tuple(image.size) != (width, height):
+        image.scale(width, height)
     return image
 
 
@@ -166,7 +169,6 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
         loop_uvs.append(uv.astype(np.float32))
 
     image = _atlas_image(width, height)
-    image.colorspace_settings.name = scene_linear_colorspace()
     image.pixels.foreach_set(atlas.ravel())
     image.update()
     if save_exr and bpy.data.filepath:

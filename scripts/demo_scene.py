@@ -13,7 +13,8 @@ from mathutils import Euler, Vector
 
 def principled_material(name: str, colour: tuple[float, float, float]) -> bpy.types.Material:
     material = bpy.data.materials.new(name)
-    material.use_nodes = True
+    if material.node_tree is None:  # Blender < 5.0
+        material.use_nodes = True
     bsdf = material.node_tree.nodes.get("Principled BSDF")
     bsdf.inputs["Base Color"].default_value = (*colour, 1.0)
     bsdf.inputs["Roughness"].default_value = 1.0
@@ -24,7 +25,8 @@ def principled_material(name: str, colour: tuple[float, float, float]) -> bpy.ty
 def emission_material(name: str, colour: tuple[float, float, float], strength: float) -> bpy.types.Material:
     """A material whose surface is an Emission shader (Blender strength = radiance)."""
     material = bpy.data.materials.new(name)
-    material.use_nodes = True
+    if material.node_tree is None:  # Blender < 5.0
+        material.use_nodes = True
     tree = material.node_tree
     for node in list(tree.nodes):
         if node.type != "OUTPUT_MATERIAL":
@@ -105,7 +107,8 @@ def build_demo_scene(light_strength: float = 40.0) -> bpy.types.Scene:
 
     world = scene.world or bpy.data.worlds.new("World")
     scene.world = world
-    world.use_nodes = True
+    if world.node_tree is None:  # Blender < 5.0
+        world.use_nodes = True
     background = world.node_tree.nodes.get("Background")
     if background is not None:
         background.inputs["Strength"].default_value = 0.0

@@ -1,0 +1,237 @@
+"""The bake operator on generated scenes: what it writes, re-bake, Clear, cancel and bad input."""
+from __future__ import annotations
+
+import math
+
+import bpy
+import numpy as np
+import pytest
+
+from demo_scene import build_demo_scene, clear_scene, emission_material, mesh_object, principled_material, quad_object
+
+UV_LAYER = "RadiosityLightmap"
+IMAGE = "Radiosity Lightmap"
+
+
+def snapshot() -> dict:
+    """Everything a bake may touch, as plain data, to compare files before and after."""
+    return {
+        "images": sorted(image.name for image in bpy.data.images),
+        "materials": {
+            m.name: (
+                sorted(n.name for n in m.node_tree.nodes),
+                sorted((l.from_node.name, l.from_socket.identifier, l.to_node.name, l.to_socket.identifier)
+                       for l in m.node_tree.links),
+                sorted(m.keys()),
+            )
+            for m in bpy.data.materials if m.node_tree is not None
+        },
+        "meshes": {
+            me.name: ([uv.name for uv in me.uv_layers], me.uv_layers.active_index,
+                      [uv.active_render for uv in me.uv_layers], sorted(me.keys()))
+            for me in bpy.data.meshes
+        },
+        "objects": {o.name: ([(s.link, s.material.name if s.material else None) for s in o.material_slots],
+                             sorted(o.keys()))
+                    for o in bpy.data.objects},
+    }
+
+
+def lit_pair_scene(shared: bool = True) -> None:
+    """A downward emitter over two floor tiles at different distances, sharing one material,
+    plus a mesh of a triangle, a quad and a hexagon n-gon with an existing UV layer."""
+    clear_scene()
+    grey = principled_material("Grey", (0.5, 0.5, 0.5))
+    other = grey if shared else principled_material("Grey 2", (0.5, 0.5, 0.5))
+    light = emission_material("Lamp", (1.0, 1.0, 1.0), 10.0)
+    quad_object("Lamp", [(-0.5, -0.5, 1), (-0.5, 0.5, 1), (0.5, 0.5, 1), (0.5, -0.5, 1)], light)
+    quad_object("Near Tile", [(-0.5, -0.5, 0), (0.5, -0.5, 0), (0.5, 0.5, 0), (-0.5, 0.5, 0)], grey)
+    quad_object("Far Tile", [(3.5, -0.5, 0), (4.5, -0.5, 0), (4.5, 0.5, 0), (3.5, 0.5, 0)], other)
+    hexagon = [(1.5 + 0.4 * math.cos(a), 0.4 * math.sin(a), 0.0) for a in np.linspace(0, 2 * math.pi, 7)[:-1]]
+    vertices = hexagon + [(2.2, -0.5, 0), (2.8, -0.5, 0), (2.8, 0.5, 0), (2.2, 0.5, 0), (2.9, -0.5, 0), (3.3, 0, 0)]
+    faces = [tuple(range(6)), (6, 7, 8, 9), (7, 10, 11)]
+    obj = mesh_object("Mixed Faces", vertices, faces, grey)
+    obj.data.uv_layers.new(name="UVMap")
+
+
+def bake(spacing: float = 0.1, **kwargs) -> set[str]:
+    props = bpy.context.scene.radiosity
+    props.quality = "CUSTOM"
+    props.spacing = spacing
+    props.threshold = 0.02
+    return bpy.ops.radiosity.bake(**kwargs)
+
+
+def object_mean_radiance(obj: bpy.types.Object) -> float:
+    """Mean baked radiance over the atlas texels inside the object's lightmap UV footprint."""
+    image = bpy.data.images[IMAGE]
+    width, height = image.size
+    pixels = np.empty(width * height * 4, dtype=np.float32)
+    image.pixels.foreach_get(pixels)
+    pixels = pixels.reshape(height, width, 4)
+    layer = obj.data.uv_layers[UV_LAYER]
+    uv = np.empty(len(layer.data) * 2, dtype=np.float32)
+    layer.data.foreach_get("uv", uv)
+    uv = uv.reshape(-1, 2)
+    x0, y0 = np.floor(uv.min(axis=0) * [width, height]).astype(int)
+    x1, y1 = np.ceil(uv.max(axis=0) * [width, height]).astype(int)
+    block = pixels[y0:y1, x0:x1]
+    covered = block[..., 3] > 0
+    return float(block[..., :3][covered].mean())
+
+
+def test_extension_is_installed_from_the_zip(extension):
+    assert extension.__name__.startswith("bl_ext.")
+    assert hasattr(bpy.types.Scene, "radiosity")
+    assert hasattr(bpy.ops.radiosity, "bake")
+
+
+def test_bake_writes_image_uv_layers_and_nodes():
+    lit_pair_scene()
+    before_uv = [uv.name for uv in bpy.data.objects["Mixed Faces"].data.uv_layers]
+    assert bake() == {"FINISHED"}
+
+    image = bpy.data.images[IMAGE]
+    assert image.is_float
+    assert image.packed_file is not None
+    assert "linear" in image.colorspace_settings.name.lower()
+    assert image.size[0] > 0 and image.size[1] > 0
+    report = bpy.context.scene.radiosity
+    assert report.last_vpls > 0 and report.last_shots > 0 and report.last_seconds > 0
+
+    for name in ("Lamp", "Near Tile", "Far Tile", "Mixed Faces"):
+        mesh = bpy.data.objects[name].data
+        assert [uv.name for uv in mesh.uv_layers].count(UV_LAYER) == 1
+    mixed = bpy.data.objects["Mixed Faces"].data
+    assert [uv.name for uv in mixed.uv_layers] == before_uv + [UV_LAYER]
+    assert mixed.uv_layers.active.name == "UVMap" and mixed.uv_layers["UVMap"].active_render
+    uv = np.empty(len(mixed.loops) * 2, dtype=np.float32)
+    mixed.uv_layers[UV_LAYER].data.foreach_get("uv", uv)
+    assert np.all((uv >= 0) & (uv <= 1)) and np.ptp(uv) > 0
+
+    for material in (bpy.data.materials["Grey"], bpy.data.materials["Lamp"]):
+        tree = material.node_tree
+        assert [n.name for n in tree.nodes].count("Radiosity") == 1
+        tex = tree.nodes["Radiosity"]
+        assert tex.bl_idname == "ShaderNodeTexImage" and tex.image == image
+        uv_node = tex.inputs["Vector"].links[0].from_node
+        assert uv_node.bl_idname == "ShaderNodeUVMap" and uv_node.uv_map == UV_LAYER
+        emission = tex.outputs["Color"].links[0].to_node
+        assert emission.bl_idname == "ShaderNodeEmission" and emission.inputs["Strength"].default_value == 1.0
+        output = tree.get_output_node("CYCLES")
+        switch = output.inputs["Surface"].links[0].from_node
+        assert switch.name == "Radiosity Switch" and switch.inputs[0].default_value == 1.0
+    # the lamp's original Emission shader is still wired into the switch's "original" side
+    lamp_switch = bpy.data.materials["Lamp"].node_tree.nodes["Radiosity Switch"]
+    assert lamp_switch.inputs[1].links[0].from_node.bl_idname == "ShaderNodeEmission"
+
+    bpy.context.scene.radiosity.view = "ORIGINAL"
+    assert bpy.data.materials["Grey"].node_tree.nodes["Radiosity Switch"].inputs[0].default_value == 0.0
+    bpy.ops.radiosity.set_view(mode="DIFFUSE")
+    assert bpy.data.materials["Grey"].node_tree.nodes["Radiosity View"].inputs[0].default_value == 1.0
+
+
+def test_objects_sharing_a_material_show_their_own_lighting():
+    lit_pair_scene(shared=True)
+    assert bake() == {"FINISHED"}
+    near = object_mean_radiance(bpy.data.objects["Near Tile"])
+    far = object_mean_radiance(bpy.data.objects["Far Tile"])
+    assert near > 5 * far > 0
+
+
+def test_rebake_updates_in_place():
+    lit_pair_scene()
+    assert bake() == {"FINISHED"}
+    first = snapshot()
+    image_count = len(bpy.data.images)
+    assert bake(spacing=0.08) == {"FINISHED"}
+    assert snapshot() == first
+    assert len(bpy.data.images) == image_count
+
+
+def test_clear_restores_the_file():
+    lit_pair_scene()
+    before = snapshot()
+    assert bake() == {"FINISHED"}
+    assert snapshot() != before
+    assert bpy.ops.radiosity.clear() == {"FINISHED"}
+    assert snapshot() == before
+    assert IMAGE not in bpy.data.images
+    # Clear then bake again works too
+    assert bake() == {"FINISHED"}
+
+
+@pytest.mark.parametrize("after_shots", [0, 3])
+def test_cancel_leaves_the_file_as_it_was(after_shots):
+    lit_pair_scene()
+    assert bake() == {"FINISHED"}  # a previous bake must survive the cancelled one untouched
+    before = snapshot()
+    image = bpy.data.images[IMAGE]
+    pixels = np.empty(len(image.pixels), dtype=np.float32)
+    image.pixels.foreach_get(pixels)
+    assert bake(spacing=0.05, cancel_after_shots=after_shots) == {"CANCELLED"}
+    assert snapshot() == before
+    again = np.empty(len(image.pixels), dtype=np.float32)
+    image.pixels.foreach_get(again)
+    np.testing.assert_array_equal(pixels, again)
+
+
+def test_demo_scene_bakes():
+    build_demo_scene()
+    assert bake(spacing=0.25) == {"FINISHED"}
+    assert len(bpy.context.scene.radiosity.last_effects.splitlines()) >= 1
+
+
+def test_objects_without_faces_or_materials_are_skipped():
+    lit_pair_scene()
+    mesh_object("Bare", [(0, 0, 3), (1, 0, 3), (1, 1, 3)], [(0, 1, 2)], None)
+    mesh_object("Points Only", [(0, 0, 3), (1, 0, 3)], [], principled_material("Unused", (1, 1, 1)))
+    assert bake() == {"FINISHED"}
+    skipped = bpy.context.scene.radiosity.last_skipped
+    assert "'Bare': no material" in skipped
+    assert "'Points Only': no faces" in skipped
+    assert UV_LAYER not in bpy.data.objects["Bare"].data.uv_layers
+
+
+def _no_emitters():
+    lit_pair_scene()
+    bpy.data.objects.remove(bpy.data.objects["Lamp"])
+
+
+def _only_hidden():
+    lit_pair_scene()
+    for obj in bpy.context.scene.objects:
+        obj.hide_set(True)
+
+
+def _nan_geometry():
+    lit_pair_scene()
+    bpy.data.objects["Far Tile"].data.vertices[0].co = (math.nan, 0.0, 0.0)
+
+
+def _zero_area():
+    lit_pair_scene()
+    quad_object("Flat Spot", [(2, 2, 0)] * 4, bpy.data.materials["Grey"])
+
+
+def _bad_spacing():
+    lit_pair_scene()
+
+
+@pytest.mark.parametrize("make, spacing, words", [
+    (_no_emitters, 0.1, ["emit"]),
+    (_only_hidden, 0.1, ["visible", "Lamp"]),
+    (_nan_geometry, 0.1, ["Far Tile"]),
+    (_zero_area, 0.1, ["Flat Spot"]),
+    (_bad_spacing, 0.0, ["spacing"]),
+    (_bad_spacing, -1.0, ["spacing"]),
+], ids=["no-emitters", "only-hidden", "nan", "zero-area", "spacing-zero", "spacing-negative"])
+def test_bad_input_is_refused_before_any_change(make, spacing, words):
+    make()
+    before = snapshot()
+    with pytest.raises(RuntimeError) as error:
+        bake(spacing=spacing)
+    message = str(error.value)
+    for word in words:
+        assert word.lower() in message.lower(), message
+    assert snapshot() == before
