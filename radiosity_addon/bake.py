@@ -1,20 +1,34 @@
-"""The bake pipeline: lightmap UVs -> VPLs -> effect decisions -> progressive shooting -> lightmaps."""
+"""The bake pipeline: checks -> lightmap UVs -> VPLs -> effect decisions -> shooting -> lightmaps."""
 from __future__ import annotations
 
+import os
+import time
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
+from .effects import decide_effects
+from .lightmap import parametrize
 from .report import BakeReport
-from .scene import Scene
-from .settings import BakeSettings
-from .textures import Lightmap
+from .sampling import VPLSet, place_vpls
+from .scene import Scene, Surface
+from .settings import BakeCancelled, BakeInputError, BakeSettings
+from .solver import ShotKernel, StopRule, solve
+from .textures import Lightmap, dilate, splat_radiance, to_rgba
+from .visibility import Visibility
+
+# Reflectance above this is clamped to it: a closed scene of perfect
+# reflectors has no finite solution, and Blender's "white" base colour is exactly 1.0.
+REFLECTANCE_CAP = 0.999
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709, for solving coloured scenes in grey
+BYTES_PER_VPL = 2048  # VPL arrays, footprints and per-shot temporaries, measured with tracemalloc
+BYTES_PER_TEXEL = 64  # float64 splat, dilation and float32 RGBA
 
 
 @dataclass
 class Progress:
-    """Sent to the progress callback between shots: phase name, shots so far, and the residual bound."""
+    """Sent to the progress callback: phase name, shots so far, and the residual bound."""
 
     phase: str
     shots: int
@@ -32,10 +46,171 @@ class BakeResult:
     vpl_surface: np.ndarray
 
 
+def _surface_area(surface: Surface) -> np.ndarray:
+    tris, patch_of_tri = surface.triangles()
+    corners = surface.positions[tris]
+    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    per_patch = np.zeros(surface.patch_count)
+    np.add.at(per_patch, patch_of_tri, area)
+    return per_patch
+
+
+def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
+    """Raise BakeInputError naming the object or setting at fault, before any heavy work.
+    Reflectance in (REFLECTANCE_CAP, 1] will be clamped to the cap; that is noted here."""
+    settings.validate()
+    if not scene.surfaces:
+        raise BakeInputError("the scene has no visible mesh object with faces to bake")
+    total_area = 0.0
+    texels = 0
+    has_emitter = False
+    for surface in scene.surfaces:
+        name = surface.name
+        if surface.patch_count == 0:
+            raise BakeInputError(f"object '{name}' has no faces")
+        if not np.isfinite(surface.positions).all():
+            raise BakeInputError(f"object '{name}' has NaN or infinite vertex positions")
+        corners = surface.patch_corners
+        used = np.where(corners < 0, 0, corners)
+        if corners.min(initial=0) < -1 or used.max(initial=0) >= len(surface.positions):
+            raise BakeInputError(f"object '{name}' has faces that index missing vertices")
+        for label, values in (("reflectance", surface.reflectance), ("emission", surface.emission)):
+            if not np.isfinite(values).all():
+                raise BakeInputError(f"object '{name}' has a NaN or infinite {label}")
+            if (values < 0).any():
+                raise BakeInputError(f"object '{name}' has a negative {label}")
+        if (surface.reflectance > 1.0).any():
+            raise BakeInputError(f"object '{name}' has a reflectance above 1, which would create energy")
+        if (surface.reflectance > REFLECTANCE_CAP).any():
+            notes.append(f"object '{name}': reflectance above {REFLECTANCE_CAP} clamped to {REFLECTANCE_CAP}")
+        area = _surface_area(surface)
+        if not area.sum() > 0:
+            raise BakeInputError(f"object '{name}' has zero surface area")
+        if surface.lightmap_uv is not None and (surface.lightmap_size is None or min(surface.lightmap_size) < 1):
+            raise BakeInputError(f"object '{name}' has lightmap UVs but no lightmap size")
+        has_emitter |= bool((surface.emission.max(axis=1) * area > 0).any())
+        total_area += float(area.sum())
+        side = np.sqrt(area.sum()) / settings.spacing
+        texels += int(4 * side * side + 64)  # atlas of padded charts; generous
+    if not has_emitter:
+        raise BakeInputError("the scene has no emitter: give some face an emissive material")
+    vpl_estimate = total_area / settings.spacing**2
+    need = vpl_estimate * BYTES_PER_VPL + texels * BYTES_PER_TEXEL
+    limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else _memory_limit()
+    if need > limit:
+        raise BakeInputError(
+            f"setting 'spacing' = {settings.spacing:g} needs about {vpl_estimate:,.0f} VPLs and "
+            f"{need / 2**30:.1f} GiB, more than the {limit / 2**30:.1f} GiB available; use a larger spacing"
+        )
+
+
+def _memory_limit() -> float:
+    try:
+        pages = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        pages = 8 * 2**30
+    return 0.75 * pages
+
+
+def estimate_vpl_count(scene: Scene, spacing: float) -> int:
+    """About how many VPLs a bake at this spacing places (surface area over texel area)."""
+    area = sum(float(_surface_area(s).sum()) for s in scene.surfaces)
+    return int(area / spacing**2)
+
+
 def bake(
     scene: Scene,
     settings: BakeSettings,
     progress: Callable[[Progress], None] | None = None,
     should_cancel: Callable[[], bool] | None = None,
 ) -> BakeResult:
-    raise NotImplementedError
+    """Bake diffuse radiosity of every surface into its lightmap. Never modifies the inputs'
+    geometry; raises BakeInputError on bad input and BakeCancelled when should_cancel() says so."""
+    report = BakeReport()
+    clock = time.perf_counter()
+
+    def phase_done(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        report.seconds[name] = report.seconds.get(name, 0.0) + now - clock
+        clock = now
+
+    def tell(phase: str, shots: int = 0, residual: float = 1.0) -> None:
+        if should_cancel is not None and should_cancel():
+            raise BakeCancelled("bake cancelled")
+        if progress is not None:
+            progress(Progress(phase, shots, residual))
+
+    check_scene(scene, settings, report.notes)
+    phase_done("check")
+
+    tell("lightmap UVs")
+    uvs: list[tuple[np.ndarray, tuple[int, int]]] = []
+    for surface in scene.surfaces:
+        if surface.lightmap_uv is None:
+            uvs.append(parametrize(surface, settings.spacing, settings.padding))
+        else:
+            uvs.append((surface.lightmap_uv, tuple(surface.lightmap_size)))
+        tell("lightmap UVs")
+    phase_done("lightmap")
+
+    parts = []
+    for index, (surface, (uv, size)) in enumerate(zip(scene.surfaces, uvs)):
+        sampled = Surface(
+            name=surface.name,
+            positions=surface.positions,
+            patch_corners=surface.patch_corners,
+            reflectance=np.minimum(surface.reflectance, REFLECTANCE_CAP),
+            emission=surface.emission,
+            lightmap_uv=uv,
+            lightmap_size=size,
+            patch_source=surface.patch_source,
+        )
+        parts.append(place_vpls(sampled, index))
+    vpls = VPLSet.concatenate(parts)
+    report.vpl_count = len(vpls)
+    report.patch_count = sum(s.patch_count for s in scene.surfaces)
+    tris = np.concatenate([s.positions[s.triangles()[0]] for s in scene.surfaces])
+    phase_done("sampling")
+    tell("effects")
+
+    effects = decide_effects(vpls, tris, settings.visibility, settings.colour, settings.interreflection)
+    report.effects = list(effects.values())
+    if effects["colour"].enabled:
+        reflectance, emission = vpls.reflectance, vpls.emission
+    else:
+        reflectance = (vpls.reflectance @ LUMINANCE)[:, None]
+        emission = (vpls.emission @ LUMINANCE)[:, None]
+    visibility = Visibility(tris) if effects["occlusion"].enabled else None
+    phase_done("effects")
+
+    kernel = ShotKernel(vpls, visibility)
+    rule = StopRule(settings.threshold, settings.max_shots, settings.time_limit)
+    result = solve(
+        kernel,
+        reflectance,
+        emission,
+        rule,
+        interreflection=effects["interreflection"].enabled,
+        progress=(lambda shots, residual: progress(Progress("shooting", shots, residual))) if progress else None,
+        should_cancel=should_cancel,
+    )
+    report.shots = result.shots
+    report.rays_cast = result.rays_cast
+    report.residual = result.residual
+    report.unshot_fraction = result.unshot_fraction
+    report.stop_reason = result.stop_reason
+    report.converged = result.converged
+    report.emitted_power = float(vpls.area @ vpls.emission.sum(axis=1))
+    radiosity = result.radiosity if result.radiosity.shape[1] == 3 else np.repeat(result.radiosity, 3, axis=1)
+    phase_done("solve")
+    tell("textures", result.shots, result.residual)
+
+    lightmaps = []
+    for index, (surface, (uv, (width, height))) in enumerate(zip(scene.surfaces, uvs)):
+        mine = vpls.surface == index
+        image, covered = splat_radiance(width, height, vpls.texel[mine], radiosity[mine])
+        image, covered = dilate(image, covered, settings.dilation)
+        lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
+    phase_done("textures")
+    return BakeResult(lightmaps, report, vpls.position, radiosity, vpls.surface)

@@ -1,0 +1,71 @@
+"""Small vectorised geometry: triangle areas and normals, polygon clipping and areas."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def triangle_normals(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 3, 3) corners -> (T, 3) unit normals (zero for degenerate triangles) and (T,) areas."""
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(cross, axis=1)
+    safe = np.where(length > 0, length, 1.0)
+    return cross / safe[:, None], 0.5 * length
+
+
+def clip_polygons(poly: np.ndarray, count: np.ndarray, signed_distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sutherland-Hodgman clip of many polygons against one half-space each, keeping distance >= 0.
+
+    poly: (M, K, D) vertices, the first count[m] of each row in order; signed_distance: (M, K) of each
+    vertex. Returns (M, K + 1, D) polygons and their new counts; unused slots repeat vertex 0, which
+    adds nothing to areas or contour integrals.
+    """
+    m, k, _ = poly.shape
+    slot = np.arange(k)
+    live = slot[None, :] < count[:, None]
+    nxt = (slot[None, :] + 1) % np.maximum(count, 1)[:, None]
+    d_here = signed_distance
+    d_next = np.take_along_axis(signed_distance, nxt, axis=1)
+    v_next = np.take_along_axis(poly, nxt[..., None], axis=1)
+    inside = d_here >= 0
+    crosses = live & (inside != (d_next >= 0))
+    denom = np.where(crosses, d_here - d_next, 1.0)
+    t = np.where(crosses, d_here / denom, 0.0)
+    cut = poly + t[..., None] * (v_next - poly)
+    # Two output slots per edge: the vertex if inside, then the crossing point if the edge crosses.
+    out = np.stack([poly, cut], axis=2).reshape(m, 2 * k, -1)
+    valid = np.stack([live & inside, crosses], axis=2).reshape(m, 2 * k)
+    order = np.argsort(~valid, axis=1, kind="stable")
+    out = np.take_along_axis(out, order[..., None], axis=1)
+    new_count = valid.sum(axis=1)
+    width = min(2 * k, k + 1)
+    out = out[:, :width]
+    filler = out[:, :1]
+    unused = np.arange(width)[None, :] >= new_count[:, None]
+    out = np.where(unused[..., None], filler, out)
+    return out, new_count
+
+
+def polygon_area_3d(poly: np.ndarray) -> np.ndarray:
+    """(M, K, 3) closed polygons (padding repeats vertex 0) -> (M,) areas, assuming planarity."""
+    rolled = np.roll(poly, -1, axis=1)
+    return 0.5 * np.linalg.norm(np.cross(poly, rolled).sum(axis=1), axis=1)
+
+
+def polygon_area_2d(poly: np.ndarray) -> np.ndarray:
+    """(M, K, 2) closed polygons -> (M,) signed areas (counter-clockwise positive)."""
+    x, y = poly[..., 0], poly[..., 1]
+    return 0.5 * (x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y).sum(axis=1)
+
+
+def polygon_centroid_3d(poly: np.ndarray) -> np.ndarray:
+    """(M, K, 3) planar polygons (padding repeats vertex 0) -> (M, 3) area centroids; the vertex
+    mean where a polygon has no area."""
+    a = poly[:, :1]
+    b = poly[:, 1:-1]
+    c = poly[:, 2:]
+    weight = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=2)  # (M, K - 2) fan triangle areas
+    centres = (a + b + c) / 3.0
+    total = weight.sum(axis=1)
+    safe = np.where(total > 0, total, 1.0)
+    centroid = np.einsum("mk,mkd->md", weight, centres) / safe[:, None]
+    return np.where((total > 0)[:, None], centroid, poly.mean(axis=1))

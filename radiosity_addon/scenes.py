@@ -1,0 +1,122 @@
+"""Built-in scenes with known answers or a known look: analytic pairs, closed boxes, a Cornell box.
+
+Used by the tests, the benchmarks and the demo bake, so every caller sees the same geometry.
+All quads are listed counter-clockwise seen from their front (lit) side.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .scene import Scene, Surface
+
+
+def quad_surface(
+    name: str,
+    corners: np.ndarray,
+    reflectance: float | tuple = 0.0,
+    emission: float | tuple = 0.0,
+    spacing: float | None = None,
+) -> Surface:
+    """One quad patch; with `spacing`, a hand-made lightmap whose texels tile the quad exactly
+    (texel centres strictly inside), which analytic tests use to isolate the kernel from the atlas."""
+    corners = np.asarray(corners, dtype=np.float64)
+    uv = None
+    size = None
+    if spacing is not None:
+        width = max(1, int(round(np.linalg.norm(corners[1] - corners[0]) / spacing)))
+        height = max(1, int(round(np.linalg.norm(corners[3] - corners[0]) / spacing)))
+        uv = np.array([[[0, 0], [1, 0], [1, 1], [0, 1]]], dtype=np.float64)
+        size = (width, height)
+    return Surface(
+        name=name,
+        positions=corners,
+        patch_corners=np.array([[0, 1, 2, 3]]),
+        reflectance=np.broadcast_to(np.asarray(reflectance, dtype=np.float64), (3,)),
+        emission=np.broadcast_to(np.asarray(emission, dtype=np.float64), (3,)),
+        lightmap_uv=uv,
+        lightmap_size=size,
+    )
+
+
+def box_faces(low, high, inward: bool = True) -> list[np.ndarray]:
+    """The six faces of an axis-aligned box as (4, 3) corner arrays, facing in or out.
+    Order: -x, +x, -y, +y, -z (floor), +z (ceiling)."""
+    (x0, y0, z0), (x1, y1, z1) = low, high
+    outward = [
+        [[x0, y0, z0], [x0, y0, z1], [x0, y1, z1], [x0, y1, z0]],  # -x
+        [[x1, y0, z0], [x1, y1, z0], [x1, y1, z1], [x1, y0, z1]],  # +x
+        [[x0, y0, z0], [x1, y0, z0], [x1, y0, z1], [x0, y0, z1]],  # -y
+        [[x0, y1, z0], [x0, y1, z1], [x1, y1, z1], [x1, y1, z0]],  # +y
+        [[x0, y0, z0], [x0, y1, z0], [x1, y1, z0], [x1, y0, z0]],  # -z
+        [[x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]],  # +z
+    ]
+    faces = [np.array(f, dtype=np.float64) for f in outward]
+    return [f[::-1].copy() for f in faces] if inward else faces
+
+
+def parallel_squares(separation: float = 1.0, spacing: float = 1 / 32, emission: float = 1.0, reflectance: float = 0.5) -> Scene:
+    """Emitting unit square at z = 0 facing up, receiving unit square at z = separation facing down."""
+    emitter = quad_surface("emitter", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], 0.0, emission, spacing)
+    receiver = quad_surface(
+        "receiver", [[0, 0, separation], [0, 1, separation], [1, 1, separation], [1, 0, separation]], reflectance, 0.0, spacing
+    )
+    return Scene([emitter, receiver])
+
+
+def perpendicular_squares(spacing: float = 1 / 32, emission: float = 1.0, reflectance: float = 0.5) -> Scene:
+    """Emitting unit square in z = 0 facing up, receiving unit square in x = 0 facing +x, sharing the
+    edge along y."""
+    emitter = quad_surface("emitter", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], 0.0, emission, spacing)
+    receiver = quad_surface("receiver", [[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]], reflectance, 0.0, spacing)
+    return Scene([emitter, receiver])
+
+
+def furnace_cube(reflectance: float = 0.5, emission: float = 1.0, spacing: float = 1 / 8, size: float = 1.0, origin=(0, 0, 0), exact_uv: bool = True) -> Scene:
+    """Closed cube, every face emitting and reflecting alike: B = E / (1 - rho) everywhere."""
+    origin = np.asarray(origin, dtype=np.float64)
+    faces = box_faces(origin, origin + size, inward=True)
+    return Scene([
+        quad_surface(f"face{k}", f, reflectance, emission, spacing if exact_uv else None) for k, f in enumerate(faces)
+    ])
+
+
+def cornell_box(scale: float = 1.0) -> Scene:
+    """A Cornell-like box, 2 units on a side, open at the front (-y): red left wall, green right wall,
+    white floor, ceiling and back, a ceiling light, a tall and a short block on the floor."""
+    s = scale
+    white, red, green = (0.73, 0.73, 0.73), (0.63, 0.065, 0.05), (0.14, 0.45, 0.09)
+    faces = box_faces((-1, -1, 0), (1, 1, 2), inward=True)
+    left, right, _front, back, floor, _ceiling = faces  # the ceiling is rebuilt around the light
+    polys, refl, emit = [], [], []
+
+    def add(corners, rho, e=(0, 0, 0)):
+        polys.append(np.asarray(corners) * s)
+        refl.append(rho)
+        emit.append(e)
+
+    add(left, red)
+    add(right, green)
+    add(back, white)
+    add(floor, white)
+    # Ceiling with a square hole for the light: four quads around it, the light slightly below.
+    h, z = 0.25, 2.0
+    ring = [
+        [[-1, -1, z], [-1, 1, z], [-h, 1, z], [-h, -1, z]],
+        [[h, -1, z], [h, 1, z], [1, 1, z], [1, -1, z]],
+        [[-h, -1, z], [-h, -h, z], [h, -h, z], [h, -1, z]],
+        [[-h, h, z], [-h, 1, z], [h, 1, z], [h, h, z]],
+    ]
+    for quad in ring:
+        add(quad, white)
+    add([[-h, -h, z - 1e-3], [-h, h, z - 1e-3], [h, h, z - 1e-3], [h, -h, z - 1e-3]], (0.78, 0.78, 0.78), (40.0, 34.0, 26.0))
+    surfaces = [_polygon_soup("room", polys, refl, emit)]
+    for name, low, high in (("tall block", (-0.65, -0.1, 0), (-0.05, 0.55, 1.2)), ("short block", (0.1, -0.6, 0), (0.7, 0.0, 0.6))):
+        block = [f for k, f in enumerate(box_faces(low, high, inward=False)) if k != 4]  # no bottom face
+        surfaces.append(_polygon_soup(name, [f * s for f in block], [white] * len(block), [(0, 0, 0)] * len(block)))
+    return Scene(surfaces)
+
+
+def _polygon_soup(name: str, quads: list[np.ndarray], reflectance: list, emission: list) -> Surface:
+    positions = np.concatenate(quads)
+    corners = np.arange(len(positions)).reshape(-1, 4)
+    return Surface(name, positions, corners, np.array(reflectance, dtype=np.float64), np.array(emission, dtype=np.float64))

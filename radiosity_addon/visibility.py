@@ -1,0 +1,53 @@
+"""Point-to-point visibility with Embree (embreex) over the scene's triangles.
+
+Embree works in float32 and has tnear fixed at 0, so the scene is recentred on its bounding box
+and every ray starts and stops a small distance off the surfaces. That distance is relative to the
+scene's size, never an absolute epsilon, so a scene behaves the same at any scale or position.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# Offset of ray ends along their surface normals, as a fraction of the scene's bounding-box diagonal.
+# float32 resolves about 6e-8 of the (recentred) coordinates, so this is ~1000x above round-off and
+# far below any texel spacing a bake would use.
+RAY_OFFSET = 1e-5
+
+
+class Visibility:
+    """Occlusion queries between surface points; triangles occlude from both sides."""
+
+    def __init__(self, triangles: np.ndarray) -> None:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        triangles = np.asarray(triangles, dtype=np.float64)
+        flat = triangles.reshape(-1, 3)
+        low, high = flat.min(axis=0), flat.max(axis=0)
+        self.centre = 0.5 * (low + high)
+        self.diagonal = float(np.linalg.norm(high - low)) or 1.0
+        self.offset = RAY_OFFSET * self.diagonal
+        self._scene = rtcore_scene.EmbreeScene()
+        self._mesh = TriangleMesh(self._scene, (triangles - self.centre).astype(np.float32))
+        self.rays_cast = 0
+
+    def visible(self, origin: np.ndarray, origin_normal: np.ndarray, targets: np.ndarray, target_normals: np.ndarray) -> np.ndarray:
+        """(M,) True where the segment from origin (3,) to each target (M, 3) is unblocked.
+
+        Both ends are lifted off their surfaces along their normals (front sides face each other
+        for every pair the solver asks about); the ray stops one offset short of the lifted target.
+        """
+        start = (origin - self.centre) + self.offset * origin_normal
+        end = (targets - self.centre) + self.offset * target_normals
+        direction = end - start
+        length = np.linalg.norm(direction, axis=1)
+        result = np.ones(len(targets), dtype=bool)
+        cast = length > 2.0 * self.offset
+        if not cast.any():
+            return result
+        origins = np.broadcast_to(start, direction.shape)[cast].astype(np.float32)
+        dists = (1.0 - self.offset / length[cast]).astype(np.float32)
+        hits = self._scene.run(origins, direction[cast].astype(np.float32), query="OCCLUDED", dists=dists)
+        self.rays_cast += int(cast.sum())
+        result[cast] = np.asarray(hits) < 0
+        return result
