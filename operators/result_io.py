@@ -158,7 +158,16 @@ def apply_view(scene: bpy.types.Scene) -> None:
 def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool = False) -> list[dict]:
     """Write a successful bake into the file; returns [{name, image, uv_layer}] per baked object."""
     lightmaps = result.lightmaps
-    # Everything that can fail is computed before the first write.
+    # Everything that can fail is checked and computed before the first write.
+    for obj_read in read.objects:  # the scene may have changed while a modal bake ran
+        obj = bpy.data.objects.get(obj_read.object_name)
+        if obj is None or obj.data is None or obj.data.name != obj_read.mesh_name:
+            raise ValueError(f"object '{obj_read.object_name}' changed during the bake; bake again")
+        if len(obj.data.polygons) != len(obj_read.polygon_sizes):
+            raise ValueError(f"object '{obj_read.object_name}' was edited during the bake; bake again")
+        for material_name in obj_read.materials:
+            if material_name is not None and material_name not in bpy.data.materials:
+                raise ValueError(f"material '{material_name}' was removed during the bake; bake again")
     (width, height), places = pack_atlas([(lm.width, lm.height) for lm in lightmaps])
     atlas = np.zeros((height, width, 4), dtype=np.float32)
     loop_uvs = []

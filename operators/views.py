@@ -40,7 +40,10 @@ def _draw() -> None:
     from gpu_extras.batch import batch_for_shader
 
     batch = _batch_cache.get(scene.name)
-    shader = gpu.shader.from_builtin("POINT_FLAT_COLOR")
+    try:
+        shader = gpu.shader.from_builtin("POINT_FLAT_COLOR")
+    except (ValueError, TypeError):  # older name
+        shader = gpu.shader.from_builtin("FLAT_COLOR")
     if batch is None:
         positions, colours = _points[scene.name]
         batch = batch_for_shader(shader, "POINTS", {"pos": positions, "color": colours})

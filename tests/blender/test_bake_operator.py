@@ -225,7 +225,8 @@ def _bad_spacing():
     (_zero_area, 0.1, ["Flat Spot"]),
     (_bad_spacing, 0.0, ["spacing"]),
     (_bad_spacing, -1.0, ["spacing"]),
-], ids=["no-emitters", "only-hidden", "nan", "zero-area", "spacing-zero", "spacing-negative"])
+    (_bad_spacing, 1e-5, ["spacing", "GiB"]),
+], ids=["no-emitters", "only-hidden", "nan", "zero-area", "spacing-zero", "spacing-negative", "out-of-memory"])
 def test_bad_input_is_refused_before_any_change(make, spacing, words):
     make()
     before = snapshot()
@@ -235,3 +236,13 @@ def test_bad_input_is_refused_before_any_change(make, spacing, words):
     for word in words:
         assert word.lower() in message.lower(), message
     assert snapshot() == before
+
+
+def test_save_exr_beside_a_saved_blend(tmp_path):
+    lit_pair_scene()
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
+    bpy.context.scene.radiosity.save_exr = True
+    assert bake() == {"FINISHED"}
+    exr = tmp_path / "radiosity" / "Radiosity_Lightmap.exr"
+    assert exr.exists() and exr.read_bytes()[:4] == b"\x76\x2f\x31\x01"
+    assert bpy.data.images[IMAGE].packed_file is not None
