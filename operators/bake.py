@@ -148,7 +148,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
 
     bl_idname = names.BAKE
     bl_label = "Bake Radiosity"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER", "UNDO"}
 
     cancel_after_shots: IntProperty(
         name="Cancel After Shots", default=-1, options={"HIDDEN", "SKIP_SAVE"},

@@ -131,6 +131,14 @@ def test_bake_writes_image_uv_layers_and_nodes():
     assert bpy.data.materials["Grey"].node_tree.nodes["Radiosity View"].inputs[0].default_value == 1.0
 
 
+def test_invoke_runs_synchronously_in_background():
+    assert bpy.app.background
+    lit_pair_scene()
+    bpy.context.scene.radiosity.quality = "DRAFT"
+    assert bpy.ops.radiosity.bake("INVOKE_DEFAULT") == {"FINISHED"}
+    assert IMAGE in bpy.data.images and not bpy.context.scene.radiosity.is_baking
+
+
 def test_objects_sharing_a_material_show_their_own_lighting():
     lit_pair_scene(shared=True)
     assert bake() == {"FINISHED"}
