@@ -28,10 +28,11 @@ class BakeJob:
 
     current: "BakeJob | None" = None  # the running modal bake, for the Cancel button
 
-    def __init__(self, read: SceneRead, settings, cancel_after_shots: int = -1) -> None:
+    def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1) -> None:
         self.read = read
         self.settings = settings
-        self.cancel_after_shots = cancel_after_shots
+        self.cancel_after_checks = cancel_after_checks
+        self.checks = 0
         self.cancelled = False
         self.latest: engine.Progress | None = None
         self.result = None
@@ -41,11 +42,10 @@ class BakeJob:
 
     def _progress(self, progress: engine.Progress) -> None:
         self.latest = progress
-        if 0 <= self.cancel_after_shots <= progress.shots:
-            self.cancelled = True
 
     def _should_cancel(self) -> bool:
-        if self.cancel_after_shots == 0:
+        self.checks += 1
+        if 0 <= self.cancel_after_checks < self.checks:
             self.cancelled = True
         return self.cancelled
 
@@ -133,7 +133,7 @@ def _prepare(context: bpy.types.Context, operator: bpy.types.Operator) -> BakeJo
     except BakeInputError as error:
         operator.report({"ERROR"}, str(error))
         return None
-    return BakeJob(read, settings, cancel_after_shots=operator.cancel_after_shots)
+    return BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks)
 
 
 def _redraw(context: bpy.types.Context) -> None:
@@ -150,9 +150,9 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
     bl_label = "Bake Radiosity"
     bl_options = {"REGISTER", "UNDO"}
 
-    cancel_after_shots: IntProperty(
-        name="Cancel After Shots", default=-1, options={"HIDDEN", "SKIP_SAVE"},
-        description="Testing hook: cancel once the engine has made this many shots (-1: never)",
+    cancel_after_checks: IntProperty(
+        name="Cancel After Checks", default=-1, options={"HIDDEN", "SKIP_SAVE"},
+        description="Testing hook: answer 'cancel' once the engine has asked this many times (-1: never)",
     )
 
     @classmethod

@@ -169,15 +169,15 @@ def test_clear_restores_the_file():
     assert bake() == {"FINISHED"}
 
 
-@pytest.mark.parametrize("after_shots", [0, 3])
-def test_cancel_leaves_the_file_as_it_was(after_shots):
+@pytest.mark.parametrize("after_checks", [0, 2, 50])  # before any work, between phases, while shooting
+def test_cancel_leaves_the_file_as_it_was(after_checks):
     lit_pair_scene()
     assert bake() == {"FINISHED"}  # a previous bake must survive the cancelled one untouched
     before = snapshot()
     image = bpy.data.images[IMAGE]
     pixels = np.empty(len(image.pixels), dtype=np.float32)
     image.pixels.foreach_get(pixels)
-    assert bake(spacing=0.05, cancel_after_shots=after_shots) == {"CANCELLED"}
+    assert bake(spacing=0.05, cancel_after_checks=after_checks) == {"CANCELLED"}
     assert snapshot() == before
     again = np.empty(len(image.pixels), dtype=np.float32)
     image.pixels.foreach_get(again)
