@@ -20,7 +20,6 @@ NODE_DIFFUSE = "Radiosity Diffuse"  # Emission of the flat diffuse colour (the s
 NODE_VIEW = "Radiosity View"  # Mix Shader: baked (0) / diffuse colour (1)
 NODE_SWITCH = "Radiosity Switch"  # Mix Shader: original shading (0) / radiosity view (1)
 NODE_OUTPUT = "Radiosity Output"  # Material Output added only when a material had none
-NODE_FRAME = "Radiosity Bake"  # frame holding the nodes above
-ADDED_NODES = (NODE_IMAGE, NODE_UV, NODE_EMISSION, NODE_DIFFUSE, NODE_VIEW, NODE_SWITCH, NODE_OUTPUT, NODE_FRAME)
+ADDED_NODES = (NODE_IMAGE, NODE_UV, NODE_EMISSION, NODE_DIFFUSE, NODE_VIEW, NODE_SWITCH, NODE_OUTPUT)
 # ID property flags (on objects, meshes, materials) marking what the bake touched
 TAG = "radiosity_baked"
