@@ -254,3 +254,36 @@ def test_save_exr_beside_a_saved_blend(tmp_path):
     exr = tmp_path / "radiosity" / "Radiosity_Lightmap.exr"
     assert exr.exists() and exr.read_bytes()[:4] == b"\x76\x2f\x31\x01"
     assert bpy.data.images[IMAGE].packed_file is not None
+
+
+class _Reports:
+    def __init__(self):
+        self.lines = []
+
+    def report(self, kind, text):
+        self.lines.append((set(kind), text))
+
+
+def test_worker_thread_job_bakes_and_cancels(extension):
+    """The modal operator's path without a window: engine in a worker thread, writes in this thread."""
+    ops = extension.operators
+    lit_pair_scene()
+    read = ops.scene_io.read_scene(bpy.context)
+    settings = bpy.context.scene.radiosity.to_settings()
+
+    job = ops.bake.BakeJob(read, settings)
+    job.start()
+    job.thread.join(timeout=120)
+    assert job.done and job.error is None and "Radiosity" in job.status()
+    reports = _Reports()
+    assert ops.bake._finish(bpy.context, job, reports) == {"FINISHED"}
+    assert IMAGE in bpy.data.images
+
+    before = snapshot()
+    job = ops.bake.BakeJob(ops.scene_io.read_scene(bpy.context), settings)
+    job.cancelled = True  # what Esc and the Cancel button do
+    job.start()
+    job.thread.join(timeout=120)
+    assert ops.bake._finish(bpy.context, job, reports) == {"CANCELLED"}
+    assert "cancelled" in reports.lines[-1][1]
+    assert snapshot() == before
