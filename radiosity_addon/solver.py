@@ -51,16 +51,38 @@ class SolveResult:
     history: list[tuple[int, float]] = field(default_factory=list)  # (shots, residual)
 
 
+# Memory for remembering each shooter's receivers and form factors, visibility included, so a VPL
+# that shoots again (on average several times to converge) casts no ray and evaluates no kernel.
+GATHER_CACHE_BYTES = 1 << 30
+
+
 @dataclass
 class ShotKernel:
-    """Everything a shot needs about the VPLs, precomputed once."""
+    """Everything a shot needs about the VPLs, precomputed once, and the gather cache."""
 
     vpls: VPLSet
     visibility: Visibility | None
+    cache_bytes: int = GATHER_CACHE_BYTES
     footprint_area: np.ndarray = field(init=False)
+    _cache: dict = field(init=False, default_factory=dict)
+    _cached_bytes: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         self.footprint_area = polygon_area_3d(self.vpls.footprint)
+
+    def shot(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
+        """Receivers and float32 form factors of a shot, from the cache when this VPL shot before.
+        Visibility and geometry are static, so the answer never changes between shots."""
+        hit = self._cache.get(shooter)
+        if hit is not None:
+            return hit
+        receivers, factor = self.gather_factors(shooter)
+        entry = (receivers.astype(np.int32), factor.astype(np.float32))
+        size = entry[0].nbytes + entry[1].nbytes
+        if self._cached_bytes + size <= self.cache_bytes:
+            self._cache[shooter] = entry
+            self._cached_bytes += size
+        return entry
 
     def near_factor(self, receivers: np.ndarray, shooter: int) -> np.ndarray:
         """Exact polygon factor from the shooter's footprint, averaged over four points of each
@@ -153,7 +175,7 @@ def solve(
             if residual < rule.power_threshold:
                 stop_reason, converged = f"converged: residual {residual:.2e} below threshold {rule.power_threshold:.2e}", True
                 break
-        elif display_converged():
+        elif shots % 16 == 0 and display_converged():
             stop_reason, converged = "converged: remaining light changes no texel by half an 8-bit display step", True
             break
         if rule.max_shots is not None and shots >= rule.max_shots:
@@ -173,7 +195,7 @@ def solve(
         sent = unshot[shooter].copy()
         unshot[shooter] = 0.0
         power[shooter] = 0.0
-        receivers, factor = kernel.gather_factors(shooter)
+        receivers, factor = kernel.shot(shooter)
         gained = reflectance[receivers] * (factor[:, None] * sent[None, :])
         radiosity[receivers] += gained
         if interreflection:
