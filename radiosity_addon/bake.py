@@ -8,9 +8,9 @@ from typing import Callable
 
 import numpy as np
 
-from .effects import decide_effects
+from .effects import decide, decide_effects, reachable_patches
 from .lightmap import parametrize
-from .report import BakeReport
+from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls
 from .scene import Scene, Surface
 from .settings import BakeCancelled, BakeInputError, BakeSettings
@@ -112,6 +112,37 @@ def _memory_limit() -> float:
     return 0.75 * pages
 
 
+def _drop_unreachable(scene: Scene, vpls: VPLSet, setting: str) -> tuple[VPLSet, EffectDecision]:
+    """Leave out the VPLs of non-emitting patches that no light can reach: they would stay black,
+    shoot nothing and only cost time. Their texels stay empty (black, transparent)."""
+    corners, normals, sources, offsets = [], [], [], [0]
+    for surface in scene.surfaces:
+        idx = surface.patch_corners.copy()
+        idx[idx[:, 3] < 0, 3] = idx[idx[:, 3] < 0, 0]
+        xyz = surface.positions[idx]
+        cross = np.cross(xyz[:, 1] - xyz[:, 0], xyz[:, 2] - xyz[:, 0])
+        length = np.linalg.norm(cross, axis=1)
+        corners.append(xyz)
+        normals.append(cross / np.where(length > 0, length, 1.0)[:, None])
+        sources.append((surface.emission.max(axis=1) > 0) | (surface.reflectance.max(axis=1) > 0))
+        offsets.append(offsets[-1] + surface.patch_count)
+    reachable = reachable_patches(np.concatenate(corners), np.concatenate(normals), np.concatenate(sources))
+    patch = np.asarray(offsets[:-1])[vpls.surface] + vpls.patch
+    useless = ~reachable[patch] & (vpls.emission.max(axis=1) <= 0)
+    needed = not useless.any()
+    count = int(np.unique(patch[useless]).size)
+    decision = decide(
+        "unreachable surfaces",
+        setting,
+        needed,
+        "every surface can receive light" if needed else f"{count} patches face away from all light, left unsampled ({int(useless.sum())} VPLs)",
+    )
+    if decision.enabled:
+        return vpls, decision
+    keep = ~useless
+    return VPLSet(**{name: getattr(vpls, name)[keep] for name in VPLSet.__dataclass_fields__}), decision
+
+
 def estimate_vpl_count(scene: Scene, spacing: float) -> int:
     """About how many VPLs a bake at this spacing places (surface area over texel area)."""
     area = sum(float(_surface_area(s).sum()) for s in scene.surfaces)
@@ -168,20 +199,29 @@ def bake(
         )
         parts.append(place_vpls(sampled, index))
     vpls = VPLSet.concatenate(parts)
+    vpls, unreachable = _drop_unreachable(scene, vpls, settings.unreachable)
     report.vpl_count = len(vpls)
     report.patch_count = sum(s.patch_count for s in scene.surfaces)
     tris = np.concatenate([s.positions[s.triangles()[0]] for s in scene.surfaces])
     phase_done("sampling")
     tell("effects")
 
-    effects = decide_effects(vpls, tris, settings.visibility, settings.colour, settings.interreflection)
-    report.effects = list(effects.values())
+    effects, blockers = decide_effects(vpls, tris, settings.visibility, settings.colour, settings.interreflection)
+    convergence = EffectDecision(
+        "convergence",
+        True,
+        f"stop at residual {settings.threshold:g} from the settings"
+        if settings.threshold is not None
+        else "stop once the unshot light can change no texel by half an 8-bit display step",
+        forced=settings.threshold is not None,
+    )
+    report.effects = [unreachable, *effects.values(), convergence]
     if effects["colour"].enabled:
         reflectance, emission = vpls.reflectance, vpls.emission
     else:
         reflectance = (vpls.reflectance @ LUMINANCE)[:, None]
         emission = (vpls.emission @ LUMINANCE)[:, None]
-    visibility = Visibility(tris) if effects["occlusion"].enabled else None
+    visibility = Visibility(tris[blockers]) if effects["occlusion"].enabled and blockers.any() else None
     phase_done("effects")
 
     kernel = ShotKernel(vpls, visibility)
@@ -197,6 +237,7 @@ def bake(
     )
     report.shots = result.shots
     report.rays_cast = result.rays_cast
+    report.rays_skipped = visibility.rays_skipped if visibility is not None else 0
     report.residual = result.residual
     report.unshot_fraction = result.unshot_fraction
     report.stop_reason = result.stop_reason

@@ -10,7 +10,7 @@ from .sampling import VPLSet
 CONVEXITY_WORK_LIMIT = 2e8
 
 
-def _decide(name: str, setting: str, needed: bool, reason: str) -> EffectDecision:
+def decide(name: str, setting: str, needed: bool, reason: str) -> EffectDecision:
     if setting == "on":
         return EffectDecision(name, True, "forced on by the settings", forced=True)
     if setting == "off":
@@ -18,53 +18,88 @@ def _decide(name: str, setting: str, needed: bool, reason: str) -> EffectDecisio
     return EffectDecision(name, needed, reason)
 
 
-def can_occlude(triangles: np.ndarray, tolerance: float) -> tuple[bool, str]:
-    """Whether any triangle can block a segment between two points that face each other.
+def potential_blockers(triangles: np.ndarray, tolerance: float) -> tuple[np.ndarray, str]:
+    """Which triangles can block a segment between two surface points in front of each other.
 
-    If every vertex of the scene lies on or in front of every triangle's plane, all surfaces bound
-    one convex region seen from inside, and a segment between two of its points stays inside it:
-    nothing can block. Otherwise occlusion is possible.
+    A triangle with every vertex of the scene on or in front of its plane cannot: both ends of any
+    segment lie in its closed front half-space, and so does the segment, touching the plane only
+    where an end does. So only triangles with geometry behind them need to be in the ray tracer;
+    when there are none, the surfaces bound one convex region seen from inside and nothing occludes.
+    Returns the (T,) mask and a reason for the report.
     """
     vertices = np.unique(triangles.reshape(-1, 3), axis=0)
-    edge1 = triangles[:, 1] - triangles[:, 0]
-    edge2 = triangles[:, 2] - triangles[:, 0]
-    normal = np.cross(edge1, edge2)
+    normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
     length = np.linalg.norm(normal, axis=1)
     live = length > 0
-    normal = normal[live] / length[live, None]
-    anchor = triangles[live, 0]
-    if len(normal) * len(vertices) > CONVEXITY_WORK_LIMIT:
-        return True, "scene too large to prove that nothing occludes"
+    if len(triangles) * len(vertices) > CONVEXITY_WORK_LIMIT:
+        return live, "scene too large to prove which surfaces cannot block, every surface traced"
+    unit = normal[live] / length[live, None]
+    anchor = np.einsum("td,td->t", triangles[live, 0], unit)
+    blocks = np.zeros(int(live.sum()), dtype=bool)
     chunk = max(1, int(2e6 // max(len(vertices), 1)))
-    for start in range(0, len(normal), chunk):
-        n = normal[start : start + chunk]
-        d = vertices @ n.T - np.einsum("td,td->t", anchor[start : start + chunk], n)
-        if (d < -tolerance).any():
-            return True, "geometry lies behind some surface, so it can block light"
-    return False, "scene is a convex enclosure with nothing inside, nothing can block light"
+    for start in range(0, len(unit), chunk):
+        distance = vertices @ unit[start : start + chunk].T - anchor[start : start + chunk]
+        blocks[start : start + chunk] = (distance < -tolerance).any(axis=0)
+    mask = np.zeros(len(triangles), dtype=bool)
+    mask[np.flatnonzero(live)[blocks]] = True
+    if not mask.any():
+        return mask, "scene is a convex enclosure with nothing inside, nothing can block light"
+    return mask, f"{int(mask.sum())} of {len(triangles)} triangles have geometry behind them and can block light"
 
 
-def decide_effects(vpls: VPLSet, triangles: np.ndarray, visibility: str, colour: str, interreflection: str) -> dict[str, EffectDecision]:
-    """Occlusion, colour and interreflection decisions, each with its reason."""
+# Largest patch count the pairwise "can anything reach this patch" test looks at.
+REACHABILITY_PATCH_LIMIT = 6000
+
+
+def reachable_patches(corners: np.ndarray, normals: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """(P,) whether each patch can receive light: some emitting or reflecting patch (sources) other
+    than itself has a corner strictly in front of this patch's plane while this patch has a corner
+    strictly in front of the source's plane. Otherwise no light can ever arrive on its front side.
+
+    corners: (P, 4, 3) patch corners (triangles repeat one); normals: (P, 3) unit normals.
+    """
+    count = len(corners)
+    if count > REACHABILITY_PATCH_LIMIT:
+        return np.ones(count, dtype=bool)
+    scale = float(np.ptp(corners.reshape(-1, 3), axis=0).max()) or 1.0
+    tolerance = 1e-9 * scale
+    offset = np.einsum("pd,pd->p", corners[:, 0], normals)
+    # ahead[q, p]: some corner of q is in front of p's plane.
+    heights = np.einsum("qkd,pd->qpk", corners, normals) - offset[None, :, None]
+    ahead = (heights > tolerance).any(axis=2)
+    mutual = ahead & ahead.T
+    np.fill_diagonal(mutual, False)
+    return (mutual & sources[:, None]).any(axis=0)
+
+
+def decide_effects(
+    vpls: VPLSet, triangles: np.ndarray, visibility: str, colour: str, interreflection: str
+) -> tuple[dict[str, EffectDecision], np.ndarray]:
+    """Occlusion, colour and interreflection decisions, each with its reason, and the mask of
+    triangles that can block light (all of them when occlusion is forced on). The decisions on
+    unreachable surfaces and on convergence are made in `bake`, which owns the patches and the
+    stopping rule."""
     diagonal = float(np.linalg.norm(np.ptp(triangles.reshape(-1, 3), axis=0))) or 1.0
-    occludes, why = can_occlude(triangles, 1e-6 * diagonal)
-    decisions = {"occlusion": _decide("occlusion", visibility, occludes, why)}
+    blockers, why = potential_blockers(triangles, 1e-6 * diagonal)
+    decisions = {"occlusion": decide("occlusion", visibility, bool(blockers.any()), why)}
 
     def grey(values: np.ndarray) -> bool:
         return bool(np.all(values.max(axis=1) - values.min(axis=1) <= 1e-12 * max(float(values.max()), 1e-300)))
 
     is_grey = grey(vpls.reflectance) and grey(vpls.emission)
-    decisions["colour"] = _decide(
+    decisions["colour"] = decide(
         "colour",
         colour,
         not is_grey,
         "every reflectance and emission is grey, one channel solved" if is_grey else "coloured materials, three channels solved",
     )
     reflects = bool((vpls.reflectance > 0).any())
-    decisions["interreflection"] = _decide(
+    decisions["interreflection"] = decide(
         "interreflection",
         interreflection,
         reflects,
         "surfaces reflect light, reflected light is shot on" if reflects else "no surface reflects, only emitters shoot",
     )
-    return decisions
+    if decisions["occlusion"].forced and decisions["occlusion"].enabled:
+        blockers = np.ones(len(triangles), dtype=bool)
+    return decisions, blockers

@@ -29,6 +29,7 @@ class BakeReport:
     patch_count: int = 0
     shots: int = 0
     rays_cast: int = 0
+    rays_skipped: int = 0  # pairs whose segment provably meets no occluder
     residual: float = 0.0
     unshot_fraction: float = 0.0
     stop_reason: str = ""

@@ -22,6 +22,7 @@ class BakeSettings:
     threshold:     stop when the bound on what the unshot power can still add, relative to the
                    emitted power, falls below this; None picks it from the 8-bit display step.
     visibility, colour, interreflection: "auto" lets the engine decide from the scene, "on"/"off" force.
+    unreachable:   whether surfaces no light can reach are still sampled ("auto": not if any exist).
     max_shots, time_limit: caps; a bake stopped by one says so in its report.
     dilation:      texels the lightmap is grown past chart borders so filtering never pulls in black.
     padding:       texels between charts in the atlas.
@@ -33,6 +34,7 @@ class BakeSettings:
     visibility: str = "auto"
     colour: str = "auto"
     interreflection: str = "auto"
+    unreachable: str = "auto"
     max_shots: int | None = None
     time_limit: float | None = None
     dilation: int = 4
@@ -47,7 +49,7 @@ class BakeSettings:
             raise BakeInputError(f"setting 'spacing' must be a positive number of scene units, got {self.spacing!r}")
         if self.threshold is not None and not (math.isfinite(self.threshold) and 0 < self.threshold < 1):
             raise BakeInputError(f"setting 'threshold' must be in (0, 1), got {self.threshold!r}")
-        for name in ("visibility", "colour", "interreflection"):
+        for name in ("visibility", "colour", "interreflection", "unreachable"):
             if getattr(self, name) not in AUTO_ON_OFF:
                 raise BakeInputError(f"setting '{name}' must be one of {AUTO_ON_OFF}, got {getattr(self, name)!r}")
         if self.max_shots is not None and self.max_shots < 1:

@@ -29,7 +29,11 @@ class Visibility:
         self.offset = RAY_OFFSET * self.diagonal
         self._scene = rtcore_scene.EmbreeScene()
         self._mesh = TriangleMesh(self._scene, (triangles - self.centre).astype(np.float32))
+        # Box around the occluders, slightly grown: a segment that misses it cannot be blocked.
+        self._box_low = low - self.centre - self.offset
+        self._box_high = high - self.centre + self.offset
         self.rays_cast = 0
+        self.rays_skipped = 0
 
     def visible(self, origin: np.ndarray, origin_normal: np.ndarray, targets: np.ndarray, target_normals: np.ndarray) -> np.ndarray:
         """(M,) True where the segment from origin (3,) to each target (M, 3) is unblocked.
@@ -42,7 +46,8 @@ class Visibility:
         direction = end - start
         length = np.linalg.norm(direction, axis=1)
         result = np.ones(len(targets), dtype=bool)
-        cast = length > 2.0 * self.offset
+        cast = (length > 2.0 * self.offset) & self._meets_box(start, direction)
+        self.rays_skipped += int(len(targets) - cast.sum())
         if not cast.any():
             return result
         origins = np.broadcast_to(start, direction.shape)[cast].astype(np.float32)
@@ -51,3 +56,16 @@ class Visibility:
         self.rays_cast += int(cast.sum())
         result[cast] = np.asarray(hits) < 0
         return result
+
+    def _meets_box(self, start: np.ndarray, direction: np.ndarray) -> np.ndarray:
+        """(M,) whether each segment start + t direction, t in [0, 1], meets the occluders' box
+        (slab test); segments that miss it skip their ray."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inverse = 1.0 / direction
+            t_low = (self._box_low - start) * inverse
+            t_high = (self._box_high - start) * inverse
+        t_near = np.nanmax(np.minimum(t_low, t_high), axis=1)
+        t_far = np.nanmin(np.maximum(t_low, t_high), axis=1)
+        # A zero direction component gives nan (start on a slab plane) or +-inf: nan drops out of
+        # the max/min; +-inf correctly says whether the start lies within that slab.
+        return (np.maximum(t_near, 0.0) <= np.minimum(t_far, 1.0))

@@ -140,7 +140,7 @@ def test_occluder_casts_the_shadow_it_should():
     settings = dict(spacing=spacing, interreflection="off")
     shadowed = bake(shadow_scene(spacing), BakeSettings(visibility="auto", **settings))
     open_sky = bake(shadow_scene(spacing), BakeSettings(visibility="off", **settings))
-    assert shadowed.report.effects[0].enabled  # auto saw that the plate can block
+    assert next(e for e in shadowed.report.effects if e.name == "occlusion").enabled  # auto saw the plate
     mine = shadowed.vpl_surface == 1
     x = shadowed.vpl_positions[mine, 0]
     lit = shadowed.vpl_radiosity[mine, 0]
