@@ -57,6 +57,33 @@ class RadiositySettings(bpy.types.PropertyGroup):
         ],
         default="auto",
     )
+    colour: EnumProperty(
+        name="Colour",
+        items=[
+            ("auto", "Auto", "Solve three channels only if some reflectance or emission is coloured"),
+            ("on", "On", "Always solve red, green and blue"),
+            ("off", "Off", "Solve the luminance only (grey result)"),
+        ],
+        default="auto",
+    )
+    interreflection: EnumProperty(
+        name="Bounces",
+        items=[
+            ("auto", "Auto", "Shoot reflected light on only if some surface reflects"),
+            ("on", "On", "Always shoot reflected light on"),
+            ("off", "Off", "Direct light from emitters only"),
+        ],
+        default="auto",
+    )
+    unreachable: EnumProperty(
+        name="Unlit Surfaces",
+        items=[
+            ("auto", "Auto", "Leave surfaces that no light can reach unsampled (they stay black)"),
+            ("on", "Sample", "Sample every surface, even those no light can reach"),
+            ("off", "Skip", "Always leave surfaces that no light can reach unsampled"),
+        ],
+        default="auto",
+    )
     time_limit: FloatProperty(
         name="Time Limit", default=0.0, min=0.0, unit="TIME_ABSOLUTE",
         description="Stop shooting after this many seconds (0: no limit)",
@@ -95,6 +122,9 @@ class RadiositySettings(bpy.types.PropertyGroup):
             spacing=float(self.spacing),
             threshold=float(self.threshold) if self.threshold > 0 else None,
             visibility=self.visibility,
+            colour=self.colour,
+            interreflection=self.interreflection,
+            unreachable=self.unreachable,
             time_limit=float(self.time_limit) if self.time_limit > 0 else None,
         )
 

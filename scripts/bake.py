@@ -27,6 +27,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--spacing", type=float, help="point spacing in scene units")
     parser.add_argument("--threshold", type=float, help="stop at this residual (fraction of emitted light)")
     parser.add_argument("--visibility", choices=("auto", "on", "off"))
+    for effect in ("colour", "interreflection", "unreachable"):
+        parser.add_argument(f"--{effect}", choices=("auto", "on", "off"), help=f"override the automatic {effect} decision")
     parser.add_argument("--time-limit", type=float, help="seconds of shooting at most")
     parser.add_argument("--report", help="write the bake report as JSON here")
     parser.add_argument("--output", help="save the baked .blend here")
@@ -112,6 +114,9 @@ def run(args: argparse.Namespace) -> None:
         props.visibility = args.visibility
     if args.time_limit is not None:
         props.time_limit = args.time_limit
+    for effect in ("colour", "interreflection", "unreachable"):
+        if getattr(args, effect) is not None:
+            setattr(props, effect, getattr(args, effect))
 
     messages = []
     try:

@@ -25,6 +25,9 @@ class RADIOSITY_PT_bake(bpy.types.Panel):
         column.prop(props, "spacing")
         column.prop(props, "threshold")
         column.prop(props, "visibility")
+        column.prop(props, "colour")
+        column.prop(props, "interreflection")
+        column.prop(props, "unreachable")
         column.prop(props, "time_limit")
         column.prop(props, "save_exr")
 

@@ -287,3 +287,16 @@ def test_worker_thread_job_bakes_and_cancels(extension):
     assert ops.bake._finish(bpy.context, job, reports) == {"CANCELLED"}
     assert "cancelled" in reports.lines[-1][1]
     assert snapshot() == before
+
+
+def test_effect_overrides_reach_the_engine_and_the_report():
+    """The sidebar's effect settings override the automatic decisions, and the panel's report says so."""
+    lit_pair_scene()
+    props = bpy.context.scene.radiosity
+    props.colour = "off"
+    props.interreflection = "off"
+    assert bake(spacing=0.2) == {"FINISHED"}
+    effects = props.last_effects.splitlines()
+    assert any(line.startswith("colour: off (forced)") for line in effects)
+    assert any(line.startswith("interreflection: off (forced)") for line in effects)
+    assert any(line.startswith("occlusion: ") and "(auto)" in line for line in effects)
