@@ -1,0 +1,93 @@
+"""What each automatic effect decision saves (issue 6): bake time with the decision on auto against
+the same bake with the effect forced on, in the same run, median of several runs, on a scene that lets
+auto skip the effect. Also shows the auto result's largest difference from forced-on.
+
+    python bench/effects_bench.py [--runs 3]
+
+Prints a table and writes docs/effects_bench.json. Not a timed test.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from radiosity_addon import scenes  # noqa: E402
+from radiosity_addon.bake import bake  # noqa: E402
+from radiosity_addon.scene import Scene  # noqa: E402
+from radiosity_addon.settings import BakeSettings  # noqa: E402
+
+
+def unreachable_scene(spacing: float) -> Scene:
+    """The parallel pair plus a large square under the emitter facing away from all light."""
+    base = scenes.parallel_squares(spacing=spacing)
+    away = scenes.quad_surface("underside", [[-1, -1, -0.5], [-1, 2, -0.5], [2, 2, -0.5], [2, -1, -0.5]], 0.5, 0.0, spacing)
+    return Scene([*base.surfaces, away])
+
+
+CASES = [
+    # (effect, setting name, scene maker, settings)
+    ("occlusion (convex room)", "visibility", lambda: scenes.furnace_cube(0.5, 1.0, spacing=1 / 12), dict(spacing=1 / 12, threshold=1e-3)),
+    ("occlusion (Cornell box: blockers only, box test)", "visibility", scenes.cornell_box, dict(spacing=0.15, threshold=1e-3)),
+    ("colour (grey furnace)", "colour", lambda: scenes.furnace_cube(0.5, 1.0, spacing=1 / 12), dict(spacing=1 / 12, threshold=1e-3)),
+    ("interreflection (black receiver)", "interreflection", lambda: scenes.parallel_squares(spacing=1 / 32, reflectance=0.0), dict(spacing=1 / 32)),
+    ("unreachable surfaces", "unreachable", lambda: unreachable_scene(1 / 24), dict(spacing=1 / 24)),
+]
+
+
+def timed(scene_maker, settings: BakeSettings):
+    scene = scene_maker()
+    start = time.perf_counter()
+    result = bake(scene, settings)
+    return time.perf_counter() - start, result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--out", default=str(ROOT / "docs" / "effects_bench.json"))
+    args = parser.parse_args()
+    rows = []
+    for label, setting, maker, base in CASES:
+        auto_times, forced_times = [], []
+        for _ in range(args.runs):
+            seconds, auto = timed(maker, BakeSettings(**base))
+            auto_times.append(seconds)
+            seconds, forced = timed(maker, BakeSettings(**base, **{setting: "on"}))
+            forced_times.append(seconds)
+        decision = next(e for e in auto.report.effects if e.name == setting.replace("visibility", "occlusion").replace("unreachable", "unreachable surfaces"))
+        common = min(len(auto.vpl_radiosity), len(forced.vpl_radiosity))
+        keep = forced.vpl_surface < 2 if setting == "unreachable" else np.ones(len(forced.vpl_radiosity), bool)
+        difference = float(np.abs(auto.vpl_radiosity[: int(keep.sum())] - forced.vpl_radiosity[keep]).max()) if common else 0.0
+        peak = float(forced.vpl_radiosity.max())
+        row = dict(
+            case=label,
+            auto_decision=decision.describe(),
+            auto_seconds=statistics.median(auto_times),
+            forced_on_seconds=statistics.median(forced_times),
+            speedup=statistics.median(forced_times) / statistics.median(auto_times),
+            auto_rays=auto.report.rays_cast,
+            forced_rays=forced.report.rays_cast,
+            auto_vpls=auto.report.vpl_count,
+            forced_vpls=forced.report.vpl_count,
+            max_difference_relative_to_peak=difference / peak if peak > 0 else 0.0,
+        )
+        rows.append(row)
+        print(f"{label:50s} auto {row['auto_seconds']:7.3f} s  forced on {row['forced_on_seconds']:7.3f} s  "
+              f"x{row['speedup']:5.2f}  rays {row['auto_rays']:>9,} vs {row['forced_rays']:>9,}  "
+              f"max diff {row['max_difference_relative_to_peak']:.1e}")
+        print(f"    {row['auto_decision']}")
+    Path(args.out).write_text(json.dumps(dict(runs=args.runs, cases=rows), indent=2))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
