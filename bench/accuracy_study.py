@@ -1,0 +1,424 @@
+"""What accuracy costs in time, ours next to Cycles (issue 4). One command:
+
+    /work/venv/bin/python bench/accuracy_study.py            # full study, ~15-25 min on 2 cores
+    /work/venv/bin/python bench/accuracy_study.py --quick    # a smoke run of every step, ~2 min
+
+Writes docs/accuracy.csv (one row per method x setting), docs/accuracy_reference.csv (the Cornell
+references and their noise), docs/accuracy_ratio.csv (time to reach each error level, ours vs
+Cycles), docs/accuracy.json (the same, with the run configuration), and the plots
+docs/accuracy_rmse.png and docs/accuracy_cornell.png.
+
+Scenes and truth:
+- parallel / perpendicular unit squares (radiosity_addon.scenes), E = 1, rho = 0.5: exact texel truth
+  rho E <F_Lambert(point -> emitter)> averaged over each receiver texel (4 x 4 Gauss-Legendre), only
+  receiver texels scored (the emitter's texels are E / pi exactly in both).
+- furnace cube, rho = 0.5, E = 1: every texel's truth is E / (1 - rho) / pi; once with the hand-made
+  per-face UVs (exact_uv) and once with the xatlas atlas the product uses.
+- Cornell box (radiosity_addon.scenes.cornell_box): truth is Cycles, baked into the engine's own
+  lightmap UVs (bench/cycles_ref.py) at --ref-samples with two seeds, the second through the
+  point-mirrored UV layout so texels centred on chart borders are covered too; the reference is their
+  mean (where both have the texel) plus E / pi on the light's texels. Its noise is estimated from the
+  two seeds: sigma = RMS(A - B) / sqrt(2) per bake, and the reference's own RMS noise (the floor) is
+  sigma / sqrt(2) where both bakes cover a texel and sigma where one does.
+
+Texels scored: those our VPLs own (VPL texel >= 0, recomputed with sampling.place_vpls from the
+lightmap's UVs, which is exactly what the bake did), never the dilated ones; on the Cornell box, also
+covered by the reference. Metrics: see bench/truth.py (rmse, rel_rmse = rmse / mean truth, p95_rel,
+mean_rel = error of the area-weighted mean luminance). Wall time = median of --runs runs of the whole
+call (our `bake()`, Cycles' `bpy.ops.object.bake`) in this process.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from radiosity_addon.bake import bake  # noqa: E402
+from radiosity_addon.sampling import place_vpls  # noqa: E402
+from radiosity_addon.scene import Surface  # noqa: E402
+from radiosity_addon.scenes import cornell_box, furnace_cube, parallel_squares, perpendicular_squares  # noqa: E402
+from radiosity_addon.settings import BakeSettings  # noqa: E402
+from truth import lambert_polygon, metrics, texel_average  # noqa: E402
+
+DOCS = ROOT / "docs"
+EMITTER_SQUARE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=np.float64)
+
+
+def log(message: str) -> None:
+    print(message, flush=True)
+
+
+def texels_of(surface: Surface, lightmap, index: int):
+    """The VPLs the bake placed on this surface (same UVs, same code), restricted to texel owners."""
+    sampled = Surface(surface.name, surface.positions, surface.patch_corners, np.minimum(surface.reflectance, 0.999),
+                      surface.emission, lightmap.uv, (lightmap.width, lightmap.height))
+    vpls = place_vpls(sampled, index)
+    keep = vpls.texel >= 0
+    return {name: getattr(vpls, name)[keep] for name in ("texel", "area", "emission", "footprint", "normal", "position")}
+
+
+def our_values(lightmap, texel: np.ndarray) -> np.ndarray:
+    return lightmap.pixels.reshape(-1, 4)[texel, :3].astype(np.float64)
+
+
+def run_ours(scene_factory, settings: BakeSettings, runs: int):
+    """Bake `runs` times; returns (first result, median wall seconds, all walls)."""
+    walls, first = [], None
+    for _ in range(runs):
+        scene = scene_factory()
+        start = time.perf_counter()
+        result = bake(scene, settings)
+        walls.append(time.perf_counter() - start)
+        first = first or result
+    return first, statistics.median(walls), walls
+
+
+def our_row(scene_name: str, variant: str, settings: BakeSettings, result, wall: float, walls, err: dict) -> dict:
+    r = result.report
+    occlusion = next((e.enabled for e in r.effects if e.name == "occlusion"), None)
+    return {
+        "scene": scene_name, "method": "ours", "variant": variant, "spacing": settings.spacing,
+        "threshold": settings.threshold, "visibility": settings.visibility, "occlusion_simulated": occlusion,
+        "samples": "", "seconds": wall, "seconds_runs": " ".join(f"{w:.3f}" for w in walls),
+        "vpls": r.vpl_count, "shots": r.shots, "rays": r.rays_cast, "residual": r.residual, **err,
+    }
+
+
+# ---------------------------------------------------------------- analytic pairs and furnace
+
+
+def study_pairs(cfg, rows: list) -> None:
+    for name, factory in (("parallel", parallel_squares), ("perpendicular", perpendicular_squares)):
+        for spacing in cfg.pair_spacings:
+            for visibility in ("off", "on"):
+                settings = BakeSettings(spacing=spacing, threshold=1e-3, visibility=visibility)
+                make = lambda: factory(spacing=spacing, emission=1.0, reflectance=0.5)  # noqa: E731
+                result, wall, walls = run_ours(make, settings, cfg.runs)
+                scene = make()
+                t = texels_of(scene.surfaces[1], result.lightmaps[1], 1)
+                factor = texel_average(t["footprint"][:, :4], t["normal"], lambda p, n: lambert_polygon(p, n, EMITTER_SQUARE))
+                truth = np.repeat((0.5 * 1.0 * factor / np.pi)[:, None], 3, axis=1)
+                err = metrics(our_values(result.lightmaps[1], t["texel"]), truth, t["area"])
+                rows.append(our_row(name, f"visibility {visibility}", settings, result, wall, walls, err))
+                log(f"  {name:13s} spacing {spacing:.4g} vis {visibility:3s}: {wall:7.3f} s  rel_rmse {err['rel_rmse']:.2e}  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
+
+
+def study_furnace(cfg, rows: list) -> None:
+    rho, emission = 0.5, 1.0
+    value = emission / (1.0 - rho) / np.pi
+    for exact_uv in (True, False):
+        for spacing in cfg.furnace_spacings:
+            combos = [(th, "auto") for th in cfg.thresholds] + ([(1e-3, "on")] if exact_uv else [])
+            for threshold, visibility in combos:
+                settings = BakeSettings(spacing=spacing, threshold=threshold, visibility=visibility)
+                make = lambda: furnace_cube(rho, emission, spacing, exact_uv=exact_uv)  # noqa: E731
+                result, wall, walls = run_ours(make, settings, cfg.runs)
+                scene = make()
+                ours, area = [], []
+                for k, (surface, lightmap) in enumerate(zip(scene.surfaces, result.lightmaps)):
+                    t = texels_of(surface, lightmap, k)
+                    ours.append(our_values(lightmap, t["texel"]))
+                    area.append(t["area"])
+                ours = np.concatenate(ours)
+                err = metrics(ours, np.full_like(ours, value), np.concatenate(area))
+                variant = ("exact UVs" if exact_uv else "xatlas UVs") + f", threshold {threshold:g}" + (", visibility on" if visibility == "on" else "")
+                rows.append(our_row("furnace", variant, settings, result, wall, walls, err))
+                log(f"  furnace {variant:38s} spacing {spacing:.4g}: {wall:7.3f} s  rel_rmse {err['rel_rmse']:.2e}  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
+
+
+# ---------------------------------------------------------------- Cornell box against Cycles
+
+
+def study_cornell(cfg, rows: list, ref_rows: list) -> None:
+    from cycles_ref import SENTINEL, CyclesBaker
+
+    for spacing in cfg.cornell_spacings:
+        log(f"  Cornell spacing {spacing:g}")
+        # Our bakes first (their UVs define the texels), then the reference into those UVs.
+        ours_results = {}
+        combos = [(th, "on") for th in cfg.thresholds] + [(1e-3, "off")]
+        for threshold, visibility in combos:
+            settings = BakeSettings(spacing=spacing, threshold=threshold, visibility=visibility)
+            ours_results[(threshold, visibility)] = (settings,) + run_ours(cornell_box, settings, cfg.runs)
+        scene = cornell_box()
+        lightmaps = next(iter(ours_results.values()))[1].lightmaps
+        for _, result, _, _ in ours_results.values():
+            for a, b in zip(lightmaps, result.lightmaps):
+                assert a.width == b.width and a.height == b.height and np.array_equal(a.uv, b.uv), "xatlas not deterministic"
+        texels = [texels_of(s, lm, k) for k, (s, lm) in enumerate(zip(scene.surfaces, lightmaps))]
+
+        baker = CyclesBaker(scene, lightmaps)
+        baker.bake(1, seed=0)  # warm-up: first bake compiles kernels and builds caches
+        ref_a, sec_a = baker.bake(cfg.ref_samples, seed=1)
+        ref_b, sec_b = baker.bake(cfg.ref_samples, seed=2, mirror=True)
+        ref, cover, var_weight, diffs = [], [], [], []
+        for t, a_img, b_img in zip(texels, ref_a, ref_b):
+            a = a_img.reshape(-1, 3)[t["texel"]]
+            b = b_img.reshape(-1, 3)[t["texel"]]
+            has_a = (a > SENTINEL / 2).all(axis=1)
+            has_b = (b > SENTINEL / 2).all(axis=1)
+            both = has_a & has_b
+            value = np.where(both[:, None], 0.5 * (a + b), np.where(has_a[:, None], a, b))
+            ref.append(value + t["emission"] / np.pi)
+            cover.append(has_a | has_b)
+            var_weight.append(np.where(both, 0.5, 1.0))
+            diffs.append((a - b)[both])
+        diffs = np.concatenate(diffs)
+        sigma = float(np.sqrt(np.mean(diffs**2) / 2.0))  # RMS noise of one reference bake
+        cover_all = np.concatenate(cover)
+        weight = np.concatenate(var_weight)[cover_all]
+        floor = float(sigma * np.sqrt(np.mean(weight)))  # RMS noise of the averaged reference
+        truth = np.concatenate(ref)[cover_all]
+        area = np.concatenate([t["area"] for t in texels])[cover_all]
+        owned = int(len(cover_all))
+        ref_rows.append({
+            "spacing": spacing, "ref_samples": cfg.ref_samples, "seconds_per_bake": 0.5 * (sec_a + sec_b),
+            "texels_owned": owned, "texels_scored": int(cover_all.sum()),
+            "texels_missed_by_both_bakes": int(owned - cover_all.sum()),
+            "texels_in_both_bakes": int(len(diffs)),
+            "noise_one_bake_rmse": sigma, "floor_rmse": floor, "mean_truth": float(truth.mean()),
+            "rel_noise_one_bake": sigma / float(truth.mean()), "rel_floor": floor / float(truth.mean()),
+        })
+        log(f"    reference {cfg.ref_samples} samples x 2: {sec_a:.1f} s + {sec_b:.1f} s; {int(cover_all.sum())}/{owned} owned texels covered; "
+            f"noise per bake {sigma / truth.mean():.2%}, floor {floor / truth.mean():.2%} of the mean")
+
+        def score(images) -> dict:
+            values = np.concatenate([img.reshape(-1, 3)[t["texel"]] + t["emission"] / np.pi
+                                     for img, t in zip(images, texels)])[cover_all]
+            return metrics(values, truth, area, floor)
+
+        for (threshold, visibility), (settings, result, wall, walls) in ours_results.items():
+            images = [our_values(lm, t["texel"]) for lm, t in zip(result.lightmaps, texels)]
+            values = np.concatenate(images)[cover_all]
+            err = metrics(values, truth, area, floor)
+            variant = f"threshold {threshold:g}" + (", visibility off" if visibility == "off" else "")
+            rows.append(our_row("cornell", variant, settings, result, wall, walls, err))
+            log(f"    ours   {variant:28s}: {wall:7.2f} s  VPLs {result.report.vpl_count:6d} shots {result.report.shots:6d}  rel_rmse {err['rel_rmse']:.2e}  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
+
+        for samples in cfg.cycles_samples:
+            walls, errs = [], []
+            for run in range(cfg.runs):
+                images, seconds = baker.bake(samples, seed=100 + run, margin=2)
+                walls.append(seconds)
+                errs.append(score(images))
+            err = {k: statistics.median(e[k] for e in errs) for k in errs[0]}
+            rows.append({
+                "scene": "cornell", "method": "cycles", "variant": f"spacing {spacing:g}", "spacing": spacing,
+                "threshold": "", "visibility": "", "occlusion_simulated": True, "samples": samples,
+                "seconds": statistics.median(walls), "seconds_runs": " ".join(f"{w:.3f}" for w in walls),
+                "vpls": "", "shots": "", "rays": "", "residual": "", **err,
+            })
+            log(f"    cycles {samples:5d} samples{'':15s}: {statistics.median(walls):7.2f} s  rel_rmse {err['rel_rmse']:.2e}  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
+
+
+# ---------------------------------------------------------------- ratio table and plots
+
+
+def pareto(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """(time, error) points -> the lower-left front, sorted by time, errors strictly falling."""
+    front = []
+    for t, e in sorted(points):
+        if not front or e < front[-1][1]:
+            front.append((t, e))
+    return front
+
+
+def time_to_reach(front: list[tuple[float, float]], level: float) -> float | None:
+    """Time at which the front first reaches `level`, by straight lines between its points in
+    log(time)-log(error); None if it never does. A level the fastest point already beats costs that
+    point's time (an upper bound: nothing cheaper was measured)."""
+    if not front or level < front[-1][1]:
+        return None
+    if level >= front[0][1]:
+        return front[0][0]
+    for (t0, e0), (t1, e1) in zip(front, front[1:]):
+        if e1 <= level <= e0:
+            f = (math.log(level) - math.log(e0)) / (math.log(e1) - math.log(e0))
+            return math.exp(math.log(t0) + f * (math.log(t1) - math.log(t0)))
+    return None
+
+
+def ratio_table(rows: list, metric: str, levels: list[float]) -> list[dict]:
+    corn = [r for r in rows if r["scene"] == "cornell" and r.get("visibility") != "off"]
+    groups = {"all spacings": corn}
+    for spacing in sorted({r["spacing"] for r in corn}):
+        groups[f"spacing {spacing:g}"] = [r for r in corn if r["spacing"] == spacing]
+    table = []
+    for group, members in groups.items():
+        ours = pareto([(r["seconds"], r[metric]) for r in members if r["method"] == "ours"])
+        cyc = pareto([(r["seconds"], r[metric]) for r in members if r["method"] == "cycles"])
+        for level in levels:
+            a, b = time_to_reach(ours, level), time_to_reach(cyc, level)
+            table.append({"texels": group, "metric": metric, "error_level": level, "ours_seconds": a, "cycles_seconds": b,
+                          "cycles_over_ours": (b / a) if a and b else None})
+    return table
+
+
+def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(17, 5.4))
+    ax = axes[0]
+    for scene, colour in (("parallel", "tab:blue"), ("perpendicular", "tab:orange")):
+        for vis, style in (("off", "-"), ("on", "--")):
+            pts = sorted((r["seconds"], r["rel_rmse"], r["spacing"]) for r in rows if r["scene"] == scene and r["visibility"] == vis)
+            if pts:
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], style, marker="o", color=colour, label=f"{scene}, visibility {vis}")
+                if vis == "off":
+                    for t, e, s in pts:
+                        ax.annotate(f"h=1/{round(1 / s)}", (t, e), textcoords="offset points", xytext=(4, 4), fontsize=7, color=colour)
+    ax.set_title("Analytic unit-square pairs (exact truth)")
+    ax = axes[1]
+    furnace = [r for r in rows if r["scene"] == "furnace"]
+    variants = sorted({r["variant"] for r in furnace})
+    cmap = plt.get_cmap("viridis")
+    for k, variant in enumerate(variants):
+        pts = sorted((r["seconds"], r["rel_rmse"], r["spacing"]) for r in furnace if r["variant"] == variant)
+        style = "-" if variant.startswith("exact") else ":"
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], style, marker="o", color=cmap(k / max(len(variants) - 1, 1)), label=variant)
+    ax.set_title("Furnace cube, rho 0.5 (exact truth)")
+    ax = axes[2]
+    _cornell_axes(ax, rows, ref_rows, "rel_rmse", plt)
+    ax.set_title("Cornell box vs Cycles reference")
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("wall time, s (median of runs)")
+        ax.set_ylabel("relative RMSE over texels")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("Error vs time: radiosity baker (ours) and Cycles' Diffuse bake (log-log)")
+    fig.tight_layout()
+    fig.savefig(out_dir / "accuracy_rmse.png", dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, 3, figsize=(17, 5.4))
+    for ax, metric, label in zip(axes, ("rel_rmse", "p95_rel", "mean_rel"),
+                                 ("relative RMSE over texels", "95th percentile of per-texel relative error",
+                                  "relative error of the area-weighted mean")):
+        _cornell_axes(ax, rows, ref_rows, metric, plt)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("wall time, s (median of runs)")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("Cornell box: ours (one line per threshold, points = spacings) vs Cycles (one line per spacing, points = samples)")
+    fig.tight_layout()
+    fig.savefig(out_dir / "accuracy_cornell.png", dpi=110)
+    plt.close(fig)
+
+
+def _cornell_axes(ax, rows, ref_rows, metric, plt) -> None:
+    corn = [r for r in rows if r["scene"] == "cornell"]
+    spacings = sorted({r["spacing"] for r in corn})
+    reds = plt.get_cmap("autumn")
+    blues = plt.get_cmap("winter")
+    ours_variants = sorted({r["variant"] for r in corn if r["method"] == "ours"})
+    for k, variant in enumerate(ours_variants):
+        pts = sorted((r["seconds"], r[metric], r["spacing"]) for r in corn if r["method"] == "ours" and r["variant"] == variant)
+        style = ":" if "visibility off" in variant else "-"
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], style, marker="s", color=reds(k / max(len(ours_variants), 1)), label=f"ours, {variant}")
+        if k == 0:
+            for t, e, s in pts:
+                ax.annotate(f"h={s:g}", (t, e), textcoords="offset points", xytext=(4, -10), fontsize=7, color="darkred")
+    for k, spacing in enumerate(spacings):
+        colour = blues(k / max(len(spacings) - 1, 1))
+        pts = sorted((r["seconds"], r[metric], r["samples"]) for r in corn if r["method"] == "cycles" and r["spacing"] == spacing)
+        if pts:
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], "--", marker="^", color=colour, label=f"Cycles, h={spacing:g}")
+            if k == len(spacings) - 1:
+                for t, e, s in pts:
+                    ax.annotate(f"{s} spp", (t, e), textcoords="offset points", xytext=(4, 4), fontsize=7, color=colour)
+        if metric == "rel_rmse":
+            ref = next((r for r in ref_rows if r["spacing"] == spacing), None)
+            if ref is not None:
+                ax.axhline(ref["rel_floor"], color=colour, lw=0.8, ls="-.", alpha=0.7)
+    if metric == "rel_rmse" and ref_rows:
+        ax.plot([], [], color="grey", lw=0.8, ls="-.", label="reference noise floor (per h)")
+
+
+# ---------------------------------------------------------------- main
+
+
+def write_csv(path: Path, rows: list) -> None:
+    keys = []
+    for row in rows:
+        for key in row:
+            if key not in keys:
+                keys.append(key)
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=keys)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else ("" if v is None else v)) for k, v in row.items()})
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description="Accuracy vs time study, ours and Cycles (see module docstring)")
+    parser.add_argument("--quick", action="store_true", help="small smoke run of every step (not for the docs)")
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--ref-samples", type=int, default=8192)
+    parser.add_argument("--out", type=Path, default=DOCS)
+    parser.add_argument("--skip-cornell", action="store_true")
+    args = parser.parse_args(argv)
+    cfg = argparse.Namespace(
+        runs=args.runs,
+        pair_spacings=[1 / 4, 1 / 8, 1 / 16, 1 / 32],
+        furnace_spacings=[1 / 4, 1 / 8, 1 / 16],
+        thresholds=[1e-2, 1e-3, 1e-4],
+        cornell_spacings=[0.2, 0.14, 0.1, 0.07],
+        cycles_samples=[4, 16, 64, 256, 1024, 4096],
+        ref_samples=args.ref_samples,
+    )
+    if args.quick:
+        cfg.runs, cfg.pair_spacings, cfg.furnace_spacings = 1, [1 / 4, 1 / 8], [1 / 4]
+        cfg.thresholds, cfg.cornell_spacings, cfg.cycles_samples, cfg.ref_samples = [1e-2, 1e-3], [0.2], [4, 16], 256
+    args.out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    rows, ref_rows = [], []
+    log("analytic pairs")
+    study_pairs(cfg, rows)
+    log("furnace")
+    study_furnace(cfg, rows)
+    if not args.skip_cornell:
+        log("Cornell box")
+        study_cornell(cfg, rows, ref_rows)
+    levels = [0.2, 0.1, 0.05, 0.03, 0.02, 0.01]
+    table = ratio_table(rows, "rel_rmse", levels) + ratio_table(rows, "p95_rel", [0.5, 0.3, 0.2, 0.1, 0.05]) + ratio_table(rows, "mean_rel", [0.1, 0.03, 0.01, 0.003])
+    write_csv(args.out / "accuracy.csv", rows)
+    write_csv(args.out / "accuracy_reference.csv", ref_rows)
+    write_csv(args.out / "accuracy_ratio.csv", table)
+    plots(rows, ref_rows, args.out)
+    total = time.perf_counter() - started
+    (args.out / "accuracy.json").write_text(json.dumps({
+        "command": "python bench/accuracy_study.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "config": vars(cfg), "total_seconds": total, "cpus": os.cpu_count(),
+        "rows": rows, "reference": ref_rows, "ratio": table,
+    }, indent=1, default=str) + "\n")
+    log("time to reach relative RMSE (Cornell, Pareto fronts, log-log interpolation):")
+    for row in table:
+        if row["metric"] == "rel_rmse" and row["texels"] == "all spacings":
+            a, b = row["ours_seconds"], row["cycles_seconds"]
+            log(f"  {row['error_level']:>5.0%}: ours {a and f'{a:.2f} s' or 'not reached':>12}  Cycles {b and f'{b:.2f} s' or 'not reached':>12}  ratio {row['cycles_over_ours'] and format(row['cycles_over_ours'], '.2f') or '-'}")
+    log(f"done in {total / 60:.1f} min; wrote {args.out}/accuracy*.csv, accuracy.json, accuracy_rmse.png, accuracy_cornell.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
