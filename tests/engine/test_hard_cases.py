@@ -1,0 +1,415 @@
+"""Hard cases stay numerically stable (issue 5): near field and contact, high reflectance, scale,
+mixed sizes, degenerate geometry, extreme inputs and precision.
+
+Every test compares against an analytic or converged truth; the comment on each tolerance says where
+it comes from. docs/hard_cases.md has the table of cases, tolerances and measured errors.
+
+"Stable" is checked the same way everywhere (`assert_stable`): the reported residual never grows,
+no NaN / Inf / negative radiosity, and energy is conserved (a closed scene absorbs what it emits, an
+open one no more).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.polynomial.legendre import leggauss
+
+from radiosity_addon import scenes
+from radiosity_addon.bake import bake
+from radiosity_addon.form_factors import point_polygon
+from radiosity_addon.sampling import VPLSet, place_vpls
+from radiosity_addon.scene import Scene, Surface
+from radiosity_addon.settings import BakeInputError, BakeSettings
+from radiosity_addon.solver import ShotKernel, StopRule, solve
+from radiosity_addon.visibility import Visibility
+
+# ----------------------------------------------------------------------------------------------
+# Helpers
+
+
+def vpls_of(scene: Scene) -> VPLSet:
+    return VPLSet.concatenate([place_vpls(s, k) for k, s in enumerate(scene.surfaces)])
+
+
+def triangles_of(scene: Scene) -> np.ndarray:
+    return np.concatenate([s.positions[s.triangles()[0]] for s in scene.surfaces])
+
+
+def kernel_of(scene: Scene, visibility: bool = True) -> tuple[VPLSet, ShotKernel]:
+    vpls = vpls_of(scene)
+    return vpls, ShotKernel(vpls, Visibility(triangles_of(scene)) if visibility else None)
+
+
+def solve_scene(scene: Scene, threshold: float = 1e-6, visibility: bool = True, **kw):
+    vpls, kernel = kernel_of(scene, visibility)
+    result = solve(kernel, vpls.reflectance, vpls.emission, StopRule(power_threshold=threshold), **kw)
+    return vpls, kernel, result
+
+
+def gathered(kernel: ShotKernel, shooters: np.ndarray, count: int) -> np.ndarray:
+    """(count,) sum over the given shooters of F(j <- i) at every receiver j."""
+    total = np.zeros(count)
+    for shooter in shooters:
+        receivers, factor = kernel.gather_factors(int(shooter))
+        np.add.at(total, receivers, factor)
+    return total
+
+
+def footprint_lambert(vpls: VPLSet, receivers: np.ndarray, polygon: np.ndarray, order: int = 8) -> np.ndarray:
+    """Truth for a VPL receiving from a whole face: Lambert's exact point-to-polygon factor averaged
+    over the receiver's footprint (what the VPL stands for), by order x order Gauss-Legendre points of
+    the footprint's bilinear map. Converged: order 8 and 12 agree to < 1e-6 on these cases."""
+    x, w = leggauss(order)
+    x, w = 0.5 * (x + 1.0), 0.5 * w
+    u, v = (a.ravel() for a in np.meshgrid(x, x))
+    weight = np.outer(w, w).ravel()
+    c = vpls.footprint[receivers, :4]
+    points = (
+        ((1 - u) * (1 - v))[None, :, None] * c[:, None, 0]
+        + (u * (1 - v))[None, :, None] * c[:, None, 1]
+        + (u * v)[None, :, None] * c[:, None, 2]
+        + ((1 - u) * v)[None, :, None] * c[:, None, 3]
+    )
+    normals = np.repeat(vpls.normal[receivers], len(u), axis=0)
+    values = point_polygon(points.reshape(-1, 3), normals, np.asarray(polygon, dtype=np.float64))
+    return values.reshape(len(receivers), -1) @ weight
+
+
+def power_absorbed(vpls: VPLSet, radiosity: np.ndarray, reflectance: np.ndarray | None = None) -> float:
+    """sum (1 - rho)(B - E) A / rho over reflecting VPLs: what a closed scene absorbs."""
+    rho = vpls.reflectance if reflectance is None else reflectance
+    e = vpls.emission[:, : radiosity.shape[1]]
+    rho = rho[:, : radiosity.shape[1]]
+    live = rho > 0
+    ratio = np.where(live, (1 - rho) * (radiosity - e) / np.where(live, rho, 1.0), 0.0)
+    return float((vpls.area[:, None] * ratio).sum())
+
+
+def assert_stable(result, vpls: VPLSet | None = None, closed: bool = False, rel: float = 5e-3) -> None:
+    """Residual history non-increasing, finite non-negative radiosity, energy conserved."""
+    residuals = [r for _, r in result.history]
+    assert all(b <= a * (1 + 1e-12) for a, b in zip(residuals, residuals[1:])), residuals
+    assert np.isfinite(result.radiosity).all() and (result.radiosity >= 0).all()
+    assert np.isfinite(result.residual) and result.residual >= 0
+    if vpls is not None:
+        emitted = float((vpls.area[:, None] * vpls.emission[:, : result.radiosity.shape[1]]).sum())
+        absorbed = power_absorbed(vpls, result.radiosity)
+        if closed:
+            assert absorbed == pytest.approx(emitted, rel=rel)
+        else:
+            assert absorbed <= emitted * (1 + rel)
+
+
+# ----------------------------------------------------------------------------------------------
+# Near field and contact
+#
+# Tolerance 2% (issue 5). The kernel integrates the shooter's footprint exactly (Lambert) for near
+# pairs and the receiver's footprint by Gauss points; the truth is the same footprint average of the
+# whole face's exact factor, so the error is the receiver quadrature and the far-field kernel on the
+# distant part of the face.
+
+
+WALL = np.array([[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]], dtype=np.float64)  # x = 0, facing +x
+
+
+@pytest.mark.parametrize("y", [0.5, 0.01], ids=["mid-wall", "in the room corner"])
+def test_floor_point_one_percent_of_the_wall_width_from_the_wall(y):
+    """A floor VPL whose footprint (0.002 wide) is centred 0.01 from a unit wall lit at 1/8 texels:
+    its footprint is 60x smaller than a wall texel, the worst case of the point-disc kernel (-98%)."""
+    wall = scenes.quad_surface("wall", WALL, 0.0, 1.0, spacing=1 / 8)
+    h = 0.001
+    strip = [[0.01 - h, y - h, 0], [0.01 + h, y - h, 0], [0.01 + h, y + h, 0], [0.01 - h, y + h, 0]]
+    floor = scenes.quad_surface("floor", strip, 0.5, 0.0, spacing=2 * h)
+    scene = Scene([wall, floor])
+    vpls, kernel = kernel_of(scene)
+    target = np.flatnonzero(vpls.surface == 1)
+    got = gathered(kernel, np.flatnonzero(vpls.surface == 0), len(vpls))[target]
+    truth = footprint_lambert(vpls, target, WALL)
+    np.testing.assert_allclose(got, truth, rtol=0.02)
+
+
+def box_on_floor(spacing: float = 1 / 8) -> Scene:
+    """A 2 x 2 floor and a 0.5 box resting on it (outward faces, no bottom); the box's faces lie on
+    floor texel edges, so no floor texel straddles the contact line."""
+    floor = scenes.quad_surface("floor", [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], 0.5, 0.0, spacing)
+    faces = scenes.box_faces((-0.25, -0.25, 0.0), (0.25, 0.25, 0.5), inward=False)
+    box = [scenes.quad_surface(f"box{k}", f, 0.5, 1.0, spacing) for k, f in enumerate(faces) if k != 4]
+    return Scene([floor, *box])
+
+
+def test_box_resting_on_a_floor_contact_line():
+    """Every floor VPL in front of the box's +x face receives from it its footprint-averaged
+    Lambert factor, including the row touching the contact line (1/16 from the face)."""
+    scene = box_on_floor()
+    vpls, kernel = kernel_of(scene)
+    face = scene.surfaces[2]  # box_faces order: -x, +x, ...; surface 2 is +x
+    assert np.allclose(face.positions[:, 0], 0.25)
+    shooters = np.flatnonzero(vpls.surface == 2)
+    floor = np.flatnonzero((vpls.surface == 0) & (vpls.position[:, 0] > 0.25) & (np.abs(vpls.position[:, 1]) < 0.25))
+    got = gathered(kernel, shooters, len(vpls))[floor]
+    truth = footprint_lambert(vpls, floor, face.positions)
+    np.testing.assert_allclose(got, truth, rtol=0.02)
+
+
+def test_room_corners_and_edges_every_vpl_against_each_wall():
+    """Closed unit cube at 1/8: each floor VPL (corners and edges included) receives from each other
+    face its footprint-averaged Lambert factor within 2%, and its row sum is 1 within 0.5% (the
+    five faces tile its hemisphere; the near-field point-disc kernel alone leaves 0.96)."""
+    scene = scenes.furnace_cube(0.5, 1.0, spacing=1 / 8)
+    vpls, kernel = kernel_of(scene, visibility=False)  # convex room: nothing occludes
+    floor = np.flatnonzero(vpls.surface == 4)
+    total = np.zeros(len(floor))
+    for k in (0, 1, 2, 3, 5):
+        got = gathered(kernel, np.flatnonzero(vpls.surface == k), len(vpls))[floor]
+        truth = footprint_lambert(vpls, floor, scene.surfaces[k].positions)
+        np.testing.assert_allclose(got, truth, rtol=0.02, err_msg=f"face {k}")
+        total += got
+    np.testing.assert_allclose(total, 1.0, rtol=5e-3)
+
+
+# ----------------------------------------------------------------------------------------------
+# High reflectance
+
+
+FURNACE_XFAIL = pytest.mark.xfail(
+    strict=True,
+    reason="plain Southwell + point-disc far field: rho 0.9 -2.2%, rho 0.99 -19% (row sums 0.997-0.999 "
+    "after the per-shot clamp), rho 0.999 does not converge within 3e5 shots",
+)
+
+
+@pytest.mark.parametrize(
+    "rho, tolerance",
+    [pytest.param(0.9, 0.01, marks=FURNACE_XFAIL), pytest.param(0.99, 0.02, marks=FURNACE_XFAIL), pytest.param(0.999, 0.05, marks=FURNACE_XFAIL)],
+)
+def test_furnace_high_reflectance(rho, tolerance):
+    """Closed cube at 1/8 texels, rho = 0.9 / 0.99 / 0.999: every VPL within 1% / 2% / 5% of
+    E / (1 - rho). A row-sum deficit d shows as B = E / (1 - rho (1 - d)), i.e. an error of about
+    d rho / (1 - rho): 5% at rho = 0.999 needs d < 5e-5, which only exact factors reach. The stop
+    rule's residual bound t leaves a power error of t (1 - rho) rho, negligible at t = 1e-3."""
+    scene = scenes.furnace_cube(rho, 1.0, spacing=1 / 8)
+    vpls, kernel = kernel_of(scene, visibility=False)
+    rule = StopRule(power_threshold=1e-3, max_shots=300_000)  # time budget of the test file
+    result = solve(kernel, vpls.reflectance[:, :1], vpls.emission[:, :1], rule)
+    assert result.converged, result.stop_reason
+    assert_stable(result, vpls, closed=True, rel=tolerance)
+    np.testing.assert_allclose(result.radiosity, 1.0 / (1.0 - rho), rtol=tolerance)
+
+
+# ----------------------------------------------------------------------------------------------
+# Scale
+
+
+def lit_room(scale: float = 1.0, origin=(0.0, 0.0, 0.0), spacing: float = 1 / 8) -> Scene:
+    """Closed unit room with a block on the floor (occlusion) and a light quad just under the
+    ceiling, everything scaled by `scale` and moved to `origin`; texel-aligned UVs at spacing * scale."""
+    o = np.asarray(origin, dtype=np.float64)
+
+    def place(corners):
+        return np.asarray(corners, dtype=np.float64) * scale + o
+
+    s = spacing * scale
+    surfaces = [scenes.quad_surface(f"wall{k}", place(f), 0.6, 0.0, s) for k, f in enumerate(scenes.box_faces((0, 0, 0), (1, 1, 1)))]
+    block = scenes.box_faces((0.23, 0.27, 0.0), (0.51, 0.49, 0.47), inward=False)
+    surfaces += [scenes.quad_surface(f"block{k}", place(f), 0.5, 0.0, s) for k, f in enumerate(block) if k != 4]
+    light = [[0.375, 0.375, 0.99], [0.375, 0.625, 0.99], [0.625, 0.625, 0.99], [0.625, 0.375, 0.99]]
+    surfaces.append(scenes.quad_surface("light", place(light), 0.0, 10.0, s / 2))
+    return Scene(surfaces)
+
+
+def textures(result) -> np.ndarray:
+    return np.concatenate([lm.pixels[..., :3].ravel() for lm in result.lightmaps])
+
+
+@pytest.mark.parametrize(
+    "scale, origin",
+    [(1e-3, (0, 0, 0)), (1e3, (0, 0, 0)), (1.0, (1e4, -1e4, 1e4))],
+    ids=["scale 1e-3", "scale 1e3", "origin 1e4 away"],
+)
+def test_same_textures_at_any_scale_and_position(scale, origin):
+    """Radiosity does not depend on units or position: the textures agree within 0.1% (issue 5) of
+    each texel (plus 1e-6 of the peak for texels that are black in both). Both bakes converge to a
+    residual bound of 1e-5, whose power error (1e-5 x 0.4 x ...) is far below 0.1%."""
+    settings = dict(threshold=1e-5)
+    reference = bake(lit_room(), BakeSettings(spacing=1 / 8, **settings))
+    moved = bake(lit_room(scale, origin), BakeSettings(spacing=scale / 8, **settings))
+    a, b = textures(reference), textures(moved)
+    assert a.shape == b.shape
+    np.testing.assert_allclose(b, a, rtol=1e-3, atol=1e-6 * float(a.max()))
+
+
+# ----------------------------------------------------------------------------------------------
+# Mixed sizes
+
+
+def tiny_and_huge() -> Scene:
+    """A 1 cm emitter 5 cm above a 4 m x 4 m floor (patch area ratio 1.6e5, VPL area ratio 625)."""
+    c, h, e = 0.005, 0.05, 1.0
+    tiny = scenes.quad_surface("tiny", [[-c, -c, h], [-c, c, h], [c, c, h], [c, -c, h]], 0.5, e, spacing=2 * c)
+    floor = scenes.quad_surface("floor", [[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]], 0.5, 0.0, spacing=0.25)
+    return Scene([tiny, floor])
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="near field chosen by the shooter's size only: the tiny emitter's point-disc kernel sampled at "
+    "floor VPL centres delivers 2.0e-5 of the 1.0e-4 it should (-80%)",
+)
+def test_mixed_sizes_no_receiver_gains_more_than_was_shot_and_reciprocity_in_the_mean():
+    """No shot delivers more power than it sent, to any one receiver or in total (a bound, exact);
+    the power the tiny patch sends the floor equals what the floor sends it, A_t F_tf = sum A_f F_ft,
+    within 2% (the receiver quadrature over the larger footprint is the error)."""
+    scene = tiny_and_huge()
+    vpls, kernel = kernel_of(scene, visibility=False)
+    tiny = np.flatnonzero(vpls.surface == 0)
+    floor = np.flatnonzero(vpls.surface == 1)
+    for shooter in range(len(vpls)):
+        receivers, factor = kernel.shot(shooter)
+        delivered = vpls.area[receivers] * factor
+        assert delivered.max(initial=0) <= vpls.area[shooter] * (1 + 1e-6)
+        assert delivered.sum() <= vpls.area[shooter] * (1 + 1e-6)
+    to_floor = 0.0  # sum over tiny shooters i and floor receivers j of A_j F(j <- i)
+    for shooter in tiny:
+        r, f = kernel.gather_factors(int(shooter))
+        mine = np.isin(r, floor)
+        to_floor += float(vpls.area[r[mine]] @ f[mine])
+    back = 0.0  # sum over floor shooters j and tiny receivers i of A_i F(i <- j)
+    for shooter in floor:
+        r, f = kernel.gather_factors(int(shooter))
+        mine = np.isin(r, tiny)
+        back += float(vpls.area[r[mine]] @ f[mine])
+    truth = float(vpls.area[tiny].sum()) * float(footprint_lambert(vpls, tiny, scene.surfaces[1].positions).mean())
+    # to_floor: sum_j A_j F(j <- tiny) = power fraction landing on the floor x A_tiny
+    assert to_floor == pytest.approx(truth, rel=0.02)
+    assert back == pytest.approx(truth, rel=0.02)
+
+
+# ----------------------------------------------------------------------------------------------
+# Degenerate geometry
+
+
+def closed_room(extra: list[Surface], rho: float = 0.5, spacing: float = 1 / 8) -> Scene:
+    """Unit room (inward faces) whose ceiling emits, plus extra surfaces."""
+    faces = scenes.box_faces((0, 0, 0), (1, 1, 1))
+    walls = [scenes.quad_surface(f"wall{k}", f, rho, 1.0 if k == 5 else 0.0, spacing) for k, f in enumerate(faces)]
+    return Scene(walls + extra)
+
+
+def test_zero_area_faces_and_slivers_bake_cleanly():
+    """A surface holding a zero-area quad, a zero-area triangle and a 1e-4-wide sliver: bake()
+    runs, every value is finite and non-negative, and the room still balances its energy."""
+    positions = np.array(
+        [
+            [0.2, 0.2, 0.3], [0.4, 0.2, 0.3], [0.4, 0.4, 0.3], [0.2, 0.4, 0.3],  # proper quad, facing up
+            [0.6, 0.6, 0.3], [0.6, 0.6, 0.3], [0.6, 0.6, 0.3], [0.6, 0.6, 0.3],  # zero-area quad
+            [0.7, 0.2, 0.3], [0.8, 0.2, 0.3], [0.9, 0.2, 0.3],  # collinear triangle
+            [0.1, 0.8, 0.3], [0.9, 0.8, 0.3], [0.9, 0.8001, 0.3],  # sliver 0.8 x 1e-4
+        ]
+    )
+    corners = [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, -1], [11, 12, 13, -1]]
+    odd = Surface("odd", positions, corners, 0.5, 0.0)
+    result = bake(closed_room([odd]), BakeSettings(spacing=1 / 8, threshold=1e-4))
+    for lm in result.lightmaps:
+        assert np.isfinite(lm.pixels).all() and (lm.pixels >= 0).all()
+    assert np.isfinite(result.vpl_radiosity).all() and (result.vpl_radiosity >= 0).all()
+    assert result.report.converged
+
+
+def test_zero_thickness_wall_does_not_leak():
+    """Back-to-back quads at x = 0.5 split a closed room in two; only the left half has a light. Not
+    one VPL of the right half may receive anything (exact: light only reaches it through the wall)."""
+    spacing = 1 / 8
+    room = scenes.box_faces((0, 0, 0), (1, 1, 1))
+    walls = [scenes.quad_surface(f"wall{k}", f, 0.5, 0.0, spacing) for k, f in enumerate(room)]
+    left_face = np.array([[0.5, 0, 0], [0.5, 0, 1], [0.5, 1, 1], [0.5, 1, 0]], dtype=np.float64)  # faces -x
+    right_face = left_face[::-1].copy()  # faces +x
+    split = [scenes.quad_surface("split left", left_face, 0.5, 0.0, spacing), scenes.quad_surface("split right", right_face, 0.5, 0.0, spacing)]
+    light = [[0.125, 0.375, 0.99], [0.125, 0.625, 0.99], [0.375, 0.625, 0.99], [0.375, 0.375, 0.99]]
+    lamp = scenes.quad_surface("lamp", light, 0.0, 10.0, spacing / 2)
+    scene = Scene(walls + split + [lamp])
+    vpls, kernel, result = solve_scene(scene, threshold=1e-5)
+    assert_stable(result, vpls)
+    right = (vpls.position[:, 0] > 0.5) | (vpls.surface == 7)
+    right &= vpls.surface != 6
+    assert right.sum() > 50
+    assert result.radiosity[right].max() == 0.0
+    assert result.radiosity[~right & (vpls.emission.max(axis=1) == 0)].min() > 0.0
+
+
+# ----------------------------------------------------------------------------------------------
+# Extreme inputs
+
+
+def small_scene(reflectance=0.5, emission=1.0, positions_override=None) -> Scene:
+    scene = scenes.parallel_squares(spacing=1 / 8, emission=emission, reflectance=0.5)
+    scene.surfaces[1].reflectance[:] = reflectance
+    if positions_override is not None:
+        scene.surfaces[1].positions[0] = positions_override
+    return scene
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_nan_or_inf_position_names_the_object(value):
+    with pytest.raises(BakeInputError, match="'receiver'"):
+        bake(small_scene(positions_override=[value, 0, 1]), BakeSettings(spacing=1 / 8))
+
+
+@pytest.mark.parametrize("rho", [1.5, -0.1, np.nan])
+def test_reflectance_out_of_range_names_the_object(rho):
+    with pytest.raises(BakeInputError, match="'receiver'.*reflectance"):
+        bake(small_scene(reflectance=rho), BakeSettings(spacing=1 / 8))
+
+
+def test_reflectance_between_cap_and_one_is_clamped_with_a_note():
+    """Reflectance 1.0 (Blender's white) is clamped to 0.999, and the report says so."""
+    result = bake(small_scene(reflectance=1.0), BakeSettings(spacing=1 / 8, threshold=1e-4))
+    assert any("'receiver'" in note and "clamped" in note for note in result.report.notes)
+    assert np.isfinite(result.vpl_radiosity).all()
+
+
+def test_emission_1e6_scales_linearly():
+    """The equations are linear in E: emission 1e6 gives exactly 1e6 x the textures of emission 1,
+    within float64 round-off accumulated over the shots and the float32 texture (1e-6)."""
+    settings = BakeSettings(spacing=1 / 8, threshold=1e-6)
+    one = bake(lit_room(), settings)
+    big_scene = lit_room()
+    big_scene.surfaces[-1].emission *= 1e6
+    big = bake(big_scene, settings)
+    np.testing.assert_allclose(textures(big), 1e6 * textures(one), rtol=1e-5, atol=1e-6 * 1e6 * float(textures(one).max()))
+
+
+# ----------------------------------------------------------------------------------------------
+# Precision
+
+
+def permuted(vpls: VPLSet, order: np.ndarray) -> VPLSet:
+    return VPLSet(**{name: getattr(vpls, name)[order] for name in VPLSet.__dataclass_fields__})
+
+
+def test_result_does_not_depend_on_the_order_of_shots():
+    """The same VPLs in reversed and shuffled order shoot in a different order (ties and near-ties
+    go elsewhere); converged to a residual bound of 1e-9 the radiosities agree to 1e-7 relative:
+    the bound on what is missing, plus float32 factor rounding that is identical in both."""
+    scene = lit_room()
+    vpls = vpls_of(scene)
+    tris = triangles_of(scene)
+    rule = StopRule(power_threshold=1e-9)
+    base = solve(ShotKernel(vpls, Visibility(tris)), vpls.reflectance, vpls.emission, rule)
+    assert base.radiosity.dtype == np.float64
+    rng = np.random.default_rng(5)
+    for order in (np.arange(len(vpls))[::-1], rng.permutation(len(vpls))):
+        other = permuted(vpls, order)
+        result = solve(ShotKernel(other, Visibility(tris)), other.reflectance, other.emission, rule)
+        back = np.empty_like(result.radiosity)
+        back[order] = result.radiosity
+        np.testing.assert_allclose(back, base.radiosity, rtol=1e-7, atol=1e-9 * float(base.radiosity.max()))
+
+
+def test_residual_never_grows_and_error_falls_as_the_threshold_tightens():
+    scene = scenes.furnace_cube(0.8, 1.0, spacing=1 / 8)
+    errors = []
+    for threshold in (1e-1, 1e-3, 1e-5):
+        vpls, kernel, result = solve_scene(scene, threshold=threshold, visibility=False)
+        assert_stable(result)
+        errors.append(float(np.abs(result.radiosity * 0.2 - 1.0).max()))
+    assert errors[0] > errors[1] > errors[2]
