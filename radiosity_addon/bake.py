@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -12,7 +12,9 @@ from .effects import decide, decide_effects, reachable_patches
 from .lightmap import parametrize
 from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls
-from .scene import Scene, Surface
+from .direct import area_lamp_polygon, lamp_irradiance, sky_irradiance
+from .materials import vpl_colours
+from .scene import AREA_SHAPES, LAMP_KINDS, Lamp, Scene, Surface
 from .settings import BakeCancelled, BakeInputError, BakeSettings
 from .solver import ShotKernel, StopRule, solve
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
@@ -83,6 +85,7 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
             raise BakeInputError(f"object '{name}' has a reflectance above 1, which would create energy")
         if (surface.reflectance > REFLECTANCE_CAP).any():
             notes.append(f"object '{name}': reflectance above {REFLECTANCE_CAP} clamped to {REFLECTANCE_CAP}")
+        _check_textures(surface)
         area = _surface_area(surface)
         if not area.sum() > 0:
             raise BakeInputError(f"object '{name}' has zero surface area")
@@ -92,8 +95,13 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
         total_area += float(area.sum())
         side = np.sqrt(area.sum()) / settings.spacing
         texels += int(4 * side * side + 64)  # atlas of padded charts; generous
-    if not has_emitter:
-        raise BakeInputError("the scene has no emitter: give some face an emissive material")
+    for lamp in scene.lamps:
+        _check_lamp(lamp)
+    if not np.isfinite(scene.sky).all() or (scene.sky < 0).any():
+        raise BakeInputError("the world (sky) colour must be finite and non-negative")
+    has_light = has_emitter or any(lamp.power > 0 and lamp.colour.max() > 0 for lamp in scene.lamps) or scene.sky.max() > 0
+    if not has_light:
+        raise BakeInputError("the scene has no light: no emissive material, no lamp and no world light")
     vpl_estimate = total_area / settings.spacing**2
     need = vpl_estimate * BYTES_PER_VPL + texels * BYTES_PER_TEXEL
     limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else _memory_limit()
@@ -102,6 +110,39 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
             f"setting 'spacing' = {settings.spacing:g} needs about {vpl_estimate:,.0f} VPLs and "
             f"{need / 2**30:.1f} GiB, more than the {limit / 2**30:.1f} GiB available; use a larger spacing"
         )
+
+
+def _check_lamp(lamp: Lamp) -> None:
+    if lamp.kind not in LAMP_KINDS:
+        raise BakeInputError(f"lamp '{lamp.name}' has unknown kind {lamp.kind!r}; expected one of {LAMP_KINDS}")
+    numbers = np.concatenate([lamp.colour, lamp.position, lamp.direction, lamp.axis_u, np.asarray(lamp.size, float),
+                              [lamp.power, lamp.radius, lamp.spot_size, lamp.spot_blend]])
+    if not np.isfinite(numbers).all():
+        raise BakeInputError(f"lamp '{lamp.name}' has a NaN or infinite setting")
+    if lamp.power < 0 or (lamp.colour < 0).any() or lamp.radius < 0:
+        raise BakeInputError(f"lamp '{lamp.name}' has a negative power, colour or radius")
+    if not np.isclose(np.linalg.norm(lamp.direction), 1.0):
+        raise BakeInputError(f"lamp '{lamp.name}' has no direction")
+    if lamp.kind == "area":
+        if lamp.shape not in AREA_SHAPES:
+            raise BakeInputError(f"lamp '{lamp.name}' has unknown shape {lamp.shape!r}; expected one of {AREA_SHAPES}")
+        if min(lamp.size) <= 0 or not np.isclose(np.linalg.norm(lamp.axis_u), 1.0):
+            raise BakeInputError(f"area lamp '{lamp.name}' needs a positive size and an axis in its plane")
+
+
+def _check_textures(surface: Surface) -> None:
+    name = surface.name
+    for label in ("reflectance_texture", "emission_texture"):
+        index = getattr(surface, label)
+        if (index >= len(surface.textures)).any() or (index < -1).any():
+            raise BakeInputError(f"object '{name}' refers to a texture it does not have ({label})")
+        if (index >= 0).any() and surface.material_uv is None:
+            raise BakeInputError(f"object '{name}' has textured faces but no material UVs")
+    for texture in surface.textures:
+        if texture.size == 0 or not np.isfinite(texture).all() or (texture < 0).any():
+            raise BakeInputError(f"object '{name}' has a texture that is empty, negative, NaN or infinite")
+    if surface.material_uv is not None and not np.isfinite(surface.material_uv).all():
+        raise BakeInputError(f"object '{name}' has NaN or infinite material UVs")
 
 
 def _memory_limit() -> float:
@@ -126,7 +167,8 @@ def _drop_unreachable(scene: Scene, vpls: VPLSet, setting: str) -> tuple[VPLSet,
         normals.append(cross / np.where(length > 0, length, 1.0)[:, None])
         sources.append((surface.emission.max(axis=1) > 0) | (surface.reflectance.max(axis=1) > 0))
         offsets.append(offsets[-1] + surface.patch_count)
-    reachable = reachable_patches(np.concatenate(corners), np.concatenate(normals), np.concatenate(sources))
+    corners, normals = np.concatenate(corners), np.concatenate(normals)
+    reachable = reachable_patches(corners, normals, np.concatenate(sources)) | _lit_by_lamps_or_sky(scene, corners, normals)
     patch = np.asarray(offsets[:-1])[vpls.surface] + vpls.patch
     useless = ~reachable[patch] & (vpls.emission.max(axis=1) <= 0)
     needed = not useless.any()
@@ -141,6 +183,39 @@ def _drop_unreachable(scene: Scene, vpls: VPLSet, setting: str) -> tuple[VPLSet,
         return vpls, decision
     keep = ~useless
     return VPLSet(**{name: getattr(vpls, name)[keep] for name in VPLSet.__dataclass_fields__}), decision
+
+
+def _lit_by_lamps_or_sky(scene: Scene, corners: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(P,) patches a lamp or the sky could light: the sky surrounds everything; a sun lights
+    patches facing against its direction; other lamps light patches with the lamp (any point of an
+    area lamp's outline) in front of them and, for area lamps, in front of the lamp."""
+    count = len(corners)
+    if scene.sky.max() > 0:
+        return np.ones(count, dtype=bool)
+    lit = np.zeros(count, dtype=bool)
+    offset = np.einsum("pd,pd->p", corners[:, 0], normals)
+    for lamp in scene.lamps:
+        if not (lamp.power > 0 and lamp.colour.max() > 0):
+            continue
+        if lamp.kind == "sun":
+            lit |= normals @ lamp.direction < 0
+            continue
+        sources = area_lamp_polygon(lamp) if lamp.kind == "area" else lamp.position[None, :] + lamp.radius * np.vstack([np.eye(3), -np.eye(3), np.zeros((1, 3))])
+        ahead = ((normals @ sources.T) - offset[:, None] > 0).any(axis=1)
+        if lamp.kind == "area":
+            ahead &= ((corners - lamp.position) @ lamp.direction > 0).any(axis=1)
+        lit |= ahead
+    return lit
+
+
+def _light_decisions(scene: Scene, textured: bool) -> list[EffectDecision]:
+    """Lamps, sky and textures are simulated exactly when the scene has them."""
+    lamps = [lamp for lamp in scene.lamps if lamp.power > 0 and lamp.colour.max() > 0]
+    return [
+        EffectDecision("lamps", bool(lamps), f"{len(lamps)} lamps shoot first" if lamps else "no lamp in the scene"),
+        EffectDecision("sky", bool(scene.sky.max() > 0), "world light reaches surfaces through escaping rays" if scene.sky.max() > 0 else "no world light"),
+        EffectDecision("textures", textured, "textured materials are looked up per VPL" if textured else "no textured material"),
+    ]
 
 
 def estimate_vpl_count(scene: Scene, spacing: float) -> int:
@@ -187,17 +262,14 @@ def bake(
 
     parts = []
     for index, (surface, (uv, size)) in enumerate(zip(scene.surfaces, uvs)):
-        sampled = Surface(
-            name=surface.name,
-            positions=surface.positions,
-            patch_corners=surface.patch_corners,
-            reflectance=np.minimum(surface.reflectance, REFLECTANCE_CAP),
-            emission=surface.emission,
-            lightmap_uv=uv,
-            lightmap_size=size,
-            patch_source=surface.patch_source,
-        )
-        parts.append(place_vpls(sampled, index))
+        sampled = replace(surface, lightmap_uv=uv, lightmap_size=size)
+        part = place_vpls(sampled, index)
+        if (sampled.reflectance_texture >= 0).any() or (sampled.emission_texture >= 0).any():
+            part.reflectance, part.emission = vpl_colours(sampled, part.patch, part.position)
+            if (part.reflectance > 1.0).any():
+                report.notes.append(f"object '{surface.name}': textured reflectance above 1 clamped")
+        part.reflectance = np.minimum(part.reflectance, REFLECTANCE_CAP)  # noted by check_scene
+        parts.append(part)
     vpls = VPLSet.concatenate(parts)
     vpls, unreachable = _drop_unreachable(scene, vpls, settings.unreachable)
     report.vpl_count = len(vpls)
@@ -206,7 +278,8 @@ def bake(
     phase_done("sampling")
     tell("effects")
 
-    effects, blockers = decide_effects(vpls, tris, settings.visibility, settings.colour, settings.interreflection)
+    light_colours = np.array([lamp.colour for lamp in scene.lamps if lamp.power > 0] + [scene.sky]).reshape(-1, 3)
+    effects, blockers = decide_effects(vpls, tris, settings.visibility, settings.colour, settings.interreflection, light_colours)
     convergence = EffectDecision(
         "convergence",
         True,
@@ -222,6 +295,19 @@ def bake(
         reflectance = (vpls.reflectance @ LUMINANCE)[:, None]
         emission = (vpls.emission @ LUMINANCE)[:, None]
     visibility = Visibility(tris[blockers]) if effects["occlusion"].enabled and blockers.any() else None
+    report.effects += _light_decisions(scene, textured=any((s.reflectance_texture >= 0).any() or (s.emission_texture >= 0).any() for s in scene.surfaces))
+    direct = np.zeros((len(vpls), 3))
+    if scene.lamps or scene.sky.max() > 0:
+        # Lamps and the sky may lie outside every convex region, so their rays see all geometry.
+        full = Visibility(tris) if effects["occlusion"].enabled else None
+        for number, lamp in enumerate(scene.lamps):
+            if lamp.power > 0:
+                direct += lamp_irradiance(lamp, vpls.position, vpls.normal, full, seed=number)
+                tell("lamps")
+        if scene.sky.max() > 0:
+            direct += sky_irradiance(scene.sky, vpls.position, vpls.normal, full)
+        report.rays_cast += full.rays_cast if full is not None else 0
+    direct_light = vpls.reflectance * direct if effects["colour"].enabled else (vpls.reflectance * direct) @ LUMINANCE[:, None]
     phase_done("effects")
 
     kernel = ShotKernel(vpls, visibility)
@@ -229,14 +315,15 @@ def bake(
     result = solve(
         kernel,
         reflectance,
-        emission,
+        emission + direct_light,
         rule,
         interreflection=effects["interreflection"].enabled,
         progress=(lambda shots, residual: progress(Progress("shooting", shots, residual))) if progress else None,
         should_cancel=should_cancel,
     )
     report.shots = result.shots
-    report.rays_cast = result.rays_cast
+    report.rays_cast += result.rays_cast
+    report.direct_power = float(vpls.area @ (vpls.reflectance * direct).sum(axis=1))
     report.rays_skipped = visibility.rays_skipped if visibility is not None else 0
     report.residual = result.residual
     report.unshot_fraction = result.unshot_fraction

@@ -73,7 +73,12 @@ def reachable_patches(corners: np.ndarray, normals: np.ndarray, sources: np.ndar
 
 
 def decide_effects(
-    vpls: VPLSet, triangles: np.ndarray, visibility: str, colour: str, interreflection: str
+    vpls: VPLSet,
+    triangles: np.ndarray,
+    visibility: str,
+    colour: str,
+    interreflection: str,
+    light_colours: np.ndarray | None = None,
 ) -> tuple[dict[str, EffectDecision], np.ndarray]:
     """Occlusion, colour and interreflection decisions, each with its reason, and the mask of
     triangles that can block light (all of them when occlusion is forced on). The decisions on
@@ -84,14 +89,17 @@ def decide_effects(
     decisions = {"occlusion": decide("occlusion", visibility, bool(blockers.any()), why)}
 
     def grey(values: np.ndarray) -> bool:
+        if not values.size:
+            return True
         return bool(np.all(values.max(axis=1) - values.min(axis=1) <= 1e-12 * max(float(values.max()), 1e-300)))
 
-    is_grey = grey(vpls.reflectance) and grey(vpls.emission)
+    lights = np.zeros((0, 3)) if light_colours is None else light_colours
+    is_grey = grey(vpls.reflectance) and grey(vpls.emission) and grey(lights)
     decisions["colour"] = decide(
         "colour",
         colour,
         not is_grey,
-        "every reflectance and emission is grey, one channel solved" if is_grey else "coloured materials, three channels solved",
+        "every reflectance, emission and light is grey, one channel solved" if is_grey else "coloured materials, three channels solved",
     )
     reflects = bool((vpls.reflectance > 0).any())
     decisions["interreflection"] = decide(

@@ -35,6 +35,7 @@ class BakeReport:
     stop_reason: str = ""
     converged: bool = False
     emitted_power: float = 0.0
+    direct_power: float = 0.0  # power lamps and sky deliver (reflected share), before bounces
     seconds: dict[str, float] = field(default_factory=dict)
     effects: list[EffectDecision] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)  # objects or materials left out, with why

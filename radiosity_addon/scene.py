@@ -26,6 +26,11 @@ class Surface:
                    to have `lightmap.parametrize` make them with xatlas.
     lightmap_size: (width, height) of the lightmap in texels, or None with lightmap_uv None.
     patch_source:  (P,) int, index of the input face each patch came from (n-gons give several patches).
+    textures:      list of (h, w, 3) float arrays, scene-linear colour images (row 0 at the bottom,
+                   Blender's order), sampled bilinearly with repeat through `material_uv`.
+    material_uv:   (P, 4, 2) the material's own UVs per patch corner (for textures), or None.
+    reflectance_texture, emission_texture: (P,) index into `textures` or -1; a textured patch's
+                   reflectance (emission) is its flat value times the texture's colour at each VPL.
     """
 
     name: str
@@ -36,6 +41,10 @@ class Surface:
     lightmap_uv: np.ndarray | None = None
     lightmap_size: tuple[int, int] | None = None
     patch_source: np.ndarray | None = None
+    textures: list[np.ndarray] = field(default_factory=list)
+    material_uv: np.ndarray | None = None
+    reflectance_texture: np.ndarray | None = None
+    emission_texture: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
@@ -45,6 +54,12 @@ class Surface:
         self.emission = np.broadcast_to(np.asarray(self.emission, dtype=np.float64), (count, 3)).copy()
         if self.lightmap_uv is not None:
             self.lightmap_uv = np.asarray(self.lightmap_uv, dtype=np.float64).reshape(count, 4, 2)
+        if self.material_uv is not None:
+            self.material_uv = np.asarray(self.material_uv, dtype=np.float64).reshape(count, 4, 2)
+        for name in ("reflectance_texture", "emission_texture"):
+            value = getattr(self, name)
+            setattr(self, name, np.full(count, -1, dtype=np.int64) if value is None else np.asarray(value, dtype=np.int64).reshape(count))
+        self.textures = [np.asarray(t, dtype=np.float64).reshape(t.shape[0], t.shape[1], -1)[..., :3] for t in self.textures]
         if self.patch_source is None:
             self.patch_source = np.arange(count)
         else:
@@ -99,8 +114,62 @@ def triangulate_polygons(polygons: list[list[int]] | list[np.ndarray]) -> tuple[
     return np.asarray(corners, dtype=np.int64).reshape(-1, 4), np.asarray(source, dtype=np.int64)
 
 
+LAMP_KINDS = ("point", "spot", "sun", "area")
+AREA_SHAPES = ("square", "rectangle", "disk", "ellipse")
+
+
+@dataclass
+class Lamp:
+    """A light that is not a surface: it shoots before any VPL and receives nothing. Physical units:
+
+    point, spot: `power` watts radiated (intensity power / 4 pi W/sr, a spot masks the same intensity
+                 to its cone); `radius` > 0 spreads the source over a sphere for soft shadows.
+    sun:         `power` is irradiance (W/m^2) on a surface facing it; `radius` is its angular
+                 radius in radians (soft shadows); `position` is unused.
+    area:        one-sided Lambertian emitter of `power` watts over its shape (radiance
+                 power / (pi area)), facing `direction`; `size` is its extent along `axis_u` and
+                 along direction x axis_u.
+    direction:   unit vector the lamp points along (spot axis, sun light travel, area normal).
+    colour:      RGB multiplier of the power.
+    spot_size:   full cone angle (radians); spot_blend in [0, 1] softens the edge like Blender's.
+    """
+
+    name: str
+    kind: str
+    colour: tuple[float, float, float] | np.ndarray = (1.0, 1.0, 1.0)
+    power: float = 0.0
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    direction: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
+    radius: float = 0.0
+    spot_size: float = np.pi
+    spot_blend: float = 0.0
+    shape: str = "square"
+    size: tuple[float, float] = (1.0, 1.0)
+    axis_u: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
+
+    def __post_init__(self) -> None:
+        self.colour = np.asarray(self.colour, dtype=np.float64).reshape(3)
+        self.position = np.asarray(self.position, dtype=np.float64).reshape(3)
+        direction = np.asarray(self.direction, dtype=np.float64).reshape(3)
+        length = np.linalg.norm(direction)
+        self.direction = direction / length if length > 0 else direction
+        axis = np.asarray(self.axis_u, dtype=np.float64).reshape(3)
+        axis = axis - (axis @ self.direction) * self.direction  # keep it in the lamp's plane
+        length = np.linalg.norm(axis)
+        self.axis_u = axis / length if length > 0 else axis
+
+
 @dataclass
 class Scene:
-    """Everything the engine bakes: a list of surfaces (one lightmap each)."""
+    """Everything the engine bakes: surfaces (one lightmap each), lamps, and a uniform sky.
+
+    sky: (3,) radiance of a uniform environment at infinity (Blender's world colour x strength);
+    rays from a VPL that escape the scene receive it. Zero means no sky.
+    """
 
     surfaces: list[Surface] = field(default_factory=list)
+    lamps: list[Lamp] = field(default_factory=list)
+    sky: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        self.sky = np.asarray(self.sky, dtype=np.float64).reshape(3)
