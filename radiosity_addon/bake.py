@@ -101,7 +101,7 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
         raise BakeInputError("the world (sky) colour must be finite and non-negative")
     has_light = has_emitter or any(lamp.power > 0 and lamp.colour.max() > 0 for lamp in scene.lamps) or scene.sky.max() > 0
     if not has_light:
-        raise BakeInputError("the scene has no light: no emissive material, no lamp and no world light")
+        raise BakeInputError("the scene has no light: no emitting material, no lamp and no world light")
     vpl_estimate = total_area / settings.spacing**2
     need = vpl_estimate * BYTES_PER_VPL + texels * BYTES_PER_TEXEL
     limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else _memory_limit()

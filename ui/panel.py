@@ -7,12 +7,17 @@ from ..operators import names
 from ..operators.bake import BakeJob
 
 
-class RADIOSITY_PT_bake(bpy.types.Panel):
-    bl_label = "Radiosity Bake"
-    bl_idname = "RADIOSITY_PT_bake"
+class SidebarPanel:
+    """Where every panel of the tab lives: the 3D viewport's sidebar (N), tab "Radiosity"."""
+
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "Radiosity"
+
+
+class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
+    bl_label = "Radiosity Bake"
+    bl_idname = "RADIOSITY_PT_bake"
 
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.layout
@@ -41,13 +46,10 @@ class RADIOSITY_PT_bake(bpy.types.Panel):
             row.operator(names.CLEAR, icon="TRASH", text="")
 
 
-class RADIOSITY_PT_view(bpy.types.Panel):
+class RADIOSITY_PT_view(SidebarPanel, bpy.types.Panel):
     bl_label = "View"
     bl_idname = "RADIOSITY_PT_view"
     bl_parent_id = "RADIOSITY_PT_bake"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Radiosity"
 
     def draw(self, context: bpy.types.Context) -> None:
         props = getattr(context.scene, names.SCENE_PROPERTY)
@@ -59,13 +61,10 @@ class RADIOSITY_PT_view(bpy.types.Panel):
             layout.label(text="Use Material Preview or Rendered shading", icon="INFO")
 
 
-class RADIOSITY_PT_report(bpy.types.Panel):
+class RADIOSITY_PT_report(SidebarPanel, bpy.types.Panel):
     bl_label = "Last Bake"
     bl_idname = "RADIOSITY_PT_report"
     bl_parent_id = "RADIOSITY_PT_bake"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Radiosity"
 
     def draw(self, context: bpy.types.Context) -> None:
         props = getattr(context.scene, names.SCENE_PROPERTY)
