@@ -163,7 +163,7 @@ def study_cornell(cfg, rows: list, ref_rows: list) -> None:
         baker.bake(1, seed=0)  # warm-up: first bake compiles kernels and builds caches
         ref_a, sec_a = baker.bake(cfg.ref_samples, seed=1)
         ref_b, sec_b = baker.bake(cfg.ref_samples, seed=2, mirror=True)
-        ref, cover, var_weight, diffs = [], [], [], []
+        ref, cover, var_weight, diffs, in_a = [], [], [], [], []
         for t, a_img, b_img in zip(texels, ref_a, ref_b):
             a = a_img.reshape(-1, 3)[t["texel"]]
             b = b_img.reshape(-1, 3)[t["texel"]]
@@ -173,6 +173,7 @@ def study_cornell(cfg, rows: list, ref_rows: list) -> None:
             value = np.where(both[:, None], 0.5 * (a + b), np.where(has_a[:, None], a, b))
             ref.append(value + t["emission"] / np.pi)
             cover.append(has_a | has_b)
+            in_a.append(has_a)
             var_weight.append(np.where(both, 0.5, 1.0))
             diffs.append((a - b)[both])
         diffs = np.concatenate(diffs)
@@ -182,14 +183,25 @@ def study_cornell(cfg, rows: list, ref_rows: list) -> None:
         floor = float(sigma * np.sqrt(np.mean(weight)))  # RMS noise of the averaged reference
         truth = np.concatenate(ref)[cover_all]
         area = np.concatenate([t["area"] for t in texels])[cover_all]
+        # Texels Cycles bakes itself through the plain layout (the rest it fills from neighbours with
+        # its margin): scored separately, for both methods, to show what the border texels cost.
+        inner = np.concatenate(in_a)[cover_all]
+        floor_inner = float(sigma * np.sqrt(np.mean(weight[inner])))
+
+        def both_scores(values) -> dict:
+            err = metrics(values, truth, area, floor)
+            inner_err = metrics(values[inner], truth[inner], area[inner], floor_inner)
+            err.update({f"inner_{k}": v for k, v in inner_err.items()})
+            return err
         owned = int(len(cover_all))
         ref_rows.append({
             "spacing": spacing, "ref_samples": cfg.ref_samples, "seconds_per_bake": 0.5 * (sec_a + sec_b),
             "texels_owned": owned, "texels_scored": int(cover_all.sum()),
             "texels_missed_by_both_bakes": int(owned - cover_all.sum()),
-            "texels_in_both_bakes": int(len(diffs)),
+            "texels_in_both_bakes": int(len(diffs)), "texels_in_plain_bake": int(inner.sum()),
             "noise_one_bake_rmse": sigma, "floor_rmse": floor, "mean_truth": float(truth.mean()),
             "rel_noise_one_bake": sigma / float(truth.mean()), "rel_floor": floor / float(truth.mean()),
+            "inner_rel_floor": floor_inner / float(truth[inner].mean()),
         })
         log(f"    reference {cfg.ref_samples} samples x 2: {sec_a:.1f} s + {sec_b:.1f} s; {int(cover_all.sum())}/{owned} owned texels covered; "
             f"noise per bake {sigma / truth.mean():.2%}, floor {floor / truth.mean():.2%} of the mean")
@@ -197,15 +209,15 @@ def study_cornell(cfg, rows: list, ref_rows: list) -> None:
         def score(images) -> dict:
             values = np.concatenate([img.reshape(-1, 3)[t["texel"]] + t["emission"] / np.pi
                                      for img, t in zip(images, texels)])[cover_all]
-            return metrics(values, truth, area, floor)
+            return both_scores(values)
 
         for (threshold, visibility), (settings, result, wall, walls) in ours_results.items():
             images = [our_values(lm, t["texel"]) for lm, t in zip(result.lightmaps, texels)]
             values = np.concatenate(images)[cover_all]
-            err = metrics(values, truth, area, floor)
+            err = both_scores(values)
             variant = f"threshold {threshold:g}" + (", visibility off" if visibility == "off" else "")
             rows.append(our_row("cornell", variant, settings, result, wall, walls, err))
-            log(f"    ours   {variant:28s}: {wall:7.2f} s  VPLs {result.report.vpl_count:6d} shots {result.report.shots:6d}  rel_rmse {err['rel_rmse']:.2e}  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
+            log(f"    ours   {variant:28s}: {wall:7.2f} s  VPLs {result.report.vpl_count:6d} shots {result.report.shots:6d}  rel_rmse {err['rel_rmse']:.2e} (inner {err['inner_rel_rmse']:.2e})  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
 
         for samples in cfg.cycles_samples:
             walls, errs = [], []
@@ -220,7 +232,7 @@ def study_cornell(cfg, rows: list, ref_rows: list) -> None:
                 "seconds": statistics.median(walls), "seconds_runs": " ".join(f"{w:.3f}" for w in walls),
                 "vpls": "", "shots": "", "rays": "", "residual": "", **err,
             })
-            log(f"    cycles {samples:5d} samples{'':15s}: {statistics.median(walls):7.2f} s  rel_rmse {err['rel_rmse']:.2e}  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
+            log(f"    cycles {samples:5d} samples{'':15s}: {statistics.median(walls):7.2f} s  rel_rmse {err['rel_rmse']:.2e} (inner {err['inner_rel_rmse']:.2e})  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
 
 
 # ---------------------------------------------------------------- ratio table and plots
@@ -242,7 +254,7 @@ def time_to_reach(front: list[tuple[float, float]], level: float) -> float | Non
     if not front or level < front[-1][1]:
         return None
     if level >= front[0][1]:
-        return front[0][0]
+        return front[0][0]  # an upper bound (see `reached_by_fastest`)
     for (t0, e0), (t1, e1) in zip(front, front[1:]):
         if e1 <= level <= e0:
             f = (math.log(level) - math.log(e0)) / (math.log(e1) - math.log(e0))
@@ -262,7 +274,9 @@ def ratio_table(rows: list, metric: str, levels: list[float]) -> list[dict]:
         for level in levels:
             a, b = time_to_reach(ours, level), time_to_reach(cyc, level)
             table.append({"texels": group, "metric": metric, "error_level": level, "ours_seconds": a, "cycles_seconds": b,
-                          "cycles_over_ours": (b / a) if a and b else None})
+                          "cycles_over_ours": (b / a) if a and b else None,
+                          "ours_upper_bound": bool(ours and level >= ours[0][1]),
+                          "cycles_upper_bound": bool(cyc and level >= cyc[0][1])})
     return table
 
 
@@ -307,10 +321,12 @@ def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
     fig.savefig(out_dir / "accuracy_rmse.png", dpi=110)
     plt.close(fig)
 
-    fig, axes = plt.subplots(1, 3, figsize=(17, 5.4))
-    for ax, metric, label in zip(axes, ("rel_rmse", "p95_rel", "mean_rel"),
-                                 ("relative RMSE over texels", "95th percentile of per-texel relative error",
-                                  "relative error of the area-weighted mean")):
+    fig, axes = plt.subplots(2, 2, figsize=(14, 11))
+    axes = axes.ravel()
+    for ax, metric, label in zip(axes, ("rel_rmse", "inner_rel_rmse", "p95_rel", "mean_rel"),
+                                 ("relative RMSE, all texels we own", "relative RMSE, texels Cycles bakes itself",
+                                  "95th percentile of per-texel relative error", "relative error of the area-weighted mean")):
+        ax.set_title(label)
         _cornell_axes(ax, rows, ref_rows, metric, plt)
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -318,7 +334,7 @@ def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
         ax.set_ylabel(label)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle("Cornell box: ours (one line per threshold, points = spacings) vs Cycles (one line per spacing, points = samples)")
+    fig.suptitle("Cornell box, error vs wall time (log-log): ours, one line per threshold, points = spacings h;\nCycles Diffuse bake, one line per spacing, points = samples per texel")
     fig.tight_layout()
     fig.savefig(out_dir / "accuracy_cornell.png", dpi=110)
     plt.close(fig)
@@ -345,11 +361,11 @@ def _cornell_axes(ax, rows, ref_rows, metric, plt) -> None:
             if k == len(spacings) - 1:
                 for t, e, s in pts:
                     ax.annotate(f"{s} spp", (t, e), textcoords="offset points", xytext=(4, 4), fontsize=7, color=colour)
-        if metric == "rel_rmse":
+        if metric in ("rel_rmse", "inner_rel_rmse"):
             ref = next((r for r in ref_rows if r["spacing"] == spacing), None)
             if ref is not None:
-                ax.axhline(ref["rel_floor"], color=colour, lw=0.8, ls="-.", alpha=0.7)
-    if metric == "rel_rmse" and ref_rows:
+                ax.axhline(ref["rel_floor" if metric == "rel_rmse" else "inner_rel_floor"], color=colour, lw=0.8, ls="-.", alpha=0.7)
+    if metric in ("rel_rmse", "inner_rel_rmse") and ref_rows:
         ax.plot([], [], color="grey", lw=0.8, ls="-.", label="reference noise floor (per h)")
 
 
@@ -368,6 +384,84 @@ def write_csv(path: Path, rows: list) -> None:
         for row in rows:
             writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else ("" if v is None else v)) for k, v in row.items()})
 
+ERROR_LEVELS = {
+    "rel_rmse": [0.2, 0.1, 0.05, 0.03, 0.02, 0.01],
+    "inner_rel_rmse": [0.2, 0.1, 0.05, 0.03, 0.02, 0.01],
+    "p95_rel": [0.5, 0.3, 0.2, 0.1, 0.05],
+    "mean_rel": [0.1, 0.03, 0.01, 0.003],
+}
+
+
+def _fmt_seconds(value, bound=False) -> str:
+    return "not reached" if value is None else (f"<= {value:.2f} s" if bound else f"{value:.2f} s")
+
+
+def _fmt_ratio(ours, cycles, bound=False) -> str:
+    if ours is None or cycles is None or bound:
+        return "-"
+    ratio = cycles / ours
+    return f"ours {ratio:.1f}x faster" if ratio >= 1 else f"ours {1 / ratio:.1f}x slower"
+
+
+def publish(data: dict, out: Path) -> None:
+    """Ratio tables, CSVs, JSON, plots and a Markdown summary from the measured rows."""
+    rows, ref_rows = data["rows"], data["reference"]
+    table = [entry for metric, levels in ERROR_LEVELS.items() for entry in ratio_table(rows, metric, levels)] if ref_rows else []
+    data = dict(data, ratio=table)
+    write_csv(out / "accuracy.csv", rows)
+    write_csv(out / "accuracy_reference.csv", ref_rows)
+    write_csv(out / "accuracy_ratio.csv", table)
+    (out / "accuracy.json").write_text(json.dumps(data, indent=1, default=str) + "\n")
+    plots(rows, ref_rows, out)
+    lines = [
+        "# Accuracy study summary (generated by bench/accuracy_study.py; do not edit)",
+        "",
+        f"Engine commit {data.get('engine_commit', '?')}, {data.get('cpus')} CPUs, study took {data.get('total_seconds', 0) / 60:.1f} min "
+        f"(load average at the end {', '.join(f'{x:.1f}' for x in data.get('load_average_at_end', []))}).",
+        "",
+        "## Cornell box: time to reach an error level, ours vs Cycles",
+        "",
+        "Each method's Pareto front over all its measured settings (ours: spacing x threshold with visibility on; "
+        "Cycles: spacing x samples), time interpolated linearly in log(time)-log(error) between the two front "
+        "points around the level; '<= t' = the fastest measured setting already beats the level (an upper bound); "
+        "'not reached' = no measured setting got there. Error = relative RMSE over the "
+        "texels we own (all), or over the texels Cycles bakes itself (inner: chart-border texels Cycles leaves to "
+        "its margin fill are left out).",
+        "",
+    ]
+    for metric, label in (("rel_rmse", "relative RMSE, all texels"), ("inner_rel_rmse", "relative RMSE, inner texels"),
+                          ("p95_rel", "95th-percentile relative error"), ("mean_rel", "error of the area-weighted mean")):
+        entries = [e for e in table if e["metric"] == metric and e["texels"] == "all spacings"]
+        if not entries:
+            continue
+        lines += [f"### {label}", "", "| error | ours | Cycles | ratio |", "|---|---|---|---|"]
+        for e in entries:
+            lines.append(f"| {e['error_level']:.1%} | {_fmt_seconds(e['ours_seconds'], e['ours_upper_bound'])} | "
+                         f"{_fmt_seconds(e['cycles_seconds'], e['cycles_upper_bound'])} | "
+                         f"{_fmt_ratio(e['ours_seconds'], e['cycles_seconds'], e['ours_upper_bound'] and e['cycles_upper_bound'])}"
+                         f"{' (one side a bound)' if e['ours_upper_bound'] != e['cycles_upper_bound'] and e['ours_seconds'] and e['cycles_seconds'] else ''} |")
+        lines.append("")
+    if ref_rows:
+        lines += ["## Cornell references", "", "| spacing | samples x 2 | texels scored / owned | noise of one bake | floor (noise of the mean) |", "|---|---|---|---|---|"]
+        for r in ref_rows:
+            lines.append(f"| {r['spacing']:g} | {r['ref_samples']} | {r['texels_scored']} / {r['texels_owned']} | {r['rel_noise_one_bake']:.2%} | {r['rel_floor']:.2%} |")
+        lines.append("")
+    lines += ["## Every setting", "", "| scene | method | setting | spacing | s | VPLs | shots | rays | rel RMSE | p95 rel | mean rel |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        setting = r["variant"] + (f", {r['samples']} samples" if r["method"] == "cycles" else "")
+        lines.append(f"| {r['scene']} | {r['method']} | {setting} | {r['spacing']:.4g} | {r['seconds']:.3f} | {r['vpls']} | {r['shots']} | {r['rays']} | "
+                     f"{r['rel_rmse']:.2e} | {r['p95_rel']:.2e} | {r['mean_rel']:.2e} |")
+    (out / "accuracy_summary.md").write_text("\n".join(lines) + "\n")
+
+
+def _git_head() -> str:
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="Accuracy vs time study, ours and Cycles (see module docstring)")
@@ -376,7 +470,11 @@ def main(argv=None) -> int:
     parser.add_argument("--ref-samples", type=int, default=8192)
     parser.add_argument("--out", type=Path, default=DOCS)
     parser.add_argument("--skip-cornell", action="store_true")
+    parser.add_argument("--replot", action="store_true", help="only redo tables, summary and plots from <out>/accuracy.json")
     args = parser.parse_args(argv)
+    if args.replot:
+        publish(json.loads((args.out / "accuracy.json").read_text()), args.out)
+        return 0
     cfg = argparse.Namespace(
         runs=args.runs,
         pair_spacings=[1 / 4, 1 / 8, 1 / 16, 1 / 32],
@@ -399,24 +497,14 @@ def main(argv=None) -> int:
     if not args.skip_cornell:
         log("Cornell box")
         study_cornell(cfg, rows, ref_rows)
-    levels = [0.2, 0.1, 0.05, 0.03, 0.02, 0.01]
-    table = ratio_table(rows, "rel_rmse", levels) + ratio_table(rows, "p95_rel", [0.5, 0.3, 0.2, 0.1, 0.05]) + ratio_table(rows, "mean_rel", [0.1, 0.03, 0.01, 0.003])
-    write_csv(args.out / "accuracy.csv", rows)
-    write_csv(args.out / "accuracy_reference.csv", ref_rows)
-    write_csv(args.out / "accuracy_ratio.csv", table)
-    plots(rows, ref_rows, args.out)
     total = time.perf_counter() - started
-    (args.out / "accuracy.json").write_text(json.dumps({
+    data = {
         "command": "python bench/accuracy_study.py " + " ".join(sys.argv[1:] if argv is None else argv),
-        "config": vars(cfg), "total_seconds": total, "cpus": os.cpu_count(),
-        "rows": rows, "reference": ref_rows, "ratio": table,
-    }, indent=1, default=str) + "\n")
-    log("time to reach relative RMSE (Cornell, Pareto fronts, log-log interpolation):")
-    for row in table:
-        if row["metric"] == "rel_rmse" and row["texels"] == "all spacings":
-            a, b = row["ours_seconds"], row["cycles_seconds"]
-            log(f"  {row['error_level']:>5.0%}: ours {a and f'{a:.2f} s' or 'not reached':>12}  Cycles {b and f'{b:.2f} s' or 'not reached':>12}  ratio {row['cycles_over_ours'] and format(row['cycles_over_ours'], '.2f') or '-'}")
-    log(f"done in {total / 60:.1f} min; wrote {args.out}/accuracy*.csv, accuracy.json, accuracy_rmse.png, accuracy_cornell.png")
+        "config": vars(cfg), "total_seconds": total, "cpus": os.cpu_count(), "engine_commit": _git_head(),
+        "load_average_at_end": os.getloadavg(), "rows": rows, "reference": ref_rows,
+    }
+    publish(data, args.out)
+    log(f"done in {total / 60:.1f} min; wrote {args.out}/accuracy*.csv, accuracy.json, accuracy_summary.md, accuracy_rmse.png, accuracy_cornell.png")
     return 0
 
 
