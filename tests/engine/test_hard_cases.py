@@ -171,29 +171,60 @@ def test_room_corners_and_edges_every_vpl_against_each_wall():
 # High reflectance
 
 
-FURNACE_XFAIL = pytest.mark.xfail(
-    strict=True,
-    reason="plain Southwell + point-disc far field: rho 0.9 -2.2%, rho 0.99 -19% (row sums 0.997-0.999 "
-    "after the per-shot clamp), rho 0.999 does not converge within 3e5 shots",
-)
-
-
-@pytest.mark.parametrize(
-    "rho, tolerance",
-    [pytest.param(0.9, 0.01, marks=FURNACE_XFAIL), pytest.param(0.99, 0.02, marks=FURNACE_XFAIL), pytest.param(0.999, 0.05, marks=FURNACE_XFAIL)],
-)
+@pytest.mark.parametrize("rho, tolerance", [(0.9, 0.01), (0.99, 0.02), (0.999, 0.05)])
 def test_furnace_high_reflectance(rho, tolerance):
     """Closed cube at 1/8 texels, rho = 0.9 / 0.99 / 0.999: every VPL within 1% / 2% / 5% of
-    E / (1 - rho). A row-sum deficit d shows as B = E / (1 - rho (1 - d)), i.e. an error of about
-    d rho / (1 - rho): 5% at rho = 0.999 needs d < 5e-5, which only exact factors reach. The stop
-    rule's residual bound t leaves a power error of t (1 - rho) rho, negligible at t = 1e-3."""
+    E / (1 - rho) (issue 5). Where the tolerance goes: a row-sum deficit d shows as
+    B = E / (1 - rho (1 - d)), an error of about d rho / (1 - rho), so 5% at rho = 0.999 needs
+    d < 5e-5 at every VPL, which only exact factors reach (the kernel widens its exact band with
+    rho / (1 - rho), ShotKernel.prepare); the residual bound t = 1e-3 adds at most t (1 - rho) of
+    the total power. "auto" solves these by the accelerated gather: plain Southwell would need
+    ~3.3 N / (1 - rho) = 1.3 M shots at rho = 0.999."""
     scene = scenes.furnace_cube(rho, 1.0, spacing=1 / 8)
     vpls, kernel = kernel_of(scene, visibility=False)
-    rule = StopRule(power_threshold=1e-3, max_shots=300_000)  # time budget of the test file
-    result = solve(kernel, vpls.reflectance[:, :1], vpls.emission[:, :1], rule)
+    result = solve(kernel, vpls.reflectance[:, :1], vpls.emission[:, :1], StopRule(power_threshold=1e-3))
     assert result.converged, result.stop_reason
+    assert result.method == "accelerated" and "accelerated" in result.stop_reason
+    # The accelerated work does not grow with 1 / (1 - rho): one shot per VPL to fill the factor
+    # cache, then a few dozen sweeps (measured 27 at every rho).
+    assert result.shots == len(vpls) and result.sweeps <= 60
     assert_stable(result, vpls, closed=True, rel=tolerance)
     np.testing.assert_allclose(result.radiosity, 1.0 / (1.0 - rho), rtol=tolerance)
+
+
+def test_southwell_shot_count_grows_as_one_over_one_minus_rho():
+    """Plain shooting to a residual bound of 1e-3 takes about 3.3 N / (1 - rho) shots
+    (form_factors.md); measured 2.9 / 3.9 / 4.4 N / (1 - rho) at rho = 0.5 / 0.8 / 0.9, so each must
+    lie in [2, 6] N / (1 - rho), and the answer meets the 1% furnace bound."""
+    for rho in (0.5, 0.8, 0.9):
+        scene = scenes.furnace_cube(rho, 1.0, spacing=1 / 8)
+        vpls, kernel = kernel_of(scene, visibility=False)
+        result = solve(kernel, vpls.reflectance[:, :1], vpls.emission[:, :1], StopRule(power_threshold=1e-3), method="southwell")
+        assert result.method == "southwell" and result.converged
+        per = result.shots * (1 - rho) / len(vpls)
+        assert 2.0 <= per <= 6.0, (rho, per)
+        assert_stable(result, vpls, closed=True, rel=0.01)
+        np.testing.assert_allclose(result.radiosity, 1.0 / (1.0 - rho), rtol=0.01)
+
+
+def test_accelerated_and_plain_shooting_agree_in_an_occluded_coloured_scene():
+    """The accelerated gather is an iteration on the same equations: on a room with a block (three
+    colour channels, occlusion), both solved to a residual bound of 1e-6 agree within 1e-5 of the
+    peak (two converged answers, each within 1e-6 x emitted power of the discrete solution);
+    the accelerated residual history never grows."""
+    scene = lit_room()
+    surfaces = scene.surfaces
+    for k, surface in enumerate(surfaces[:6]):
+        surface.reflectance[:] = [(0.7, 0.2, 0.2), (0.2, 0.7, 0.2), (0.6, 0.6, 0.6), (0.5, 0.5, 0.8), (0.8, 0.8, 0.8), (0.4, 0.4, 0.4)][k]
+    vpls, kernel = kernel_of(scene)
+    rule = StopRule(power_threshold=1e-6)
+    plain = solve(kernel, vpls.reflectance, vpls.emission, rule, method="southwell")
+    fast = solve(kernel, vpls.reflectance, vpls.emission, rule, method="accelerated")
+    assert fast.method == "accelerated" and fast.converged and plain.converged
+    assert_stable(fast, vpls)
+    assert_stable(plain, vpls)
+    peak = float(plain.radiosity.max())
+    assert np.abs(fast.radiosity - plain.radiosity).max() < 1e-5 * peak
 
 
 # ----------------------------------------------------------------------------------------------
@@ -250,11 +281,6 @@ def tiny_and_huge() -> Scene:
     return Scene([tiny, floor])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="near field chosen by the shooter's size only: the tiny emitter's point-disc kernel sampled at "
-    "floor VPL centres delivers 2.0e-5 of the 1.0e-4 it should (-80%)",
-)
 def test_mixed_sizes_no_receiver_gains_more_than_was_shot_and_reciprocity_in_the_mean():
     """No shot delivers more power than it sent, to any one receiver or in total (a bound, exact);
     the power the tiny patch sends the floor equals what the floor sends it, A_t F_tf = sum A_f F_ft,
