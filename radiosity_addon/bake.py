@@ -279,7 +279,7 @@ def bake(
     tell("effects")
 
     light_colours = np.array([lamp.colour for lamp in scene.lamps if lamp.power > 0] + [scene.sky]).reshape(-1, 3)
-    effects, blockers = decide_effects(vpls, tris, settings.visibility, settings.colour, settings.interreflection, light_colours)
+    effects, blockers, shadowing = decide_effects(vpls, tris, settings.visibility, settings.colour, settings.interreflection, light_colours)
     convergence = EffectDecision(
         "convergence",
         True,
@@ -298,8 +298,9 @@ def bake(
     report.effects += _light_decisions(scene, textured=any((s.reflectance_texture >= 0).any() or (s.emission_texture >= 0).any() for s in scene.surfaces))
     direct = np.zeros((len(vpls), 3))
     if scene.lamps or scene.sky.max() > 0:
-        # Lamps and the sky may lie outside every convex region, so their rays see all geometry.
-        full = Visibility(tris) if effects["occlusion"].enabled else None
+        # Lamps and the sky may lie outside every convex region: their rays see every triangle that
+        # lies in front of some surface, even in a convex enclosure.
+        full = Visibility(tris[shadowing]) if shadowing.any() else None
         for number, lamp in enumerate(scene.lamps):
             if lamp.power > 0:
                 direct += lamp_irradiance(lamp, vpls.position, vpls.normal, full, seed=number)
@@ -315,11 +316,12 @@ def bake(
     result = solve(
         kernel,
         reflectance,
-        emission + direct_light,
+        emission,
         rule,
         interreflection=effects["interreflection"].enabled,
         progress=(lambda shots, residual: progress(Progress("shooting", shots, residual))) if progress else None,
         should_cancel=should_cancel,
+        direct=direct_light,
     )
     report.shots = result.shots
     report.rays_cast += result.rays_cast

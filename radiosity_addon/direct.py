@@ -13,7 +13,7 @@ from .form_factors import point_polygon
 from .scene import Lamp
 from .visibility import Visibility
 
-SOFT_SAMPLES = 16  # samples over a lamp with a radius, a sun with an angle, or an area lamp
+SOFT_SAMPLES = 64  # shadow samples over a lamp with a radius, a sun with an angle, or an area lamp
 SKY_SAMPLES = 64  # cosine-weighted directions per VPL for the sky
 ROUND_SHAPE_SIDES = 48  # disk and ellipse lamps as polygons for the exact factor
 
@@ -71,25 +71,21 @@ def lamp_irradiance(lamp: Lamp, points: np.ndarray, normals: np.ndarray, visibil
     count = len(points)
     total = np.zeros(count)
     if lamp.kind in ("point", "spot"):
-        intensity = lamp.power / (4.0 * np.pi)
-        if lamp.radius > 0:
-            # Stratified points on the lamp's sphere, each carrying an equal share of the intensity.
-            square = _stratified_square(SOFT_SAMPLES, seed)
-            z = 1.0 - 2.0 * square[:, 0]
-            phi = 2.0 * np.pi * square[:, 1]
-            ring = np.sqrt(np.clip(1.0 - z * z, 0.0, None))
-            sources = lamp.position + lamp.radius * np.stack([ring * np.cos(phi), ring * np.sin(phi), z], axis=1)
+        # A lamp with a radius is a uniformly emitting sphere: wherever it is wholly above the
+        # receiver's horizon its irradiance is exactly that of a point at its centre (Lambert). With
+        # soft falloff it is a Lambertian disc facing the receiver, radiance I / (pi r^2): a cone of
+        # half-angle atan(r / d) gives pi L sin^2 cos = I cos / (d^2 + r^2). Either way the shadow
+        # is the share of that disc, as seen from the receiver, that the receiver sees.
+        offset = lamp.position - points
+        distance2 = np.einsum("nd,nd->n", offset, offset)
+        towards = offset / np.sqrt(distance2)[:, None]
+        cosine = np.einsum("nd,nd->n", towards, normals)
+        falloff = distance2 + (lamp.radius**2 if lamp.soft_falloff else 0.0)
+        total = lamp.power / (4.0 * np.pi) * np.clip(cosine, 0.0, None) / falloff * _spot_mask(lamp, -towards)
+        if lamp.radius > 0 and visibility is not None:
+            total = total * _visible_fraction_of_sphere(lamp, points, normals, towards, total > 0, visibility, seed)
         else:
-            sources = lamp.position[None, :]
-        for source in sources:
-            offset = source - points
-            distance2 = np.einsum("nd,nd->n", offset, offset)
-            distance = np.sqrt(distance2)
-            towards = offset / distance[:, None]
-            cosine = np.einsum("nd,nd->n", towards, normals)
-            value = intensity * np.clip(cosine, 0.0, None) / distance2 * _spot_mask(lamp, -towards)
-            value = _shadowed(value, points, normals, np.broadcast_to(source, points.shape), visibility)
-            total += value / len(sources)
+            total = _shadowed(total, points, normals, np.broadcast_to(lamp.position, points.shape), visibility)
     elif lamp.kind == "sun":
         directions = [-lamp.direction]
         if lamp.radius > 0:
@@ -129,6 +125,30 @@ def _shadowed(value: np.ndarray, points: np.ndarray, normals: np.ndarray, source
     value = value.copy()
     value[lit[~seen]] = 0.0
     return value
+
+
+def _visible_fraction_of_sphere(lamp: Lamp, points: np.ndarray, normals: np.ndarray, towards: np.ndarray,
+                                lit: np.ndarray, visibility: Visibility, seed: int) -> np.ndarray:
+    """Share of a spherical lamp's disc, seen from each lit point, that the point sees: stratified
+    area-uniform samples on the disc through the lamp's centre facing the point."""
+    fraction = np.ones(len(points))
+    index = np.flatnonzero(lit)
+    if not len(index):
+        return fraction
+    axis = towards[index]
+    helper = np.where(np.abs(axis[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    u = np.cross(axis, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(axis, u)
+    square = _stratified_square(SOFT_SAMPLES, seed)
+    radius = lamp.radius * np.sqrt(square[:, 0])
+    angle = 2 * np.pi * square[:, 1]
+    seen = np.zeros(len(index))
+    for r, a in zip(radius, angle):
+        sample = lamp.position + r * (np.cos(a) * u + np.sin(a) * v)
+        seen += visibility.visible(points[index], normals[index], sample, np.zeros((len(index), 3)))
+    fraction[index] = seen / len(radius)
+    return fraction
 
 
 def _visible_fraction_of_area(lamp: Lamp, points: np.ndarray, normals: np.ndarray, visibility: Visibility, seed: int) -> np.ndarray:

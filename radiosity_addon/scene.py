@@ -124,6 +124,8 @@ class Lamp:
 
     point, spot: `power` watts radiated (intensity power / 4 pi W/sr, a spot masks the same intensity
                  to its cone); `radius` > 0 spreads the source over a sphere for soft shadows.
+                 soft_falloff (Blender's default): the source is instead a disc of that radius facing
+                 each receiver, which dims it near the lamp, E = I cos / (d^2 + radius^2).
     sun:         `power` is irradiance (W/m^2) on a surface facing it; `radius` is its angular
                  radius in radians (soft shadows); `position` is unused.
     area:        one-sided Lambertian emitter of `power` watts over its shape (radiance
@@ -146,6 +148,7 @@ class Lamp:
     shape: str = "square"
     size: tuple[float, float] = (1.0, 1.0)
     axis_u: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
+    soft_falloff: bool = False
 
     def __post_init__(self) -> None:
         self.colour = np.asarray(self.colour, dtype=np.float64).reshape(3)

@@ -217,8 +217,13 @@ def solve(
     progress: Callable[[int, float], None] | None = None,
     should_cancel: Callable[[], bool] | None = None,
     method: str = "auto",
+    direct: np.ndarray | None = None,
 ) -> SolveResult:
     """Shoot until the stop rule holds. reflectance, emission: (N, C) for C channels.
+
+    direct: (N, C) radiosity already reflected from lamps and the sky (rho x their irradiance). It
+    starts as radiosity and, when interreflection is on, as unshot radiosity; the VPLs holding it are
+    reflectors, not emitters, for the display rule.
 
     method: "southwell" shoots to the end; "accelerated" switches, after one shot per active VPL, to
     the accelerated gather on the cached factors (`_accelerate`); "auto" does so when the whole
@@ -228,13 +233,14 @@ def solve(
     if method not in ("auto", "southwell", "accelerated"):
         raise ValueError(f"unknown solve method {method!r}")
     area = kernel.vpls.area
-    radiosity = emission.astype(np.float64).copy()
-    unshot = emission.astype(np.float64).copy()
+    is_reflector = (reflectance.max(axis=1) > 0) & (emission.max(axis=1) <= 0)
+    source = emission.astype(np.float64) + (0.0 if direct is None else direct)
+    radiosity = source.copy()
+    unshot = (source if interreflection else emission.astype(np.float64)).copy()
     power = area * unshot.sum(axis=1)
-    emitted = float(power.sum())
+    emitted = float((area * source.sum(axis=1)).sum())
     rho_max = float(reflectance.max()) if reflectance.size else 0.0
     amplification = rho_max / (1.0 - rho_max) if rho_max < 1.0 else np.inf
-    is_reflector = (reflectance.max(axis=1) > 0) & (emission.max(axis=1) <= 0)
     kernel.prepare(rho_max)
     active = int(((reflectance.max(axis=1) > 0) | (emission.max(axis=1) > 0)).sum())
     switch_at = None
@@ -261,7 +267,7 @@ def solve(
         try:
             while True:
                 residual = residual_now()
-                if residual <= 0.0 or not np.isfinite(power).all() or power.max() <= 0.0:
+                if residual <= 0.0 or not np.isfinite(power).all() or not len(power) or power.max() <= 0.0:
                     return "converged: no unshot power left", True, False
                 if rule.power_threshold is not None:
                     if residual < rule.power_threshold:
@@ -300,7 +306,7 @@ def solve(
     stop_reason, converged, switched = shoot(switch_at)
     if switched:
         history.append((state["shots"], residual_now()))
-        outcome = _accelerate(kernel, reflectance, emission, radiosity, rule, emitted, rho_max, is_reflector,
+        outcome = _accelerate(kernel, reflectance, source, radiosity, rule, emitted, rho_max, is_reflector,
                               state["shots"], started, history, progress, should_cancel)
         if outcome is not None:
             x, residual_vector, sweeps, stop_reason, converged, bound = outcome

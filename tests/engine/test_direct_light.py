@@ -37,6 +37,18 @@ def test_point_lamp_gives_intensity_cos_over_d2():
     assert next(e for e in result.report.effects if e.name == "lamps").enabled
 
 
+@pytest.mark.parametrize("soft_falloff", [False, True])
+def test_lamp_with_a_radius_is_a_sphere_or_a_facing_disc(soft_falloff):
+    """Above the horizon a uniform sphere lights like a point at its centre (Lambert); a Lambertian
+    disc of radius r facing the receiver (Blender's soft falloff) gives I cos / (d^2 + r^2)."""
+    lamp = Lamp("bulb", "point", power=100.0, position=(0.2, -0.1, 1.0), radius=0.3, soft_falloff=soft_falloff)
+    _, points, radiosity = lit_floor(lamp)
+    offset = lamp.position - points
+    d2 = (offset**2).sum(axis=1)
+    expected = RHO * 100.0 / (4 * np.pi) * offset[:, 2] / np.sqrt(d2) / (d2 + (0.09 if soft_falloff else 0.0))
+    np.testing.assert_allclose(radiosity[:, 0], expected, rtol=1e-9)
+
+
 def test_spot_lamp_is_a_point_lamp_inside_its_cone_and_dark_outside():
     lamp = Lamp("spot", "spot", power=100.0, position=(0, 0, 1.0), direction=(0, 0, -1), spot_size=np.radians(60))
     _, points, radiosity = lit_floor(lamp)
@@ -106,6 +118,19 @@ def test_closed_room_is_unaffected_by_the_sky():
     bright = Scene(room.surfaces, [], np.array([5.0, 5.0, 5.0]))
     with_sky = bake(bright, BakeSettings(spacing=1 / 4, visibility="on", threshold=1e-4))
     np.testing.assert_array_equal(with_sky.vpl_radiosity, dark_sky.vpl_radiosity)
+    # The automatic decision skips rays between walls of this convex room, but not the sky's.
+    auto = bake(bright, BakeSettings(spacing=1 / 4, threshold=1e-4))
+    assert not next(e for e in auto.report.effects if e.name == "occlusion").enabled
+    np.testing.assert_allclose(auto.vpl_radiosity, dark_sky.vpl_radiosity, rtol=1e-9, atol=1e-12)
+
+
+def test_lamp_outside_a_closed_room_does_not_light_it():
+    room = scenes.furnace_cube(0.5, 0.0, spacing=1 / 4)
+    lamps = [Lamp("bulb", "point", power=1e3, position=(0.5, 0.5, 3.0)),
+             Lamp("sun", "sun", power=5.0, direction=(0.3, 0.2, -1.0)),
+             Lamp("panel", "area", power=1e3, position=(0.5, 0.5, 1.5), direction=(0, 0, -1))]
+    result = bake(Scene(room.surfaces, lamps), BakeSettings(spacing=1 / 4))
+    assert result.vpl_radiosity.max() == 0.0
 
 
 def test_textured_reflectance_shows_its_pattern_under_a_sun():

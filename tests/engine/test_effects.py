@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.scene import Scene
+from radiosity_addon.scene import Lamp, Scene
 from radiosity_addon.settings import BakeSettings
 from radiosity_addon.solver import HALF_DISPLAY_STEP
 
@@ -67,6 +68,18 @@ def test_interreflection_off_when_nothing_reflects():
     assert decision(lit, "interreflection").enabled
 
 
+def test_interreflection_off_when_no_surface_faces_another():
+    """A lamp over a lone floor: nothing can bounce, so nothing shoots and the answer is the lamp's."""
+    spacing = 1 / 16
+    floor = scenes.quad_surface("floor", [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], 0.5, 0.0, spacing)
+    scene = Scene([floor], [Lamp("bulb", "point", power=10.0, position=(0, 0, 1))])
+    auto = bake(scene, BakeSettings(spacing=spacing))
+    forced = bake(scene, BakeSettings(spacing=spacing, interreflection="on"))
+    assert not decision(auto, "interreflection").enabled and "faces another" in decision(auto, "interreflection").reason
+    assert auto.report.shots == 0 and auto.report.rays_cast == 0
+    np.testing.assert_array_equal(auto.vpl_radiosity, forced.vpl_radiosity)
+
+
 def test_surfaces_no_light_can_reach_are_not_sampled():
     spacing = 1 / 16
     base = scenes.parallel_squares(spacing=spacing)
@@ -83,14 +96,23 @@ def test_surfaces_no_light_can_reach_are_not_sampled():
     assert decision(bake(base, BakeSettings(spacing=spacing)), "unreachable surfaces").enabled
 
 
-def test_automatic_convergence_changes_no_texel_by_half_a_display_step():
+def lamp_lit_cornell_box() -> Scene:
+    """The Cornell box with its ceiling panel dark and a point lamp under the ceiling instead."""
+    box = scenes.cornell_box()
+    box.surfaces[0].emission[:] = 0.0
+    return Scene(box.surfaces, [Lamp("bulb", "point", power=60.0, position=(0, 0, 1.9))])
+
+
+@pytest.mark.parametrize("make", [scenes.cornell_box, lamp_lit_cornell_box], ids=["emitting-panel", "lamp"])
+def test_automatic_convergence_changes_no_texel_by_half_a_display_step(make):
     """The automatic stop leaves less than half an 8-bit step (at sRGB's steepest slope, of the
-    brightest reflector) between its answer and a run converged 1000 times further."""
+    brightest reflector) between its answer and a run converged 1000 times further; lamp light
+    counts as reflected light, so a lamp-lit scene stops by the same rule."""
     spacing = 0.25
-    auto = bake(scenes.cornell_box(), BakeSettings(spacing=spacing))
-    tight = bake(scenes.cornell_box(), BakeSettings(spacing=spacing, threshold=1e-7))
+    auto = bake(make(), BakeSettings(spacing=spacing))
+    tight = bake(make(), BakeSettings(spacing=spacing, threshold=1e-7))
     assert auto.report.converged and "8-bit" in auto.report.stop_reason
     assert auto.report.shots < tight.report.shots
-    reflector = scenes_reflectors(tight)
+    reflector = scenes_reflectors(tight) if make is scenes.cornell_box else np.ones(len(tight.vpl_radiosity), bool)
     peak = tight.vpl_radiosity[reflector].max()
     assert np.abs(tight.vpl_radiosity - auto.vpl_radiosity).max() <= HALF_DISPLAY_STEP * peak
