@@ -201,9 +201,10 @@ def test_objects_without_faces_or_materials_are_skipped():
     assert UV_LAYER not in bpy.data.objects["Bare"].data.uv_layers
 
 
-def _no_emitters():
+def _no_light():
     lit_pair_scene()
     bpy.data.objects.remove(bpy.data.objects["Lamp"])
+    bpy.context.scene.world = None  # the home file's grey world would light the scene as a sky
 
 
 def _only_hidden():
@@ -227,14 +228,14 @@ def _bad_spacing():
 
 
 @pytest.mark.parametrize("make, spacing, words", [
-    (_no_emitters, 0.1, ["emit"]),
+    (_no_light, 0.1, ["emit", "lamp", "world"]),
     (_only_hidden, 0.1, ["visible", "Lamp"]),
     (_nan_geometry, 0.1, ["Far Tile"]),
     (_zero_area, 0.1, ["Flat Spot"]),
     (_bad_spacing, 0.0, ["spacing"]),
     (_bad_spacing, -1.0, ["spacing"]),
     (_bad_spacing, 1e-5, ["spacing", "GiB"]),
-], ids=["no-emitters", "only-hidden", "nan", "zero-area", "spacing-zero", "spacing-negative", "out-of-memory"])
+], ids=["no-light", "only-hidden", "nan", "zero-area", "spacing-zero", "spacing-negative", "out-of-memory"])
 def test_bad_input_is_refused_before_any_change(make, spacing, words):
     make()
     before = snapshot()
