@@ -184,7 +184,9 @@ class ShotKernel:
         cos_shooter = along[front] / distance
         cos_receiver = -np.einsum("nd,nd->n", offset, v.normal[front]) / distance
         factor = point_disc(area, cos_shooter, cos_receiver, distance2)
-        reach2 = np.maximum(v.area[front], area) / np.pi  # squared radius of the larger footprint
+        # Squared radius of the larger footprint, by its geometric area: a VPL's area is its share of
+        # the shooting (smaller on coincident layers, sampling.share_coincident), not its size.
+        reach2 = np.maximum(self.footprint_area[front], self.footprint_area[shooter]) / np.pi
         near = distance2 < (NEAR_FIELD_RADII**2) * reach2
         if self.mid_field_radii is None:
             self.mid_field_radii = MID_FIELD_RADII
@@ -427,8 +429,17 @@ def _accelerate(kernel, reflectance, emission, radiosity, rule, emitted, rho_max
         peak = float(xv[is_reflector].max()) if is_reflector.any() else 0.0
         return peak > 0 and float(np.abs(r).max()) / (1.0 - q) < HALF_DISPLAY_STEP * peak
 
+    # Early exit inside a GMRES cycle: ||r||_{A,1} = sum_j w_j (w_j |r_j|) <= ||w||_2 ||W r||_2 (Cauchy-
+    # Schwarz), so a cycle may stop once its own least-squares residual ||W r||_2 is below this target
+    # per channel: the power-norm bound then holds too (it is checked with a true gather after).
+    if rule.power_threshold is not None and emitted > 0:
+        early_target = rule.power_threshold * emitted / (amplification * channels * float(np.linalg.norm(weight)))
+    else:
+        early_target = 0.0
+
     def gmres_cycle(c: int, r0: np.ndarray) -> np.ndarray:
-        """Correction minimising ||W (r0 - (I - M) dx)||_2 over the Krylov space of r0, W = sqrt(A)."""
+        """Correction minimising ||W (r0 - (I - M) dx)||_2 over the Krylov space of r0, W = sqrt(A);
+        stops early once that minimum is below `early_target`. Checks for cancel at every gather."""
         rho = reflectance[:, c]
 
         def op(z: np.ndarray) -> np.ndarray:  # W (I - M) W^-1 z
@@ -445,6 +456,8 @@ def _accelerate(kernel, reflectance, emission, radiosity, rule, emitted, rho_max
         basis[0] = b / beta
         k = 0
         for k in range(m):
+            if should_cancel is not None and should_cancel():
+                raise BakeCancelled("bake cancelled")
             w = op(basis[k])
             for i in range(k + 1):  # modified Gram-Schmidt, twice for stability
                 h = float(w @ basis[i])
@@ -459,14 +472,24 @@ def _accelerate(kernel, reflectance, emission, radiosity, rule, emitted, rho_max
                 k += 1
                 break
             basis[k + 1] = w / hess[k + 1, k]
+            if early_target > 0.0:
+                rhs = np.zeros(k + 2)
+                rhs[0] = beta
+                y = np.linalg.lstsq(hess[: k + 2, : k + 1], rhs, rcond=None)[0]
+                if np.linalg.norm(rhs - hess[: k + 2, : k + 1] @ y) < early_target:
+                    k += 1
+                    break
         else:
             k = m
+        nonlocal krylov_size
+        krylov_size = k
         rhs = np.zeros(k + 1)
         rhs[0] = beta
         y = np.linalg.lstsq(hess[: k + 1, :k], rhs, rcond=None)[0]
         return (basis[:k].T @ y) * inv_weight
 
     sweeps = 1  # the residual above
+    krylov_size = 0  # gathers the last GMRES cycle took
     bound = bound_of(residual)
     history.append((shots, bound))
     stop_reason, converged = "", False
@@ -500,7 +523,7 @@ def _accelerate(kernel, reflectance, emission, radiosity, rule, emitted, rho_max
             dx = gmres_cycle(c, residual[:, c])
             trial = x[:, c] + dx
             r_trial = emission[:, c] + reflectance[:, c] * gather(trial) - trial
-            sweeps += GMRES_RESTART + 1
+            sweeps += krylov_size + 1
             if (trial >= 0).all() and (area * np.abs(r_trial)).sum() <= before[c]:
                 x[:, c], residual[:, c] = trial, r_trial
             # Jacobi sweep: B <- B + r = E + M B, so r <- M r.
