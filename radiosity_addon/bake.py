@@ -59,7 +59,7 @@ def _surface_area(surface: Surface) -> np.ndarray:
 
 def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
     """Raise BakeInputError naming the object or setting at fault, before any heavy work.
-    Reflectance in (REFLECTANCE_CAP, 1] will be clamped to the cap; that is noted here."""
+    Reflectance in (REFLECTANCE_CAP, 1] will be clamped to the cap (noted when the VPLs are placed)."""
     settings.validate()
     if not scene.surfaces:
         raise BakeInputError("the scene has no visible mesh object with faces to bake")
@@ -83,8 +83,6 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
                 raise BakeInputError(f"object '{name}' has a negative {label}")
         if (surface.reflectance > 1.0).any():
             raise BakeInputError(f"object '{name}' has a reflectance above 1, which would create energy")
-        if (surface.reflectance > REFLECTANCE_CAP).any():
-            notes.append(f"object '{name}': reflectance above {REFLECTANCE_CAP} clamped to {REFLECTANCE_CAP}")
         _check_textures(surface)
         area = _surface_area(surface)
         if not area.sum() > 0:
@@ -266,9 +264,9 @@ def bake(
         part = place_vpls(sampled, index)
         if (sampled.reflectance_texture >= 0).any() or (sampled.emission_texture >= 0).any():
             part.reflectance, part.emission = vpl_colours(sampled, part.patch, part.position)
-            if (part.reflectance > 1.0).any():
-                report.notes.append(f"object '{surface.name}': textured reflectance above 1 clamped")
-        part.reflectance = np.minimum(part.reflectance, REFLECTANCE_CAP)  # noted by check_scene
+        if (part.reflectance > REFLECTANCE_CAP).any():  # flat or textured (a texture times a factor)
+            report.notes.append(f"object '{surface.name}': reflectance above {REFLECTANCE_CAP} clamped to {REFLECTANCE_CAP}")
+        part.reflectance = np.minimum(part.reflectance, REFLECTANCE_CAP)
         parts.append(part)
     vpls = VPLSet.concatenate(parts)
     vpls, unreachable = _drop_unreachable(scene, vpls, settings.unreachable)
