@@ -2,9 +2,15 @@
 
 Each VPL stands for its texel's footprint on the surface: the texel square, clipped to the patch
 in UV space and mapped to world space through the triangle it falls in; the VPL sits at the
-footprint's centroid. The footprint gives the
-VPL's area (rescaled so a patch's VPLs add up to the patch's area exactly) and is the polygon the
-near-field form factor integrates over.
+footprint's centroid. The footprint gives the VPL's area and is the polygon the near-field form
+factor integrates over.
+
+A patch edge inside a chart (shared with, or covered by, edges of neighbours of the same material
+lying in the same plane: quads of one mesh, n-gon fans, T-junctions) does not clip: a texel
+straddling it stands for its whole square, since no other texel covers the part across the edge.
+Clipping there would leave a strip up to half a texel wide unsampled along every such edge, a hole
+the near field sees (a wall texel next to one lost 20% of a floor's factor). Areas are rescaled so
+the VPLs of each region of patches joined by such edges add up to the region's area exactly.
 """
 from __future__ import annotations
 
@@ -17,6 +23,9 @@ from .scene import Surface
 
 INSIDE_TOLERANCE = 1e-4  # texels; a centre on an edge counts as inside (xatlas puts chart borders on
 # texel centres, and its float32 UVs land within ~1e-6 texel of them)
+EDGE_TOLERANCE = 1e-3  # texels; UV edge endpoints this close are one point (float32 UVs of ~1e4 texels)
+COPLANAR_COS = 0.999  # neighbours whose normals are within ~2.6 degrees lie in one plane for a footprint
+SPILL_TOLERANCE = 1e-3  # texel areas; a merged footprint may differ this much from the region it covers (float32 UVs)
 FOOTPRINT_CORNERS = 8
 
 
@@ -105,7 +114,10 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
     centre_st = np.stack([texel % width, texel // width], axis=1).astype(np.float64)
 
     patch = patch_of_tri[owner]
-    footprint, fp_area = _footprints(surface, centre_st, owner, patch, corner_st, corner_xyz)
+    patch_st = surface.lightmap_uv * texel_space - 0.5  # (P, 4, 2)
+    patch_st[surface.patch_corners[:, 3] < 0, 3] = patch_st[surface.patch_corners[:, 3] < 0, 0]
+    internal, region = _internal_edges(surface, patch_st, normal[: surface.patch_count])
+    footprint, fp_area = _footprints(centre_st, owner, patch, texel, width, patch_st, internal, region, corner_st, corner_xyz)
     # A VPL sits at the centroid of what it stands for: the texel centre inside a chart, pulled in
     # from a chart border (xatlas puts borders on texel centres). Shooting from the border itself
     # would misplace a quarter-texel footprint by a quarter texel, and a VPL on a concave edge would
@@ -132,14 +144,17 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
         footprint = np.concatenate([footprint, tiny_footprint])
         fp_area = np.concatenate([fp_area, tiny_area])
 
-    # Rescale so each patch's VPLs stand for exactly the patch's area (energy is conserved per patch).
-    patch_area = np.zeros(surface.patch_count)
-    np.add.at(patch_area, patch_of_tri[usable], area3d[usable])
+    # Rescale so the VPLs of each region stand for exactly its area (energy is conserved per region
+    # of one material, so per emitter).
+    region_area = np.zeros(surface.patch_count)
+    np.add.at(region_area, region[patch_of_tri[usable]], area3d[usable])
+    vpl_region = region[patch]
     weight = np.where(fp_area > 0, fp_area, 0.0)
     total_weight = np.zeros(surface.patch_count)
-    np.add.at(total_weight, patch, weight)
-    even_split = patch_area[patch] / np.bincount(patch, minlength=surface.patch_count)[patch]
-    area = np.where(total_weight[patch] > 0, weight * patch_area[patch] / np.where(total_weight[patch] > 0, total_weight[patch], 1.0), even_split)
+    np.add.at(total_weight, vpl_region, weight)
+    even_split = region_area[vpl_region] / np.bincount(vpl_region, minlength=surface.patch_count)[vpl_region]
+    has_weight = total_weight[vpl_region] > 0
+    area = np.where(has_weight, weight * region_area[vpl_region] / np.where(has_weight, total_weight[vpl_region], 1.0), even_split)
 
     count = len(area)
     return VPLSet(
@@ -155,36 +170,73 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
     )
 
 
-def _footprints(surface, centre_st, owner, patch, corner_st, corner_xyz) -> tuple[np.ndarray, np.ndarray]:
-    """Texel squares clipped to their patch's UV polygon, mapped to world space through the
-    VPL's triangle. Returns (N, 8, 3) polygons and their (N,) areas."""
-    count = len(centre_st)
-    square = centre_st[:, None, :] + np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
-    poly = np.zeros((count, FOOTPRINT_CORNERS, 2))
-    poly[:, :4] = square
-    poly[:, 4:] = square[:, :1]
-    vertex_count = np.full(count, 4)
-    width, height = surface.lightmap_size
-    patch_st = surface.lightmap_uv[patch] * np.array([width, height]) - 0.5  # (N, 4, 2)
-    is_tri = surface.patch_corners[patch, 3] < 0
-    patch_st[is_tri, 3] = patch_st[is_tri, 0]
+def _clip_to_patches(poly: np.ndarray, vertex_count: np.ndarray, patch_st: np.ndarray, open_edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Clip UV polygons ((M, 8, 2), first vertex_count corners live) to the half-planes of their
+    patches' edges ((M, 4, 2) corners, ccw or cw), except edges marked open ((M, 4) bool)."""
+    count = len(poly)
     orientation = np.sign(polygon_area_2d(patch_st))
     orientation[orientation == 0] = 1.0
     for edge in range(4):
         a = patch_st[:, edge]
-        b = patch_st[:, (edge + 1) % 4]
-        direction = b - a
-        degenerate = np.abs(direction).sum(axis=1) < 1e-12
+        direction = patch_st[:, (edge + 1) % 4] - a
+        skip = (np.abs(direction).sum(axis=1) < 1e-12) | open_edges[:, edge]
         # Inward normal of the edge for a polygon of the given orientation.
         inward = orientation[:, None] * np.stack([-direction[:, 1], direction[:, 0]], axis=1)
         distance = np.einsum("nkd,nd->nk", poly - a[:, None, :], inward)
-        distance[degenerate] = 1.0
+        distance[skip] = 1.0
         clipped, new_count = clip_polygons(poly, vertex_count, distance + 1e-12)
         poly = np.zeros((count, FOOTPRINT_CORNERS, 2))
         keep = min(clipped.shape[1], FOOTPRINT_CORNERS)
         poly[:, :keep] = clipped[:, :keep]
         poly[:, keep:] = clipped[:, :1]
         vertex_count = np.minimum(new_count, FOOTPRINT_CORNERS)
+    return poly, vertex_count
+
+
+def _footprints(centre_st, owner, patch, texel, width, patch_st, internal, region, corner_st, corner_xyz) -> tuple[np.ndarray, np.ndarray]:
+    """Each VPL's texel square in UV, clipped to its patch, mapped to world space through the VPL's
+    triangle. Returns (N, 8, 3) polygons and their (N,) areas.
+
+    Across its patch's internal edges the square is clipped instead to the boundary edges of every
+    patch of its region it touches, which is exact where the region is locally convex; where that
+    polygon's area differs from what the region really covers of the square (a reflex chart corner),
+    the square keeps the clip to its own patch, losing the part across the edge as before.
+    """
+    count = len(centre_st)
+    square = centre_st[:, None, :] + np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
+    start = np.zeros((count, FOOTPRINT_CORNERS, 2))
+    start[:, :4] = square
+    start[:, 4:] = square[:, :1]
+    four = np.full(count, 4)
+    none_open = np.zeros((count, 4), dtype=bool)
+    own, own_count = _clip_to_patches(start, four, patch_st[patch], none_open)
+    poly = own
+    crossing = internal[patch].any(axis=1)
+    if crossing.any():
+        # Patches of the same region whose UV box reaches into the square of a crossing VPL.
+        lo = np.ceil(patch_st.min(axis=1) - 0.5).astype(np.int64)
+        hi = np.floor(patch_st.max(axis=1) + 0.5).astype(np.int64)
+        toucher, x, y = _ragged_texels(lo, hi)
+        key = y * width + x
+        sorted_texel = np.argsort(texel)
+        at = np.clip(np.searchsorted(texel[sorted_texel], key), 0, count - 1)
+        vpl = sorted_texel[at]
+        hit = (texel[vpl] == key) & crossing[vpl] & (region[toucher] == region[patch[vpl]]) & (toucher != patch[vpl])
+        vpl, toucher = vpl[hit], toucher[hit]
+        # What the region covers of each square: its own piece plus every touching patch's piece.
+        pieces, _ = _clip_to_patches(start[vpl], four[vpl], patch_st[toucher], none_open[vpl])
+        covered = np.abs(polygon_area_2d(own)) + np.bincount(vpl, weights=np.abs(polygon_area_2d(pieces)), minlength=count)
+        merged, merged_count = _clip_to_patches(start, four, patch_st[patch], internal[patch])
+        order = np.argsort(vpl, kind="stable")
+        vpl, toucher = vpl[order], toucher[order]
+        rank = np.arange(len(vpl)) - np.searchsorted(vpl, vpl)
+        for r in range(int(rank.max()) + 1 if len(rank) else 0):
+            take = rank == r
+            rows, q = vpl[take], toucher[take]
+            merged[rows], merged_count[rows] = _clip_to_patches(merged[rows], merged_count[rows], patch_st[q], internal[q])
+        exact = crossing & (np.abs(np.abs(polygon_area_2d(merged)) - covered) < SPILL_TOLERANCE)
+        poly = np.where(exact[:, None, None], merged, own)
+    poly = _drop_redundant_corners(poly)
     # Map UV polygon corners to world space through the affine map of the VPL's triangle.
     tri_st = corner_st[owner]
     flat = poly.reshape(-1, 2)
@@ -192,6 +244,126 @@ def _footprints(surface, centre_st, owner, patch, corner_st, corner_xyz) -> tupl
     bary = _barycentric(flat, tri_st[rep, 0], tri_st[rep, 1], tri_st[rep, 2])
     world = np.einsum("mk,mkd->md", bary, corner_xyz[owner][rep]).reshape(count, FOOTPRINT_CORNERS, 3)
     return world, polygon_area_3d(world)
+
+
+def _drop_redundant_corners(poly: np.ndarray) -> np.ndarray:
+    """Remove repeated and collinear corners of (N, K, 2) polygons (padding repeats corner 0), so a
+    rectangle clipped along its own side stays a 4-corner quad (the footprint quadrature integrates
+    quads by Gauss points and other polygons far more coarsely)."""
+    n, k, _ = poly.shape
+    rows = np.arange(n)[:, None]
+
+    def pack(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        order = np.argsort(~keep, axis=1, kind="stable")
+        packed = poly_now[rows, order]
+        count = keep.sum(axis=1)
+        slot = np.arange(k)[None, :]
+        packed = np.where((slot < count[:, None])[..., None], packed, packed[:, :1])
+        return packed, count
+
+    poly_now = poly
+    same_as_previous = np.all(poly_now == np.roll(poly_now, 1, axis=1), axis=2)
+    same_as_first = np.all(poly_now == poly_now[:, :1], axis=2)
+    keep = ~(same_as_previous | same_as_first)
+    keep[:, 0] = True
+    poly_now, count = pack(keep)
+    slot = np.arange(k)[None, :]
+    safe = np.maximum(count, 1)[:, None]
+    previous = poly_now[rows, (slot - 1) % safe]
+    following = poly_now[rows, (slot + 1) % safe]
+    a, b = poly_now - previous, following - poly_now
+    cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    collinear = np.abs(cross) <= 1e-9 * np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2)
+    keep = (slot < count[:, None]) & ~(collinear & (count[:, None] > 3))
+    keep[:, 0] |= ~keep.any(axis=1)
+    poly_now, _ = pack(keep)
+    return poly_now
+
+
+def _internal_edges(surface: Surface, patch_st: np.ndarray, patch_normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which patch edges lie inside a chart, and the regions they join.
+
+    An edge is internal when edges of other patches of the same material, in the same plane and on
+    its other side, cover it in UV: either one edge with the same endpoints (a shared edge) or
+    several collinear ones (a T-junction). Returns (P, 4) bool, edge k running from corner k to
+    k + 1, and (P,) region labels (patches joined through internal edges share the smallest index).
+    """
+    count = surface.patch_count
+    a = patch_st.reshape(-1, 2)
+    b = np.roll(patch_st, -1, axis=1).reshape(-1, 2)
+    edge_patch = np.repeat(np.arange(count), 4)
+    direction = b - a
+    length = np.linalg.norm(direction, axis=1)
+    live = length > EDGE_TOLERANCE
+    orientation = np.sign(polygon_area_2d(patch_st))
+    _, material = np.unique(
+        np.column_stack([surface.reflectance, surface.emission, surface.reflectance_texture, surface.emission_texture]),
+        axis=0, return_inverse=True)
+    material = material.reshape(-1)
+
+    def compatible(e: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Edges e and f (index arrays) bound neighbours that may share footprints."""
+        p, q = edge_patch[e], edge_patch[f]
+        facing = np.einsum("nd,nd->n", patch_normal[p], patch_normal[q]) > COPLANAR_COS
+        # Neighbours in a consistently oriented chart run along a shared line in opposite directions.
+        opposite = np.einsum("nd,nd->n", direction[e], direction[f]) < 0
+        return (p != q) & (material[p] == material[q]) & facing & opposite & (orientation[p] == orientation[q]) & (orientation[p] != 0)
+
+    internal = np.zeros(4 * count, dtype=bool)
+    joined: list[np.ndarray] = []
+    # Shared edges: the same two endpoints.
+    ka, kb = np.rint(a / EDGE_TOLERANCE).astype(np.int64), np.rint(b / EDGE_TOLERANCE).astype(np.int64)
+    a_first = (ka[:, 0] < kb[:, 0]) | ((ka[:, 0] == kb[:, 0]) & (ka[:, 1] < kb[:, 1]))
+    key = np.where(a_first[:, None], np.hstack([ka, kb]), np.hstack([kb, ka]))
+    edges = np.flatnonzero(live)
+    _, group, size = np.unique(key[edges], axis=0, return_inverse=True, return_counts=True)
+    group = group.reshape(-1)
+    order = np.argsort(group, kind="stable")
+    in_pair = size[group[order]] == 2
+    pair = edges[order[in_pair]].reshape(-1, 2)
+    ok = compatible(pair[:, 0], pair[:, 1])
+    internal[pair[ok].reshape(-1)] = True
+    joined.append(edge_patch[pair[ok]])
+    # T-junctions: collinear edges whose union covers the edge. Only edges still open are tested.
+    unit = direction / np.where(length > 0, length, 1.0)[:, None]
+    flip = (unit[:, 0] < 0) | ((unit[:, 0] == 0) & (unit[:, 1] < 0))
+    canonical = np.where(flip[:, None], -unit, unit)
+    angle = np.rint(np.arctan2(canonical[:, 1], canonical[:, 0]) / 1e-3).astype(np.int64)
+    offset = np.rint((canonical[:, 0] * a[:, 1] - canonical[:, 1] * a[:, 0]) / (10 * EDGE_TOLERANCE)).astype(np.int64)
+    _, line, line_size = np.unique(np.stack([angle[edges], offset[edges]], axis=1), axis=0, return_inverse=True, return_counts=True)
+    line = line.reshape(-1)
+    by_line = np.argsort(line, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(line_size)])
+    for position in np.flatnonzero(~internal[edges] & (line_size[line] > 2)):
+        e = edges[position]
+        members = edges[by_line[starts[line[position]]: starts[line[position] + 1]]]
+        others = members[compatible(np.full(len(members), e), members)]
+        if not len(others):
+            continue
+        t = np.sort(np.stack([(a[others] - a[e]) @ unit[e], (b[others] - a[e]) @ unit[e]], axis=1), axis=1)
+        t = t[np.argsort(t[:, 0])]
+        reach = 0.0
+        for low, high in t:
+            if low > reach + EDGE_TOLERANCE:
+                break
+            reach = max(reach, high)
+        if reach >= length[e] - EDGE_TOLERANCE:
+            internal[e] = True
+            overlapping = others[(t[:, 1] > EDGE_TOLERANCE) & (t[:, 0] < length[e] - EDGE_TOLERANCE)]
+            joined.append(np.stack([np.full(len(overlapping), edge_patch[e]), edge_patch[overlapping]], axis=1))
+    # Regions: connected components of the joined patches (label propagation with pointer jumping).
+    region = np.arange(count)
+    links = np.concatenate(joined) if joined else np.zeros((0, 2), dtype=np.int64)
+    while len(links):
+        lowest = np.minimum(region[links[:, 0]], region[links[:, 1]])
+        updated = region.copy()
+        np.minimum.at(updated, links[:, 0], lowest)
+        np.minimum.at(updated, links[:, 1], lowest)
+        updated = updated[updated]
+        if np.array_equal(updated, region):
+            break
+        region = updated
+    return internal.reshape(count, 4), region
 
 
 def _patch_polygons(surface: Surface, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -205,3 +377,91 @@ def _patch_polygons(surface: Surface, patches: np.ndarray) -> tuple[np.ndarray, 
     centroid = xyz[:, :3].mean(axis=1)
     centroid[~is_tri] = xyz[~is_tri].mean(axis=1)
     return centroid, poly, area
+
+
+def share_coincident(vpls: VPLSet, tolerance: float) -> VPLSet:
+    """Coincident layers count once: where patches of the same orientation overlap in one plane
+    (a duplicated face, an emitter quad laid on the ceiling it is cut into), the overlap is one
+    physical surface, but each layer's VPLs would receive its whole irradiance and shoot it back.
+
+    Planes closer than `tolerance` (the visibility ray offset: closer layers cannot hide each other
+    from rays) are one plane. A VPL whose centre lies inside footprints of other patches in its plane
+    and facing its way shares its shooting area with them: with emitters among the layers, the
+    emitters share it and the others are hidden behind them (area 0), as if the emitter lay just in
+    front; otherwise all layers share it equally. Every layer still receives its full irradiance, so
+    each shows the radiosity of the single surface. Returns the VPLs with shared areas (a copy).
+    """
+    n = len(vpls)
+    if n < 2:
+        return vpls
+    normal_key = np.round(vpls.normal * 1e6).astype(np.int64)
+    _, normal_group = np.unique(normal_key, axis=0, return_inverse=True)
+    normal_group = normal_group.reshape(-1)
+    offset = np.einsum("nd,nd->n", vpls.position, vpls.normal)
+    # Planes: sort by (normal group, offset) and cut where the offset jumps by more than the tolerance.
+    order = np.lexsort((offset, normal_group))
+    jump = (np.diff(normal_group[order]) != 0) | (np.diff(offset[order]) > tolerance)
+    plane = np.empty(n, dtype=np.int64)
+    plane[order] = np.concatenate([[0], np.cumsum(jump)])
+    layer = vpls.surface.astype(np.int64) * (int(vpls.patch.max()) + 1) + vpls.patch
+    # Only planes holding several patches can overlap.
+    pairs = np.unique(np.stack([plane, layer], axis=1), axis=0)
+    layers_per_plane = np.bincount(pairs[:, 0], minlength=int(plane.max()) + 1)
+    candidate = np.flatnonzero(layers_per_plane[plane] > 1)
+    if not len(candidate):
+        return vpls
+    # 2D coordinates in each VPL's plane (the basis depends only on the normal group's normal).
+    nrm = vpls.normal[candidate]
+    helper = np.where(np.abs(nrm[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(nrm, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(nrm, e1)
+    uv = np.stack([np.einsum("nd,nd->n", vpls.position[candidate], e1), np.einsum("nd,nd->n", vpls.position[candidate], e2)], axis=1)
+    fp = vpls.footprint[candidate]
+    fp_uv = np.stack([np.einsum("nkd,nd->nk", fp, e1), np.einsum("nkd,nd->nk", fp, e2)], axis=2)  # (M, K, 2)
+    extent = float((fp_uv.max(axis=1) - fp_uv.min(axis=1)).max())
+    cell_size = max(extent, tolerance, 1e-300)
+    cell = np.floor(uv / cell_size).astype(np.int64)
+    cell -= cell.min(axis=0) - 1
+    span = int(cell.max()) + 2
+    cand_plane = plane[candidate]
+    key = (cand_plane * span + cell[:, 0]) * span + cell[:, 1]
+    by_key = np.argsort(key, kind="stable")
+    sorted_key = key[by_key]
+    receiver_parts, owner_parts = [], []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            wanted = (cand_plane * span + cell[:, 0] + dx) * span + cell[:, 1] + dy
+            start = np.searchsorted(sorted_key, wanted, side="left")
+            stop = np.searchsorted(sorted_key, wanted, side="right")
+            count = stop - start
+            receiver_parts.append(np.repeat(np.arange(len(candidate)), count))
+            first = np.repeat(start - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
+            owner_parts.append(by_key[first + np.arange(int(count.sum()))])
+    j = np.concatenate(receiver_parts)  # VPL whose centre is tested
+    i = np.concatenate(owner_parts)  # VPL whose footprint may hold it
+    other = layer[candidate[i]] != layer[candidate[j]]
+    j, i = j[other], i[other]
+    # Centre of j inside or on footprint i (footprints are convex, padding edges have length 0): a
+    # layer's footprints tile it, so a centre on one of their edges is covered by that layer, while
+    # an adjacent patch's centre lies strictly inside its own footprint, off its neighbours'.
+    poly = fp_uv[i]
+    edge = np.roll(poly, -1, axis=1) - poly
+    rel = uv[j][:, None, :] - poly
+    cross = edge[..., 0] * rel[..., 1] - edge[..., 1] * rel[..., 0]
+    length = np.linalg.norm(edge, axis=2)
+    margin = 1e-9 * cell_size * length
+    live = length > 0
+    inside = (np.where(live, cross >= -margin, True).all(axis=1)) | (np.where(live, cross <= margin, True).all(axis=1))
+    inside &= live.sum(axis=1) >= 3
+    j, i = j[inside], i[inside]
+    emits = vpls.emission.max(axis=1) > 0
+    covering = np.unique(np.stack([j, layer[candidate[i]], emits[candidate[i]]], axis=1), axis=0)
+    layers = 1 + np.bincount(covering[:, 0], minlength=len(candidate))
+    emitters = emits[candidate].astype(np.int64) + np.bincount(covering[:, 0], weights=covering[:, 2], minlength=len(candidate)).astype(np.int64)
+    share = np.where(emitters > 0, np.where(emits[candidate], 1.0 / np.maximum(emitters, 1), 0.0), 1.0 / layers)
+    area = vpls.area.copy()
+    area[candidate] *= share
+    fields = {name: getattr(vpls, name) for name in VPLSet.__dataclass_fields__}
+    fields["area"] = area
+    return VPLSet(**fields)
