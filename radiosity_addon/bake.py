@@ -11,14 +11,14 @@ import numpy as np
 from .effects import decide, decide_effects, reachable_patches
 from .lightmap import parametrize
 from .report import BakeReport, EffectDecision
-from .sampling import VPLSet, place_vpls
+from .sampling import VPLSet, place_vpls, share_coincident
 from .direct import area_lamp_polygon, lamp_irradiance, sky_irradiance
 from .materials import vpl_colours
 from .scene import AREA_SHAPES, LAMP_KINDS, Lamp, Scene, Surface
 from .settings import BakeCancelled, BakeInputError, BakeSettings
 from .solver import ShotKernel, StopRule, solve
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
-from .visibility import Visibility
+from .visibility import RAY_OFFSET, Visibility
 
 # Reflectance above this is clamped to it: a closed scene of perfect
 # reflectors has no finite solution, and Blender's "white" base colour is exactly 1.0.
@@ -268,7 +268,11 @@ def bake(
             report.notes.append(f"object '{surface.name}': reflectance above {REFLECTANCE_CAP} clamped to {REFLECTANCE_CAP}")
         part.reflectance = np.minimum(part.reflectance, REFLECTANCE_CAP)
         parts.append(part)
-    vpls = VPLSet.concatenate(parts)
+    # Coincident layers (duplicated faces, an emitter laid on its ceiling) shoot as one surface; planes
+    # closer than the visibility ray offset are one plane, since rays cannot tell them apart.
+    corners = np.concatenate([s.positions for s in scene.surfaces])
+    diagonal = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0))) or 1.0
+    vpls = share_coincident(VPLSet.concatenate(parts), RAY_OFFSET * diagonal)
     vpls, unreachable = _drop_unreachable(scene, vpls, settings.unreachable)
     report.vpl_count = len(vpls)
     report.patch_count = sum(s.patch_count for s in scene.surfaces)

@@ -99,21 +99,70 @@ def cornell_box(scale: float = 1.0) -> Scene:
     add(back, white)
     add(floor, white)
     # Ceiling with a square hole for the light: four quads around it, the light slightly below.
-    h, z = 0.25, 2.0
-    ring = [
-        [[-1, -1, z], [-1, 1, z], [-h, 1, z], [-h, -1, z]],
-        [[h, -1, z], [h, 1, z], [1, 1, z], [1, -1, z]],
-        [[-h, -1, z], [-h, -h, z], [h, -h, z], [h, -1, z]],
-        [[-h, h, z], [-h, 1, z], [h, 1, z], [h, h, z]],
-    ]
+    ring, light = ceiling_with_light((-1, -1), (1, 1), 2.0, (0, 0), 0.25)
     for quad in ring:
         add(quad, white)
-    add([[-h, -h, z - 1e-3], [-h, h, z - 1e-3], [h, h, z - 1e-3], [h, -h, z - 1e-3]], (0.78, 0.78, 0.78), (40.0, 34.0, 26.0))
+    add(light, (0.78, 0.78, 0.78), (40.0, 34.0, 26.0))
     surfaces = [_polygon_soup("room", polys, refl, emit)]
     for name, low, high in (("tall block", (-0.65, -0.1, 0), (-0.05, 0.55, 1.2)), ("short block", (0.1, -0.6, 0), (0.7, 0.0, 0.6))):
         block = [f for k, f in enumerate(box_faces(low, high, inward=False)) if k != 4]  # no bottom face
         surfaces.append(_polygon_soup(name, [f * s for f in block], [white] * len(block), [(0, 0, 0)] * len(block)))
     return Scene(surfaces)
+
+
+def doorway_rooms(scale: float = 1.0) -> Scene:
+    """Two rooms side by side in one closed box 3.6 x 2 x 1.8 (x from -1.8 to 1.8), split at x = 0
+    by a two-sided wall (two back-to-back faces 1 mm apart) with a door 0.8 wide, 1.4 high in its
+    middle. Only the left room (x < 0) has a light, a ceiling panel; the right room is lit through
+    the doorway alone. The left room's end wall is red, so colour bleeds through the door; the
+    rest is white, the floors light grey. About 40 m^2 in all."""
+    white, grey, red = (0.73, 0.73, 0.73), (0.6, 0.6, 0.6), (0.63, 0.065, 0.05)
+    depth, height, gap = 1.8, 1.8, 5e-4
+    polys, refl, emit = [], [], []
+    for side in (-1, 1):  # -1: the lit room, x in [-1.8, 0]; +1: the dark room, x in [0, 1.8]
+        low, high = (min(0, side * depth), -1, 0), (max(0, side * depth), 1, height)
+        left, right, near, far, floor, ceiling = box_faces(low, high, inward=True)
+        end_wall = left if side < 0 else right  # the divider (the other x face) is built below
+        walls = [(end_wall, red if side < 0 else white), (near, white), (far, white), (floor, grey)]
+        if side < 0:
+            ring, light = ceiling_with_light(low[:2], high[:2], height, (-0.9, 0.0), 0.25)
+            walls += [(quad, white) for quad in ring] + [(light, (0.78, 0.78, 0.78), (40.0, 34.0, 26.0))]
+        else:
+            walls.append((ceiling, white))
+        walls += [(quad, white) for quad in _wall_with_opening(side * gap, (-1, 1), height, (-0.4, 0.4), 1.4, facing=side)]
+        for quad, rho, *e in walls:
+            polys.append(np.asarray(quad) * scale)
+            refl.append(rho)
+            emit.append(e[0] if e else (0, 0, 0))
+    return Scene([_polygon_soup("rooms", polys, refl, emit)])
+
+
+def ceiling_with_light(low, high, z: float, centre, half: float):
+    """A ceiling at height z over [low, high] in x, y (facing down) with a square hole of half-size
+    `half` at `centre`: the four quads around the hole, and the light panel 1 mm below it (facing down)."""
+    (x0, y0), (x1, y1), (cx, cy) = low, high, centre
+    a, b, c, d = cx - half, cx + half, cy - half, cy + half
+    ring = [
+        [[x0, y0, z], [x0, y1, z], [a, y1, z], [a, y0, z]],
+        [[b, y0, z], [b, y1, z], [x1, y1, z], [x1, y0, z]],
+        [[a, y0, z], [a, c, z], [b, c, z], [b, y0, z]],
+        [[a, d, z], [a, y1, z], [b, y1, z], [b, d, z]],
+    ]
+    zl = z - 1e-3
+    return ring, [[a, c, zl], [a, d, zl], [b, d, zl], [b, c, zl]]
+
+
+def _wall_with_opening(x: float, span, height: float, door, door_height: float, facing: int) -> list:
+    """A wall in the plane at x, over y in `span` and z in [0, height], facing +x (facing = 1) or -x
+    (facing = -1), with a door over y in `door` and z in [0, door_height]: three quads around it."""
+    (y0, y1), (d0, d1) = span, door
+    quads = [
+        [[x, y0, 0], [x, d0, 0], [x, d0, height], [x, y0, height]],
+        [[x, d1, 0], [x, y1, 0], [x, y1, height], [x, d1, height]],
+        [[x, d0, door_height], [x, d1, door_height], [x, d1, height], [x, d0, height]],
+    ]
+    quads = [np.array(q, dtype=np.float64) for q in quads]
+    return quads if facing > 0 else [q[::-1].copy() for q in quads]
 
 
 def _polygon_soup(name: str, quads: list[np.ndarray], reflectance: list, emission: list) -> Surface:

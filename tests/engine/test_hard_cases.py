@@ -18,7 +18,7 @@ from radiosity_addon import scenes
 from radiosity_addon.bake import bake
 from radiosity_addon.form_factors import point_polygon
 from radiosity_addon.sampling import VPLSet, place_vpls
-from radiosity_addon.scene import Scene, Surface
+from radiosity_addon.scene import Scene, Surface, triangulate_polygons
 from radiosity_addon.settings import BakeInputError, BakeSettings
 from radiosity_addon.solver import ShotKernel, StopRule, solve
 from radiosity_addon.visibility import Visibility
@@ -439,3 +439,153 @@ def test_residual_never_grows_and_error_falls_as_the_threshold_tightens():
         assert_stable(result)
         errors.append(float(np.abs(result.radiosity * 0.2 - 1.0).max()))
     assert errors[0] > errors[1] > errors[2]
+
+
+# ----------------------------------------------------------------------------------------------
+# Degenerate geometry: non-planar quads, coincident faces, coplanar emitters, T-junctions
+#
+# The scene builders below are shared with bench/hard_cases.py, which measures every case.
+
+
+def bent_face(name: str, corners, bend: float, reflectance: float, emission: float, texels: int = 8) -> Surface:
+    """A quad split 2 x 2 whose middle vertex is moved `bend` behind its front side: four non-planar
+    quads (one corner out of plane each, traced as two triangles) with the outline unchanged, so a
+    room of them stays closed and convex. Lightmap: texels x texels over the whole face."""
+    c = np.asarray(corners, dtype=np.float64)
+    front = np.cross(c[1] - c[0], c[3] - c[0])
+    front /= np.linalg.norm(front)
+    st = np.array([(s, t) for t in (0.0, 0.5, 1.0) for s in (0.0, 0.5, 1.0)])
+    positions = c[0] + st[:, :1] * (c[1] - c[0]) + st[:, 1:] * (c[3] - c[0])
+    positions[4] -= bend * front
+    quads = np.array([[0, 1, 4, 3], [1, 2, 5, 4], [3, 4, 7, 6], [4, 5, 8, 7]])
+    return Surface(name, positions, quads, reflectance, emission, lightmap_uv=st[quads], lightmap_size=(texels, texels))
+
+
+def bent_room(bend: float, rho: float = 0.5, furnace: bool = True) -> Scene:
+    """Closed unit room of bent walls (`bent_face`); every wall emits 1 (furnace) or the ceiling only."""
+    faces = scenes.box_faces((0, 0, 0), (1, 1, 1))
+    return Scene([bent_face(f"wall{k}", f, bend, rho, 1.0 if (furnace or k == 5) else 0.0) for k, f in enumerate(faces)])
+
+
+def bend_tilt(bend: float) -> float:
+    """|n' - n| of the most tilted triangle of a bent unit face: a triangle (0,0,0), (1/2,0,0),
+    (1/2,1/2,bend) has normal (0, -bend/2, 1/4) / |.|, tilted by atan(2 bend)."""
+    angle = np.arctan(2.0 * bend)
+    return float(2.0 * np.sin(angle / 2.0))
+
+
+BEND = 0.005  # 5 mm out of plane on a 1 m wall
+
+
+def test_non_planar_quads_furnace_stays_exact():
+    """A closed furnace of bent walls (4 non-planar quads a wall, 5 mm out of plane), rho = 0.5: the
+    truth is still B = E / (1 - rho) = 2 at every VPL (any closed enclosure). Tolerance: the planar
+    kernel's row sums are within 0.5% of 1 (test_room_corners_and_edges_every_vpl_against_each_wall),
+    plus the bend: a texel footprint crossing a fold lies flat on one of the two triangles, tilted by
+    at most |dn| = bend_tilt against the surface it stands for, so every factor it sends or gets is
+    off by at most |dn| of its value; a row-sum error d becomes d rho / (1 - rho) in B (= d here)."""
+    rho = 0.5
+    scene = bent_room(BEND, rho)
+    vpls, kernel, result = solve_scene(scene, threshold=1e-6, visibility=False)  # convex: nothing occludes
+    tolerance = (5e-3 + bend_tilt(BEND)) * rho / (1 - rho)
+    # Power a shot sends past its receivers (row sum short of 1) is lost: the balance is off by the
+    # same row-sum error, amplified by the same rho / (1 - rho) (power shot = emitted / (1 - rho)).
+    assert_stable(result, vpls, closed=True, rel=tolerance)
+    np.testing.assert_allclose(result.radiosity, 1.0 / (1.0 - rho), rtol=tolerance)
+
+
+def non_planar_difference(bend: float) -> tuple[float, float]:
+    """Largest |B_bent - B_planar| / B_max over VPLs of the ceiling-lit room, and B_max."""
+    _, _, planar = solve_scene(bent_room(0.0, furnace=False), threshold=1e-6)
+    _, _, bent = solve_scene(bent_room(bend, furnace=False), threshold=1e-6)
+    peak = float(planar.radiosity.max())
+    return float(np.abs(bent.radiosity - planar.radiosity).max()) / peak, peak
+
+
+def test_non_planar_quads_stay_close_to_the_planar_room():
+    """A room lit by its ceiling (E = 1, rho = 0.5), walls bent 5 mm, against the same room planar
+    (identical VPL layout). Bound from the geometry change: B_j = E_j + rho H_j. (1) The receiver's
+    normal turns by |dn|: H changes by at most (1/pi) integral over the sphere of L |omega . dn| =
+    2 |dn| L_max. (2) Where the sources moved: a uniform L gives H = L anywhere in a closed
+    enclosure, so geometry moves act on the non-uniform part of L only (|L - c| <= L_max), again at
+    most 2 |dn| L_max to first order. So |dB| <= 4 rho |dn| B_max. Measured convergence: the change is
+    first order in the bend (twice the bend, twice the change, within 10%), so it is geometry, not
+    noise."""
+    rho = 0.5
+    difference, _ = non_planar_difference(BEND)
+    assert difference <= 4 * rho * bend_tilt(BEND)
+    double, _ = non_planar_difference(2 * BEND)
+    assert double / difference == pytest.approx(2.0, rel=0.1)
+
+
+def floor_mesh(kind: str) -> Surface:
+    """The unit floor (z = 0, facing up) as one mesh of several patches with shared vertices, UVs by
+    xatlas as in a Blender bake: a 4 x 4 grid of quads, a T-junction (one quad along y < 1/2, two
+    above it, so vertex (1/2, 1/2) lies on the long quad's edge), or one octagon n-gon (the square
+    with its edge midpoints), fan-split into six triangles."""
+    if kind == "grid":
+        t = np.linspace(0.0, 1.0, 5)
+        positions = np.array([[x, y, 0.0] for y in t for x in t])
+        corners = [[j * 5 + i, j * 5 + i + 1, (j + 1) * 5 + i + 1, (j + 1) * 5 + i] for j in range(4) for i in range(4)]
+    elif kind == "T-junction":
+        positions = np.array([[0, 0, 0], [1, 0, 0], [1, 0.5, 0], [0, 0.5, 0], [0.5, 0.5, 0], [0, 1, 0], [0.5, 1, 0], [1, 1, 0]], dtype=np.float64)
+        corners = [[0, 1, 2, 3], [3, 4, 6, 5], [4, 2, 7, 6]]
+    else:
+        positions = np.array([[0, 0, 0], [0.5, 0, 0], [1, 0, 0], [1, 0.5, 0], [1, 1, 0], [0.5, 1, 0], [0, 1, 0], [0, 0.5, 0]], dtype=np.float64)
+        corners, _ = triangulate_polygons([list(range(8))])
+    return Surface(f"floor ({kind})", positions, corners, 0.5, 1.0)
+
+
+@pytest.mark.parametrize("kind", ["grid", "T-junction", "n-gon"])
+def test_meshes_of_several_patches_furnace_stays_exact(kind, record_property):
+    """Furnace cube (rho = 0.5, E = 1) whose floor is one mesh of several patches (`floor_mesh`),
+    visibility forced on: every VPL within 1% of E / (1 - rho) = 2, the furnace bound of the engine
+    issue. Texels straddling a patch edge inside a chart stand for their whole square; clipped to
+    their own patch they left a strip unsampled along the edge, and the wall texels next to it were
+    off by up to 4.8% (T-junction, measured before sampling._internal_edges)."""
+    cube = scenes.furnace_cube(0.5, 1.0, spacing=1 / 8)
+    scene = Scene(cube.surfaces[:4] + [floor_mesh(kind)] + cube.surfaces[5:])
+    result = bake(scene, BakeSettings(spacing=1 / 8, threshold=1e-5, visibility="on"))
+    error = float(np.abs(result.vpl_radiosity / 2.0 - 1.0).max())
+    record_property("measured", error)
+    record_property("tolerance", 0.01)
+    assert result.report.converged
+    assert error < 0.01
+
+
+def test_duplicate_faces_count_once(record_property):
+    """Furnace cube whose floor is there twice (two coincident surfaces, both emitting): one physical
+    floor, so every VPL of both layers is still E / (1 - rho) = 2 within the furnace's 1%. Were
+    each layer to receive and reshoot the floor's whole irradiance, the room would gain a second
+    floor's worth of light (measured +15%)."""
+    cube = scenes.furnace_cube(0.5, 1.0, spacing=1 / 8)
+    copy = scenes.quad_surface("floor copy", scenes.box_faces((0, 0, 0), (1, 1, 1))[4], 0.5, 1.0, 1 / 8)
+    result = bake(Scene(cube.surfaces + [copy]), BakeSettings(spacing=1 / 8, threshold=1e-5, visibility="on"))
+    error = float(np.abs(result.vpl_radiosity / 2.0 - 1.0).max())
+    record_property("measured", error)
+    record_property("tolerance", 0.01)
+    assert error < 0.01
+
+
+def test_emitter_laid_on_the_ceiling_it_is_cut_into(record_property):
+    """A light quad lying in the ceiling's plane, on top of an uncut ceiling (what an artist gets by
+    snapping a light panel to a ceiling), against the same room whose ceiling has a hole the light
+    fills. The ceiling under the light is hidden by it (it neither shoots nor hides anything else),
+    so the walls hold the same discrete system in both: they agree within 1e-3 per VPL, a thousand
+    times the stopping residual (both solve to 1e-6 of the emitted power). Counted as two surfaces,
+    the hidden ceiling shot its irradiance too: 1% off."""
+    spacing, faces = 1 / 8, scenes.box_faces((0, 0, 0), (1, 1, 1))
+    a, b = 0.375, 0.625
+    light = scenes.quad_surface("light", [[a, a, 1], [a, b, 1], [b, b, 1], [b, a, 1]], 0.0, 10.0, spacing / 2)
+    walls = [scenes.quad_surface(f"wall{k}", f, 0.5, 0.0, spacing) for k, f in enumerate(faces[:5])]
+    ring, _ = scenes.ceiling_with_light((0, 0), (1, 1), 1.0, (0.5, 0.5), 0.125)
+    cut = Scene(walls + [scenes.quad_surface(f"ceiling {k}", q, 0.5, 0.0, spacing) for k, q in enumerate(ring)] + [light])
+    laid = Scene(walls + [scenes.quad_surface("ceiling", faces[5], 0.5, 0.0, spacing), light])
+    settings = BakeSettings(spacing=spacing, threshold=1e-6)
+    reference, result = bake(cut, settings), bake(laid, settings)
+    on_walls = result.vpl_surface < 5
+    assert (reference.vpl_surface < 5).sum() == on_walls.sum()
+    error = float(np.abs(result.vpl_radiosity[on_walls] / reference.vpl_radiosity[reference.vpl_surface < 5] - 1.0).max())
+    record_property("measured", error)
+    record_property("tolerance", 1e-3)
+    assert error < 1e-3
