@@ -1,12 +1,15 @@
 """What accuracy costs in time, ours next to Cycles (issue 4). One command:
 
-    /work/venv/bin/python bench/accuracy_study.py            # full study, ~15-25 min on 2 cores
+    /work/venv/bin/python bench/accuracy_study.py            # full study, ~35 min on 2 cores
     /work/venv/bin/python bench/accuracy_study.py --quick    # a smoke run of every step, ~2 min
+    /work/venv/bin/python bench/accuracy_study.py --scenes doorway   # measure one reference scene again
 
-Writes docs/accuracy.csv (one row per method x setting), docs/accuracy_reference.csv (the Cornell
-references and their noise), docs/accuracy_ratio.csv (time to reach each error level, ours vs
-Cycles), docs/accuracy.json (the same, with the run configuration), and the plots
-docs/accuracy_rmse.png and docs/accuracy_cornell.png.
+Writes docs/accuracy.csv (one row per scene x method x setting), docs/accuracy_reference.csv (the
+Cycles references of each reference scene and spacing, and their noise), docs/accuracy_ratio.csv
+(per reference scene, time to reach each error level, ours vs Cycles), docs/accuracy.json (the same,
+with the run configuration), docs/accuracy_summary.md, and the plots docs/accuracy_rmse.png (relative
+RMSE of every scene) and docs/accuracy_cornell.png, docs/accuracy_doorway.png (every metric of one
+reference scene).
 
 Scenes and truth:
 - parallel / perpendicular unit squares (radiosity_addon.scenes), E = 1, rho = 0.5: exact texel truth
@@ -14,7 +17,9 @@ Scenes and truth:
   receiver texels scored (the emitter's texels are E / pi exactly in both).
 - furnace cube, rho = 0.5, E = 1: every texel's truth is E / (1 - rho) / pi; once with the hand-made
   per-face UVs (exact_uv) and once with the xatlas atlas the product uses.
-- Cornell box (radiosity_addon.scenes.cornell_box): truth is Cycles, baked into the engine's own
+- reference scenes (REFERENCE_SCENES), each at its own spacings: the Cornell box
+  (radiosity_addon.scenes.cornell_box) and two rooms lit through a doorway (scenes.doorway_rooms:
+  the light in one room, the other lit only through the door in a 0.1-thick wall). Truth is Cycles, baked into the engine's own
   lightmap UVs (bench/cycles_ref.py) at --ref-samples with two seeds, the second through the
   point-mirrored UV layout so texels centred on chart borders are covered too; the reference is their
   mean (where both have the texel) plus E / pi on the light's texels. Its noise is estimated from the
@@ -22,8 +27,8 @@ Scenes and truth:
   sigma / sqrt(2) where both bakes cover a texel and sigma where one does.
 
 Texels scored: those our VPLs own (VPL texel >= 0, recomputed with sampling.place_vpls from the
-lightmap's UVs, which is exactly what the bake did), never the dilated ones; on the Cornell box, also
-covered by the reference. Metrics: see bench/truth.py (rmse, rel_rmse = rmse / mean truth, p95_rel,
+lightmap's UVs, which is exactly what the bake did), never the dilated ones; on the reference scenes,
+also covered by the reference. Metrics: see bench/truth.py (rmse, rel_rmse = rmse / mean truth, p95_rel,
 mean_rel = error of the area-weighted mean luminance). Wall time = median of --runs runs of the whole
 call (our `bake()`, Cycles' `bpy.ops.object.bake`) in this process.
 """
@@ -48,11 +53,13 @@ sys.path.insert(0, str(ROOT / "bench"))
 from radiosity_addon.bake import bake  # noqa: E402
 from radiosity_addon.sampling import place_vpls  # noqa: E402
 from radiosity_addon.scene import Surface  # noqa: E402
-from radiosity_addon.scenes import cornell_box, furnace_cube, parallel_squares, perpendicular_squares  # noqa: E402
+from radiosity_addon.scenes import cornell_box, doorway_rooms, furnace_cube, parallel_squares, perpendicular_squares  # noqa: E402
 from radiosity_addon.settings import BakeSettings  # noqa: E402
 from truth import lambert_polygon, metrics, texel_average  # noqa: E402
 
 DOCS = ROOT / "docs"
+# Scenes whose truth is Cycles: name -> (factory, title).
+REFERENCE_SCENES = {"cornell": (cornell_box, "Cornell box"), "doorway": (doorway_rooms, "Two rooms lit through a doorway")}
 EMITTER_SQUARE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=np.float64)
 
 
@@ -138,85 +145,106 @@ def study_furnace(cfg, rows: list) -> None:
                 log(f"  furnace {variant:38s} spacing {spacing:.4g}: {wall:7.3f} s  rel_rmse {err['rel_rmse']:.2e}  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
 
 
-# ---------------------------------------------------------------- Cornell box against Cycles
+# ---------------------------------------------------------------- reference scenes against Cycles
 
 
-def study_cornell(cfg, rows: list, ref_rows: list) -> None:
-    from cycles_ref import SENTINEL, CyclesBaker
+def bake_ours_at(factory, spacing: float, cfg) -> dict:
+    """Our bakes of one scene at one spacing, every threshold with visibility on plus one with it off:
+    {(threshold, visibility): (settings, first result, median wall, walls)}, all on the same UVs."""
+    combos = [(th, "on") for th in cfg.thresholds] + [(1e-3, "off")]
+    results = {}
+    for threshold, visibility in combos:
+        settings = BakeSettings(spacing=spacing, threshold=threshold, visibility=visibility)
+        results[(threshold, visibility)] = (settings,) + run_ours(factory, settings, cfg.runs)
+    lightmaps = next(iter(results.values()))[1].lightmaps
+    for _, result, _, _ in results.values():
+        for a, b in zip(lightmaps, result.lightmaps):
+            assert a.width == b.width and a.height == b.height and np.array_equal(a.uv, b.uv), "xatlas not deterministic"
+    return results
 
-    for spacing in cfg.cornell_spacings:
-        log(f"  Cornell spacing {spacing:g}")
-        # Our bakes first (their UVs define the texels), then the reference into those UVs.
-        ours_results = {}
-        combos = [(th, "on") for th in cfg.thresholds] + [(1e-3, "off")]
-        for threshold, visibility in combos:
-            settings = BakeSettings(spacing=spacing, threshold=threshold, visibility=visibility)
-            ours_results[(threshold, visibility)] = (settings,) + run_ours(cornell_box, settings, cfg.runs)
-        scene = cornell_box()
+
+def cycles_reference(baker, texels: list, ref_samples: int) -> dict:
+    """Two Cycles bakes at `ref_samples` (plain and mirrored UV layout, different seeds), merged per
+    texel, with the noise estimate of the docstring. Returns the scored texels' truth and area, the
+    masks, the floors and the bake times."""
+    from cycles_ref import SENTINEL
+
+    baker.bake(1, seed=0)  # warm-up: first bake compiles kernels and builds caches
+    ref_a, sec_a = baker.bake(ref_samples, seed=1)
+    ref_b, sec_b = baker.bake(ref_samples, seed=2, mirror=True)
+    ref, cover, var_weight, diffs, in_a = [], [], [], [], []
+    for t, a_img, b_img in zip(texels, ref_a, ref_b):
+        a = a_img.reshape(-1, 3)[t["texel"]]
+        b = b_img.reshape(-1, 3)[t["texel"]]
+        has_a = (a > SENTINEL / 2).all(axis=1)
+        has_b = (b > SENTINEL / 2).all(axis=1)
+        both = has_a & has_b
+        value = np.where(both[:, None], 0.5 * (a + b), np.where(has_a[:, None], a, b))
+        ref.append(value + t["emission"] / np.pi)
+        cover.append(has_a | has_b)
+        in_a.append(has_a)
+        var_weight.append(np.where(both, 0.5, 1.0))
+        diffs.append((a - b)[both])
+    diffs = np.concatenate(diffs)
+    sigma = float(np.sqrt(np.mean(diffs**2) / 2.0))  # RMS noise of one reference bake
+    cover_all = np.concatenate(cover)
+    weight = np.concatenate(var_weight)[cover_all]
+    # Texels Cycles bakes itself through the plain layout (the rest it fills from neighbours with
+    # its margin): scored separately, for both methods, to show what the border texels cost.
+    inner = np.concatenate(in_a)[cover_all]
+    return {
+        "truth": np.concatenate(ref)[cover_all], "area": np.concatenate([t["area"] for t in texels])[cover_all],
+        "cover": cover_all, "inner": inner, "sigma": sigma, "both_count": int(len(diffs)),
+        "floor": float(sigma * np.sqrt(np.mean(weight))),  # RMS noise of the averaged reference
+        "floor_inner": float(sigma * np.sqrt(np.mean(weight[inner]))), "seconds": 0.5 * (sec_a + sec_b),
+    }
+
+
+def reference_scores(ref: dict, values: np.ndarray) -> dict:
+    """Metrics of per-texel values (already restricted to the scored texels) against the reference,
+    over all scored texels and (inner_*) over those Cycles bakes itself."""
+    truth, area, inner = ref["truth"], ref["area"], ref["inner"]
+    err = metrics(values, truth, area, ref["floor"])
+    inner_err = metrics(values[inner], truth[inner], area[inner], ref["floor_inner"])
+    err.update({f"inner_{k}": v for k, v in inner_err.items()})
+    return err
+
+
+def reference_row(scene_name: str, spacing: float, ref: dict, ref_samples: int) -> dict:
+    truth, owned, scored = ref["truth"], int(len(ref["cover"])), int(ref["cover"].sum())
+    return {
+        "scene": scene_name, "spacing": spacing, "ref_samples": ref_samples, "seconds_per_bake": ref["seconds"],
+        "texels_owned": owned, "texels_scored": scored, "texels_missed_by_both_bakes": owned - scored,
+        "texels_in_both_bakes": ref["both_count"], "texels_in_plain_bake": int(ref["inner"].sum()),
+        "noise_one_bake_rmse": ref["sigma"], "floor_rmse": ref["floor"], "mean_truth": float(truth.mean()),
+        "rel_noise_one_bake": ref["sigma"] / float(truth.mean()), "rel_floor": ref["floor"] / float(truth.mean()),
+        "inner_rel_floor": ref["floor_inner"] / float(truth[ref["inner"]].mean()),
+    }
+
+
+def study_reference(cfg, scene_name: str, factory, spacings: list, rows: list, ref_rows: list) -> None:
+    """One scene whose truth is Cycles: per spacing, our bakes first (their UVs define the texels),
+    then the reference into those UVs, then Cycles as a competitor at each sample count."""
+    from cycles_ref import CyclesBaker
+
+    for spacing in spacings:
+        log(f"  {scene_name} spacing {spacing:g}")
+        ours_results = bake_ours_at(factory, spacing, cfg)
+        scene = factory()
         lightmaps = next(iter(ours_results.values()))[1].lightmaps
-        for _, result, _, _ in ours_results.values():
-            for a, b in zip(lightmaps, result.lightmaps):
-                assert a.width == b.width and a.height == b.height and np.array_equal(a.uv, b.uv), "xatlas not deterministic"
         texels = [texels_of(s, lm, k) for k, (s, lm) in enumerate(zip(scene.surfaces, lightmaps))]
-
         baker = CyclesBaker(scene, lightmaps)
-        baker.bake(1, seed=0)  # warm-up: first bake compiles kernels and builds caches
-        ref_a, sec_a = baker.bake(cfg.ref_samples, seed=1)
-        ref_b, sec_b = baker.bake(cfg.ref_samples, seed=2, mirror=True)
-        ref, cover, var_weight, diffs, in_a = [], [], [], [], []
-        for t, a_img, b_img in zip(texels, ref_a, ref_b):
-            a = a_img.reshape(-1, 3)[t["texel"]]
-            b = b_img.reshape(-1, 3)[t["texel"]]
-            has_a = (a > SENTINEL / 2).all(axis=1)
-            has_b = (b > SENTINEL / 2).all(axis=1)
-            both = has_a & has_b
-            value = np.where(both[:, None], 0.5 * (a + b), np.where(has_a[:, None], a, b))
-            ref.append(value + t["emission"] / np.pi)
-            cover.append(has_a | has_b)
-            in_a.append(has_a)
-            var_weight.append(np.where(both, 0.5, 1.0))
-            diffs.append((a - b)[both])
-        diffs = np.concatenate(diffs)
-        sigma = float(np.sqrt(np.mean(diffs**2) / 2.0))  # RMS noise of one reference bake
-        cover_all = np.concatenate(cover)
-        weight = np.concatenate(var_weight)[cover_all]
-        floor = float(sigma * np.sqrt(np.mean(weight)))  # RMS noise of the averaged reference
-        truth = np.concatenate(ref)[cover_all]
-        area = np.concatenate([t["area"] for t in texels])[cover_all]
-        # Texels Cycles bakes itself through the plain layout (the rest it fills from neighbours with
-        # its margin): scored separately, for both methods, to show what the border texels cost.
-        inner = np.concatenate(in_a)[cover_all]
-        floor_inner = float(sigma * np.sqrt(np.mean(weight[inner])))
-
-        def both_scores(values) -> dict:
-            err = metrics(values, truth, area, floor)
-            inner_err = metrics(values[inner], truth[inner], area[inner], floor_inner)
-            err.update({f"inner_{k}": v for k, v in inner_err.items()})
-            return err
-        owned = int(len(cover_all))
-        ref_rows.append({
-            "spacing": spacing, "ref_samples": cfg.ref_samples, "seconds_per_bake": 0.5 * (sec_a + sec_b),
-            "texels_owned": owned, "texels_scored": int(cover_all.sum()),
-            "texels_missed_by_both_bakes": int(owned - cover_all.sum()),
-            "texels_in_both_bakes": int(len(diffs)), "texels_in_plain_bake": int(inner.sum()),
-            "noise_one_bake_rmse": sigma, "floor_rmse": floor, "mean_truth": float(truth.mean()),
-            "rel_noise_one_bake": sigma / float(truth.mean()), "rel_floor": floor / float(truth.mean()),
-            "inner_rel_floor": floor_inner / float(truth[inner].mean()),
-        })
-        log(f"    reference {cfg.ref_samples} samples x 2: {sec_a:.1f} s + {sec_b:.1f} s; {int(cover_all.sum())}/{owned} owned texels covered; "
-            f"noise per bake {sigma / truth.mean():.2%}, floor {floor / truth.mean():.2%} of the mean")
-
-        def score(images) -> dict:
-            values = np.concatenate([img.reshape(-1, 3)[t["texel"]] + t["emission"] / np.pi
-                                     for img, t in zip(images, texels)])[cover_all]
-            return both_scores(values)
+        ref = cycles_reference(baker, texels, cfg.ref_samples)
+        ref_rows.append(reference_row(scene_name, spacing, ref, cfg.ref_samples))
+        mean = float(ref["truth"].mean())
+        log(f"    reference {cfg.ref_samples} samples x 2: {ref['seconds']:.1f} s per bake; {int(ref['cover'].sum())}/{len(ref['cover'])} owned texels covered; "
+            f"noise per bake {ref['sigma'] / mean:.2%}, floor {ref['floor'] / mean:.2%} of the mean")
 
         for (threshold, visibility), (settings, result, wall, walls) in ours_results.items():
-            images = [our_values(lm, t["texel"]) for lm, t in zip(result.lightmaps, texels)]
-            values = np.concatenate(images)[cover_all]
-            err = both_scores(values)
+            values = np.concatenate([our_values(lm, t["texel"]) for lm, t in zip(result.lightmaps, texels)])[ref["cover"]]
+            err = reference_scores(ref, values)
             variant = f"threshold {threshold:g}" + (", visibility off" if visibility == "off" else "")
-            rows.append(our_row("cornell", variant, settings, result, wall, walls, err))
+            rows.append(our_row(scene_name, variant, settings, result, wall, walls, err))
             log(f"    ours   {variant:28s}: {wall:7.2f} s  VPLs {result.report.vpl_count:6d} shots {result.report.shots:6d}  rel_rmse {err['rel_rmse']:.2e} (inner {err['inner_rel_rmse']:.2e})  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
 
         for samples in cfg.cycles_samples:
@@ -224,10 +252,11 @@ def study_cornell(cfg, rows: list, ref_rows: list) -> None:
             for run in range(cfg.runs):
                 images, seconds = baker.bake(samples, seed=100 + run, margin=2)
                 walls.append(seconds)
-                errs.append(score(images))
+                values = np.concatenate([img.reshape(-1, 3)[t["texel"]] + t["emission"] / np.pi for img, t in zip(images, texels)])
+                errs.append(reference_scores(ref, values[ref["cover"]]))
             err = {k: statistics.median(e[k] for e in errs) for k in errs[0]}
             rows.append({
-                "scene": "cornell", "method": "cycles", "variant": f"spacing {spacing:g}", "spacing": spacing,
+                "scene": scene_name, "method": "cycles", "variant": f"spacing {spacing:g}", "spacing": spacing,
                 "threshold": "", "visibility": "", "occlusion_simulated": True, "samples": samples,
                 "seconds": statistics.median(walls), "seconds_runs": " ".join(f"{w:.3f}" for w in walls),
                 "vpls": "", "shots": "", "rays": "", "residual": "", **err,
@@ -262,31 +291,52 @@ def time_to_reach(front: list[tuple[float, float]], level: float) -> float | Non
     return None
 
 
-def ratio_table(rows: list, metric: str, levels: list[float]) -> list[dict]:
-    corn = [r for r in rows if r["scene"] == "cornell" and r.get("visibility") != "off"]
-    groups = {"all spacings": corn}
-    for spacing in sorted({r["spacing"] for r in corn}):
-        groups[f"spacing {spacing:g}"] = [r for r in corn if r["spacing"] == spacing]
+def ratio_table(rows: list, scene: str, metric: str, levels: list[float]) -> list[dict]:
+    members_of_scene = [r for r in rows if r["scene"] == scene and r.get("visibility") != "off"]
+    groups = {"all spacings": members_of_scene}
+    for spacing in sorted({r["spacing"] for r in members_of_scene}):
+        groups[f"spacing {spacing:g}"] = [r for r in members_of_scene if r["spacing"] == spacing]
     table = []
     for group, members in groups.items():
         ours = pareto([(r["seconds"], r[metric]) for r in members if r["method"] == "ours"])
         cyc = pareto([(r["seconds"], r[metric]) for r in members if r["method"] == "cycles"])
         for level in levels:
             a, b = time_to_reach(ours, level), time_to_reach(cyc, level)
-            table.append({"texels": group, "metric": metric, "error_level": level, "ours_seconds": a, "cycles_seconds": b,
+            table.append({"scene": scene, "texels": group, "metric": metric, "error_level": level, "ours_seconds": a, "cycles_seconds": b,
                           "cycles_over_ours": (b / a) if a and b else None,
                           "ours_upper_bound": bool(ours and level >= ours[0][1]),
                           "cycles_upper_bound": bool(cyc and level >= cyc[0][1])})
     return table
 
 
+REFERENCE_METRICS = (
+    ("rel_rmse", "relative RMSE, all texels we own"), ("inner_rel_rmse", "relative RMSE, texels Cycles bakes itself"),
+    ("p95_rel", "95th percentile of per-texel relative error"), ("mean_rel", "relative error of the area-weighted mean"),
+)
+
+
+def _log_axes(ax, ylabel: str) -> None:
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("wall time, s (median of runs)")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+
+
 def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
+    """accuracy_rmse.png: relative RMSE vs time for every scene, one panel each;
+    accuracy_<scene>.png per reference scene: the four metrics against its Cycles reference."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(17, 5.4))
+    reference_scenes = [name for name in REFERENCE_SCENES if any(r["scene"] == name for r in rows)]
+    panels = 2 + len(reference_scenes)
+    grid = (1, panels) if panels <= 3 else (2, (panels + 1) // 2)
+    fig, axes = plt.subplots(*grid, figsize=(7 * grid[1], 5.6 * grid[0]), squeeze=False)
+    axes = axes.ravel()
     ax = axes[0]
     for scene, colour in (("parallel", "tab:blue"), ("perpendicular", "tab:orange")):
         for vis, style in (("off", "-"), ("on", "--")):
@@ -306,48 +356,38 @@ def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
         style = "-" if variant.startswith("exact") else ":"
         ax.plot([p[0] for p in pts], [p[1] for p in pts], style, marker="o", color=cmap(k / max(len(variants) - 1, 1)), label=variant)
     ax.set_title("Furnace cube, rho 0.5 (exact truth)")
-    ax = axes[2]
-    _cornell_axes(ax, rows, ref_rows, "rel_rmse", plt)
-    ax.set_title("Cornell box vs Cycles reference")
+    for ax, scene in zip(axes[2:], reference_scenes):
+        _reference_axes(ax, rows, ref_rows, scene, "rel_rmse", plt)
+        ax.set_title(f"{REFERENCE_SCENES[scene][1]} vs Cycles reference")
     for ax in axes:
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("wall time, s (median of runs)")
-        ax.set_ylabel("relative RMSE over texels")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        _log_axes(ax, "relative RMSE over texels")
     fig.suptitle("Error vs time: radiosity baker (ours) and Cycles' Diffuse bake (log-log)")
     fig.tight_layout()
     fig.savefig(out_dir / "accuracy_rmse.png", dpi=110)
     plt.close(fig)
 
-    fig, axes = plt.subplots(2, 2, figsize=(14, 11))
-    axes = axes.ravel()
-    for ax, metric, label in zip(axes, ("rel_rmse", "inner_rel_rmse", "p95_rel", "mean_rel"),
-                                 ("relative RMSE, all texels we own", "relative RMSE, texels Cycles bakes itself",
-                                  "95th percentile of per-texel relative error", "relative error of the area-weighted mean")):
-        ax.set_title(label)
-        _cornell_axes(ax, rows, ref_rows, metric, plt)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("wall time, s (median of runs)")
-        ax.set_ylabel(label)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle("Cornell box, error vs wall time (log-log): ours, one line per threshold, points = spacings h;\nCycles Diffuse bake, one line per spacing, points = samples per texel")
-    fig.tight_layout()
-    fig.savefig(out_dir / "accuracy_cornell.png", dpi=110)
-    plt.close(fig)
+    for scene in reference_scenes:
+        fig, axes = plt.subplots(2, 2, figsize=(14, 11))
+        for ax, (metric, label) in zip(axes.ravel(), REFERENCE_METRICS):
+            ax.set_title(label)
+            _reference_axes(ax, rows, ref_rows, scene, metric, plt)
+            _log_axes(ax, label)
+        fig.suptitle(f"{REFERENCE_SCENES[scene][1]}, error vs wall time (log-log): ours, one line per threshold, points = spacings h;\n"
+                     "Cycles Diffuse bake, one line per spacing, points = samples per texel")
+        fig.tight_layout()
+        fig.savefig(out_dir / f"accuracy_{scene}.png", dpi=110)
+        plt.close(fig)
 
 
-def _cornell_axes(ax, rows, ref_rows, metric, plt) -> None:
-    corn = [r for r in rows if r["scene"] == "cornell"]
-    spacings = sorted({r["spacing"] for r in corn})
+def _reference_axes(ax, rows, ref_rows, scene, metric, plt) -> None:
+    members = [r for r in rows if r["scene"] == scene]
+    scene_refs = [r for r in ref_rows if r["scene"] == scene]
+    spacings = sorted({r["spacing"] for r in members})
     reds = plt.get_cmap("autumn")
     blues = plt.get_cmap("winter")
-    ours_variants = sorted({r["variant"] for r in corn if r["method"] == "ours"})
+    ours_variants = sorted({r["variant"] for r in members if r["method"] == "ours"})
     for k, variant in enumerate(ours_variants):
-        pts = sorted((r["seconds"], r[metric], r["spacing"]) for r in corn if r["method"] == "ours" and r["variant"] == variant)
+        pts = sorted((r["seconds"], r[metric], r["spacing"]) for r in members if r["method"] == "ours" and r["variant"] == variant)
         style = ":" if "visibility off" in variant else "-"
         ax.plot([p[0] for p in pts], [p[1] for p in pts], style, marker="s", color=reds(k / max(len(ours_variants), 1)), label=f"ours, {variant}")
         if k == 0:
@@ -355,17 +395,17 @@ def _cornell_axes(ax, rows, ref_rows, metric, plt) -> None:
                 ax.annotate(f"h={s:g}", (t, e), textcoords="offset points", xytext=(4, -10), fontsize=7, color="darkred")
     for k, spacing in enumerate(spacings):
         colour = blues(k / max(len(spacings) - 1, 1))
-        pts = sorted((r["seconds"], r[metric], r["samples"]) for r in corn if r["method"] == "cycles" and r["spacing"] == spacing)
+        pts = sorted((r["seconds"], r[metric], r["samples"]) for r in members if r["method"] == "cycles" and r["spacing"] == spacing)
         if pts:
             ax.plot([p[0] for p in pts], [p[1] for p in pts], "--", marker="^", color=colour, label=f"Cycles, h={spacing:g}")
             if k == len(spacings) - 1:
                 for t, e, s in pts:
                     ax.annotate(f"{s} spp", (t, e), textcoords="offset points", xytext=(4, 4), fontsize=7, color=colour)
         if metric in ("rel_rmse", "inner_rel_rmse"):
-            ref = next((r for r in ref_rows if r["spacing"] == spacing), None)
+            ref = next((r for r in scene_refs if r["spacing"] == spacing), None)
             if ref is not None:
                 ax.axhline(ref["rel_floor" if metric == "rel_rmse" else "inner_rel_floor"], color=colour, lw=0.8, ls="-.", alpha=0.7)
-    if metric in ("rel_rmse", "inner_rel_rmse") and ref_rows:
+    if metric in ("rel_rmse", "inner_rel_rmse") and scene_refs:
         ax.plot([], [], color="grey", lw=0.8, ls="-.", label="reference noise floor (per h)")
 
 
@@ -403,35 +443,14 @@ def _fmt_ratio(ours, cycles, bound=False) -> str:
     return f"ours {ratio:.1f}x faster" if ratio >= 1 else f"ours {1 / ratio:.1f}x slower"
 
 
-def publish(data: dict, out: Path) -> None:
-    """Ratio tables, CSVs, JSON, plots and a Markdown summary from the measured rows."""
-    rows, ref_rows = data["rows"], data["reference"]
-    table = [entry for metric, levels in ERROR_LEVELS.items() for entry in ratio_table(rows, metric, levels)] if ref_rows else []
-    data = dict(data, ratio=table)
-    write_csv(out / "accuracy.csv", rows)
-    write_csv(out / "accuracy_reference.csv", ref_rows)
-    write_csv(out / "accuracy_ratio.csv", table)
-    (out / "accuracy.json").write_text(json.dumps(data, indent=1, default=str) + "\n")
-    plots(rows, ref_rows, out)
-    lines = [
-        "# Accuracy study summary (generated by bench/accuracy_study.py; do not edit)",
-        "",
-        f"Engine commit {data.get('engine_commit', '?')}, {data.get('cpus')} CPUs, study took {data.get('total_seconds', 0) / 60:.1f} min "
-        f"(load average at the end {', '.join(f'{x:.1f}' for x in data.get('load_average_at_end', []))}).",
-        "",
-        "## Cornell box: time to reach an error level, ours vs Cycles",
-        "",
-        "Each method's Pareto front over all its measured settings (ours: spacing x threshold with visibility on; "
-        "Cycles: spacing x samples), time interpolated linearly in log(time)-log(error) between the two front "
-        "points around the level; '<= t' = the fastest measured setting already beats the level (an upper bound); "
-        "'not reached' = no measured setting got there. Error = relative RMSE over the "
-        "texels we own (all), or over the texels Cycles bakes itself (inner: chart-border texels Cycles leaves to "
-        "its margin fill are left out).",
-        "",
-    ]
-    for metric, label in (("rel_rmse", "relative RMSE, all texels"), ("inner_rel_rmse", "relative RMSE, inner texels"),
-                          ("p95_rel", "95th-percentile relative error"), ("mean_rel", "error of the area-weighted mean")):
-        entries = [e for e in table if e["metric"] == metric and e["texels"] == "all spacings"]
+RATIO_METRICS = (("rel_rmse", "relative RMSE, all texels"), ("inner_rel_rmse", "relative RMSE, inner texels"),
+                 ("p95_rel", "95th-percentile relative error"), ("mean_rel", "error of the area-weighted mean"))
+
+
+def _ratio_lines(table: list, scene: str) -> list[str]:
+    lines = [f"## {REFERENCE_SCENES[scene][1]}: time to reach an error level, ours vs Cycles", ""]
+    for metric, label in RATIO_METRICS:
+        entries = [e for e in table if e["scene"] == scene and e["metric"] == metric and e["texels"] == "all spacings"]
         if not entries:
             continue
         lines += [f"### {label}", "", "| error | ours | Cycles | ratio |", "|---|---|---|---|"]
@@ -441,16 +460,94 @@ def publish(data: dict, out: Path) -> None:
                          f"{_fmt_ratio(e['ours_seconds'], e['cycles_seconds'], e['ours_upper_bound'] and e['cycles_upper_bound'])}"
                          f"{' (one side a bound)' if e['ours_upper_bound'] != e['cycles_upper_bound'] and e['ours_seconds'] and e['cycles_seconds'] else ''} |")
         lines.append("")
-    if ref_rows:
-        lines += ["## Cornell references", "", "| spacing | samples x 2 | texels scored / owned | noise of one bake | floor (noise of the mean) |", "|---|---|---|---|---|"]
-        for r in ref_rows:
-            lines.append(f"| {r['spacing']:g} | {r['ref_samples']} | {r['texels_scored']} / {r['texels_owned']} | {r['rel_noise_one_bake']:.2%} | {r['rel_floor']:.2%} |")
-        lines.append("")
-    lines += ["## Every setting", "", "| scene | method | setting | spacing | s | VPLs | shots | rays | rel RMSE | p95 rel | mean rel |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    return lines
+
+
+def _reference_lines(ref_rows: list) -> list[str]:
+    lines = ["## References (Cycles, two seeds) and their noise", "",
+             "| scene | spacing | samples x 2 | texels scored / owned | noise of one bake | floor (noise of the mean) | floor, inner texels |",
+             "|---|---|---|---|---|---|---|"]
+    for r in ref_rows:
+        lines.append(f"| {r['scene']} | {r['spacing']:g} | {r['ref_samples']} | {r['texels_scored']} / {r['texels_owned']} | "
+                     f"{r['rel_noise_one_bake']:.2%} | {r['rel_floor']:.2%} | {r['inner_rel_floor']:.2%} |")
+    return lines + [""]
+
+
+def _settings_lines(rows: list) -> list[str]:
+    lines = ["## Every setting", "", "| scene | method | setting | spacing | s | VPLs | shots | rays | rel RMSE | p95 rel | mean rel |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         setting = r["variant"] + (f", {r['samples']} samples" if r["method"] == "cycles" else "")
         lines.append(f"| {r['scene']} | {r['method']} | {setting} | {r['spacing']:.4g} | {r['seconds']:.3f} | {r['vpls']} | {r['shots']} | {r['rays']} | "
                      f"{r['rel_rmse']:.2e} | {r['p95_rel']:.2e} | {r['mean_rel']:.2e} |")
+    return lines
+
+
+def preset_fit(rows: list) -> dict:
+    """What radiosity_addon/estimates.py holds, from the Cornell rows (ours, visibility on): the
+    log-log least-squares line of wall seconds against VPLs, and each quality preset's measured
+    relative RMSE and time relative to Draft (the row at its spacing and threshold)."""
+    from radiosity_addon.estimates import PRESETS, STUDY_DIAGONAL
+
+    cornell = [r for r in rows if r["scene"] == "cornell" and r["method"] == "ours" and r["visibility"] != "off"]
+    vpls = np.array([float(r["vpls"]) for r in cornell])
+    seconds = np.array([float(r["seconds"]) for r in cornell])
+    slope, intercept = np.polyfit(np.log(vpls / 1000.0), np.log(seconds), 1)
+    measured = {}
+    for p in PRESETS:
+        spacing = STUDY_DIAGONAL / p.texels_per_diagonal
+        row = next(r for r in cornell if abs(float(r["spacing"]) - spacing) <= 1e-6 * spacing and float(r["threshold"]) == p.threshold)
+        measured[p.key] = (float(row["rel_rmse"]), float(row["p95_rel"]), float(row["seconds"]))
+    draft = measured["DRAFT"][2]
+    return {
+        "seconds_at_1000": float(math.exp(intercept)), "seconds_exponent": float(slope),
+        "presets": {key: {"measured_rmse": rmse, "measured_p95": p95, "relative_cost": t / draft, "seconds": t}
+                    for key, (rmse, p95, t) in measured.items()},
+    }
+
+
+def _preset_lines(fit: dict) -> list[str]:
+    lines = ["## Quality presets and the time estimate (radiosity_addon/estimates.py)", "",
+             f"Whole-bake seconds ~ {fit['seconds_at_1000']:.3g} x (VPLs / 1000)^{fit['seconds_exponent']:.3g} on this machine.", "",
+             "| preset | rel RMSE | p95 rel | seconds | x Draft |", "|---|---|---|---|---|"]
+    for key, p in fit["presets"].items():
+        lines.append(f"| {key} | {p['measured_rmse']:.2%} | {p['measured_p95']:.1%} | {p['seconds']:.2f} | {p['relative_cost']:.2f} |")
+    return lines + [""]
+
+
+def publish(data: dict, out: Path) -> None:
+    """Ratio tables, CSVs, JSON, plots and a Markdown summary from the measured rows."""
+    rows, ref_rows = data["rows"], data["reference"]
+    scenes = [name for name in REFERENCE_SCENES if any(r["scene"] == name for r in ref_rows)]
+    table = [entry for scene in scenes for metric, levels in ERROR_LEVELS.items() for entry in ratio_table(rows, scene, metric, levels)]
+    data = dict(data, ratio=table)
+    write_csv(out / "accuracy.csv", rows)
+    write_csv(out / "accuracy_reference.csv", ref_rows)
+    write_csv(out / "accuracy_ratio.csv", table)
+    (out / "accuracy.json").write_text(json.dumps(data, indent=1, default=str) + "\n")
+    plots(rows, ref_rows, out)
+    lines = [
+        "# Accuracy study summary (generated by bench/accuracy_study.py; do not edit)",
+        "",
+        f"Command `{data.get('command', '?')}`, engine commit {data.get('engine_commit', '?')}, {data.get('cpus')} CPUs, "
+        f"study took {data.get('total_seconds', 0) / 60:.1f} min "
+        f"(load average at the end {', '.join(f'{x:.1f}' for x in data.get('load_average_at_end', []))}).",
+        "",
+        "Ratio tables: each method's Pareto front over all its measured settings (ours: spacing x threshold with visibility on; "
+        "Cycles: spacing x samples), time interpolated linearly in log(time)-log(error) between the two front "
+        "points around the level; '<= t' = the fastest measured setting already beats the level (an upper bound); "
+        "'not reached' = no measured setting got there. Error = relative RMSE over the "
+        "texels we own (all), or over the texels Cycles bakes itself (inner: chart-border texels Cycles leaves to "
+        "its margin fill are left out).",
+        "",
+    ]
+    for scene in scenes:
+        lines += _ratio_lines(table, scene)
+    if "cornell" in scenes:
+        lines += _preset_lines(preset_fit(rows))
+    if ref_rows:
+        lines += _reference_lines(ref_rows)
+    lines += _settings_lines(rows)
     (out / "accuracy_summary.md").write_text("\n".join(lines) + "\n")
 
 
@@ -469,8 +566,10 @@ def main(argv=None) -> int:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--ref-samples", type=int, default=8192)
     parser.add_argument("--out", type=Path, default=DOCS)
-    parser.add_argument("--skip-cornell", action="store_true")
+    parser.add_argument("--skip-references", action="store_true", help="only the scenes with exact truth (no Cycles)")
     parser.add_argument("--replot", action="store_true", help="only redo tables, summary and plots from <out>/accuracy.json")
+    parser.add_argument("--scenes", help="comma-separated reference scenes to measure again; their rows in <out>/accuracy.json "
+                                         "are replaced, all other rows kept")
     args = parser.parse_args(argv)
     if args.replot:
         publish(json.loads((args.out / "accuracy.json").read_text()), args.out)
@@ -480,31 +579,44 @@ def main(argv=None) -> int:
         pair_spacings=[1 / 4, 1 / 8, 1 / 16, 1 / 32],
         furnace_spacings=[1 / 4, 1 / 8, 1 / 16],
         thresholds=[1e-2, 1e-3, 1e-4],
-        cornell_spacings=[0.2, 0.14, 0.1, 0.07],
+        reference_spacings={"cornell": [0.2, 0.14, 0.1, 0.07], "doorway": [0.25, 0.18, 0.13, 0.09]},
         cycles_samples=[4, 16, 64, 256, 1024, 4096],
         ref_samples=args.ref_samples,
     )
     if args.quick:
         cfg.runs, cfg.pair_spacings, cfg.furnace_spacings = 1, [1 / 4, 1 / 8], [1 / 4]
-        cfg.thresholds, cfg.cornell_spacings, cfg.cycles_samples, cfg.ref_samples = [1e-2, 1e-3], [0.2], [4, 16], 256
+        cfg.thresholds, cfg.cycles_samples, cfg.ref_samples = [1e-2, 1e-3], [4, 16], 256
+        cfg.reference_spacings = {name: spacings[:1] for name, spacings in cfg.reference_spacings.items()}
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    rows, ref_rows = [], []
-    log("analytic pairs")
-    study_pairs(cfg, rows)
-    log("furnace")
-    study_furnace(cfg, rows)
-    if not args.skip_cornell:
-        log("Cornell box")
-        study_cornell(cfg, rows, ref_rows)
-    total = time.perf_counter() - started
+    command = "python bench/accuracy_study.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    if args.scenes:
+        again = [name.strip() for name in args.scenes.split(",")]
+        unknown = sorted(set(again) - set(REFERENCE_SCENES))
+        if unknown:
+            parser.error(f"unknown scene(s) {', '.join(unknown)}; choose from {', '.join(REFERENCE_SCENES)}")
+        previous = json.loads((args.out / "accuracy.json").read_text())
+        rows = [r for r in previous["rows"] if r["scene"] not in again]
+        ref_rows = [r for r in previous["reference"] if r["scene"] not in again]
+        command = previous["command"] + "; then " + command
+    else:
+        again, previous = list(REFERENCE_SCENES) if not args.skip_references else [], {}
+        rows, ref_rows = [], []
+        log("analytic pairs")
+        study_pairs(cfg, rows)
+        log("furnace")
+        study_furnace(cfg, rows)
+    for name in again:
+        factory, title = REFERENCE_SCENES[name]
+        log(title)
+        study_reference(cfg, name, factory, cfg.reference_spacings[name], rows, ref_rows)
+    total = time.perf_counter() - started + previous.get("total_seconds", 0.0)
     data = {
-        "command": "python bench/accuracy_study.py " + " ".join(sys.argv[1:] if argv is None else argv),
-        "config": vars(cfg), "total_seconds": total, "cpus": os.cpu_count(), "engine_commit": _git_head(),
-        "load_average_at_end": os.getloadavg(), "rows": rows, "reference": ref_rows,
+        "command": command, "config": vars(cfg), "total_seconds": total, "cpus": os.cpu_count(),
+        "engine_commit": _git_head(), "load_average_at_end": os.getloadavg(), "rows": rows, "reference": ref_rows,
     }
     publish(data, args.out)
-    log(f"done in {total / 60:.1f} min; wrote {args.out}/accuracy*.csv, accuracy.json, accuracy_summary.md, accuracy_rmse.png, accuracy_cornell.png")
+    log(f"done in {total / 60:.1f} min; wrote {args.out}/accuracy*.csv, accuracy.json, accuracy_summary.md, accuracy_rmse.png, " + ", ".join(f"accuracy_{name}.png" for name in REFERENCE_SCENES))
     return 0
 
 

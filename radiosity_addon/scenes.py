@@ -111,30 +111,33 @@ def cornell_box(scale: float = 1.0) -> Scene:
 
 
 def doorway_rooms(scale: float = 1.0) -> Scene:
-    """Two rooms side by side in one closed box 3.6 x 2 x 1.8 (x from -1.8 to 1.8), split at x = 0
-    by a two-sided wall (two back-to-back faces 1 mm apart) with a door 0.8 wide, 1.4 high in its
-    middle. Only the left room (x < 0) has a light, a ceiling panel; the right room is lit through
-    the doorway alone. The left room's end wall is red, so colour bleeds through the door; the
-    rest is white, the floors light grey. About 40 m^2 in all."""
+    """Two rooms side by side, each 1.75 x 2 x 1.8, separated by a solid wall 0.1 thick (x from -0.05
+    to 0.05) with a door 0.8 wide and 1.4 high in its middle, its reveal (floor, sides, lintel)
+    modelled. Only the left room (x < 0) has a light, a ceiling panel; the right room is lit through
+    the doorway alone. The left room's end wall is red, so colour bleeds through the door; the rest
+    is white, the floors light grey. One closed enclosure, about 40 m^2."""
     white, grey, red = (0.73, 0.73, 0.73), (0.6, 0.6, 0.6), (0.63, 0.065, 0.05)
-    depth, height, gap = 1.8, 1.8, 5e-4
-    polys, refl, emit = [], [], []
-    for side in (-1, 1):  # -1: the lit room, x in [-1.8, 0]; +1: the dark room, x in [0, 1.8]
-        low, high = (min(0, side * depth), -1, 0), (max(0, side * depth), 1, height)
+    half_wall, depth, height = 0.05, 1.8, 1.8
+    door, door_height = (-0.4, 0.4), 1.4
+    quads = []
+    for side in (-1, 1):  # -1: the lit room, x in [-1.8, -0.05]; +1: the dark room, x in [0.05, 1.8]
+        x_wall, x_end = side * half_wall, side * depth
+        low, high = (min(x_wall, x_end), -1, 0), (max(x_wall, x_end), 1, height)
         left, right, near, far, floor, ceiling = box_faces(low, high, inward=True)
-        end_wall = left if side < 0 else right  # the divider (the other x face) is built below
-        walls = [(end_wall, red if side < 0 else white), (near, white), (far, white), (floor, grey)]
+        end_wall = left if side < 0 else right  # the dividing wall's face is built below, with the door
+        quads += [(end_wall, red if side < 0 else white), (near, white), (far, white), (floor, grey)]
         if side < 0:
-            ring, light = ceiling_with_light(low[:2], high[:2], height, (-0.9, 0.0), 0.25)
-            walls += [(quad, white) for quad in ring] + [(light, (0.78, 0.78, 0.78), (40.0, 34.0, 26.0))]
+            centre = (0.5 * (low[0] + high[0]), 0.0)
+            ring, light = ceiling_with_light(low[:2], high[:2], height, centre, 0.25)
+            quads += [(quad, white) for quad in ring] + [(light, (0.78, 0.78, 0.78), (40.0, 34.0, 26.0))]
         else:
-            walls.append((ceiling, white))
-        walls += [(quad, white) for quad in _wall_with_opening(side * gap, (-1, 1), height, (-0.4, 0.4), 1.4, facing=side)]
-        for quad, rho, *e in walls:
-            polys.append(np.asarray(quad) * scale)
-            refl.append(rho)
-            emit.append(e[0] if e else (0, 0, 0))
-    return Scene([_polygon_soup("rooms", polys, refl, emit)])
+            quads.append((ceiling, white))
+        quads += [(quad, white) for quad in _wall_with_opening(x_wall, (-1, 1), height, door, door_height, facing=side)]
+    # The door's reveal through the wall: its floor, two sides and lintel (the two open ends left out).
+    reveal = box_faces((-half_wall, door[0], 0.0), (half_wall, door[1], door_height), inward=True)
+    quads += [(reveal[2], white), (reveal[3], white), (reveal[4], grey), (reveal[5], white)]
+    polys = [np.asarray(quad) * scale for quad, *_ in quads]
+    return Scene([_polygon_soup("rooms", polys, [q[1] for q in quads], [q[2] if len(q) > 2 else (0, 0, 0) for q in quads])])
 
 
 def ceiling_with_light(low, high, z: float, centre, half: float):
