@@ -126,7 +126,7 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
 
 def _prepare(context: bpy.types.Context, operator: bpy.types.Operator) -> BakeJob | None:
     props = getattr(context.scene, names.SCENE_PROPERTY)
-    settings = props.to_settings()
+    settings = props.to_settings(context.view_layer)
     try:
         settings.validate()
         read = read_scene(context)

@@ -4,20 +4,44 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
+from ..radiosity_addon.estimates import PRESETS, preset
 from ..radiosity_addon.settings import BakeSettings
+from .scene_io import scene_extent
 
-# Quality presets: (spacing in scene units, threshold on the residual bound). Suited to scenes of a few units.
-QUALITY_PRESETS = {
-    "DRAFT": (0.2, 0.05),
-    "MEDIUM": (0.1, 0.01),
-    "HIGH": (0.05, 0.003),
-    "REFERENCE": (0.025, 0.0005),
-}
+_extents: dict[str, tuple[float, float]] = {}  # view layer -> (area, diagonal), until the next depsgraph update
 
 
-def _quality_update(self: "RadiositySettings", _context: bpy.types.Context) -> None:
-    if self.quality in QUALITY_PRESETS:
-        self.spacing, self.threshold = QUALITY_PRESETS[self.quality]
+def extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float]:
+    """Surface area and diagonal of the visible meshes, cached between depsgraph updates (the panel
+    draws this on every redraw)."""
+    key = view_layer.as_pointer()
+    if key not in _extents:
+        _extents[key] = scene_extent(view_layer)
+    return _extents[key]
+
+
+@bpy.app.handlers.persistent
+def _forget_extents(*_args) -> None:
+    _extents.clear()
+
+def _preset_items() -> list[tuple[str, str, str]]:
+    items = [(p.key, p.label, p.description()) for p in PRESETS]
+    return items + [("CUSTOM", "Custom", "Keep the spacing and threshold set below")]
+
+
+def _quality_update(self: "RadiositySettings", context: bpy.types.Context) -> None:
+    # Picking a preset shows its values in the (then editable) fields; the bake itself recomputes
+    # the spacing from the scene as it is then (`to_settings`).
+    if self.quality != "CUSTOM":
+        chosen = preset(self.quality)
+        diagonal = extent(context.view_layer)[1]
+        self["spacing"] = chosen.spacing(diagonal) if diagonal > 0 else self.spacing  # no update callback
+        self["threshold"] = chosen.threshold
+
+
+def _custom_update(self: "RadiositySettings", _context: bpy.types.Context) -> None:
+    # Editing spacing or threshold by hand leaves the preset (written as an ID property: no callback).
+    self["quality"] = len(PRESETS)
 
 
 def _view_update(self: "RadiositySettings", context: bpy.types.Context) -> None:
@@ -29,22 +53,15 @@ def _view_update(self: "RadiositySettings", context: bpy.types.Context) -> None:
 class RadiositySettings(bpy.types.PropertyGroup):
     spacing: FloatProperty(
         name="Spacing", default=0.1, min=0.0, soft_min=0.005, soft_max=1.0, precision=3, unit="LENGTH",
+        update=_custom_update,
         description="Distance between radiosity points (one lightmap texel) in scene units; smaller is finer and slower",
     )
     quality: EnumProperty(
-        name="Quality",
-        items=[
-            ("DRAFT", "Draft", "Spacing 0.2, stop at 5% residual: seconds, blotchy"),
-            ("MEDIUM", "Medium", "Spacing 0.1, stop at 1% residual"),
-            ("HIGH", "High", "Spacing 0.05, stop at 0.3% residual"),
-            ("REFERENCE", "Reference", "Spacing 0.025, stop at 0.05% residual: slow, for comparisons"),
-            ("CUSTOM", "Custom", "Keep the spacing and threshold set below"),
-        ],
-        default="MEDIUM", update=_quality_update,
-        description="Sets spacing and threshold together",
+        name="Quality", items=_preset_items(), default="MEDIUM", update=_quality_update,
+        description="Sets spacing (relative to the size of the visible meshes) and threshold together",
     )
     threshold: FloatProperty(
-        name="Threshold", default=0.01, min=0.0, max=0.99, precision=4,
+        name="Threshold", default=0.01, min=0.0, max=0.99, precision=4, update=_custom_update,
         description="Stop when what the unshot light can still add falls below this fraction of the emitted "
                     "light (0: automatic, from the 8-bit display step)",
     )
@@ -117,10 +134,20 @@ class RadiositySettings(bpy.types.PropertyGroup):
     last_skipped: StringProperty(name="Skipped")  # one line per skipped object or note
     last_report_json: StringProperty(name="Report JSON")
 
-    def to_settings(self) -> BakeSettings:
+    def effective_spacing_and_threshold(self, view_layer: bpy.types.ViewLayer, cached: bool = False) -> tuple[float, float]:
+        """What a bake uses: a preset's spacing follows the scene's size as it is now (`cached`: as
+        of the last depsgraph update, for drawing)."""
+        if self.quality == "CUSTOM":
+            return float(self.spacing), float(self.threshold)
+        chosen = preset(self.quality)
+        diagonal = (extent(view_layer) if cached else scene_extent(view_layer))[1]
+        return (chosen.spacing(diagonal) if diagonal > 0 else float(self.spacing)), chosen.threshold
+
+    def to_settings(self, view_layer: bpy.types.ViewLayer) -> BakeSettings:
+        spacing, threshold = self.effective_spacing_and_threshold(view_layer)
         return BakeSettings(
-            spacing=float(self.spacing),
-            threshold=float(self.threshold) if self.threshold > 0 else None,
+            spacing=spacing,
+            threshold=threshold if threshold > 0 else None,
             visibility=self.visibility,
             colour=self.colour,
             interreflection=self.interreflection,
@@ -134,7 +161,13 @@ classes = (RadiositySettings,)
 
 def register() -> None:
     bpy.types.Scene.radiosity = bpy.props.PointerProperty(type=RadiositySettings)
+    bpy.app.handlers.depsgraph_update_post.append(_forget_extents)
+    bpy.app.handlers.load_post.append(_forget_extents)
 
 
 def unregister() -> None:
+    for handlers in (bpy.app.handlers.depsgraph_update_post, bpy.app.handlers.load_post):
+        if _forget_extents in handlers:
+            handlers.remove(_forget_extents)
+    _extents.clear()
     del bpy.types.Scene.radiosity

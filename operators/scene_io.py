@@ -452,10 +452,30 @@ def visible_mesh_objects(view_layer: bpy.types.ViewLayer) -> tuple[list[bpy.type
     """Visible mesh objects of the view layer, and the names of the hidden ones."""
     visible, hidden = [], []
     for obj in view_layer.objects:
-        if obj.type != "MESH":
+        if obj is None or obj.type != "MESH":  # None: an object removed since the layer was last updated
             continue
         (visible if obj.visible_get(view_layer=view_layer) else hidden).append(obj)
     return visible, [o.name for o in hidden]
+
+
+def scene_extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float]:
+    """Surface area and bounding-box diagonal, in world units, of the visible meshes (before
+    modifiers, scaled by each object's transform): what the quality presets and the pre-bake
+    estimate need, cheap enough to run while drawing the panel."""
+    area, low, high = 0.0, np.full(3, np.inf), np.full(3, -np.inf)
+    for obj in visible_mesh_objects(view_layer)[0]:
+        mesh = obj.data
+        if not len(mesh.polygons):
+            continue
+        local = np.empty(len(mesh.polygons))
+        mesh.polygons.foreach_get("area", local)
+        matrix = np.array(obj.matrix_world)
+        # Exact for uniform scale; a fair estimate otherwise.
+        area += float(local.sum()) * abs(float(np.linalg.det(matrix[:3, :3]))) ** (2.0 / 3.0)
+        corners = np.array([list(c) for c in obj.bound_box]) @ matrix[:3, :3].T + matrix[:3, 3]
+        low, high = np.minimum(low, corners.min(axis=0)), np.maximum(high, corners.max(axis=0))
+    diagonal = float(np.linalg.norm(high - low)) if np.isfinite(low).all() else 0.0
+    return area, diagonal
 
 
 def _mesh_arrays(mesh: bpy.types.Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

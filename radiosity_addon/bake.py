@@ -216,12 +216,6 @@ def _light_decisions(scene: Scene, textured: bool) -> list[EffectDecision]:
     ]
 
 
-def estimate_vpl_count(scene: Scene, spacing: float) -> int:
-    """About how many VPLs a bake at this spacing places (surface area over texel area)."""
-    area = sum(float(_surface_area(s).sum()) for s in scene.surfaces)
-    return int(area / spacing**2)
-
-
 def bake(
     scene: Scene,
     settings: BakeSettings,

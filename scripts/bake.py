@@ -24,7 +24,9 @@ EXTENSION_ID = "radiosity_baker"
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="bake.py", description="Bake radiosity into a .blend's materials.")
     parser.add_argument("file", nargs="?", help=".blend to bake (default: the loaded file, else the demo scene)")
-    parser.add_argument("--spacing", type=float, help="point spacing in scene units")
+    parser.add_argument("--quality", choices=("draft", "medium", "high", "reference"),
+                        help="a quality preset: spacing relative to the scene's size and a threshold (default: the file's setting)")
+    parser.add_argument("--spacing", type=float, help="point spacing in scene units (overrides --quality)")
     parser.add_argument("--threshold", type=float, help="stop at this residual (fraction of emitted light)")
     parser.add_argument("--visibility", choices=("auto", "on", "off"))
     for effect in ("colour", "interreflection", "unreachable"):
@@ -104,7 +106,11 @@ def run(args: argparse.Namespace) -> None:
         build_demo_scene()
     scene = bpy.context.scene
     props = scene.radiosity
+    if args.quality is not None:
+        props.quality = args.quality.upper()
     if args.spacing is not None or args.threshold is not None:
+        if props.quality != "CUSTOM":  # keep the preset's other value
+            props.spacing, props.threshold = props.effective_spacing_and_threshold(bpy.context.view_layer)
         props.quality = "CUSTOM"
     if args.spacing is not None:
         props.spacing = args.spacing

@@ -5,6 +5,16 @@ import bpy
 
 from ..operators import names
 from ..operators.bake import BakeJob
+from ..operators.properties import extent
+from ..radiosity_addon.estimates import estimate_seconds, estimate_vpl_count
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 60:
+        return f"about {max(seconds, 1):.0f} s"
+    if seconds < 3600:
+        return f"about {seconds / 60:.0f} min"
+    return f"about {seconds / 3600:.1f} h"
 
 
 class SidebarPanel:
@@ -27,8 +37,14 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
         column = layout.column()
         column.enabled = not props.is_baking
         column.prop(props, "quality")
-        column.prop(props, "spacing")
-        column.prop(props, "threshold")
+        spacing, threshold = props.effective_spacing_and_threshold(context.view_layer, cached=True)
+        if props.quality == "CUSTOM":
+            column.prop(props, "spacing")
+            column.prop(props, "threshold")
+        else:  # a preset's spacing follows the scene's size: show what a bake would use now
+            row = column.row()
+            row.enabled = False
+            row.label(text=f"Spacing {spacing:.3g}, threshold {threshold:g}")
         column.prop(props, "visibility")
         column.prop(props, "colour")
         column.prop(props, "interreflection")
@@ -40,6 +56,9 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
             layout.progress(factor=props.progress, type="BAR", text=props.progress_text or "Baking...")
             layout.operator(names.CANCEL, icon="CANCEL")
         else:
+            area = extent(context.view_layer)[0]
+            points = estimate_vpl_count(area, spacing)
+            layout.label(text=f"Estimate: {points:,} points, {_duration(estimate_seconds(points))}", icon="TIME")
             row = layout.row(align=True)
             row.scale_y = 1.4
             row.operator(names.BAKE, icon="RENDER_STILL")
@@ -77,8 +96,10 @@ class RADIOSITY_PT_report(SidebarPanel, bpy.types.Panel):
         grid.label(text=str(props.last_vpls))
         grid.label(text="Shots")
         grid.label(text=str(props.last_shots))
-        grid.label(text="Residual")
-        grid.label(text=f"{100 * props.last_residual:.3f} %")
+        # The residual is a bound: what the light still unshot can add, over all emitted light
+        # (U rho_max / (1 - rho_max) / E), so the baked light is short of the converged one by at most this.
+        grid.label(text="Error Bound")
+        grid.label(text=f"{100 * props.last_residual:.3g} % of light")
         grid.label(text="Seconds")
         grid.label(text=f"{props.last_seconds:.2f}")
         if props.last_stop_reason:

@@ -270,7 +270,7 @@ def test_worker_thread_job_bakes_and_cancels(extension):
     ops = extension.operators
     lit_pair_scene()
     read = ops.scene_io.read_scene(bpy.context)
-    settings = bpy.context.scene.radiosity.to_settings()
+    settings = bpy.context.scene.radiosity.to_settings(bpy.context.view_layer)
 
     job = ops.bake.BakeJob(read, settings)
     job.start()
@@ -301,3 +301,62 @@ def test_effect_overrides_reach_the_engine_and_the_report():
     assert any(line.startswith("colour: off (forced)") for line in effects)
     assert any(line.startswith("interreflection: off (forced)") for line in effects)
     assert any(line.startswith("occlusion: ") and "(auto)" in line for line in effects)
+
+
+def test_quality_presets_follow_the_scene_size(extension):
+    """A preset's spacing is a fraction of the visible meshes' diagonal: the same scene ten times
+    larger bakes at ten times the spacing; editing the spacing by hand switches to Custom."""
+    lit_pair_scene()
+    view_layer = bpy.context.view_layer
+    view_layer.update()  # as after any edit in the UI: the layer lists the new objects
+    props = bpy.context.scene.radiosity
+    draft = extension.radiosity_addon.estimates.preset("DRAFT")
+    props.quality = "DRAFT"
+    diagonal = extension.operators.scene_io.scene_extent(view_layer)[1]
+    assert diagonal > 4.0  # the tiles span x = -0.5 .. 4.5
+    assert props.spacing == pytest.approx(diagonal / draft.texels_per_diagonal, rel=1e-6)
+    assert props.to_settings(view_layer).spacing == pytest.approx(props.spacing, rel=1e-6)
+    for obj in bpy.data.objects:
+        obj.scale = (10.0, 10.0, 10.0)
+        obj.location = 10.0 * obj.location
+    view_layer.update()
+    assert props.to_settings(view_layer).spacing == pytest.approx(10.0 * diagonal / draft.texels_per_diagonal, rel=1e-6)
+    assert props.to_settings(view_layer).threshold == draft.threshold
+    props.spacing = 0.3
+    assert props.quality == "CUSTOM" and props.to_settings(view_layer).spacing == pytest.approx(0.3)
+
+
+class _Layout:
+    """Stands in for a panel's UILayout (there is no window in background mode): records labels."""
+
+    def __init__(self, labels: list[str]) -> None:
+        self.labels = labels
+
+    def __getattr__(self, name):
+        if name in ("column", "row", "box", "grid_flow"):
+            return lambda *args, **kwargs: self
+        if name == "label":
+            return lambda text="", **kwargs: self.labels.append(text)
+        return lambda *args, **kwargs: None
+
+
+def test_panels_draw_the_estimate_and_the_error_bound(extension):
+    """The sidebar before a bake shows the estimated points (surface area / spacing^2) and time,
+    and after it the error bound from the residual."""
+    lit_pair_scene()
+    bpy.context.view_layer.update()
+    props = bpy.context.scene.radiosity
+    props.quality = "DRAFT"
+    estimates = extension.radiosity_addon.estimates
+    area, _ = extension.operators.scene_io.scene_extent(bpy.context.view_layer)
+    spacing, _ = props.effective_spacing_and_threshold(bpy.context.view_layer)
+    panel = extension.ui.panel
+    labels: list[str] = []
+    fake = type("Panel", (), {"layout": _Layout(labels)})()
+    panel.RADIOSITY_PT_bake.draw(fake, bpy.context)
+    expected = estimates.estimate_vpl_count(area, spacing)
+    assert any(label.startswith(f"Estimate: {expected:,} points") for label in labels), labels
+    assert bake() == {"FINISHED"}
+    labels.clear()
+    panel.RADIOSITY_PT_report.draw(fake, bpy.context)
+    assert f"{100 * props.last_residual:.3g} % of light" in labels, labels

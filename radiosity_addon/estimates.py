@@ -1,0 +1,67 @@
+"""What a bake will cost and how close it will come, before it runs: the quality presets and the fits
+behind the sidebar's estimate, all measured by the accuracy study (bench/accuracy_study.py, whose rows
+are in docs/accuracy.csv) on the Cornell box against a Cycles reference. They are estimates for
+scenes like that one (a closed room with blocks, lit by one panel); tests/engine/test_estimates.py
+checks them against the committed study, so a new study that moves them fails until they follow.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# The study's Cornell box (radiosity_addon.scenes.cornell_box): a 2 x 2 x 2 room.
+STUDY_DIAGONAL = 12.0**0.5
+
+
+@dataclass(frozen=True)
+class QualityPreset:
+    """A spacing relative to the scene's size and a stopping threshold, with what they measured on
+    the study's Cornell box: texel relative RMSE against the Cycles reference, and the wall time of
+    the whole bake relative to Draft's."""
+
+    key: str
+    label: str
+    texels_per_diagonal: float  # spacing = scene diagonal / this
+    threshold: float
+    measured_rmse: float
+    measured_p95: float  # 95% of texels are within this relative error
+    relative_cost: float
+
+    def spacing(self, diagonal: float) -> float:
+        return diagonal / self.texels_per_diagonal
+
+    def description(self) -> str:
+        return (f"Spacing = scene diagonal / {self.texels_per_diagonal:.0f}, stop at residual {self.threshold:g}. "
+                f"Measured on a Cornell box against Cycles: {100 * self.measured_rmse:.1f}% texel RMSE, 95% of texels "
+                f"within {100 * self.measured_p95:.0f}%, {self.relative_cost:.1f}x Draft's time")
+
+
+PRESETS = (
+    QualityPreset("DRAFT", "Draft", STUDY_DIAGONAL / 0.2, 1e-2, 0.022, 0.17, 1.0),
+    QualityPreset("MEDIUM", "Medium", STUDY_DIAGONAL / 0.14, 1e-3, 0.017, 0.11, 2.5),
+    QualityPreset("HIGH", "High", STUDY_DIAGONAL / 0.1, 1e-3, 0.018, 0.096, 4.5),
+    QualityPreset("REFERENCE", "Reference", STUDY_DIAGONAL / 0.07, 1e-4, 0.013, 0.051, 14.0),
+)
+
+# Wall seconds of a whole bake against its VPL count N, t = SECONDS_AT_1000 * (N / 1000) ** SECONDS_EXPONENT:
+# the least-squares line in log-log through the study's Cornell rows (all spacings and thresholds,
+# 876 to 6025 VPLs, on a 2-core machine). The texel RMSE hardly falls from Medium to High: it comes
+# mostly from texels straddling a contact line (README, "Accuracy and what it costs").
+SECONDS_AT_1000 = 2.2
+SECONDS_EXPONENT = 1.27
+
+
+def preset(key: str) -> QualityPreset:
+    for candidate in PRESETS:
+        if candidate.key == key:
+            return candidate
+    raise KeyError(f"no quality preset {key!r}")
+
+
+def estimate_vpl_count(area: float, spacing: float) -> int:
+    """About how many VPLs a bake places: one per texel of side `spacing` over the surface area."""
+    return max(round(area / spacing**2), 1) if spacing > 0 else 0
+
+
+def estimate_seconds(vpl_count: int) -> float:
+    """About how long a whole bake of this many VPLs takes on the study's machine."""
+    return SECONDS_AT_1000 * (max(vpl_count, 1) / 1000.0) ** SECONDS_EXPONENT
