@@ -85,6 +85,25 @@ def power_absorbed(vpls: VPLSet, radiosity: np.ndarray, reflectance: np.ndarray 
     return float((vpls.area[:, None] * ratio).sum())
 
 
+def check_close(record_property, got, truth, rtol: float, atol: float = 0.0) -> None:
+    """assert_allclose, recording the measured error for docs/hard_cases.md (bench/hard_cases.py):
+    the smallest rtol that would pass, max |got - truth| / (atol / rtol + |truth|)."""
+    got, truth = np.asarray(got, dtype=np.float64), np.asarray(truth, dtype=np.float64)
+    scale = atol / rtol + np.abs(truth)
+    gap = np.abs(got - truth)
+    ratio = np.divide(gap, scale, out=np.where(gap > 0, np.inf, 0.0), where=scale > 0)
+    record_property("measured", float(ratio.max(initial=0.0)))
+    record_property("tolerance", rtol)
+    np.testing.assert_allclose(got, truth, rtol=rtol, atol=atol)
+
+
+def record_bound(record_property, measured: float, tolerance: float) -> None:
+    """Record a measured error and its bound for docs/hard_cases.md, and check it."""
+    record_property("measured", float(measured))
+    record_property("tolerance", float(tolerance))
+    assert measured <= tolerance, (measured, tolerance)
+
+
 def assert_stable(result, vpls: VPLSet | None = None, closed: bool = False, rel: float = 5e-3) -> None:
     """Residual history non-increasing, finite non-negative radiosity, energy conserved."""
     residuals = [r for _, r in result.history]
@@ -113,7 +132,7 @@ WALL = np.array([[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]], dtype=np.float64) 
 
 
 @pytest.mark.parametrize("y", [0.5, 0.01], ids=["mid-wall", "in the room corner"])
-def test_floor_point_one_percent_of_the_wall_width_from_the_wall(y):
+def test_floor_point_one_percent_of_the_wall_width_from_the_wall(y, record_property):
     """A floor VPL whose footprint (0.002 wide) is centred 0.01 from a unit wall lit at 1/8 texels:
     its footprint is 60x smaller than a wall texel, the worst case of the point-disc kernel (-98%)."""
     wall = scenes.quad_surface("wall", WALL, 0.0, 1.0, spacing=1 / 8)
@@ -125,7 +144,7 @@ def test_floor_point_one_percent_of_the_wall_width_from_the_wall(y):
     target = np.flatnonzero(vpls.surface == 1)
     got = gathered(kernel, np.flatnonzero(vpls.surface == 0), len(vpls))[target]
     truth = footprint_lambert(vpls, target, WALL)
-    np.testing.assert_allclose(got, truth, rtol=0.02)
+    check_close(record_property, got, truth, rtol=0.02)
 
 
 def box_on_floor(spacing: float = 1 / 8) -> Scene:
@@ -137,7 +156,7 @@ def box_on_floor(spacing: float = 1 / 8) -> Scene:
     return Scene([floor, *box])
 
 
-def test_box_resting_on_a_floor_contact_line():
+def test_box_resting_on_a_floor_contact_line(record_property):
     """Every floor VPL in front of the box's +x face receives from it its footprint-averaged
     Lambert factor, including the row touching the contact line (1/16 from the face)."""
     scene = box_on_floor()
@@ -148,23 +167,20 @@ def test_box_resting_on_a_floor_contact_line():
     floor = np.flatnonzero((vpls.surface == 0) & (vpls.position[:, 0] > 0.25) & (np.abs(vpls.position[:, 1]) < 0.25))
     got = gathered(kernel, shooters, len(vpls))[floor]
     truth = footprint_lambert(vpls, floor, face.positions)
-    np.testing.assert_allclose(got, truth, rtol=0.02)
+    check_close(record_property, got, truth, rtol=0.02)
 
 
-def test_room_corners_and_edges_every_vpl_against_each_wall():
+def test_room_corners_and_edges_every_vpl_against_each_wall(record_property):
     """Closed unit cube at 1/8: each floor VPL (corners and edges included) receives from each other
     face its footprint-averaged Lambert factor within 2%, and its row sum is 1 within 0.5% (the
     five faces tile its hemisphere; the near-field point-disc kernel alone leaves 0.96)."""
     scene = scenes.furnace_cube(0.5, 1.0, spacing=1 / 8)
     vpls, kernel = kernel_of(scene, visibility=False)  # convex room: nothing occludes
     floor = np.flatnonzero(vpls.surface == 4)
-    total = np.zeros(len(floor))
-    for k in (0, 1, 2, 3, 5):
-        got = gathered(kernel, np.flatnonzero(vpls.surface == k), len(vpls))[floor]
-        truth = footprint_lambert(vpls, floor, scene.surfaces[k].positions)
-        np.testing.assert_allclose(got, truth, rtol=0.02, err_msg=f"face {k}")
-        total += got
-    np.testing.assert_allclose(total, 1.0, rtol=5e-3)
+    got = np.stack([gathered(kernel, np.flatnonzero(vpls.surface == k), len(vpls))[floor] for k in (0, 1, 2, 3, 5)])
+    truth = np.stack([footprint_lambert(vpls, floor, scene.surfaces[k].positions) for k in (0, 1, 2, 3, 5)])
+    check_close(record_property, got, truth, rtol=0.02)
+    np.testing.assert_allclose(got.sum(axis=0), 1.0, rtol=5e-3)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -172,7 +188,7 @@ def test_room_corners_and_edges_every_vpl_against_each_wall():
 
 
 @pytest.mark.parametrize("rho, tolerance", [(0.9, 0.01), (0.99, 0.02), (0.999, 0.05)])
-def test_furnace_high_reflectance(rho, tolerance):
+def test_furnace_high_reflectance(rho, tolerance, record_property):
     """Closed cube at 1/8 texels, rho = 0.9 / 0.99 / 0.999: every VPL within 1% / 2% / 5% of
     E / (1 - rho) (issue 5). Where the tolerance goes: a row-sum deficit d shows as
     B = E / (1 - rho (1 - d)), an error of about d rho / (1 - rho), so 5% at rho = 0.999 needs
@@ -189,25 +205,29 @@ def test_furnace_high_reflectance(rho, tolerance):
     # cache, then a few dozen sweeps (measured 27 at every rho).
     assert result.shots == len(vpls) and result.sweeps <= 60
     assert_stable(result, vpls, closed=True, rel=tolerance)
-    np.testing.assert_allclose(result.radiosity, 1.0 / (1.0 - rho), rtol=tolerance)
+    check_close(record_property, result.radiosity, np.full(result.radiosity.shape, 1.0 / (1.0 - rho)), rtol=tolerance)
 
 
-def test_southwell_shot_count_grows_as_one_over_one_minus_rho():
+def test_southwell_shot_count_grows_as_one_over_one_minus_rho(record_property):
     """Plain shooting to a residual bound of 1e-3 takes about 3.3 N / (1 - rho) shots
     (form_factors.md); measured 2.9 / 3.9 / 4.4 N / (1 - rho) at rho = 0.5 / 0.8 / 0.9, so each must
     lie in [2, 6] N / (1 - rho), and the answer meets the 1% furnace bound."""
+    per_n = []
     for rho in (0.5, 0.8, 0.9):
         scene = scenes.furnace_cube(rho, 1.0, spacing=1 / 8)
         vpls, kernel = kernel_of(scene, visibility=False)
         result = solve(kernel, vpls.reflectance[:, :1], vpls.emission[:, :1], StopRule(power_threshold=1e-3), method="southwell")
         assert result.method == "southwell" and result.converged
         per = result.shots * (1 - rho) / len(vpls)
+        per_n.append(f"{per:.1f}")
         assert 2.0 <= per <= 6.0, (rho, per)
         assert_stable(result, vpls, closed=True, rel=0.01)
         np.testing.assert_allclose(result.radiosity, 1.0 / (1.0 - rho), rtol=0.01)
+    record_property("measured", "shots = " + " / ".join(per_n) + " N / (1 - rho) at rho = 0.5 / 0.8 / 0.9")
+    record_property("tolerance", "2 to 6 N / (1 - rho)")
 
 
-def test_accelerated_and_plain_shooting_agree_in_an_occluded_coloured_scene():
+def test_accelerated_and_plain_shooting_agree_in_an_occluded_coloured_scene(record_property):
     """The accelerated gather is an iteration on the same equations: on a room with a block (three
     colour channels, occlusion), both solved to a residual bound of 1e-6 agree within 1e-5 of the
     peak (two converged answers, each within 1e-6 x emitted power of the discrete solution);
@@ -224,7 +244,7 @@ def test_accelerated_and_plain_shooting_agree_in_an_occluded_coloured_scene():
     assert_stable(fast, vpls)
     assert_stable(plain, vpls)
     peak = float(plain.radiosity.max())
-    assert np.abs(fast.radiosity - plain.radiosity).max() < 1e-5 * peak
+    record_bound(record_property, np.abs(fast.radiosity - plain.radiosity).max() / peak, 1e-5)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -257,7 +277,7 @@ def textures(result) -> np.ndarray:
     [(1e-3, (0, 0, 0)), (1e3, (0, 0, 0)), (1.0, (1e4, -1e4, 1e4))],
     ids=["scale 1e-3", "scale 1e3", "origin 1e4 away"],
 )
-def test_same_textures_at_any_scale_and_position(scale, origin):
+def test_same_textures_at_any_scale_and_position(scale, origin, record_property):
     """Radiosity does not depend on units or position: the textures agree within 0.1% (issue 5) of
     each texel (plus 1e-6 of the peak for texels that are black in both). Both bakes converge to a
     residual bound of 1e-5, whose power error (1e-5 x 0.4 x ...) is far below 0.1%."""
@@ -266,7 +286,7 @@ def test_same_textures_at_any_scale_and_position(scale, origin):
     moved = bake(lit_room(scale, origin), BakeSettings(spacing=scale / 8, **settings))
     a, b = textures(reference), textures(moved)
     assert a.shape == b.shape
-    np.testing.assert_allclose(b, a, rtol=1e-3, atol=1e-6 * float(a.max()))
+    check_close(record_property, b, a, rtol=1e-3, atol=1e-6 * float(a.max()))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -281,7 +301,7 @@ def tiny_and_huge() -> Scene:
     return Scene([tiny, floor])
 
 
-def test_mixed_sizes_no_receiver_gains_more_than_was_shot_and_reciprocity_in_the_mean():
+def test_mixed_sizes_no_receiver_gains_more_than_was_shot_and_reciprocity_in_the_mean(record_property):
     """No shot delivers more power than it sent, to any one receiver or in total (a bound, exact);
     the power the tiny patch sends the floor equals what the floor sends it, A_t F_tf = sum A_f F_ft,
     within 2% (the receiver quadrature over the larger footprint is the error)."""
@@ -306,8 +326,7 @@ def test_mixed_sizes_no_receiver_gains_more_than_was_shot_and_reciprocity_in_the
         back += float(vpls.area[r[mine]] @ f[mine])
     truth = float(vpls.area[tiny].sum()) * float(footprint_lambert(vpls, tiny, scene.surfaces[1].positions).mean())
     # to_floor: sum_j A_j F(j <- tiny) = power fraction landing on the floor x A_tiny
-    assert to_floor == pytest.approx(truth, rel=0.02)
-    assert back == pytest.approx(truth, rel=0.02)
+    check_close(record_property, [to_floor, back], [truth, truth], rtol=0.02)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -321,7 +340,7 @@ def closed_room(extra: list[Surface], rho: float = 0.5, spacing: float = 1 / 8) 
     return Scene(walls + extra)
 
 
-def test_zero_area_faces_and_slivers_bake_cleanly():
+def test_zero_area_faces_and_slivers_bake_cleanly(record_property):
     """A surface holding a zero-area quad, a zero-area triangle and a 1e-4-wide sliver: bake()
     runs, every value is finite and non-negative, and the room still balances its energy."""
     positions = np.array(
@@ -339,9 +358,11 @@ def test_zero_area_faces_and_slivers_bake_cleanly():
         assert np.isfinite(lm.pixels).all() and (lm.pixels >= 0).all()
     assert np.isfinite(result.vpl_radiosity).all() and (result.vpl_radiosity >= 0).all()
     assert result.report.converged
+    record_property("measured", "finite, non-negative, converged")
+    record_property("tolerance", "exact")
 
 
-def test_zero_thickness_wall_does_not_leak():
+def test_zero_thickness_wall_does_not_leak(record_property):
     """Back-to-back quads at x = 0.5 split a closed room in two; only the left half has a light. Not
     one VPL of the right half may receive anything (exact: light only reaches it through the wall)."""
     spacing = 1 / 8
@@ -358,7 +379,7 @@ def test_zero_thickness_wall_does_not_leak():
     right = (vpls.position[:, 0] > 0.5) | (vpls.surface == 7)
     right &= vpls.surface != 6
     assert right.sum() > 50
-    assert result.radiosity[right].max() == 0.0
+    record_bound(record_property, float(result.radiosity[right].max()), 0.0)
     assert result.radiosity[~right & (vpls.emission.max(axis=1) == 0)].min() > 0.0
 
 
@@ -375,25 +396,34 @@ def small_scene(reflectance=0.5, emission=1.0, positions_override=None) -> Scene
 
 
 @pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
-def test_nan_or_inf_position_names_the_object(value):
-    with pytest.raises(BakeInputError, match="'receiver'"):
+def test_nan_or_inf_position_names_the_object(value, record_property):
+    """A NaN or infinite vertex position stops the bake with an error naming the object."""
+    with pytest.raises(BakeInputError, match="'receiver'") as error:
         bake(small_scene(positions_override=[value, 0, 1]), BakeSettings(spacing=1 / 8))
+    record_property("measured", f"error: {error.value}")
+    record_property("tolerance", "a clear error naming the object")
 
 
 @pytest.mark.parametrize("rho", [1.5, -0.1, np.nan])
-def test_reflectance_out_of_range_names_the_object(rho):
-    with pytest.raises(BakeInputError, match="'receiver'.*reflectance"):
+def test_reflectance_out_of_range_names_the_object(rho, record_property):
+    """Reflectance above 1 (energy created), below 0 or NaN stops the bake with an error naming the object."""
+    with pytest.raises(BakeInputError, match="'receiver'.*reflectance") as error:
         bake(small_scene(reflectance=rho), BakeSettings(spacing=1 / 8))
+    record_property("measured", f"error: {error.value}")
+    record_property("tolerance", "a clear error naming the object")
 
 
-def test_reflectance_between_cap_and_one_is_clamped_with_a_note():
+def test_reflectance_between_cap_and_one_is_clamped_with_a_note(record_property):
     """Reflectance 1.0 (Blender's white) is clamped to 0.999, and the report says so."""
     result = bake(small_scene(reflectance=1.0), BakeSettings(spacing=1 / 8, threshold=1e-4))
-    assert any("'receiver'" in note and "clamped" in note for note in result.report.notes)
+    notes = [note for note in result.report.notes if "'receiver'" in note and "clamped" in note]
+    assert notes
+    record_property("measured", f"note: {notes[0]}")
+    record_property("tolerance", "a documented clamp, reported")
     assert np.isfinite(result.vpl_radiosity).all()
 
 
-def test_emission_1e6_scales_linearly():
+def test_emission_1e6_scales_linearly(record_property):
     """The equations are linear in E: emission 1e6 gives exactly 1e6 x the textures of emission 1,
     within float64 round-off accumulated over the shots and the float32 texture (1e-6)."""
     settings = BakeSettings(spacing=1 / 8, threshold=1e-6)
@@ -401,7 +431,7 @@ def test_emission_1e6_scales_linearly():
     big_scene = lit_room()
     big_scene.surfaces[-1].emission *= 1e6
     big = bake(big_scene, settings)
-    np.testing.assert_allclose(textures(big), 1e6 * textures(one), rtol=1e-5, atol=1e-6 * 1e6 * float(textures(one).max()))
+    check_close(record_property, textures(big), 1e6 * textures(one), rtol=1e-5, atol=1e-6 * 1e6 * float(textures(one).max()))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -412,7 +442,7 @@ def permuted(vpls: VPLSet, order: np.ndarray) -> VPLSet:
     return VPLSet(**{name: getattr(vpls, name)[order] for name in VPLSet.__dataclass_fields__})
 
 
-def test_result_does_not_depend_on_the_order_of_shots():
+def test_result_does_not_depend_on_the_order_of_shots(record_property):
     """The same VPLs in reversed and shuffled order shoot in a different order (ties and near-ties
     go elsewhere); converged to a residual bound of 1e-9 the radiosities agree to 1e-7 relative:
     the bound on what is missing, plus float32 factor rounding that is identical in both."""
@@ -423,15 +453,19 @@ def test_result_does_not_depend_on_the_order_of_shots():
     base = solve(ShotKernel(vpls, Visibility(tris)), vpls.reflectance, vpls.emission, rule)
     assert base.radiosity.dtype == np.float64
     rng = np.random.default_rng(5)
+    agreed = []
     for order in (np.arange(len(vpls))[::-1], rng.permutation(len(vpls))):
         other = permuted(vpls, order)
         result = solve(ShotKernel(other, Visibility(tris)), other.reflectance, other.emission, rule)
         back = np.empty_like(result.radiosity)
         back[order] = result.radiosity
-        np.testing.assert_allclose(back, base.radiosity, rtol=1e-7, atol=1e-9 * float(base.radiosity.max()))
+        agreed.append(back)
+    check_close(record_property, np.stack(agreed), np.stack([base.radiosity] * 2), rtol=1e-7, atol=1e-9 * float(base.radiosity.max()))
 
 
-def test_residual_never_grows_and_error_falls_as_the_threshold_tightens():
+def test_residual_never_grows_and_error_falls_as_the_threshold_tightens(record_property):
+    """Furnace at rho = 0.8 solved to thresholds 1e-1, 1e-3, 1e-5: the residual history never grows and the
+    largest error against E / (1 - rho) falls strictly."""
     scene = scenes.furnace_cube(0.8, 1.0, spacing=1 / 8)
     errors = []
     for threshold in (1e-1, 1e-3, 1e-5):
@@ -439,12 +473,14 @@ def test_residual_never_grows_and_error_falls_as_the_threshold_tightens():
         assert_stable(result)
         errors.append(float(np.abs(result.radiosity * 0.2 - 1.0).max()))
     assert errors[0] > errors[1] > errors[2]
+    record_property("measured", "max error " + " / ".join(f"{e:.1e}" for e in errors) + " at thresholds 1e-1 / 1e-3 / 1e-5")
+    record_property("tolerance", "strictly falling")
 
 
 # ----------------------------------------------------------------------------------------------
-# Degenerate geometry: non-planar quads, coincident faces, coplanar emitters, T-junctions
+# Degenerate geometry
 #
-# The scene builders below are shared with bench/hard_cases.py, which measures every case.
+# Non-planar quads, meshes of several patches (T-junctions, n-gon fans), coincident layers.
 
 
 def bent_face(name: str, corners, bend: float, reflectance: float, emission: float, texels: int = 8) -> Surface:
@@ -477,7 +513,7 @@ def bend_tilt(bend: float) -> float:
 BEND = 0.005  # 5 mm out of plane on a 1 m wall
 
 
-def test_non_planar_quads_furnace_stays_exact():
+def test_non_planar_quads_furnace_stays_exact(record_property):
     """A closed furnace of bent walls (4 non-planar quads a wall, 5 mm out of plane), rho = 0.5: the
     truth is still B = E / (1 - rho) = 2 at every VPL (any closed enclosure). Tolerance: the planar
     kernel's row sums are within 0.5% of 1 (test_room_corners_and_edges_every_vpl_against_each_wall),
@@ -491,7 +527,7 @@ def test_non_planar_quads_furnace_stays_exact():
     # Power a shot sends past its receivers (row sum short of 1) is lost: the balance is off by the
     # same row-sum error, amplified by the same rho / (1 - rho) (power shot = emitted / (1 - rho)).
     assert_stable(result, vpls, closed=True, rel=tolerance)
-    np.testing.assert_allclose(result.radiosity, 1.0 / (1.0 - rho), rtol=tolerance)
+    check_close(record_property, result.radiosity, np.full(result.radiosity.shape, 1.0 / (1.0 - rho)), rtol=tolerance)
 
 
 def non_planar_difference(bend: float) -> tuple[float, float]:
@@ -502,7 +538,7 @@ def non_planar_difference(bend: float) -> tuple[float, float]:
     return float(np.abs(bent.radiosity - planar.radiosity).max()) / peak, peak
 
 
-def test_non_planar_quads_stay_close_to_the_planar_room():
+def test_non_planar_quads_stay_close_to_the_planar_room(record_property):
     """A room lit by its ceiling (E = 1, rho = 0.5), walls bent 5 mm, against the same room planar
     (identical VPL layout). Bound from the geometry change: B_j = E_j + rho H_j. (1) The receiver's
     normal turns by |dn|: H changes by at most (1/pi) integral over the sphere of L |omega . dn| =
@@ -513,7 +549,7 @@ def test_non_planar_quads_stay_close_to_the_planar_room():
     noise."""
     rho = 0.5
     difference, _ = non_planar_difference(BEND)
-    assert difference <= 4 * rho * bend_tilt(BEND)
+    record_bound(record_property, difference, 4 * rho * bend_tilt(BEND))
     double, _ = non_planar_difference(2 * BEND)
     assert double / difference == pytest.approx(2.0, rel=0.1)
 
@@ -547,10 +583,8 @@ def test_meshes_of_several_patches_furnace_stays_exact(kind, record_property):
     scene = Scene(cube.surfaces[:4] + [floor_mesh(kind)] + cube.surfaces[5:])
     result = bake(scene, BakeSettings(spacing=1 / 8, threshold=1e-5, visibility="on"))
     error = float(np.abs(result.vpl_radiosity / 2.0 - 1.0).max())
-    record_property("measured", error)
-    record_property("tolerance", 0.01)
     assert result.report.converged
-    assert error < 0.01
+    record_bound(record_property, error, 0.01)
 
 
 def test_duplicate_faces_count_once(record_property):
@@ -562,9 +596,7 @@ def test_duplicate_faces_count_once(record_property):
     copy = scenes.quad_surface("floor copy", scenes.box_faces((0, 0, 0), (1, 1, 1))[4], 0.5, 1.0, 1 / 8)
     result = bake(Scene(cube.surfaces + [copy]), BakeSettings(spacing=1 / 8, threshold=1e-5, visibility="on"))
     error = float(np.abs(result.vpl_radiosity / 2.0 - 1.0).max())
-    record_property("measured", error)
-    record_property("tolerance", 0.01)
-    assert error < 0.01
+    record_bound(record_property, error, 0.01)
 
 
 def test_emitter_laid_on_the_ceiling_it_is_cut_into(record_property):
@@ -586,6 +618,4 @@ def test_emitter_laid_on_the_ceiling_it_is_cut_into(record_property):
     on_walls = result.vpl_surface < 5
     assert (reference.vpl_surface < 5).sum() == on_walls.sum()
     error = float(np.abs(result.vpl_radiosity[on_walls] / reference.vpl_radiosity[reference.vpl_surface < 5] - 1.0).max())
-    record_property("measured", error)
-    record_property("tolerance", 1e-3)
-    assert error < 1e-3
+    record_bound(record_property, error, 1e-3)
