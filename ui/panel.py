@@ -57,8 +57,11 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
             layout.operator(names.CANCEL, icon="CANCEL")
         else:
             area = extent(context.view_layer)[0]
-            points = estimate_vpl_count(area, spacing)
-            layout.label(text=f"Estimate: {points:,} points, {_duration(estimate_seconds(points))}", icon="TIME")
+            if area > 0:
+                points = estimate_vpl_count(area, spacing)
+                layout.label(text=f"Estimate: {points:,} points, {_duration(estimate_seconds(points))}", icon="TIME")
+            else:
+                layout.label(text="No visible mesh to bake", icon="INFO")
             row = layout.row(align=True)
             row.scale_y = 1.4
             row.operator(names.BAKE, icon="RENDER_STILL")
