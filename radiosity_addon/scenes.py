@@ -80,6 +80,10 @@ def furnace_cube(reflectance: float = 0.5, emission: float = 1.0, spacing: float
     ])
 
 
+# The Cornell box's blocks: name -> (low, high) corners, standing on the floor (z = 0).
+CORNELL_BLOCKS = {"tall block": ((-0.65, -0.1, 0.0), (-0.05, 0.55, 1.2)), "short block": ((0.1, -0.6, 0.0), (0.7, 0.0, 0.6))}
+
+
 def cornell_box(scale: float = 1.0) -> Scene:
     """A Cornell-like box, 2 units on a side, open at the front (-y): red left wall, green right wall,
     white floor, ceiling and back, a ceiling light, a tall and a short block on the floor."""
@@ -104,7 +108,7 @@ def cornell_box(scale: float = 1.0) -> Scene:
         add(quad, white)
     add(light, (0.78, 0.78, 0.78), (40.0, 34.0, 26.0))
     surfaces = [_polygon_soup("room", polys, refl, emit)]
-    for name, low, high in (("tall block", (-0.65, -0.1, 0), (-0.05, 0.55, 1.2)), ("short block", (0.1, -0.6, 0), (0.7, 0.0, 0.6))):
+    for name, (low, high) in CORNELL_BLOCKS.items():
         block = [f for k, f in enumerate(box_faces(low, high, inward=False)) if k != 4]  # no bottom face
         surfaces.append(_polygon_soup(name, [f * s for f in block], [white] * len(block), [(0, 0, 0)] * len(block)))
     return Scene(surfaces)
