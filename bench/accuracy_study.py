@@ -600,8 +600,8 @@ def main(argv=None) -> int:
         ref_rows = [r for r in previous["reference"] if r["scene"] not in again]
         command = previous["command"] + "; then " + command
     else:
-        again, previous = list(REFERENCE_SCENES) if not args.skip_references else [], {}
-        rows, ref_rows = [], []
+        again = [] if args.skip_references else list(REFERENCE_SCENES)
+        previous, rows, ref_rows = {}, [], []
         log("analytic pairs")
         study_pairs(cfg, rows)
         log("furnace")

@@ -8,7 +8,7 @@ from ..radiosity_addon.estimates import PRESETS, preset
 from ..radiosity_addon.settings import BakeSettings
 from .scene_io import scene_extent
 
-_extents: dict[str, tuple[float, float]] = {}  # view layer -> (area, diagonal), until the next depsgraph update
+_extents: dict[int, tuple[float, float]] = {}  # view layer pointer -> (area, diagonal), until the next depsgraph update
 
 
 def extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float]:
@@ -24,6 +24,7 @@ def extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float]:
 def _forget_extents(*_args) -> None:
     _extents.clear()
 
+
 def _preset_items() -> list[tuple[str, str, str]]:
     items = [(p.key, p.label, p.description()) for p in PRESETS]
     return items + [("CUSTOM", "Custom", "Keep the spacing and threshold set below")]
@@ -33,10 +34,8 @@ def _quality_update(self: "RadiositySettings", context: bpy.types.Context) -> No
     # Picking a preset shows its values in the (then editable) fields; the bake itself recomputes
     # the spacing from the scene as it is then (`to_settings`).
     if self.quality != "CUSTOM":
-        chosen = preset(self.quality)
-        diagonal = extent(context.view_layer)[1]
-        self["spacing"] = chosen.spacing(diagonal) if diagonal > 0 else self.spacing  # no update callback
-        self["threshold"] = chosen.threshold
+        # Written as ID properties: no update callback, so the preset stays chosen.
+        self["spacing"], self["threshold"] = self.effective_spacing_and_threshold(context.view_layer, cached=True)
 
 
 def _custom_update(self: "RadiositySettings", _context: bpy.types.Context) -> None:

@@ -115,9 +115,10 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
 
     patch = patch_of_tri[owner]
     patch_st = surface.lightmap_uv * texel_space - 0.5  # (P, 4, 2)
-    patch_st[surface.patch_corners[:, 3] < 0, 3] = patch_st[surface.patch_corners[:, 3] < 0, 0]
+    is_tri = surface.patch_corners[:, 3] < 0
+    patch_st[is_tri, 3] = patch_st[is_tri, 0]
     internal, region = _internal_edges(surface, patch_st, normal[: surface.patch_count])
-    footprint, fp_area = _footprints(centre_st, owner, patch, texel, width, patch_st, internal, region, corner_st, corner_xyz)
+    footprint, fp_area = _footprints(centre_st, owner, patch, texel, (width, height), patch_st, internal, region, corner_st, corner_xyz)
     # A VPL sits at the centroid of what it stands for: the texel centre inside a chart, pulled in
     # from a chart border (xatlas puts borders on texel centres). Shooting from the border itself
     # would misplace a quarter-texel footprint by a quarter texel, and a VPL on a concave edge would
@@ -193,7 +194,7 @@ def _clip_to_patches(poly: np.ndarray, vertex_count: np.ndarray, patch_st: np.nd
     return poly, vertex_count
 
 
-def _footprints(centre_st, owner, patch, texel, width, patch_st, internal, region, corner_st, corner_xyz) -> tuple[np.ndarray, np.ndarray]:
+def _footprints(centre_st, owner, patch, texel, size, patch_st, internal, region, corner_st, corner_xyz) -> tuple[np.ndarray, np.ndarray]:
     """Each VPL's texel square in UV, clipped to its patch, mapped to world space through the VPL's
     triangle. Returns (N, 8, 3) polygons and their (N,) areas.
 
@@ -209,13 +210,15 @@ def _footprints(centre_st, owner, patch, texel, width, patch_st, internal, regio
     start[:, 4:] = square[:, :1]
     four = np.full(count, 4)
     none_open = np.zeros((count, 4), dtype=bool)
-    own, own_count = _clip_to_patches(start, four, patch_st[patch], none_open)
+    own, _ = _clip_to_patches(start, four, patch_st[patch], none_open)
     poly = own
     crossing = internal[patch].any(axis=1)
     if crossing.any():
         # Patches of the same region whose UV box reaches into the square of a crossing VPL.
-        lo = np.ceil(patch_st.min(axis=1) - 0.5).astype(np.int64)
-        hi = np.floor(patch_st.max(axis=1) + 0.5).astype(np.int64)
+        # Clipped to the atlas, so a box reaching past its edge never names a texel of the next row.
+        width, height = size
+        lo = np.clip(np.ceil(patch_st.min(axis=1) - 0.5).astype(np.int64), 0, [width - 1, height - 1])
+        hi = np.clip(np.floor(patch_st.max(axis=1) + 0.5).astype(np.int64), 0, [width - 1, height - 1])
         toucher, x, y = _ragged_texels(lo, hi)
         key = y * width + x
         sorted_texel = np.argsort(texel)
