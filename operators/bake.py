@@ -27,6 +27,7 @@ class BakeJob:
     """One engine run: the inputs, a cancel flag the engine polls, and the latest progress."""
 
     current: "BakeJob | None" = None  # the running modal bake, for the Cancel button
+    last: "BakeJob | None" = None  # the latest job, finished or not (tests read how it ended)
 
     def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1) -> None:
         self.read = read
@@ -34,6 +35,8 @@ class BakeJob:
         self.cancel_after_checks = cancel_after_checks
         self.checks = 0
         self.cancelled = False
+        self.cancelled_in: str | None = None  # the phase the testing hook cancelled in
+        BakeJob.last = self
         self.latest: engine.Progress | None = None
         self.result = None
         self.error: BaseException | None = None
@@ -45,8 +48,9 @@ class BakeJob:
 
     def _should_cancel(self) -> bool:
         self.checks += 1
-        if 0 <= self.cancel_after_checks < self.checks:
+        if 0 <= self.cancel_after_checks < self.checks and not self.cancelled:
             self.cancelled = True
+            self.cancelled_in = self.latest.phase if self.latest is not None else "checks"
         return self.cancelled
 
     def run(self) -> None:
@@ -69,6 +73,8 @@ class BakeJob:
         if self.latest is None:
             return f"Radiosity: preparing ({elapsed:.0f} s)  Esc to cancel"
         p = self.latest
+        if p.done is not None:
+            return f"Radiosity: {p.phase} {100 * p.done:.0f}% ({elapsed:.0f} s)  Esc to cancel"
         return (f"Radiosity: {p.phase}, {p.shots} shots, residual {100 * p.residual:.2f}% "
                 f"({elapsed:.0f} s)  Esc to cancel")
 
@@ -89,6 +95,7 @@ def _store_report(props, result, read: SceneRead, objects: list[dict]) -> None:
             report.notes.append(line)
     props.last_vpls = int(report.vpl_count)
     props.last_shots = int(report.shots)
+    props.last_solve = report.solve_summary()
     props.last_residual = float(report.residual)
     props.last_seconds = float(report.total_seconds)
     props.last_stop_reason = str(report.stop_reason)
@@ -119,7 +126,7 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
     views.store_points(context.scene, job.result)
     report = job.result.report
     operator.report({"INFO"}, f"Radiosity baked {len(objects)} objects: {report.vpl_count} points, "
-                              f"{report.shots} shots, residual {100 * report.residual:.2f}%, "
+                              f"{report.solve_summary()}, residual {100 * report.residual:.2f}%, "
                               f"{report.total_seconds:.1f} s")
     return {"FINISHED"}
 
@@ -241,7 +248,7 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
     def execute(self, context: bpy.types.Context) -> set[str]:
         touched = result_io.clear(context.scene)
         props = getattr(context.scene, names.SCENE_PROPERTY)
-        for name in ("last_vpls", "last_shots", "last_residual", "last_seconds", "last_stop_reason",
+        for name in ("last_vpls", "last_shots", "last_solve", "last_residual", "last_seconds", "last_stop_reason",
                      "last_effects", "last_skipped", "last_report_json"):
             props.property_unset(name)
         views.store_points(context.scene, None)

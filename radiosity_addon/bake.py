@@ -30,11 +30,13 @@ BYTES_PER_TEXEL = 64  # float64 splat, dilation and float32 RGBA
 
 @dataclass
 class Progress:
-    """Sent to the progress callback: phase name, shots so far, and the residual bound."""
+    """Sent to the progress callback: phase name, shots so far (a matrix gather counts as one shot
+    per VPL), the residual bound, and for the form-factor phase the share of it done."""
 
     phase: str
     shots: int
     residual: float
+    done: float | None = None
 
 
 @dataclass
@@ -290,13 +292,13 @@ def bake(
     else:
         reflectance = (vpls.reflectance @ LUMINANCE)[:, None]
         emission = (vpls.emission @ LUMINANCE)[:, None]
-    visibility = Visibility(tris[blockers]) if effects["occlusion"].enabled and blockers.any() else None
+    visibility = Visibility(tris[blockers], diagonal) if effects["occlusion"].enabled and blockers.any() else None
     report.effects += _light_decisions(scene, textured=any((s.reflectance_texture >= 0).any() or (s.emission_texture >= 0).any() for s in scene.surfaces))
     direct = np.zeros((len(vpls), 3))
     if scene.lamps or scene.sky.max() > 0:
         # Lamps and the sky may lie outside every convex region: their rays see every triangle that
         # lies in front of some surface, even in a convex enclosure.
-        full = Visibility(tris[shadowing]) if shadowing.any() else None
+        full = Visibility(tris[shadowing], diagonal) if shadowing.any() else None
         for number, lamp in enumerate(scene.lamps):
             if lamp.power > 0:
                 direct += lamp_irradiance(lamp, vpls.position, vpls.normal, full, seed=number)
@@ -318,8 +320,11 @@ def bake(
         progress=(lambda shots, residual: progress(Progress("shooting", shots, residual))) if progress else None,
         should_cancel=should_cancel,
         direct=direct_light,
+        assembly_progress=(lambda done: progress(Progress("form factors", 0, 1.0, done))) if progress else None,
     )
     report.shots = result.shots
+    report.gathers = result.sweeps
+    report.solve_method = result.method
     report.rays_cast += result.rays_cast
     report.direct_power = float(vpls.area @ (vpls.reflectance * direct).sum(axis=1))
     report.rays_skipped = visibility.rays_skipped if visibility is not None else 0

@@ -27,7 +27,9 @@ class BakeReport:
 
     vpl_count: int = 0
     patch_count: int = 0
-    shots: int = 0
+    shots: int = 0  # progressive shots (shooting solve)
+    gathers: int = 0  # products with the factor matrix (matrix solve)
+    solve_method: str = ""  # "southwell" (shooting) or "accelerated" (GMRES on the factor matrix)
     rays_cast: int = 0
     rays_skipped: int = 0  # pairs whose segment provably meets no occluder
     residual: float = 0.0
@@ -40,6 +42,12 @@ class BakeReport:
     effects: list[EffectDecision] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)  # objects or materials left out, with why
     notes: list[str] = field(default_factory=list)
+
+    def solve_summary(self) -> str:
+        """The solver's work in words: shots, or gathers on the factor matrix."""
+        if self.solve_method == "accelerated":
+            return f"{self.gathers} gathers on the factor matrix"
+        return f"{self.shots} shots"
 
     @property
     def total_seconds(self) -> float:

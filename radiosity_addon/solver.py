@@ -1,12 +1,16 @@
-"""Progressive shooting (Southwell iteration) over VPLs.
+"""The radiosity solve over VPLs: B = E + diag(rho) F B, F the form factors between VPLs.
 
-Each step the VPL with the most unshot power (unshot radiosity x area) shoots it to every VPL in
-front of it: dB_j = rho_j * B_unshot_i * F(j <- i), then its unshot radiosity is zeroed. All state
-is float64. The residual reported is an honest bound on what is still missing: unshot power U can
-add at most U rho_max / (1 - rho_max) to the scene's radiosity power.
+Two ways, one answer. When the dense factor matrix fits in memory it is assembled once (every pair
+evaluated and traced once for both directions) and the system solved by GMRES on it. Otherwise
+progressive shooting (Southwell iteration): each step the VPL with the most unshot power (unshot
+radiosity x area) shoots it to every VPL in front of it, dB_j = rho_j * B_unshot_i * F(j <- i), then
+its unshot radiosity is zeroed. All state is float64. The residual reported is an honest bound on
+what is still missing: unshot power U can add at most U rho_max / (1 - rho_max) to the scene's
+radiosity power (for the matrix solve, the same bound on its residual, `_accelerate`).
 """
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -56,17 +60,36 @@ class SolveResult:
 # Memory for remembering each shooter's receivers and form factors, visibility included, so a VPL
 # that shoots again (on average several times to converge) casts no ray and evaluates no kernel.
 GATHER_CACHE_BYTES = 1 << 30
+# Memory for the dense factor matrix (float32, 4 N^2 bytes): 2 GiB holds 23,170 VPLs.
+FACTOR_MATRIX_BYTES = 2 << 30
+# Matrix entries widened to float64 at a time by a gather (32 MB of temporaries).
+GATHER_BLOCK = 1 << 22
 # Largest error of B in a closed scene that the far-field kernel's bias may cause (see ShotKernel.prepare).
 KERNEL_TOLERANCE = 0.01
+# VPL pairs per block of the matrix assembly: big enough that numpy and Embree calls are long
+# (their per-call set-up is then small), small enough that a block takes well under the half second
+# a cancel may wait, and that its temporaries stay near 100 MB.
+PAIRS_PER_BLOCK = 1 << 17
+# Point-to-polygon evaluations per call of the exact kernel (each holds a K-corner polygon).
+EVALUATIONS_PER_CALL = 1 << 15
 
 
 @dataclass
 class ShotKernel:
-    """Everything a shot needs about the VPLs, precomputed once, and the gather cache."""
+    """Form factors between VPLs, precomputed footprint data, the gather cache and the dense matrix.
+
+    Every factor comes from `pair_factors`, which evaluates a pair once for both directions: the
+    exact footprint-to-footprint factor of near and mid-field pairs gives the other direction by
+    reciprocity (A_i F_ij = A_j F_ji), the far kernel is cheap either way, and visibility is
+    symmetric, so one ray serves both. The solver uses it lazily per shooter (`shot`) or assembles
+    the whole matrix at once (`factor_matrix`), which halves the rays and the exact kernels.
+    """
 
     vpls: VPLSet
     visibility: Visibility | None
     cache_bytes: int = GATHER_CACHE_BYTES
+    matrix_bytes: int = FACTOR_MATRIX_BYTES
+    workers: int = 0  # threads for the matrix assembly; 0: one per CPU
     # Pairs within this many radii get exact polygon factors (MID_FIELD_RADII unless widened by
     # `prepare` for a highly reflective scene); None: not chosen yet.
     mid_field_radii: float | None = None
@@ -76,14 +99,25 @@ class ShotKernel:
 
     def __post_init__(self) -> None:
         self.footprint_area = polygon_area_3d(self.vpls.footprint)
+        fp = self.footprint_area
+        # A VPL's area is its share of the shooting (smaller on coincident layers,
+        # sampling.share_coincident), its footprint its size: factors from a footprint scale by this.
+        self._shooting_scale = np.where(fp > 0, self.vpls.area / np.where(fp > 0, fp, 1.0), 1.0)
         self._near_points, self._near_weights = footprint_quadrature(self.vpls.footprint, NEAR_ORDER)
         self._mid_points, self._mid_weights = footprint_quadrature(self.vpls.footprint, MID_ORDER)
         # Live corners of each footprint (the rest repeat corner 0): Lambert's sum skips the padding.
-        fp = self.vpls.footprint
-        padding = np.all(fp == fp[:, :1], axis=2)
+        footprint = self.vpls.footprint
+        padding = np.all(footprint == footprint[:, :1], axis=2)
         padding[:, :3] = False
         live = ~padding
-        self._corner_count = np.where(live.all(axis=1), fp.shape[1], np.argmax(~live, axis=1))
+        self._corner_count = np.where(live.all(axis=1), footprint.shape[1], np.argmax(~live, axis=1))
+        # A pair is evaluated the same way whichever of its VPLs comes first in the arrays, so the
+        # answer depends neither on their order nor on the scene's scale or position: the visibility
+        # ray starts at the VPL of lower rank (by position), and footprints of equal area (to
+        # rounding) are integrated over that one.
+        p = self.vpls.position
+        self._rank = np.empty(len(fp), dtype=np.int64)
+        self._rank[np.lexsort((p[:, 2], p[:, 1], p[:, 0]))] = np.arange(len(fp))
 
     def shot(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
         """Receivers and float32 form factors of a shot, from the cache when this VPL shot before.
@@ -115,99 +149,175 @@ class ShotKernel:
     def cached_shooters(self) -> int:
         return len(self._cache)
 
-    def fits_in_cache(self) -> bool:
-        """Whether every VPL's shot could be cached (needed by the accelerated solve): about
-        8 bytes per receiver, half the VPLs in front of each shooter on average, bounded by all."""
-        n = len(self.vpls)
-        return 8.0 * n * n <= self.cache_bytes
+    def matrix_fits(self) -> bool:
+        """Whether the dense factor matrix (float32) fits in `matrix_bytes`."""
+        return 4.0 * len(self.vpls) ** 2 <= self.matrix_bytes
 
-    def _receiver_average(self, receivers: np.ndarray, shooter: int, points: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        """Exact polygon factor from the shooter's footprint, averaged over quadrature points of each
-        receiver's footprint; points behind the shooter's plane see none of it."""
+    def _footprint_factor(self, small: np.ndarray, big: np.ndarray, points: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """F(small -> big) between footprints: Lambert's exact factor from quadrature points of each
+        `small` footprint to the `big` footprint polygon (clipped to the point's tangent plane),
+        averaged; points behind the big footprint's plane see none of it."""
         v = self.vpls
-        pts = points[receivers]  # (M, P, 3)
-        m, count = pts.shape[:2]
-        normals = np.repeat(v.normal[receivers], count, axis=0)
-        polygon = v.footprint[shooter, : self._corner_count[shooter]]
-        exact = point_polygon(pts.reshape(-1, 3), normals, polygon).reshape(m, count)
-        ahead = (pts - v.position[shooter]) @ v.normal[shooter] > 0
-        return np.einsum("mp,mp->m", exact * ahead, weights[receivers])
+        out = np.empty(len(small))
+        count = points.shape[1]
+        corners = int(self._corner_count[big].max()) if len(big) else 3
+        step = max(1, EVALUATIONS_PER_CALL // count)
+        for s in range(0, len(small), step):
+            a, b = small[s : s + step], big[s : s + step]
+            pts = points[a]  # (m, P, 3)
+            m = len(a)
+            exact = point_polygon(
+                pts.reshape(-1, 3), np.repeat(v.normal[a], count, axis=0), np.repeat(v.footprint[b, :corners], count, axis=0)
+            ).reshape(m, count)
+            ahead = np.einsum("mpd,md->mp", pts - v.position[b][:, None, :], v.normal[b]) > 0
+            out[s : s + step] = np.einsum("mp,mp->m", exact * ahead, weights[a])
+        return out
 
-    def _shooter_average(self, receivers: np.ndarray, shooter: int) -> np.ndarray:
-        """The same area-to-area factor by reciprocity, integrated over the smaller element:
-        A_j G_ji = integral over the shooter of F(y -> footprint_j); used where the receiver is the
-        larger of the two, so a tiny shooter next to a big receiver is not point-sampled by it."""
-        v = self.vpls
-        pts = self._near_points[shooter]  # (P, 3)
-        weights = self._near_weights[shooter]
-        m, count = len(receivers), len(pts)
-        points = np.broadcast_to(pts, (m, count, 3)).reshape(-1, 3)
-        normals = np.broadcast_to(v.normal[shooter], (m * count, 3))
-        polygons = np.repeat(v.footprint[receivers, : int(self._corner_count[receivers].max())], count, axis=0)
-        exact = point_polygon(points, normals, polygons).reshape(m, count)
-        # The receiver only receives on its front side.
-        ahead = np.einsum("mpd,md->mp", pts[None, :, :] - v.position[receivers][:, None, :], v.normal[receivers]) > 0
-        return (exact * ahead) @ weights
+    def pair_factors(self, i: np.ndarray, j: np.ndarray, backward: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Form factors F(j <- i) and F(i <- j) of VPL pairs (i[p], j[p]), visibility included.
 
-    def near_factor(self, receivers: np.ndarray, shooter: int) -> np.ndarray:
-        """F(j <- i) / (A_i / footprint_i) for near pairs: the footprint-to-footprint factor, the
-        exact polygon factor over the larger footprint integrated by Gauss points over the smaller."""
-        fp = self.footprint_area
-        result = np.zeros(len(receivers))
-        bigger = fp[receivers] > fp[shooter]
-        if (~bigger).any():
-            result[~bigger] = self._receiver_average(receivers[~bigger], shooter, self._near_points, self._near_weights)
-        if bigger.any():
-            j = receivers[bigger]
-            result[bigger] = self._shooter_average(j, shooter) * (fp[shooter] / fp[j])
-        return result
-
-    def gather_factors(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
-        """Receivers of one shot and their form factors F(j <- shooter), visibility included.
-
+        A direction counts only if the receiver's centre lies in front of the shooter's plane.
         Pairs closer than NEAR_FIELD_RADII radii of the larger footprint get the exact
-        footprint-to-footprint factor (`near_factor`), pairs within MID_FIELD_RADII the exact polygon
-        factor of the shooter's footprint averaged over a few points of the receiver's, the rest the
-        point-disc kernel. Returns (indices, factors). The factors are scaled down if together they
-        would deliver more power than the shooter sends (sum_j A_j F_j <= A_i).
+        footprint-to-footprint factor by NEAR_ORDER^2 Gauss points over the smaller footprint, pairs
+        within `mid_field_radii` the same with MID_ORDER^2 points, the rest the point-disc kernel.
+        backward=False skips the second direction (zeros), and its rays.
         """
         v = self.vpls
-        origin = v.position[shooter]
-        normal = v.normal[shooter]
-        area = v.area[shooter]
-        offset = v.position - origin
-        along = offset @ normal
-        front = np.flatnonzero(along > 0.0)
-        offset = offset[front]
+        forward = np.zeros(len(i))
+        reverse = np.zeros(len(i))
+        offset = v.position[j] - v.position[i]
+        along_i = np.einsum("nd,nd->n", offset, v.normal[i])
+        along_j = -np.einsum("nd,nd->n", offset, v.normal[j])
+        forward_ok = along_i > 0.0
+        backward_ok = (along_j > 0.0) if backward else np.zeros(len(i), dtype=bool)
+        keep = np.flatnonzero(forward_ok | backward_ok)
+        if not len(keep):
+            return forward, reverse
+        i, j, offset = i[keep], j[keep], offset[keep]
+        forward_ok, backward_ok = forward_ok[keep], backward_ok[keep]
         distance2 = np.einsum("nd,nd->n", offset, offset)
         distance = np.sqrt(distance2)
-        cos_shooter = along[front] / distance
-        cos_receiver = -np.einsum("nd,nd->n", offset, v.normal[front]) / distance
-        factor = point_disc(area, cos_shooter, cos_receiver, distance2)
-        # Squared radius of the larger footprint, by its geometric area: a VPL's area is its share of
-        # the shooting (smaller on coincident layers, sampling.share_coincident), not its size.
-        reach2 = np.maximum(self.footprint_area[front], self.footprint_area[shooter]) / np.pi
-        near = distance2 < (NEAR_FIELD_RADII**2) * reach2
+        cos_i = along_i[keep] / distance
+        cos_j = along_j[keep] / distance
+        fwd = point_disc(v.area[i], cos_i, cos_j, distance2)
+        bwd = point_disc(v.area[j], cos_j, cos_i, distance2) if backward else np.zeros(len(i))
+        fp = self.footprint_area
+        reach2 = np.maximum(fp[i], fp[j]) / np.pi
         if self.mid_field_radii is None:
             self.mid_field_radii = MID_FIELD_RADII
+        near = distance2 < (NEAR_FIELD_RADII**2) * reach2
         mid = ~near & (distance2 < (self.mid_field_radii**2) * reach2)
-        fp = self.footprint_area[shooter]
-        scale = area / fp if fp > 0 else 1.0
-        if near.any():
-            factor[near] = self.near_factor(front[near], shooter) * scale
-        if mid.any():
-            factor[mid] = self._receiver_average(front[mid], shooter, self._mid_points, self._mid_weights) * scale
+        for band, points, weights in ((near, self._near_points, self._near_weights), (mid, self._mid_points, self._mid_weights)):
+            p = np.flatnonzero(band)
+            if not len(p):
+                continue
+            a, b = i[p], j[p]
+            tie = np.abs(fp[b] - fp[a]) <= 1e-9 * np.maximum(fp[a], fp[b])
+            small_is_b = np.where(tie, self._rank[b] < self._rank[a], fp[b] < fp[a])
+            small = np.where(small_is_b, b, a)
+            big = np.where(small_is_b, a, b)
+            to_big = self._footprint_factor(small, big, points, weights)  # F(small -> big)
+            to_small = to_big * np.where(fp[big] > 0, fp[small] / np.where(fp[big] > 0, fp[big], 1.0), 0.0)
+            fwd[p] = np.where(small_is_b, to_big, to_small) * self._shooting_scale[a]  # F(b -> a) scaled
+            if backward:
+                bwd[p] = np.where(small_is_b, to_small, to_big) * self._shooting_scale[b]
+        fwd *= forward_ok
+        bwd *= backward_ok
+        if self.visibility is not None:
+            lit = np.flatnonzero((fwd > 0.0) | (bwd > 0.0))
+            if len(lit):
+                a, b = i[lit], j[lit]
+                a, b = np.where(self._rank[a] < self._rank[b], a, b), np.where(self._rank[a] < self._rank[b], b, a)
+                hidden = lit[~self.visibility.visible(v.position[a], v.normal[a], v.position[b], v.normal[b])]
+                fwd[hidden] = 0.0
+                bwd[hidden] = 0.0
+        forward[keep] = fwd
+        reverse[keep] = bwd
+        return forward, reverse
+
+    def gather_factors(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
+        """Receivers of one shot and their form factors F(j <- shooter) (`pair_factors`), scaled
+        down if together they would deliver more power than the shooter sends (sum_j A_j F_j <= A_i)."""
+        v = self.vpls
+        front = np.flatnonzero((v.position - v.position[shooter]) @ v.normal[shooter] > 0.0)
+        factor, _ = self.pair_factors(np.full(len(front), shooter), front, backward=False)
         lit = factor > 0.0
         receivers = front[lit]
         factor = factor[lit]
-        if self.visibility is not None and len(receivers):
-            seen = self.visibility.visible(origin, normal, v.position[receivers], v.normal[receivers])
-            receivers = receivers[seen]
-            factor = factor[seen]
         delivered = float(v.area[receivers] @ factor)
-        if delivered > area:
-            factor = factor * (area / delivered)
+        if delivered > v.area[shooter]:
+            factor = factor * (v.area[shooter] / delivered)
         return receivers, factor
+
+    def factor_matrix(self, progress: Callable[[float], None] | None = None,
+                      should_cancel: Callable[[], bool] | None = None) -> np.ndarray:
+        """Dense (N, N) float32 matrix F[j, i] = F(j <- i), each column scaled as in `gather_factors`
+        (factors are computed in float64 and stored in float32, as the gather cache does; products
+        with it accumulate in float64, `gather`).
+
+        Unordered pairs i < j are evaluated once (`pair_factors`) in blocks of rows holding about
+        PAIRS_PER_BLOCK pairs, in `workers` threads (numpy and Embree release the GIL); blocks write
+        disjoint cells. The calling thread waits, reports the share done and polls should_cancel every
+        0.1 s; a cancel stops the workers after their current block and raises BakeCancelled.
+        """
+        import threading
+        from concurrent.futures import ThreadPoolExecutor, wait
+
+        n = len(self.vpls)
+        matrix = np.zeros((n, n), dtype=np.float32)
+        later = n - 1 - np.arange(n)  # pairs (i, j > i) per row
+        bounds = np.searchsorted(np.cumsum(later), np.arange(PAIRS_PER_BLOCK, int(later.sum()), PAIRS_PER_BLOCK))
+        edges = np.unique(np.concatenate([[0], bounds + 1, [n]]))
+        stop = threading.Event()
+
+        def assemble(a: int, b: int) -> None:
+            if stop.is_set():
+                return
+            rows = np.arange(a, b)
+            counts = later[a:b]
+            starts = np.repeat(np.cumsum(counts) - counts, counts)
+            i = np.repeat(rows, counts)
+            j = np.arange(int(counts.sum())) - starts + i + 1
+            fwd, bwd = self.pair_factors(i, j)
+            matrix[j, i] = fwd
+            matrix[i, j] = bwd
+
+        workers = self.workers or min(os.cpu_count() or 1, 8)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            pending = {pool.submit(assemble, int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])}
+            total = len(pending)
+            try:
+                while pending:
+                    finished, pending = wait(pending, timeout=0.1)
+                    for future in finished:
+                        future.result()  # a worker's error surfaces here
+                    if should_cancel is not None and should_cancel():
+                        raise BakeCancelled("bake cancelled")
+                    if progress is not None:
+                        progress(1.0 - len(pending) / total)
+            finally:
+                stop.set()
+        area = self.vpls.area
+        delivered = gather(matrix, area, transpose=True)
+        over = np.flatnonzero(delivered > area)
+        matrix[:, over] *= (area[over] / delivered[over]).astype(np.float32)
+        return matrix
+
+
+def gather(matrix: np.ndarray, x: np.ndarray, transpose: bool = False) -> np.ndarray:
+    """matrix @ x (or matrix.T @ x) for a float32 matrix, accumulated in float64: rows are widened
+    a block at a time, so the temporaries stay at GATHER_BLOCK entries."""
+    x = np.asarray(x, dtype=np.float64)
+    rows = max(1, GATHER_BLOCK // max(matrix.shape[1], 1))
+    if transpose:
+        out = np.zeros((matrix.shape[1],) + x.shape[1:])
+        for s in range(0, matrix.shape[0], rows):
+            out += matrix[s : s + rows].astype(np.float64).T @ x[s : s + rows]
+        return out
+    out = np.empty((matrix.shape[0],) + x.shape[1:])
+    for s in range(0, matrix.shape[0], rows):
+        out[s : s + rows] = matrix[s : s + rows].astype(np.float64) @ x
+    return out
 
 
 def solve(
@@ -220,17 +330,18 @@ def solve(
     should_cancel: Callable[[], bool] | None = None,
     method: str = "auto",
     direct: np.ndarray | None = None,
+    assembly_progress: Callable[[float], None] | None = None,
 ) -> SolveResult:
-    """Shoot until the stop rule holds. reflectance, emission: (N, C) for C channels.
+    """Solve B = E + diag(rho) F B until the stop rule holds. reflectance, emission: (N, C).
 
     direct: (N, C) radiosity already reflected from lamps and the sky (rho x their irradiance). It
     starts as radiosity and, when interreflection is on, as unshot radiosity; the VPLs holding it are
     reflectors, not emitters, for the display rule.
 
-    method: "southwell" shoots to the end; "accelerated" switches, after one shot per active VPL, to
-    the accelerated gather on the cached factors (`_accelerate`); "auto" does so when the whole
-    factor matrix fits in memory and plain shooting would need more than ACCELERATE_ABOVE shots per
-    VPL, which it does at high reflectance (about 3.3 / (1 - rho_max) shots per VPL).
+    method: "southwell" shoots, computing each shooter's factors when it first shoots (memory O(N));
+    "accelerated" assembles the dense factor matrix (`ShotKernel.factor_matrix`, each pair once)
+    and solves on it by GMRES (`_accelerate`); "auto" chooses (`_matrix_pays`).
+    assembly_progress(share done) is called while the matrix is assembled.
     """
     if method not in ("auto", "southwell", "accelerated"):
         raise ValueError(f"unknown solve method {method!r}")
@@ -244,13 +355,27 @@ def solve(
     rho_max = float(reflectance.max()) if reflectance.size else 0.0
     amplification = rho_max / (1.0 - rho_max) if rho_max < 1.0 else np.inf
     kernel.prepare(rho_max)
-    active = int(((reflectance.max(axis=1) > 0) | (emission.max(axis=1) > 0)).sum())
-    switch_at = None
-    if interreflection and rho_max < 1.0 and method != "southwell":
-        if method == "accelerated":
-            switch_at = active
-        elif kernel.fits_in_cache() and 3.3 / (1.0 - rho_max) > ACCELERATE_ABOVE:
-            switch_at = int(ACCELERATE_AFTER * active)
+    started = time.perf_counter()
+    history = [(0, float(power.sum()) * amplification / emitted if emitted > 0 else 0.0)]
+    if method == "accelerated" and not (interreflection and rho_max < 1.0 and kernel.matrix_fits()):
+        raise ValueError("the accelerated solve needs interreflection, rho < 1 and a factor matrix that fits in memory")
+    if method == "accelerated" or (method == "auto" and _matrix_pays(kernel, rule, interreflection, rho_max)):
+        matrix = kernel.factor_matrix(assembly_progress, should_cancel)
+        x, residual_vector, sweeps, stop_reason, converged, bound = _accelerate(
+            matrix, reflectance, source, rule, emitted, rho_max, area, is_reflector, started, history, progress, should_cancel)
+        return SolveResult(
+            radiosity=x,
+            unshot=residual_vector,
+            shots=0,
+            rays_cast=kernel.visibility.rays_cast if kernel.visibility is not None else 0,
+            residual=bound,
+            unshot_fraction=float((area[:, None] * np.abs(residual_vector)).sum()) / emitted if emitted > 0 else 0.0,
+            stop_reason=stop_reason,
+            converged=converged,
+            history=history,
+            sweeps=sweeps,
+            method="accelerated",
+        )
 
     def residual_now() -> float:
         return float(power.sum()) * amplification / emitted if emitted > 0 else 0.0
@@ -259,81 +384,51 @@ def solve(
         peak = float(radiosity[is_reflector].max()) if is_reflector.any() else 0.0
         return peak > 0 and float(unshot.max()) * amplification < HALF_DISPLAY_STEP * peak
 
-    started = time.perf_counter()
-    state = {"shots": 0, "last_report": started}
-    history = [(0, residual_now())]
+    def shoot() -> tuple[str, bool, int]:
+        """Southwell shooting until the rule stops it; returns (reason, converged, shots)."""
+        shots = 0
+        last_report = started
+        while True:
+            residual = residual_now()
+            if residual <= 0.0 or not np.isfinite(power).all() or not len(power) or power.max() <= 0.0:
+                return "converged: no unshot power left", True, shots
+            if rule.power_threshold is not None:
+                if residual < rule.power_threshold:
+                    return f"converged: residual {residual:.2e} below threshold {rule.power_threshold:.2e}", True, shots
+            elif shots % 16 == 0 and display_converged():
+                return "converged: remaining light changes no texel by half an 8-bit display step", True, shots
+            if rule.max_shots is not None and shots >= rule.max_shots:
+                return f"stopped by the shot cap ({rule.max_shots}) at residual {residual:.2e}", False, shots
+            now = time.perf_counter()
+            if rule.time_limit is not None and now - started >= rule.time_limit:
+                return f"stopped by the time limit ({rule.time_limit:g} s) at residual {residual:.2e}", False, shots
+            if should_cancel is not None and should_cancel():
+                raise BakeCancelled("bake cancelled")
+            if progress is not None and now - last_report > 0.1:
+                progress(shots, residual)
+                last_report = now
 
-    def shoot(switch: int | None) -> tuple[str, bool, bool]:
-        """Southwell shooting until the rule stops it or `switch` shots; returns (reason, converged, switched)."""
-        shots = state["shots"]
-        try:
-            while True:
-                residual = residual_now()
-                if residual <= 0.0 or not np.isfinite(power).all() or not len(power) or power.max() <= 0.0:
-                    return "converged: no unshot power left", True, False
-                if rule.power_threshold is not None:
-                    if residual < rule.power_threshold:
-                        return f"converged: residual {residual:.2e} below threshold {rule.power_threshold:.2e}", True, False
-                elif shots % 16 == 0 and display_converged():
-                    return "converged: remaining light changes no texel by half an 8-bit display step", True, False
-                if rule.max_shots is not None and shots >= rule.max_shots:
-                    return f"stopped by the shot cap ({rule.max_shots}) at residual {residual:.2e}", False, False
-                now = time.perf_counter()
-                if rule.time_limit is not None and now - started >= rule.time_limit:
-                    return f"stopped by the time limit ({rule.time_limit:g} s) at residual {residual:.2e}", False, False
-                if should_cancel is not None and should_cancel():
-                    raise BakeCancelled("bake cancelled")
-                if progress is not None and now - state["last_report"] > 0.1:
-                    progress(shots, residual)
-                    state["last_report"] = now
-                if switch is not None and shots >= switch:
-                    return "", False, True
+            shooter = int(np.argmax(power))
+            sent = unshot[shooter].copy()
+            unshot[shooter] = 0.0
+            power[shooter] = 0.0
+            receivers, factor = kernel.shot(shooter)
+            gained = reflectance[receivers] * (factor[:, None] * sent[None, :])
+            radiosity[receivers] += gained
+            if interreflection:
+                unshot[receivers] += gained
+                power[receivers] += area[receivers] * gained.sum(axis=1)
+            shots += 1
+            if shots % 64 == 0:
+                history.append((shots, residual_now()))
 
-                shooter = int(np.argmax(power))
-                sent = unshot[shooter].copy()
-                unshot[shooter] = 0.0
-                power[shooter] = 0.0
-                receivers, factor = kernel.shot(shooter)
-                gained = reflectance[receivers] * (factor[:, None] * sent[None, :])
-                radiosity[receivers] += gained
-                if interreflection:
-                    unshot[receivers] += gained
-                    power[receivers] += area[receivers] * gained.sum(axis=1)
-                shots += 1
-                if shots % 64 == 0:
-                    history.append((shots, residual_now()))
-        finally:
-            state["shots"] = shots
-
-    stop_reason, converged, switched = shoot(switch_at)
-    if switched:
-        history.append((state["shots"], residual_now()))
-        outcome = _accelerate(kernel, reflectance, source, radiosity, rule, emitted, rho_max, is_reflector,
-                              state["shots"], started, history, progress, should_cancel)
-        if outcome is not None:
-            x, residual_vector, sweeps, stop_reason, converged, bound = outcome
-            rays = kernel.visibility.rays_cast if kernel.visibility is not None else 0
-            return SolveResult(
-                radiosity=x,
-                unshot=residual_vector,
-                shots=state["shots"],
-                rays_cast=rays,
-                residual=bound,
-                unshot_fraction=float((area[:, None] * np.abs(residual_vector)).sum()) / emitted if emitted > 0 else 0.0,
-                stop_reason=stop_reason,
-                converged=converged,
-                history=history,
-                sweeps=sweeps,
-                method="accelerated",
-            )
-        stop_reason, converged, _ = shoot(None)  # the factors do not fit: plain shooting to the end
-    history.append((state["shots"], residual_now()))
-    rays = kernel.visibility.rays_cast if kernel.visibility is not None else 0
+    stop_reason, converged, shots = shoot()
+    history.append((shots, residual_now()))
     return SolveResult(
         radiosity=radiosity,
         unshot=unshot,
-        shots=state["shots"],
-        rays_cast=rays,
+        shots=shots,
+        rays_cast=kernel.visibility.rays_cast if kernel.visibility is not None else 0,
         residual=residual_now(),
         unshot_fraction=float(power.sum()) / emitted if emitted > 0 else 0.0,
         stop_reason=stop_reason,
@@ -342,80 +437,48 @@ def solve(
     )
 
 
-# Plain shooting first; the accelerated gather takes over after this many shots per active VPL (it
-# needs every VPL's factors, which one shot each computes and caches) when plain shooting is expected
-# to need more than ACCELERATE_ABOVE shots per VPL (about 3.3 / (1 - rho_max) for a residual of 1e-3).
-# Measured (docs/hard_cases.md): furnace cube, 384 VPLs, to 1e-3: rho 0.5 Southwell 0.36 s, accelerated
-# 0.36 s; rho 0.8 0.53 / 0.49 s; rho 0.9 0.75 / 0.37 s; rho 0.99 6.8 / 0.49 s. Cornell box at spacing
-# 0.1 (rho_max 0.78): 7.9-9.7 s either way, so moderate reflectance keeps plain shooting.
-ACCELERATE_AFTER = 1.0
-ACCELERATE_ABOVE = 20.0  # expected Southwell shots per VPL; 20 means rho_max > 0.835
+def _matrix_pays(kernel: ShotKernel, rule: StopRule, interreflection: bool, rho_max: float) -> bool:
+    """Whether "auto" assembles the factor matrix. It costs about N^2 / 2 pair evaluations, while
+    shooting evaluates N per first-time shooter and shoots about 3.3 N / (1 - rho) times to 1e-3,
+    so the matrix wins whenever most VPLs shoot, which they do once light bounces. Shooting stays
+    when only emitters shoot (no interreflection), when a shot cap is set (it counts shots), and when
+    the matrix does not fit in memory."""
+    return interreflection and 0.0 < rho_max < 1.0 and rule.max_shots is None and kernel.matrix_fits()
+
+
 GMRES_RESTART = 24  # Krylov vectors per GMRES cycle
-# Memory for the assembled factor matrix (row, column, value: 16 bytes a factor).
-ACCELERATED_MATRIX_BYTES = 1 << 30
 
 
-def _accelerate(kernel, reflectance, emission, radiosity, rule, emitted, rho_max, is_reflector,
-                shots, started, history, progress, should_cancel):
-    """Solve (I - M) B = E, M = diag(rho) F, on the cached shot factors by restarted GMRES, each
-    cycle safeguarded, then one Jacobi sweep.
+def _accelerate(matrix, reflectance, emission, rule, emitted, rho_max, area, is_reflector,
+                started, history, progress, should_cancel):
+    """Solve (I - M) B = E, M = diag(rho) F, on the dense factor matrix by restarted GMRES, each
+    cycle safeguarded, then one Jacobi sweep; the colour channels run in lockstep, so each step's
+    gather is one matrix product F X for all of them.
 
     The reported residual is the bound on what is missing, ||r||_{A,1} / (1 - rho_max) / emitted,
-    r = E + M B - B the residual and ||x||_{A,1} = sum_j A_j |x_j| the power norm; every shot's
-    factors deliver at most what it sent (sum_j A_j F_ji <= A_i), so ||M x||_{A,1} <= rho_max ||x||_{A,1}
-    and the missing power (I - M)^-1 r is bounded by it. At the switch r = M U (U the unshot
-    radiosity), so the bound starts at or below the shooting bound U rho_max / (1 - rho_max).
+    r = E + M B - B the residual and ||x||_{A,1} = sum_j A_j |x_j| the power norm; every column of F
+    delivers at most what it sends (sum_j A_j F_ji <= A_i), so ||M x||_{A,1} <= rho_max ||x||_{A,1}
+    and the missing power (I - M)^-1 r is bounded by it. Starting from B = E, r = M E, so the bound
+    starts at the shooting bound before the first shot.
 
-    A GMRES cycle (which minimises the area-weighted 2-norm) is kept only if it lowers the power
-    norm of the residual and leaves no radiosity negative; the Jacobi sweep B <- E + M B that follows
-    maps r to M r, so every outer step shrinks the bound by at least rho_max: the iteration converges
-    at least as fast as Jacobi, and the reported residual never grows. Returns None if the factor
-    matrix does not fit in memory.
+    A GMRES cycle (which minimises the area-weighted 2-norm) is kept for a channel only if it lowers
+    that channel's power norm of the residual and leaves no radiosity negative; the Jacobi sweep
+    B <- E + M B that follows maps r to M r, so every outer step shrinks the bound by at least
+    rho_max: the iteration converges at least as fast as Jacobi, and the reported residual never grows.
     """
-    v = kernel.vpls
-    n = len(v)
-    area = v.area
-    channels = radiosity.shape[1]
-    needed = np.flatnonzero((reflectance.max(axis=1) > 0) | (emission.max(axis=1) > 0))
-    # Every column the matrix needs: VPLs that can carry radiosity.
-    rows_parts, cols_parts, vals_parts = [], [], []
-    total = 0
-    last_report = time.perf_counter()
-    for count, shooter in enumerate(needed):
-        receivers, factor = kernel.shot(int(shooter))
-        total += len(receivers)
-        if total * 16 > ACCELERATED_MATRIX_BYTES:
-            return None
-        rows_parts.append(receivers)
-        cols_parts.append(np.full(len(receivers), shooter, dtype=np.int32))
-        vals_parts.append(factor)
-        if count % 64 == 0:
-            if should_cancel is not None and should_cancel():
-                raise BakeCancelled("bake cancelled")
-            now = time.perf_counter()
-            if progress is not None and now - last_report > 0.1:
-                progress(shots, history[-1][1])
-                last_report = now
-    rows = np.concatenate(rows_parts) if rows_parts else np.zeros(0, dtype=np.int32)
-    cols = np.concatenate(cols_parts) if cols_parts else np.zeros(0, dtype=np.int32)
-    vals = np.concatenate(vals_parts).astype(np.float64) if vals_parts else np.zeros(0)
-    del rows_parts, cols_parts, vals_parts
+    n, channels = emission.shape
 
-    def gather(x: np.ndarray) -> np.ndarray:
-        """F x for one channel (float64 accumulation)."""
-        return np.bincount(rows, weights=vals * x[cols], minlength=n)
+    def product(x: np.ndarray) -> np.ndarray:
+        return gather(matrix, x)
 
-    row_sums = gather(np.ones(n))
     weight = np.sqrt(area)
-    weight = np.where(weight > 0, weight, 1.0)
+    weight = np.where(weight > 0, weight, 1.0)[:, None]
     inv_weight = 1.0 / weight
-    x = radiosity.copy()
-    residual = np.empty_like(x)
-    for c in range(channels):
-        residual[:, c] = emission[:, c] + reflectance[:, c] * gather(x[:, c]) - x[:, c]
+    x = emission.copy()
+    residual = emission + reflectance * product(x) - x
     amplification = 1.0 / (1.0 - rho_max)
     # Per-VPL bound for the display rule: ||(I - M)^-1 r||_inf <= ||r||_inf / (1 - q), q = max row sum of M.
-    q = float((reflectance.max(axis=1) * row_sums).max()) if n else 0.0
+    q = float((reflectance.max(axis=1) * gather(matrix, np.ones(n))).max()) if n else 0.0
 
     def norm1(r: np.ndarray) -> np.ndarray:
         return (area[:, None] * np.abs(r)).sum(axis=0)
@@ -430,68 +493,70 @@ def _accelerate(kernel, reflectance, emission, radiosity, rule, emitted, rho_max
         return peak > 0 and float(np.abs(r).max()) / (1.0 - q) < HALF_DISPLAY_STEP * peak
 
     # Early exit inside a GMRES cycle: ||r||_{A,1} = sum_j w_j (w_j |r_j|) <= ||w||_2 ||W r||_2 (Cauchy-
-    # Schwarz), so a cycle may stop once its own least-squares residual ||W r||_2 is below this target
-    # per channel: the power-norm bound then holds too (it is checked with a true gather after).
-    if rule.power_threshold is not None and emitted > 0:
-        early_target = rule.power_threshold * emitted / (amplification * channels * float(np.linalg.norm(weight)))
-    else:
-        early_target = 0.0
+    # Schwarz), so a channel may stop once its own least-squares residual ||W r||_2 is below this
+    # target: the power-norm bound then holds too (it is checked with a true gather after).
+    # For the display rule the cycle stops once ||W r||_2 / ||w||_2 (the residual's area-weighted rms)
+    # is below the step: a guess at ||r||_inf, good enough to end a cycle; whether to stop solving is
+    # decided on the true residual (display_converged).
+    def early_target(xv: np.ndarray) -> float:
+        if rule.power_threshold is not None:
+            return rule.power_threshold * emitted / (amplification * channels * float(np.linalg.norm(weight))) if emitted > 0 else 0.0
+        if q >= 1.0 or not is_reflector.any():
+            return 0.0
+        return HALF_DISPLAY_STEP * float(xv[is_reflector].max()) * (1.0 - q) * float(np.linalg.norm(weight))
 
-    def gmres_cycle(c: int, r0: np.ndarray) -> np.ndarray:
-        """Correction minimising ||W (r0 - (I - M) dx)||_2 over the Krylov space of r0, W = sqrt(A);
-        stops early once that minimum is below `early_target`. Checks for cancel at every gather."""
-        rho = reflectance[:, c]
-
-        def op(z: np.ndarray) -> np.ndarray:  # W (I - M) W^-1 z
-            y = z * inv_weight
-            return (y - rho * gather(y)) * weight
-
-        b = r0 * weight
-        beta = float(np.linalg.norm(b))
-        if beta == 0.0:
-            return np.zeros(n)
-        m = GMRES_RESTART
-        basis = np.zeros((m + 1, n))
-        hess = np.zeros((m + 1, m))
-        basis[0] = b / beta
-        k = 0
-        for k in range(m):
-            if should_cancel is not None and should_cancel():
-                raise BakeCancelled("bake cancelled")
-            w = op(basis[k])
-            for i in range(k + 1):  # modified Gram-Schmidt, twice for stability
-                h = float(w @ basis[i])
-                hess[i, k] += h
-                w -= h * basis[i]
-            for i in range(k + 1):
-                h = float(w @ basis[i])
-                hess[i, k] += h
-                w -= h * basis[i]
-            hess[k + 1, k] = float(np.linalg.norm(w))
-            if hess[k + 1, k] <= 1e-14 * beta:
-                k += 1
-                break
-            basis[k + 1] = w / hess[k + 1, k]
-            if early_target > 0.0:
-                rhs = np.zeros(k + 2)
-                rhs[0] = beta
-                y = np.linalg.lstsq(hess[: k + 2, : k + 1], rhs, rcond=None)[0]
-                if np.linalg.norm(rhs - hess[: k + 2, : k + 1] @ y) < early_target:
-                    k += 1
-                    break
-        else:
-            k = m
-        nonlocal krylov_size
-        krylov_size = k
+    def least_squares(hess: np.ndarray, beta: float, k: int) -> tuple[np.ndarray, float]:
         rhs = np.zeros(k + 1)
         rhs[0] = beta
         y = np.linalg.lstsq(hess[: k + 1, :k], rhs, rcond=None)[0]
-        return (basis[:k].T @ y) * inv_weight
+        return y, float(np.linalg.norm(rhs - hess[: k + 1, :k] @ y))
+
+    def gmres_cycle(r0: np.ndarray, target: float) -> tuple[np.ndarray, int]:
+        """Per channel, the correction minimising ||W (r0 - (I - M) dx)||_2 over the Krylov space of
+        r0, W = sqrt(A); a channel stops early once that minimum is below `target`. Returns
+        the corrections and the gathers taken. Checks for cancel at every gather."""
+        b = r0 * weight
+        beta = np.linalg.norm(b, axis=0)
+        m = GMRES_RESTART
+        basis = np.zeros((m + 1, n, channels))
+        hess = np.zeros((channels, m + 1, m))
+        size = np.zeros(channels, dtype=int)  # Krylov vectors each channel uses
+        done = beta == 0.0
+        basis[0] = b / np.where(done, 1.0, beta)
+        gathers = 0
+        for k in range(m):
+            if done.all():
+                break
+            if should_cancel is not None and should_cancel():
+                raise BakeCancelled("bake cancelled")
+            y = basis[k] * inv_weight
+            w = (y - reflectance * product(y)) * weight  # W (I - M) W^-1 applied to the basis vector
+            gathers += 1
+            for _ in range(2):  # modified Gram-Schmidt, twice for stability
+                for i in range(k + 1):
+                    h = np.einsum("nc,nc->c", w, basis[i])
+                    hess[:, i, k] += h
+                    w -= h * basis[i]
+            height = np.linalg.norm(w, axis=0)
+            hess[:, k + 1, k] = height
+            size[~done] = k + 1
+            broke = height <= 1e-14 * np.where(beta > 0, beta, 1.0)
+            basis[k + 1] = np.where(done | broke, 0.0, w / np.where(height > 0, height, 1.0))
+            done = done | broke
+            if target > 0.0:
+                for c in np.flatnonzero(~done):
+                    if least_squares(hess[c], beta[c], k + 1)[1] < target:
+                        done[c] = True
+        dx = np.zeros((n, channels))
+        for c in range(channels):
+            if size[c]:
+                y, _ = least_squares(hess[c], beta[c], int(size[c]))
+                dx[:, c] = basis[: size[c], :, c].T @ y
+        return dx * inv_weight, gathers
 
     sweeps = 1  # the residual above
-    krylov_size = 0  # gathers the last GMRES cycle took
     bound = bound_of(residual)
-    history.append((shots, bound))
+    history.append((0, bound))
     stop_reason, converged = "", False
     while True:
         if rule.power_threshold is not None:
@@ -507,7 +572,7 @@ def _accelerate(kernel, reflectance, emission, radiosity, rule, emitted, rho_max
         if not np.isfinite(bound):
             stop_reason = "stopped: the residual is not finite"
             break
-        if rule.max_shots is not None and shots + sweeps * n >= rule.max_shots:
+        if rule.max_shots is not None and sweeps * n >= rule.max_shots:
             stop_reason = f"stopped by the shot cap ({rule.max_shots}, a sweep counting as {n} shots) at residual {bound:.2e}"
             break
         now = time.perf_counter()
@@ -517,20 +582,19 @@ def _accelerate(kernel, reflectance, emission, radiosity, rule, emitted, rho_max
         if should_cancel is not None and should_cancel():
             raise BakeCancelled("bake cancelled")
         if progress is not None:
-            progress(shots + sweeps * n, bound)
+            progress(sweeps * n, bound)
         before = norm1(residual)
-        for c in range(channels):
-            dx = gmres_cycle(c, residual[:, c])
-            trial = x[:, c] + dx
-            r_trial = emission[:, c] + reflectance[:, c] * gather(trial) - trial
-            sweeps += krylov_size + 1
-            if (trial >= 0).all() and (area * np.abs(r_trial)).sum() <= before[c]:
-                x[:, c], residual[:, c] = trial, r_trial
-            # Jacobi sweep: B <- B + r = E + M B, so r <- M r.
-            x[:, c] = x[:, c] + residual[:, c]
-            residual[:, c] = emission[:, c] + reflectance[:, c] * gather(x[:, c]) - x[:, c]
-            sweeps += 1
+        dx, gathers = gmres_cycle(residual, early_target(x + residual))  # x + r: one sweep ahead, lit at the start
+        trial = x + dx
+        r_trial = emission + reflectance * product(trial) - trial
+        sweeps += gathers + 1
+        keep = (trial >= 0).all(axis=0) & (norm1(r_trial) <= before)
+        x[:, keep], residual[:, keep] = trial[:, keep], r_trial[:, keep]
+        # Jacobi sweep: B <- B + r = E + M B, so r <- M r.
+        x = x + residual
+        residual = emission + reflectance * product(x) - x
+        sweeps += 1
         bound = bound_of(residual)
-        history.append((shots + sweeps * n, bound))
-    stop_reason = f"{stop_reason} (accelerated: GMRES on the cached factors after {shots} shots, {sweeps} sweeps)"
+        history.append((sweeps * n, bound))
+    stop_reason = f"{stop_reason} (accelerated: GMRES on the dense factor matrix, {sweeps} gathers)"
     return x, residual, sweeps, stop_reason, converged, bound

@@ -150,7 +150,7 @@ def run(args: argparse.Namespace) -> None:
             os.makedirs(os.path.dirname(os.path.abspath(target)), exist_ok=True)
             os.replace(source, target) if _same_device(source, target) else _copy(source, target)
     print(f"baked {len(report.get('objects', []))} objects: {report.get('vpl_count')} points, "
-          f"{report.get('shots')} shots, residual {100 * report.get('residual', 0):.2f}%, "
+          f"{report.get('shots') or report.get('gathers')} {'shots' if report.get('shots') else 'gathers'}, residual {100 * report.get('residual', 0):.2f}%, "
           f"{report.get('total_seconds', 0):.1f} s")
 
 

@@ -97,8 +97,8 @@ class RADIOSITY_PT_report(SidebarPanel, bpy.types.Panel):
         grid = layout.grid_flow(columns=2, even_columns=True)
         grid.label(text="Points")
         grid.label(text=str(props.last_vpls))
-        grid.label(text="Shots")
-        grid.label(text=str(props.last_shots))
+        grid.label(text="Solve")
+        grid.label(text=props.last_solve)
         # The residual is a bound: what the light still unshot can add, over all emitted light
         # (U rho_max / (1 - rho_max) / E), so the baked light is short of the converged one by at most this.
         grid.label(text="Error Bound")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 import bpy
 import numpy as np
@@ -97,7 +98,8 @@ def test_bake_writes_image_uv_layers_and_nodes():
     assert "linear" in image.colorspace_settings.name.lower()
     assert image.size[0] > 0 and image.size[1] > 0
     report = bpy.context.scene.radiosity
-    assert report.last_vpls > 0 and report.last_shots > 0 and report.last_seconds > 0
+    assert report.last_vpls > 0 and report.last_seconds > 0
+    assert report.last_solve.split()[0].isdigit() and int(report.last_solve.split()[0]) > 0
 
     for name in ("Lamp", "Near Tile", "Far Tile", "Mixed Faces"):
         mesh = bpy.data.objects[name].data
@@ -169,8 +171,9 @@ def test_clear_restores_the_file():
     assert bake() == {"FINISHED"}
 
 
-@pytest.mark.parametrize("after_checks", [0, 2, 50])  # before any work, between phases, while shooting
-def test_cancel_leaves_the_file_as_it_was(after_checks):
+@pytest.mark.parametrize("after_checks, phase", [(0, "checks"), (2, "lightmap UVs"), (7, "form factors")])
+def test_cancel_leaves_the_file_as_it_was(after_checks, phase):
+    """Cancelled before any work, between phases, and while the solver assembles its factors."""
     lit_pair_scene()
     assert bake() == {"FINISHED"}  # a previous bake must survive the cancelled one untouched
     before = snapshot()
@@ -178,6 +181,7 @@ def test_cancel_leaves_the_file_as_it_was(after_checks):
     pixels = np.empty(len(image.pixels), dtype=np.float32)
     image.pixels.foreach_get(pixels)
     assert bake(spacing=0.05, cancel_after_checks=after_checks) == {"CANCELLED"}
+    assert sys.modules["bl_ext.radiosity_test.radiosity_baker.operators.bake"].BakeJob.last.cancelled_in == phase
     assert snapshot() == before
     again = np.empty(len(image.pixels), dtype=np.float32)
     image.pixels.foreach_get(again)

@@ -20,7 +20,7 @@ def test_demo_bake_writes_report_blend_and_render(tmp_path):
                "--output", str(output), "--render", str(render), "--samples", "2")
     assert done.returncode == 0, done.stderr
     data = json.loads(report.read_text())
-    assert data["vpl_count"] > 0 and data["shots"] > 0
+    assert data["vpl_count"] > 0 and data["solve_method"] == "accelerated" and data["gathers"] > 0 and data["shots"] == 0
     assert any(e["name"] == "occlusion" and e["enabled"] and e["forced"] for e in data["effects"])
     names = {o["name"] for o in data["objects"]}
     assert {"Floor", "Light", "Tall Block", "Left Wall"} <= names

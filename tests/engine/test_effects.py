@@ -112,7 +112,8 @@ def test_automatic_convergence_changes_no_texel_by_half_a_display_step(make):
     auto = bake(make(), BakeSettings(spacing=spacing))
     tight = bake(make(), BakeSettings(spacing=spacing, threshold=1e-7))
     assert auto.report.converged and "8-bit" in auto.report.stop_reason
-    assert auto.report.shots < tight.report.shots
+    assert auto.report.solve_method == tight.report.solve_method
+    assert auto.report.shots + auto.report.gathers < tight.report.shots + tight.report.gathers
     reflector = scenes_reflectors(tight) if make is scenes.cornell_box else np.ones(len(tight.vpl_radiosity), bool)
     peak = tight.vpl_radiosity[reflector].max()
     assert np.abs(tight.vpl_radiosity - auto.vpl_radiosity).max() <= HALF_DISPLAY_STEP * peak

@@ -201,9 +201,9 @@ def test_furnace_high_reflectance(rho, tolerance, record_property):
     result = solve(kernel, vpls.reflectance[:, :1], vpls.emission[:, :1], StopRule(power_threshold=1e-3))
     assert result.converged, result.stop_reason
     assert result.method == "accelerated" and "accelerated" in result.stop_reason
-    # The accelerated work does not grow with 1 / (1 - rho): one shot per VPL to fill the factor
-    # cache, then a few dozen sweeps (measured 27 at every rho).
-    assert result.shots == len(vpls) and result.sweeps <= 60
+    # The accelerated work does not grow like 1 / (1 - rho): the factor matrix, then a few dozen
+    # gathers at most (measured 4 / 6 / 9 at rho 0.9 / 0.99 / 0.999).
+    assert result.shots == 0 and result.sweeps <= 60
     assert_stable(result, vpls, closed=True, rel=tolerance)
     check_close(record_property, result.radiosity, np.full(result.radiosity.shape, 1.0 / (1.0 - rho)), rtol=tolerance)
 
@@ -463,16 +463,29 @@ def test_result_does_not_depend_on_the_order_of_shots(record_property):
     check_close(record_property, np.stack(agreed), np.stack([base.radiosity] * 2), rtol=1e-7, atol=1e-9 * float(base.radiosity.max()))
 
 
-def test_residual_never_grows_and_error_falls_as_the_threshold_tightens(record_property):
-    """Furnace at rho = 0.8 solved to thresholds 1e-1, 1e-3, 1e-5: the residual history never grows and the
-    largest error against E / (1 - rho) falls strictly."""
+@pytest.mark.parametrize("method", ["southwell", "accelerated"])
+def test_residual_never_grows_and_error_falls_as_the_threshold_tightens(method, record_property):
+    """Furnace at rho = 0.8 solved to thresholds 1e-1, 1e-3, 1e-5: the residual history never grows
+    and the bound holds against the discrete solution B* (solved to 1e-12): the missing power is at
+    most t x emitted and the radiosity power is emitted / (1 - rho), so the area-weighted mean of
+    |B - B*| / B* (B* is uniform to 1e-4 here) is at most t (1 - rho) = 0.2 t, up to that 1e-4.
+    Shooting's largest error falls strictly; one GMRES cycle may overshoot a loose threshold by
+    orders of magnitude, so for the matrix solve it only never grows."""
     scene = scenes.furnace_cube(0.8, 1.0, spacing=1 / 8)
+    exact = solve_scene(scene, threshold=1e-12, visibility=False, method=method)[2].radiosity[:, 0]
+    assert np.ptp(exact) <= 1e-4 * exact.max()
     errors = []
     for threshold in (1e-1, 1e-3, 1e-5):
-        vpls, kernel, result = solve_scene(scene, threshold=threshold, visibility=False)
+        vpls, kernel, result = solve_scene(scene, threshold=threshold, visibility=False, method=method)
         assert_stable(result)
-        errors.append(float(np.abs(result.radiosity * 0.2 - 1.0).max()))
-    assert errors[0] > errors[1] > errors[2]
+        relative = np.abs(result.radiosity[:, 0] / exact - 1.0)
+        assert float(vpls.area @ relative) / float(vpls.area.sum()) <= 0.2 * threshold * (1 + 1e-4)
+        errors.append(float(relative.max()))
+    if method == "southwell":
+        assert errors[0] > errors[1] > errors[2]
+    else:
+        assert errors[0] >= errors[1] >= errors[2]
+    record_property("measured", " / ".join(f"{e:.1e}" for e in errors))
     record_property("measured", "max error " + " / ".join(f"{e:.1e}" for e in errors) + " at thresholds 1e-1 / 1e-3 / 1e-5")
     record_property("tolerance", "strictly falling")
 
