@@ -1,10 +1,12 @@
-"""Form factors from a shooting VPL to receiving points.
+"""Form factors between VPLs: the kernels and quadratures (ShotKernel.pair_factors chooses).
 
 Far pairs use the point-disc kernel of Wallace, Elmquist & Haines (1989),
     F(j <- i) = A_i cos_i cos_j / (pi d^2 + A_i),
 which is exact on the axis of a disc of area A_i. Near pairs, where one disc per texel is a poor
 stand-in for the texel (the kernel undercounts at contact and in corners), use Lambert's exact
-point-to-polygon factor over the shooter's footprint polygon, clipped to the receiver's tangent plane.
+point-to-polygon factor over the larger footprint polygon, clipped to each quadrature point's
+tangent plane. Mid-field pairs use the point-to-point kernel cos cos / (pi d^2) integrated by Gauss
+points over both footprints: beyond 8 radii it is as accurate as the exact polygon and about 5x cheaper.
 """
 from __future__ import annotations
 
@@ -16,11 +18,15 @@ from .geometry import clip_polygons
 # Measured on the closed unit cube at 8 texels a side: form-factor row sums are >= 0.991 with 4
 # radii and >= 0.997 with 8 (1 is exact); beyond 8 the gain is under 0.1% for twice the cost.
 NEAR_FIELD_RADII = 8.0
-# Pairs closer than this many radii (of the larger footprint) get the exact polygon factor of the
-# shooter's footprint at MID_ORDER^2 points of the receiver's, the rest the point-disc kernel.
+# Pairs closer than this many radii (of the larger footprint) get the point-to-point kernel
+# integrated over both footprints by MID_ORDER^2 Gauss points each, the rest the point-disc kernel.
+# The product rule's error at R radii is about 0.006 (1.77 / R)^4 of a factor (the fourth derivative
+# of 1 / d^2 over a footprint 1.77 radii wide): 1e-5 at 8 radii, below the exact polygon's own
+# receiver quadrature. Measured on the Cornell box at spacing 0.1 against the exact polygon at 2x2
+# receiver points: radiosity within 3e-5 of the peak, mean +2.5e-5, assembly 1.9x faster.
 MID_FIELD_RADII = 16.0
 NEAR_ORDER = 3  # Gauss points per side over the smaller footprint of a near pair
-MID_ORDER = 2  # Gauss points per side over the receiver's footprint of a mid-field pair
+MID_ORDER = 2  # Gauss points per side over each footprint of a mid-field pair
 
 
 def point_disc(area: float | np.ndarray, cos_shooter: np.ndarray, cos_receiver: np.ndarray, distance2: np.ndarray) -> np.ndarray:
@@ -37,35 +43,40 @@ def point_polygon(points: np.ndarray, normals: np.ndarray, polygons: np.ndarray,
     tangent plane is clipped away first. Unoccluded; one-sided only through the clipping.
     """
     points = np.asarray(points, dtype=np.float64)
-    m = len(points)
     polygons = np.asarray(polygons, dtype=np.float64)
     if polygons.ndim == 2:
-        polygons = np.broadcast_to(polygons, (m,) + polygons.shape)
-    k = polygons.shape[1]
-    if counts is None:
-        counts = np.full(m, k)
-    rel = polygons - points[:, None, :]
-    distance = np.einsum("mkd,md->mk", rel, normals)
-    counts = np.asarray(counts)
+        polygons = polygons[None]
+    return point_polygon_relative(polygons - points[:, None, :], np.asarray(normals, dtype=np.float64), counts)
+
+
+def point_polygon_relative(rel: np.ndarray, normals: np.ndarray, counts: np.ndarray | None = None) -> np.ndarray:
+    """`point_polygon` given the polygons' vertices relative to their points, rel: (M, K, 3)."""
+    m, k = rel.shape[:2]
+    counts = np.full(m, k) if counts is None else np.asarray(counts)
+    nx, ny, nz = normals[:, 0:1], normals[:, 1:2], normals[:, 2:3]
+    distance = rel[..., 0] * nx + rel[..., 1] * ny + rel[..., 2] * nz
     # Only polygons reaching behind the tangent plane need clipping (most far ones do not).
     # (a vertex a rounding error behind the plane, as on a shared edge, changes nothing measurable)
     behind = (distance < -1e-9 * np.abs(rel).max(axis=2)).any(axis=1)
-    a = np.concatenate([rel, rel[:, :1]], axis=1)  # width k + 1, like the clipper's output
+    a = np.empty((m, k + 1, 3))  # closed: width k + 1, like the clipper's output
+    a[:, :k] = rel
+    a[:, k] = rel[:, 0]
     new_count = counts.copy()
     if behind.any():
         clipped, clipped_count = clip_polygons(rel[behind], counts[behind], distance[behind])
         a[behind] = clipped
         new_count[behind] = clipped_count
-    b = np.roll(a, -1, axis=1)
-    # The closing edge of a polygon with padding runs from its last live vertex to vertex 0 through
-    # the padding copies of vertex 0, so a plain roll is correct.
-    cross = np.cross(a, b)
-    cross_len = np.sqrt(np.einsum("mkd,mkd->mk", cross, cross))
-    theta = np.arctan2(cross_len, np.einsum("mkd,mkd->mk", a, b))
-    safe = np.where(cross_len > 0, cross_len, 1.0)
-    n_dot_gamma = np.einsum("mkd,md->mk", cross, normals) / safe
-    total = np.einsum("mk,mk->m", theta, n_dot_gamma)
-    result = np.abs(total) / (2.0 * np.pi)
+    # Edges a -> b, b the next vertex. The closing edge of a polygon with padding runs from its last
+    # live vertex to vertex 0 through the padding copies of vertex 0, so a plain roll is correct.
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = np.roll(ax, -1, axis=1), np.roll(ay, -1, axis=1), np.roll(az, -1, axis=1)
+    cx = ay * bz - az * by
+    cy = az * bx - ax * bz
+    cz = ax * by - ay * bx
+    cross_len = np.sqrt(cx * cx + cy * cy + cz * cz)
+    theta = np.arctan2(cross_len, ax * bx + ay * by + az * bz)
+    n_dot_gamma = (cx * nx + cy * ny + cz * nz) / np.where(cross_len > 0, cross_len, 1.0)
+    result = np.abs(np.einsum("mk,mk->m", theta, n_dot_gamma)) / (2.0 * np.pi)
     result[new_count < 3] = 0.0
     return result
 

@@ -31,7 +31,7 @@ class BakeReport:
     gathers: int = 0  # products with the factor matrix (matrix solve)
     solve_method: str = ""  # "southwell" (shooting) or "accelerated" (GMRES on the factor matrix)
     rays_cast: int = 0
-    rays_skipped: int = 0  # pairs whose segment provably meets no occluder
+    rays_skipped: int = 0  # pairs too close to need a ray (segment no longer than two ray offsets)
     residual: float = 0.0
     unshot_fraction: float = 0.0
     stop_reason: str = ""

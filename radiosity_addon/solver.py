@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from .form_factors import MID_FIELD_RADII, MID_ORDER, NEAR_FIELD_RADII, NEAR_ORDER, footprint_quadrature, point_disc, point_polygon
+from .form_factors import MID_FIELD_RADII, MID_ORDER, NEAR_FIELD_RADII, NEAR_ORDER, footprint_quadrature, point_disc, point_polygon_relative
 from .geometry import polygon_area_3d
 from .sampling import VPLSet
 from .settings import BakeCancelled
@@ -90,8 +90,8 @@ class ShotKernel:
     cache_bytes: int = GATHER_CACHE_BYTES
     matrix_bytes: int = FACTOR_MATRIX_BYTES
     workers: int = 0  # threads for the matrix assembly; 0: one per CPU
-    # Pairs within this many radii get exact polygon factors (MID_FIELD_RADII unless widened by
-    # `prepare` for a highly reflective scene); None: not chosen yet.
+    # Pairs within this many radii get footprint-integrated factors, not the point-disc kernel
+    # (MID_FIELD_RADII unless widened by `prepare` for a highly reflective scene); None: not chosen yet.
     mid_field_radii: float | None = None
     footprint_area: np.ndarray = field(init=False)
     _cache: dict = field(init=False, default_factory=dict)
@@ -116,6 +116,7 @@ class ShotKernel:
         # ray starts at the VPL of lower rank (by position), and footprints of equal area (to
         # rounding) are integrated over that one.
         p = self.vpls.position
+        self._ray_ends = self.visibility.lift(p, self.vpls.normal) if self.visibility is not None else None
         self._rank = np.empty(len(fp), dtype=np.int64)
         self._rank[np.lexsort((p[:, 2], p[:, 1], p[:, 0]))] = np.arange(len(fp))
 
@@ -134,7 +135,7 @@ class ShotKernel:
         return entry
 
     def prepare(self, rho_max: float) -> None:
-        """Choose the exact-factor radius for a scene whose largest reflectance is rho_max, unless it
+        """Choose the mid-field radius for a scene whose largest reflectance is rho_max, unless it
         was set or factors were already computed. The point-disc kernel's bias at R radii is
         A / (pi d^2) = 1 / R^2 of each factor, which a furnace amplifies to an error of about
         rho / (1 - rho) / R^2 in B: R is chosen so that is at most KERNEL_TOLERANCE."""
@@ -166,11 +167,29 @@ class ShotKernel:
             a, b = small[s : s + step], big[s : s + step]
             pts = points[a]  # (m, P, 3)
             m = len(a)
-            exact = point_polygon(
-                pts.reshape(-1, 3), np.repeat(v.normal[a], count, axis=0), np.repeat(v.footprint[b, :corners], count, axis=0)
-            ).reshape(m, count)
+            rel = v.footprint[b, None, :corners, :] - pts[:, :, None, :]  # (m, P, K, 3)
+            normals = np.broadcast_to(v.normal[a][:, None, :], (m, count, 3)).reshape(-1, 3)
+            exact = point_polygon_relative(rel.reshape(m * count, corners, 3), normals).reshape(m, count)
             ahead = np.einsum("mpd,md->mp", pts - v.position[b][:, None, :], v.normal[b]) > 0
             out[s : s + step] = np.einsum("mp,mp->m", exact * ahead, weights[a])
+        return out
+
+    def _gauss_coupling(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Mean over both footprints of the point-to-point kernel cos_a cos_b / (pi d^2), by
+        MID_ORDER^2 Gauss points on each: A_a F(a -> b) = A_b F(b -> a) = fp_a fp_b x this."""
+        out = np.empty(len(a))
+        pa, pb = self._mid_points, self._mid_points
+        count = pa.shape[1]
+        step = max(1, EVALUATIONS_PER_CALL // (count * count))
+        v = self.vpls
+        for s in range(0, len(a), step):
+            x, y = a[s : s + step], b[s : s + step]
+            diff = pb[y][:, None, :, :] - pa[x][:, :, None, :]  # (m, P, P, 3)
+            d2 = np.einsum("mpqd,mpqd->mpq", diff, diff)
+            cos_a = np.clip(np.einsum("mpqd,md->mpq", diff, v.normal[x]), 0.0, None)
+            cos_b = np.clip(-np.einsum("mpqd,md->mpq", diff, v.normal[y]), 0.0, None)
+            kernel = cos_a * cos_b / (np.pi * d2 * d2)
+            out[s : s + step] = np.einsum("mpq,mp,mq->m", kernel, self._mid_weights[x], self._mid_weights[y])
         return out
 
     def pair_factors(self, i: np.ndarray, j: np.ndarray, backward: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -179,7 +198,8 @@ class ShotKernel:
         A direction counts only if the receiver's centre lies in front of the shooter's plane.
         Pairs closer than NEAR_FIELD_RADII radii of the larger footprint get the exact
         footprint-to-footprint factor by NEAR_ORDER^2 Gauss points over the smaller footprint, pairs
-        within `mid_field_radii` the same with MID_ORDER^2 points, the rest the point-disc kernel.
+        within `mid_field_radii` the point-to-point kernel over both footprints (`_gauss_coupling`),
+        the rest the point-disc kernel.
         backward=False skips the second direction (zeros), and its rays.
         """
         v = self.vpls
@@ -188,17 +208,22 @@ class ShotKernel:
         offset = v.position[j] - v.position[i]
         along_i = np.einsum("nd,nd->n", offset, v.normal[i])
         along_j = -np.einsum("nd,nd->n", offset, v.normal[j])
+        keep = np.flatnonzero((along_i > 0.0) | ((along_j > 0.0) & backward))
+        if len(keep):
+            forward[keep], reverse[keep] = self._facing_factors(i[keep], j[keep], offset[keep], along_i[keep], along_j[keep], backward)
+        return forward, reverse
+
+    def _facing_factors(self, i: np.ndarray, j: np.ndarray, offset: np.ndarray, along_i: np.ndarray, along_j: np.ndarray,
+                        backward: bool) -> tuple[np.ndarray, np.ndarray]:
+        """`pair_factors` of pairs where at least one centre is in front of the other's plane, given
+        offset = position[j] - position[i] and each centre's height over the other's plane."""
+        v = self.vpls
         forward_ok = along_i > 0.0
-        backward_ok = (along_j > 0.0) if backward else np.zeros(len(i), dtype=bool)
-        keep = np.flatnonzero(forward_ok | backward_ok)
-        if not len(keep):
-            return forward, reverse
-        i, j, offset = i[keep], j[keep], offset[keep]
-        forward_ok, backward_ok = forward_ok[keep], backward_ok[keep]
+        backward_ok = (along_j > 0.0) & backward
         distance2 = np.einsum("nd,nd->n", offset, offset)
         distance = np.sqrt(distance2)
-        cos_i = along_i[keep] / distance
-        cos_j = along_j[keep] / distance
+        cos_i = along_i / distance
+        cos_j = along_j / distance
         fwd = point_disc(v.area[i], cos_i, cos_j, distance2)
         bwd = point_disc(v.area[j], cos_j, cos_i, distance2) if backward else np.zeros(len(i))
         fp = self.footprint_area
@@ -207,7 +232,13 @@ class ShotKernel:
             self.mid_field_radii = MID_FIELD_RADII
         near = distance2 < (NEAR_FIELD_RADII**2) * reach2
         mid = ~near & (distance2 < (self.mid_field_radii**2) * reach2)
-        for band, points, weights in ((near, self._near_points, self._near_weights), (mid, self._mid_points, self._mid_weights)):
+        p = np.flatnonzero(mid)
+        if len(p):
+            coupling = self._gauss_coupling(i[p], j[p])
+            fwd[p] = v.area[i[p]] * coupling
+            if backward:
+                bwd[p] = v.area[j[p]] * coupling
+        for band, points, weights in ((near, self._near_points, self._near_weights),):
             p = np.flatnonzero(band)
             if not len(p):
                 continue
@@ -228,12 +259,10 @@ class ShotKernel:
             if len(lit):
                 a, b = i[lit], j[lit]
                 a, b = np.where(self._rank[a] < self._rank[b], a, b), np.where(self._rank[a] < self._rank[b], b, a)
-                hidden = lit[~self.visibility.visible(v.position[a], v.normal[a], v.position[b], v.normal[b])]
+                hidden = lit[~self.visibility.visible_lifted(self._ray_ends[a], self._ray_ends[b])]
                 fwd[hidden] = 0.0
                 bwd[hidden] = 0.0
-        forward[keep] = fwd
-        reverse[keep] = bwd
-        return forward, reverse
+        return fwd, bwd
 
     def gather_factors(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
         """Receivers of one shot and their form factors F(j <- shooter) (`pair_factors`), scaled
@@ -270,15 +299,23 @@ class ShotKernel:
         edges = np.unique(np.concatenate([[0], bounds + 1, [n]]))
         stop = threading.Event()
 
+        v = self.vpls
+
         def assemble(a: int, b: int) -> None:
-            if stop.is_set():
+            """Pairs (i, j), a <= i < b, j > i: the facing test on the dense block of rows [a, b)
+            against columns [a + 1, n) by broadcasting, the rest on the facing pairs only."""
+            if stop.is_set() or a + 1 >= n:
                 return
-            rows = np.arange(a, b)
-            counts = later[a:b]
-            starts = np.repeat(np.cumsum(counts) - counts, counts)
-            i = np.repeat(rows, counts)
-            j = np.arange(int(counts.sum())) - starts + i + 1
-            fwd, bwd = self.pair_factors(i, j)
+            offset = v.position[None, a + 1 :] - v.position[a:b, None]  # (B, M, 3)
+            along_i = np.einsum("bmd,bd->bm", offset, v.normal[a:b])
+            along_j = -np.einsum("bmd,md->bm", offset, v.normal[a + 1 :])
+            upper = np.arange(a + 1, n)[None, :] > np.arange(a, b)[:, None]
+            index = np.flatnonzero(upper & ((along_i > 0.0) | (along_j > 0.0)))
+            width = n - a - 1
+            i = a + index // width
+            j = a + 1 + index % width
+            fwd, bwd = self._facing_factors(i, j, offset.reshape(-1, 3)[index], along_i.ravel()[index],
+                                            along_j.ravel()[index], True)
             matrix[j, i] = fwd
             matrix[i, j] = bwd
 

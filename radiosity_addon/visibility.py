@@ -35,49 +35,44 @@ class Visibility:
         self.offset = RAY_OFFSET  # in those coordinates
         self._scene = rtcore_scene.EmbreeScene()
         self._mesh = TriangleMesh(self._scene, ((triangles - self.centre) * self._unit).astype(np.float32))
-        # Box around the occluders, slightly grown: a segment that misses it cannot be blocked.
-        self._box_low = (low - self.centre) * self._unit - self.offset
-        self._box_high = (high - self.centre) * self._unit + self.offset
         self.rays_cast = 0
         self.rays_skipped = 0
 
-    def visible(self, origin: np.ndarray, origin_normal: np.ndarray, targets: np.ndarray, target_normals: np.ndarray) -> np.ndarray:
-        """(M,) True where the segment from origin (3,) to each target (M, 3) is unblocked.
+    def lift(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """(M, 3) float32 ray ends in Embree's coordinates: each point lifted off its surface by the
+        offset along its normal (zero normals: not lifted). Precompute once for points queried often."""
+        return ((points - self.centre) * self._unit + self.offset * normals).astype(np.float32)
 
-        Both ends are lifted off their surfaces along their normals (front sides face each other
-        for every pair the solver asks about), and the ray covers the segment between them less one
-        offset at each end. The trim is the same at both ends so the answer does not depend on which
-        end the ray starts from: the factor matrix casts one ray per pair and uses it both ways. (A
-        point on a contact line, a floor texel centre at the foot of a wall, would otherwise see
-        the wall it touches at distance zero from its own end only.)
+    def visible(self, origin: np.ndarray, origin_normal: np.ndarray, targets: np.ndarray, target_normals: np.ndarray) -> np.ndarray:
+        """(M,) True where the segment from origin (3,) or origins (M, 3) to each target (M, 3) is
+        unblocked; both ends lifted off their surfaces along their normals (`lift`)."""
+        start = self.lift(np.broadcast_to(origin, np.shape(targets)), np.broadcast_to(origin_normal, np.shape(targets)))
+        return self.visible_lifted(start, self.lift(targets, target_normals))
+
+    def visible_lifted(self, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+        """(M,) True where the segment between lifted ends (`lift`) is unblocked.
+
+        Front sides face each other for every pair the solver asks about, and the ray covers the
+        segment less one offset at each end. The trim is the same at both ends so the answer does
+        not depend on which end the ray starts from: the factor matrix casts one ray per pair and
+        uses it both ways. (A point on a contact line, a floor texel centre at the foot of a wall,
+        would otherwise see the wall it touches at distance zero from its own end only.) All in
+        float32, as Embree takes it; segments no longer than two offsets are unblocked. Rays that
+        miss the occluders are not filtered here: Embree rejects them at its root box several
+        times faster than a numpy slab test (measured 25 vs 85-115 ns a ray).
         """
-        start = (origin - self.centre) * self._unit + self.offset * origin_normal
-        end = (targets - self.centre) * self._unit + self.offset * target_normals
         direction = end - start
-        length = np.linalg.norm(direction, axis=1)
-        result = np.ones(len(targets), dtype=bool)
-        cast = (length > 2.0 * self.offset) & self._meets_box(start, direction)
-        self.rays_skipped += int(len(targets) - cast.sum())
-        if not cast.any():
+        length = np.sqrt(np.einsum("nd,nd->n", direction, direction))
+        result = np.ones(len(end), dtype=bool)
+        cast = np.flatnonzero(length > np.float32(2.0 * self.offset))
+        self.rays_skipped += int(len(end) - len(cast))
+        if not len(cast):
             return result
         direction = direction[cast]
-        trim = self.offset / length[cast]
-        origins = (np.broadcast_to(start, end.shape)[cast] + trim[:, None] * direction).astype(np.float32)
-        dists = (1.0 - 2.0 * trim).astype(np.float32)
-        hits = self._scene.run(origins, direction.astype(np.float32), query="OCCLUDED", dists=dists)
-        self.rays_cast += int(cast.sum())
+        trim = np.float32(self.offset) / length[cast]
+        origins = start[cast] + trim[:, None] * direction
+        dists = np.float32(1.0) - np.float32(2.0) * trim
+        hits = self._scene.run(origins, direction, query="OCCLUDED", dists=dists)
+        self.rays_cast += len(cast)
         result[cast] = np.asarray(hits) < 0
         return result
-
-    def _meets_box(self, start: np.ndarray, direction: np.ndarray) -> np.ndarray:
-        """(M,) whether each segment start + t direction, t in [0, 1], meets the occluders' box
-        (slab test); segments that miss it skip their ray."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inverse = 1.0 / direction
-            t_low = (self._box_low - start) * inverse
-            t_high = (self._box_high - start) * inverse
-        t_near = np.nanmax(np.minimum(t_low, t_high), axis=1)
-        t_far = np.nanmin(np.maximum(t_low, t_high), axis=1)
-        # A zero direction component gives nan (start on a slab plane) or +-inf: nan drops out of
-        # the max/min; +-inf correctly says whether the start lies within that slab.
-        return (np.maximum(t_near, 0.0) <= np.minimum(t_far, 1.0))

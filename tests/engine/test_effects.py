@@ -32,9 +32,10 @@ def test_occlusion_on_with_blocks_traces_only_what_can_block():
     auto = bake(scenes.cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3))
     traced = bake(scenes.cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"))
     assert decision(auto, "occlusion").enabled and not decision(auto, "occlusion").forced
-    # The walls have nothing behind them and are left out of the ray tracer; segments that miss the
-    # blocks' box skip their ray.
-    assert auto.report.rays_skipped > 0 and auto.report.rays_cast < traced.report.rays_cast
+    # The walls have nothing behind them and are left out of the ray tracer: only the blocks' 20
+    # triangles (5 faces each, no bottoms) and the light's 2 (the ceiling lies behind it) are traced.
+    assert decision(auto, "occlusion").reason.startswith("22 of 38 triangles")
+    assert auto.report.rays_cast == traced.report.rays_cast > 0
     # Same answer: walls that cannot block only differ through float32 grazing hits along them,
     # bounded here by 0.1% of the brightest reflector.
     peak = traced.vpl_radiosity[scenes_reflectors(traced)].max()

@@ -192,7 +192,7 @@ def test_furnace_high_reflectance(rho, tolerance, record_property):
     """Closed cube at 1/8 texels, rho = 0.9 / 0.99 / 0.999: every VPL within 1% / 2% / 5% of
     E / (1 - rho) (issue 5). Where the tolerance goes: a row-sum deficit d shows as
     B = E / (1 - rho (1 - d)), an error of about d rho / (1 - rho), so 5% at rho = 0.999 needs
-    d < 5e-5 at every VPL, which only exact factors reach (the kernel widens its exact band with
+    d < 5e-5 at every VPL, which only footprint-integrated factors reach (the kernel widens that band with
     rho / (1 - rho), ShotKernel.prepare); the residual bound t = 1e-3 adds at most t (1 - rho) of
     the total power. "auto" solves these by the accelerated gather: plain Southwell would need
     ~3.3 N / (1 - rho) = 1.3 M shots at rho = 0.999."""
@@ -466,21 +466,20 @@ def test_result_does_not_depend_on_the_order_of_shots(record_property):
 @pytest.mark.parametrize("method", ["southwell", "accelerated"])
 def test_residual_never_grows_and_error_falls_as_the_threshold_tightens(method, record_property):
     """Furnace at rho = 0.8 solved to thresholds 1e-1, 1e-3, 1e-5: the residual history never grows
-    and the bound holds against the discrete solution B* (solved to 1e-12): the missing power is at
-    most t x emitted and the radiosity power is emitted / (1 - rho), so the area-weighted mean of
-    |B - B*| / B* (B* is uniform to 1e-4 here) is at most t (1 - rho) = 0.2 t, up to that 1e-4.
-    Shooting's largest error falls strictly; one GMRES cycle may overshoot a loose threshold by
-    orders of magnitude, so for the matrix solve it only never grows."""
+    and the bound holds against the discrete solution B* (solved to 1e-12): the power still missing,
+    sum_j A_j |B_j - B*_j|, is at most t x the emitted power. Shooting's largest error falls
+    strictly; one GMRES cycle may overshoot a loose threshold by orders of magnitude, so for the
+    matrix solve it only never grows."""
     scene = scenes.furnace_cube(0.8, 1.0, spacing=1 / 8)
     exact = solve_scene(scene, threshold=1e-12, visibility=False, method=method)[2].radiosity[:, 0]
-    assert np.ptp(exact) <= 1e-4 * exact.max()
     errors = []
     for threshold in (1e-1, 1e-3, 1e-5):
         vpls, kernel, result = solve_scene(scene, threshold=threshold, visibility=False, method=method)
         assert_stable(result)
-        relative = np.abs(result.radiosity[:, 0] / exact - 1.0)
-        assert float(vpls.area @ relative) / float(vpls.area.sum()) <= 0.2 * threshold * (1 + 1e-4)
-        errors.append(float(relative.max()))
+        missing = float(vpls.area @ np.abs(result.radiosity[:, 0] - exact))
+        emitted = float(vpls.area @ vpls.emission[:, 0])
+        assert missing <= (threshold + 1e-12) * emitted
+        errors.append(float((np.abs(result.radiosity[:, 0] - exact) / exact).max()))
     if method == "southwell":
         assert errors[0] > errors[1] > errors[2]
     else:
