@@ -1,189 +1,256 @@
-"""Engine benchmark (issue 2): the solver's ray phase against raw Embree on the same rays, and
-VPLs / shots / rays / seconds for the Cornell box at three spacings.
+"""Engine benchmark (issues 2 and 7): how the bake's time grows with the number of VPLs, its memory,
+what each speed lever bought, the ray phase against raw Embree on the same rays, and how fast a
+cancel is honoured in each phase. Cornell box, threshold 1e-3, occlusion on.
 
-    /work/venv/bin/python bench/engine_bench.py [--runs 3] [--spacings 0.2 0.1 0.07] [--rays-shots 300]
+    /work/venv/bin/python bench/engine_bench.py [--runs 3] [--baseline 80d0671]     # ~8 min
 
 Prints the figures and writes docs/engine_bench.json. Not a timed test: numbers depend on the machine
-and on what else runs on it.
+and on what else runs on it, so every comparison is a ratio within one run of this script, each bake
+in its own process (peak memory is that process's maximum resident set), medians over the runs.
 
-How the ray figure is measured. The engine builds its own `Visibility` inside `bake()`; the bench swaps
-in a subclass (bench-side only, the engine is untouched) whose Embree scene is wrapped so that, for the
-first K calls of `Visibility.visible` (the first K shots that cast rays, all first-time shooters, so
-none is answered by the solver's gather cache), it keeps references to the exact float32 arrays
-handed to `EmbreeScene.run` and times the whole `visible()` call. After the bake, the same arrays are
-fed to the same `EmbreeScene.run` call by call, timed, in the same process. Ratio = raw seconds /
-visible() seconds for the same rays: the share of raw Embree speed that the solver's ray phase reaches
-(numpy set-up of origins, directions and tfar included). Median over the runs.
+- Scaling: spacings giving about 5k, 10k and 20k VPLs; time(4N) / time(N) from the 5k and 20k rows.
+- Levers, at spacing 0.1 (2,977 VPLs): the engine as of `--baseline` (a commit before issue 7,
+  extracted with `git archive` into a temporary directory), today's kernel solved by shooting
+  (method "southwell": factors per shooter, each pair traced from both ends), and the factor matrix
+  with one thread and with one per CPU. Radiosity differences are against the default bake.
+- Ray phase: the matrix assembly on one thread records the first K calls of
+  `Visibility.visible_lifted` (the exact float32 arrays handed to `EmbreeScene.run`, and the time of
+  the whole call, set-up included); the same arrays are then replayed through the same `run` call
+  by call. Ratio = raw seconds / visible_lifted seconds on the same rays (target >= 0.70).
+- Cancel: a bake of about 10k VPLs in a thread is cancelled the first time its progress names each
+  phase; the latency is the time from the cancel flag to BakeCancelled.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import resource
 import statistics
+import subprocess
 import sys
+import tempfile
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-import radiosity_addon.bake as bake_module  # noqa: E402
-from radiosity_addon.bake import bake  # noqa: E402
-from radiosity_addon.scenes import cornell_box  # noqa: E402
-from radiosity_addon.settings import BakeSettings  # noqa: E402
-from radiosity_addon.visibility import Visibility  # noqa: E402
+SCALING_SPACINGS = (0.077, 0.055, 0.039)  # about 5k, 10k, 20k VPLs on the Cornell box
+LEVER_SPACING = 0.1
 
 
-class _RecordingScene:
-    """Stands in for the EmbreeScene: forwards run() and keeps the arrays of the first calls."""
+def child(package_root: str, spacing: float, method: str, workers: int, save: str | None) -> dict:
+    """One bake in this process (run by `measure` in a fresh interpreter)."""
+    sys.path.insert(0, package_root)
+    import radiosity_addon.bake as bake_module
+    from radiosity_addon import solver
+    from radiosity_addon.scenes import cornell_box
+    from radiosity_addon.settings import BakeSettings
 
-    def __init__(self, scene, keep: int) -> None:
-        self.scene = scene
-        self.keep = keep
-        self.calls: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-
-    def run(self, origins, directions, query="OCCLUDED", dists=None):
-        if len(self.calls) < self.keep:
-            self.calls.append((origins, directions, dists))
-        return self.scene.run(origins, directions, query=query, dists=dists)
-
-
-def recording_visibility(keep: int, sink: list):
-    class RecordingVisibility(Visibility):
-        def __init__(self, triangles):
-            super().__init__(triangles)
-            self._raw = self._scene
-            self._scene = _RecordingScene(self._raw, keep)
-            self.visible_seconds: list[float] = []
-            sink.append(self)
-
-        def visible(self, origin, origin_normal, targets, target_normals):
-            before = len(self._scene.calls)
-            start = time.perf_counter()
-            result = super().visible(origin, origin_normal, targets, target_normals)
-            if len(self._scene.calls) > before:  # this call's rays were recorded
-                self.visible_seconds.append(time.perf_counter() - start)
-            return result
-
-    return RecordingVisibility
-
-
-def ray_phase_vs_raw(spacing: float, keep: int) -> dict:
-    """One bake with recording; then raw Embree on exactly the recorded arrays."""
-    made: list = []
-    original = bake_module.Visibility
-    bake_module.Visibility = recording_visibility(keep, made)
-    try:
-        result = bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"))
-    finally:
-        bake_module.Visibility = original
-    vis = made[0]
-    calls = vis._scene.calls
-    n = len(calls)  # one timed visible() call per recorded run() call
-    calls = calls[:n]
-    visible_seconds = float(sum(vis.visible_seconds[:n]))
-    rays = int(sum(len(c[0]) for c in calls))
-    raw_times = []
-    for _ in range(3):
-        start = time.perf_counter()
-        for origins, directions, dists in calls:
-            vis._raw.run(origins, directions, query="OCCLUDED", dists=dists)
-        raw_times.append(time.perf_counter() - start)
-    raw_seconds = min(raw_times)
-    # Best case for Embree: all recorded rays in one call.
-    big = [np.concatenate([c[k] for c in calls]) for k in range(3)]
+    if method != "default" or workers:
+        solve, kernel = solver.solve, bake_module.ShotKernel
+        bake_module.solve = lambda *a, **k: solve(*a, **({**k, "method": method} if method != "default" else k))
+        if workers:
+            bake_module.ShotKernel = lambda *a, **k: kernel(*a, **{**k, "workers": workers})
     start = time.perf_counter()
-    vis._raw.run(big[0], big[1], query="OCCLUDED", dists=big[2])
-    one_call = time.perf_counter() - start
+    result = bake_module.bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"))
+    wall = time.perf_counter() - start
+    if save:
+        np.save(save, result.vpl_radiosity)
     report = result.report
     return {
-        "recorded_calls": n,
-        "recorded_rays": rays,
-        "visible_seconds": visible_seconds,
-        "raw_seconds": raw_seconds,
-        "raw_one_call_seconds": one_call,
-        "solver_rays_per_s": rays / visible_seconds,
-        "raw_rays_per_s": rays / raw_seconds,
-        "raw_one_call_rays_per_s": rays / one_call,
-        "ratio": raw_seconds / visible_seconds,
-        "bake_rays_cast": report.rays_cast,
-        "bake_solve_seconds": report.seconds.get("solve", 0.0),
-    }
-
-
-def cornell_costs(spacing: float, runs: int, threshold: float) -> dict:
-    rows = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        result = bake(cornell_box(), BakeSettings(spacing=spacing, threshold=threshold))
-        wall = time.perf_counter() - start
-        rows.append((wall, result.report))
-    walls = [w for w, _ in rows]
-    report = rows[0][1]
-    solve = statistics.median(r.seconds.get("solve", 0.0) for _, r in rows)
-    return {
-        "spacing": spacing,
-        "threshold": threshold,
+        "wall_seconds": wall,
+        "solve_seconds": report.seconds.get("solve", 0.0),
         "vpls": report.vpl_count,
         "shots": report.shots,
+        "gathers": getattr(report, "gathers", 0),
         "rays": report.rays_cast,
         "residual": report.residual,
-        "stop_reason": report.stop_reason,
-        "wall_seconds_median": statistics.median(walls),
-        "wall_seconds_runs": walls,
-        "solve_seconds_median": solve,
-        "seconds_per_phase_first_run": report.seconds,
-        "rays_per_solve_second": report.rays_cast / solve if solve > 0 else None,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
+
+
+def measure(package_root: Path, spacing: float, method: str = "default", workers: int = 0, runs: int = 1,
+            save: str | None = None) -> dict:
+    """Median of `runs` bakes, each in a fresh process."""
+    rows = []
+    for k in range(runs):
+        command = [sys.executable, __file__, "--child", str(package_root), str(spacing), method, str(workers), save if k == 0 and save else ""]
+        done = subprocess.run(command, capture_output=True, text=True, check=True)
+        rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    out = dict(rows[0])
+    for key in ("wall_seconds", "solve_seconds", "peak_rss_mb"):
+        out[key] = statistics.median(r[key] for r in rows)
+    out["wall_seconds_runs"] = [r["wall_seconds"] for r in rows]
+    return out
+
+
+def ray_phase(spacing: float, keep: int, runs: int) -> dict:
+    sys.path.insert(0, str(ROOT))
+    import radiosity_addon.bake as bake_module
+    from radiosity_addon.scenes import cornell_box
+    from radiosity_addon.settings import BakeSettings
+    from radiosity_addon.solver import ShotKernel
+    from radiosity_addon.visibility import Visibility
+
+    class Recording(Visibility):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            self.raw = self._scene
+            self.calls, self.seconds = [], []
+            outer = self
+
+            class Scene:
+                def run(self, origins, directions, query="OCCLUDED", dists=None):
+                    if len(outer.calls) < keep:
+                        outer.calls.append((origins, directions, dists))
+                    return outer.raw.run(origins, directions, query=query, dists=dists)
+
+            self._scene = Scene()
+
+        def visible_lifted(self, start, end):
+            before = len(self.calls)
+            t = time.perf_counter()
+            result = super().visible_lifted(start, end)
+            if len(self.calls) > before:
+                self.seconds.append(time.perf_counter() - t)
+            return result
+
+    results = []
+    for _ in range(runs):
+        made = []
+        bake_module.Visibility = lambda *a, **k: made.append(Recording(*a, **k)) or made[-1]
+        bake_module.ShotKernel = lambda *a, **k: ShotKernel(*a, **{**k, "workers": 1})
+        try:
+            bake_module.bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"))
+        finally:
+            bake_module.Visibility, bake_module.ShotKernel = Visibility, ShotKernel
+        vis = made[0]
+        n = len(vis.seconds)
+        calls = vis.calls[:n]
+        solver_seconds = float(sum(vis.seconds))
+        raw = []
+        for _ in range(3):
+            t = time.perf_counter()
+            for origins, directions, dists in calls:
+                vis.raw.run(origins, directions, query="OCCLUDED", dists=dists)
+            raw.append(time.perf_counter() - t)
+        rays = int(sum(len(c[0]) for c in calls))
+        results.append({"calls": n, "rays": rays, "visible_lifted_seconds": solver_seconds, "raw_seconds": min(raw),
+                        "ratio": min(raw) / solver_seconds})
+    return {"spacing": spacing, "median_ratio": statistics.median(r["ratio"] for r in results), "target_ratio": 0.70, "runs": results}
+
+
+def cancel_latency(spacing: float) -> dict:
+    sys.path.insert(0, str(ROOT))
+    from radiosity_addon.bake import bake
+    from radiosity_addon.scenes import cornell_box
+    from radiosity_addon.settings import BakeCancelled, BakeSettings
+
+    out = {}
+    for phase in ("lightmap UVs", "effects", "form factors", "shooting"):
+        flag = {"at": None}
+
+        def progress(p, phase=phase):
+            if p.phase == phase and flag["at"] is None:
+                flag["at"] = time.perf_counter()
+
+        def should_cancel():
+            return flag["at"] is not None
+
+        outcome = {}
+
+        def run():
+            try:
+                bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"), progress, should_cancel)
+                outcome["finished"] = time.perf_counter()
+            except BakeCancelled:
+                outcome["cancelled"] = time.perf_counter()
+
+        worker = threading.Thread(target=run)
+        worker.start()
+        worker.join()
+        if "cancelled" in outcome:
+            out[phase] = outcome["cancelled"] - flag["at"]
+        else:
+            out[phase] = None  # the phase never reported progress
+    return out
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--spacings", type=float, nargs="+", default=[0.2, 0.1, 0.07])
-    parser.add_argument("--threshold", type=float, default=1e-3)
-    parser.add_argument("--rays-shots", type=int, default=300, help="shots whose rays are recorded (K)")
-    parser.add_argument("--ray-spacing", type=float, default=0.07)
+    parser.add_argument("--baseline", default="80d0671", help="commit of the engine before issue 7")
+    parser.add_argument("--rays-calls", type=int, default=40, help="visible_lifted calls whose rays are recorded")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "engine_bench.json")
     args = parser.parse_args(argv)
 
-    print(f"ray phase vs raw EmbreeScene.run, Cornell box at spacing {args.ray_spacing}, first {args.rays_shots} ray-casting shots")
-    ray_runs = []
-    for k in range(args.runs):
-        r = ray_phase_vs_raw(args.ray_spacing, args.rays_shots)
-        ray_runs.append(r)
-        print(
-            f"  run {k + 1}: {r['recorded_rays']:,} rays; solver visible() {r['solver_rays_per_s'] / 1e6:.2f} M rays/s, "
-            f"raw run() same calls {r['raw_rays_per_s'] / 1e6:.2f} M rays/s (one call {r['raw_one_call_rays_per_s'] / 1e6:.2f}), "
-            f"ratio {r['ratio']:.2f}"
-        )
-    ratio = statistics.median(r["ratio"] for r in ray_runs)
-    print(f"  median ratio (raw time / solver time on the same rays): {ratio:.2f}  (target >= 0.70)")
+    print("scaling: Cornell box, threshold 1e-3, median of runs, each bake in its own process")
+    print(f"  {'spacing':>8} {'VPLs':>7} {'gathers':>7} {'rays':>12} {'wall s':>8} {'solve s':>8} {'peak MB':>8}")
+    scaling = []
+    for spacing in SCALING_SPACINGS:
+        row = measure(ROOT, spacing, runs=args.runs if spacing > 0.05 else 1)
+        scaling.append(row | {"spacing": spacing})
+        print(f"  {spacing:>8g} {row['vpls']:>7} {row['gathers']:>7} {row['rays']:>12,} {row['wall_seconds']:>8.2f} "
+              f"{row['solve_seconds']:>8.2f} {row['peak_rss_mb']:>8.0f}")
+    small, large = scaling[0], scaling[-1]
+    growth = large["wall_seconds"] / small["wall_seconds"]
+    n_ratio = large["vpls"] / small["vpls"]
+    exponent = float(np.log(growth) / np.log(n_ratio))
+    print(f"  time({large['vpls']}) / time({small['vpls']}) = {growth:.1f} for {n_ratio:.2f}x the VPLs: "
+          f"exponent {exponent:.2f}, so time(4N) / time(N) = {4 ** exponent:.1f} (target <= 8)")
 
-    print(f"Cornell box, threshold {args.threshold:g}, median of {args.runs} runs")
-    print(f"  {'spacing':>8} {'VPLs':>7} {'shots':>7} {'rays':>11} {'residual':>9} {'wall s':>8} {'solve s':>8} {'Mrays/solve s':>13}")
-    costs = []
-    for spacing in args.spacings:
-        c = cornell_costs(spacing, args.runs, args.threshold)
-        costs.append(c)
-        print(
-            f"  {spacing:>8g} {c['vpls']:>7} {c['shots']:>7} {c['rays']:>11,} {c['residual']:>9.2e} "
-            f"{c['wall_seconds_median']:>8.2f} {c['solve_seconds_median']:>8.2f} {c['rays_per_solve_second'] / 1e6:>13.2f}"
-        )
+    print(f"levers: Cornell box at spacing {LEVER_SPACING}, median of {args.runs} runs")
+    levers = {}
+    with tempfile.TemporaryDirectory() as scratch:
+        baseline_root = Path(scratch) / "baseline"
+        baseline_root.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.baseline, "radiosity_addon"], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(baseline_root)], input=archive.stdout, check=True)
+        cases = [
+            ("baseline engine (" + args.baseline + ", shooting)", baseline_root, "default", 0),
+            ("today's kernel, shooting", ROOT, "southwell", 0),
+            ("factor matrix, 1 thread", ROOT, "default", 1),
+            ("factor matrix, one thread per CPU", ROOT, "default", 0),
+        ]
+        reference = str(Path(scratch) / "reference.npy")
+        for label, package, method, workers in reversed(cases):  # the default bake first: the reference
+            save = reference if not levers else str(Path(scratch) / "other.npy")
+            row = measure(package, LEVER_SPACING, method, workers, runs=args.runs, save=save)
+            if levers:
+                a, b = np.load(reference), np.load(save)
+                row["max_difference_of_peak"] = float(np.abs(a - b).max() / a.max())
+            levers[label] = row
+    base = levers[cases[0][0]]["wall_seconds"]
+    for label, *_ in cases:
+        row = levers[label]
+        diff = row.get("max_difference_of_peak")
+        print(f"  {label:<42} {row['wall_seconds']:>7.2f} s  {base / row['wall_seconds']:>5.1f}x  rays {row['rays']:>10,}"
+              + (f"  differs by {diff:.1e} of the peak" if diff is not None else "  (reference)"))
+
+    print(f"ray phase vs raw EmbreeScene.run, Cornell box at spacing {LEVER_SPACING}, first {args.rays_calls} calls")
+    rays = ray_phase(LEVER_SPACING, args.rays_calls, args.runs)
+    for r in rays["runs"]:
+        print(f"  {r['rays']:,} rays in {r['calls']} calls: visible_lifted {r['visible_lifted_seconds']:.3f} s, raw {r['raw_seconds']:.3f} s, ratio {r['ratio']:.2f}")
+    print(f"  median ratio {rays['median_ratio']:.2f} (target >= 0.70)")
+
+    print("cancel latency, Cornell box at spacing 0.055 (about 10k VPLs)")
+    latency = cancel_latency(0.055)
+    for phase, seconds in latency.items():
+        print(f"  {phase:<14} " + (f"{seconds * 1000:.0f} ms" if seconds is not None else "no progress report in this phase"))
+
     out = {
-        "machine": {"python": platform.python_version(), "processor": platform.processor(), "cpus": __import__("os").cpu_count()},
-        "ray_phase": {
-            "scene": "cornell_box",
-            "spacing": args.ray_spacing,
-            "recorded_shots": args.rays_shots,
-            "median_ratio": ratio,
-            "target_ratio": 0.70,
-            "runs": ray_runs,
-        },
-        "cornell": costs,
+        "machine": {"python": platform.python_version(), "processor": platform.processor(), "cpus": os.cpu_count()},
+        "scaling": scaling,
+        "scaling_exponent": exponent,
+        "time_4n_over_n": 4 ** exponent,
+        "levers": levers,
+        "ray_phase": rays,
+        "cancel_latency_seconds": latency,
         "command": "python bench/engine_bench.py " + " ".join(argv if argv is not None else sys.argv[1:]),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -193,4 +260,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+        root, spacing, method, workers, save = sys.argv[2:7] if len(sys.argv) > 6 else (*sys.argv[2:6], "")
+        print(json.dumps(child(root, float(spacing), method, int(workers), save or None)))
+        sys.exit(0)
     sys.exit(main())

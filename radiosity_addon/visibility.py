@@ -64,15 +64,21 @@ class Visibility:
         direction = end - start
         length = np.sqrt(np.einsum("nd,nd->n", direction, direction))
         result = np.ones(len(end), dtype=bool)
-        cast = np.flatnonzero(length > np.float32(2.0 * self.offset))
-        self.rays_skipped += int(len(end) - len(cast))
-        if not len(cast):
+        cast = length > np.float32(2.0 * self.offset)
+        every = bool(cast.all())  # the usual case: no compaction copies
+        if not every:
+            cast = np.flatnonzero(cast)
+            direction, start, length = direction[cast], start[cast], length[cast]
+        count = len(length)
+        self.rays_skipped += len(end) - count
+        if not count:
             return result
-        direction = direction[cast]
-        trim = np.float32(self.offset) / length[cast]
-        origins = start[cast] + trim[:, None] * direction
+        trim = np.float32(self.offset) / length
+        origins = start + trim[:, None] * direction
         dists = np.float32(1.0) - np.float32(2.0) * trim
-        hits = self._scene.run(origins, direction, query="OCCLUDED", dists=dists)
-        self.rays_cast += len(cast)
-        result[cast] = np.asarray(hits) < 0
+        unblocked = np.asarray(self._scene.run(origins, direction, query="OCCLUDED", dists=dists)) < 0
+        self.rays_cast += count
+        if every:
+            return unblocked
+        result[cast] = unblocked
         return result
