@@ -99,7 +99,7 @@ def our_row(scene_name: str, variant: str, settings: BakeSettings, result, wall:
         "scene": scene_name, "method": "ours", "variant": variant, "spacing": settings.spacing,
         "threshold": settings.threshold, "visibility": settings.visibility, "occlusion_simulated": occlusion,
         "samples": "", "seconds": wall, "seconds_runs": " ".join(f"{w:.3f}" for w in walls),
-        "vpls": r.vpl_count, "shots": r.shots, "rays": r.rays_cast, "residual": r.residual, **err,
+        "vpls": r.vpl_count, "shots": r.shots, "gathers": r.gathers, "rays": r.rays_cast, "residual": r.residual, **err,
     }
 
 
@@ -245,7 +245,7 @@ def study_reference(cfg, scene_name: str, factory, spacings: list, rows: list, r
             err = reference_scores(ref, values)
             variant = f"threshold {threshold:g}" + (", visibility off" if visibility == "off" else "")
             rows.append(our_row(scene_name, variant, settings, result, wall, walls, err))
-            log(f"    ours   {variant:28s}: {wall:7.2f} s  VPLs {result.report.vpl_count:6d} shots {result.report.shots:6d}  rel_rmse {err['rel_rmse']:.2e} (inner {err['inner_rel_rmse']:.2e})  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
+            log(f"    ours   {variant:28s}: {wall:7.2f} s  VPLs {result.report.vpl_count:6d} {result.report.solve_summary():>12s}  rel_rmse {err['rel_rmse']:.2e} (inner {err['inner_rel_rmse']:.2e})  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
 
         for samples in cfg.cycles_samples:
             walls, errs = [], []
@@ -259,7 +259,7 @@ def study_reference(cfg, scene_name: str, factory, spacings: list, rows: list, r
                 "scene": scene_name, "method": "cycles", "variant": f"spacing {spacing:g}", "spacing": spacing,
                 "threshold": "", "visibility": "", "occlusion_simulated": True, "samples": samples,
                 "seconds": statistics.median(walls), "seconds_runs": " ".join(f"{w:.3f}" for w in walls),
-                "vpls": "", "shots": "", "rays": "", "residual": "", **err,
+                "vpls": "", "shots": "", "gathers": "", "rays": "", "residual": "", **err,
             })
             log(f"    cycles {samples:5d} samples{'':15s}: {statistics.median(walls):7.2f} s  rel_rmse {err['rel_rmse']:.2e} (inner {err['inner_rel_rmse']:.2e})  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
 
@@ -370,7 +370,7 @@ def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
         fig, axes = plt.subplots(2, 2, figsize=(14, 11))
         for ax, (metric, label) in zip(axes.ravel(), REFERENCE_METRICS):
             ax.set_title(label)
-            _reference_axes(ax, rows, ref_rows, scene, metric, plt)
+            _reference_axes(ax, rows, ref_rows, scene, metric, plt, _baseline_rows(out_dir))
             _log_axes(ax, label)
         fig.suptitle(f"{REFERENCE_SCENES[scene][1]}, error vs wall time (log-log): ours, one line per threshold, points = spacings h;\n"
                      "Cycles Diffuse bake, one line per spacing, points = samples per texel")
@@ -379,8 +379,18 @@ def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
         plt.close(fig)
 
 
-def _reference_axes(ax, rows, ref_rows, scene, metric, plt) -> None:
+def _baseline_rows(out_dir: Path) -> list:
+    """Our rows measured before issue 7 (docs/accuracy_baseline.json), drawn for comparison."""
+    path = out_dir / "accuracy_baseline.json"
+    return json.loads(path.read_text())["rows"] if path.exists() else []
+
+
+def _reference_axes(ax, rows, ref_rows, scene, metric, plt, baseline=()) -> None:
     members = [r for r in rows if r["scene"] == scene]
+    before = sorted((r["seconds"], r[metric]) for r in baseline if r["scene"] == scene and metric in r)
+    if before:
+        ax.plot([p[0] for p in before], [p[1] for p in before], "-", marker="s", color="0.6",
+                label="ours before issue 7 (shooting), threshold 0.001")
     scene_refs = [r for r in ref_rows if r["scene"] == scene]
     spacings = sorted({r["spacing"] for r in members})
     reds = plt.get_cmap("autumn")
@@ -474,11 +484,11 @@ def _reference_lines(ref_rows: list) -> list[str]:
 
 
 def _settings_lines(rows: list) -> list[str]:
-    lines = ["## Every setting", "", "| scene | method | setting | spacing | s | VPLs | shots | rays | rel RMSE | p95 rel | mean rel |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["## Every setting", "", "| scene | method | setting | spacing | s | VPLs | shots | gathers | rays | rel RMSE | p95 rel | mean rel |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         setting = r["variant"] + (f", {r['samples']} samples" if r["method"] == "cycles" else "")
-        lines.append(f"| {r['scene']} | {r['method']} | {setting} | {r['spacing']:.4g} | {r['seconds']:.3f} | {r['vpls']} | {r['shots']} | {r['rays']} | "
+        lines.append(f"| {r['scene']} | {r['method']} | {setting} | {r['spacing']:.4g} | {r['seconds']:.3f} | {r['vpls']} | {r['shots']} | {r.get('gathers', '')} | {r['rays']} | "
                      f"{r['rel_rmse']:.2e} | {r['p95_rel']:.2e} | {r['mean_rel']:.2e} |")
     return lines
 
@@ -496,9 +506,10 @@ def preset_fit(rows: list) -> dict:
     measured = {}
     for p in PRESETS:
         spacing = STUDY_DIAGONAL / p.texels_per_diagonal
-        row = next(r for r in cornell if abs(float(r["spacing"]) - spacing) <= 1e-6 * spacing and float(r["threshold"]) == p.threshold)
-        measured[p.key] = (float(row["rel_rmse"]), float(row["p95_rel"]), float(row["seconds"]))
-    draft = measured["DRAFT"][2]
+        row = next((r for r in cornell if abs(float(r["spacing"]) - spacing) <= 1e-6 * spacing and float(r["threshold"]) == p.threshold), None)
+        if row is not None:  # a --quick run measures fewer spacings
+            measured[p.key] = (float(row["rel_rmse"]), float(row["p95_rel"]), float(row["seconds"]))
+    draft = measured["DRAFT"][2] if "DRAFT" in measured else float("nan")
     return {
         "seconds_at_1000": float(math.exp(intercept)), "seconds_exponent": float(slope),
         "presets": {key: {"measured_rmse": rmse, "measured_p95": p95, "relative_cost": t / draft, "seconds": t}
