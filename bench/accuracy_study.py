@@ -511,7 +511,7 @@ def preset_fit(rows: list) -> dict:
             measured[p.key] = (float(row["rel_rmse"]), float(row["p95_rel"]), float(row["seconds"]))
     draft = measured["DRAFT"][2] if "DRAFT" in measured else float("nan")
     return {
-        "seconds_at_1000": float(math.exp(intercept)), "seconds_exponent": float(slope),
+        "seconds_at_1000": float(math.exp(intercept)), "seconds_exponent": float(slope), "largest_vpls": int(vpls.max()),
         "presets": {key: {"measured_rmse": rmse, "measured_p95": p95, "relative_cost": t / draft, "seconds": t}
                     for key, (rmse, p95, t) in measured.items()},
     }

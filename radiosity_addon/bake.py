@@ -16,7 +16,7 @@ from .direct import area_lamp_polygon, lamp_irradiance, sky_irradiance
 from .materials import vpl_colours
 from .scene import AREA_SHAPES, LAMP_KINDS, Lamp, Scene, Surface
 from .settings import BakeCancelled, BakeInputError, BakeSettings
-from .solver import ShotKernel, StopRule, solve
+from .solver import FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
 from .visibility import RAY_OFFSET, Visibility
 
@@ -309,7 +309,9 @@ def bake(
     direct_light = vpls.reflectance * direct if effects["colour"].enabled else (vpls.reflectance * direct) @ LUMINANCE[:, None]
     phase_done("effects")
 
-    kernel = ShotKernel(vpls, visibility)
+    # The dense factor matrix may take half of what the memory check allows, at most its own cap.
+    limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else _memory_limit()
+    kernel = ShotKernel(vpls, visibility, matrix_bytes=int(min(FACTOR_MATRIX_BYTES, 0.5 * limit)))
     rule = StopRule(settings.threshold, settings.max_shots, settings.time_limit)
     result = solve(
         kernel,

@@ -36,18 +36,21 @@ class QualityPreset:
 
 
 PRESETS = (
-    QualityPreset("DRAFT", "Draft", STUDY_DIAGONAL / 0.2, 1e-2, 0.022, 0.17, 1.0),
-    QualityPreset("MEDIUM", "Medium", STUDY_DIAGONAL / 0.14, 1e-3, 0.017, 0.11, 2.5),
-    QualityPreset("HIGH", "High", STUDY_DIAGONAL / 0.1, 1e-3, 0.018, 0.096, 4.5),
-    QualityPreset("REFERENCE", "Reference", STUDY_DIAGONAL / 0.07, 1e-4, 0.013, 0.051, 14.0),
+    QualityPreset("DRAFT", "Draft", STUDY_DIAGONAL / 0.2, 1e-2, 0.021, 0.18, 1.0),
+    QualityPreset("MEDIUM", "Medium", STUDY_DIAGONAL / 0.14, 1e-3, 0.017, 0.11, 2.2),
+    QualityPreset("HIGH", "High", STUDY_DIAGONAL / 0.1, 1e-3, 0.018, 0.093, 3.6),
+    QualityPreset("REFERENCE", "Reference", STUDY_DIAGONAL / 0.07, 1e-4, 0.013, 0.052, 11.0),
 )
 
 # Wall seconds of a whole bake against its VPL count N, t = SECONDS_AT_1000 * (N / 1000) ** SECONDS_EXPONENT:
 # the least-squares line in log-log through the study's Cornell rows (all spacings and thresholds,
-# 876 to 6025 VPLs, on a 2-core machine). The texel RMSE hardly falls from Medium to High: it comes
+# 876 to STUDY_LARGEST VPLs, on a 2-core machine). Past that the factor matrix's N^2 / 2 pairs
+# dominate, so the estimate grows as N^2 from the fit's value there (bench/engine_bench.py measured
+# 33 s at 18,237 VPLs; this gives 31 s). The texel RMSE hardly falls from Medium to High: it comes
 # mostly from texels straddling a contact line (README, "Accuracy and what it costs").
-SECONDS_AT_1000 = 2.2
-SECONDS_EXPONENT = 1.27
+SECONDS_AT_1000 = 0.37
+SECONDS_EXPONENT = 1.2
+STUDY_LARGEST = 6025
 
 
 def preset(key: str) -> QualityPreset:
@@ -64,4 +67,6 @@ def estimate_vpl_count(area: float, spacing: float) -> int:
 
 def estimate_seconds(vpl_count: int) -> float:
     """About how long a whole bake of this many VPLs takes on the study's machine."""
-    return SECONDS_AT_1000 * (max(vpl_count, 1) / 1000.0) ** SECONDS_EXPONENT
+    n = max(vpl_count, 1)
+    fitted = SECONDS_AT_1000 * (min(n, STUDY_LARGEST) / 1000.0) ** SECONDS_EXPONENT
+    return fitted * (n / STUDY_LARGEST) ** 2 if n > STUDY_LARGEST else fitted

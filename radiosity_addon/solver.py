@@ -70,7 +70,7 @@ KERNEL_TOLERANCE = 0.01
 # (their per-call set-up is then small), small enough that a block takes well under the half second
 # a cancel may wait, and that its temporaries stay near 100 MB.
 PAIRS_PER_BLOCK = 1 << 17
-# Point-to-polygon evaluations per call of the exact kernel (each holds a K-corner polygon).
+# Kernel evaluations per numpy call of the near and mid-field quadratures (bounds their temporaries).
 EVALUATIONS_PER_CALL = 1 << 15
 
 
@@ -78,8 +78,8 @@ EVALUATIONS_PER_CALL = 1 << 15
 class ShotKernel:
     """Form factors between VPLs, precomputed footprint data, the gather cache and the dense matrix.
 
-    Every factor comes from `pair_factors`, which evaluates a pair once for both directions: the
-    exact footprint-to-footprint factor of near and mid-field pairs gives the other direction by
+    Every factor comes from `pair_factors`, which evaluates a pair once for both directions: near
+    and mid-field factors are footprint-to-footprint integrals, so one gives the other direction by
     reciprocity (A_i F_ij = A_j F_ji), the far kernel is cheap either way, and visibility is
     symmetric, so one ray serves both. The solver uses it lazily per shooter (`shot`) or assembles
     the whole matrix at once (`factor_matrix`), which halves the rays and the exact kernels.

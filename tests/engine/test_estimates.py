@@ -34,6 +34,7 @@ def test_presets_carry_the_measured_error_and_cost(fit):
 def test_time_estimate_is_the_studys_fit(fit):
     assert estimates.SECONDS_AT_1000 == pytest.approx(fit["seconds_at_1000"], rel=0.05)
     assert estimates.SECONDS_EXPONENT == pytest.approx(fit["seconds_exponent"], abs=0.02)
+    assert estimates.STUDY_LARGEST == fit["largest_vpls"]
 
 
 def test_presets_get_finer_and_dearer_in_order():
@@ -45,3 +46,10 @@ def test_presets_get_finer_and_dearer_in_order():
 def test_vpl_estimate_is_area_over_texel_area():
     assert estimates.estimate_vpl_count(24.0, 0.1) == 2400
     assert estimates.estimate_vpl_count(1e-9, 0.1) == 1
+
+
+def test_time_estimate_is_continuous_and_quadratic_past_the_study():
+    """Past the study's largest bake the estimate follows the N^2 pair count, without a jump."""
+    edge = estimates.STUDY_LARGEST
+    assert estimates.estimate_seconds(edge + 1) == pytest.approx(estimates.estimate_seconds(edge), rel=1e-3)
+    assert estimates.estimate_seconds(2 * edge) == pytest.approx(4 * estimates.estimate_seconds(edge))
