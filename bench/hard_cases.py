@@ -27,11 +27,12 @@ DOCS = ROOT / "docs"
 # What some cases made us change in the engine (the rest passed on the engine as it was).
 ENGINE_CHANGES = [
     ("Near field and contact", "the point-disc kernel gave -98% for a floor point 1% of a wall's width from it and "
-     "corner row sums of 0.96; near pairs now get Lambert's exact factor of the shooter's footprint integrated over "
-     "the receiver's footprint by 3 x 3 Gauss points, mid-range pairs 2 x 2 (form_factors, solver.ShotKernel)."),
-    ("High reflectance", "plain shooting needs ~3.3 N / (1 - rho) shots (1.3 M at rho = 0.999); above rho = 0.835 the "
-     "solver switches, after one shot per VPL, to GMRES on the cached factors, with a residual that never grows in "
-     "the reported power norm (solver._accelerate)."),
+     "corner row sums of 0.96; near pairs now get Lambert's exact factor of the larger footprint integrated over "
+     "the smaller by 3 x 3 Gauss points, mid-range pairs the point-to-point kernel over both footprints by 2 x 2 "
+     "points each (form_factors, solver.ShotKernel)."),
+    ("High reflectance", "plain shooting needs ~3.3 N / (1 - rho) shots (1.3 M at rho = 0.999); the solver now "
+     "assembles the factor matrix once and solves it by GMRES, with a residual that never grows in the reported "
+     "power norm, in a few dozen matrix products at any rho (solver._accelerate)."),
     ("Degenerate geometry", "coincident layers (duplicate faces, an emitter laid on its ceiling) each reshot the whole "
      "irradiance (+15% in a furnace): they now share their shooting area (sampling.share_coincident); texels straddling "
      "a patch edge inside a chart stood for their own patch's part only, leaving strips the near field saw (-4.8% by a "

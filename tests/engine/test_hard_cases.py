@@ -466,8 +466,8 @@ def test_result_does_not_depend_on_the_order_of_shots(record_property):
 @pytest.mark.parametrize("method", ["southwell", "accelerated"])
 def test_residual_never_grows_and_error_falls_as_the_threshold_tightens(method, record_property):
     """Furnace at rho = 0.8 solved to thresholds 1e-1, 1e-3, 1e-5: the residual history never grows
-    and the bound holds against the discrete solution B* (solved to 1e-12): the power still missing,
-    sum_j A_j |B_j - B*_j|, is at most t x the emitted power. Shooting's largest error falls
+    and the bound holds against the discrete solution B* (solved to 1e-12): the power still missing
+    (area-weighted sum of the absolute differences from B*) is at most t x the emitted power. Shooting's largest error falls
     strictly; one GMRES cycle may overshoot a loose threshold by orders of magnitude, so for the
     matrix solve it only never grows."""
     scene = scenes.furnace_cube(0.8, 1.0, spacing=1 / 8)
