@@ -4,7 +4,8 @@ cancel is honoured in each phase. Cornell box, threshold 1e-3, occlusion on.
 
     /work/venv/bin/python bench/engine_bench.py [--runs 3] [--baseline 80d0671]     # ~8 min
 
-Prints the figures and writes docs/engine_bench.json. Not a timed test: numbers depend on the machine
+Prints the figures and writes docs/engine_bench.json and the plot docs/engine_scaling.png (`--replot`
+redraws it from the JSON). Not a timed test: numbers depend on the machine
 and on what else runs on it, so every comparison is a ratio within one run of this script, each bake
 in its own process (peak memory is that process's maximum resident set), medians over the runs.
 
@@ -181,13 +182,62 @@ def cancel_latency(spacing: float) -> dict:
     return out
 
 
+def plot_scaling(data: dict, path: Path) -> None:
+    """Whole-bake seconds against VPLs: today's engine (this bench, and the accuracy study's rows in
+    docs/accuracy.json) beside the engine before issue 7 (the study's rows kept in
+    docs/accuracy_baseline.json; Cornell box, threshold 1e-3), with
+    slopes N^1.5 (the issue's sub-quadratic target, time(4N) <= 8 time(N)) and N^2 for reference."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    rows = data["scaling"]
+    n = np.array([r["vpls"] for r in rows], dtype=float)
+    t = np.array([r["wall_seconds"] for r in rows])
+    ax.plot(n, t, "o-", color="tab:red", label="factor matrix + GMRES (this bench)")
+    lever = data["levers"]
+    shooting = next((v for k, v in lever.items() if k.startswith("baseline")), None)
+    baseline_path = ROOT / "docs" / "accuracy_baseline.json"
+    if baseline_path.exists():
+        before = sorted((r["vpls"], r["seconds"]) for r in json.loads(baseline_path.read_text())["rows"] if r["scene"] == "cornell")
+        ax.plot([b[0] for b in before], [b[1] for b in before], "s-", color="0.5", label="before issue 7: shooting (accuracy study rows)")
+    study_path = ROOT / "docs" / "accuracy.json"
+    if study_path.exists():
+        now = sorted((r["vpls"], r["seconds"]) for r in json.loads(study_path.read_text())["rows"]
+                     if r["scene"] == "cornell" and r["method"] == "ours" and r["variant"] == "threshold 0.001")
+        ax.plot([b[0] for b in now], [b[1] for b in now], "o--", color="tab:orange", label="factor matrix + GMRES (accuracy study rows)")
+    if shooting is not None:
+        ax.plot([shooting["vpls"]], [shooting["wall_seconds"]], "s", color="0.3", label="before issue 7, re-run by this bench")
+    grid = np.geomspace(n.min(), n.max(), 20)
+    for power, style in ((1.5, ":"), (2.0, "--")):
+        ax.plot(grid, t[0] * (grid / n[0]) ** power, style, color="tab:blue", lw=0.8, label=f"slope N^{power:g} from the first point")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("VPLs (Cornell box, residual 1e-3)")
+    ax.set_ylabel("whole bake, s (median of runs)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"Bake time against VPLs: exponent {data['scaling_exponent']:.2f} (target <= 1.5)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--baseline", default="80d0671", help="commit of the engine before issue 7")
     parser.add_argument("--rays-calls", type=int, default=40, help="visible_lifted calls whose rays are recorded")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "engine_bench.json")
+    parser.add_argument("--replot", action="store_true", help="only redraw the plot from --out")
     args = parser.parse_args(argv)
+    plot_path = args.out.with_name("engine_scaling.png")
+    if args.replot:
+        plot_scaling(json.loads(args.out.read_text()), plot_path)
+        print(f"wrote {plot_path}")
+        return 0
 
     print("scaling: Cornell box, threshold 1e-3, median of runs, each bake in its own process")
     print(f"  {'spacing':>8} {'VPLs':>7} {'gathers':>7} {'rays':>12} {'wall s':>8} {'solve s':>8} {'peak MB':>8}")
@@ -255,7 +305,8 @@ def main(argv=None) -> int:
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"wrote {args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out}")
+    plot_scaling(out, plot_path)
+    print(f"wrote {args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out} and {plot_path.name}")
     return 0
 
 
