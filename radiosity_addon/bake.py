@@ -309,9 +309,10 @@ def bake(
     direct_light = vpls.reflectance * direct if effects["colour"].enabled else (vpls.reflectance * direct) @ LUMINANCE[:, None]
     phase_done("effects")
 
-    # The dense factor matrix may take half of what the memory check allows, at most its own cap.
+    # The dense factor matrix may take half of what the memory check allows less what the VPLs
+    # already hold, at most its own cap; otherwise the solve shoots (memory O(N)).
     limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else _memory_limit()
-    kernel = ShotKernel(vpls, visibility, matrix_bytes=int(min(FACTOR_MATRIX_BYTES, 0.5 * limit)))
+    kernel = ShotKernel(vpls, visibility, matrix_bytes=int(min(FACTOR_MATRIX_BYTES, 0.5 * limit - BYTES_PER_VPL * len(vpls))))
     rule = StopRule(settings.threshold, settings.max_shots, settings.time_limit)
     result = solve(
         kernel,

@@ -192,7 +192,8 @@ def test_matrix_and_shooting_bake_the_same_light_and_memory_picks_between_them()
     sum_j A_j |B_j - B'_j| <= 2 t x the emitted power (plus float32 factor rounding, 1e-6)."""
     spacing, t = 0.25, 1e-4
     matrix = bake(scenes.cornell_box(), BakeSettings(spacing=spacing, threshold=t))
-    # 624 VPLs: the memory check needs ~1.4 MB, the matrix 4 x 624^2 = 1.6 MB > half of 2 MB.
+    # 624 VPLs: the memory check needs ~1.4 MB of 2 MB; the matrix (4 x 624^2 = 1.6 MB) may take half
+    # of 2 MB less the VPLs' 1.3 MB, which is nothing, so the bake shoots.
     shooting = bake(scenes.cornell_box(), BakeSettings(spacing=spacing, threshold=t, max_memory_bytes=2_000_000))
     assert matrix.report.solve_method == "accelerated" and matrix.report.gathers > 0 and matrix.report.shots == 0
     assert shooting.report.solve_method == "southwell" and shooting.report.shots > 0 and shooting.report.gathers == 0
