@@ -36,7 +36,7 @@ def unreachable_scene(spacing: float) -> Scene:
 CASES = [
     # (effect, setting name, scene maker, settings)
     ("occlusion (convex room)", "visibility", lambda: scenes.furnace_cube(0.5, 1.0, spacing=1 / 12), dict(spacing=1 / 12, threshold=1e-3)),
-    ("occlusion (Cornell box: blockers only, box test)", "visibility", scenes.cornell_box, dict(spacing=0.15, threshold=1e-3)),
+    ("occlusion (Cornell box: blockers only)", "visibility", scenes.cornell_box, dict(spacing=0.15, threshold=1e-3)),
     ("colour (grey furnace)", "colour", lambda: scenes.furnace_cube(0.5, 1.0, spacing=1 / 12), dict(spacing=1 / 12, threshold=1e-3)),
     ("interreflection (black receiver)", "interreflection", lambda: scenes.parallel_squares(spacing=1 / 32, reflectance=0.0), dict(spacing=1 / 32)),
     ("unreachable surfaces", "unreachable", lambda: unreachable_scene(1 / 24), dict(spacing=1 / 24)),
