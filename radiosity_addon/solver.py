@@ -178,18 +178,18 @@ class ShotKernel:
         """Mean over both footprints of the point-to-point kernel cos_a cos_b / (pi d^2), by
         MID_ORDER^2 Gauss points on each: A_a F(a -> b) = A_b F(b -> a) = fp_a fp_b x this."""
         out = np.empty(len(a))
-        pa, pb = self._mid_points, self._mid_points
-        count = pa.shape[1]
+        points, weights = self._mid_points, self._mid_weights
+        count = points.shape[1]
         step = max(1, EVALUATIONS_PER_CALL // (count * count))
         v = self.vpls
         for s in range(0, len(a), step):
             x, y = a[s : s + step], b[s : s + step]
-            diff = pb[y][:, None, :, :] - pa[x][:, :, None, :]  # (m, P, P, 3)
+            diff = points[y][:, None, :, :] - points[x][:, :, None, :]  # (m, P, P, 3)
             d2 = np.einsum("mpqd,mpqd->mpq", diff, diff)
             cos_a = np.clip(np.einsum("mpqd,md->mpq", diff, v.normal[x]), 0.0, None)
             cos_b = np.clip(-np.einsum("mpqd,md->mpq", diff, v.normal[y]), 0.0, None)
             kernel = cos_a * cos_b / (np.pi * d2 * d2)
-            out[s : s + step] = np.einsum("mpq,mp,mq->m", kernel, self._mid_weights[x], self._mid_weights[y])
+            out[s : s + step] = np.einsum("mpq,mp,mq->m", kernel, weights[x], weights[y])
         return out
 
     def pair_factors(self, i: np.ndarray, j: np.ndarray, backward: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -238,16 +238,14 @@ class ShotKernel:
             fwd[p] = v.area[i[p]] * coupling
             if backward:
                 bwd[p] = v.area[j[p]] * coupling
-        for band, points, weights in ((near, self._near_points, self._near_weights),):
-            p = np.flatnonzero(band)
-            if not len(p):
-                continue
+        p = np.flatnonzero(near)
+        if len(p):
             a, b = i[p], j[p]
             tie = np.abs(fp[b] - fp[a]) <= 1e-9 * np.maximum(fp[a], fp[b])
             small_is_b = np.where(tie, self._rank[b] < self._rank[a], fp[b] < fp[a])
             small = np.where(small_is_b, b, a)
             big = np.where(small_is_b, a, b)
-            to_big = self._footprint_factor(small, big, points, weights)  # F(small -> big)
+            to_big = self._footprint_factor(small, big, self._near_points, self._near_weights)  # F(small -> big)
             to_small = to_big * np.where(fp[big] > 0, fp[small] / np.where(fp[big] > 0, fp[big], 1.0), 0.0)
             fwd[p] = np.where(small_is_b, to_big, to_small) * self._shooting_scale[a]  # F(b -> a) scaled
             if backward:
@@ -284,7 +282,7 @@ class ShotKernel:
         (factors are computed in float64 and stored in float32, as the gather cache does; products
         with it accumulate in float64, `gather`).
 
-        Unordered pairs i < j are evaluated once (`pair_factors`) in blocks of rows holding about
+        Unordered pairs i < j are evaluated once (`_facing_factors`) in blocks of rows holding about
         PAIRS_PER_BLOCK pairs, in `workers` threads (numpy and Embree release the GIL); blocks write
         disjoint cells. The calling thread waits, reports the share done and polls should_cancel every
         0.1 s; a cancel stops the workers after their current block and raises BakeCancelled.
