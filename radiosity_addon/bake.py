@@ -272,7 +272,7 @@ def bake(
     vpls, unreachable = _drop_unreachable(scene, vpls, settings.unreachable)
     report.vpl_count = len(vpls)
     report.patch_count = sum(s.patch_count for s in scene.surfaces)
-    tris = np.concatenate([s.positions[s.triangles()[0]] for s in scene.surfaces])
+    tris, tri_patch, patch_base = scene.triangles()
     phase_done("sampling")
     tell("effects")
 
@@ -292,7 +292,13 @@ def bake(
     else:
         reflectance = (vpls.reflectance @ LUMINANCE)[:, None]
         emission = (vpls.emission @ LUMINANCE)[:, None]
-    visibility = Visibility(tris[blockers], diagonal) if effects["occlusion"].enabled and blockers.any() else None
+    visibility = Visibility(tris[blockers], diagonal, tri_patch[blockers]) if effects["occlusion"].enabled and blockers.any() else None
+    # The dense factor matrix may take half of what the memory check allows less what the VPLs
+    # already hold, at most its own cap; otherwise the solve shoots (memory O(N)).
+    limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else _memory_limit()
+    kernel = ShotKernel(vpls, visibility, matrix_bytes=int(min(FACTOR_MATRIX_BYTES, 0.5 * limit - BYTES_PER_VPL * len(vpls))),
+                        patch_ids=patch_base[vpls.surface] + vpls.patch)
+    vpls = kernel.vpls  # footprints partly inside closed objects moved to their open part
     report.effects += _light_decisions(scene, textured=any((s.reflectance_texture >= 0).any() or (s.emission_texture >= 0).any() for s in scene.surfaces))
     direct = np.zeros((len(vpls), 3))
     if scene.lamps or scene.sky.max() > 0:
@@ -309,10 +315,6 @@ def bake(
     direct_light = vpls.reflectance * direct if effects["colour"].enabled else (vpls.reflectance * direct) @ LUMINANCE[:, None]
     phase_done("effects")
 
-    # The dense factor matrix may take half of what the memory check allows less what the VPLs
-    # already hold, at most its own cap; otherwise the solve shoots (memory O(N)).
-    limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else _memory_limit()
-    kernel = ShotKernel(vpls, visibility, matrix_bytes=int(min(FACTOR_MATRIX_BYTES, 0.5 * limit - BYTES_PER_VPL * len(vpls))))
     rule = StopRule(settings.threshold, settings.max_shots, settings.time_limit)
     result = solve(
         kernel,
@@ -343,7 +345,8 @@ def bake(
     lightmaps = []
     for index, (surface, (uv, (width, height))) in enumerate(zip(scene.surfaces, uvs)):
         mine = vpls.surface == index
-        image, covered = splat_radiance(width, height, vpls.texel[mine], radiosity[mine])
+        # A texel holds the mean over its area: the part inside a closed object is black.
+        image, covered = splat_radiance(width, height, vpls.texel[mine], radiosity[mine] * kernel.open_share[mine, None])
         image, covered = dilate(image, covered, settings.dilation)
         lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
     phase_done("textures")

@@ -25,7 +25,10 @@ NEAR_FIELD_RADII = 8.0
 # receiver quadrature. Measured on the Cornell box at spacing 0.1 against the exact polygon at 2x2
 # receiver points: radiosity within 3e-5 of the peak, mean +2.5e-5, assembly 1.9x faster.
 MID_FIELD_RADII = 16.0
-NEAR_ORDER = 3  # Gauss points per side over the smaller footprint of a near pair
+# Gauss points per side over the smaller footprint of a near pair. Even, so no point lies on the
+# footprint's centre lines: texel grids aligned with an object's base put its contact line there,
+# where a point's inside/outside test (ShotKernel, Visibility.enclosed) would be a coin flip.
+NEAR_ORDER = 4
 MID_ORDER = 2  # Gauss points per side over each footprint of a mid-field pair
 
 

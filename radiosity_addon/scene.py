@@ -176,3 +176,13 @@ class Scene:
 
     def __post_init__(self) -> None:
         self.sky = np.asarray(self.sky, dtype=np.float64).reshape(3)
+
+    def triangles(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every surface's triangles, (T, 3, 3) corner positions; (T,) the patch each comes from,
+        numbered across surfaces; and (S + 1,) each surface's first number (its patch p is
+        first[s] + p)."""
+        first = np.cumsum([0] + [s.patch_count for s in self.surfaces])
+        parts = [s.triangles() for s in self.surfaces]
+        corners = np.concatenate([s.positions[tris] for s, (tris, _) in zip(self.surfaces, parts)])
+        patch = np.concatenate([first[k] + patch_of_tri for k, (_, patch_of_tri) in enumerate(parts)])
+        return corners, patch, first

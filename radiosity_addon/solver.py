@@ -90,6 +90,7 @@ class ShotKernel:
     cache_bytes: int = GATHER_CACHE_BYTES
     matrix_bytes: int = FACTOR_MATRIX_BYTES
     workers: int = 0  # threads for the matrix assembly; 0: one per CPU
+    patch_ids: np.ndarray | None = None  # (N,) each VPL's patch in the numbering of Visibility's triangle_patch
     # Pairs within this many radii get footprint-integrated factors, not the point-disc kernel
     # (MID_FIELD_RADII unless widened by `prepare` for a highly reflective scene); None: not chosen yet.
     mid_field_radii: float | None = None
@@ -105,6 +106,9 @@ class ShotKernel:
         self._shooting_scale = np.where(fp > 0, self.vpls.area / np.where(fp > 0, fp, 1.0), 1.0)
         self._near_points, self._near_weights = footprint_quadrature(self.vpls.footprint, NEAR_ORDER)
         self._mid_points, self._mid_weights = footprint_quadrature(self.vpls.footprint, MID_ORDER)
+        self.open_share = np.ones(len(fp))
+        if self.visibility is not None:
+            self._leave_out_enclosed_parts()
         # Live corners of each footprint (the rest repeat corner 0): Lambert's sum skips the padding.
         footprint = self.vpls.footprint
         padding = np.all(footprint == footprint[:, :1], axis=2)
@@ -119,6 +123,41 @@ class ShotKernel:
         self._ray_ends = self.visibility.lift(p, self.vpls.normal) if self.visibility is not None else None
         self._rank = np.empty(len(fp), dtype=np.int64)
         self._rank[np.lexsort((p[:, 2], p[:, 1], p[:, 0]))] = np.arange(len(fp))
+
+    def _leave_out_enclosed_parts(self) -> None:
+        """Footprints partly inside a closed object (a floor texel half under a block) keep only
+        their open part: quadrature points inside (`Visibility.enclosed`) get no weight, the open
+        share (by the near quadrature) scales the VPL's area and footprint area, and the VPL moves to
+        the open part's centroid, off the contact line. B is then the open part's radiosity; a texel
+        holds the mean over its area, open_share x B (the buried part is black), as Cycles bakes it.
+        Footprints wholly inside keep their position and get no area: they shoot nothing."""
+        v = self.vpls
+        n = len(v)
+        near_in = self._inside(self._near_points)
+        if not near_in.any():
+            return
+        mid_in = self._inside(self._mid_points)
+        open_near = np.where(near_in, 0.0, self._near_weights)
+        share = np.where(near_in.any(axis=1), open_near.sum(axis=1), 1.0)
+        touched = np.flatnonzero(near_in.any(axis=1))
+        partial = touched[share[touched] > 0.0]
+        position = v.position.copy()
+        position[partial] = np.einsum("np,npd->nd", open_near[partial], self._near_points[partial]) / share[partial, None]
+        self._near_weights = _renormalised(open_near, touched)
+        self._mid_weights = _renormalised(np.where(mid_in, 0.0, self._mid_weights), touched)
+        fields = {name: getattr(v, name) for name in VPLSet.__dataclass_fields__}
+        fields.update(position=position, area=v.area * share)
+        self.vpls = VPLSet(**fields)
+        self.footprint_area = self.footprint_area * share
+        self.open_share = share
+        assert len(self.vpls) == n
+
+    def _inside(self, points: np.ndarray) -> np.ndarray:
+        """(N, P) which quadrature points of each footprint lie inside a closed object."""
+        count = points.shape[1]
+        normals = np.repeat(self.vpls.normal, count, axis=0)
+        patches = None if self.patch_ids is None else np.repeat(self.patch_ids, count)
+        return self.visibility.enclosed(points.reshape(-1, 3), normals, patches).reshape(len(self.vpls), count)
 
     def shot(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
         """Receivers and float32 form factors of a shot, from the cache when this VPL shot before.
@@ -337,6 +376,14 @@ class ShotKernel:
         over = np.flatnonzero(delivered > area)
         matrix[:, over] *= (area[over] / delivered[over]).astype(np.float32)
         return matrix
+
+
+def _renormalised(weights: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Quadrature weights whose given rows are scaled to sum to 1 again (all-zero rows stay zero)."""
+    out = weights.copy()
+    total = out[rows].sum(axis=1, keepdims=True)
+    out[rows] = np.where(total > 0, out[rows] / np.where(total > 0, total, 1.0), 0.0)
+    return out
 
 
 def gather(matrix: np.ndarray, x: np.ndarray, transpose: bool = False) -> np.ndarray:

@@ -19,10 +19,11 @@ RAY_OFFSET = 1e-5
 class Visibility:
     """Occlusion queries between surface points; triangles occlude from both sides."""
 
-    def __init__(self, triangles: np.ndarray, scene_diagonal: float | None = None) -> None:
+    def __init__(self, triangles: np.ndarray, scene_diagonal: float | None = None, triangle_patch: np.ndarray | None = None) -> None:
         """triangles: (T, 3, 3) occluders. scene_diagonal: size of the whole scene, which sets the
         ray offset (default: the occluders' own bounding-box diagonal); a scene traced with a subset
-        of its triangles as occluders must pass it so the offset, and so the answer, stays the same."""
+        of its triangles as occluders must pass it so the offset, and so the answer, stays the same.
+        triangle_patch: (T,) the patch each triangle belongs to, for `enclosed`."""
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
 
@@ -35,8 +36,58 @@ class Visibility:
         self.offset = RAY_OFFSET  # in those coordinates
         self._scene = rtcore_scene.EmbreeScene()
         self._mesh = TriangleMesh(self._scene, ((triangles - self.centre) * self._unit).astype(np.float32))
+        # Front side of each triangle by its winding, as the surfaces' normals are (for `enclosed`).
+        self._triangle_normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+        self._triangle_patch = None if triangle_patch is None else np.asarray(triangle_patch)
         self.rays_cast = 0
         self.rays_skipped = 0
+
+    def enclosed(self, points: np.ndarray, normals: np.ndarray, patches: np.ndarray | None = None) -> np.ndarray:
+        """(M,) True where a surface point lies inside a closed object, such as a floor point under
+        a block: every probe ray from it (along its normal, and 60 degrees off it towards four
+        tangent directions) first meets the back of a triangle. A point outside every object sees a
+        front face or nothing along some probe. (Lightmappers call such texels invalid by their
+        back-face hits; here all probes must agree, so a point under a hovering one-sided card,
+        which some probe passes, stays open.) patches: (M,) each point's own patch, in the
+        numbering of `triangle_patch`; a probe passes through its own patch, which a point of a
+        non-planar quad's flat footprint may lie just behind."""
+        points = np.asarray(points, dtype=np.float64)
+        normals = np.asarray(normals, dtype=np.float64)
+        inside = np.ones(len(points), dtype=bool)
+        if not len(points):
+            return inside
+        helper = np.where(np.abs(normals[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+        u = np.cross(normals, helper)
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        v = np.cross(normals, u)
+        sin60, cos60 = np.sin(np.pi / 3), np.cos(np.pi / 3)
+        probes = [normals] + [cos60 * normals + sin60 * sign * t for t in (u, v) for sign in (1.0, -1.0)]
+        start = self.lift(points, normals)
+        own_patch = patches is not None and self._triangle_patch is not None
+        for direction in probes:
+            direction = direction.astype(np.float32)
+            origin = start.copy()
+            reach = np.full(len(points), 2.0, dtype=np.float32)  # past the unit-sized scene
+            back = np.zeros(len(points), dtype=bool)
+            todo = np.arange(len(points))
+            for _ in range(4):  # at most a few crossings of the point's own patch
+                hit = self._scene.run(origin[todo], direction[todo], query="INTERSECT", output=True, dists=reach[todo].copy())
+                self.rays_cast += len(todo)
+                prim = np.asarray(hit["primID"])
+                found = prim >= 0
+                again = np.zeros(len(todo), dtype=bool)
+                if own_patch:
+                    again[found] = self._triangle_patch[prim[found]] == patches[todo[found]]
+                final = found & ~again
+                back[todo[final]] = np.einsum("nd,nd->n", direction[todo[final]], self._triangle_normal[prim[final]]) > 0.0
+                if not again.any():
+                    break
+                step = np.asarray(hit["tfar"])[again] + np.float32(self.offset)
+                todo = todo[again]
+                origin[todo] += step[:, None] * direction[todo]
+                reach[todo] -= step
+            inside &= back
+        return inside
 
     def lift(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """(M, 3) float32 ray ends in Embree's coordinates: each point lifted off its surface by the

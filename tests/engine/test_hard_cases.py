@@ -32,12 +32,17 @@ def vpls_of(scene: Scene) -> VPLSet:
 
 
 def triangles_of(scene: Scene) -> np.ndarray:
-    return np.concatenate([s.positions[s.triangles()[0]] for s in scene.surfaces])
+    return scene.triangles()[0]
 
 
 def kernel_of(scene: Scene, visibility: bool = True) -> tuple[VPLSet, ShotKernel]:
+    """VPLs and kernel as bake() makes them (every triangle an occluder when visibility is on)."""
     vpls = vpls_of(scene)
-    return vpls, ShotKernel(vpls, Visibility(triangles_of(scene)) if visibility else None)
+    if not visibility:
+        return vpls, ShotKernel(vpls, None)
+    tris, patch, first = scene.triangles()
+    kernel = ShotKernel(vpls, Visibility(tris, None, patch), patch_ids=first[vpls.surface] + vpls.patch)
+    return kernel.vpls, kernel  # footprints partly inside closed objects keep their open part
 
 
 def solve_scene(scene: Scene, threshold: float = 1e-6, visibility: bool = True, **kw):
@@ -168,6 +173,34 @@ def test_box_resting_on_a_floor_contact_line(record_property):
     got = gathered(kernel, shooters, len(vpls))[floor]
     truth = footprint_lambert(vpls, floor, face.positions)
     check_close(record_property, got, truth, rtol=0.02)
+
+
+def test_texels_half_under_a_block_hold_their_area_mean(record_property):
+    """A closed furnace (rho = 0.5, E = 1 on every face) with a block of the same material standing
+    on its floor: every open surface has B = E / (1 - rho) = 2 (any closed enclosure), and a floor
+    texel holds the mean over its area, 2 x its open share: 1 for the texels half under the block,
+    0 under it. The block's x faces stand on floor texel centres (x = 5/16, 11/16), so those texels
+    are half buried; its y faces on texel edges. Tolerance: the furnace's 1%; the open share comes
+    from 4 x 4 Gauss points, exact for a line through the texel centre. Left out: the open texels
+    in those columns beyond the block, whose centres lie on a face's plane, where one ray grazes
+    the face (-2.2%, -2.5% before texels were split; a known limit of point visibility)."""
+    spacing = 1 / 8
+    low, high = (5 / 16, 0.25, 0.0), (11 / 16, 0.75, 0.5)
+    block = [scenes.quad_surface(f"block{k}", f, 0.5, 1.0, spacing) for k, f in enumerate(scenes.box_faces(low, high, inward=False)) if k != 4]
+    scene = Scene(scenes.furnace_cube(0.5, 1.0, spacing=spacing).surfaces + block)
+    result = bake(scene, BakeSettings(spacing=spacing, threshold=1e-5, visibility="on"))
+    floor_index = 4
+    floor = place_vpls(scene.surfaces[floor_index], floor_index)
+    corners = floor.footprint[:, :4, :2]
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    overlap = np.prod(np.clip(np.minimum(hi, high[:2]) - np.maximum(lo, low[:2]), 0.0, None), axis=1)
+    open_share = 1.0 - overlap / np.prod(hi - lo, axis=1)
+    assert (open_share == 0.5).sum() == 8 and (open_share == 0.0).sum() == 8  # two half columns, 2 x 4 inside
+    on_a_face_plane = (open_share == 1.0) & np.isin(floor.position[:, 0], [low[0], high[0]])
+    scored = ~on_a_face_plane
+    pixels = result.lightmaps[floor_index].pixels.reshape(-1, 4)[floor.texel, :3] * np.pi
+    truth = np.repeat(2.0 * open_share[:, None], 3, axis=1)
+    check_close(record_property, pixels[scored], truth[scored], rtol=0.01, atol=0.01 * 2.0)
 
 
 def test_room_corners_and_edges_every_vpl_against_each_wall(record_property):
