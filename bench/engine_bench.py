@@ -106,10 +106,10 @@ def ray_phase(spacing: float, keep: int, runs: int) -> dict:
             outer = self
 
             class Scene:
-                def run(self, origins, directions, query="OCCLUDED", dists=None):
-                    if len(outer.calls) < keep:
+                def run(self, origins, directions, query="OCCLUDED", dists=None, **more):
+                    if query == "OCCLUDED" and len(outer.calls) < keep:  # visible_lifted's rays, not the probes
                         outer.calls.append((origins, directions, dists))
-                    return outer.raw.run(origins, directions, query=query, dists=dists)
+                    return outer.raw.run(origins, directions, query=query, dists=dists, **more)
 
             self._scene = Scene()
 

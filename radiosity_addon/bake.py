@@ -297,7 +297,7 @@ def bake(
     # already hold, at most its own cap; otherwise the solve shoots (memory O(N)).
     limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else _memory_limit()
     kernel = ShotKernel(vpls, visibility, matrix_bytes=int(min(FACTOR_MATRIX_BYTES, 0.5 * limit - BYTES_PER_VPL * len(vpls))),
-                        patch_ids=patch_base[vpls.surface] + vpls.patch)
+                        patch_ids=patch_base[vpls.surface] + vpls.patch, should_cancel=should_cancel)
     vpls = kernel.vpls  # footprints partly inside closed objects moved to their open part
     report.effects += _light_decisions(scene, textured=any((s.reflectance_texture >= 0).any() or (s.emission_texture >= 0).any() for s in scene.surfaces))
     direct = np.zeros((len(vpls), 3))

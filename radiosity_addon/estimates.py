@@ -36,20 +36,19 @@ class QualityPreset:
 
 
 PRESETS = (
-    QualityPreset("DRAFT", "Draft", STUDY_DIAGONAL / 0.2, 1e-2, 0.021, 0.18, 1.0),
-    QualityPreset("MEDIUM", "Medium", STUDY_DIAGONAL / 0.14, 1e-3, 0.017, 0.11, 2.2),
-    QualityPreset("HIGH", "High", STUDY_DIAGONAL / 0.1, 1e-3, 0.018, 0.093, 3.6),
-    QualityPreset("REFERENCE", "Reference", STUDY_DIAGONAL / 0.07, 1e-4, 0.013, 0.052, 11.0),
+    QualityPreset("DRAFT", "Draft", STUDY_DIAGONAL / 0.2, 1e-2, 0.018, 0.17, 1.0),
+    QualityPreset("MEDIUM", "Medium", STUDY_DIAGONAL / 0.14, 1e-3, 0.018, 0.11, 1.6),
+    QualityPreset("HIGH", "High", STUDY_DIAGONAL / 0.1, 1e-3, 0.012, 0.088, 2.7),
+    QualityPreset("REFERENCE", "Reference", STUDY_DIAGONAL / 0.07, 1e-4, 0.0076, 0.050, 6.8),
 )
 
 # Wall seconds of a whole bake against its VPL count N, t = SECONDS_AT_1000 * (N / 1000) ** SECONDS_EXPONENT:
 # the least-squares line in log-log through the study's Cornell rows (all spacings and thresholds,
 # 876 to STUDY_LARGEST VPLs, on a 2-core machine). Past that the factor matrix's N^2 / 2 pairs
-# dominate, so the estimate grows as N^2 from the fit's value there (bench/engine_bench.py measured
-# 33 s at 18,237 VPLs; this gives 31 s). The texel RMSE hardly falls from Medium to High: it comes
-# mostly from texels straddling a contact line (README, "Accuracy and what it costs").
-SECONDS_AT_1000 = 0.37
-SECONDS_EXPONENT = 1.2
+# dominate, so the estimate grows as N^2 from the fit's value there. Draft and Medium measure the same
+# RMSE on this box (Medium's texels do not line up with the blocks' edges); Medium's p95 is lower.
+SECONDS_AT_1000 = 0.52
+SECONDS_EXPONENT = 1.0
 STUDY_LARGEST = 6025
 
 

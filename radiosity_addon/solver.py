@@ -70,6 +70,9 @@ KERNEL_TOLERANCE = 0.01
 # (their per-call set-up is then small), small enough that a block takes well under the half second
 # a cancel may wait, and that its temporaries stay near 100 MB.
 PAIRS_PER_BLOCK = 1 << 17
+# Footprint points probed per call of Visibility.enclosed (5 rays each; about 0.1 s, so a cancel
+# waits no longer than that).
+PROBES_PER_CALL = 1 << 15
 # Kernel evaluations per numpy call of the near and mid-field quadratures (bounds their temporaries).
 EVALUATIONS_PER_CALL = 1 << 15
 
@@ -91,6 +94,7 @@ class ShotKernel:
     matrix_bytes: int = FACTOR_MATRIX_BYTES
     workers: int = 0  # threads for the matrix assembly; 0: one per CPU
     patch_ids: np.ndarray | None = None  # (N,) each VPL's patch in the numbering of Visibility's triangle_patch
+    should_cancel: Callable[[], bool] | None = None  # polled while footprints are probed
     # Pairs within this many radii get footprint-integrated factors, not the point-disc kernel
     # (MID_FIELD_RADII unless widened by `prepare` for a highly reflective scene); None: not chosen yet.
     mid_field_radii: float | None = None
@@ -153,11 +157,19 @@ class ShotKernel:
         assert len(self.vpls) == n
 
     def _inside(self, points: np.ndarray) -> np.ndarray:
-        """(N, P) which quadrature points of each footprint lie inside a closed object."""
+        """(N, P) which quadrature points of each footprint lie inside a closed object, probed in
+        chunks of PROBES_PER_CALL points with a cancel check between them."""
         count = points.shape[1]
+        flat = points.reshape(-1, 3)
         normals = np.repeat(self.vpls.normal, count, axis=0)
         patches = None if self.patch_ids is None else np.repeat(self.patch_ids, count)
-        return self.visibility.enclosed(points.reshape(-1, 3), normals, patches).reshape(len(self.vpls), count)
+        inside = np.empty(len(flat), dtype=bool)
+        for s in range(0, len(flat), PROBES_PER_CALL):
+            if self.should_cancel is not None and self.should_cancel():
+                raise BakeCancelled("bake cancelled")
+            part = slice(s, s + PROBES_PER_CALL)
+            inside[part] = self.visibility.enclosed(flat[part], normals[part], None if patches is None else patches[part])
+        return inside.reshape(len(self.vpls), count)
 
     def shot(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
         """Receivers and float32 form factors of a shot, from the cache when this VPL shot before.
