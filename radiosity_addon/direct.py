@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .form_factors import point_polygon
+from .geometry import tangent_frame
 from .scene import Lamp
 from .visibility import Visibility
 
@@ -25,14 +26,6 @@ def _stratified_square(count: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     cells = np.stack(np.meshgrid(np.arange(cols), np.arange(rows), indexing="xy"), axis=-1).reshape(-1, 2)[:count]
     return (cells + rng.random((count, 2))) / np.array([cols, rows])
-
-
-def _frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors perpendicular to `axis` and to each other."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(axis, helper)
-    u /= np.linalg.norm(u)
-    return u, np.cross(axis, u)
 
 
 def area_lamp_polygon(lamp: Lamp) -> np.ndarray:
@@ -89,7 +82,7 @@ def lamp_irradiance(lamp: Lamp, points: np.ndarray, normals: np.ndarray, visibil
     elif lamp.kind == "sun":
         directions = [-lamp.direction]
         if lamp.radius > 0:
-            u, v = _frame(-lamp.direction)
+            u, v = tangent_frame(-lamp.direction)
             square = _stratified_square(SOFT_SAMPLES, seed)
             cos_max = np.cos(lamp.radius)
             cos_t = 1.0 - square[:, 0] * (1.0 - cos_max)
@@ -136,10 +129,7 @@ def _visible_fraction_of_sphere(lamp: Lamp, points: np.ndarray, normals: np.ndar
     if not len(index):
         return fraction
     axis = towards[index]
-    helper = np.where(np.abs(axis[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
-    u = np.cross(axis, helper)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    v = np.cross(axis, u)
+    u, v = tangent_frame(axis)
     square = _stratified_square(SOFT_SAMPLES, seed)
     radius = lamp.radius * np.sqrt(square[:, 0])
     angle = 2 * np.pi * square[:, 1]
@@ -188,10 +178,7 @@ def sky_irradiance(sky: np.ndarray, points: np.ndarray, normals: np.ndarray, vis
     radius = np.sqrt(square[:, 0])
     phi = 2 * np.pi * square[:, 1]
     local = np.stack([radius * np.cos(phi), radius * np.sin(phi), np.sqrt(np.clip(1 - square[:, 0], 0, None))], axis=1)
-    helper = np.where(np.abs(normals[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
-    tangent = np.cross(normals, helper)
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-    bitangent = np.cross(normals, tangent)
+    tangent, bitangent = tangent_frame(normals)
     reach = visibility.diagonal * 4.0
     escaped = np.zeros(len(points))
     for x, y, z in local:

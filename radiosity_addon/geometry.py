@@ -12,6 +12,15 @@ def triangle_normals(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cross / safe[:, None], 0.5 * length
 
 
+def tangent_frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors perpendicular to each unit `axis` (shape (..., 3)) and to each other."""
+    axis = np.asarray(axis, dtype=np.float64)
+    helper = np.where(np.abs(axis[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    u = np.cross(axis, helper)
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    return u, np.cross(axis, u)
+
+
 def clip_polygons(poly: np.ndarray, count: np.ndarray, signed_distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sutherland-Hodgman clip of many polygons against one half-space each, keeping distance >= 0.
 

@@ -136,7 +136,6 @@ class ShotKernel:
         holds the mean over its area, open_share x B (the buried part is black), as Cycles bakes it.
         Footprints wholly inside keep their position and get no area: they shoot nothing."""
         v = self.vpls
-        n = len(v)
         near_in = self._inside(self._near_points)
         if not near_in.any():
             return
@@ -154,7 +153,6 @@ class ShotKernel:
         self.vpls = VPLSet(**fields)
         self.footprint_area = self.footprint_area * share
         self.open_share = share
-        assert len(self.vpls) == n
 
     def _inside(self, points: np.ndarray) -> np.ndarray:
         """(N, P) which quadrature points of each footprint lie inside a closed object, probed in
@@ -196,10 +194,6 @@ class ShotKernel:
         if 0.0 < rho_max < 1.0:
             radii = max(radii, float(np.sqrt(rho_max / ((1.0 - rho_max) * KERNEL_TOLERANCE))))
         self.mid_field_radii = radii
-
-    @property
-    def cached_shooters(self) -> int:
-        return len(self._cache)
 
     def matrix_fits(self) -> bool:
         """Whether the dense factor matrix (float32) fits in `matrix_bytes`."""
@@ -307,7 +301,8 @@ class ShotKernel:
             lit = np.flatnonzero((fwd > 0.0) | (bwd > 0.0))
             if len(lit):
                 a, b = i[lit], j[lit]
-                a, b = np.where(self._rank[a] < self._rank[b], a, b), np.where(self._rank[a] < self._rank[b], b, a)
+                first = self._rank[a] < self._rank[b]
+                a, b = np.where(first, a, b), np.where(first, b, a)
                 hidden = lit[~self.visibility.visible_lifted(self._ray_ends[a], self._ray_ends[b])]
                 fwd[hidden] = 0.0
                 bwd[hidden] = 0.0
@@ -450,7 +445,11 @@ def solve(
     amplification = rho_max / (1.0 - rho_max) if rho_max < 1.0 else np.inf
     kernel.prepare(rho_max)
     started = time.perf_counter()
-    history = [(0, float(power.sum()) * amplification / emitted if emitted > 0 else 0.0)]
+
+    def residual_now() -> float:
+        return float(power.sum()) * amplification / emitted if emitted > 0 else 0.0
+
+    history = [(0, residual_now())]
     if method == "accelerated" and not (interreflection and rho_max < 1.0 and kernel.matrix_fits()):
         raise ValueError("the accelerated solve needs interreflection, rho < 1 and a factor matrix that fits in memory")
     if method == "accelerated" or (method == "auto" and _matrix_pays(kernel, rule, interreflection, rho_max)):
@@ -470,9 +469,6 @@ def solve(
             sweeps=sweeps,
             method="accelerated",
         )
-
-    def residual_now() -> float:
-        return float(power.sum()) * amplification / emitted if emitted > 0 else 0.0
 
     def display_converged() -> bool:
         peak = float(radiosity[is_reflector].max()) if is_reflector.any() else 0.0

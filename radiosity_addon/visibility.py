@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import tangent_frame
+
 # Offset of ray ends along their surface normals, as a fraction of the scene's bounding-box diagonal.
 # float32 resolves about 6e-8 of the (recentred) coordinates, so this is ~1000x above round-off and
 # far below any texel spacing a bake would use.
@@ -56,10 +58,7 @@ class Visibility:
         inside = np.ones(len(points), dtype=bool)
         if not len(points):
             return inside
-        helper = np.where(np.abs(normals[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
-        u = np.cross(normals, helper)
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        v = np.cross(normals, u)
+        u, v = tangent_frame(normals)
         sin60, cos60 = np.sin(np.pi / 3), np.cos(np.pi / 3)
         probes = [normals] + [cos60 * normals + sin60 * sign * t for t in (u, v) for sign in (1.0, -1.0)]
         start = self.lift(points, normals)
