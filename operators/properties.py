@@ -126,7 +126,7 @@ class RadiositySettings(bpy.types.PropertyGroup):
     progress_text: StringProperty(default="", options={"SKIP_SAVE"})
     last_vpls: IntProperty(name="Points")
     last_shots: IntProperty(name="Shots")
-    last_solve: StringProperty(name="Solve")  # shots, or gathers on the factor matrix
+    last_solve: StringProperty(name="Solve")  # shots, or gathers on the factor matrix or the cluster links
     last_residual: FloatProperty(name="Residual")
     last_seconds: FloatProperty(name="Seconds")
     last_stop_reason: StringProperty(name="Stopped")

@@ -330,6 +330,7 @@ def bake(
     report.shots = result.shots
     report.gathers = result.sweeps
     report.solve_method = result.method
+    report.links = result.links
     report.rays_cast += result.rays_cast
     report.direct_power = float(vpls.area @ (vpls.reflectance * direct).sum(axis=1))
     report.rays_skipped = visibility.rays_skipped if visibility is not None else 0

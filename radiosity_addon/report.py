@@ -28,8 +28,10 @@ class BakeReport:
     vpl_count: int = 0
     patch_count: int = 0
     shots: int = 0  # progressive shots (shooting solve)
-    gathers: int = 0  # products with the factor matrix (matrix solve)
-    solve_method: str = ""  # "southwell" (shooting) or "accelerated" (GMRES on the factor matrix)
+    gathers: int = 0  # products with the factor matrix or the cluster links (gathering solves)
+    solve_method: str = ""  # "southwell" (shooting), "accelerated" (GMRES on the dense factor
+    # matrix) or "hierarchical" (GMRES on cluster links)
+    links: int = 0  # cluster and pair links (hierarchical solve)
     rays_cast: int = 0
     rays_skipped: int = 0  # pairs too close to need a ray (segment no longer than two ray offsets)
     residual: float = 0.0
@@ -44,9 +46,11 @@ class BakeReport:
     notes: list[str] = field(default_factory=list)
 
     def solve_summary(self) -> str:
-        """The solver's work in words: shots, or gathers on the factor matrix."""
+        """The solver's work in words: shots, or gathers on the factor matrix or the cluster links."""
         if self.solve_method == "accelerated":
             return f"{self.gathers} gathers on the factor matrix"
+        if self.solve_method == "hierarchical":
+            return f"{self.gathers} gathers on {self.links / 1e6:.1f} M cluster links"
         return f"{self.shots} shots"
 
     @property

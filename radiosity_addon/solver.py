@@ -1,8 +1,10 @@
 """The radiosity solve over VPLs: B = E + diag(rho) F B, F the form factors between VPLs.
 
-Two ways, one answer. When the dense factor matrix fits in memory it is assembled once (every pair
-evaluated and traced once for both directions) and the system solved by GMRES on it. Otherwise
-progressive shooting (Southwell iteration): each step the VPL with the most unshot power (unshot
+Three ways to one answer. Up to DENSE_UP_TO VPLs, while it fits in memory, the dense factor matrix
+is assembled once (every pair evaluated and traced once for both directions) and the system solved
+by GMRES on it. Beyond, F is the cluster links of hierarchy.py (O(N log N), the far field between
+clusters) and GMRES runs on them. Where only emitters shoot or shots are capped, progressive
+shooting (Southwell iteration): each step the VPL with the most unshot power (unshot
 radiosity x area) shoots it to every VPL in front of it, dB_j = rho_j * B_unshot_i * F(j <- i), then
 its unshot radiosity is zeroed. All state is float64. The residual reported is an honest bound on
 what is still missing: unshot power U can add at most U rho_max / (1 - rho_max) to the scene's
@@ -19,6 +21,7 @@ import numpy as np
 
 from .form_factors import MID_FIELD_RADII, MID_ORDER, NEAR_FIELD_RADII, NEAR_ORDER, footprint_quadrature, point_disc, point_polygon_relative
 from .geometry import polygon_area_3d
+from .hierarchy import ClusterFactors, build_clusters, cluster_links, node_table, receiver_subtrees
 from .sampling import VPLSet
 from .settings import BakeCancelled
 from .visibility import Visibility
@@ -53,13 +56,17 @@ class SolveResult:
     stop_reason: str
     converged: bool
     history: list[tuple[int, float]] = field(default_factory=list)  # (shots, residual)
-    sweeps: int = 0  # gathers over all VPLs (matrix-vector products) in the accelerated phase
-    method: str = "southwell"  # "southwell" or "accelerated"
+    sweeps: int = 0  # gathers over all VPLs (matrix-vector products) in a gathering solve
+    links: int = 0  # cluster and pair links of the hierarchical solve
+    method: str = "southwell"  # "southwell", "accelerated" (dense matrix) or "hierarchical" (cluster links)
 
 
 # Memory for remembering each shooter's receivers and form factors, visibility included, so a VPL
 # that shoots again (on average several times to converge) casts no ray and evaluates no kernel.
 GATHER_CACHE_BYTES = 1 << 30
+# Largest VPL count for which "auto" assembles the dense matrix rather than the cluster links
+# (measured crossover in bench/engine_bench.py).
+DENSE_UP_TO = 4000
 # Memory for the dense factor matrix (float32, 4 N^2 bytes): 2 GiB holds 23,170 VPLs.
 FACTOR_MATRIX_BYTES = 2 << 30
 # Matrix entries widened to float64 at a time by a gather (32 MB of temporaries).
@@ -73,6 +80,9 @@ PAIRS_PER_BLOCK = 1 << 17
 # Footprint points probed per call of Visibility.enclosed (5 rays each; about 0.1 s, so a cancel
 # waits no longer than that).
 PROBES_PER_CALL = 1 << 15
+# Most receivers per block of the cluster-tree walk (one subtree; about 0.1 s of work at 10k VPLs,
+# so a cancel waits little): receiver clusters hold at most this many VPLs.
+RECEIVERS_PER_BLOCK = 256
 # Kernel evaluations per numpy call of the near and mid-field quadratures (bounds their temporaries).
 EVALUATIONS_PER_CALL = 1 << 15
 
@@ -329,26 +339,19 @@ class ShotKernel:
         with it accumulate in float64, `gather`).
 
         Unordered pairs i < j are evaluated once (`_facing_factors`) in blocks of rows holding about
-        PAIRS_PER_BLOCK pairs, in `workers` threads (numpy and Embree release the GIL); blocks write
-        disjoint cells. The calling thread waits, reports the share done and polls should_cancel every
-        0.1 s; a cancel stops the workers after their current block and raises BakeCancelled.
+        PAIRS_PER_BLOCK pairs, in `workers` threads (`run_blocks`); blocks write disjoint cells.
         """
-        import threading
-        from concurrent.futures import ThreadPoolExecutor, wait
-
         n = len(self.vpls)
         matrix = np.zeros((n, n), dtype=np.float32)
         later = n - 1 - np.arange(n)  # pairs (i, j > i) per row
         bounds = np.searchsorted(np.cumsum(later), np.arange(PAIRS_PER_BLOCK, int(later.sum()), PAIRS_PER_BLOCK))
         edges = np.unique(np.concatenate([[0], bounds + 1, [n]]))
-        stop = threading.Event()
-
         v = self.vpls
 
         def assemble(a: int, b: int) -> None:
             """Pairs (i, j), a <= i < b, j > i: the facing test on the dense block of rows [a, b)
             against columns [a + 1, n) by broadcasting, the rest on the facing pairs only."""
-            if stop.is_set() or a + 1 >= n:
+            if a + 1 >= n:
                 return
             offset = v.position[None, a + 1 :] - v.position[a:b, None]  # (B, M, 3)
             along_i = np.einsum("bmd,bd->bm", offset, v.normal[a:b])
@@ -363,26 +366,84 @@ class ShotKernel:
             matrix[j, i] = fwd
             matrix[i, j] = bwd
 
-        workers = self.workers or min(os.cpu_count() or 1, 8)
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            pending = {pool.submit(assemble, int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])}
-            total = len(pending)
-            try:
-                while pending:
-                    finished, pending = wait(pending, timeout=0.1)
-                    for future in finished:
-                        future.result()  # a worker's error surfaces here
-                    if should_cancel is not None and should_cancel():
-                        raise BakeCancelled("bake cancelled")
-                    if progress is not None:
-                        progress(1.0 - len(pending) / total)
-            finally:
-                stop.set()
+        run_blocks([lambda a=int(a), b=int(b): assemble(a, b) for a, b in zip(edges[:-1], edges[1:])],
+                   self.workers, progress, should_cancel)
         area = self.vpls.area
         delivered = gather(matrix, area, transpose=True)
         over = np.flatnonzero(delivered > area)
         matrix[:, over] *= (area[over] / delivered[over]).astype(np.float32)
         return matrix
+
+
+    def cluster_factors(self, progress: Callable[[float], None] | None = None,
+                        should_cancel: Callable[[], bool] | None = None, source: np.ndarray | None = None) -> ClusterFactors:
+        """The factor operator through a cluster tree (hierarchy.py): the walk of node pairs from
+        each subtree of at most RECEIVERS_PER_BLOCK VPLs (one neighbourhood) against the root, in
+        `workers` threads (`run_blocks`). Pairs the walk leaves to single evaluation go through
+        `pair_factors`: near and mid-field pairs reach single evaluation from both of their VPLs'
+        walks (no cluster is linked within a member's mid field, and both walks drop the same
+        pairs), so the walk of the lower index evaluates them once for both directions; farther
+        pairs are evaluated one way. `source` marks the emitters (clustered apart)."""
+        v = self.vpls
+        if self.mid_field_radii is None:
+            self.mid_field_radii = MID_FIELD_RADII
+        fp = self.footprint_area
+        reach = np.sqrt(fp / np.pi)
+        tree = build_clusters(v.position, v.normal, v.area, reach, source, self._rank)
+        visible = self.visibility.visible_lifted if self.visibility is not None else None
+        table = node_table(tree)
+        parts: dict[int, tuple[np.ndarray, ...]] = {}  # by block, so the link order is fixed
+        mid2 = self.mid_field_radii**2
+
+        def assemble(block: int, receivers: np.ndarray) -> None:
+            link_r, link_n, link_f, link_g, pair_r, pair_s = cluster_links(
+                tree, receivers, v.position, reach, self.mid_field_radii, self._ray_ends, visible, table)
+            offset = v.position[pair_s] - v.position[pair_r]
+            close = np.einsum("nd,nd->n", offset, offset) < mid2 * np.maximum(fp[pair_r], fp[pair_s]) / np.pi
+            own = np.flatnonzero(close & (pair_r < pair_s))
+            far = np.flatnonzero(~close)
+            to_s, to_r = self.pair_factors(pair_r[own], pair_s[own])  # F(s <- r), F(r <- s)
+            far_f, _ = self.pair_factors(pair_s[far], pair_r[far], backward=False)  # F(r <- s)
+            receiver = np.concatenate([pair_r[own], pair_s[own], pair_r[far]])
+            shooter = np.concatenate([pair_s[own], pair_r[own], pair_s[far]])
+            factor = np.concatenate([to_r, to_s, far_f])
+            lit = factor > 0.0
+            parts[block] = (link_r.astype(np.int32), link_n.astype(np.int32), link_f.astype(np.float32), link_g.astype(np.float32),
+                            receiver[lit].astype(np.int32), shooter[lit].astype(np.int32), factor[lit].astype(np.float32))
+
+        blocks = [np.array([node]) for node in receiver_subtrees(tree, RECEIVERS_PER_BLOCK)]
+        run_blocks([lambda b=b, r=r: assemble(b, r) for b, r in enumerate(blocks)], self.workers, progress, should_cancel)
+        return ClusterFactors(tree, v.area, v.position, *(np.concatenate([parts[b][k] for b in range(len(blocks))]) for k in range(7)))
+
+
+def run_blocks(tasks: list[Callable[[], None]], workers: int, progress: Callable[[float], None] | None,
+               should_cancel: Callable[[], bool] | None) -> None:
+    """Run tasks in `workers` threads (0: one per CPU, at most 8; numpy and Embree release the GIL).
+    The calling thread waits, reports the share done and polls should_cancel every 0.1 s; a cancel
+    lets the workers finish their current task, skips the rest and raises BakeCancelled."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor, wait
+
+    stop = threading.Event()
+
+    def guarded(task: Callable[[], None]) -> None:
+        if not stop.is_set():
+            task()
+
+    with ThreadPoolExecutor(max_workers=workers or min(os.cpu_count() or 1, 8)) as pool:
+        pending = {pool.submit(guarded, task) for task in tasks}
+        total = max(len(pending), 1)
+        try:
+            while pending:
+                finished, pending = wait(pending, timeout=0.1)
+                for future in finished:
+                    future.result()  # a worker's error surfaces here
+                if should_cancel is not None and should_cancel():
+                    raise BakeCancelled("bake cancelled")
+                if progress is not None:
+                    progress(1.0 - len(pending) / total)
+        finally:
+            stop.set()
 
 
 def _renormalised(weights: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -429,10 +490,11 @@ def solve(
 
     method: "southwell" shoots, computing each shooter's factors when it first shoots (memory O(N));
     "accelerated" assembles the dense factor matrix (`ShotKernel.factor_matrix`, each pair once)
-    and solves on it by GMRES (`_accelerate`); "auto" chooses (`_matrix_pays`).
-    assembly_progress(share done) is called while the matrix is assembled.
+    and solves on it by GMRES (`_accelerate`); "hierarchical" solves the same way on the cluster
+    links (`ShotKernel.cluster_factors`, O(N log N)); "auto" chooses (`_iterative_method`).
+    assembly_progress(share done) is called while the matrix or the links are assembled.
     """
-    if method not in ("auto", "southwell", "accelerated"):
+    if method not in ("auto", "southwell", "accelerated", "hierarchical"):
         raise ValueError(f"unknown solve method {method!r}")
     area = kernel.vpls.area
     is_reflector = (reflectance.max(axis=1) > 0) & (emission.max(axis=1) <= 0)
@@ -450,12 +512,24 @@ def solve(
         return float(power.sum()) * amplification / emitted if emitted > 0 else 0.0
 
     history = [(0, residual_now())]
-    if method == "accelerated" and not (interreflection and rho_max < 1.0 and kernel.matrix_fits()):
-        raise ValueError("the accelerated solve needs interreflection, rho < 1 and a factor matrix that fits in memory")
-    if method == "accelerated" or (method == "auto" and _matrix_pays(kernel, rule, interreflection, rho_max)):
-        matrix = kernel.factor_matrix(assembly_progress, should_cancel)
+    iterative = interreflection and 0.0 < rho_max < 1.0
+    if method == "accelerated" and not (iterative and kernel.matrix_fits()):
+        raise ValueError("the accelerated solve needs interreflection, 0 < rho < 1 and a factor matrix that fits in memory")
+    if method == "hierarchical" and not iterative:
+        raise ValueError("the hierarchical solve needs interreflection and 0 < rho < 1")
+    if method == "auto":
+        method = _iterative_method(kernel, rule, iterative)
+    if method in ("accelerated", "hierarchical"):
+        link_count = 0
+        if method == "accelerated":
+            matrix = kernel.factor_matrix(assembly_progress, should_cancel)
+            product, described = (lambda x: gather(matrix, x)), "GMRES on the dense factor matrix"
+        else:
+            links = kernel.cluster_factors(assembly_progress, should_cancel, source=emission.max(axis=1) > 0)
+            product, described, link_count = links.product, f"GMRES on {links.links:,} cluster and pair links", links.links
         x, residual_vector, sweeps, stop_reason, converged, bound = _accelerate(
-            matrix, reflectance, source, rule, emitted, rho_max, area, is_reflector, started, history, progress, should_cancel)
+            product, described, reflectance, source, rule, emitted, rho_max, area, is_reflector, started, history,
+            progress, should_cancel)
         return SolveResult(
             radiosity=x,
             unshot=residual_vector,
@@ -467,7 +541,8 @@ def solve(
             converged=converged,
             history=history,
             sweeps=sweeps,
-            method="accelerated",
+            method=method,
+            links=link_count,
         )
 
     def display_converged() -> bool:
@@ -527,27 +602,32 @@ def solve(
     )
 
 
-def _matrix_pays(kernel: ShotKernel, rule: StopRule, interreflection: bool, rho_max: float) -> bool:
-    """Whether "auto" assembles the factor matrix. It costs about N^2 / 2 pair evaluations, while
-    shooting evaluates N per first-time shooter and shoots about 3.3 N / (1 - rho) times to 1e-3,
-    so the matrix wins whenever most VPLs shoot, which they do once light bounces. Shooting stays
-    when only emitters shoot (no interreflection), when a shot cap is set (it counts shots), and when
-    the matrix does not fit in memory."""
-    return interreflection and 0.0 < rho_max < 1.0 and rule.max_shots is None and kernel.matrix_fits()
+def _iterative_method(kernel: ShotKernel, rule: StopRule, iterative: bool) -> str:
+    """The method "auto" runs. Shooting evaluates N factors per first-time shooter and shoots about
+    3.3 N / (1 - rho) times to 1e-3, so once light bounces (most VPLs shoot) a gathering solve on
+    all factors at once wins: the dense matrix (N^2 / 2 pair evaluations) up to DENSE_UP_TO VPLs
+    and while it fits in memory, the cluster links (O(N log N)) beyond. Shooting stays when only
+    emitters shoot (no interreflection) and when a shot cap is set (it counts shots)."""
+    if not iterative or rule.max_shots is not None:
+        return "southwell"
+    if len(kernel.vpls) <= DENSE_UP_TO and kernel.matrix_fits():
+        return "accelerated"
+    return "hierarchical"
 
 
 GMRES_RESTART = 24  # Krylov vectors per GMRES cycle
 
 
-def _accelerate(matrix, reflectance, emission, rule, emitted, rho_max, area, is_reflector,
+def _accelerate(product, described, reflectance, emission, rule, emitted, rho_max, area, is_reflector,
                 started, history, progress, should_cancel):
-    """Solve (I - M) B = E, M = diag(rho) F, on the dense factor matrix by restarted GMRES, each
-    cycle safeguarded, then one Jacobi sweep; the colour channels run in lockstep, so each step's
-    gather is one matrix product F X for all of them.
+    """Solve (I - M) B = E, M = diag(rho) F, by restarted GMRES (product(x) = F x: the dense matrix
+    or the cluster links, `described` in the stop reason), each cycle safeguarded, then one Jacobi
+    sweep; the colour channels run in lockstep, so each step's gather is one product F X for all
+    of them.
 
     The reported residual is the bound on what is missing, ||r||_{A,1} / (1 - rho_max) / emitted,
-    r = E + M B - B the residual and ||x||_{A,1} = sum_j A_j |x_j| the power norm; every column of F
-    delivers at most what it sends (sum_j A_j F_ji <= A_i), so ||M x||_{A,1} <= rho_max ||x||_{A,1}
+    r = E + M B - B the residual and ||x||_{A,1} = sum_j A_j |x_j| the power norm; F has no negative
+    entry and every column delivers at most what it sends (sum_j A_j F_ji <= A_i), so ||M x||_{A,1} <= rho_max ||x||_{A,1}
     and the missing power (I - M)^-1 r is bounded by it. Starting from B = E, r = M E, so the bound
     starts at the shooting bound before the first shot.
 
@@ -557,10 +637,6 @@ def _accelerate(matrix, reflectance, emission, rule, emitted, rho_max, area, is_
     rho_max: the iteration converges at least as fast as Jacobi, and the reported residual never grows.
     """
     n, channels = emission.shape
-
-    def product(x: np.ndarray) -> np.ndarray:
-        return gather(matrix, x)
-
     weight = np.sqrt(area)
     weight = np.where(weight > 0, weight, 1.0)[:, None]
     inv_weight = 1.0 / weight
@@ -568,7 +644,7 @@ def _accelerate(matrix, reflectance, emission, rule, emitted, rho_max, area, is_
     residual = emission + reflectance * product(x) - x
     amplification = 1.0 / (1.0 - rho_max)
     # Per-VPL bound for the display rule: ||(I - M)^-1 r||_inf <= ||r||_inf / (1 - q), q = max row sum of M.
-    q = float((reflectance.max(axis=1) * gather(matrix, np.ones(n))).max()) if n else 0.0
+    q = float((reflectance.max(axis=1) * product(np.ones((n, 1)))[:, 0]).max()) if n else 0.0
 
     def norm1(r: np.ndarray) -> np.ndarray:
         return (area[:, None] * np.abs(r)).sum(axis=0)
@@ -686,5 +762,5 @@ def _accelerate(matrix, reflectance, emission, rule, emitted, rho_max, area, is_
         sweeps += 1
         bound = bound_of(residual)
         history.append((sweeps * n, bound))
-    stop_reason = f"{stop_reason} (accelerated: GMRES on the dense factor matrix, {sweeps} gathers)"
+    stop_reason = f"{stop_reason} ({described}, {sweeps} gathers)"
     return x, residual, sweeps, stop_reason, converged, bound

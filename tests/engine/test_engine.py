@@ -185,16 +185,15 @@ def test_lightmaps_are_finite_radiance_with_dilated_borders():
     assert np.isclose(flat[:, :3].max(), result.vpl_radiosity[mine].max() / np.pi, rtol=1e-6)
 
 
-def test_matrix_and_shooting_bake_the_same_light_and_memory_picks_between_them():
-    """The factor matrix is used when it fits in half the memory the bake may use; otherwise the
-    bake shoots. Both solve the same equations with the same factors to a residual bound t, so
-    their radiosities differ by at most what the two bounds allow: the power difference
+def test_matrix_and_shooting_bake_the_same_light():
+    """The factor matrix is used for small scenes; a shot cap (which counts shots) makes the bake
+    shoot. Both solve the same equations with the same factors to a residual bound t, so their
+    radiosities differ by at most what the two bounds allow: the power difference
     sum_j A_j |B_j - B'_j| <= 2 t x the emitted power (plus float32 factor rounding, 1e-6)."""
     spacing, t = 0.25, 1e-4
     matrix = bake(scenes.cornell_box(), BakeSettings(spacing=spacing, threshold=t))
-    # 624 VPLs: the memory check needs ~1.4 MB of 2 MB; the matrix (4 x 624^2 = 1.6 MB) may take half
-    # of 2 MB less the VPLs' 1.3 MB, which is nothing, so the bake shoots.
-    shooting = bake(scenes.cornell_box(), BakeSettings(spacing=spacing, threshold=t, max_memory_bytes=2_000_000))
+    # A cap far above the shots needed: the threshold stops the shooting.
+    shooting = bake(scenes.cornell_box(), BakeSettings(spacing=spacing, threshold=t, max_shots=10**9))
     assert matrix.report.solve_method == "accelerated" and matrix.report.gathers > 0 and matrix.report.shots == 0
     assert shooting.report.solve_method == "southwell" and shooting.report.shots > 0 and shooting.report.gathers == 0
     assert matrix.report.converged and shooting.report.converged

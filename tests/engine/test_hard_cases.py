@@ -220,20 +220,25 @@ def test_room_corners_and_edges_every_vpl_against_each_wall(record_property):
 # High reflectance
 
 
+@pytest.mark.parametrize("method", ["accelerated", "hierarchical"])
 @pytest.mark.parametrize("rho, tolerance", [(0.9, 0.01), (0.99, 0.02), (0.999, 0.05)])
-def test_furnace_high_reflectance(rho, tolerance, record_property):
+def test_furnace_high_reflectance(rho, tolerance, method, record_property):
     """Closed cube at 1/8 texels, rho = 0.9 / 0.99 / 0.999: every VPL within 1% / 2% / 5% of
     E / (1 - rho) (issue 5). Where the tolerance goes: a row-sum deficit d shows as
     B = E / (1 - rho (1 - d)), an error of about d rho / (1 - rho), so 5% at rho = 0.999 needs
     d < 5e-5 at every VPL, which only footprint-integrated factors reach (the kernel widens that band with
     rho / (1 - rho), ShotKernel.prepare); the residual bound t = 1e-3 adds at most t (1 - rho) of
     the total power. "auto" solves these by the accelerated gather: plain Southwell would need
-    ~3.3 N / (1 - rho) = 1.3 M shots at rho = 0.999."""
+    ~3.3 N / (1 - rho) = 1.3 M shots at rho = 0.999. The hierarchical operator must hold the same
+    bound (here its widened mid field leaves every pair to single evaluation: its pair links, run
+    through the tree's push-down and scaling, must reproduce the matrix's answer)."""
     scene = scenes.furnace_cube(rho, 1.0, spacing=1 / 8)
     vpls, kernel = kernel_of(scene, visibility=False)
-    result = solve(kernel, vpls.reflectance[:, :1], vpls.emission[:, :1], StopRule(power_threshold=1e-3))
+    result = solve(kernel, vpls.reflectance[:, :1], vpls.emission[:, :1], StopRule(power_threshold=1e-3),
+                   method="auto" if method == "accelerated" else method)
     assert result.converged, result.stop_reason
-    assert result.method == "accelerated" and "accelerated" in result.stop_reason
+    assert result.method == method
+    assert ("dense factor matrix" if method == "accelerated" else "cluster and pair links") in result.stop_reason
     # The accelerated work does not grow like 1 / (1 - rho): the factor matrix, then a few dozen
     # gathers at most (measured 4 / 6 / 9 at rho 0.9 / 0.99 / 0.999).
     assert result.shots == 0 and result.sweeps <= 60

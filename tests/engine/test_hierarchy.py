@@ -1,0 +1,186 @@
+"""The cluster hierarchy (hierarchy.py): its tree bounds, its links against the dense matrix, and
+hierarchical bakes against dense ones."""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from radiosity_addon import bake as bake_module
+from radiosity_addon import hierarchy, scenes, solver
+from radiosity_addon.bake import bake
+from radiosity_addon.sampling import VPLSet
+from radiosity_addon.settings import BakeCancelled, BakeSettings
+from radiosity_addon.solver import ShotKernel, StopRule, gather, solve
+
+DOCS = Path(__file__).resolve().parents[2] / "docs"
+
+
+def cornell_kernel(monkeypatch, spacing: float, visibility: str = "on"):
+    """The kernel, reflectance and emission bake() hands the solver for the Cornell box."""
+    caught = {}
+
+    def stop(kernel, reflectance, emission, *args, **kwargs):
+        caught.update(kernel=kernel, reflectance=reflectance, emission=emission)
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(bake_module, "solve", stop)
+        with pytest.raises(KeyboardInterrupt):
+            bake(scenes.cornell_box(), BakeSettings(spacing=spacing, visibility=visibility))
+    kernel = caught["kernel"]
+    kernel.prepare(float(caught["reflectance"].max()))
+    return kernel, caught["reflectance"], caught["emission"]
+
+
+def tree_of(kernel: ShotKernel, emission: np.ndarray) -> hierarchy.ClusterTree:
+    v = kernel.vpls
+    return hierarchy.build_clusters(v.position, v.normal, v.area, np.sqrt(kernel.footprint_area / np.pi),
+                                    emission.max(axis=1) > 0)
+
+
+def test_every_cluster_bound_holds_for_every_member(monkeypatch):
+    """What the walk relies on, checked member by member on the Cornell box: ranges nest, each
+    VPL has its leaf, the centroid is area-weighted, no member lies beyond the radius or outside the
+    slab or the normal cone, emitters are never clustered with other VPLs, and the level-wise sums
+    (sum_up, sum_down) equal sums over the members."""
+    kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
+    v = kernel.vpls
+    t = tree_of(kernel, emission)
+    source = emission.max(axis=1) > 0
+    inner = np.flatnonzero(t.children[:, 0] >= 0)
+    first, second = t.children[inner, 0], t.children[inner, 1]
+    assert np.array_equal(t.start[first], t.start[inner]) and np.array_equal(t.end[first], t.start[second])
+    assert np.array_equal(t.end[second], t.end[inner])
+    assert np.array_equal(t.order[t.start[t.leaf]], np.arange(len(v))) and np.all(t.end[t.leaf] - t.start[t.leaf] == 1)
+    values = np.random.default_rng(0).random((len(v), 2))
+    up = t.sum_up(values)
+    down_in = np.random.default_rng(1).random((len(t), 2))
+    down = t.sum_down(down_in)
+    expected_down = np.zeros((len(v), 2))
+    for k in range(len(t)):
+        members = t.order[t.start[k] : t.end[k]]
+        np.testing.assert_allclose(up[k], values[members].sum(axis=0), rtol=1e-12)
+        expected_down[members] += down_in[k]
+        a = v.area[members]
+        assert np.isclose(t.area[k], a.sum(), rtol=1e-12)
+        if a.sum() > 0:
+            np.testing.assert_allclose(t.centroid[k], a @ v.position[members] / a.sum(), rtol=1e-9, atol=1e-12)
+        offset = v.position[members] - t.centroid[k]
+        assert np.linalg.norm(offset, axis=1).max() <= t.radius[k] * (1 + 1e-12) + 1e-12
+        height = offset @ t.normal[k]
+        assert height.min() >= t.slab[k, 0] - 1e-12 and height.max() <= t.slab[k, 1] + 1e-12
+        angle = np.arccos(np.clip(v.normal[members] @ t.normal[k], -1, 1))
+        assert angle.max() <= t.cone[k] + 1e-9
+        assert source[members].all() or not source[members].any() or t.children[k, 0] >= 0
+        assert t.source[k] == source[members].any()
+    np.testing.assert_allclose(down, expected_down, rtol=1e-12)
+
+
+def test_with_no_cluster_linked_the_links_are_the_dense_matrix(monkeypatch):
+    """With clusters never linked as a whole, the walk must hand every pair to single evaluation
+    exactly once per direction: the operator then equals the dense matrix (both store float32
+    factors computed in float64, so to float32 rounding), its per-VPL scaling included."""
+    kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
+    monkeypatch.setattr(hierarchy, "CLUSTER_RADII", np.inf)
+    monkeypatch.setattr(hierarchy, "SOURCE_CLUSTER_RADII", np.inf)
+    links = kernel.cluster_factors(source=emission.max(axis=1) > 0)
+    assert len(links.factor) == 0 and len(links.pair_factor) > 0
+    matrix = kernel.factor_matrix()
+    x = np.random.default_rng(2).random((len(kernel.vpls), 3))
+    np.testing.assert_allclose(links.product(x), gather(matrix, x), rtol=2e-6)
+
+
+def test_linked_clusters_converge_at_second_order(monkeypatch):
+    """Each link's transfer is exact to first order and its factor second-order accurate, so the
+    error of F x against the dense matrix (no occlusion: only the cluster approximation differs)
+    is a (1 / CLUSTER_RADII)^2 + b. The part that shrinks must shrink 4x per doubling of the radii
+    (checked on differences, so b cancels: e(6) - e(12) >= 3 (e(12) - e(24)), 3 for some third-order
+    slack). b is the dense far field's own kernel difference: the point-disc kernel
+    A cos cos / (pi d^2 + A) sits below the point kernel the clusters integrate by A / (pi d^2) of
+    a factor, at most 1 / MID_FIELD_RADII^2 beyond the mid field, which bounds what is left at 24.
+    x is the emission plus a linear ramp, so the emitter's edge and the gradients both count."""
+    kernel, _, emission = cornell_kernel(monkeypatch, 0.1, visibility="off")
+    v = kernel.vpls
+    x = emission[:, :1] + (1.0 + v.position[:, :1] + 0.5 * v.position[:, 2:3])
+    exact = gather(kernel.factor_matrix(), x)[:, 0]
+    errors = []
+    for radii in (6.0, 12.0, 24.0):
+        monkeypatch.setattr(hierarchy, "CLUSTER_RADII", radii)
+        monkeypatch.setattr(hierarchy, "SOURCE_CLUSTER_RADII", max(radii, 32.0))
+        links = kernel.cluster_factors(source=emission.max(axis=1) > 0)
+        assert len(links.factor) > 0
+        errors.append(np.sqrt(np.mean((links.product(x)[:, 0] - exact) ** 2)) / exact.mean())
+    assert errors[0] - errors[1] >= 3.0 * (errors[1] - errors[2]) > 0.0, errors
+    assert errors[2] <= 1.0 / kernel.mid_field_radii**2, errors
+
+
+def test_the_link_factors_keep_the_power_bound(monkeypatch):
+    """The solver's residual bound needs F >= 0 and sum_i A_i F_ij <= A_j. The operator is
+    materialised column by column on a small Cornell box (with clusters linked) and checked entry by
+    entry; `delivered` must equal its area-weighted column sums."""
+    kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
+    links = kernel.cluster_factors(source=emission.max(axis=1) > 0)
+    assert len(links.factor) > 0
+    n = len(kernel.vpls)
+    full = np.concatenate([links.product(np.eye(n)[:, s : s + 128]) for s in range(0, n, 128)], axis=1)
+    assert full.min() >= 0.0
+    area = kernel.vpls.area
+    np.testing.assert_allclose(area @ full, links.delivered(), rtol=1e-9, atol=1e-15)
+    assert np.all(area @ full <= area * (1 + 1e-9))
+
+
+def _dense_rmse_against_cycles(spacing: float) -> float:
+    """Our dense solve's relative RMSE against Cycles on the Cornell box, from the accuracy study."""
+    with open(DOCS / "accuracy.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r["scene"] == "cornell" and r["method"] == "ours"
+                and r["variant"] == "threshold 0.0001" and abs(float(r["spacing"]) - spacing) < 1e-9]
+    assert rows, "docs/accuracy.csv has no dense Cornell row at this spacing"
+    return float(rows[0]["rel_rmse"])
+
+
+def test_hierarchical_bake_matches_the_dense_bake(monkeypatch):
+    """The whole bake with cluster links against the same bake on the dense matrix (occlusion on,
+    Cornell box at spacing 0.1, both to a residual of 1e-4): their texel RMSE over the mean must
+    stay under a quarter of the dense solve's own measured RMSE against Cycles (accuracy study), so
+    that the hierarchy adds at most 3% to it (added in quadrature: sqrt(1 + 1/16))."""
+    settings = BakeSettings(spacing=0.1, threshold=1e-4)
+    dense = bake(scenes.cornell_box(), settings)
+    monkeypatch.setattr(solver, "DENSE_UP_TO", 0)
+    clustered = bake(scenes.cornell_box(), settings)
+    assert dense.report.solve_method == "accelerated" and clustered.report.solve_method == "hierarchical"
+    assert clustered.report.converged and clustered.report.links > 0
+    assert "cluster links" in clustered.report.solve_summary()
+    a, b = dense.vpl_radiosity, clustered.vpl_radiosity
+    reflector = a.max(axis=1) < 0.5 * a.max()  # the light's own texels hold their emission
+    rmse = np.sqrt(np.mean((b - a)[reflector] ** 2)) / a[reflector].mean()
+    assert rmse <= _dense_rmse_against_cycles(0.1) / 4.0, rmse
+
+
+def test_memory_picks_the_hierarchy_when_the_matrix_does_not_fit():
+    """624 VPLs: the dense matrix (4 x 624^2 = 1.6 MB) may take half of 2 MB less what the VPLs
+    hold, which is nothing, so "auto" solves on the cluster links, and still converges."""
+    result = bake(scenes.cornell_box(), BakeSettings(spacing=0.25, threshold=1e-4, max_memory_bytes=2_000_000))
+    assert result.report.solve_method == "hierarchical" and result.report.converged and result.report.gathers > 0
+
+
+def test_hierarchical_answer_does_not_depend_on_vpl_order(monkeypatch):
+    """The tree breaks ties by position rank, not by index: the same VPLs in reversed order give
+    the same radiosity (to summation-order rounding)."""
+    kernel, reflectance, emission = cornell_kernel(monkeypatch, 0.2, visibility="off")
+    v = kernel.vpls
+    flip = np.arange(len(v))[::-1]
+    reversed_vpls = VPLSet(**{name: getattr(v, name)[flip] for name in VPLSet.__dataclass_fields__})
+    rule = StopRule(power_threshold=1e-8)
+    one = solve(ShotKernel(v, None), reflectance, emission, rule, method="hierarchical")
+    two = solve(ShotKernel(reversed_vpls, None), reflectance[flip], emission[flip], rule, method="hierarchical")
+    np.testing.assert_allclose(two.radiosity, one.radiosity[flip], rtol=1e-9, atol=1e-12)
+
+
+def test_cancel_stops_the_link_assembly(monkeypatch):
+    """A cancel raised while the links are assembled surfaces as BakeCancelled."""
+    kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
+    with pytest.raises(BakeCancelled):
+        kernel.cluster_factors(should_cancel=lambda: True, source=emission.max(axis=1) > 0)
