@@ -1,6 +1,6 @@
 """What accuracy costs in time, ours next to Cycles (issue 4). One command:
 
-    /work/venv/bin/python bench/accuracy_study.py            # full study, ~35 min on 2 cores
+    /work/venv/bin/python bench/accuracy_study.py            # full study, ~45 min on 2 cores
     /work/venv/bin/python bench/accuracy_study.py --quick    # a smoke run of every step, ~2 min
     /work/venv/bin/python bench/accuracy_study.py --scenes doorway   # measure one reference scene again
 
@@ -24,7 +24,9 @@ Scenes and truth:
   point-mirrored UV layout so texels centred on chart borders are covered too; the reference is their
   mean (where both have the texel) plus E / pi on the light's texels. Its noise is estimated from the
   two seeds: sigma = RMS(A - B) / sqrt(2) per bake, and the reference's own RMS noise (the floor) is
-  sigma / sqrt(2) where both bakes cover a texel and sigma where one does.
+  sigma / sqrt(2) where both bakes cover a texel and sigma where one does. At every spacing ours
+  bakes at each threshold, once with visibility off, and once on the cluster links (solver's
+  "hierarchical" method forced, variant "..., cluster links"), so its curve sits beside the dense one.
 
 Texels scored: those our VPLs own (VPL texel >= 0, recomputed with sampling.place_vpls from the
 lightmap's UVs, which is exactly what the bake did), never the dilated ones; on the reference scenes,
@@ -50,6 +52,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from radiosity_addon import solver  # noqa: E402
 from radiosity_addon.bake import bake  # noqa: E402
 from radiosity_addon.sampling import place_vpls  # noqa: E402
 from radiosity_addon.scene import Surface  # noqa: E402
@@ -80,15 +83,21 @@ def our_values(lightmap, texel: np.ndarray) -> np.ndarray:
     return lightmap.pixels.reshape(-1, 4)[texel, :3].astype(np.float64)
 
 
-def run_ours(scene_factory, settings: BakeSettings, runs: int):
-    """Bake `runs` times; returns (first result, median wall seconds, all walls)."""
+def run_ours(scene_factory, settings: BakeSettings, runs: int, method: str = "auto"):
+    """Bake `runs` times; returns (first result, median wall seconds, all walls). method
+    "hierarchical" solves on the cluster links whatever the VPL count (solver.DENSE_UP_TO = 0)."""
     walls, first = [], None
-    for _ in range(runs):
-        scene = scene_factory()
-        start = time.perf_counter()
-        result = bake(scene, settings)
-        walls.append(time.perf_counter() - start)
-        first = first or result
+    dense_up_to = solver.DENSE_UP_TO
+    solver.DENSE_UP_TO = 0 if method == "hierarchical" else dense_up_to
+    try:
+        for _ in range(runs):
+            scene = scene_factory()
+            start = time.perf_counter()
+            result = bake(scene, settings)
+            walls.append(time.perf_counter() - start)
+            first = first or result
+    finally:
+        solver.DENSE_UP_TO = dense_up_to
     return first, statistics.median(walls), walls
 
 
@@ -149,13 +158,14 @@ def study_furnace(cfg, rows: list) -> None:
 
 
 def bake_ours_at(factory, spacing: float, cfg) -> dict:
-    """Our bakes of one scene at one spacing, every threshold with visibility on plus one with it off:
-    {(threshold, visibility): (settings, first result, median wall, walls)}, all on the same UVs."""
-    combos = [(th, "on") for th in cfg.thresholds] + [(1e-3, "off")]
+    """Our bakes of one scene at one spacing, every threshold with visibility on plus one with it off
+    and one on the cluster links: {(threshold, visibility, method): (settings, first result, median
+    wall, walls)}, all on the same UVs."""
+    combos = [(th, "on", "auto") for th in cfg.thresholds] + [(1e-3, "off", "auto"), (1e-3, "on", "hierarchical")]
     results = {}
-    for threshold, visibility in combos:
+    for threshold, visibility, method in combos:
         settings = BakeSettings(spacing=spacing, threshold=threshold, visibility=visibility)
-        results[(threshold, visibility)] = (settings,) + run_ours(factory, settings, cfg.runs)
+        results[(threshold, visibility, method)] = (settings,) + run_ours(factory, settings, cfg.runs, method)
     lightmaps = next(iter(results.values()))[1].lightmaps
     for _, result, _, _ in results.values():
         for a, b in zip(lightmaps, result.lightmaps):
@@ -240,10 +250,10 @@ def study_reference(cfg, scene_name: str, factory, spacings: list, rows: list, r
         log(f"    reference {cfg.ref_samples} samples x 2: {ref['seconds']:.1f} s per bake; {int(ref['cover'].sum())}/{len(ref['cover'])} owned texels covered; "
             f"noise per bake {ref['sigma'] / mean:.2%}, floor {ref['floor'] / mean:.2%} of the mean")
 
-        for (threshold, visibility), (settings, result, wall, walls) in ours_results.items():
+        for (threshold, visibility, method), (settings, result, wall, walls) in ours_results.items():
             values = np.concatenate([our_values(lm, t["texel"]) for lm, t in zip(result.lightmaps, texels)])[ref["cover"]]
             err = reference_scores(ref, values)
-            variant = f"threshold {threshold:g}" + (", visibility off" if visibility == "off" else "")
+            variant = f"threshold {threshold:g}" + (", visibility off" if visibility == "off" else "") + (", cluster links" if method == "hierarchical" else "")
             rows.append(our_row(scene_name, variant, settings, result, wall, walls, err))
             log(f"    ours   {variant:28s}: {wall:7.2f} s  VPLs {result.report.vpl_count:6d} {result.report.solve_summary():>12s}  rel_rmse {err['rel_rmse']:.2e} (inner {err['inner_rel_rmse']:.2e})  p95 {err['p95_rel']:.2e}  mean {err['mean_rel']:.2e}")
 
@@ -590,7 +600,7 @@ def main(argv=None) -> int:
         pair_spacings=[1 / 4, 1 / 8, 1 / 16, 1 / 32],
         furnace_spacings=[1 / 4, 1 / 8, 1 / 16],
         thresholds=[1e-2, 1e-3, 1e-4],
-        reference_spacings={"cornell": [0.2, 0.14, 0.1, 0.07], "doorway": [0.25, 0.18, 0.13, 0.09]},
+        reference_spacings={"cornell": [0.2, 0.14, 0.1, 0.07, 0.05], "doorway": [0.25, 0.18, 0.13, 0.09]},
         cycles_samples=[4, 16, 64, 256, 1024, 4096],
         ref_samples=args.ref_samples,
     )

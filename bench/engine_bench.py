@@ -2,24 +2,29 @@
 what each speed lever bought, the ray phase against raw Embree on the same rays, and how fast a
 cancel is honoured in each phase. Cornell box, threshold 1e-3, occlusion on.
 
-    /work/venv/bin/python bench/engine_bench.py [--runs 3] [--baseline 80d0671]     # ~8 min
+    /work/venv/bin/python bench/engine_bench.py [--runs 3] [--baseline 80d0671]     # ~12 min
 
 Prints the figures and writes docs/engine_bench.json and the plot docs/engine_scaling.png (`--replot`
 redraws it from the JSON). Not a timed test: numbers depend on the machine
 and on what else runs on it, so every comparison is a ratio within one run of this script, each bake
 in its own process (peak memory is that process's maximum resident set), medians over the runs.
 
-- Scaling: spacings giving about 5k, 10k and 20k VPLs; time(4N) / time(N) from the 5k and 20k rows.
+- Scaling: spacings giving about 5k, 10k, 19k and 77k VPLs, each solved on the cluster links
+  (method "hierarchical") and, where the dense matrix fits, on it (method "accelerated"): where they
+  cross sets solver.DENSE_UP_TO. time(4N) / time(N) from the hierarchical 5k, 19k and 77k rows; the
+  two methods' radiosities are compared at 19k (RMSE over the mean, reflectors).
 - Levers, at spacing 0.1 (2,977 VPLs): the engine as of `--baseline` (a commit before issue 7,
   extracted with `git archive` into a temporary directory), today's kernel solved by shooting
-  (method "southwell": factors per shooter, each pair traced from both ends), and the factor matrix
-  with one thread and with one per CPU. Radiosity differences are against the default bake.
-- Ray phase: the matrix assembly on one thread records the first K calls of
+  (method "southwell": factors per shooter, each pair traced from both ends), the factor matrix
+  with one thread and with one per CPU, and the cluster links. Radiosity differences are against
+  the default bake.
+- Ray phase: the matrix assembly (and, separately, the cluster walk) on one thread records the first K calls of
   `Visibility.visible_lifted` (the exact float32 arrays handed to `EmbreeScene.run`, and the time of
   the whole call, set-up included); the same arrays are then replayed through the same `run` call
   by call. Ratio = raw seconds / visible_lifted seconds on the same rays (target >= 0.70).
-- Cancel: a bake of about 10k VPLs in a thread is cancelled the first time its progress names each
-  phase; the latency is the time from the cancel flag to BakeCancelled.
+- Cancel: a bake of about 10k VPLs in a thread (dense matrix), and one of about 19k on the cluster
+  links, is cancelled the first time its progress names each phase; the latency is the time from
+  the cancel flag to BakeCancelled.
 """
 from __future__ import annotations
 
@@ -40,7 +45,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-SCALING_SPACINGS = (0.077, 0.055, 0.039)  # about 5k, 10k, 20k VPLs on the Cornell box
+SCALING_SPACINGS = (0.077, 0.055, 0.0385, 0.01925)  # about 5k, 10k, 19k, 77k VPLs on the Cornell box
+DENSE_LARGEST_SPACING = 0.03  # finer than this the dense matrix does not fit (77k VPLs: 24 GB)
 LEVER_SPACING = 0.1
 
 
@@ -69,6 +75,8 @@ def child(package_root: str, spacing: float, method: str, workers: int, save: st
         "vpls": report.vpl_count,
         "shots": report.shots,
         "gathers": getattr(report, "gathers", 0),
+        "method": getattr(report, "solve_method", ""),
+        "links": getattr(report, "links", 0),
         "rays": report.rays_cast,
         "residual": report.residual,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
@@ -90,9 +98,10 @@ def measure(package_root: Path, spacing: float, method: str = "default", workers
     return out
 
 
-def ray_phase(spacing: float, keep: int, runs: int) -> dict:
+def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated") -> dict:
     sys.path.insert(0, str(ROOT))
     import radiosity_addon.bake as bake_module
+    from radiosity_addon import solver
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeSettings
     from radiosity_addon.solver import ShotKernel
@@ -126,10 +135,13 @@ def ray_phase(spacing: float, keep: int, runs: int) -> dict:
         made = []
         bake_module.Visibility = lambda *a, **k: made.append(Recording(*a, **k)) or made[-1]
         bake_module.ShotKernel = lambda *a, **k: ShotKernel(*a, **{**k, "workers": 1})
+        dense_up_to = solver.DENSE_UP_TO
+        solver.DENSE_UP_TO = 10**9 if method == "accelerated" else 0
         try:
             bake_module.bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"))
         finally:
             bake_module.Visibility, bake_module.ShotKernel = Visibility, ShotKernel
+            solver.DENSE_UP_TO = dense_up_to
         vis = made[0]
         n = len(vis.seconds)
         calls = vis.calls[:n]
@@ -143,11 +155,13 @@ def ray_phase(spacing: float, keep: int, runs: int) -> dict:
         rays = int(sum(len(c[0]) for c in calls))
         results.append({"calls": n, "rays": rays, "visible_lifted_seconds": solver_seconds, "raw_seconds": min(raw),
                         "ratio": min(raw) / solver_seconds})
-    return {"spacing": spacing, "median_ratio": statistics.median(r["ratio"] for r in results), "target_ratio": 0.70, "runs": results}
+    return {"spacing": spacing, "method": method, "median_ratio": statistics.median(r["ratio"] for r in results),
+            "target_ratio": 0.70, "runs": results}
 
 
-def cancel_latency(spacing: float) -> dict:
+def cancel_latency(spacing: float, method: str = "auto") -> dict:
     sys.path.insert(0, str(ROOT))
+    from radiosity_addon import solver
     from radiosity_addon.bake import bake
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeCancelled, BakeSettings
@@ -172,9 +186,12 @@ def cancel_latency(spacing: float) -> dict:
             except BakeCancelled:
                 outcome["cancelled"] = time.perf_counter()
 
+        dense_up_to = solver.DENSE_UP_TO
+        solver.DENSE_UP_TO = {"auto": dense_up_to, "accelerated": 10**9, "hierarchical": 0}[method]
         worker = threading.Thread(target=run)
         worker.start()
         worker.join()
+        solver.DENSE_UP_TO = dense_up_to
         if "cancelled" in outcome:
             out[phase] = outcome["cancelled"] - flag["at"]
         else:
@@ -183,31 +200,31 @@ def cancel_latency(spacing: float) -> dict:
 
 
 def plot_scaling(data: dict, path: Path) -> None:
-    """Whole-bake seconds against VPLs: today's engine (this bench, and the accuracy study's rows in
-    docs/accuracy.json) beside the engine before issue 7 (the study's rows kept in
+    """Whole-bake seconds against VPLs: today's engine on the cluster links and on the dense matrix
+    (this bench) beside the engine before issue 7 (the accuracy study's rows kept in
     docs/accuracy_baseline.json; Cornell box, threshold 1e-3), with
-    slopes N^1.5 (the issue's sub-quadratic target, time(4N) <= 8 time(N)) and N^2 for reference."""
+    slopes N^1.5 (the issue's sub-quadratic target, time(4N) <= 8 time(N)) and N^2 for reference,
+    drawn from the hierarchical curve's first point."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 5))
-    rows = data["scaling"]
+    for method, colour, label in (("hierarchical", "tab:red", "cluster links + GMRES (this bench)"),
+                                  ("accelerated", "tab:orange", "dense factor matrix + GMRES (this bench)")):
+        rows = [r for r in data["scaling"] if r.get("method", "accelerated") == method]
+        if rows:
+            ax.plot([r["vpls"] for r in rows], [r["wall_seconds"] for r in rows], "o-", color=colour, label=label)
+    rows = [r for r in data["scaling"] if r.get("method", "accelerated") == "hierarchical"] or data["scaling"]
     n = np.array([r["vpls"] for r in rows], dtype=float)
     t = np.array([r["wall_seconds"] for r in rows])
-    ax.plot(n, t, "o-", color="tab:red", label="factor matrix + GMRES (this bench)")
     lever = data["levers"]
     shooting = next((v for k, v in lever.items() if k.startswith("baseline")), None)
     baseline_path = ROOT / "docs" / "accuracy_baseline.json"
     if baseline_path.exists():
         before = sorted((r["vpls"], r["seconds"]) for r in json.loads(baseline_path.read_text())["rows"] if r["scene"] == "cornell")
         ax.plot([b[0] for b in before], [b[1] for b in before], "s-", color="0.5", label="before issue 7: shooting (accuracy study rows)")
-    study_path = ROOT / "docs" / "accuracy.json"
-    if study_path.exists():
-        now = sorted((r["vpls"], r["seconds"]) for r in json.loads(study_path.read_text())["rows"]
-                     if r["scene"] == "cornell" and r["method"] == "ours" and r["variant"] == "threshold 0.001")
-        ax.plot([b[0] for b in now], [b[1] for b in now], "o--", color="tab:orange", label="factor matrix + GMRES (accuracy study rows)")
     if shooting is not None:
         ax.plot([shooting["vpls"]], [shooting["wall_seconds"]], "s", color="0.3", label="before issue 7, re-run by this bench")
     grid = np.geomspace(n.min(), n.max(), 20)
@@ -219,7 +236,7 @@ def plot_scaling(data: dict, path: Path) -> None:
     ax.set_ylabel("whole bake, s (median of runs)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(f"Bake time against VPLs: exponent {data['scaling_exponent']:.2f} (target <= 1.5)")
+    ax.set_title(f"Bake time against VPLs: cluster links' largest exponent {data['scaling_exponent']:.2f} (target <= 1.5)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -239,20 +256,47 @@ def main(argv=None) -> int:
         print(f"wrote {plot_path}")
         return 0
 
-    print("scaling: Cornell box, threshold 1e-3, median of runs, each bake in its own process")
-    print(f"  {'spacing':>8} {'VPLs':>7} {'gathers':>7} {'rays':>12} {'wall s':>8} {'solve s':>8} {'peak MB':>8}")
+    print("scaling: Cornell box, threshold 1e-3, median of runs (one run past 10k VPLs), each bake in its own process")
+    print(f"  {'method':>12} {'spacing':>8} {'VPLs':>7} {'gathers':>7} {'links':>12} {'rays':>13} {'wall s':>8} {'solve s':>8} {'peak MB':>8}")
     scaling = []
-    for spacing in SCALING_SPACINGS:
-        row = measure(ROOT, spacing, runs=args.runs if spacing > 0.05 else 1)
-        scaling.append(row | {"spacing": spacing})
-        print(f"  {spacing:>8g} {row['vpls']:>7} {row['gathers']:>7} {row['rays']:>12,} {row['wall_seconds']:>8.2f} "
-              f"{row['solve_seconds']:>8.2f} {row['peak_rss_mb']:>8.0f}")
-    small, large = scaling[0], scaling[-1]
-    growth = large["wall_seconds"] / small["wall_seconds"]
-    n_ratio = large["vpls"] / small["vpls"]
-    exponent = float(np.log(growth) / np.log(n_ratio))
-    print(f"  time({large['vpls']}) / time({small['vpls']}) = {growth:.1f} for {n_ratio:.2f}x the VPLs: "
-          f"exponent {exponent:.2f}, so time(4N) / time(N) = {4 ** exponent:.1f} (target <= 8)")
+    with tempfile.TemporaryDirectory() as scratch:
+        saved = {}
+        for spacing in SCALING_SPACINGS:
+            for method in ("hierarchical", "accelerated"):
+                if method == "accelerated" and spacing < DENSE_LARGEST_SPACING:
+                    continue
+                save = str(Path(scratch) / f"{method}-{spacing}.npy")
+                row = measure(ROOT, spacing, method, runs=args.runs if spacing > 0.05 else 1, save=save)
+                saved[(method, spacing)] = save
+                scaling.append(row | {"spacing": spacing, "method": method})
+                print(f"  {method:>12} {spacing:>8g} {row['vpls']:>7} {row['gathers']:>7} {row['links']:>12,} {row['rays']:>13,} "
+                      f"{row['wall_seconds']:>8.2f} {row['solve_seconds']:>8.2f} {row['peak_rss_mb']:>8.0f}")
+        agreement = {}
+        for spacing in SCALING_SPACINGS:
+            if ("accelerated", spacing) in saved:
+                a, b = np.load(saved[("accelerated", spacing)]), np.load(saved[("hierarchical", spacing)])
+                reflector = a.max(axis=1) < 0.5 * a.max()
+                agreement[str(spacing)] = {
+                    "rmse_over_mean": float(np.sqrt(np.mean((b - a)[reflector] ** 2)) / a[reflector].mean()),
+                    "max_difference_of_peak": float(np.abs(b - a).max() / a.max())}
+    for spacing, agree in agreement.items():
+        print(f"  spacing {spacing}: cluster links against the dense matrix: RMSE / mean {agree['rmse_over_mean']:.2e}, "
+              f"largest difference {agree['max_difference_of_peak']:.1e} of the peak")
+    hier = [r for r in scaling if r["method"] == "hierarchical"]
+    dense = {r["spacing"]: r for r in scaling if r["method"] == "accelerated"}
+    for r in hier:
+        if r["spacing"] in dense:
+            print(f"  {r['vpls']:>6} VPLs: dense / hierarchical time = {dense[r['spacing']]['wall_seconds'] / r['wall_seconds']:.2f}")
+    steps = []
+    for small, large in zip(hier[::2], hier[2::2]):  # 5k -> 19k -> 77k: 4x the VPLs each
+        growth = large["wall_seconds"] / small["wall_seconds"]
+        n_ratio = large["vpls"] / small["vpls"]
+        exponent = float(np.log(growth) / np.log(n_ratio))
+        steps.append({"from": small["vpls"], "to": large["vpls"], "time_ratio": growth, "exponent": exponent,
+                      "time_4n_over_n": 4 ** exponent, "memory_ratio": large["peak_rss_mb"] / small["peak_rss_mb"]})
+        print(f"  hierarchical time({large['vpls']}) / time({small['vpls']}) = {growth:.1f} for {n_ratio:.2f}x the VPLs: "
+              f"exponent {exponent:.2f}, time(4N) / time(N) = {4 ** exponent:.1f} (target <= 8); memory x{steps[-1]['memory_ratio']:.1f}")
+    exponent = max(step["exponent"] for step in steps)
 
     print(f"levers: Cornell box at spacing {LEVER_SPACING}, median of {args.runs} runs")
     levers = {}
@@ -264,11 +308,12 @@ def main(argv=None) -> int:
         cases = [
             ("baseline engine (" + args.baseline + ", shooting)", baseline_root, "default", 0),
             ("today's kernel, shooting", ROOT, "southwell", 0),
-            ("factor matrix, 1 thread", ROOT, "default", 1),
-            ("factor matrix, one thread per CPU", ROOT, "default", 0),
+            ("factor matrix, 1 thread", ROOT, "accelerated", 1),
+            ("factor matrix, one thread per CPU", ROOT, "accelerated", 0),
+            ("cluster links (hierarchical), one thread per CPU", ROOT, "hierarchical", 0),
         ]
         reference = str(Path(scratch) / "reference.npy")
-        for label, package, method, workers in reversed(cases):  # the default bake first: the reference
+        for label, package, method, workers in [cases[3]] + [c for c in cases if c is not cases[3]]:  # the dense bake is the reference
             save = reference if not levers else str(Path(scratch) / "other.npy")
             row = measure(package, LEVER_SPACING, method, workers, runs=args.runs, save=save)
             if levers:
@@ -282,22 +327,28 @@ def main(argv=None) -> int:
         print(f"  {label:<42} {row['wall_seconds']:>7.2f} s  {base / row['wall_seconds']:>5.1f}x  rays {row['rays']:>10,}"
               + (f"  differs by {diff:.1e} of the peak" if diff is not None else "  (reference)"))
 
-    print(f"ray phase vs raw EmbreeScene.run, Cornell box at spacing {LEVER_SPACING}, first {args.rays_calls} calls")
-    rays = ray_phase(LEVER_SPACING, args.rays_calls, args.runs)
-    for r in rays["runs"]:
-        print(f"  {r['rays']:,} rays in {r['calls']} calls: visible_lifted {r['visible_lifted_seconds']:.3f} s, raw {r['raw_seconds']:.3f} s, ratio {r['ratio']:.2f}")
-    print(f"  median ratio {rays['median_ratio']:.2f} (target >= 0.70)")
+    rays = {}
+    for method, calls in (("accelerated", args.rays_calls), ("hierarchical", 10 * args.rays_calls)):
+        print(f"ray phase vs raw EmbreeScene.run, {method}, Cornell box at spacing {LEVER_SPACING}, first {calls} calls")
+        rays[method] = ray_phase(LEVER_SPACING, calls, args.runs, method)
+        for r in rays[method]["runs"]:
+            print(f"  {r['rays']:,} rays in {r['calls']} calls: visible_lifted {r['visible_lifted_seconds']:.3f} s, raw {r['raw_seconds']:.3f} s, ratio {r['ratio']:.2f}")
+        print(f"  median ratio {rays[method]['median_ratio']:.2f} (target >= 0.70)")
 
-    print("cancel latency, Cornell box at spacing 0.055 (about 10k VPLs)")
-    latency = cancel_latency(0.055)
-    for phase, seconds in latency.items():
-        print(f"  {phase:<14} " + (f"{seconds * 1000:.0f} ms" if seconds is not None else "no progress report in this phase"))
+    latency = {}
+    for method, spacing in (("accelerated", 0.055), ("hierarchical", 0.0385)):
+        print(f"cancel latency, {method}, Cornell box at spacing {spacing}")
+        latency[method] = cancel_latency(spacing, method)
+        for phase, seconds in latency[method].items():
+            print(f"  {phase:<14} " + (f"{seconds * 1000:.0f} ms" if seconds is not None else "no progress report in this phase"))
 
     out = {
         "machine": {"python": platform.python_version(), "processor": platform.processor(), "cpus": os.cpu_count()},
         "scaling": scaling,
+        "scaling_steps": steps,
         "scaling_exponent": exponent,
         "time_4n_over_n": 4 ** exponent,
+        "hierarchical_vs_dense": agreement,
         "levers": levers,
         "ray_phase": rays,
         "cancel_latency_seconds": latency,

@@ -25,6 +25,7 @@ from typing import Callable
 
 import numpy as np
 
+from .settings import BakeCancelled
 
 # Two clusters are linked as a whole at this many times the sum of their radii or more. The error
 # falls as (radii / distance)^3 or faster (ClusterFactors); measured against the dense matrix on
@@ -263,6 +264,7 @@ class ClusterFactors:
     pair_factor: np.ndarray  # (P,) float32
     scale: np.ndarray = None  # (N,)
     workers: int = 0  # threads for a product; 0: one per CPU
+    should_cancel: Callable[[], bool] | None = None  # polled during a product
 
     def __post_init__(self) -> None:
         # Links sorted by receiver, so a gather sums each receiver's run at once (np.add.reduceat).
@@ -332,12 +334,14 @@ class ClusterFactors:
             _add_runs(gathered, self.pair_receiver[part], self.pair_factor[part].astype(np.float64)[:, None] * x[self.pair_shooter[part]])
 
         tasks = [(clusters, part) for part in _runs(self.receiver)] + [(pairs, part) for part in _runs(self.pair_receiver)]
-        if self.workers == 1 or len(tasks) < 2:
-            for task, part in tasks:
-                task(part)
-        else:
-            with ThreadPoolExecutor(max_workers=self.workers or min(os.cpu_count() or 1, 8)) as pool:
-                for future in [pool.submit(task, part) for task, part in tasks]:
+        workers = self.workers or min(os.cpu_count() or 1, 8)
+        # A wave of one run per thread at a time, with a cancel check between waves (a product at
+        # 80k VPLs takes seconds; a wave, milliseconds).
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            for s in range(0, len(tasks), workers):
+                if self.should_cancel is not None and self.should_cancel():
+                    raise BakeCancelled("bake cancelled")
+                for future in [pool.submit(task, part) for task, part in tasks[s : s + workers]]:
                     future.result()
         out = self._push_down(constant, slope.reshape(count, channels, 3)) + gathered
         return out[:, 0] if flat else out
@@ -403,13 +407,14 @@ def node_table(t: ClusterTree) -> np.ndarray:
 def cluster_links(tree: ClusterTree, receiver_nodes: np.ndarray, position: np.ndarray, reach: np.ndarray,
                   mid_field_radii: float, ray_ends: np.ndarray | None,
                   visible: Callable[[np.ndarray, np.ndarray], np.ndarray] | None,
-                  table: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+                  table: np.ndarray | None = None, should_cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, ...]:
     """Walk node pairs (receiver cluster, shooter cluster), starting from each of `receiver_nodes`
     against the root, until every receiver in them is linked to every shooter (or the pair is known
     to exchange nothing). Returns the accepted cluster links (receiver node, shooter node, factor,
     gradient: see ClusterFactors) and the VPL pairs left to single evaluation (receiver, shooter).
     visible(start, end) tests lifted ray ends (Visibility.visible_lifted); None: nothing occludes.
-    table: `node_table(tree)`, if the caller walks many times.
+    table: `node_table(tree)`, if the caller walks many times. should_cancel is polled at every
+    level of the walk (BakeCancelled).
 
     A pair is accepted when it lies beyond every member pair's mid field, is small against its
     distance (CLUSTER_RADII, or SOURCE_CLUSTER_RADII for emitters, sums of radii), each side lies
@@ -425,6 +430,8 @@ def cluster_links(tree: ClusterTree, receiver_nodes: np.ndarray, position: np.nd
     links: list[list[np.ndarray]] = [[], [], [], []]  # receiver node, shooter node, factor, gradient
     pairs_r, pairs_s = [], []
     while len(recv):
+        if should_cancel is not None and should_cancel():
+            raise BakeCancelled("bake cancelled")
         both = is_leaf[recv] & is_leaf[shoot]
         if both.any():
             r, j = t.order[t.start[recv[both]]], t.order[t.start[shoot[both]]]

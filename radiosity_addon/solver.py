@@ -64,9 +64,10 @@ class SolveResult:
 # Memory for remembering each shooter's receivers and form factors, visibility included, so a VPL
 # that shoots again (on average several times to converge) casts no ray and evaluates no kernel.
 GATHER_CACHE_BYTES = 1 << 30
-# Largest VPL count for which "auto" assembles the dense matrix rather than the cluster links
-# (measured crossover in bench/engine_bench.py).
-DENSE_UP_TO = 4000
+# Largest VPL count for which "auto" assembles the dense matrix rather than the cluster links. On
+# the Cornell box the dense bake took 11.2 s at 9.4k VPLs and 39 s at 18k, the hierarchical one 15 s
+# at 10.9k and 36 s at 22.6k: they cross near 12k (bench/engine_bench.py measures both).
+DENSE_UP_TO = 12000
 # Memory for the dense factor matrix (float32, 4 N^2 bytes): 2 GiB holds 23,170 VPLs.
 FACTOR_MATRIX_BYTES = 2 << 30
 # Matrix entries widened to float64 at a time by a gather (32 MB of temporaries).
@@ -397,7 +398,7 @@ class ShotKernel:
 
         def assemble(block: int, receivers: np.ndarray) -> None:
             link_r, link_n, link_f, link_g, pair_r, pair_s = cluster_links(
-                tree, receivers, v.position, reach, self.mid_field_radii, self._ray_ends, visible, table)
+                tree, receivers, v.position, reach, self.mid_field_radii, self._ray_ends, visible, table, should_cancel)
             offset = v.position[pair_s] - v.position[pair_r]
             close = np.einsum("nd,nd->n", offset, offset) < mid2 * np.maximum(fp[pair_r], fp[pair_s]) / np.pi
             own = np.flatnonzero(close & (pair_r < pair_s))
@@ -413,7 +414,8 @@ class ShotKernel:
 
         blocks = [np.array([node]) for node in receiver_subtrees(tree, RECEIVERS_PER_BLOCK)]
         run_blocks([lambda b=b, r=r: assemble(b, r) for b, r in enumerate(blocks)], self.workers, progress, should_cancel)
-        return ClusterFactors(tree, v.area, v.position, *(np.concatenate([parts[b][k] for b in range(len(blocks))]) for k in range(7)))
+        return ClusterFactors(tree, v.area, v.position, *(np.concatenate([parts[b][k] for b in range(len(blocks))]) for k in range(7)),
+                              workers=self.workers, should_cancel=should_cancel)
 
 
 def run_blocks(tasks: list[Callable[[], None]], workers: int, progress: Callable[[float], None] | None,

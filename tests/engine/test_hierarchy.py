@@ -160,9 +160,10 @@ def test_hierarchical_bake_matches_the_dense_bake(monkeypatch):
 
 
 def test_memory_picks_the_hierarchy_when_the_matrix_does_not_fit():
-    """624 VPLs: the dense matrix (4 x 624^2 = 1.6 MB) may take half of 2 MB less what the VPLs
-    hold, which is nothing, so "auto" solves on the cluster links, and still converges."""
-    result = bake(scenes.cornell_box(), BakeSettings(spacing=0.25, threshold=1e-4, max_memory_bytes=2_000_000))
+    """624 VPLs: the memory check needs about 60 MB (BYTES_PER_VPL) of 90 MB; the dense matrix
+    (4 x 624^2 = 1.6 MB) may take half of 90 MB less what the VPLs hold, which is nothing, so "auto"
+    solves on the cluster links, and still converges."""
+    result = bake(scenes.cornell_box(), BakeSettings(spacing=0.25, threshold=1e-4, max_memory_bytes=90_000_000))
     assert result.report.solve_method == "hierarchical" and result.report.converged and result.report.gathers > 0
 
 
@@ -179,8 +180,13 @@ def test_hierarchical_answer_does_not_depend_on_vpl_order(monkeypatch):
     np.testing.assert_allclose(two.radiosity, one.radiosity[flip], rtol=1e-9, atol=1e-12)
 
 
-def test_cancel_stops_the_link_assembly(monkeypatch):
-    """A cancel raised while the links are assembled surfaces as BakeCancelled."""
+def test_cancel_stops_the_link_assembly_and_the_gathers(monkeypatch):
+    """A cancel raised while the links are assembled, or during a gather on them (seconds long at
+    80k VPLs), surfaces as BakeCancelled."""
     kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
     with pytest.raises(BakeCancelled):
         kernel.cluster_factors(should_cancel=lambda: True, source=emission.max(axis=1) > 0)
+    links = kernel.cluster_factors(source=emission.max(axis=1) > 0)
+    links.should_cancel = lambda: True
+    with pytest.raises(BakeCancelled):
+        links.product(emission)
