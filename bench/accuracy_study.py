@@ -504,12 +504,14 @@ def _settings_lines(rows: list) -> list[str]:
 
 
 def preset_fit(rows: list) -> dict:
-    """What radiosity_addon/estimates.py holds, from the Cornell rows (ours, visibility on): the
-    log-log least-squares line of wall seconds against VPLs, and each quality preset's measured
-    relative RMSE and time relative to Draft (the row at its spacing and threshold)."""
+    """What radiosity_addon/estimates.py holds, from the Cornell rows (ours, visibility on, the solve
+    "auto" picks: not the forced cluster-links rows): the log-log least-squares line of wall seconds
+    against VPLs, and each quality preset's measured relative RMSE and time relative to Draft (the
+    row at its spacing and threshold)."""
     from radiosity_addon.estimates import PRESETS, STUDY_DIAGONAL
 
-    cornell = [r for r in rows if r["scene"] == "cornell" and r["method"] == "ours" and r["visibility"] != "off"]
+    cornell = [r for r in rows if r["scene"] == "cornell" and r["method"] == "ours" and r["visibility"] != "off"
+               and "cluster links" not in r["variant"]]
     vpls = np.array([float(r["vpls"]) for r in cornell])
     seconds = np.array([float(r["seconds"]) for r in cornell])
     slope, intercept = np.polyfit(np.log(vpls / 1000.0), np.log(seconds), 1)

@@ -5,14 +5,14 @@ cancel is honoured in each phase. Cornell box, threshold 1e-3, occlusion on.
     /work/venv/bin/python bench/engine_bench.py [--runs 3] [--baseline 80d0671]     # ~12 min
 
 Prints the figures and writes docs/engine_bench.json and the plot docs/engine_scaling.png (`--replot`
-redraws it from the JSON). Not a timed test: numbers depend on the machine
+recomputes the derived figures from the JSON's rows and redraws it). Not a timed test: numbers depend on the machine
 and on what else runs on it, so every comparison is a ratio within one run of this script, each bake
 in its own process (peak memory is that process's maximum resident set), medians over the runs.
 
 - Scaling: spacings giving about 5k, 10k, 19k and 77k VPLs, each solved on the cluster links
   (method "hierarchical") and, where the dense matrix fits, on it (method "accelerated"): where they
-  cross sets solver.DENSE_UP_TO. time(4N) / time(N) from the hierarchical 5k, 19k and 77k rows; the
-  two methods' radiosities are compared at 19k (RMSE over the mean, reflectors).
+  cross sets solver.DENSE_UP_TO. time(4N) / time(N) from the hierarchical rows about 4x apart; the
+  two methods' radiosities are compared wherever both ran (RMSE over the mean, reflectors).
 - Levers, at spacing 0.1 (2,977 VPLs): the engine as of `--baseline` (a commit before issue 7,
   extracted with `git archive` into a temporary directory), today's kernel solved by shooting
   (method "southwell": factors per shooter, each pair traced from both ends), the factor matrix
@@ -199,6 +199,21 @@ def cancel_latency(spacing: float, method: str = "auto") -> dict:
     return out
 
 
+def scaling_steps(rows: list) -> list[dict]:
+    """Growth between the rows about 4x the VPLs apart (5k -> 19k -> 77k): time ratio, exponent,
+    time(4N) / time(N) at that exponent, and the peak-memory ratio."""
+    steps = []
+    for small in rows:
+        large = min((r for r in rows if r["vpls"] >= 3 * small["vpls"]), key=lambda r: r["vpls"], default=None)
+        if large is None:
+            continue
+        growth = large["wall_seconds"] / small["wall_seconds"]
+        exponent = float(np.log(growth) / np.log(large["vpls"] / small["vpls"]))
+        steps.append({"from": small["vpls"], "to": large["vpls"], "time_ratio": growth, "exponent": exponent,
+                      "time_4n_over_n": 4 ** exponent, "memory_ratio": large["peak_rss_mb"] / small["peak_rss_mb"]})
+    return steps
+
+
 def plot_scaling(data: dict, path: Path) -> None:
     """Whole-bake seconds against VPLs: today's engine on the cluster links and on the dense matrix
     (this bench) beside the engine before issue 7 (the accuracy study's rows kept in
@@ -251,8 +266,13 @@ def main(argv=None) -> int:
     parser.add_argument("--replot", action="store_true", help="only redraw the plot from --out")
     args = parser.parse_args(argv)
     plot_path = args.out.with_name("engine_scaling.png")
-    if args.replot:
-        plot_scaling(json.loads(args.out.read_text()), plot_path)
+    if args.replot:  # the derived figures are recomputed from the rows, then drawn
+        data = json.loads(args.out.read_text())
+        data["scaling_steps"] = scaling_steps([r for r in data["scaling"] if r.get("method") == "hierarchical"])
+        data["scaling_exponent"] = max(step["exponent"] for step in data["scaling_steps"])
+        data["time_4n_over_n"] = 4 ** data["scaling_exponent"]
+        args.out.write_text(json.dumps(data, indent=2) + "\n")
+        plot_scaling(data, plot_path)
         print(f"wrote {plot_path}")
         return 0
 
@@ -287,15 +307,10 @@ def main(argv=None) -> int:
     for r in hier:
         if r["spacing"] in dense:
             print(f"  {r['vpls']:>6} VPLs: dense / hierarchical time = {dense[r['spacing']]['wall_seconds'] / r['wall_seconds']:.2f}")
-    steps = []
-    for small, large in zip(hier[::2], hier[2::2]):  # 5k -> 19k -> 77k: 4x the VPLs each
-        growth = large["wall_seconds"] / small["wall_seconds"]
-        n_ratio = large["vpls"] / small["vpls"]
-        exponent = float(np.log(growth) / np.log(n_ratio))
-        steps.append({"from": small["vpls"], "to": large["vpls"], "time_ratio": growth, "exponent": exponent,
-                      "time_4n_over_n": 4 ** exponent, "memory_ratio": large["peak_rss_mb"] / small["peak_rss_mb"]})
-        print(f"  hierarchical time({large['vpls']}) / time({small['vpls']}) = {growth:.1f} for {n_ratio:.2f}x the VPLs: "
-              f"exponent {exponent:.2f}, time(4N) / time(N) = {4 ** exponent:.1f} (target <= 8); memory x{steps[-1]['memory_ratio']:.1f}")
+    steps = scaling_steps(hier)
+    for step in steps:
+        print(f"  hierarchical time({step['to']}) / time({step['from']}) = {step['time_ratio']:.1f} for {step['to'] / step['from']:.2f}x the VPLs: "
+              f"exponent {step['exponent']:.2f}, time(4N) / time(N) = {step['time_4n_over_n']:.1f} (target <= 8); memory x{step['memory_ratio']:.1f}")
     exponent = max(step["exponent"] for step in steps)
 
     print(f"levers: Cornell box at spacing {LEVER_SPACING}, median of {args.runs} runs")

@@ -44,12 +44,14 @@ PRESETS = (
 
 # Wall seconds of a whole bake against its VPL count N, t = SECONDS_AT_1000 * (N / 1000) ** SECONDS_EXPONENT:
 # the least-squares line in log-log through the study's Cornell rows (all spacings and thresholds,
-# 876 to STUDY_LARGEST VPLs, on a 2-core machine). Past that the factor matrix's N^2 / 2 pairs
-# dominate, so the estimate grows as N^2 from the fit's value there. Draft and Medium measure the same
-# RMSE on this box (Medium's texels do not line up with the blocks' edges); Medium's p95 is lower.
+# 876 to STUDY_LARGEST VPLs, on a 2-core machine). Past that the estimate grows as N^LARGE_EXPONENT
+# from the fit's value there: the hierarchical solve's largest exponent over 5k -> 19k -> 71k VPLs in
+# bench/engine_bench.py (docs/engine_bench.json). Draft and Medium measure the same RMSE on this box
+# (Medium's texels do not line up with the blocks' edges); Medium's p95 is lower.
 SECONDS_AT_1000 = 0.52
 SECONDS_EXPONENT = 1.0
 STUDY_LARGEST = 6025
+LARGE_EXPONENT = 1.3
 
 
 def preset(key: str) -> QualityPreset:
@@ -68,4 +70,4 @@ def estimate_seconds(vpl_count: int) -> float:
     """About how long a whole bake of this many VPLs takes on the study's machine."""
     n = max(vpl_count, 1)
     fitted = SECONDS_AT_1000 * (min(n, STUDY_LARGEST) / 1000.0) ** SECONDS_EXPONENT
-    return fitted * (n / STUDY_LARGEST) ** 2 if n > STUDY_LARGEST else fitted
+    return fitted * (n / STUDY_LARGEST) ** LARGE_EXPONENT if n > STUDY_LARGEST else fitted

@@ -33,7 +33,7 @@ from .settings import BakeCancelled
 # solve's 1.16% against Cycles (bench/engine_bench.py, tests/engine/test_hierarchy.py).
 CLUSTER_RADII = 6.0
 # Emitter clusters shoot as a whole only at this many radii: the direct light's shadows are the
-# sharpest the scene has, and eight probe rays decide a cluster's visibility too coarsely for them
+# sharpest the scene has, and a cluster's probe rays decide its visibility too coarsely for them
 # (at 6, with emitters as any cluster, the light reaching a texel had 3.3% RMS error against the
 # dense matrix, with outliers at shadow edges; from reflectors, 0.2%).
 SOURCE_CLUSTER_RADII = 32.0
@@ -42,10 +42,12 @@ CONE_DEGREES = 30.0
 # A cluster counts as wholly behind a plane when no member rises above it by more than this share
 # of its distance (coplanar VPLs, which see nothing of each other, to rounding).
 PLANE_TOLERANCE = 1e-9
-# Rays between the probes (ClusterTree.probes: the four quarters) of a receiver and a shooter
-# cluster that must agree before the pair is taken as wholly seen or wholly hidden: each receiver
-# quarter to two shooter quarters.
-PROBE_PAIRS = np.array([[0, 0], [1, 1], [2, 2], [3, 3], [0, 2], [1, 3], [2, 0], [3, 1]])
+# Rays between the probes (ClusterTree.probes: four members at the rim) of a receiver and a shooter
+# cluster that must agree before the pair is taken as wholly seen or wholly hidden: every receiver
+# probe to every shooter probe. Measured on the Cornell box at 9.4k VPLs against the dense bake
+# (RMSE / mean): 0.45% with rays to the members nearest the four quarters' centres (eight pairs),
+# 0.26% with the rim members (eight pairs), 0.17% with all sixteen, at the same bake time.
+PROBE_PAIRS = np.array([[0, 0], [1, 1], [2, 2], [3, 3]] + [[a, b] for a in range(4) for b in range(4) if a != b])
 # Receiver clusters must be planar (normals within this many radians): a receiver's factor is
 # evaluated with the cluster's normal.
 PLANAR_CONE = 1e-3
@@ -62,13 +64,12 @@ class ClusterTree:
     area (K,) sum of member areas; centroid (K, 3) area-weighted; vector_area (K, 3) sum of
     area x normal; normal (K, 3) its direction; cone (K,) largest angle (radians) between a member's
     normal and `normal`; radius (K,) largest distance from the centroid to a member;
-    slab (K, 2) lowest and highest member along `normal`, relative to the centroid; reach (K,) largest member footprint radius sqrt(footprint area / pi); probe (K,) the
-    member nearest the centroid (a ray target standing for the cluster); source (K,) whether any
-    member emits; probes (K, 4) the probes
-    of its four grandchildren (of its children, or itself, where the tree ends sooner): ray targets
-    spread over its quarters; sigma (K, 6, 3) points c +- sqrt(3 lambda) e along the principal
-    axes of the members' second moments, where the far kernel is evaluated (weights 1/6 each: the
-    rule integrates every polynomial of degree 3 over a centrally symmetric cluster and matches the
+    slab (K, 2) lowest and highest member along `normal`, relative to the centroid; reach (K,)
+    largest member footprint radius sqrt(footprint area / pi); source (K,) whether any member emits;
+    probes (K, 4) the members farthest out both ways along the two main axes of the members' spread
+    (ray targets at the rim); sigma (K, 6, 3) points c +- sqrt(3 lambda) e along the principal axes
+    of the members' second moments, where the far kernel is evaluated (weights 1/6 each: the rule
+    integrates every polynomial of degree 3 over a centrally symmetric cluster and matches the
     second moments of any, so the error of a cluster's factor falls as (radius / distance)^3 or faster).
     """
 
@@ -85,7 +86,6 @@ class ClusterTree:
     radius: np.ndarray
     slab: np.ndarray
     reach: np.ndarray
-    probe: np.ndarray
     source: np.ndarray
     sigma: np.ndarray
     probes: np.ndarray
@@ -155,10 +155,16 @@ def _segment_stats(members: np.ndarray, offsets: np.ndarray, owner: np.ndarray, 
     spread, axes = np.linalg.eigh(second)
     step = axes * np.sqrt(3.0 * np.clip(spread, 0.0, None))[:, None, :]  # (K, 3, 3): columns c + step
     sigma = centroid[:, None, :] + np.concatenate([step, -step], axis=2).transpose(0, 2, 1)  # (K, 6, 3)
-    nearest = np.lexsort((rank[members], gap, owner))
-    probe = members[nearest[offsets]]
+    # The members farthest out along the two main axes of the cluster's spread, both ways: ray
+    # targets at its rim, where a shadow edge crossing the cluster separates them.
+    rim = []
+    for axis in (2, 1):
+        along = np.einsum("md,md->m", offset, axes[owner, :, axis])
+        for sign in (-1.0, 1.0):
+            rim.append(members[np.lexsort((rank[members], sign * along, owner))[offsets]])
+    rim = np.stack(rim, axis=1)
     return dict(area=total, centroid=centroid, vector_area=vector_area, normal=unit, cone=cone, radius=radius,
-                slab=slab, reach=np.maximum.reduceat(reach[members], offsets), probe=probe, sigma=sigma,
+                slab=slab, reach=np.maximum.reduceat(reach[members], offsets), rim=rim, sigma=sigma,
                 source=np.maximum.reduceat(source[members].astype(np.int8), offsets).astype(bool),
                 mixed=np.minimum.reduceat(source[members].astype(np.int8), offsets) != np.maximum.reduceat(source[members].astype(np.int8), offsets),
                 sources=np.bincount(owner, weights=source[members], minlength=count).astype(np.int64))
@@ -230,11 +236,9 @@ def build_clusters(position: np.ndarray, normal: np.ndarray, area: np.ndarray, r
     leaf = np.empty(n, dtype=np.int64)
     is_leaf = children[:, 0] < 0
     leaf[order[start[is_leaf]]] = np.flatnonzero(is_leaf)
-    below = np.where(is_leaf[:, None], np.arange(count)[:, None], children)  # (K, 2), leaves stand for themselves
-    quarters = below[below].reshape(count, 4)
     levels = np.concatenate([[0], np.cumsum([len(level["area"]) for level in stats])])
-    return ClusterTree(order=order, start=start, end=end, children=children, leaf=leaf, probes=merged["probe"][quarters],
-                       levels=levels, **merged)
+    merged["probes"] = merged.pop("rim")
+    return ClusterTree(order=order, start=start, end=end, children=children, leaf=leaf, levels=levels, **merged)
 
 
 @dataclass
@@ -502,18 +506,19 @@ def _link(t: ClusterTree, recv: np.ndarray, shoot: np.ndarray, u: np.ndarray, d2
           links: list) -> np.ndarray:
     """Node pairs that pass every geometric test: which are settled by their probe rays (linked,
     appended to `links`, or dropped as wholly hidden) rather than split."""
-    # Four rays where one side is a single VPL (its four probes coincide), eight otherwise.
+    # Four rays where one side is a single VPL (its four probes coincide), all PROBE_PAIRS otherwise.
     single = leaf_r | leaf_s
-    seen = np.ones((len(recv), len(PROBE_PAIRS)), dtype=bool)
+    seen_all = np.ones(len(recv), dtype=bool)
+    seen_none = np.zeros(len(recv), dtype=bool)
     if visible is not None:
         for group, pairs in ((np.flatnonzero(single), PROBE_PAIRS[:4]), (np.flatnonzero(~single), PROBE_PAIRS)):
             if len(group):
                 ends_r = ray_ends[t.probes[recv[group]][:, pairs[:, 0]].ravel()]
                 ends_s = ray_ends[t.probes[shoot[group]][:, pairs[:, 1]].ravel()]
-                seen[group, : len(pairs)] = visible(ends_r, ends_s).reshape(len(group), -1)
-        seen[single, 4:] = seen[single, :4]
-    settled = seen.all(axis=1) | ~seen.any(axis=1)
-    lit = np.flatnonzero(settled & seen[:, 0])
+                seen = visible(ends_r, ends_s).reshape(len(group), -1)
+                seen_all[group], seen_none[group] = seen.all(axis=1), ~seen.any(axis=1)
+    settled = seen_all | seen_none
+    lit = np.flatnonzero(seen_all)
     if len(lit):
         r, k = recv[lit], shoot[lit]
         nr, ns, uu, dd = n_r[lit], n_s[lit], u[lit], d2[lit]

@@ -65,9 +65,9 @@ class SolveResult:
 # that shoots again (on average several times to converge) casts no ray and evaluates no kernel.
 GATHER_CACHE_BYTES = 1 << 30
 # Largest VPL count for which "auto" assembles the dense matrix rather than the cluster links. On
-# the Cornell box the dense bake took 11.2 s at 9.4k VPLs and 39 s at 18k, the hierarchical one 15 s
-# at 10.9k and 36 s at 22.6k: they cross near 12k (bench/engine_bench.py measures both).
-DENSE_UP_TO = 12000
+# the Cornell box (bench/engine_bench.py) the dense bake took 0.76x the hierarchical one's time at
+# 9.4k VPLs and 1.18x at 18.3k: they cross near 14k.
+DENSE_UP_TO = 14000
 # Memory for the dense factor matrix (float32, 4 N^2 bytes): 2 GiB holds 23,170 VPLs.
 FACTOR_MATRIX_BYTES = 2 << 30
 # Matrix entries widened to float64 at a time by a gather (32 MB of temporaries).

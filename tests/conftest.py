@@ -17,3 +17,17 @@ for path in (REPO, REPO / "scripts"):
 
 if "bpy" not in sys.modules:
     os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="radiosity_blender_user_")
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _solve_on_cluster_links_when_asked(monkeypatch):
+    """RADIOSITY_SOLVE=hierarchical runs every test with the cluster links wherever "auto" would
+    assemble the dense matrix (solver.DENSE_UP_TO = 0): the hierarchy checked on every scene the
+    tests use. Tests that assert which method ran fail by design under it."""
+    if os.environ.get("RADIOSITY_SOLVE") == "hierarchical":
+        from radiosity_addon import solver
+
+        monkeypatch.setattr(solver, "DENSE_UP_TO", 0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import sys
 from pathlib import Path
 
@@ -48,8 +49,11 @@ def test_vpl_estimate_is_area_over_texel_area():
     assert estimates.estimate_vpl_count(1e-9, 0.1) == 1
 
 
-def test_time_estimate_is_continuous_and_quadratic_past_the_study():
-    """Past the study's largest bake the estimate follows the N^2 pair count, without a jump."""
+def test_time_estimate_is_continuous_past_the_study_and_follows_the_engine_bench():
+    """Past the study's largest bake the estimate grows without a jump, as N^LARGE_EXPONENT: the
+    hierarchical solve's largest exponent in the committed engine bench (to the 0.05 it is rounded to)."""
     edge = estimates.STUDY_LARGEST
     assert estimates.estimate_seconds(edge + 1) == pytest.approx(estimates.estimate_seconds(edge), rel=1e-3)
-    assert estimates.estimate_seconds(2 * edge) == pytest.approx(4 * estimates.estimate_seconds(edge))
+    assert estimates.estimate_seconds(2 * edge) == pytest.approx(2**estimates.LARGE_EXPONENT * estimates.estimate_seconds(edge))
+    bench = json.loads((ROOT / "docs" / "engine_bench.json").read_text())
+    assert estimates.LARGE_EXPONENT == pytest.approx(bench["scaling_exponent"], abs=0.05)
