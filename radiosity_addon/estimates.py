@@ -37,21 +37,21 @@ class QualityPreset:
 
 PRESETS = (
     QualityPreset("DRAFT", "Draft", STUDY_DIAGONAL / 0.2, 1e-2, 0.018, 0.17, 1.0),
-    QualityPreset("MEDIUM", "Medium", STUDY_DIAGONAL / 0.14, 1e-3, 0.018, 0.11, 1.6),
-    QualityPreset("HIGH", "High", STUDY_DIAGONAL / 0.1, 1e-3, 0.012, 0.088, 2.7),
-    QualityPreset("REFERENCE", "Reference", STUDY_DIAGONAL / 0.07, 1e-4, 0.0076, 0.050, 6.8),
+    QualityPreset("MEDIUM", "Medium", STUDY_DIAGONAL / 0.14, 1e-3, 0.018, 0.11, 1.8),
+    QualityPreset("HIGH", "High", STUDY_DIAGONAL / 0.1, 1e-3, 0.012, 0.088, 3.2),
+    QualityPreset("REFERENCE", "Reference", STUDY_DIAGONAL / 0.07, 1e-4, 0.0076, 0.050, 9.1),
 )
 
 # Wall seconds of a whole bake against its VPL count N, t = SECONDS_AT_1000 * (N / 1000) ** SECONDS_EXPONENT:
 # the least-squares line in log-log through the study's Cornell rows (all spacings and thresholds,
 # 876 to STUDY_LARGEST VPLs, on a 2-core machine). Past that the estimate grows as N^LARGE_EXPONENT
-# from the fit's value there: the hierarchical solve's largest exponent over 5k -> 19k -> 71k VPLs in
+# from the fit's value there: the hierarchical solve's largest exponent over 5k -> 18k -> 71k VPLs in
 # bench/engine_bench.py (docs/engine_bench.json). Draft and Medium measure the same RMSE on this box
 # (Medium's texels do not line up with the blocks' edges); Medium's p95 is lower.
-SECONDS_AT_1000 = 0.52
-SECONDS_EXPONENT = 1.0
-STUDY_LARGEST = 6025
-LARGE_EXPONENT = 1.3
+SECONDS_AT_1000 = 0.39
+SECONDS_EXPONENT = 1.28
+STUDY_LARGEST = 10897
+LARGE_EXPONENT = 1.45
 
 
 def preset(key: str) -> QualityPreset:

@@ -1,4 +1,4 @@
-"""A cluster hierarchy over the VPLs: the far field in O(N log N) links instead of N^2 / 2 pairs.
+"""A cluster hierarchy over the VPLs: the far field in links between clusters instead of N^2 / 2 pairs.
 
 Hierarchical radiosity with clusters (Hanrahan, Salzman & Aupperle 1991; Smits, Arvo & Greenberg
 1994) on one binary tree over the VPLs, walked as node pairs (receiver cluster, shooter cluster),
@@ -157,14 +157,13 @@ def _segment_stats(members: np.ndarray, offsets: np.ndarray, owner: np.ndarray, 
     sigma = centroid[:, None, :] + np.concatenate([step, -step], axis=2).transpose(0, 2, 1)  # (K, 6, 3)
     # The members farthest out along the two main axes of the cluster's spread, both ways: ray
     # targets at its rim, where a shadow edge crossing the cluster separates them.
-    rim = []
+    probes = []
     for axis in (2, 1):
         along = np.einsum("md,md->m", offset, axes[owner, :, axis])
         for sign in (-1.0, 1.0):
-            rim.append(members[np.lexsort((rank[members], sign * along, owner))[offsets]])
-    rim = np.stack(rim, axis=1)
+            probes.append(members[np.lexsort((rank[members], sign * along, owner))[offsets]])
     return dict(area=total, centroid=centroid, vector_area=vector_area, normal=unit, cone=cone, radius=radius,
-                slab=slab, reach=np.maximum.reduceat(reach[members], offsets), rim=rim, sigma=sigma,
+                slab=slab, reach=np.maximum.reduceat(reach[members], offsets), probes=np.stack(probes, axis=1), sigma=sigma,
                 source=np.maximum.reduceat(source[members].astype(np.int8), offsets).astype(bool),
                 mixed=np.minimum.reduceat(source[members].astype(np.int8), offsets) != np.maximum.reduceat(source[members].astype(np.int8), offsets),
                 sources=np.bincount(owner, weights=source[members], minlength=count).astype(np.int64))
@@ -173,9 +172,9 @@ def _segment_stats(members: np.ndarray, offsets: np.ndarray, owner: np.ndarray, 
 def build_clusters(position: np.ndarray, normal: np.ndarray, area: np.ndarray, reach: np.ndarray,
                    source: np.ndarray | None = None, rank: np.ndarray | None = None) -> ClusterTree:
     """The cluster tree of VPLs at `position` with unit `normal`, `area` and footprint radius
-    `reach` (sqrt(footprint area / pi)); `source` marks
-    emitters, which are split from the other VPLs before anything else. Built a level at a time:
-    every cluster of a level is split by one lexsort. `rank` (N,) breaks ties between equal keys
+    `reach` (sqrt(footprint area / pi)); `source` marks emitters, which are split from the other
+    VPLs before anything else. Built a level at a time: every cluster of a level is split by one
+    lexsort. `rank` (N,) breaks ties between equal keys
     (ShotKernel's rank by position makes the tree independent of the VPLs' order); default: index."""
     n = len(position)
     if n == 0:
@@ -237,7 +236,6 @@ def build_clusters(position: np.ndarray, normal: np.ndarray, area: np.ndarray, r
     is_leaf = children[:, 0] < 0
     leaf[order[start[is_leaf]]] = np.flatnonzero(is_leaf)
     levels = np.concatenate([[0], np.cumsum([len(level["area"]) for level in stats])])
-    merged["probes"] = merged.pop("rim")
     return ClusterTree(order=order, start=start, end=end, children=children, leaf=leaf, levels=levels, **merged)
 
 
@@ -285,11 +283,6 @@ class ClusterFactors:
     @property
     def links(self) -> int:
         return len(self.factor) + len(self.pair_factor)
-
-    @property
-    def nbytes(self) -> int:
-        return sum(a.nbytes for a in (self.receiver, self.node, self.factor, self.gradient,
-                                      self.pair_receiver, self.pair_shooter, self.pair_factor))
 
     def node_moments(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each node's area-mean of x (K, C) and its dipole sum_j A_j x_j (y_j - centroid) (K, C, 3)."""
@@ -408,8 +401,7 @@ def node_table(t: ClusterTree) -> np.ndarray:
                             t.children[:, 0] < 0, np.where(t.source, SOURCE_CLUSTER_RADII, CLUSTER_RADII)]))
 
 
-def cluster_links(tree: ClusterTree, receiver_nodes: np.ndarray, position: np.ndarray, reach: np.ndarray,
-                  mid_field_radii: float, ray_ends: np.ndarray | None,
+def cluster_links(tree: ClusterTree, receiver_nodes: np.ndarray, mid_field_radii: float, ray_ends: np.ndarray | None,
                   visible: Callable[[np.ndarray, np.ndarray], np.ndarray] | None,
                   table: np.ndarray | None = None, should_cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, ...]:
     """Walk node pairs (receiver cluster, shooter cluster), starting from each of `receiver_nodes`

@@ -2,7 +2,7 @@
 
 Three ways to one answer. Up to DENSE_UP_TO VPLs, while it fits in memory, the dense factor matrix
 is assembled once (every pair evaluated and traced once for both directions) and the system solved
-by GMRES on it. Beyond, F is the cluster links of hierarchy.py (O(N log N), the far field between
+by GMRES on it. Beyond, F is the cluster links of hierarchy.py (the far field between
 clusters) and GMRES runs on them. Where only emitters shoot or shots are capped, progressive
 shooting (Southwell iteration): each step the VPL with the most unshot power (unshot
 radiosity x area) shoots it to every VPL in front of it, dB_j = rho_j * B_unshot_i * F(j <- i), then
@@ -65,9 +65,9 @@ class SolveResult:
 # that shoots again (on average several times to converge) casts no ray and evaluates no kernel.
 GATHER_CACHE_BYTES = 1 << 30
 # Largest VPL count for which "auto" assembles the dense matrix rather than the cluster links. On
-# the Cornell box (bench/engine_bench.py) the dense bake took 0.76x the hierarchical one's time at
-# 9.4k VPLs and 1.18x at 18.3k: they cross near 14k.
-DENSE_UP_TO = 14000
+# the Cornell box (bench/engine_bench.py) the dense bake took 0.53x the hierarchical one's time at
+# 9.4k VPLs and 1.08x at 18.3k: they cross near 17k.
+DENSE_UP_TO = 16000
 # Memory for the dense factor matrix (float32, 4 N^2 bytes): 2 GiB holds 23,170 VPLs.
 FACTOR_MATRIX_BYTES = 2 << 30
 # Matrix entries widened to float64 at a time by a gather (32 MB of temporaries).
@@ -398,7 +398,7 @@ class ShotKernel:
 
         def assemble(block: int, receivers: np.ndarray) -> None:
             link_r, link_n, link_f, link_g, pair_r, pair_s = cluster_links(
-                tree, receivers, v.position, reach, self.mid_field_radii, self._ray_ends, visible, table, should_cancel)
+                tree, receivers, self.mid_field_radii, self._ray_ends, visible, table, should_cancel)
             offset = v.position[pair_s] - v.position[pair_r]
             close = np.einsum("nd,nd->n", offset, offset) < mid2 * np.maximum(fp[pair_r], fp[pair_s]) / np.pi
             own = np.flatnonzero(close & (pair_r < pair_s))
@@ -493,7 +493,7 @@ def solve(
     method: "southwell" shoots, computing each shooter's factors when it first shoots (memory O(N));
     "accelerated" assembles the dense factor matrix (`ShotKernel.factor_matrix`, each pair once)
     and solves on it by GMRES (`_accelerate`); "hierarchical" solves the same way on the cluster
-    links (`ShotKernel.cluster_factors`, O(N log N)); "auto" chooses (`_iterative_method`).
+    links (`ShotKernel.cluster_factors`, measured N^1.25-1.5 in time); "auto" chooses (`_iterative_method`).
     assembly_progress(share done) is called while the matrix or the links are assembled.
     """
     if method not in ("auto", "southwell", "accelerated", "hierarchical"):
@@ -608,7 +608,7 @@ def _iterative_method(kernel: ShotKernel, rule: StopRule, iterative: bool) -> st
     """The method "auto" runs. Shooting evaluates N factors per first-time shooter and shoots about
     3.3 N / (1 - rho) times to 1e-3, so once light bounces (most VPLs shoot) a gathering solve on
     all factors at once wins: the dense matrix (N^2 / 2 pair evaluations) up to DENSE_UP_TO VPLs
-    and while it fits in memory, the cluster links (O(N log N)) beyond. Shooting stays when only
+    and while it fits in memory, the cluster links (time measured to grow as N^1.25-1.5) beyond. Shooting stays when only
     emitters shoot (no interreflection) and when a shot cap is set (it counts shots)."""
     if not iterative or rule.max_shots is not None:
         return "southwell"
