@@ -26,8 +26,8 @@ REFLECTANCE_CAP = 0.999
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709, for solving coloured scenes in grey
 # VPL arrays, footprints, and the cluster and pair links of the hierarchical solve with its walk's
 # temporaries: tracemalloc's peak over a bake was 34 KB per VPL at 3k VPLs and 43 KB at 9.4k; the
-# process's peak resident set (Embree's BVH and the interpreter included) was 82 KB per VPL at 70.7k
-# (links grow as log N).
+# process's peak resident set (Embree's BVH and the interpreter included) was 82-90 KB per VPL at
+# 70.7k over two runs (links per VPL grow slowly with N).
 BYTES_PER_VPL = 96 * 1024
 BYTES_PER_TEXEL = 64  # float64 splat, dilation and float32 RGBA
 
