@@ -29,6 +29,7 @@ in its own process (peak memory is that process's maximum resident set), medians
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -98,10 +99,24 @@ def measure(package_root: Path, spacing: float, method: str = "default", workers
     return out
 
 
+@contextlib.contextmanager
+def auto_picks(method: str):
+    """While inside, the solver's "auto" picks `method` ("accelerated": the dense matrix,
+    "hierarchical": the cluster links, "auto": as usual) by moving solver.DENSE_UP_TO."""
+    sys.path.insert(0, str(ROOT))
+    from radiosity_addon import solver
+
+    kept = solver.DENSE_UP_TO
+    solver.DENSE_UP_TO = {"auto": kept, "accelerated": 10**9, "hierarchical": 0}[method]
+    try:
+        yield
+    finally:
+        solver.DENSE_UP_TO = kept
+
+
 def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated") -> dict:
     sys.path.insert(0, str(ROOT))
     import radiosity_addon.bake as bake_module
-    from radiosity_addon import solver
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeSettings
     from radiosity_addon.solver import ShotKernel
@@ -135,13 +150,11 @@ def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated")
         made = []
         bake_module.Visibility = lambda *a, **k: made.append(Recording(*a, **k)) or made[-1]
         bake_module.ShotKernel = lambda *a, **k: ShotKernel(*a, **{**k, "workers": 1})
-        dense_up_to = solver.DENSE_UP_TO
-        solver.DENSE_UP_TO = 10**9 if method == "accelerated" else 0
         try:
-            bake_module.bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"))
+            with auto_picks(method):
+                bake_module.bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"))
         finally:
             bake_module.Visibility, bake_module.ShotKernel = Visibility, ShotKernel
-            solver.DENSE_UP_TO = dense_up_to
         vis = made[0]
         n = len(vis.seconds)
         calls = vis.calls[:n]
@@ -161,7 +174,6 @@ def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated")
 
 def cancel_latency(spacing: float, method: str = "auto") -> dict:
     sys.path.insert(0, str(ROOT))
-    from radiosity_addon import solver
     from radiosity_addon.bake import bake
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeCancelled, BakeSettings
@@ -186,12 +198,10 @@ def cancel_latency(spacing: float, method: str = "auto") -> dict:
             except BakeCancelled:
                 outcome["cancelled"] = time.perf_counter()
 
-        dense_up_to = solver.DENSE_UP_TO
-        solver.DENSE_UP_TO = {"auto": dense_up_to, "accelerated": 10**9, "hierarchical": 0}[method]
-        worker = threading.Thread(target=run)
-        worker.start()
-        worker.join()
-        solver.DENSE_UP_TO = dense_up_to
+        with auto_picks(method):
+            worker = threading.Thread(target=run)
+            worker.start()
+            worker.join()
         if "cancelled" in outcome:
             out[phase] = outcome["cancelled"] - flag["at"]
         else:

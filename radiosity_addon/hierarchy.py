@@ -157,6 +157,7 @@ def _segment_stats(members: np.ndarray, offsets: np.ndarray, owner: np.ndarray, 
     sigma = centroid[:, None, :] + np.concatenate([step, -step], axis=2).transpose(0, 2, 1)  # (K, 6, 3)
     # The members farthest out along the two main axes of the cluster's spread, both ways: ray
     # targets at its rim, where a shadow edge crossing the cluster separates them.
+    sources = np.bincount(owner, weights=source[members], minlength=count).astype(np.int64)
     probes = []
     for axis in (2, 1):
         along = np.einsum("md,md->m", offset, axes[owner, :, axis])
@@ -164,9 +165,7 @@ def _segment_stats(members: np.ndarray, offsets: np.ndarray, owner: np.ndarray, 
             probes.append(members[np.lexsort((rank[members], sign * along, owner))[offsets]])
     return dict(area=total, centroid=centroid, vector_area=vector_area, normal=unit, cone=cone, radius=radius,
                 slab=slab, reach=np.maximum.reduceat(reach[members], offsets), probes=np.stack(probes, axis=1), sigma=sigma,
-                source=np.maximum.reduceat(source[members].astype(np.int8), offsets).astype(bool),
-                mixed=np.minimum.reduceat(source[members].astype(np.int8), offsets) != np.maximum.reduceat(source[members].astype(np.int8), offsets),
-                sources=np.bincount(owner, weights=source[members], minlength=count).astype(np.int64))
+                source=sources > 0, mixed=(sources > 0) & (sources < np.bincount(owner, minlength=count)), sources=sources)
 
 
 def build_clusters(position: np.ndarray, normal: np.ndarray, area: np.ndarray, reach: np.ndarray,
@@ -287,10 +286,12 @@ class ClusterFactors:
     def node_moments(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each node's area-mean of x (K, C) and its dipole sum_j A_j x_j (y_j - centroid) (K, C, 3)."""
         t = self.tree
+        channels = x.shape[1]
         weighted = x * self.area[:, None]
-        sums = t.sum_up(weighted)
-        # Dipoles about each VPL's own position are zero: a node's is its children's moved to its centroid.
-        dipole = t.sum_up(weighted[:, :, None] * self.position[:, None, :]) - sums[:, :, None] * t.centroid[:, None, :]
+        # sum A x and sum A x y in one pass up the tree; the dipole about the centroid follows.
+        summed = t.sum_up(np.concatenate([weighted, (weighted[:, :, None] * self.position[:, None, :]).reshape(len(x), -1)], axis=1))
+        sums = summed[:, :channels]
+        dipole = summed[:, channels:].reshape(len(t), channels, 3) - sums[:, :, None] * t.centroid[:, None, :]
         mean = np.where(t.area[:, None] > 0, sums / np.where(t.area > 0, t.area, 1.0)[:, None], 0.0)
         return mean, dipole
 
@@ -461,8 +462,8 @@ def cluster_links(tree: ClusterTree, receiver_nodes: np.ndarray, mid_field_radii
         # far pairs (the point-disc kernel) need both in front.
         low_r, low_s = rise <= tol, above <= tol
         decided = distinct & np.where(outside, low_r | low_s, low_r & low_s)
-        beta = np.arcsin(np.clip(span / np.where(d > 0, d, 1.0), 0.0, 1.0))
         safe_d = np.where(d > 0, d, 1.0)
+        beta = np.arcsin(np.clip(span / safe_d, 0.0, 1.0))
         candidate = np.flatnonzero(
             outside & ~decided & (d >= gs[_RADII] * span) & (gr[_CONE] <= PLANAR_CONE)
             & (h_r / safe_d > np.sin(np.minimum(beta + gr[_CONE], np.pi / 2)))

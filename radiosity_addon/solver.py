@@ -210,6 +210,12 @@ class ShotKernel:
         """Whether the dense factor matrix (float32) fits in `matrix_bytes`."""
         return 4.0 * len(self.vpls) ** 2 <= self.matrix_bytes
 
+    def _within(self, i: np.ndarray, j: np.ndarray, distance2: np.ndarray, radii: float) -> np.ndarray:
+        """Which pairs lie closer than `radii` radii of their larger footprint (the unit of the near
+        and mid-field bands)."""
+        fp = self.footprint_area
+        return distance2 < radii**2 * np.maximum(fp[i], fp[j]) / np.pi
+
     def _footprint_factor(self, small: np.ndarray, big: np.ndarray, points: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """F(small -> big) between footprints: Lambert's exact factor from quadrature points of each
         `small` footprint to the `big` footprint polygon (clipped to the point's tangent plane),
@@ -283,11 +289,10 @@ class ShotKernel:
         fwd = point_disc(v.area[i], cos_i, cos_j, distance2)
         bwd = point_disc(v.area[j], cos_j, cos_i, distance2) if backward else np.zeros(len(i))
         fp = self.footprint_area
-        reach2 = np.maximum(fp[i], fp[j]) / np.pi
         if self.mid_field_radii is None:
             self.mid_field_radii = MID_FIELD_RADII
-        near = distance2 < (NEAR_FIELD_RADII**2) * reach2
-        mid = ~near & (distance2 < (self.mid_field_radii**2) * reach2)
+        near = self._within(i, j, distance2, NEAR_FIELD_RADII)
+        mid = ~near & self._within(i, j, distance2, self.mid_field_radii)
         p = np.flatnonzero(mid)
         if len(p):
             coupling = self._gauss_coupling(i[p], j[p])
@@ -394,13 +399,12 @@ class ShotKernel:
         visible = self.visibility.visible_lifted if self.visibility is not None else None
         table = node_table(tree)
         parts: dict[int, tuple[np.ndarray, ...]] = {}  # by block, so the link order is fixed
-        mid2 = self.mid_field_radii**2
 
         def assemble(block: int, receivers: np.ndarray) -> None:
             link_r, link_n, link_f, link_g, pair_r, pair_s = cluster_links(
                 tree, receivers, self.mid_field_radii, self._ray_ends, visible, table, should_cancel)
             offset = v.position[pair_s] - v.position[pair_r]
-            close = np.einsum("nd,nd->n", offset, offset) < mid2 * np.maximum(fp[pair_r], fp[pair_s]) / np.pi
+            close = self._within(pair_r, pair_s, np.einsum("nd,nd->n", offset, offset), self.mid_field_radii)
             own = np.flatnonzero(close & (pair_r < pair_s))
             far = np.flatnonzero(~close)
             to_s, to_r = self.pair_factors(pair_r[own], pair_s[own])  # F(s <- r), F(r <- s)

@@ -10,6 +10,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parent.parent
 for path in (REPO, REPO / "scripts"):
     if str(path) not in sys.path:
@@ -17,9 +19,6 @@ for path in (REPO, REPO / "scripts"):
 
 if "bpy" not in sys.modules:
     os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="radiosity_blender_user_")
-
-
-import pytest  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
