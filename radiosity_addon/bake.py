@@ -45,9 +45,10 @@ class Progress:
 
 @dataclass
 class BakeResult:
-    """lightmaps: one per scene surface, same order. vpl_*: the VPLs, for the point view."""
+    """lightmaps: one per scene surface, same order (None for a surface with lightmap=False).
+    vpl_*: the VPLs, for the point view."""
 
-    lightmaps: list[Lightmap]
+    lightmaps: list[Lightmap | None]
     report: BakeReport
     vpl_positions: np.ndarray
     vpl_radiosity: np.ndarray
@@ -349,6 +350,9 @@ def bake(
 
     lightmaps = []
     for index, (surface, (uv, (width, height))) in enumerate(zip(scene.surfaces, uvs)):
+        if not surface.lightmap:
+            lightmaps.append(None)
+            continue
         mine = vpls.surface == index
         # A texel holds the mean over its area: the part inside a closed object is black.
         image, covered = splat_radiance(width, height, vpls.texel[mine], radiosity[mine] * kernel.open_share[mine, None])

@@ -31,6 +31,14 @@ class Surface:
     material_uv:   (P, 4, 2) the material's own UVs per patch corner (for textures), or None.
     reflectance_texture, emission_texture: (P,) index into `textures` or -1; a textured patch's
                    reflectance (emission) is its flat value times the texture's colour at each VPL.
+    corner_normals: (P, 4, 3) unit shading normals at each patch corner (smooth or custom split
+                   normals, as Cycles shades), or None for the faces' own normals. Receivers weigh
+                   incoming light by the interpolated shading normal; light is still exchanged
+                   across the geometric surface.
+    emission_sides: 1 if only the front (the side the winding faces) emits, 2 if both sides do, as
+                   Cycles' mesh emission does.
+    lightmap:      False for a surface that lights and shadows the others but gets no lightmap
+                   (its entry in the bake's lightmaps is None).
     """
 
     name: str
@@ -45,6 +53,9 @@ class Surface:
     material_uv: np.ndarray | None = None
     reflectance_texture: np.ndarray | None = None
     emission_texture: np.ndarray | None = None
+    corner_normals: np.ndarray | None = None
+    emission_sides: int = 1
+    lightmap: bool = True
 
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
@@ -59,6 +70,8 @@ class Surface:
         for name in ("reflectance_texture", "emission_texture"):
             value = getattr(self, name)
             setattr(self, name, np.full(count, -1, dtype=np.int64) if value is None else np.asarray(value, dtype=np.int64).reshape(count))
+        if self.corner_normals is not None:
+            self.corner_normals = np.asarray(self.corner_normals, dtype=np.float64).reshape(count, 4, 3)
         self.textures = [np.asarray(t, dtype=np.float64).reshape(t.shape[0], t.shape[1], -1)[..., :3] for t in self.textures]
         if self.patch_source is None:
             self.patch_source = np.arange(count)

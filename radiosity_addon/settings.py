@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 AUTO_ON_OFF = ("auto", "on", "off")
+STORE_KINDS = ("irradiance", "radiosity")
 
 
 class BakeInputError(ValueError):
@@ -27,6 +28,11 @@ class BakeSettings:
     dilation:      texels the lightmap is grown past chart borders so filtering never pulls in black.
     padding:       texels between charts in the atlas.
     max_memory_bytes: refuse settings whose estimated memory exceeds this (None: 3/4 of physical memory).
+    texel_size:    lightmap texel side in scene units (None: the spacing). Finer than the spacing, the
+                   light is solved at the spacing and each texel gathers its own direct light.
+    store:         what a lightmap texel holds: "irradiance", the light arriving (over pi, so a white
+                   surface shows it as is; the material multiplies it by its own colour), or
+                   "radiosity", the light leaving (albedo and emission included).
     """
 
     spacing: float = 0.05
@@ -40,6 +46,8 @@ class BakeSettings:
     dilation: int = 4
     padding: int = 2
     max_memory_bytes: int | None = None
+    texel_size: float | None = None
+    store: str = "radiosity"
 
     def validate(self) -> None:
         """Raise BakeInputError naming the first setting out of range."""
@@ -56,6 +64,11 @@ class BakeSettings:
             raise BakeInputError(f"setting 'max_shots' must be at least 1, got {self.max_shots!r}")
         if self.time_limit is not None and not self.time_limit > 0:
             raise BakeInputError(f"setting 'time_limit' must be positive seconds, got {self.time_limit!r}")
+        if self.texel_size is not None and not (isinstance(self.texel_size, (int, float)) and math.isfinite(self.texel_size)
+                                                and self.texel_size > 0):
+            raise BakeInputError(f"setting 'texel_size' must be a positive number of scene units, got {self.texel_size!r}")
+        if self.store not in STORE_KINDS:
+            raise BakeInputError(f"setting 'store' must be one of {STORE_KINDS}, got {self.store!r}")
         if not 0 <= self.dilation <= 64:
             raise BakeInputError(f"setting 'dilation' must be 0..64 texels, got {self.dilation!r}")
         if not 0 <= self.padding <= 64:
