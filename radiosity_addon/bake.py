@@ -12,7 +12,7 @@ from .effects import decide, decide_effects, reachable_patches
 from .lightmap import parametrize
 from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls, share_coincident
-from .direct import area_lamp_polygon, lamp_irradiance, sky_irradiance
+from .direct import ReceivingPoints, area_lamp_polygon, lamp_irradiance, sky_irradiance
 from .materials import vpl_colours
 from .scene import AREA_SHAPES, LAMP_KINDS, Lamp, Scene, Surface
 from .settings import BakeCancelled, BakeInputError, BakeSettings
@@ -312,10 +312,10 @@ def bake(
         full = Visibility(tris[shadowing], diagonal) if shadowing.any() else None
         for number, lamp in enumerate(scene.lamps):
             if lamp.power > 0:
-                direct += lamp_irradiance(lamp, vpls.position, vpls.normal, full, seed=number)
+                direct += lamp_irradiance(lamp, ReceivingPoints.at(vpls.position, vpls.normal), full, seed=number)
                 tell("lamps")
         if scene.sky.max() > 0:
-            direct += sky_irradiance(scene.sky, vpls.position, vpls.normal, full)
+            direct += sky_irradiance(scene.sky, ReceivingPoints.at(vpls.position, vpls.normal), full)
         report.rays_cast += full.rays_cast if full is not None else 0
     direct_light = vpls.reflectance * direct if effects["colour"].enabled else (vpls.reflectance * direct) @ LUMINANCE[:, None]
     phase_done("effects")

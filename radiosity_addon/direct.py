@@ -1,11 +1,15 @@
-"""Direct light from lamps and from a uniform sky, as irradiance at every VPL.
+"""Direct light from lamps, a uniform sky and emitting surfaces, as irradiance at receiving points.
 
 Lamps and the sky are not surfaces: they shoot once, before any VPL, with visibility at full
 receiver resolution (one ray per receiver and lamp sample), and receive nothing. What they deliver,
 times each VPL's reflectance, becomes that VPL's initial unshot radiosity, so the progressive solve
-carries it on. Sampling is stratified and seeded: the same scene always gives the same answer.
+carries it on. Emitting surfaces light lightmap texels the same way when the light is solved on
+coarser elements: Lambert's exact factor to each emitting polygon, times the share of it a texel
+sees. Sampling is stratified and seeded: the same scene always gives the same answer.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -17,6 +21,47 @@ from .visibility import Visibility
 SOFT_SAMPLES = 64  # shadow samples over a lamp with a radius, a sun with an angle, or an area lamp
 SKY_SAMPLES = 64  # cosine-weighted directions per VPL for the sky
 ROUND_SHAPE_SIDES = 48  # disk and ellipse lamps as polygons for the exact factor
+
+
+@dataclass
+class ReceivingPoints:
+    """Where direct light is evaluated: points (N, 3) and the unit normals (N, 3) that weigh the
+    light arriving there; shadow rays start from origins (N, S, 3) (a texel's jittered points, so
+    its shadows are averaged over its square; S = 1 for a VPL), lifted off the surface along
+    `lift` (N, 3), the surface's own normal. Light sample k shoots its ray from origin k mod S, and
+    a source of one sample (a point lamp, a sharp sun) shoots from every origin."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    origins: np.ndarray
+    lift: np.ndarray
+
+    @staticmethod
+    def at(points: np.ndarray, normals: np.ndarray) -> "ReceivingPoints":
+        return ReceivingPoints(points, normals, points[:, None, :], normals)
+
+    def select(self, rows: np.ndarray) -> "ReceivingPoints":
+        return ReceivingPoints(self.points[rows], self.normals[rows], self.origins[rows], self.lift[rows])
+
+    def origin(self, sample: int) -> np.ndarray:
+        return self.origins[:, sample % self.origins.shape[1]]
+
+
+@dataclass
+class EmitterSet:
+    """Emitting surfaces as flat polygons: (M, K, 3) corners (the first counts[m] live, the rest
+    repeating corner 0), (M,) counts, (M, 3) exitance (W/m^2 per channel), (M, 3) unit normals,
+    (M,) areas and (M,) sides (1: only in front of the normal, 2: both sides)."""
+
+    polygons: np.ndarray
+    counts: np.ndarray
+    exitance: np.ndarray
+    normal: np.ndarray
+    area: np.ndarray
+    sides: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.counts)
 
 
 def _stratified_square(count: int, seed: int) -> np.ndarray:
@@ -59,8 +104,9 @@ def _spot_mask(lamp: Lamp, towards: np.ndarray) -> np.ndarray:
     return t * t * (3.0 - 2.0 * t)
 
 
-def lamp_irradiance(lamp: Lamp, points: np.ndarray, normals: np.ndarray, visibility: Visibility | None, seed: int = 0) -> np.ndarray:
+def lamp_irradiance(lamp: Lamp, at: ReceivingPoints, visibility: Visibility | None, seed: int = 0) -> np.ndarray:
     """(N, 3) irradiance (W/m^2) the lamp delivers to front-facing points, shadows included."""
+    points, normals = at.points, at.normals
     count = len(points)
     total = np.zeros(count)
     if lamp.kind in ("point", "spot"):
@@ -76,9 +122,9 @@ def lamp_irradiance(lamp: Lamp, points: np.ndarray, normals: np.ndarray, visibil
         falloff = distance2 + (lamp.radius**2 if lamp.soft_falloff else 0.0)
         total = lamp.power / (4.0 * np.pi) * np.clip(cosine, 0.0, None) / falloff * _spot_mask(lamp, -towards)
         if lamp.radius > 0 and visibility is not None:
-            total = total * _visible_fraction_of_sphere(lamp, points, normals, towards, total > 0, visibility, seed)
+            total = total * _visible_fraction_of_sphere(lamp, at, towards, total > 0, visibility, seed)
         else:
-            total = _shadowed(total, points, normals, np.broadcast_to(lamp.position, points.shape), visibility)
+            total = total * _visible_share(total > 0, at, visibility, target=lamp.position)
     elif lamp.kind == "sun":
         directions = [-lamp.direction]
         if lamp.radius > 0:
@@ -89,11 +135,12 @@ def lamp_irradiance(lamp: Lamp, points: np.ndarray, normals: np.ndarray, visibil
             sin_t = np.sqrt(1.0 - cos_t * cos_t)
             phi = 2.0 * np.pi * square[:, 1]
             directions = (cos_t[:, None] * -lamp.direction + sin_t[:, None] * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v))
-        for direction in directions:
+        reach = visibility.diagonal * 4.0 if visibility is not None else 1.0
+        single = len(directions) == 1
+        for k, direction in enumerate(directions):
             value = lamp.power * np.clip(normals @ direction, 0.0, None)
-            far = points + direction * (visibility.diagonal * 4.0 if visibility is not None else 1.0)
-            value = _shadowed(value, points, normals, far, visibility)
-            total += value / len(directions)
+            share = _visible_share(value > 0, at, visibility, offset=direction * reach, sample=None if single else k)
+            total += value * share / len(directions)
     elif lamp.kind == "area":
         polygon = area_lamp_polygon(lamp)
         radiance = lamp.power / (np.pi * area_lamp_area(lamp))
@@ -103,28 +150,36 @@ def lamp_irradiance(lamp: Lamp, points: np.ndarray, normals: np.ndarray, visibil
             exact[in_front] = np.pi * radiance * point_polygon(points[in_front], normals[in_front], polygon)
         total = exact
         if visibility is not None and in_front.any():
-            total = exact * _visible_fraction_of_area(lamp, points, normals, visibility, seed)
+            total = exact * _visible_fraction_of_area(lamp, at, visibility, seed)
     else:
         raise ValueError(f"lamp '{lamp.name}' has unknown kind {lamp.kind!r}")
     return total[:, None] * lamp.colour[None, :]
 
 
-def _shadowed(value: np.ndarray, points: np.ndarray, normals: np.ndarray, sources: np.ndarray, visibility: Visibility | None) -> np.ndarray:
-    """Zero where the segment from each point to its source is blocked (only where value > 0)."""
-    lit = np.flatnonzero(value > 0)
-    if visibility is None or not len(lit):
-        return value
-    seen = visibility.visible(points[lit], normals[lit], sources[lit], np.zeros((len(lit), 3)))
-    value = value.copy()
-    value[lit[~seen]] = 0.0
-    return value
+def _visible_share(lit: np.ndarray, at: ReceivingPoints, visibility: Visibility | None, target: np.ndarray | None = None,
+                   offset: np.ndarray | None = None, sample: int | None = None) -> np.ndarray:
+    """(N,) share of each lit point's shadow rays that reach their source: the point `target`, or
+    origin + `offset` (a sun far away). With `sample` None every origin casts one ray; otherwise
+    only origin `sample` mod S does (one sample of a spread source). 1 where not lit."""
+    share = np.ones(len(lit))
+    index = np.flatnonzero(lit)
+    if visibility is None or not len(index):
+        return share
+    rays = range(at.origins.shape[1]) if sample is None else [sample]
+    seen = np.zeros(len(index))
+    for k in rays:
+        origin = at.origin(k)[index]
+        end = origin + offset if target is None else np.broadcast_to(target, origin.shape)
+        seen += visibility.visible(origin, at.lift[index], end, np.zeros((len(index), 3)))
+    share[index] = seen / len(rays)
+    return share
 
 
-def _visible_fraction_of_sphere(lamp: Lamp, points: np.ndarray, normals: np.ndarray, towards: np.ndarray,
-                                lit: np.ndarray, visibility: Visibility, seed: int) -> np.ndarray:
+def _visible_fraction_of_sphere(lamp: Lamp, at: ReceivingPoints, towards: np.ndarray, lit: np.ndarray,
+                                visibility: Visibility, seed: int) -> np.ndarray:
     """Share of a spherical lamp's disc, seen from each lit point, that the point sees: stratified
     area-uniform samples on the disc through the lamp's centre facing the point."""
-    fraction = np.ones(len(points))
+    fraction = np.ones(len(at.points))
     index = np.flatnonzero(lit)
     if not len(index):
         return fraction
@@ -134,16 +189,17 @@ def _visible_fraction_of_sphere(lamp: Lamp, points: np.ndarray, normals: np.ndar
     radius = lamp.radius * np.sqrt(square[:, 0])
     angle = 2 * np.pi * square[:, 1]
     seen = np.zeros(len(index))
-    for r, a in zip(radius, angle):
+    inner = at.select(index)
+    for k, (r, a) in enumerate(zip(radius, angle)):
         sample = lamp.position + r * (np.cos(a) * u + np.sin(a) * v)
-        seen += visibility.visible(points[index], normals[index], sample, np.zeros((len(index), 3)))
+        seen += visibility.visible(inner.origin(k), inner.lift, sample, np.zeros((len(index), 3)))
     fraction[index] = seen / len(radius)
     return fraction
 
 
-def _visible_fraction_of_area(lamp: Lamp, points: np.ndarray, normals: np.ndarray, visibility: Visibility, seed: int) -> np.ndarray:
-    """Share of an area lamp's unoccluded contribution that each point sees, estimated with
-    stratified samples on the lamp weighted by their kernel cos cos / d^2."""
+def _visible_fraction_of_area(lamp: Lamp, at: ReceivingPoints, visibility: Visibility, seed: int) -> np.ndarray:
+    """Share of an area lamp's unoccluded contribution that each point sees, from stratified
+    samples on the lamp (`visible_fraction_of_polygon`)."""
     u = lamp.axis_u
     v = np.cross(lamp.direction, u)
     round_shape = lamp.shape in ("disk", "ellipse")
@@ -156,22 +212,87 @@ def _visible_fraction_of_area(lamp: Lamp, points: np.ndarray, normals: np.ndarra
     else:
         local = (square - 0.5) * [sx, sy]
     samples = lamp.position + local[:, :1] * u + local[:, 1:] * v
+    return visible_fraction_of_polygon(samples, lamp.direction, 1, at, visibility)
+
+
+def visible_fraction_of_polygon(samples: np.ndarray, normal: np.ndarray, sides: int, at: ReceivingPoints,
+                                visibility: Visibility) -> np.ndarray:
+    """(N,) share of a flat Lambertian source's unoccluded light that each point sees: one shadow
+    ray to each of the (K, 3) sample points on it, weighted by the kernel cos cos / d^2 there
+    (`normal` the source's unit normal, emitting from `sides` sides); 1 where no sample reaches."""
+    points, normals = at.points, at.normals
     weight_sum = np.zeros(len(points))
     seen_sum = np.zeros(len(points))
-    for sample in samples:
+    for k, sample in enumerate(samples):
         offset = sample - points
-        distance2 = np.einsum("nd,nd->n", offset, offset)
+        distance2 = np.maximum(np.einsum("nd,nd->n", offset, offset), 1e-300)
         towards = offset / np.sqrt(distance2)[:, None]
-        weight = np.clip(np.einsum("nd,nd->n", towards, normals), 0, None) * np.clip(-towards @ lamp.direction, 0, None) / distance2
+        facing = -(towards @ normal)
+        facing = np.abs(facing) if sides == 2 else np.clip(facing, 0.0, None)
+        weight = np.clip(np.einsum("nd,nd->n", towards, normals), 0.0, None) * facing / distance2
         weight_sum += weight
-        seen_sum += _shadowed(weight, points, normals, np.broadcast_to(sample, points.shape), visibility)
+        lit = np.flatnonzero(weight > 0)
+        if len(lit):
+            seen = visibility.visible(at.origin(k)[lit], at.lift[lit], np.broadcast_to(sample, (len(lit), 3)), np.zeros((len(lit), 3)))
+            seen_sum[lit] += weight[lit] * seen
     return np.where(weight_sum > 0, seen_sum / np.where(weight_sum > 0, weight_sum, 1.0), 1.0)
 
 
-def sky_irradiance(sky: np.ndarray, points: np.ndarray, normals: np.ndarray, visibility: Visibility | None, seed: int = 0) -> np.ndarray:
+def polygon_samples(polygon: np.ndarray, count: int, samples: int, seed: int) -> np.ndarray:
+    """(samples, 3) stratified area-uniform points on a flat convex polygon (its first `count`
+    corners): fan triangles get samples in proportion to their area, each a warped stratified square."""
+    fan = np.stack([np.repeat(polygon[:1], count - 2, axis=0), polygon[1 : count - 1], polygon[2:count]], axis=1)
+    area = 0.5 * np.linalg.norm(np.cross(fan[:, 1] - fan[:, 0], fan[:, 2] - fan[:, 0]), axis=1)
+    if not area.sum() > 0:
+        return np.repeat(polygon[:count].mean(axis=0)[None], samples, axis=0)
+    quota = area / area.sum() * samples
+    share = np.floor(quota).astype(int)
+    share[np.argsort(share - quota)[: samples - share.sum()]] += 1
+    points = []
+    for t, n in enumerate(share):
+        if n == 0:
+            continue
+        square = _stratified_square(int(n), seed + t)
+        root = np.sqrt(square[:, :1])
+        a, b, c = fan[t]
+        points.append((1 - root) * a + root * (1 - square[:, 1:]) * b + root * square[:, 1:] * c)
+    return np.concatenate(points)
+
+
+def emitter_irradiance(emitters: EmitterSet, at: ReceivingPoints, visibility: Visibility | None, seed: int = 0,
+                       samples: int = 64) -> np.ndarray:
+    """(N, 3) irradiance the emitting polygons deliver: exitance x Lambert's exact factor from each
+    point to each polygon it is in front of (either side for a two-sided emitter), times the share
+    of the polygon the point sees, from `samples` shadow rays shared out over the polygons (at
+    least one each)."""
+    total = np.zeros((len(at.points), 3))
+    per_polygon = max(1, samples // max(len(emitters), 1))
+    for m in range(len(emitters)):
+        polygon = emitters.polygons[m]
+        height = (at.points - polygon[0]) @ emitters.normal[m]
+        facing = np.flatnonzero(np.abs(height) > 0 if emitters.sides[m] == 2 else height > 0)
+        if not len(facing):
+            continue
+        live = polygon[: emitters.counts[m]]
+        # Lambert's factor is the same from either side of a flat polygon; point_polygon clips it to
+        # each point's tangent plane.
+        factor = point_polygon(at.points[facing], at.normals[facing], live)
+        lit = facing[factor > 0]
+        factor = factor[factor > 0]
+        if not len(lit):
+            continue
+        if visibility is not None:
+            spots = polygon_samples(polygon, int(emitters.counts[m]), per_polygon, seed + 7919 * m)
+            factor = factor * visible_fraction_of_polygon(spots, emitters.normal[m], int(emitters.sides[m]), at.select(lit), visibility)
+        total[lit] += factor[:, None] * emitters.exitance[m][None, :]
+    return total
+
+
+def sky_irradiance(sky: np.ndarray, at: ReceivingPoints, visibility: Visibility | None, seed: int = 0) -> np.ndarray:
     """(N, 3) irradiance from a uniform sky of radiance `sky` at infinity: pi L times the
-    cosine-weighted share of directions that escape the scene (stratified, the same for every VPL
-    up to its own frame)."""
+    cosine-weighted share of directions that escape the scene (stratified, the same for every
+    point up to its own frame; direction k leaves from origin k mod S)."""
+    points, normals = at.points, at.normals
     if visibility is None:
         return np.pi * np.broadcast_to(sky, (len(points), 3)).copy()
     square = _stratified_square(SKY_SAMPLES, seed)
@@ -181,7 +302,10 @@ def sky_irradiance(sky: np.ndarray, points: np.ndarray, normals: np.ndarray, vis
     tangent, bitangent = tangent_frame(normals)
     reach = visibility.diagonal * 4.0
     escaped = np.zeros(len(points))
-    for x, y, z in local:
+    for k, (x, y, z) in enumerate(local):
         direction = x * tangent + y * bitangent + z * normals
-        escaped += visibility.visible(points, normals, points + reach * direction, np.zeros_like(points))
+        # A direction below the surface itself (a shading normal tilted off it) is blocked by it.
+        above = np.einsum("nd,nd->n", direction, at.lift) > 0
+        origin = at.origin(k)
+        escaped += above & visibility.visible(origin, at.lift, origin + reach * direction, np.zeros_like(points))
     return np.pi * (escaped / len(local))[:, None] * sky[None, :]

@@ -18,11 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import clip_polygons, polygon_area_2d, polygon_area_3d, polygon_centroid_3d, triangle_normals
+from .geometry import clip_polygons, polygon_area_2d, polygon_area_3d, polygon_centroid_3d
+from .lightmap import barycentric, cover_texels, ragged_texels
 from .scene import Surface
 
-INSIDE_TOLERANCE = 1e-4  # texels; a centre on an edge counts as inside (xatlas puts chart borders on
-# texel centres, and its float32 UVs land within ~1e-6 texel of them)
 EDGE_TOLERANCE = 1e-3  # texels; UV edge endpoints this close are one point (float32 UVs of ~1e4 texels)
 COPLANAR_COS = 0.999  # neighbours whose normals are within ~2.6 degrees lie in one plane for a footprint
 SPILL_TOLERANCE = 1e-3  # texel areas; a merged footprint may differ this much from the region it covers (float32 UVs)
@@ -57,60 +56,15 @@ class VPLSet:
         return VPLSet(**{name: np.concatenate([getattr(p, name) for p in parts]) for name in VPLSet.__dataclass_fields__})
 
 
-def _ragged_texels(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """All integer (x, y) in each triangle's box [lo, hi]: returns owner triangle, x, y."""
-    size = np.maximum(hi - lo + 1, 0)
-    count = size[:, 0] * size[:, 1]
-    owner = np.repeat(np.arange(len(lo)), count)
-    start = np.concatenate([[0], np.cumsum(count)[:-1]])
-    local = np.arange(int(count.sum())) - start[owner]
-    x = lo[owner, 0] + local % np.maximum(size[owner, 0], 1)
-    y = lo[owner, 1] + local // np.maximum(size[owner, 0], 1)
-    return owner, x, y
-
-
-def _barycentric(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """(M, 2) points in (M, 2) triangles -> (M, 3) barycentric coordinates (degenerate -> -1s)."""
-    v0, v1, v2 = b - a, c - a, p - a
-    den = v0[:, 0] * v1[:, 1] - v1[:, 0] * v0[:, 1]
-    ok = np.abs(den) > 1e-300
-    safe = np.where(ok, den, 1.0)
-    beta = (v2[:, 0] * v1[:, 1] - v1[:, 0] * v2[:, 1]) / safe
-    gamma = (v0[:, 0] * v2[:, 1] - v2[:, 0] * v0[:, 1]) / safe
-    bary = np.stack([1.0 - beta - gamma, beta, gamma], axis=1)
-    bary[~ok] = -1.0
-    return bary
-
-
 def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
     """One VPL per lightmap texel whose centre falls on a patch of the surface, plus one at the
     centroid of any non-degenerate patch too small to contain a texel centre."""
     width, height = surface.lightmap_size
-    tris, patch_of_tri = surface.triangles()
-    slots = surface.triangle_corner_slots()
-    corner_xyz = surface.positions[tris]  # (T, 3, 3)
+    cover = cover_texels(surface)
+    texel, owner, bary = cover.texel, cover.owner, cover.bary
+    tris, patch_of_tri, corner_st, corner_xyz = cover.triangles, cover.patch_of_tri, cover.corner_st, cover.corner_xyz
+    normal, area3d, usable = cover.normal, cover.area, cover.usable
     texel_space = np.array([width, height], dtype=np.float64)
-    # Texel coordinates with texel centres on integers.
-    corner_st = surface.lightmap_uv[patch_of_tri[:, None], slots] * texel_space - 0.5  # (T, 3, 2)
-    normal, area3d = triangle_normals(corner_xyz)
-    area_st = np.abs(polygon_area_2d(corner_st))
-    scale = max(float(np.ptp(surface.positions, axis=0).max()), 1e-300)
-    usable = (area3d > 1e-12 * scale * scale) & (area_st > 1e-12)
-
-    lo = np.ceil(corner_st.min(axis=1) - INSIDE_TOLERANCE).astype(np.int64)
-    hi = np.floor(corner_st.max(axis=1) + INSIDE_TOLERANCE).astype(np.int64)
-    lo = np.clip(lo, 0, [width - 1, height - 1])
-    hi = np.clip(hi, 0, [width - 1, height - 1])
-    hi[~usable] = lo[~usable] - 1
-    owner, x, y = _ragged_texels(lo, hi)
-    centre = np.stack([x, y], axis=1).astype(np.float64)
-    bary = _barycentric(centre, corner_st[owner, 0], corner_st[owner, 1], corner_st[owner, 2])
-    inside = (bary >= -INSIDE_TOLERANCE).all(axis=1)
-    owner, x, y, bary = owner[inside], x[inside], y[inside], bary[inside]
-    texel = y * width + x
-    # A texel centre on an edge shared by two triangles belongs to the first one.
-    texel, first = np.unique(texel, return_index=True)
-    owner, bary = owner[first], bary[first]
     centre_st = np.stack([texel % width, texel // width], axis=1).astype(np.float64)
 
     patch = patch_of_tri[owner]
@@ -219,7 +173,7 @@ def _footprints(centre_st, owner, patch, texel, size, patch_st, internal, region
         width, height = size
         lo = np.clip(np.ceil(patch_st.min(axis=1) - 0.5).astype(np.int64), 0, [width - 1, height - 1])
         hi = np.clip(np.floor(patch_st.max(axis=1) + 0.5).astype(np.int64), 0, [width - 1, height - 1])
-        toucher, x, y = _ragged_texels(lo, hi)
+        toucher, x, y = ragged_texels(lo, hi)
         key = y * width + x
         sorted_texel = np.argsort(texel)
         at = np.clip(np.searchsorted(texel[sorted_texel], key), 0, count - 1)
@@ -244,7 +198,7 @@ def _footprints(centre_st, owner, patch, texel, size, patch_st, internal, region
     tri_st = corner_st[owner]
     flat = poly.reshape(-1, 2)
     rep = np.repeat(np.arange(count), FOOTPRINT_CORNERS)
-    bary = _barycentric(flat, tri_st[rep, 0], tri_st[rep, 1], tri_st[rep, 2])
+    bary = barycentric(flat, tri_st[rep, 0], tri_st[rep, 1], tri_st[rep, 2])
     world = np.einsum("mk,mkd->md", bary, corner_xyz[owner][rep]).reshape(count, FOOTPRINT_CORNERS, 3)
     return world, polygon_area_3d(world)
 
