@@ -61,8 +61,8 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
     centroid of any non-degenerate patch too small to contain a texel centre."""
     width, height = surface.lightmap_size
     cover = cover_texels(surface)
-    texel, owner, bary = cover.texel, cover.owner, cover.bary
-    tris, patch_of_tri, corner_st, corner_xyz = cover.triangles, cover.patch_of_tri, cover.corner_st, cover.corner_xyz
+    texel, owner = cover.texel, cover.owner
+    patch_of_tri, corner_st, corner_xyz = cover.patch_of_tri, cover.corner_st, cover.corner_xyz
     normal, area3d, usable = cover.normal, cover.area, cover.usable
     texel_space = np.array([width, height], dtype=np.float64)
     centre_st = np.stack([texel % width, texel // width], axis=1).astype(np.float64)

@@ -160,7 +160,7 @@ def test_hierarchical_bake_matches_the_dense_bake(monkeypatch):
 
 
 def test_memory_picks_the_hierarchy_when_the_matrix_does_not_fit():
-    """624 VPLs: the memory check needs about 60 MB (BYTES_PER_VPL) of 90 MB; the dense matrix
+    """624 VPLs: the memory check needs about 60 MB (checks.BYTES_PER_VPL) of 90 MB; the dense matrix
     (4 x 624^2 = 1.6 MB) may take half of 90 MB less what the VPLs hold, which is nothing, so "auto"
     solves on the cluster links, and still converges."""
     result = bake(scenes.cornell_box(), BakeSettings(spacing=0.25, threshold=1e-4, max_memory_bytes=90_000_000))
