@@ -11,12 +11,14 @@ from .effects import decide, decide_effects, reachable_patches
 from .lightmap import parametrize
 from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls, share_coincident
-from .direct import ReceivingPoints, area_lamp_polygon, lamp_irradiance, sky_irradiance
+from .direct import ReceivingPoints, area_lamp_polygon, emitter_irradiance, lamp_irradiance, sky_irradiance
 from .materials import vpl_colours
 from .scene import Scene
 from .checks import BYTES_PER_VPL, check_scene, memory_limit
 from .settings import BakeCancelled, BakeSettings
 from .solver import FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
+from .receivers import Receivers, texel_receivers
+from .texel_light import emitter_set, interpolation_stencil
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
 from .visibility import RAY_OFFSET, Visibility
 
@@ -104,6 +106,71 @@ def _lit_by_lamps_or_sky(scene: Scene, corners: np.ndarray, normals: np.ndarray)
     return lit
 
 
+def _two_level(settings: BakeSettings) -> bool:
+    """Whether the light is solved on elements at the spacing and each texel lit from them."""
+    if settings.two_level != "auto":
+        return settings.two_level == "on"
+    return settings.texel_size is not None and settings.texel_size < 0.99 * settings.spacing
+
+
+def _as_rgb(values: np.ndarray) -> np.ndarray:
+    """(N, C) values of a solve in three channels or in grey (C = 1) as (N, 3)."""
+    return values if values.shape[1] == 3 else np.repeat(values, 3, axis=1)
+
+
+def _texel_lightmaps(scene: Scene, settings: BakeSettings, elements: VPLSet, bounced: np.ndarray,
+                     visibility: Visibility | None, full: Visibility | None, report: BakeReport,
+                     tell: Callable[[str], None]) -> list[Lightmap | None]:
+    """Lightmaps at `settings.texel_size` whose texels take their direct light themselves and their
+    bounced light (`bounced`, (N, 3) irradiance F (B - E) of the elements) from the elements
+    around them (texel_light.py)."""
+    texel_size = settings.texel_size or settings.spacing
+    parts, layouts = [], []
+    for index, surface in enumerate(scene.surfaces):
+        if not surface.lightmap:
+            layouts.append(None)
+            continue
+        uv, size = parametrize(surface, texel_size, settings.padding)
+        layouts.append((uv, size))
+        parts.append(texel_receivers(replace(surface, lightmap_uv=uv, lightmap_size=size), index))
+        tell("lightmap UVs")
+    if not parts:
+        return [None] * len(scene.surfaces)
+    receivers = Receivers.concatenate(parts)
+    at = ReceivingPoints(receivers.position, receivers.shading, receivers.sub_points, receivers.normal)
+    incoming = np.zeros((len(receivers), 3))
+    for number, lamp in enumerate(scene.lamps):
+        if lamp.power > 0:
+            incoming += lamp_irradiance(lamp, at, full, seed=number)
+            tell("direct light")
+    if scene.sky.max() > 0:
+        incoming += sky_irradiance(scene.sky, at, full)
+    emitters = emitter_set(scene, elements)
+    if len(emitters):
+        incoming += emitter_irradiance(emitters, at, visibility)
+    tell("bounced light")
+    stencil = interpolation_stencil(receivers, elements, settings.spacing, visibility)
+    incoming += stencil.apply(bounced)
+    if stencil.orphans:
+        report.notes.append(f"{stencil.orphans} texels found no element to take bounced light from")
+    report.texel_count = len(receivers)
+    if settings.store == "irradiance":
+        value = incoming
+    else:
+        value = receivers.emission + np.minimum(receivers.reflectance, REFLECTANCE_CAP) * incoming
+    lightmaps: list[Lightmap | None] = []
+    for index, (surface, layout) in enumerate(zip(scene.surfaces, layouts)):
+        if layout is None:
+            lightmaps.append(None)
+            continue
+        uv, (width, height) = layout
+        mine = receivers.surface == index
+        image, covered = splat_radiance(width, height, receivers.texel[mine], value[mine])
+        image, covered = dilate(image, covered, settings.dilation)
+        lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
+    return lightmaps
+
+
 def _light_decisions(scene: Scene, textured: bool) -> list[EffectDecision]:
     """Lamps, sky and textures are simulated exactly when the scene has them."""
     lamps = [lamp for lamp in scene.lamps if lamp.power > 0 and lamp.colour.max() > 0]
@@ -138,6 +205,7 @@ def bake(
             progress(Progress(phase, shots, residual))
 
     check_scene(scene, settings, report.notes)
+    two_level = _two_level(settings)
     phase_done("check")
 
     tell("lightmap UVs")
@@ -197,10 +265,10 @@ def bake(
     vpls = kernel.vpls  # footprints partly inside closed objects moved to their open part
     report.effects += _light_decisions(scene, textured=any((s.reflectance_texture >= 0).any() or (s.emission_texture >= 0).any() for s in scene.surfaces))
     direct = np.zeros((len(vpls), 3))
+    # Lamps and the sky may lie outside every convex region: their rays see every triangle that
+    # lies in front of some surface, even in a convex enclosure.
+    full = Visibility(tris[shadowing], diagonal) if (scene.lamps or scene.sky.max() > 0) and shadowing.any() else None
     if scene.lamps or scene.sky.max() > 0:
-        # Lamps and the sky may lie outside every convex region: their rays see every triangle that
-        # lies in front of some surface, even in a convex enclosure.
-        full = Visibility(tris[shadowing], diagonal) if shadowing.any() else None
         for number, lamp in enumerate(scene.lamps):
             if lamp.power > 0:
                 direct += lamp_irradiance(lamp, ReceivingPoints.at(vpls.position, vpls.normal), full, seed=number)
@@ -239,15 +307,23 @@ def bake(
     phase_done("solve")
     tell("textures", result.shots, result.residual)
 
-    lightmaps = []
-    for index, (surface, (uv, (width, height))) in enumerate(zip(scene.surfaces, uvs)):
-        if not surface.lightmap:
-            lightmaps.append(None)
-            continue
-        mine = vpls.surface == index
-        # A texel holds the mean over its area: the part inside a closed object is black.
-        image, covered = splat_radiance(width, height, vpls.texel[mine], radiosity[mine] * kernel.open_share[mine, None])
-        image, covered = dilate(image, covered, settings.dilation)
-        lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
+    if two_level:
+        bounced = _as_rgb(result.product(result.radiosity - emission)) if result.product is not None else np.zeros((len(vpls), 3))
+        lightmaps = _texel_lightmaps(scene, settings, vpls, bounced, visibility, full, report, tell)
+    else:
+        store = radiosity
+        if settings.store == "irradiance":
+            gathered = _as_rgb(result.product(result.radiosity)) if result.product is not None else np.zeros((len(vpls), 3))
+            store = direct + gathered
+        lightmaps = []
+        for index, (surface, (uv, (width, height))) in enumerate(zip(scene.surfaces, uvs)):
+            if not surface.lightmap:
+                lightmaps.append(None)
+                continue
+            mine = vpls.surface == index
+            # A texel holds the mean over its area: the part inside a closed object is black.
+            image, covered = splat_radiance(width, height, vpls.texel[mine], store[mine] * kernel.open_share[mine, None])
+            image, covered = dilate(image, covered, settings.dilation)
+            lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
     phase_done("textures")
     return BakeResult(lightmaps, report, vpls.position, radiosity, vpls.surface)

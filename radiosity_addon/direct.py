@@ -269,8 +269,10 @@ def emitter_irradiance(emitters: EmitterSet, at: ReceivingPoints, visibility: Vi
     per_polygon = max(1, samples // max(len(emitters), 1))
     for m in range(len(emitters)):
         polygon = emitters.polygons[m]
+        # Points in the polygon's own plane (the emitter's texels, coplanar neighbours) see none of it.
         height = (at.points - polygon[0]) @ emitters.normal[m]
-        facing = np.flatnonzero(np.abs(height) > 0 if emitters.sides[m] == 2 else height > 0)
+        off_plane = 1e-6 * np.sqrt(emitters.area[m])
+        facing = np.flatnonzero(np.abs(height) > off_plane if emitters.sides[m] == 2 else height > off_plane)
         if not len(facing):
             continue
         live = polygon[: emitters.counts[m]]

@@ -26,6 +26,7 @@ class BakeReport:
     remaining unshot power x rho_max / (1 - rho_max) over the emitted power."""
 
     vpl_count: int = 0
+    texel_count: int = 0  # lightmap texels lit from the elements (0: every texel is a VPL)
     patch_count: int = 0
     shots: int = 0  # progressive shots (shooting solve)
     gathers: int = 0  # products with the factor matrix or the cluster links (gathering solves)

@@ -30,6 +30,9 @@ class BakeSettings:
     max_memory_bytes: refuse settings whose estimated memory exceeds this (None: 3/4 of physical memory).
     texel_size:    lightmap texel side in scene units (None: the spacing). Finer than the spacing, the
                    light is solved at the spacing and each texel gathers its own direct light.
+    two_level:     "on" solves the light on elements at the spacing and lights each lightmap texel
+                   from them (direct light per texel, bounced light interpolated); "off" makes every
+                   texel an element; "auto" chooses "on" when texels are finer than the spacing.
     store:         what a lightmap texel holds: "irradiance", the light arriving (over pi, so a white
                    surface shows it as is; the material multiplies it by its own colour), or
                    "radiosity", the light leaving (albedo and emission included).
@@ -47,6 +50,7 @@ class BakeSettings:
     padding: int = 2
     max_memory_bytes: int | None = None
     texel_size: float | None = None
+    two_level: str = "auto"
     store: str = "radiosity"
 
     def validate(self) -> None:
@@ -57,7 +61,7 @@ class BakeSettings:
             raise BakeInputError(f"setting 'spacing' must be a positive number of scene units, got {self.spacing!r}")
         if self.threshold is not None and not (math.isfinite(self.threshold) and 0 < self.threshold < 1):
             raise BakeInputError(f"setting 'threshold' must be in (0, 1), got {self.threshold!r}")
-        for name in ("visibility", "colour", "interreflection", "unreachable"):
+        for name in ("visibility", "colour", "interreflection", "unreachable", "two_level"):
             if getattr(self, name) not in AUTO_ON_OFF:
                 raise BakeInputError(f"setting '{name}' must be one of {AUTO_ON_OFF}, got {getattr(self, name)!r}")
         if self.max_shots is not None and self.max_shots < 1:

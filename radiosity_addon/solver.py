@@ -59,6 +59,9 @@ class SolveResult:
     sweeps: int = 0  # gathers over all VPLs (matrix-vector products) in a gathering solve
     links: int = 0  # cluster and pair links of the hierarchical solve
     method: str = "southwell"  # "southwell", "accelerated" (dense matrix) or "hierarchical" (cluster links)
+    # The factor operator the solve used, x (N, C) -> F x: what each VPL gathers from values x over
+    # the others (the irradiance F B from radiosity B). None when nothing shot.
+    product: Callable[[np.ndarray], np.ndarray] | None = None
 
 
 # Memory for remembering each shooter's receivers and form factors, visibility included, so a VPL
@@ -549,6 +552,7 @@ def solve(
             sweeps=sweeps,
             method=method,
             links=link_count,
+            product=product,
         )
 
     def display_converged() -> bool:
@@ -595,6 +599,15 @@ def solve(
 
     stop_reason, converged, shots = shoot()
     history.append((shots, residual_now()))
+
+    def shot_product(x: np.ndarray) -> np.ndarray:
+        """F x from every VPL's shot factors (cached for those that shot)."""
+        out = np.zeros((len(x),) + x.shape[1:])
+        for shooter in np.flatnonzero(np.abs(x).reshape(len(x), -1).max(axis=1) > 0):
+            receivers, factor = kernel.shot(int(shooter))
+            out[receivers] += factor.astype(np.float64)[:, None] * x[shooter][None, :]
+        return out
+
     return SolveResult(
         radiosity=radiosity,
         unshot=unshot,
@@ -605,6 +618,7 @@ def solve(
         stop_reason=stop_reason,
         converged=converged,
         history=history,
+        product=shot_product,
     )
 
 
