@@ -13,12 +13,15 @@ from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls, share_coincident
 from .direct import ReceivingPoints, area_lamp_polygon, emitter_irradiance, lamp_irradiance, sky_irradiance
 from .materials import vpl_colours
-from .scene import Scene
-from .checks import BYTES_PER_VPL, check_scene, memory_limit
+from .scene import Scene, Surface
+from .checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
 from .settings import BakeCancelled, BakeSettings
 from .solver import FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
+from .prepare import prepare
 from .receivers import Receivers, texel_receivers
 from .texel_light import emitter_set, interpolation_stencil
+from .elements import cluster_elements, triangles_per_texel
+from .geometry import triangle_normals
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
 from .visibility import RAY_OFFSET, Visibility
 
@@ -106,11 +109,52 @@ def _lit_by_lamps_or_sky(scene: Scene, corners: np.ndarray, normals: np.ndarray)
     return lit
 
 
-def _two_level(settings: BakeSettings) -> bool:
-    """Whether the light is solved on elements at the spacing and each texel lit from them."""
+# A surface with more patches than this per texel of the spacing is solved on clustered elements
+# (elements.py): its lightmap atlas at the spacing would hold far more texels than its area needs.
+CLUSTER_ABOVE_TRIANGLES_PER_TEXEL = 0.5
+# ... and so is one whose atlas at the spacing still holds more VPLs than this many times its area
+# over the spacing squared (a coarse mesh cut into many small charts), plus a few per chart.
+FRAGMENTED_ATLAS = 3.0
+
+
+def _surface_elements(surface: Surface, index: int, settings: BakeSettings, origin: np.ndarray):
+    """A surface's solve elements and, when they are the texels of its lightmap atlas at the
+    spacing, that atlas's UVs and size (else None: clustered elements, elements.py)."""
+    spacing = settings.spacing
+    if surface.lightmap_uv is None and triangles_per_texel(surface, spacing) > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:
+        return cluster_elements(surface, index, spacing, origin), None
+    if surface.lightmap_uv is None:
+        layout = parametrize(surface, spacing, settings.padding)
+    else:
+        layout = (surface.lightmap_uv, tuple(surface.lightmap_size))
+    sampled = replace(surface, lightmap_uv=layout[0], lightmap_size=layout[1])
+    part = place_vpls(sampled, index)
+    if surface.lightmap_uv is None and len(part) > FRAGMENTED_ATLAS * surface_area(surface).sum() / spacing**2 + 64:
+        return cluster_elements(surface, index, spacing, origin), None
+    if (sampled.reflectance_texture >= 0).any() or (sampled.emission_texture >= 0).any():
+        part.reflectance, part.emission = vpl_colours(sampled, part.patch, part.position)
+    return part, layout
+
+
+def _smooth_shaded(surface: Surface) -> bool:
+    """Whether the surface's shading normals bend away from its faces' (by more than ~2 degrees)."""
+    if surface.corner_normals is None:
+        return False
+    tris, patch_of_tri = surface.triangles()
+    normal, _ = triangle_normals(surface.positions[tris])
+    slots = surface.triangle_corner_slots()
+    shading = surface.corner_normals[patch_of_tri[:, None], slots]  # (T, 3, 3)
+    return bool((np.einsum("tkd,td->tk", shading, normal) < 0.9994).any())
+
+
+def _two_level(settings: BakeSettings, scene: Scene, clustered: bool) -> bool:
+    """Whether the light is solved on elements at the spacing and each texel lit from them: when
+    asked, or when texels are finer than the spacing, some surface is solved on clustered elements,
+    or some surface is smooth-shaded (texels then weigh light by their own shading normals)."""
     if settings.two_level != "auto":
         return settings.two_level == "on"
-    return settings.texel_size is not None and settings.texel_size < 0.99 * settings.spacing
+    finer = settings.texel_size is not None and settings.texel_size < 0.99 * settings.spacing
+    return finer or clustered or any(_smooth_shaded(s) for s in scene.surfaces)
 
 
 def _as_rgb(values: np.ndarray) -> np.ndarray:
@@ -118,19 +162,24 @@ def _as_rgb(values: np.ndarray) -> np.ndarray:
     return values if values.shape[1] == 3 else np.repeat(values, 3, axis=1)
 
 
-def _texel_lightmaps(scene: Scene, settings: BakeSettings, elements: VPLSet, bounced: np.ndarray,
+def _texel_lightmaps(scene: Scene, settings: BakeSettings, element_layouts: list, elements: VPLSet, bounced: np.ndarray,
                      visibility: Visibility | None, full: Visibility | None, report: BakeReport,
                      tell: Callable[[str], None]) -> list[Lightmap | None]:
     """Lightmaps at `settings.texel_size` whose texels take their direct light themselves and their
     bounced light (`bounced`, (N, 3) irradiance F (B - E) of the elements) from the elements
-    around them (texel_light.py)."""
+    around them (texel_light.py). A surface whose elements are the texels of its atlas at the
+    texel size keeps that atlas."""
     texel_size = settings.texel_size or settings.spacing
+    same_size = texel_size == settings.spacing
     parts, layouts = [], []
     for index, surface in enumerate(scene.surfaces):
         if not surface.lightmap:
             layouts.append(None)
             continue
-        uv, size = parametrize(surface, texel_size, settings.padding)
+        if same_size and element_layouts[index] is not None:
+            uv, size = element_layouts[index]
+        else:
+            uv, size = parametrize(surface, texel_size, settings.padding)
         layouts.append((uv, size))
         parts.append(texel_receivers(replace(surface, lightmap_uv=uv, lightmap_size=size), index))
         tell("lightmap UVs")
@@ -205,33 +254,30 @@ def bake(
             progress(Progress(phase, shots, residual))
 
     check_scene(scene, settings, report.notes)
-    two_level = _two_level(settings)
+    prepared, notes = prepare(scene)
+    scene = prepared.scene
+    report.notes += notes
     phase_done("check")
 
     tell("lightmap UVs")
-    uvs: list[tuple[np.ndarray, tuple[int, int]]] = []
-    for surface in scene.surfaces:
-        if surface.lightmap_uv is None:
-            uvs.append(parametrize(surface, settings.spacing, settings.padding))
-        else:
-            uvs.append((surface.lightmap_uv, tuple(surface.lightmap_size)))
-        tell("lightmap UVs")
-    phase_done("lightmap")
-
+    corners = np.concatenate([s.positions for s in scene.surfaces])
+    low = corners.min(axis=0)
+    uvs: list[tuple[np.ndarray, tuple[int, int]] | None] = []
     parts = []
-    for index, (surface, (uv, size)) in enumerate(zip(scene.surfaces, uvs)):
-        sampled = replace(surface, lightmap_uv=uv, lightmap_size=size)
-        part = place_vpls(sampled, index)
-        if (sampled.reflectance_texture >= 0).any() or (sampled.emission_texture >= 0).any():
-            part.reflectance, part.emission = vpl_colours(sampled, part.patch, part.position)
+    for index, surface in enumerate(scene.surfaces):
+        part, layout = _surface_elements(surface, index, settings, low)
+        uvs.append(layout)
         if (part.reflectance > REFLECTANCE_CAP).any():  # flat or textured (a texture times a factor)
             report.notes.append(f"object '{surface.name}': reflectance above {REFLECTANCE_CAP} clamped to {REFLECTANCE_CAP}")
         part.reflectance = np.minimum(part.reflectance, REFLECTANCE_CAP)
         parts.append(part)
+        tell("lightmap UVs")
+    two_level = _two_level(settings, scene, any(layout is None for layout in uvs))
+    phase_done("lightmap")
+
     # Coincident layers (duplicated faces, an emitter laid on its ceiling) shoot as one surface; planes
     # closer than the visibility ray offset are one plane, since rays cannot tell them apart.
-    corners = np.concatenate([s.positions for s in scene.surfaces])
-    diagonal = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0))) or 1.0
+    diagonal = float(np.linalg.norm(corners.max(axis=0) - low)) or 1.0
     vpls = share_coincident(VPLSet.concatenate(parts), RAY_OFFSET * diagonal)
     vpls, unreachable = _drop_unreachable(scene, vpls, settings.unreachable)
     report.vpl_count = len(vpls)
@@ -261,7 +307,7 @@ def bake(
     # already hold, at most its own cap; otherwise the solve shoots (memory O(N)).
     limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else memory_limit()
     kernel = ShotKernel(vpls, visibility, matrix_bytes=int(min(FACTOR_MATRIX_BYTES, 0.5 * limit - BYTES_PER_VPL * len(vpls))),
-                        patch_ids=patch_base[vpls.surface] + vpls.patch, should_cancel=should_cancel)
+                        patch_ids=patch_base[vpls.surface] + vpls.patch, should_cancel=should_cancel, probed=vpls.exact_footprint)
     vpls = kernel.vpls  # footprints partly inside closed objects moved to their open part
     report.effects += _light_decisions(scene, textured=any((s.reflectance_texture >= 0).any() or (s.emission_texture >= 0).any() for s in scene.surfaces))
     direct = np.zeros((len(vpls), 3))
@@ -309,7 +355,7 @@ def bake(
 
     if two_level:
         bounced = _as_rgb(result.product(result.radiosity - emission)) if result.product is not None else np.zeros((len(vpls), 3))
-        lightmaps = _texel_lightmaps(scene, settings, vpls, bounced, visibility, full, report, tell)
+        lightmaps = _texel_lightmaps(scene, settings, uvs, vpls, bounced, visibility, full, report, tell)
     else:
         store = radiosity
         if settings.store == "irradiance":
@@ -325,5 +371,6 @@ def bake(
             image, covered = splat_radiance(width, height, vpls.texel[mine], store[mine] * kernel.open_share[mine, None])
             image, covered = dilate(image, covered, settings.dilation)
             lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
+    lightmaps = [None if lm is None else replace(lm, uv=prepared.caller_uv(index, lm.uv)) for index, lm in enumerate(lightmaps)]
     phase_done("textures")
-    return BakeResult(lightmaps, report, vpls.position, radiosity, vpls.surface)
+    return BakeResult(lightmaps, report, vpls.position + prepared.centre, radiosity, vpls.surface)

@@ -17,7 +17,7 @@ BYTES_PER_VPL = 96 * 1024
 BYTES_PER_TEXEL = 64  # float64 splat, dilation and float32 RGBA
 
 
-def _surface_area(surface: Surface) -> np.ndarray:
+def surface_area(surface: Surface) -> np.ndarray:
     tris, patch_of_tri = surface.triangles()
     corners = surface.positions[tris]
     area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
@@ -53,7 +53,7 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
         if (surface.reflectance > 1.0).any():
             raise BakeInputError(f"object '{name}' has a reflectance above 1, which would create energy")
         _check_textures(surface)
-        area = _surface_area(surface)
+        area = surface_area(surface)
         if not area.sum() > 0:
             raise BakeInputError(f"object '{name}' has zero surface area")
         if surface.lightmap_uv is not None and (surface.lightmap_size is None or min(surface.lightmap_size) < 1):

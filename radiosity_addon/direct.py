@@ -104,8 +104,10 @@ def _spot_mask(lamp: Lamp, towards: np.ndarray) -> np.ndarray:
     return t * t * (3.0 - 2.0 * t)
 
 
-def lamp_irradiance(lamp: Lamp, at: ReceivingPoints, visibility: Visibility | None, seed: int = 0) -> np.ndarray:
-    """(N, 3) irradiance (W/m^2) the lamp delivers to front-facing points, shadows included."""
+def lamp_irradiance(lamp: Lamp, at: ReceivingPoints, visibility: Visibility | None, seed: int = 0,
+                    samples: int = SOFT_SAMPLES) -> np.ndarray:
+    """(N, 3) irradiance (W/m^2) the lamp delivers to front-facing points, shadows included, from
+    `samples` shadow samples over a lamp with a size (a sphere, a sun's disc, an area)."""
     points, normals = at.points, at.normals
     count = len(points)
     total = np.zeros(count)
@@ -122,14 +124,14 @@ def lamp_irradiance(lamp: Lamp, at: ReceivingPoints, visibility: Visibility | No
         falloff = distance2 + (lamp.radius**2 if lamp.soft_falloff else 0.0)
         total = lamp.power / (4.0 * np.pi) * np.clip(cosine, 0.0, None) / falloff * _spot_mask(lamp, -towards)
         if lamp.radius > 0 and visibility is not None:
-            total = total * _visible_fraction_of_sphere(lamp, at, towards, total > 0, visibility, seed)
+            total = total * _visible_fraction_of_sphere(lamp, at, towards, total > 0, visibility, seed, samples)
         else:
             total = total * _visible_share(total > 0, at, visibility, target=lamp.position)
     elif lamp.kind == "sun":
         directions = [-lamp.direction]
         if lamp.radius > 0:
             u, v = tangent_frame(-lamp.direction)
-            square = _stratified_square(SOFT_SAMPLES, seed)
+            square = _stratified_square(samples, seed)
             cos_max = np.cos(lamp.radius)
             cos_t = 1.0 - square[:, 0] * (1.0 - cos_max)
             sin_t = np.sqrt(1.0 - cos_t * cos_t)
@@ -150,7 +152,7 @@ def lamp_irradiance(lamp: Lamp, at: ReceivingPoints, visibility: Visibility | No
             exact[in_front] = np.pi * radiance * point_polygon(points[in_front], normals[in_front], polygon)
         total = exact
         if visibility is not None and in_front.any():
-            total = exact * _visible_fraction_of_area(lamp, at, visibility, seed)
+            total = exact * _visible_fraction_of_area(lamp, at, visibility, seed, samples)
     else:
         raise ValueError(f"lamp '{lamp.name}' has unknown kind {lamp.kind!r}")
     return total[:, None] * lamp.colour[None, :]
@@ -176,7 +178,7 @@ def _visible_share(lit: np.ndarray, at: ReceivingPoints, visibility: Visibility 
 
 
 def _visible_fraction_of_sphere(lamp: Lamp, at: ReceivingPoints, towards: np.ndarray, lit: np.ndarray,
-                                visibility: Visibility, seed: int) -> np.ndarray:
+                                visibility: Visibility, seed: int, samples: int) -> np.ndarray:
     """Share of a spherical lamp's disc, seen from each lit point, that the point sees: stratified
     area-uniform samples on the disc through the lamp's centre facing the point."""
     fraction = np.ones(len(at.points))
@@ -185,7 +187,7 @@ def _visible_fraction_of_sphere(lamp: Lamp, at: ReceivingPoints, towards: np.nda
         return fraction
     axis = towards[index]
     u, v = tangent_frame(axis)
-    square = _stratified_square(SOFT_SAMPLES, seed)
+    square = _stratified_square(samples, seed)
     radius = lamp.radius * np.sqrt(square[:, 0])
     angle = 2 * np.pi * square[:, 1]
     seen = np.zeros(len(index))
@@ -197,14 +199,14 @@ def _visible_fraction_of_sphere(lamp: Lamp, at: ReceivingPoints, towards: np.nda
     return fraction
 
 
-def _visible_fraction_of_area(lamp: Lamp, at: ReceivingPoints, visibility: Visibility, seed: int) -> np.ndarray:
+def _visible_fraction_of_area(lamp: Lamp, at: ReceivingPoints, visibility: Visibility, seed: int, samples: int) -> np.ndarray:
     """Share of an area lamp's unoccluded contribution that each point sees, from stratified
     samples on the lamp (`visible_fraction_of_polygon`)."""
     u = lamp.axis_u
     v = np.cross(lamp.direction, u)
     round_shape = lamp.shape in ("disk", "ellipse")
     sx, sy = lamp.size if lamp.shape in ("rectangle", "ellipse") else (lamp.size[0], lamp.size[0])
-    square = _stratified_square(SOFT_SAMPLES, seed)
+    square = _stratified_square(samples, seed)
     if round_shape:  # concentric-free polar map: area-uniform on the ellipse
         radius = np.sqrt(square[:, 0])
         angle = 2 * np.pi * square[:, 1]

@@ -35,7 +35,9 @@ class VPLSet:
     position, normal (N, 3); area (N,); reflectance, emission (N, 3);
     surface (N,) index into scene.surfaces; patch (N,) patch index within its surface;
     texel (N,) flat texel index y * width + x in its surface's lightmap, -1 if it owns none;
-    footprint (N, 8, 3) world-space polygon it stands for (unused corners repeat corner 0).
+    footprint (N, 8, 3) world-space polygon it stands for (unused corners repeat corner 0);
+    exact_footprint (N,) whether that polygon is the surface itself (a texel's or a patch's) rather
+    than a square standing in for a clustered element's area (elements.py).
     """
 
     position: np.ndarray
@@ -47,6 +49,7 @@ class VPLSet:
     patch: np.ndarray
     texel: np.ndarray
     footprint: np.ndarray
+    exact_footprint: np.ndarray
 
     def __len__(self) -> int:
         return len(self.area)
@@ -122,6 +125,7 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
         patch=patch,
         texel=texel,
         footprint=footprint,
+        exact_footprint=np.ones(count, dtype=bool),
     )
 
 

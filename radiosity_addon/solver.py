@@ -109,6 +109,9 @@ class ShotKernel:
     workers: int = 0  # threads for the matrix assembly; 0: one per CPU
     patch_ids: np.ndarray | None = None  # (N,) each VPL's patch in the numbering of Visibility's triangle_patch
     should_cancel: Callable[[], bool] | None = None  # polled while footprints are probed
+    # (N,) which VPLs' footprints are the surface itself (texels), so may be probed for parts inside
+    # closed objects; None: all. Clustered elements' square footprints only stand in for their area.
+    probed: np.ndarray | None = None
     # Pairs within this many radii get footprint-integrated factors, not the point-disc kernel
     # (MID_FIELD_RADII unless widened by `prepare` for a highly reflective scene); None: not chosen yet.
     mid_field_radii: float | None = None
@@ -151,9 +154,13 @@ class ShotKernel:
         Footprints wholly inside keep their position and get no area: they shoot nothing."""
         v = self.vpls
         near_in = self._inside(self._near_points)
+        if self.probed is not None:
+            near_in &= self.probed[:, None]
         if not near_in.any():
             return
         mid_in = self._inside(self._mid_points)
+        if self.probed is not None:
+            mid_in &= self.probed[:, None]
         open_near = np.where(near_in, 0.0, self._near_weights)
         share = np.where(near_in.any(axis=1), open_near.sum(axis=1), 1.0)
         touched = np.flatnonzero(near_in.any(axis=1))
@@ -172,16 +179,19 @@ class ShotKernel:
         """(N, P) which quadrature points of each footprint lie inside a closed object, probed in
         chunks of PROBES_PER_CALL points with a cancel check between them."""
         count = points.shape[1]
-        flat = points.reshape(-1, 3)
-        normals = np.repeat(self.vpls.normal, count, axis=0)
-        patches = None if self.patch_ids is None else np.repeat(self.patch_ids, count)
+        rows = np.arange(len(self.vpls)) if self.probed is None else np.flatnonzero(self.probed)
+        flat = points[rows].reshape(-1, 3)
+        normals = np.repeat(self.vpls.normal[rows], count, axis=0)
+        patches = None if self.patch_ids is None else np.repeat(self.patch_ids[rows], count)
         inside = np.empty(len(flat), dtype=bool)
         for s in range(0, len(flat), PROBES_PER_CALL):
             if self.should_cancel is not None and self.should_cancel():
                 raise BakeCancelled("bake cancelled")
             part = slice(s, s + PROBES_PER_CALL)
             inside[part] = self.visibility.enclosed(flat[part], normals[part], None if patches is None else patches[part])
-        return inside.reshape(len(self.vpls), count)
+        result = np.zeros((len(self.vpls), count), dtype=bool)
+        result[rows] = inside.reshape(len(rows), count)
+        return result
 
     def shot(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
         """Receivers and float32 form factors of a shot, from the cache when this VPL shot before.

@@ -88,6 +88,20 @@ class Visibility:
             inside &= back
         return inside
 
+    def first_hits(self, points: np.ndarray, lift: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M,) the triangle each ray from a surface point (lifted along `lift`) along its direction
+        meets first (-1: none) and whether it meets that triangle's front side (its winding's)."""
+        start = self.lift(points, lift)
+        direction = np.asarray(directions, dtype=np.float32)
+        reach = np.full(len(start), 2.0, dtype=np.float32)  # past the unit-sized scene
+        hit = self._scene.run(start, direction, query="INTERSECT", output=True, dists=reach)
+        self.rays_cast += len(start)
+        prim = np.asarray(hit["primID"]).astype(np.int64)
+        front = np.zeros(len(prim), dtype=bool)
+        found = prim >= 0
+        front[found] = np.einsum("nd,nd->n", direction[found], self._triangle_normal[prim[found]]) < 0.0
+        return prim, front
+
     def lift(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """(M, 3) float32 ray ends in Embree's coordinates: each point lifted off its surface by the
         offset along its normal (zero normals: not lifted). Precompute once for points queried often."""

@@ -1,0 +1,201 @@
+"""Which side of each face the scene is on, so that inside-out assets and faces with flipped normals
+bake as Cycles renders them: Cycles lights both sides of every face, a lightmap texel holds one.
+
+Faces joined by shared edges into one consistently wound sheet are turned together, as Blender's
+Recalculate Normals would: the winding is made consistent across each sheet first, then the sheet's
+faces vote, by area, on which way it faces, so a sheet never comes out speckled. Each patch looks out
+from both of its sides with a few probe rays. A side that sees clearly more of
+the scene (its rays meet geometry where the other side's escape: the inside of an inside-out room,
+the top of a floor facing down) is the one to bake, if any light reaches it. Where both sides see as much (a block inside a
+room, inside-out or not, or a lone plane), the side that receives clearly more light wins: direct
+light from lamps, the sky and emitting faces, carried two bounces further along the probe rays. A
+face is turned only when its front side is the clear loser, so a correctly modelled scene is left
+as it is; faces lit well on both sides (a wall lit from both rooms) keep their front and are
+reported. Emitting faces that emit from their front only are never turned: their side is meant.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .direct import ReceivingPoints, lamp_irradiance
+from .geometry import tangent_frame
+from .scene import Scene, Surface
+from .visibility import Visibility
+
+PROBES_PER_SIDE = 12  # cosine-distributed rays from each side of each patch
+SEES_MORE = 0.25  # a side whose rays meet geometry this much more often than the other's is the one
+DARKER = 0.5  # ... failing that, a front side lit less than this share of its back side is turned
+GLIMMER = 0.05  # ... and the side that sees more must get at least this share of the other's light
+BOTH_LIT = 0.2  # a face whose darker side still has this share of the other's light is lit on both
+BOUNCES = 2
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+@dataclass
+class Orientation:
+    """flip: per surface, (P,) which patches to turn; both_lit: per surface, how many patches are
+    lit on both sides (their front was kept); notes: one line per object with turned faces."""
+
+    flip: list[np.ndarray]
+    both_lit: list[int]
+    notes: list[str]
+
+
+def _patch_frames(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroids, unit normals (vector areas) and areas of every patch, numbered across surfaces."""
+    centres, normals, areas = [], [], []
+    for surface in scene.surfaces:
+        idx = surface.patch_corners.copy()
+        tri = idx[:, 3] < 0
+        idx[tri, 3] = idx[tri, 0]
+        xyz = surface.positions[idx]  # (P, 4, 3)
+        vector = 0.5 * np.cross(xyz[:, 2] - xyz[:, 0], xyz[:, 3] - xyz[:, 1])
+        area = np.linalg.norm(vector, axis=1)
+        centre = np.where(tri[:, None], xyz[:, :3].mean(axis=1), xyz.mean(axis=1))
+        centres.append(centre)
+        normals.append(vector / np.where(area > 0, area, 1.0)[:, None])
+        areas.append(area)
+    return np.concatenate(centres), np.concatenate(normals), np.concatenate(areas)
+
+
+def _probe_directions(normals: np.ndarray, seed: int) -> np.ndarray:
+    """(P, PROBES_PER_SIDE, 3) cosine-distributed directions about each normal, stratified and
+    rotated differently for every patch."""
+    rng = np.random.default_rng(seed)
+    k = np.arange(PROBES_PER_SIDE)
+    r = np.sqrt((k + rng.random((len(normals), PROBES_PER_SIDE))) / PROBES_PER_SIDE)
+    phi = 2.0 * np.pi * (k * 0.6180339887 + rng.random((len(normals), 1)))
+    u, v = tangent_frame(normals)
+    z = np.sqrt(np.clip(1.0 - r * r, 0.0, None))
+    return (r * np.cos(phi))[..., None] * u[:, None] + (r * np.sin(phi))[..., None] * v[:, None] + z[..., None] * normals[:, None]
+
+
+def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, seed: int = 0) -> Orientation:
+    """Decide the side to bake of every patch (module docstring). `visibility` traces all of the
+    scene's triangles, `patch_of_triangle` gives each triangle's patch in the numbering across
+    surfaces (`Scene.triangles`)."""
+    centre, normal, area = _patch_frames(scene)
+    count = len(centre)
+    first = np.cumsum([0] + [s.patch_count for s in scene.surfaces])
+    albedo = np.concatenate([s.reflectance @ LUMINANCE for s in scene.surfaces])
+    exitance = np.concatenate([s.emission @ LUMINANCE for s in scene.surfaces])
+    sides_emitting = np.concatenate([np.full(s.patch_count, s.emission_sides) for s in scene.surfaces])
+    live = area > 0
+    # side 0 is the front (along the normal), side 1 the back
+    hits = np.full((2, count, PROBES_PER_SIDE), -1, dtype=np.int64)
+    hit_front = np.zeros((2, count, PROBES_PER_SIDE), dtype=bool)
+    sky = float(scene.sky @ LUMINANCE)
+    lamp_light = np.zeros((2, count))
+    for side, sign in ((0, 1.0), (1, -1.0)):
+        facing = sign * normal
+        rows = np.flatnonzero(live)
+        directions = _probe_directions(facing[rows], seed + side)
+        origins = np.repeat(centre[rows], PROBES_PER_SIDE, axis=0)
+        lift = np.repeat(facing[rows], PROBES_PER_SIDE, axis=0)
+        prim, front = visibility.first_hits(origins, lift, directions.reshape(-1, 3))
+        hits[side, rows] = np.where(prim >= 0, patch_of_triangle[np.maximum(prim, 0)], -1).reshape(-1, PROBES_PER_SIDE)
+        hit_front[side, rows] = front.reshape(-1, PROBES_PER_SIDE)
+        at = ReceivingPoints.at(centre[rows], facing[rows])
+        for number, lamp in enumerate(scene.lamps):
+            if lamp.power > 0:
+                lamp_light[side, rows] += lamp_irradiance(lamp, at, visibility, seed=number, samples=1) @ LUMINANCE
+    seen = (hits >= 0).mean(axis=2)  # (2, P) share of each side's rays that meet geometry
+    escaped = 1.0 - seen
+    # Light leaving each side: its emission, plus albedo x (lamps + sky through the escaping rays +
+    # what the rays meet), iterated BOUNCES times.
+    emits = np.stack([exitance, np.where(sides_emitting == 2, exitance, 0.0)])
+    incoming = lamp_light + np.pi * sky * escaped
+    leaving = emits + albedo * incoming
+    target = np.where(hits >= 0, hits, 0)
+    target_side = np.where(hit_front, 0, 1)
+    for _ in range(BOUNCES):
+        gathered = np.where(hits >= 0, leaving[target_side, target], 0.0).mean(axis=2)
+        leaving = emits + albedo * (incoming + gathered)
+    light = incoming + np.where(hits >= 0, leaving[target_side, target], 0.0).mean(axis=2)
+    front_light, back_light = light
+    sees_back = seen[1] - seen[0] > SEES_MORE
+    sees_front = seen[0] - seen[1] > SEES_MORE
+    # Seeing more of the scene wins only if some light arrives there (a face turned towards nothing
+    # lit gains nothing); light wins where neither side sees clearly more.
+    prefer_back = (sees_back & (back_light > GLIMMER * front_light) & (back_light > 0)) | (~sees_front & (front_light < DARKER * back_light))
+    prefer_front = (sees_front & (front_light > GLIMMER * back_light) & (front_light > 0)) | (~sees_back & (back_light < DARKER * front_light))
+    vote = np.where(live, area * (prefer_back.astype(float) - prefer_front), 0.0)
+    fixed = (exitance > 0) & (sides_emitting == 1)
+    flip = np.zeros(count, dtype=bool)
+    for index, surface in enumerate(scene.surfaces):
+        mine = slice(first[index], first[index + 1])
+        flip[mine] = _sheet_flips(surface, vote[mine], area[mine])
+    flip &= ~fixed
+    brighter = np.maximum(front_light, back_light)
+    both = live & (np.minimum(front_light, back_light) >= BOTH_LIT * brighter) & (brighter > 0)
+    flips, both_lit, notes = [], [], []
+    for index, surface in enumerate(scene.surfaces):
+        mine = slice(first[index], first[index + 1])
+        flips.append(flip[mine].copy())
+        both_lit.append(int(both[mine].sum()))
+        turned = int(flip[mine].sum())
+        if turned:
+            notes.append(f"object '{surface.name}': {turned} of {surface.patch_count} faces face away from the scene; "
+                         "baked on the side the scene is on, as Cycles lights it")
+        if both_lit[-1]:
+            notes.append(f"object '{surface.name}': {both_lit[-1]} faces are lit on both sides; "
+                         "a lightmap holds one side, their front side was baked")
+    return Orientation(flips, both_lit, notes)
+
+
+def _sheets(surface: Surface) -> tuple[np.ndarray, np.ndarray]:
+    """Consistently wound sheets: (P,) a sheet label per patch and (P,) whether the patch is wound
+    against its sheet's reference. Two patches sharing an edge (used by exactly those two) belong
+    to one sheet, wound alike if they run along it in opposite directions. A sheet that cannot be
+    wound consistently (a Moebius strip) leaves each of its patches a sheet of its own."""
+    corners = surface.patch_corners
+    count = len(corners)
+    size = np.where(corners[:, 3] >= 0, 4, 3)
+    slot = np.arange(4)
+    start = corners
+    end = np.where(slot[None, :] + 1 < size[:, None], np.roll(corners, -1, axis=1), corners[:, :1])
+    live = slot[None, :] < size[:, None]
+    face = np.repeat(np.arange(count), 4).reshape(count, 4)[live]
+    a, b = start[live], end[live]
+    forward = a < b
+    key = np.where(forward, a, b) * (int(len(surface.positions)) + 1) + np.where(forward, b, a)
+    order = np.argsort(key, kind="stable")
+    key, face, forward = key[order], face[order], forward[order]
+    _, first, uses = np.unique(key, return_index=True, return_counts=True)
+    pair = first[uses == 2]
+    f, g = face[pair], face[pair + 1]
+    alike = forward[pair] != forward[pair + 1]
+    # Nodes (patch, 0) and (patch, 1): a patch as wound, and turned.
+    link = np.concatenate([np.stack([2 * f, 2 * g + ~alike], axis=1), np.stack([2 * f + 1, 2 * g + alike], axis=1)])
+    label = np.arange(2 * count)
+    while len(link):
+        lowest = np.minimum(label[link[:, 0]], label[link[:, 1]])
+        updated = label.copy()
+        np.minimum.at(updated, link[:, 0], lowest)
+        np.minimum.at(updated, link[:, 1], lowest)
+        updated = updated[updated]
+        if np.array_equal(updated, label):
+            break
+        label = updated
+    as_wound, turned = label[0::2], label[1::2]
+    orientable = as_wound != turned
+    sheet = np.where(orientable, np.minimum(as_wound, turned), 2 * count + np.arange(count))
+    against = orientable & (turned < as_wound)
+    return sheet, against
+
+
+def _sheet_flips(surface: Surface, vote: np.ndarray, area: np.ndarray) -> np.ndarray:
+    """(P,) which patches to turn: each sheet (`_sheets`) faces the way its patches' area-weighted
+    votes (positive: turn this patch) say, or, when they are split within a twentieth of its area,
+    the way most of its area already faces."""
+    sheet, against = _sheets(surface)
+    _, sheet = np.unique(sheet, return_inverse=True)
+    sheet = sheet.reshape(-1)
+    sign = np.where(against, -1.0, 1.0)  # a vote for turning a patch wound against its sheet keeps the sheet
+    votes = np.bincount(sheet, weights=vote * sign)
+    total = np.bincount(sheet, weights=area)
+    wound_against = np.bincount(sheet, weights=area * against)
+    turn_sheet = np.where(np.abs(votes) > 0.05 * total, votes > 0, wound_against > 0.5 * total)
+    return turn_sheet[sheet] != against
