@@ -1,8 +1,13 @@
-"""What accuracy costs in time, ours next to Cycles (issue 4). One command:
+"""What accuracy costs in time, ours next to Cycles. One command:
 
-    /work/venv/bin/python bench/accuracy_study.py            # full study, ~45 min on 2 cores
-    /work/venv/bin/python bench/accuracy_study.py --quick    # a smoke run of every step, ~2 min
-    /work/venv/bin/python bench/accuracy_study.py --scenes doorway   # measure one reference scene again
+    .venv/bin/python bench/accuracy_study.py            # full study, ~45 min on 2 cores; writes docs/
+    .venv/bin/python bench/accuracy_study.py --quick    # smoke run of every step, under a minute; writes out/accuracy-quick/
+    .venv/bin/python bench/accuracy_study.py --scenes doorway   # measure one reference scene again
+    .venv/bin/python bench/accuracy_study.py --replot   # tables, summary and plots again from docs/accuracy.json
+
+A full run writes into --out (default docs/); a --quick run never writes docs/ (default
+out/accuracy-quick/, and --out docs is refused), so the committed results stay what the full study
+measured.
 
 Writes docs/accuracy.csv (one row per scene x method x setting), docs/accuracy_reference.csv (the
 Cycles references of each reference scene and spacing, and their noise), docs/accuracy_ratio.csv
@@ -61,6 +66,7 @@ from radiosity_addon.settings import BakeSettings  # noqa: E402
 from truth import lambert_polygon, metrics, texel_average  # noqa: E402
 
 DOCS = ROOT / "docs"
+QUICK_OUT = ROOT / "out" / "accuracy-quick"  # where --quick writes (out/ is git-ignored)
 # Scenes whose truth is Cycles: name -> (factory, title).
 REFERENCE_SCENES = {"cornell": (cornell_box, "Cornell box"), "doorway": (doorway_rooms, "Two rooms lit through a doorway")}
 EMITTER_SQUARE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=np.float64)
@@ -380,7 +386,7 @@ def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
         fig, axes = plt.subplots(2, 2, figsize=(14, 11))
         for ax, (metric, label) in zip(axes.ravel(), REFERENCE_METRICS):
             ax.set_title(label)
-            _reference_axes(ax, rows, ref_rows, scene, metric, plt, _baseline_rows(out_dir))
+            _reference_axes(ax, rows, ref_rows, scene, metric, plt, _baseline_rows())
             _log_axes(ax, label)
         fig.suptitle(f"{REFERENCE_SCENES[scene][1]}, error vs wall time (log-log): ours, one line per threshold, points = spacings h;\n"
                      "Cycles Diffuse bake, one line per spacing, points = samples per texel")
@@ -389,9 +395,10 @@ def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
         plt.close(fig)
 
 
-def _baseline_rows(out_dir: Path) -> list:
-    """Our rows measured before issue 7 (docs/accuracy_baseline.json), drawn for comparison."""
-    path = out_dir / "accuracy_baseline.json"
+def _baseline_rows() -> list:
+    """The baseline engine's rows (docs/accuracy_baseline.json: plain progressive shooting with
+    per-shooter factors, same scenes and references), drawn for comparison."""
+    path = DOCS / "accuracy_baseline.json"
     return json.loads(path.read_text())["rows"] if path.exists() else []
 
 
@@ -400,7 +407,7 @@ def _reference_axes(ax, rows, ref_rows, scene, metric, plt, baseline=()) -> None
     before = sorted((r["seconds"], r[metric]) for r in baseline if r["scene"] == scene and metric in r)
     if before:
         ax.plot([p[0] for p in before], [p[1] for p in before], "-", marker="s", color="0.6",
-                label="ours before issue 7 (shooting), threshold 0.001")
+                label="baseline: progressive shooting (accuracy_baseline.json), threshold 0.001")
     scene_refs = [r for r in ref_rows if r["scene"] == scene]
     spacings = sorted({r["spacing"] for r in members})
     reds = plt.get_cmap("autumn")
@@ -585,15 +592,20 @@ def _git_head() -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="Accuracy vs time study, ours and Cycles (see module docstring)")
-    parser.add_argument("--quick", action="store_true", help="small smoke run of every step (not for the docs)")
+    parser.add_argument("--quick", action="store_true", help=f"small smoke run of every step, into {QUICK_OUT.relative_to(ROOT)}/ "
+                                                             "unless --out says otherwise (never docs/)")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--ref-samples", type=int, default=8192)
-    parser.add_argument("--out", type=Path, default=DOCS)
+    parser.add_argument("--out", type=Path, help="results folder (default docs/; with --quick out/accuracy-quick/)")
     parser.add_argument("--skip-references", action="store_true", help="only the scenes with exact truth (no Cycles)")
     parser.add_argument("--replot", action="store_true", help="only redo tables, summary and plots from <out>/accuracy.json")
     parser.add_argument("--scenes", help="comma-separated reference scenes to measure again; their rows in <out>/accuracy.json "
                                          "are replaced, all other rows kept")
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = QUICK_OUT if args.quick else DOCS
+    if args.quick and args.out.resolve() == DOCS.resolve():
+        parser.error("--quick does not write docs/: its rows would replace the full study's (give another --out)")
     if args.replot:
         publish(json.loads((args.out / "accuracy.json").read_text()), args.out)
         return 0

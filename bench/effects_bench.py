@@ -1,10 +1,10 @@
-"""What each automatic effect decision saves (issue 6): bake time with the decision on auto against
-the same bake with the effect forced on, in the same run, median of several runs, on a scene that lets
-auto skip the effect. Also shows the auto result's largest difference from forced-on.
+"""What each automatic effect decision saves: bake time with the decision on auto against the same
+bake with the effect forced on, in the same run, median of several runs, on a scene that lets auto
+skip the effect. Also shows the auto result's largest difference from forced-on.
 
-    python bench/effects_bench.py [--runs 3]
+    .venv/bin/python bench/effects_bench.py [--runs 3] [--out docs/effects_bench.json]   # ~30 s
 
-Prints a table and writes docs/effects_bench.json. Not a timed test.
+Prints a table and writes --out (default docs/effects_bench.json). Not a timed test.
 """
 from __future__ import annotations
 
@@ -85,6 +85,7 @@ def main() -> None:
               f"x{row['speedup']:5.2f}  rays {row['auto_rays']:>9,} vs {row['forced_rays']:>9,}  "
               f"max diff {row['max_difference_relative_to_peak']:.1e}")
         print(f"    {row['auto_decision']}")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(dict(runs=args.runs, cases=rows), indent=2))
     print(f"wrote {args.out}")
 

@@ -1,20 +1,23 @@
-"""Engine benchmark (issues 2 and 7): how the bake's time grows with the number of VPLs, its memory,
-what each speed lever bought, the ray phase against raw Embree on the same rays, and how fast a
-cancel is honoured in each phase. Cornell box, threshold 1e-3, occlusion on.
+"""Engine benchmark: how the bake's time grows with the number of VPLs, its memory, what each speed
+lever bought, the ray phase against raw Embree on the same rays, and how fast a cancel is honoured
+in each phase. Cornell box, threshold 1e-3, occlusion on.
 
-    /work/venv/bin/python bench/engine_bench.py [--runs 3] [--baseline 80d0671]     # ~12 min
+    .venv/bin/python bench/engine_bench.py [--runs 3] [--baseline 80d0671]   # ~14 min; writes docs/
+    .venv/bin/python bench/engine_bench.py --quick    # every step on small bakes, ~2 min; writes out/engine-bench-quick/
+    .venv/bin/python bench/engine_bench.py --replot   # derived figures and the plot again from docs/engine_bench.json
 
-Prints the figures and writes docs/engine_bench.json and the plot docs/engine_scaling.png (`--replot`
-recomputes the derived figures from the JSON's rows and redraws it). Not a timed test: numbers depend on the machine
+Prints the figures and writes docs/engine_bench.json and the plot docs/engine_scaling.png beside it
+(`--replot` recomputes the derived figures from the JSON's rows and redraws it). `--quick` never
+writes docs/. Not a timed test: numbers depend on the machine
 and on what else runs on it, so every comparison is a ratio within one run of this script, each bake
 in its own process (peak memory is that process's maximum resident set), medians over the runs.
 
 - Scaling: spacings giving about 5k, 10k, 19k and 77k VPLs, each solved on the cluster links
   (method "hierarchical") and, where the dense matrix fits, on it (method "accelerated"): where they
-  cross sets solver.DENSE_UP_TO. time(4N) / time(N) from the hierarchical rows about 4x apart; the
+  cross (`crossover_vpls`, interpolated in log-log) sets solver.DENSE_UP_TO. time(4N) / time(N) from the hierarchical rows about 4x apart; the
   two methods' radiosities are compared wherever both ran (RMSE over the mean, reflectors).
-- Levers, at spacing 0.1 (2,977 VPLs): the engine as of `--baseline` (a commit before issue 7,
-  extracted with `git archive` into a temporary directory), today's kernel solved by shooting
+- Levers, at spacing 0.1 (2,977 VPLs): the baseline engine as of `--baseline` (plain progressive
+  shooting with per-shooter factors, extracted with `git archive` into a temporary directory), today's kernel solved by shooting
   (method "southwell": factors per shooter, each pair traced from both ends), the factor matrix
   with one thread and with one per CPU, and the cluster links. Radiosity differences are against
   the default bake.
@@ -47,6 +50,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 SCALING_SPACINGS = (0.077, 0.055, 0.0385, 0.01925)  # about 5k, 10k, 19k, 77k VPLs on the Cornell box
+QUICK_SCALING_SPACINGS = (0.2, 0.1)  # about 0.9k and 3k VPLs: every step of the bench, in minutes
+DOCS_OUT = ROOT / "docs" / "engine_bench.json"
+QUICK_OUT = ROOT / "out" / "engine-bench-quick" / "engine_bench.json"  # out/ is git-ignored
 DENSE_LARGEST_SPACING = 0.03  # finer than this the dense matrix does not fit (77k VPLs: 24 GB)
 LEVER_SPACING = 0.1
 
@@ -224,11 +230,33 @@ def scaling_steps(rows: list) -> list[dict]:
     return steps
 
 
+def crossover_vpls(rows: list) -> float | None:
+    """VPL count where the dense matrix stops being faster than the cluster links: the ratio of their
+    wall times at each spacing both ran, interpolated linearly in log(VPLs)-log(ratio) between the
+    last spacing where dense wins and the first where it loses; None if it never loses."""
+    dense = {r["spacing"]: r for r in rows if r.get("method") == "accelerated"}
+    points = sorted((r["vpls"], dense[r["spacing"]]["wall_seconds"] / r["wall_seconds"])
+                    for r in rows if r.get("method") == "hierarchical" and r["spacing"] in dense)
+    for (n0, q0), (n1, q1) in zip(points, points[1:]):
+        if q0 < 1.0 <= q1:
+            f = -np.log(q0) / (np.log(q1) - np.log(q0))
+            return float(np.exp(np.log(n0) + f * (np.log(n1) - np.log(n0))))
+    return None
+
+
+def derived(data: dict) -> dict:
+    """The figures computed from the rows (by a run and again by --replot)."""
+    steps = scaling_steps([r for r in data["scaling"] if r.get("method") == "hierarchical"])
+    exponent = max(step["exponent"] for step in steps)
+    return {"scaling_steps": steps, "scaling_exponent": exponent, "time_4n_over_n": 4 ** exponent,
+            "crossover_vpls": crossover_vpls(data["scaling"])}
+
+
 def plot_scaling(data: dict, path: Path) -> None:
-    """Whole-bake seconds against VPLs: today's engine on the cluster links and on the dense matrix
-    (this bench) beside the engine before issue 7 (the accuracy study's rows kept in
-    docs/accuracy_baseline.json; Cornell box, threshold 1e-3), with
-    slopes N^1.5 (the issue's sub-quadratic target, time(4N) <= 8 time(N)) and N^2 for reference,
+    """Whole-bake seconds against VPLs: the engine on the cluster links and on the dense matrix
+    (this bench) beside the baseline engine, plain progressive shooting (the accuracy study's rows
+    kept in docs/accuracy_baseline.json; Cornell box, threshold 1e-3), with
+    slopes N^1.5 (the sub-quadratic target, time(4N) <= 8 time(N)) and N^2 for reference,
     drawn from the hierarchical curve's first point."""
     import matplotlib
 
@@ -249,9 +277,9 @@ def plot_scaling(data: dict, path: Path) -> None:
     baseline_path = ROOT / "docs" / "accuracy_baseline.json"
     if baseline_path.exists():
         before = sorted((r["vpls"], r["seconds"]) for r in json.loads(baseline_path.read_text())["rows"] if r["scene"] == "cornell")
-        ax.plot([b[0] for b in before], [b[1] for b in before], "s-", color="0.5", label="before issue 7: shooting (accuracy study rows)")
+        ax.plot([b[0] for b in before], [b[1] for b in before], "s-", color="0.5", label="baseline: progressive shooting (accuracy_baseline.json)")
     if shooting is not None:
-        ax.plot([shooting["vpls"]], [shooting["wall_seconds"]], "s", color="0.3", label="before issue 7, re-run by this bench")
+        ax.plot([shooting["vpls"]], [shooting["wall_seconds"]], "s", color="0.3", label="baseline, re-run by this bench")
     grid = np.geomspace(n.min(), n.max(), 20)
     for power, style in ((1.5, ":"), (2.0, "--")):
         ax.plot(grid, t[0] * (grid / n[0]) ** power, style, color="tab:blue", lw=0.8, label=f"slope N^{power:g} from the first point")
@@ -270,17 +298,24 @@ def plot_scaling(data: dict, path: Path) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--baseline", default="80d0671", help="commit of the engine before issue 7")
+    parser.add_argument("--baseline", default="80d0671", help="commit of the baseline engine (progressive shooting)")
     parser.add_argument("--rays-calls", type=int, default=40, help="visible_lifted calls whose rays are recorded")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "engine_bench.json")
-    parser.add_argument("--replot", action="store_true", help="only redraw the plot from --out")
+    parser.add_argument("--out", type=Path, help="results JSON (default docs/engine_bench.json; with --quick "
+                                                   "out/engine-bench-quick/engine_bench.json); the plot goes beside it")
+    parser.add_argument("--quick", action="store_true", help="every step on small bakes, one run each (never docs/)")
+    parser.add_argument("--replot", action="store_true", help="only recompute the derived figures and redraw the plot from --out")
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = QUICK_OUT if args.quick else DOCS_OUT
+    if args.quick and args.out.resolve().parent == DOCS_OUT.parent.resolve():
+        parser.error("--quick does not write docs/: give another --out")
+    if args.quick:
+        args.runs = 1
+    spacings = QUICK_SCALING_SPACINGS if args.quick else SCALING_SPACINGS
     plot_path = args.out.with_name("engine_scaling.png")
     if args.replot:  # the derived figures are recomputed from the rows, then drawn
         data = json.loads(args.out.read_text())
-        data["scaling_steps"] = scaling_steps([r for r in data["scaling"] if r.get("method") == "hierarchical"])
-        data["scaling_exponent"] = max(step["exponent"] for step in data["scaling_steps"])
-        data["time_4n_over_n"] = 4 ** data["scaling_exponent"]
+        data.update(derived(data))
         args.out.write_text(json.dumps(data, indent=2) + "\n")
         plot_scaling(data, plot_path)
         print(f"wrote {plot_path}")
@@ -291,7 +326,7 @@ def main(argv=None) -> int:
     scaling = []
     with tempfile.TemporaryDirectory() as scratch:
         saved = {}
-        for spacing in SCALING_SPACINGS:
+        for spacing in spacings:
             for method in ("hierarchical", "accelerated"):
                 if method == "accelerated" and spacing < DENSE_LARGEST_SPACING:
                     continue
@@ -302,7 +337,7 @@ def main(argv=None) -> int:
                 print(f"  {method:>12} {spacing:>8g} {row['vpls']:>7} {row['gathers']:>7} {row['links']:>12,} {row['rays']:>13,} "
                       f"{row['wall_seconds']:>8.2f} {row['solve_seconds']:>8.2f} {row['peak_rss_mb']:>8.0f}")
         agreement = {}
-        for spacing in SCALING_SPACINGS:
+        for spacing in spacings:
             if ("accelerated", spacing) in saved:
                 a, b = np.load(saved[("accelerated", spacing)]), np.load(saved[("hierarchical", spacing)])
                 reflector = a.max(axis=1) < 0.5 * a.max()
@@ -317,11 +352,13 @@ def main(argv=None) -> int:
     for r in hier:
         if r["spacing"] in dense:
             print(f"  {r['vpls']:>6} VPLs: dense / hierarchical time = {dense[r['spacing']]['wall_seconds'] / r['wall_seconds']:.2f}")
-    steps = scaling_steps(hier)
+    figures = derived({"scaling": scaling})
+    steps = figures["scaling_steps"]
     for step in steps:
         print(f"  hierarchical time({step['to']}) / time({step['from']}) = {step['time_ratio']:.1f} for {step['to'] / step['from']:.2f}x the VPLs: "
               f"exponent {step['exponent']:.2f}, time(4N) / time(N) = {step['time_4n_over_n']:.1f} (target <= 8); memory x{step['memory_ratio']:.1f}")
-    exponent = max(step["exponent"] for step in steps)
+    if figures["crossover_vpls"] is not None:
+        print(f"  the dense matrix stops being faster near {figures['crossover_vpls']:,.0f} VPLs")
 
     print(f"levers: Cornell box at spacing {LEVER_SPACING}, median of {args.runs} runs")
     levers = {}
@@ -361,7 +398,8 @@ def main(argv=None) -> int:
         print(f"  median ratio {rays[method]['median_ratio']:.2f} (target >= 0.70)")
 
     latency = {}
-    for method, spacing in (("accelerated", 0.055), ("hierarchical", 0.0385)):
+    for method, spacing in ((("accelerated", 0.1), ("hierarchical", 0.1)) if args.quick else
+                            (("accelerated", 0.055), ("hierarchical", 0.0385))):
         print(f"cancel latency, {method}, Cornell box at spacing {spacing}")
         latency[method] = cancel_latency(spacing, method)
         for phase, seconds in latency[method].items():
@@ -370,9 +408,7 @@ def main(argv=None) -> int:
     out = {
         "machine": {"python": platform.python_version(), "processor": platform.processor(), "cpus": os.cpu_count()},
         "scaling": scaling,
-        "scaling_steps": steps,
-        "scaling_exponent": exponent,
-        "time_4n_over_n": 4 ** exponent,
+        **figures,
         "hierarchical_vs_dense": agreement,
         "levers": levers,
         "ray_phase": rays,

@@ -1,9 +1,9 @@
-"""Where our texel error on the Cornell box comes from (issue 4): one bake against a Cycles reference in
-its own lightmap texels, the squared error split by surface and by texels along the blocks' bases.
+"""Where our texel error on the Cornell box comes from: one bake against a Cycles reference in its
+own lightmap texels, the squared error split by surface and by texels along the blocks' bases.
 
-    /work/venv/bin/python bench/error_sources.py [--spacing 0.1] [--samples 2048]    # ~2 min
+    .venv/bin/python bench/error_sources.py [--spacing 0.1] [--samples 2048] [--out DIR]   # ~2 min
 
-Prints the split and writes docs/error_sources.json. The reference is the accuracy study's (two Cycles
+Prints the split and writes DIR/error_sources.json (default docs/). The reference is the accuracy study's (two Cycles
 bakes, plain and mirrored layout; bench/accuracy_study.py `cycles_reference`), the error the study's
 relative one: our luminance minus the reference's, over the mean reference luminance.
 """
@@ -20,8 +20,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from accuracy_study import bake_ours_at, cycles_reference, our_values, texels_of  # noqa: E402
+from accuracy_study import cycles_reference, our_values, run_ours, texels_of  # noqa: E402
 from radiosity_addon.scenes import CORNELL_BLOCKS, cornell_box  # noqa: E402
+from radiosity_addon.settings import BakeSettings  # noqa: E402
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
@@ -59,8 +60,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     from cycles_ref import CyclesBaker
 
-    cfg = argparse.Namespace(thresholds=[1e-3], runs=1)
-    _, result, _, _ = bake_ours_at(cornell_box, args.spacing, cfg)[(1e-3, "on")]
+    # The accuracy study's bake at this spacing: threshold 1e-3, visibility on, the solve "auto" picks.
+    result, _, _ = run_ours(cornell_box, BakeSettings(spacing=args.spacing, threshold=1e-3, visibility="on"), runs=1)
     scene = cornell_box()
     texels = [texels_of(s, lm, k) for k, (s, lm) in enumerate(zip(scene.surfaces, result.lightmaps))]
     ref = cycles_reference(CyclesBaker(scene, result.lightmaps), texels, args.samples)

@@ -1,6 +1,6 @@
-"""Blender light units against physical ones, measured with Cycles (issue 8). One command:
+"""Blender light units against physical ones, measured with Cycles. One command:
 
-    /work/venv/bin/python bench/lamp_calibration.py [--samples 256] [--size 64] [--json docs/lamp_calibration.json]
+    .venv/bin/python bench/lamp_calibration.py [--samples 256] [--size 64] [--json docs/lamp_calibration.json]
 
 A white Diffuse BSDF plane (reflectance 1, 6 m x 6 m, z = 0) under one Blender light at a time, black
 world, is baked by Cycles (`bpy.ops.object.bake(type='DIFFUSE', pass_filter={'DIRECT', 'COLOR'})`)

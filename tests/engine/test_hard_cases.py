@@ -1,4 +1,4 @@
-"""Hard cases stay numerically stable (issue 5): near field and contact, high reflectance, scale,
+"""Hard cases stay numerically stable: near field and contact, high reflectance, scale,
 mixed sizes, degenerate geometry, extreme inputs and precision.
 
 Every test compares against an analytic or converged truth; the comment on each tolerance says where
@@ -127,7 +127,7 @@ def assert_stable(result, vpls: VPLSet | None = None, closed: bool = False, rel:
 # ----------------------------------------------------------------------------------------------
 # Near field and contact
 #
-# Tolerance 2% (issue 5). The kernel integrates the shooter's footprint exactly (Lambert) for near
+# Tolerance 2% (the required near-field bound). The kernel integrates the shooter's footprint exactly (Lambert) for near
 # pairs and the receiver's footprint by Gauss points; the truth is the same footprint average of the
 # whole face's exact factor, so the error is the receiver quadrature and the far-field kernel on the
 # distant part of the face.
@@ -224,7 +224,7 @@ def test_room_corners_and_edges_every_vpl_against_each_wall(record_property):
 @pytest.mark.parametrize("rho, tolerance", [(0.9, 0.01), (0.99, 0.02), (0.999, 0.05)])
 def test_furnace_high_reflectance(rho, tolerance, method, record_property):
     """Closed cube at 1/8 texels, rho = 0.9 / 0.99 / 0.999: every VPL within 1% / 2% / 5% of
-    E / (1 - rho) (issue 5). Where the tolerance goes: a row-sum deficit d shows as
+    E / (1 - rho) (the required bounds). Where the tolerance goes: a row-sum deficit d shows as
     B = E / (1 - rho (1 - d)), an error of about d rho / (1 - rho), so 5% at rho = 0.999 needs
     d < 5e-5 at every VPL, which only footprint-integrated factors reach (the kernel widens that band with
     rho / (1 - rho), ShotKernel.prepare); the residual bound t = 1e-3 adds at most t (1 - rho) of
@@ -316,7 +316,7 @@ def textures(result) -> np.ndarray:
     ids=["scale 1e-3", "scale 1e3", "origin 1e4 away"],
 )
 def test_same_textures_at_any_scale_and_position(scale, origin, record_property):
-    """Radiosity does not depend on units or position: the textures agree within 0.1% (issue 5) of
+    """Radiosity does not depend on units or position: the textures agree within 0.1% (the required bound) of
     each texel (plus 1e-6 of the peak for texels that are black in both). Both bakes converge to a
     residual bound of 1e-5, whose power error (1e-5 x 0.4 x ...) is far below 0.1%."""
     settings = dict(threshold=1e-5)
@@ -626,7 +626,7 @@ def floor_mesh(kind: str) -> Surface:
 def test_meshes_of_several_patches_furnace_stays_exact(kind, record_property):
     """Furnace cube (rho = 0.5, E = 1) whose floor is one mesh of several patches (`floor_mesh`),
     visibility forced on: every VPL within 1% of E / (1 - rho) = 2, the furnace bound of the engine
-    issue. Texels straddling a patch edge inside a chart stand for their whole square; clipped to
+    tests. Texels straddling a patch edge inside a chart stand for their whole square; clipped to
     their own patch they left a strip unsampled along the edge, and the wall texels next to it were
     off by up to 4.8% (T-junction, measured before sampling._internal_edges)."""
     cube = scenes.furnace_cube(0.5, 1.0, spacing=1 / 8)
