@@ -123,7 +123,8 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
         operator.report({"ERROR"}, f"writing the bake failed: {error}")
         return {"CANCELLED"}
     _store_report(props, job.result, job.read, objects)
-    views.store_points(context.scene, job.result)
+    views.store_points(context.scene, job.result, job.read.scene)
+    props.view = "BAKED"  # a new bake shows itself, whatever view was chosen before
     report = job.result.report
     operator.report({"INFO"}, f"Radiosity baked {len(objects)} objects: {report.vpl_count} points, "
                               f"{report.solve_summary()}, residual {100 * report.residual:.2f}%, "
@@ -249,7 +250,7 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
         touched = result_io.clear(context.scene)
         props = getattr(context.scene, names.SCENE_PROPERTY)
         for name in ("last_vpls", "last_shots", "last_solve", "last_residual", "last_seconds", "last_stop_reason",
-                     "last_effects", "last_skipped", "last_report_json"):
+                     "last_effects", "last_skipped", "last_report_json", "view"):
             props.property_unset(name)
         views.store_points(context.scene, None)
         self.report({"INFO"}, f"Radiosity cleared ({touched} items)")

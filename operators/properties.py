@@ -27,7 +27,7 @@ def _forget_extents(*_args) -> None:
 
 def _preset_items() -> list[tuple[str, str, str]]:
     items = [(p.key, p.label, p.description()) for p in PRESETS]
-    return items + [("CUSTOM", "Custom", "Keep the spacing and threshold set below")]
+    return items + [("CUSTOM", "Custom", "Set the point spacing and error bound yourself")]
 
 
 def _quality_update(self: "RadiositySettings", context: bpy.types.Context) -> None:
@@ -51,58 +51,65 @@ def _view_update(self: "RadiositySettings", context: bpy.types.Context) -> None:
 
 class RadiositySettings(bpy.types.PropertyGroup):
     spacing: FloatProperty(
-        name="Spacing", default=0.1, min=0.0, soft_min=0.005, soft_max=1.0, precision=3, unit="LENGTH",
+        name="Point Spacing", default=0.1, min=0.0, soft_min=0.005, soft_max=1.0, precision=3, unit="LENGTH",
         update=_custom_update,
-        description="Distance between radiosity points (one lightmap texel) in scene units; smaller is finer and slower",
+        description="Distance between the points that sample the light, one per lightmap texel (the VPL spacing). "
+                    "Smaller is finer and slower: half the spacing is four times the points",
     )
     quality: EnumProperty(
         name="Quality", items=_preset_items(), default="MEDIUM", update=_quality_update,
-        description="Sets spacing (relative to the size of the visible meshes) and threshold together",
+        description="Sets the point spacing (relative to the size of the visible meshes) and the error bound together",
     )
     threshold: FloatProperty(
-        name="Threshold", default=0.01, min=0.0, max=0.99, precision=4, update=_custom_update,
-        description="Stop when what the unshot light can still add falls below this fraction of the emitted "
-                    "light (0: automatic, from the 8-bit display step)",
+        name="Error Bound", default=0.01, min=0.0, max=0.99, precision=4, update=_custom_update,
+        description="Stop once the light not yet bounced can add at most this fraction of the emitted light "
+                    "(the residual bound of the solve). 0: automatic, when no texel could change by half an 8-bit "
+                    "display step",
     )
     visibility: EnumProperty(
-        name="Visibility",
+        name="Shadows",
         items=[
-            ("auto", "Auto", "Trace shadow rays only if the scene can occlude itself"),
+            ("auto", "Auto", "Trace shadow rays (visibility between points) only if the scene can shadow itself"),
             ("on", "On", "Always trace shadow rays between points"),
-            ("off", "Off", "Never trace: light passes through objects (the seed's exercise 1)"),
+            ("off", "Off", "No shadows: light passes through objects (visibility off)"),
         ],
+        description="Whether objects block light (occlusion, traced with shadow rays between points)",
         default="auto",
     )
     colour: EnumProperty(
         name="Colour",
         items=[
-            ("auto", "Auto", "Solve three channels only if some reflectance or emission is coloured"),
+            ("auto", "Auto", "Solve red, green and blue only if some material or light is coloured"),
             ("on", "On", "Always solve red, green and blue"),
-            ("off", "Off", "Solve the luminance only (grey result)"),
+            ("off", "Off", "Grey result: solve the luminance only"),
         ],
+        description="Whether light takes on the colour of what it bounces off (three channels or one)",
         default="auto",
     )
     interreflection: EnumProperty(
-        name="Bounces",
+        name="Light Bounces",
         items=[
-            ("auto", "Auto", "Shoot reflected light on only if some surface reflects"),
-            ("on", "On", "Always shoot reflected light on"),
-            ("off", "Off", "Direct light from emitters only"),
+            ("auto", "Auto", "Bounce light between surfaces only if some surface reflects"),
+            ("on", "On", "Always bounce light between surfaces"),
+            ("off", "Off", "Direct light only: what emitters and lamps send, no bounces"),
         ],
+        description="Whether light bounces on from the surfaces it reaches (interreflection)",
         default="auto",
     )
     unreachable: EnumProperty(
         name="Unlit Surfaces",
         items=[
-            ("auto", "Auto", "Leave surfaces that no light can reach unsampled (they stay black)"),
-            ("on", "Sample", "Sample every surface, even those no light can reach"),
-            ("off", "Skip", "Always leave surfaces that no light can reach unsampled"),
+            ("auto", "Auto", "Put no points on surfaces that no light can reach (they stay black)"),
+            ("on", "Sample", "Put points on every surface, even those no light can reach"),
+            ("off", "Skip", "Never put points on surfaces that no light can reach"),
         ],
+        description="Surfaces facing away from every emitter and reflector: skipping them saves time, "
+                    "they stay black either way",
         default="auto",
     )
     time_limit: FloatProperty(
         name="Time Limit", default=0.0, min=0.0, unit="TIME_ABSOLUTE",
-        description="Stop shooting after this many seconds (0: no limit)",
+        description="Stop after this many seconds and keep the light bounced so far (0: no limit)",
     )
     save_exr: BoolProperty(
         name="Save EXR", default=False,
@@ -111,14 +118,16 @@ class RadiositySettings(bpy.types.PropertyGroup):
     view: EnumProperty(
         name="View",
         items=[
-            ("BAKED", "Baked", "Show the baked radiosity textures"),
-            ("DIFFUSE", "Diffuse", "Show surfaces in their flat diffuse colour"),
-            ("ORIGINAL", "Original", "Show the materials' original shading"),
+            ("BAKED", "Baked", "Show the baked lighting (the radiosity lightmap)"),
+            ("DIFFUSE", "Diffuse", "Show each surface in its flat diffuse colour, unlit"),
+            ("ORIGINAL", "Original", "Show the materials' own shading, as before the bake"),
         ],
+        description="What the baked materials show (in Material Preview or Rendered shading)",
         default="BAKED", update=_view_update,
     )
     show_points: BoolProperty(name="Show Points", default=False,
-                              description="Draw the radiosity points in the viewport, coloured by radiosity")
+                              description="Draw the points that sampled the light (VPLs) in the viewport, "
+                                          "coloured by their brightness")
 
     # Progress and the last bake's report (read-only in the UI)
     is_baking: BoolProperty(default=False, options={"SKIP_SAVE"})

@@ -16,17 +16,49 @@ _points: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # scene name -> (positio
 _handle = None
 _batch_cache: dict[str, object] = {}
 
+# The points' exposure: this percentile of the reflecting points' brightness shows as white.
+WHITE_PERCENTILE = 95.0
+DISPLAY_GAMMA = 2.2
 
-def store_points(scene: bpy.types.Scene, result) -> None:
-    """Keep the VPLs of a bake (or forget them with result None) for the point view."""
+
+def has_bake(scene: bpy.types.Scene) -> bool:
+    """The scene holds a bake (its report is there; Clear removes both)."""
+    return bool(getattr(scene, names.SCENE_PROPERTY).last_report_json)
+
+
+def has_points(scene: bpy.types.Scene) -> bool:
+    """The last bake's points are in memory (they are kept for this session only)."""
+    return scene.name in _points
+
+
+def point_colours(radiosity: np.ndarray, reflecting: np.ndarray) -> np.ndarray:
+    """(N, 4) float32 display colours of N points from their (N, 3) radiosity: radiance scaled so
+    that the WHITE_PERCENTILE of the reflecting points' brightness (largest channel) is white, then
+    the display gamma. Emitters, far brighter than anything they light, clip to white instead of
+    setting the exposure (they would leave the walls' points near black). `reflecting` marks the
+    points that count (all of them if none does)."""
+    radiance = np.nan_to_num(np.asarray(radiosity, dtype=np.float64).reshape(-1, 3) / np.pi, nan=0.0, posinf=0.0)
+    brightness = radiance.max(axis=1)
+    counted = brightness[reflecting] if np.any(reflecting) else brightness
+    scale = float(np.percentile(counted, WHITE_PERCENTILE)) if len(counted) else 0.0
+    if not scale > 0:
+        scale = max(float(brightness.max(initial=0.0)), 1e-12)
+    display = np.clip(radiance / scale, 0.0, 1.0) ** (1 / DISPLAY_GAMMA)
+    return np.concatenate([display, np.ones((len(display), 1))], axis=1).astype(np.float32)
+
+
+def store_points(scene: bpy.types.Scene, result, model=None) -> None:
+    """Keep the VPLs of a bake (or forget them with result None) for the point view. `model` is the
+    engine scene that was baked: points of surfaces that emit on every patch (light panels) do not
+    set the exposure."""
     _batch_cache.pop(scene.name, None)
     if result is None or result.vpl_positions is None or len(result.vpl_positions) == 0:
         _points.pop(scene.name, None)
         return
-    radiance = np.asarray(result.vpl_radiosity, dtype=np.float64).reshape(-1, 3) / np.pi
-    scale = max(float(np.percentile(radiance.max(axis=1), 99)), 1e-12)
-    display = np.clip(radiance / scale, 0.0, 1.0) ** (1 / 2.2)
-    colours = np.concatenate([display, np.ones((len(display), 1))], axis=1).astype(np.float32)
+    surface = np.asarray(result.vpl_surface)
+    emitting = np.array([bool(np.all(np.any(s.emission > 0, axis=1))) for s in model.surfaces] if model else [], dtype=bool)
+    reflecting = ~emitting[surface] if len(emitting) else np.ones(len(surface), dtype=bool)
+    colours = point_colours(result.vpl_radiosity, reflecting)
     _points[scene.name] = (np.asarray(result.vpl_positions, dtype=np.float32).reshape(-1, 3), colours)
 
 
@@ -55,7 +87,7 @@ def _draw() -> None:
 
 
 class RADIOSITY_OT_set_view(bpy.types.Operator):
-    """Show the baked textures, the flat diffuse colours or the original shading"""
+    """Show the baked lighting, the flat diffuse colours or the materials' own shading"""
 
     bl_idname = names.SET_VIEW
     bl_label = "Radiosity View"
@@ -63,16 +95,20 @@ class RADIOSITY_OT_set_view(bpy.types.Operator):
 
     mode: EnumProperty(items=[("BAKED", "Baked", ""), ("DIFFUSE", "Diffuse", ""), ("ORIGINAL", "Original", "")])
 
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return context.scene is not None and has_bake(context.scene)
+
     def execute(self, context: bpy.types.Context) -> set[str]:
         getattr(context.scene, names.SCENE_PROPERTY).view = self.mode  # its update sets the switches
         return {"FINISHED"}
 
 
 class RADIOSITY_OT_toggle_points(bpy.types.Operator):
-    """Draw the radiosity points in the viewport, coloured by their radiosity"""
+    """Draw the points that sampled the light (VPLs, one per lightmap texel) in the viewport, coloured by their brightness"""
 
     bl_idname = names.TOGGLE_POINTS
-    bl_label = "Toggle Radiosity Points"
+    bl_label = "Show Radiosity Points"
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         props = getattr(context.scene, names.SCENE_PROPERTY)

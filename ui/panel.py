@@ -1,12 +1,42 @@
-"""The "Radiosity" sidebar tab: settings, Bake / Cancel / Clear, progress, views and the last report."""
+"""The "Radiosity" sidebar tab: settings, Bake / Cancel / Clear, progress, views and the last report.
+
+Every line fits the default sidebar width (tests/blender/test_panel.py measures them): labels are
+short and in the artist's words, the term of art and anything longer is in the tooltips, and the
+few free-text lines (why an effect was skipped, what was left out) are wrapped to LINE_CHARS.
+"""
 from __future__ import annotations
+
+import json
+import textwrap
 
 import bpy
 
-from ..operators import names
+from ..operators import names, views
 from ..operators.bake import BakeJob
 from ..operators.properties import extent
 from ..radiosity_addon.estimates import estimate_seconds, estimate_vpl_count
+
+# Characters per wrapped line of free text in the default sidebar (at most the limit the panel
+# test derives from the sidebar's width and Blender's font size).
+LINE_CHARS = 32
+# The left share of a label / value row, as Blender's own property split draws it.
+SPLIT_FACTOR = 0.4
+
+# Effect names of the report (radiosity_addon.effects) in the panel's words.
+EFFECT_LABELS = {
+    "occlusion": "Shadows",
+    "colour": "Colour",
+    "interreflection": "Light Bounces",
+    "unreachable surfaces": "Unlit Surfaces",
+    "convergence": "Stop Rule",
+    "lamps": "Lamps",
+    "sky": "Sky",
+    "textures": "Textures",
+}
+# How the solve ran (BakeReport.solve_method), in the panel's words.
+SOLVER_LABELS = {"accelerated": "full matrix", "hierarchical": "clustered", "southwell": "shooting"}
+# Terms of art in the report's free text (effect reasons, notes) and the panel's words for them.
+ARTIST_WORDS = (("VPLs", "points"), ("VPL", "point"), ("unshot light", "light not yet bounced"), ("residual", "error bound"))
 
 
 def _duration(seconds: float) -> str:
@@ -15,6 +45,51 @@ def _duration(seconds: float) -> str:
     if seconds < 3600:
         return f"about {seconds / 60:.0f} min"
     return f"about {seconds / 3600:.1f} h"
+
+
+def _length(context: bpy.types.Context, value: float) -> str:
+    """A length in the scene's units, as Blender writes them (3 significant digits)."""
+    units = context.scene.unit_settings
+    if units.system == "NONE":
+        return f"{value:.3g}"
+    return bpy.utils.units.to_string(units.system, "LENGTH", value * units.scale_length, precision=3)
+
+
+def _share(fraction: float) -> str:
+    """A fraction of the emitted light, as a percentage an artist reads."""
+    return f"{100 * fraction:.3g}% of light"
+
+
+def _pair(layout: bpy.types.UILayout, label: str, value: str) -> None:
+    """One row: a right-aligned label and its value, the way a property-split row looks, so a
+    label and its value always stay together."""
+    split = layout.split(factor=SPLIT_FACTOR)
+    left = split.row()
+    left.alignment = "RIGHT"
+    left.label(text=label)
+    split.label(text=value)
+
+
+def _wrapped(layout: bpy.types.UILayout, text: str, icon: str = "NONE") -> None:
+    """Free text in lines of at most LINE_CHARS characters (the first one with the icon)."""
+    column = layout.column(align=True)
+    for number, line in enumerate(textwrap.wrap(text, LINE_CHARS) or [""]):
+        column.label(text=line, icon=icon if number == 0 else "BLANK1" if icon != "NONE" else "NONE")
+
+
+def _report(props) -> dict:
+    return json.loads(props.last_report_json) if props.last_report_json else {}
+
+
+def _artist_words(text: str) -> str:
+    for term, words in ARTIST_WORDS:
+        text = text.replace(term, words)
+    return text
+
+
+def _stop_words(reason: str) -> str:
+    """The report's stop reason, in two or three words: "converged", "time limit", "shot cap"."""
+    return reason.split(":")[0].split(" (")[0].removeprefix("stopped by the ")
 
 
 class SidebarPanel:
@@ -42,30 +117,46 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
             column.prop(props, "spacing")
             column.prop(props, "threshold")
         else:  # a preset's spacing follows the scene's size: show what a bake would use now
-            row = column.row()
-            row.enabled = False
-            row.label(text=f"Spacing {spacing:.3g}, threshold {threshold:g}")
-        column.prop(props, "visibility")
-        column.prop(props, "colour")
-        column.prop(props, "interreflection")
-        column.prop(props, "unreachable")
+            values = column.column(align=True)
+            values.enabled = False
+            _pair(values, "Point Spacing", _length(context, spacing))
+            _pair(values, "Error Bound", _share(threshold) if threshold > 0 else "automatic")
         column.prop(props, "time_limit")
-        column.prop(props, "save_exr")
 
         if BakeJob.current is not None:
             layout.progress(factor=props.progress, type="BAR", text=props.progress_text or "Baking...")
             layout.operator(names.CANCEL, icon="CANCEL")
+            return
+        area = extent(context.view_layer)[0]
+        if area > 0:
+            points = estimate_vpl_count(area, spacing)
+            estimate = layout.column(align=True)
+            _pair(estimate, "Points", f"{points:,}")
+            _pair(estimate, "Time", _duration(estimate_seconds(points)))
         else:
-            area = extent(context.view_layer)[0]
-            if area > 0:
-                points = estimate_vpl_count(area, spacing)
-                layout.label(text=f"Estimate: {points:,} points, {_duration(estimate_seconds(points))}", icon="TIME")
-            else:
-                layout.label(text="No visible mesh to bake", icon="INFO")
-            row = layout.row(align=True)
-            row.scale_y = 1.4
-            row.operator(names.BAKE, icon="RENDER_STILL")
-            row.operator(names.CLEAR, icon="TRASH", text="")
+            layout.label(text="No visible mesh to bake", icon="INFO")
+        row = layout.row(align=True)
+        row.scale_y = 1.4
+        row.operator(names.BAKE, icon="RENDER_STILL")
+        row.operator(names.CLEAR, icon="TRASH", text="")
+
+
+class RADIOSITY_PT_options(SidebarPanel, bpy.types.Panel):
+    bl_label = "Options"
+    bl_idname = "RADIOSITY_PT_options"
+    bl_parent_id = "RADIOSITY_PT_bake"
+    bl_options = {"DEFAULT_CLOSED"}
+    bl_description = "What the bake simulates (Auto decides from the scene) and what it saves"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        props = getattr(context.scene, names.SCENE_PROPERTY)
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        column = layout.column()
+        column.enabled = not props.is_baking
+        for name in ("visibility", "colour", "interreflection", "unreachable", "save_exr"):
+            column.prop(props, name)
 
 
 class RADIOSITY_PT_view(SidebarPanel, bpy.types.Panel):
@@ -76,11 +167,15 @@ class RADIOSITY_PT_view(SidebarPanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         props = getattr(context.scene, names.SCENE_PROPERTY)
         layout = self.layout
+        layout.enabled = views.has_bake(context.scene)
         layout.row().prop(props, "view", expand=True)
-        layout.operator(names.TOGGLE_POINTS, icon="POINTCLOUD_DATA" if props.show_points else "DOT",
-                        depress=props.show_points, text="Points")
-        if props.view != "ORIGINAL":
-            layout.label(text="Use Material Preview or Rendered shading", icon="INFO")
+        points = layout.row()
+        points.enabled = views.has_points(context.scene)
+        points.operator(names.TOGGLE_POINTS, icon="POINTCLOUD_DATA" if props.show_points else "DOT",
+                        depress=props.show_points, text="Show Points")
+        shading = getattr(getattr(context, "space_data", None), "shading", None)
+        if props.view != "ORIGINAL" and (shading is None or shading.type in {"SOLID", "WIREFRAME"}):
+            layout.label(text="Switch to Material Preview", icon="INFO")
 
 
 class RADIOSITY_PT_report(SidebarPanel, bpy.types.Panel):
@@ -91,27 +186,46 @@ class RADIOSITY_PT_report(SidebarPanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         props = getattr(context.scene, names.SCENE_PROPERTY)
         layout = self.layout
-        if not props.last_report_json:
+        if not views.has_bake(context.scene):
             layout.label(text="No bake yet")
             return
-        grid = layout.grid_flow(columns=2, even_columns=True)
-        grid.label(text="Points")
-        grid.label(text=str(props.last_vpls))
-        grid.label(text="Solve")
-        grid.label(text=props.last_solve)
+        column = layout.column(align=True)
+        _pair(column, "Points", f"{props.last_vpls:,}")
+        _pair(column, "Time", f"{props.last_seconds:.1f} s")
         # The residual is a bound: what the light still unshot can add, over all emitted light
         # (U rho_max / (1 - rho_max) / E), so the baked light is short of the converged one by at most this.
-        grid.label(text="Error Bound")
-        grid.label(text=f"{100 * props.last_residual:.3g} % of light")
-        grid.label(text="Seconds")
-        grid.label(text=f"{props.last_seconds:.2f}")
-        if props.last_stop_reason:
-            layout.label(text=f"Stopped: {props.last_stop_reason}")
-        box = layout.box()
-        for line in props.last_effects.splitlines():
-            box.label(text=line)
+        _pair(column, "Error Bound", _share(props.last_residual))
+        _pair(column, "Stopped", _stop_words(props.last_stop_reason))
         for line in props.last_skipped.splitlines():
-            layout.label(text=line, icon="INFO")
+            _wrapped(layout, _artist_words(line), icon="INFO")
 
 
-classes = (RADIOSITY_PT_bake, RADIOSITY_PT_view, RADIOSITY_PT_report)
+class RADIOSITY_PT_report_details(SidebarPanel, bpy.types.Panel):
+    bl_label = "Details"
+    bl_idname = "RADIOSITY_PT_report_details"
+    bl_parent_id = "RADIOSITY_PT_report"
+    bl_options = {"DEFAULT_CLOSED"}
+    bl_description = ("How the last bake solved (full matrix: GMRES on the dense factor matrix; clustered: GMRES on "
+                      "cluster links; shooting: progressive shooting; a pass is one gather over every point) and what "
+                      "it simulated, with why")
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return views.has_bake(context.scene)
+
+    def draw(self, context: bpy.types.Context) -> None:
+        report = _report(getattr(context.scene, names.SCENE_PROPERTY))
+        layout = self.layout
+        column = layout.column(align=True)
+        method = report.get("solve_method", "")
+        _pair(column, "Solver", SOLVER_LABELS.get(method, method))
+        _pair(column, "Passes" if method != "southwell" else "Shots",
+              f"{report.get('gathers', 0) if method != 'southwell' else report.get('shots', 0):,}")
+        for effect in report.get("effects", []):
+            layout.separator()
+            state = ("on" if effect["enabled"] else "off") + (" (forced)" if effect.get("forced") else " (auto)")
+            _pair(layout, EFFECT_LABELS.get(effect["name"], effect["name"].title()), state)
+            _wrapped(layout, _artist_words(effect["reason"]))
+
+
+classes = (RADIOSITY_PT_bake, RADIOSITY_PT_options, RADIOSITY_PT_view, RADIOSITY_PT_report, RADIOSITY_PT_report_details)

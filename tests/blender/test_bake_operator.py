@@ -337,7 +337,7 @@ class _Layout:
         self.labels = labels
 
     def __getattr__(self, name):
-        if name in ("column", "row", "box", "grid_flow"):
+        if name in ("column", "row", "box", "grid_flow", "split"):
             return lambda *args, **kwargs: self
         if name == "label":
             return lambda text="", **kwargs: self.labels.append(text)
@@ -359,8 +359,9 @@ def test_panels_draw_the_estimate_and_the_error_bound(extension):
     fake = type("Panel", (), {"layout": _Layout(labels)})()
     panel.RADIOSITY_PT_bake.draw(fake, bpy.context)
     expected = estimates.estimate_vpl_count(area, spacing)
-    assert any(label.startswith(f"Estimate: {expected:,} points") for label in labels), labels
+    assert labels[labels.index("Points") + 1] == f"{expected:,}", labels
+    assert labels[labels.index("Time") + 1] == panel._duration(estimates.estimate_seconds(expected)), labels
     assert bake() == {"FINISHED"}
     labels.clear()
     panel.RADIOSITY_PT_report.draw(fake, bpy.context)
-    assert f"{100 * props.last_residual:.3g} % of light" in labels, labels
+    assert labels[labels.index("Error Bound") + 1] == f"{100 * props.last_residual:.3g}% of light", labels
