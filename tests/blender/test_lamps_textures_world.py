@@ -1,4 +1,4 @@
-"""Blender lamps, textured materials and the world, read by the extension and baked (issue 8).
+"""Blender lamps, textured materials and the world, read by the extension and baked.
 
 Lamps: for each lamp type, a single white Diffuse plane is baked by the extension, then by Cycles
 (`bpy.ops.object.bake(type='DIFFUSE', pass_filter={'DIRECT', 'COLOR'})`) through the same lightmap UV
