@@ -131,7 +131,7 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
         if area > 0:
             points = estimate_vpl_count(area, spacing)
             estimate = layout.column(align=True)
-            _pair(estimate, "Points", f"{points:,}")
+            _pair(estimate, "Points", f"about {points:,}")
             _pair(estimate, "Time", _duration(estimate_seconds(points)))
         else:
             layout.label(text="No visible mesh to bake", icon="INFO")

@@ -359,7 +359,7 @@ def test_panels_draw_the_estimate_and_the_error_bound(extension):
     fake = type("Panel", (), {"layout": _Layout(labels)})()
     panel.RADIOSITY_PT_bake.draw(fake, bpy.context)
     expected = estimates.estimate_vpl_count(area, spacing)
-    assert labels[labels.index("Points") + 1] == f"{expected:,}", labels
+    assert labels[labels.index("Points") + 1] == f"about {expected:,}", labels
     assert labels[labels.index("Time") + 1] == panel._duration(estimates.estimate_seconds(expected)), labels
     assert bake() == {"FINISHED"}
     labels.clear()

@@ -71,10 +71,7 @@ class Item:
 
 
 class OperatorProperties:
-    """What `layout.operator` returns: accepts the operator's properties."""
-
-    def __setattr__(self, name, value) -> None:
-        object.__setattr__(self, name, value)
+    """What `layout.operator` returns: takes the operator's properties as attributes."""
 
 
 class FakeLayout:
