@@ -13,7 +13,7 @@ import threading
 import time
 
 import bpy
-from bpy.props import IntProperty
+from bpy.props import IntProperty, StringProperty
 
 from ..radiosity_addon import bake as engine
 from ..radiosity_addon.settings import BakeCancelled, BakeInputError
@@ -29,10 +29,11 @@ class BakeJob:
     current: "BakeJob | None" = None  # the running modal bake, for the Cancel button
     last: "BakeJob | None" = None  # the latest job, finished or not (tests read how it ended)
 
-    def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1) -> None:
+    def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1, cancel_at: str = "") -> None:
         self.read = read
         self.settings = settings
         self.cancel_after_checks = cancel_after_checks
+        self.cancel_at = cancel_at
         self.checks = 0
         self.cancelled = False
         self.cancelled_in: str | None = None  # the phase the testing hook cancelled in
@@ -48,9 +49,11 @@ class BakeJob:
 
     def _should_cancel(self) -> bool:
         self.checks += 1
-        if 0 <= self.cancel_after_checks < self.checks and not self.cancelled:
+        latest = self.latest
+        reached = bool(self.cancel_at) and latest is not None and (latest.phase == self.cancel_at or latest.detail.startswith(self.cancel_at))
+        if (0 <= self.cancel_after_checks < self.checks or reached) and not self.cancelled:
             self.cancelled = True
-            self.cancelled_in = self.latest.phase if self.latest is not None else "checks"
+            self.cancelled_in = f"{latest.phase}: {latest.detail}" if latest is not None else "checks"
         return self.cancelled
 
     def run(self) -> None:
@@ -73,10 +76,8 @@ class BakeJob:
         if self.latest is None:
             return f"Radiosity: preparing ({elapsed:.0f} s)  Esc to cancel"
         p = self.latest
-        if p.done is not None:
-            return f"Radiosity: {p.phase} {100 * p.done:.0f}% ({elapsed:.0f} s)  Esc to cancel"
-        return (f"Radiosity: {p.phase}, {p.shots} shots, residual {100 * p.residual:.2f}% "
-                f"({elapsed:.0f} s)  Esc to cancel")
+        left = f", about {p.seconds_left:.0f} s left" if p.seconds_left is not None else ""
+        return f"Radiosity: {p.phase} {100 * p.fraction:.0f}%{left} ({elapsed:.0f} s)  Esc to cancel"
 
 
 def _error_text(error: BaseException) -> str:
@@ -141,7 +142,7 @@ def _prepare(context: bpy.types.Context, operator: bpy.types.Operator) -> BakeJo
     except BakeInputError as error:
         operator.report({"ERROR"}, str(error))
         return None
-    return BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks)
+    return BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks, cancel_at=operator.cancel_at)
 
 
 def _redraw(context: bpy.types.Context) -> None:
@@ -161,6 +162,10 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
     cancel_after_checks: IntProperty(
         name="Cancel After Checks", default=-1, options={"HIDDEN", "SKIP_SAVE"},
         description="Testing hook: answer 'cancel' once the engine has asked this many times (-1: never)",
+    )
+    cancel_at: StringProperty(
+        name="Cancel At", default="", options={"HIDDEN", "SKIP_SAVE"},
+        description="Testing hook: answer 'cancel' once the engine reports this phase, or a step starting with this",
     )
 
     @classmethod
@@ -202,12 +207,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             text = job.status()
             props.progress_text = text.replace("  Esc to cancel", "")
             if job.latest is not None:
-                threshold = job.settings.threshold or 0.004
-                residual = max(job.latest.residual, 1e-12)
-                # progress on a log scale from residual 1 down to the threshold
-                import math
-
-                props.progress = min(1.0, max(0.0, math.log(residual) / math.log(threshold)))
+                props.progress = job.latest.fraction
             context.workspace.status_text_set(text)
             _redraw(context)
             return {"RUNNING_MODAL"}

@@ -11,15 +11,16 @@ from .effects import decide, decide_effects, reachable_patches
 from .lightmap import parametrize
 from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls, share_coincident
-from .direct import ReceivingPoints, area_lamp_polygon, emitter_irradiance, lamp_irradiance, sky_irradiance
+from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon, emitter_irradiance, lamp_irradiance, sky_irradiance
 from .materials import vpl_colours
 from .scene import Scene, Surface
 from .checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
-from .settings import BakeCancelled, BakeSettings
-from .solver import FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
+from .settings import BakeSettings
+from .progress import SECONDS_PER_ENTRY, SECONDS_PER_LINK, SECONDS_PER_PAIR, SECONDS_PER_RAY, SECONDS_PER_TEXEL, Previewer, Progress, Tracker
+from .solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
 from .prepare import prepare
 from .receivers import Receivers, texel_receivers
-from .texel_light import emitter_set, interpolation_stencil
+from .texel_light import emitter_set, gather_stencil, interpolation_stencil
 from .elements import cluster_elements, triangles_per_texel
 from .geometry import triangle_normals
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
@@ -29,17 +30,6 @@ from .visibility import RAY_OFFSET, Visibility
 # reflectors has no finite solution, and Blender's "white" base colour is exactly 1.0.
 REFLECTANCE_CAP = 0.999
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709, for solving coloured scenes in grey
-
-
-@dataclass
-class Progress:
-    """Sent to the progress callback: phase name, shots so far (a matrix gather counts as one shot
-    per VPL), the residual bound, and for the form-factor phase the share of it done."""
-
-    phase: str
-    shots: int
-    residual: float
-    done: float | None = None
 
 
 @dataclass
@@ -162,60 +152,55 @@ def _as_rgb(values: np.ndarray) -> np.ndarray:
     return values if values.shape[1] == 3 else np.repeat(values, 3, axis=1)
 
 
-def _texel_lightmaps(scene: Scene, settings: BakeSettings, element_layouts: list, elements: VPLSet, bounced: np.ndarray,
-                     visibility: Visibility | None, full: Visibility | None, report: BakeReport,
-                     tell: Callable[[str], None]) -> list[Lightmap | None]:
-    """Lightmaps at `settings.texel_size` whose texels take their direct light themselves and their
-    bounced light (`bounced`, (N, 3) irradiance F (B - E) of the elements) from the elements
-    around them (texel_light.py). A surface whose elements are the texels of its atlas at the
-    texel size keeps that atlas."""
+def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, tracker: Tracker):
+    """Each lightmap surface's atlas at the texel size (a surface whose elements are the texels of its
+    atlas at that size keeps that atlas; None for lighting-only surfaces) and its texels' receivers."""
     texel_size = settings.texel_size or settings.spacing
-    same_size = texel_size == settings.spacing
     parts, layouts = [], []
     for index, surface in enumerate(scene.surfaces):
         if not surface.lightmap:
             layouts.append(None)
             continue
-        if same_size and element_layouts[index] is not None:
+        if texel_size == settings.spacing and element_layouts[index] is not None:
             uv, size = element_layouts[index]
         else:
             uv, size = parametrize(surface, texel_size, settings.padding)
         layouts.append((uv, size))
         parts.append(texel_receivers(replace(surface, lightmap_uv=uv, lightmap_size=size), index))
-        tell("lightmap UVs")
-    if not parts:
-        return [None] * len(scene.surfaces)
-    receivers = Receivers.concatenate(parts)
-    at = ReceivingPoints(receivers.position, receivers.shading, receivers.sub_points, receivers.normal)
-    incoming = np.zeros((len(receivers), 3))
-    for number, lamp in enumerate(scene.lamps):
-        if lamp.power > 0:
-            incoming += lamp_irradiance(lamp, at, full, seed=number)
-            tell("direct light")
-    if scene.sky.max() > 0:
-        incoming += sky_irradiance(scene.sky, at, full)
-    emitters = emitter_set(scene, elements)
-    if len(emitters):
-        incoming += emitter_irradiance(emitters, at, visibility)
-    tell("bounced light")
-    stencil = interpolation_stencil(receivers, elements, settings.spacing, visibility)
-    incoming += stencil.apply(bounced)
-    if stencil.orphans:
-        report.notes.append(f"{stencil.orphans} texels found no element to take bounced light from")
-    report.texel_count = len(receivers)
-    if settings.store == "irradiance":
-        value = incoming
-    else:
-        value = receivers.emission + np.minimum(receivers.reflectance, REFLECTANCE_CAP) * incoming
+        tracker.tell(0.5 + 0.5 * (index + 1) / len(scene.surfaces), "lightmap UVs")
+    return layouts, Receivers.concatenate(parts) if parts else None
+
+
+def _direct_light(scene: Scene, at: ReceivingPoints, emitters, visibility: Visibility | None, full: Visibility | None,
+                  tracker: Tracker, share: tuple[float, float]) -> np.ndarray:
+    """(N, 3) irradiance from lamps, sky and emitting surfaces at the points."""
+    incoming = np.zeros((len(at.points), 3))
+    steps = [lamp for lamp in scene.lamps if lamp.power > 0] + (["sky"] if scene.sky.max() > 0 else []) + (["emitters"] if len(emitters) else [])
+    for k, step in enumerate(steps):
+        if step == "sky":
+            incoming += sky_irradiance(scene.sky, at, full)
+        elif step == "emitters":
+            incoming += emitter_irradiance(emitters, at, visibility)
+        else:
+            incoming += lamp_irradiance(step, at, full, seed=scene.lamps.index(step))
+        tracker.tell(share[0] + (share[1] - share[0]) * (k + 1) / len(steps), "direct light")
+    return incoming
+
+
+def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.ndarray, value: np.ndarray,
+               dilation: int) -> list[Lightmap | None]:
+    """One lightmap per surface (None where it has no layout): `value` (M, 3) splatted into texel
+    `texel` (M,) of the lightmap of surface `surface_of` (M,), grown `dilation` texels past its charts."""
     lightmaps: list[Lightmap | None] = []
     for index, (surface, layout) in enumerate(zip(scene.surfaces, layouts)):
-        if layout is None:
+        if layout is None or not surface.lightmap:
             lightmaps.append(None)
             continue
         uv, (width, height) = layout
-        mine = receivers.surface == index
-        image, covered = splat_radiance(width, height, receivers.texel[mine], value[mine])
-        image, covered = dilate(image, covered, settings.dilation)
+        mine = surface_of == index
+        image, covered = splat_radiance(width, height, texel[mine], value[mine])
+        if dilation:
+            image, covered = dilate(image, covered, dilation)
         lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
     return lightmaps
 
@@ -235,10 +220,17 @@ def bake(
     settings: BakeSettings,
     progress: Callable[[Progress], None] | None = None,
     should_cancel: Callable[[], bool] | None = None,
+    preview: Callable[[list[Lightmap | None], str], None] | None = None,
 ) -> BakeResult:
-    """Bake diffuse radiosity of every surface into its lightmap. Never modifies the inputs'
-    geometry; raises BakeInputError on bad input and BakeCancelled when should_cancel() says so."""
+    """Bake the diffuse light of every surface into its lightmap. Never modifies the inputs'
+    geometry; raises BakeInputError on bad input and BakeCancelled when should_cancel() says so.
+    progress(Progress) follows the phases (progress.py); preview(lightmaps, phase) receives the
+    lightmaps so far, about once a second, while the light is being solved. A time limit covers
+    the whole bake: when it passes, the bake returns the light it has, never less than the
+    direct light, and its report says so."""
     report = BakeReport()
+    tracker = Tracker(progress, should_cancel, settings.time_limit)
+    previews = Previewer(preview, tracker.started)
     clock = time.perf_counter()
 
     def phase_done(name: str) -> None:
@@ -247,19 +239,13 @@ def bake(
         report.seconds[name] = report.seconds.get(name, 0.0) + now - clock
         clock = now
 
-    def tell(phase: str, shots: int = 0, residual: float = 1.0) -> None:
-        if should_cancel is not None and should_cancel():
-            raise BakeCancelled("bake cancelled")
-        if progress is not None:
-            progress(Progress(phase, shots, residual))
-
+    tracker.begin("Preparing")
     check_scene(scene, settings, report.notes)
-    prepared, notes = prepare(scene)
+    prepared, notes, tracer = prepare(scene)
     scene = prepared.scene
     report.notes += notes
     phase_done("check")
 
-    tell("lightmap UVs")
     corners = np.concatenate([s.positions for s in scene.surfaces])
     low = corners.min(axis=0)
     uvs: list[tuple[np.ndarray, tuple[int, int]] | None] = []
@@ -271,7 +257,7 @@ def bake(
             report.notes.append(f"object '{surface.name}': reflectance above {REFLECTANCE_CAP} clamped to {REFLECTANCE_CAP}")
         part.reflectance = np.minimum(part.reflectance, REFLECTANCE_CAP)
         parts.append(part)
-        tell("lightmap UVs")
+        tracker.tell(0.3 * (index + 1) / len(scene.surfaces), "lightmap UVs")
     two_level = _two_level(settings, scene, any(layout is None for layout in uvs))
     phase_done("lightmap")
 
@@ -284,7 +270,7 @@ def bake(
     report.patch_count = sum(s.patch_count for s in scene.surfaces)
     tris, tri_patch, patch_base = scene.triangles()
     phase_done("sampling")
-    tell("effects")
+    tracker.tell(0.35, "effects")
 
     light_colours = np.array([lamp.colour for lamp in scene.lamps if lamp.power > 0] + [scene.sky]).reshape(-1, 3)
     effects, blockers, shadowing = decide_effects(vpls, tris, settings.visibility, settings.colour, settings.interreflection, light_colours)
@@ -297,11 +283,7 @@ def bake(
         forced=settings.threshold is not None,
     )
     report.effects = [unreachable, *effects.values(), convergence]
-    if effects["colour"].enabled:
-        reflectance, emission = vpls.reflectance, vpls.emission
-    else:
-        reflectance = (vpls.reflectance @ LUMINANCE)[:, None]
-        emission = (vpls.emission @ LUMINANCE)[:, None]
+    colour = effects["colour"].enabled
     visibility = Visibility(tris[blockers], diagonal, tri_patch[blockers]) if effects["occlusion"].enabled and blockers.any() else None
     # The dense factor matrix may take half of what the memory check allows less what the VPLs
     # already hold, at most its own cap; otherwise the solve shoots (memory O(N)).
@@ -310,67 +292,117 @@ def bake(
                         patch_ids=patch_base[vpls.surface] + vpls.patch, should_cancel=should_cancel, probed=vpls.exact_footprint)
     vpls = kernel.vpls  # footprints partly inside closed objects moved to their open part
     report.effects += _light_decisions(scene, textured=any((s.reflectance_texture >= 0).any() or (s.emission_texture >= 0).any() for s in scene.surfaces))
-    direct = np.zeros((len(vpls), 3))
     # Lamps and the sky may lie outside every convex region: their rays see every triangle that
     # lies in front of some surface, even in a convex enclosure.
     full = Visibility(tris[shadowing], diagonal) if (scene.lamps or scene.sky.max() > 0) and shadowing.any() else None
-    if scene.lamps or scene.sky.max() > 0:
-        for number, lamp in enumerate(scene.lamps):
-            if lamp.power > 0:
-                direct += lamp_irradiance(lamp, ReceivingPoints.at(vpls.position, vpls.normal), full, seed=number)
-                tell("lamps")
-        if scene.sky.max() > 0:
-            direct += sky_irradiance(scene.sky, ReceivingPoints.at(vpls.position, vpls.normal), full)
-        report.rays_cast += full.rays_cast if full is not None else 0
-    direct_light = vpls.reflectance * direct if effects["colour"].enabled else (vpls.reflectance * direct) @ LUMINANCE[:, None]
+    layouts, receivers = (_texel_layouts(scene, settings, uvs, tracker) if two_level else (uvs, None))
+    emitters = emitter_set(scene, vpls) if two_level else None
     phase_done("effects")
 
-    rule = StopRule(settings.threshold, settings.max_shots, settings.time_limit)
+    count = len(vpls)
+    texels = len(receivers) if receivers is not None else 0
+    rays = SOFT_SAMPLES * sum(lamp.power > 0 for lamp in scene.lamps) + (SKY_SAMPLES if scene.sky.max() > 0 else 0)
+    rays += 64 if emitters is not None and len(emitters) else 0
+    dense = count <= DENSE_UP_TO
+    tracker.plan(direct=rays * (texels or count) * SECONDS_PER_RAY,
+                 assembly=0.5 * count * count * SECONDS_PER_PAIR if dense else 1000 * count * SECONDS_PER_LINK,
+                 solve=14 * (count * count if dense else 1000 * count) * SECONDS_PER_ENTRY,
+                 write=(texels or count) * SECONDS_PER_TEXEL)
+
+    tracker.begin("Direct light")
+    element_points = ReceivingPoints.at(vpls.position, vpls.normal)
+    if two_level:
+        # Elements take their direct light from every source as the texels do; the solve then
+        # carries only reflected light, B - E.
+        at = ReceivingPoints(receivers.position, receivers.shading, receivers.sub_points, receivers.normal)
+        texel_direct = _direct_light(scene, at, emitters, visibility, full, tracker, (0.0, 0.8))
+        # An element's direct light is its mean over the element (its footprint's Gauss points).
+        points, weights = kernel.area_points()
+        flat = ReceivingPoints.at(points.reshape(-1, 3), np.repeat(vpls.normal, points.shape[1], axis=0))
+        direct = np.einsum("np,npc->nc", weights, _direct_light(scene, flat, emitters, visibility, full, tracker, (0.8, 0.9))
+                           .reshape(count, points.shape[1], 3))
+        stencil, weak = interpolation_stencil(receivers, vpls, settings.spacing, visibility)
+        gathering = gather_stencil(receivers, weak, vpls, settings.spacing, tracer)
+        report.gathering_texels = len(weak)
+        report.texel_count = texels
+        texel_albedo = np.minimum(receivers.reflectance, REFLECTANCE_CAP)
+
+        def texel_value(incoming: np.ndarray) -> np.ndarray:
+            return incoming if settings.store == "irradiance" else receivers.emission + texel_albedo * incoming
+
+        def texel_preview(reflected: np.ndarray | None, gathered: np.ndarray | None, dilation: int = 0) -> list:
+            """Texels lit directly plus, given the elements' reflected radiosity B - E and the
+            irradiance F (B - E) it gives them, their bounced light."""
+            incoming = texel_direct
+            if reflected is not None:
+                incoming = incoming + stencil.apply(_as_rgb(gathered)) + gathering.apply(_as_rgb(reflected))
+            return _lightmaps(scene, layouts, receivers.surface, receivers.texel, texel_value(incoming), dilation)
+
+        previews.show(lambda: texel_preview(None, None), "Direct light", force=True)
+    else:
+        direct = _direct_light(scene, element_points, EmitterSet.empty(), visibility, full, tracker, (0.0, 1.0))
+    report.rays_cast += full.rays_cast if full is not None else 0
+    report.direct_power = float(vpls.area @ (vpls.reflectance * direct).sum(axis=1))
+    phase_done("direct")
+
+    tracker.begin("Bounces")
+    reflectance = vpls.reflectance if colour else (vpls.reflectance @ LUMINANCE)[:, None]
+    emission = (vpls.emission if colour else (vpls.emission @ LUMINANCE)[:, None]) * (0.0 if two_level else 1.0)
+    direct_light = vpls.reflectance * direct if colour else (vpls.reflectance * direct) @ LUMINANCE[:, None]
+    open_share = kernel.open_share[:, None]
+
+    def on_iterate(x: np.ndarray, gathered: np.ndarray) -> None:
+        if two_level:
+            previews.show(lambda: texel_preview(x, gathered), "Bounces")
+        else:
+            value = _as_rgb(x) if settings.store == "radiosity" else direct + _as_rgb(gathered)
+            previews.show(lambda: _lightmaps(scene, layouts, vpls.surface, vpls.texel, value * open_share, 0), "Bounces")
+
+    rule = StopRule(settings.threshold, settings.max_shots, tracker.deadline, settings.time_limit)
+    threshold = settings.threshold or 4e-3
     result = solve(
         kernel,
         reflectance,
         emission,
         rule,
         interreflection=effects["interreflection"].enabled,
-        progress=(lambda shots, residual: progress(Progress("shooting", shots, residual))) if progress else None,
+        progress=lambda shots, residual: tracker.tell(0.5 + 0.5 * np.log(max(residual, 1e-12)) / np.log(threshold), "gathers", residual),
         should_cancel=should_cancel,
         direct=direct_light,
-        assembly_progress=(lambda done: progress(Progress("form factors", 0, 1.0, done))) if progress else None,
+        assembly_progress=lambda done: tracker.tell(0.5 * done, f"form factors {100 * done:.0f}%"),
+        on_iterate=on_iterate,
     )
+    if not two_level and "before the first bounce" in result.stop_reason:
+        # Out of time before any bounce: the emitters still shoot once, so texels get their direct light.
+        first = solve(kernel, reflectance, emission, StopRule(), interreflection=False, should_cancel=should_cancel, direct=direct_light)
+        result = replace(first, stop_reason=result.stop_reason, converged=False, residual=result.residual)
     report.shots = result.shots
     report.gathers = result.sweeps
     report.solve_method = result.method
     report.links = result.links
     report.rays_cast += result.rays_cast
-    report.direct_power = float(vpls.area @ (vpls.reflectance * direct).sum(axis=1))
     report.rays_skipped = visibility.rays_skipped if visibility is not None else 0
     report.residual = result.residual
     report.unshot_fraction = result.unshot_fraction
     report.stop_reason = result.stop_reason
     report.converged = result.converged
+    report.stopped_by_time_limit = "time limit" in result.stop_reason
     report.emitted_power = float(vpls.area @ vpls.emission.sum(axis=1))
-    radiosity = result.radiosity if result.radiosity.shape[1] == 3 else np.repeat(result.radiosity, 3, axis=1)
+    radiosity = _as_rgb(result.radiosity) + (vpls.emission if two_level else 0.0)
     phase_done("solve")
-    tell("textures", result.shots, result.residual)
 
+    tracker.begin("Writing textures")
     if two_level:
-        bounced = _as_rgb(result.product(result.radiosity - emission)) if result.product is not None else np.zeros((len(vpls), 3))
-        lightmaps = _texel_lightmaps(scene, settings, uvs, vpls, bounced, visibility, full, report, tell)
+        bounced = result.product(result.radiosity) if result.product is not None and result.sweeps else np.zeros((count, 1))
+        lightmaps = texel_preview(result.radiosity if result.sweeps else np.zeros((count, 1)), bounced, settings.dilation)
     else:
         store = radiosity
         if settings.store == "irradiance":
-            gathered = _as_rgb(result.product(result.radiosity)) if result.product is not None else np.zeros((len(vpls), 3))
+            gathered = _as_rgb(result.product(result.radiosity)) if result.product is not None else np.zeros((count, 3))
             store = direct + gathered
-        lightmaps = []
-        for index, (surface, (uv, (width, height))) in enumerate(zip(scene.surfaces, uvs)):
-            if not surface.lightmap:
-                lightmaps.append(None)
-                continue
-            mine = vpls.surface == index
-            # A texel holds the mean over its area: the part inside a closed object is black.
-            image, covered = splat_radiance(width, height, vpls.texel[mine], store[mine] * kernel.open_share[mine, None])
-            image, covered = dilate(image, covered, settings.dilation)
-            lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
+        lightmaps = _lightmaps(scene, layouts, vpls.surface, vpls.texel, store * open_share, settings.dilation)
     lightmaps = [None if lm is None else replace(lm, uv=prepared.caller_uv(index, lm.uv)) for index, lm in enumerate(lightmaps)]
+    report.previews = previews.count
+    tracker.tell(1.0, "done")
     phase_done("textures")
     return BakeResult(lightmaps, report, vpls.position + prepared.centre, radiosity, vpls.surface)

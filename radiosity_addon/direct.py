@@ -63,6 +63,10 @@ class EmitterSet:
     def __len__(self) -> int:
         return len(self.counts)
 
+    @staticmethod
+    def empty() -> "EmitterSet":
+        return EmitterSet(np.zeros((0, 4, 3)), np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.int64))
+
 
 def _stratified_square(count: int, seed: int) -> np.ndarray:
     """(count, 2) jittered points in [0, 1)^2, one per cell of a near-square grid."""

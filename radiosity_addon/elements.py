@@ -26,6 +26,7 @@ NORMAL_BINS_PER_SIDE = 3  # bins across each face of the cube the normals are pr
 SMALL_ELEMENT = 0.5
 MERGE_COS = 0.5  # ~60 degrees
 MERGE_ROUNDS = 4
+CHAIN_COS = 0.2  # ~80 degrees: what a merged element may hold at most
 
 
 def triangles_per_texel(surface: Surface, spacing: float) -> float:
@@ -132,8 +133,9 @@ def _merge_small(element: np.ndarray, area: np.ndarray, centroid: np.ndarray, no
     """One round of merging: every element under SMALL_ELEMENT x spacing^2 joins the element, in
     its own cell or one of the 26 around it, whose normal is closest to its own (dot above
     MERGE_COS), preferring its own cell and, among equals, the larger; elements only ever join
-    larger ones (or equal ones of higher index), so no two swap. Returns the new labels (numbered
-    from 0), or None when nothing merged."""
+    larger ones (or equal ones of higher index), so no two swap; a chain of joins ends in one
+    element, which every link must face within CHAIN_COS. Returns the new labels (numbered from 0),
+    or None when nothing merged."""
     count = int(element.max()) + 1
     total = np.bincount(element, weights=area, minlength=count)
     vector = np.stack([np.bincount(element, weights=area * normal[:, k], minlength=count) for k in range(3)], axis=1)
@@ -176,10 +178,15 @@ def _merge_small(element: np.ndarray, area: np.ndarray, centroid: np.ndarray, no
     pick = np.concatenate([[True], rows[1:] != rows[:-1]])
     target = np.arange(count)
     target[small[rows[pick]]] = cols[pick]
-    for _ in range(64):  # chains (a into b into c) resolve to their end
+    for _ in range(64):  # chains (a into b into c) resolve to their end ...
         following = target[target]
         if np.array_equal(following, target):
             break
         target = following
+    # ... but an element never joins one facing more than CHAIN_COS away from it.
+    astray = np.einsum("kd,kd->k", unit, unit[target]) < CHAIN_COS
+    target[astray] = np.flatnonzero(astray)
+    if np.array_equal(target, np.arange(count)):
+        return None
     _, relabel = np.unique(target[element], return_inverse=True)
     return relabel.reshape(-1)

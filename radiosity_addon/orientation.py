@@ -26,10 +26,11 @@ from .visibility import Visibility
 
 PROBES_PER_SIDE = 12  # cosine-distributed rays from each side of each patch
 SEES_MORE = 0.25  # a side whose rays meet geometry this much more often than the other's is the one
-DARKER = 0.5  # ... failing that, a front side lit less than this share of its back side is turned
+AGAINST = 0.6  # ... failing that, a face whose front rays meet this share of backs, and back rays of fronts, is turned
+DARKER = 0.1  # ... failing that, a front side lit less than this share of its back side is turned
+SKY_PROBES = 4  # rays towards the sky from each point whose direct light is estimated
 GLIMMER = 0.05  # ... and the side that sees more must get at least this share of the other's light
 BOTH_LIT = 0.2  # a face whose darker side still has this share of the other's light is lit on both
-BOUNCES = 2
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
@@ -60,16 +61,29 @@ def _patch_frames(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.concatenate(centres), np.concatenate(normals), np.concatenate(areas)
 
 
-def _probe_directions(normals: np.ndarray, seed: int) -> np.ndarray:
-    """(P, PROBES_PER_SIDE, 3) cosine-distributed directions about each normal, stratified and
-    rotated differently for every patch."""
+def _probe_directions(normals: np.ndarray, seed: int, probes: int = PROBES_PER_SIDE) -> np.ndarray:
+    """(P, probes, 3) cosine-distributed directions about each normal, stratified and rotated
+    differently for every patch."""
     rng = np.random.default_rng(seed)
-    k = np.arange(PROBES_PER_SIDE)
-    r = np.sqrt((k + rng.random((len(normals), PROBES_PER_SIDE))) / PROBES_PER_SIDE)
+    k = np.arange(probes)
+    r = np.sqrt((k + rng.random((len(normals), probes))) / probes)
     phi = 2.0 * np.pi * (k * 0.6180339887 + rng.random((len(normals), 1)))
     u, v = tangent_frame(normals)
     z = np.sqrt(np.clip(1.0 - r * r, 0.0, None))
     return (r * np.cos(phi))[..., None] * u[:, None] + (r * np.sin(phi))[..., None] * v[:, None] + z[..., None] * normals[:, None]
+
+
+def _direct(lamps: list, sky: float, at: ReceivingPoints, visibility: Visibility, seed: int) -> np.ndarray:
+    """(N,) luminance of the direct light at the points: each lamp by one shadow ray, the sky by
+    the share of SKY_PROBES cosine rays that escape."""
+    total = np.zeros(len(at.points))
+    for number, lamp in enumerate(lamps):
+        total += lamp_irradiance(lamp, at, visibility, seed=seed + number, samples=1) @ LUMINANCE
+    if sky > 0 and len(at.points):
+        directions = _probe_directions(at.normals, seed, SKY_PROBES).reshape(-1, 3)
+        prim, _, _ = visibility.first_hits(np.repeat(at.points, SKY_PROBES, axis=0), np.repeat(at.lift, SKY_PROBES, axis=0), directions)
+        total += np.pi * sky * (prim < 0).reshape(-1, SKY_PROBES).mean(axis=1)
+    return total
 
 
 def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, seed: int = 0) -> Orientation:
@@ -83,44 +97,45 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     exitance = np.concatenate([s.emission @ LUMINANCE for s in scene.surfaces])
     sides_emitting = np.concatenate([np.full(s.patch_count, s.emission_sides) for s in scene.surfaces])
     live = area > 0
-    # side 0 is the front (along the normal), side 1 the back
-    hits = np.full((2, count, PROBES_PER_SIDE), -1, dtype=np.int64)
-    hit_front = np.zeros((2, count, PROBES_PER_SIDE), dtype=bool)
+    rows = np.flatnonzero(live)
     sky = float(scene.sky @ LUMINANCE)
-    lamp_light = np.zeros((2, count))
-    for side, sign in ((0, 1.0), (1, -1.0)):
-        facing = sign * normal
-        rows = np.flatnonzero(live)
-        directions = _probe_directions(facing[rows], seed + side)
-        origins = np.repeat(centre[rows], PROBES_PER_SIDE, axis=0)
-        lift = np.repeat(facing[rows], PROBES_PER_SIDE, axis=0)
-        prim, front = visibility.first_hits(origins, lift, directions.reshape(-1, 3))
-        hits[side, rows] = np.where(prim >= 0, patch_of_triangle[np.maximum(prim, 0)], -1).reshape(-1, PROBES_PER_SIDE)
-        hit_front[side, rows] = front.reshape(-1, PROBES_PER_SIDE)
-        at = ReceivingPoints.at(centre[rows], facing[rows])
-        for number, lamp in enumerate(scene.lamps):
-            if lamp.power > 0:
-                lamp_light[side, rows] += lamp_irradiance(lamp, at, visibility, seed=number, samples=1) @ LUMINANCE
-    seen = (hits >= 0).mean(axis=2)  # (2, P) share of each side's rays that meet geometry
-    escaped = 1.0 - seen
-    # Light leaving each side: its emission, plus albedo x (lamps + sky through the escaping rays +
-    # what the rays meet), iterated BOUNCES times.
+    lamps = [lamp for lamp in scene.lamps if lamp.power > 0]
     emits = np.stack([exitance, np.where(sides_emitting == 2, exitance, 0.0)])
-    incoming = lamp_light + np.pi * sky * escaped
-    leaving = emits + albedo * incoming
-    target = np.where(hits >= 0, hits, 0)
-    target_side = np.where(hit_front, 0, 1)
-    for _ in range(BOUNCES):
-        gathered = np.where(hits >= 0, leaving[target_side, target], 0.0).mean(axis=2)
-        leaving = emits + albedo * (incoming + gathered)
-    light = incoming + np.where(hits >= 0, leaving[target_side, target], 0.0).mean(axis=2)
+    seen = np.zeros((2, count))  # share of each side's rays that meet geometry
+    met_back = np.zeros((2, count))  # ... that meet the back of a face
+    light = np.zeros((2, count))  # light arriving on each side: direct, and one bounce along the rays
+    for side, sign in ((0, 1.0), (1, -1.0)):
+        facing = sign * normal[rows]
+        directions = _probe_directions(facing, seed + side).reshape(-1, 3)
+        origins = np.repeat(centre[rows], PROBES_PER_SIDE, axis=0)
+        prim, front, distance = visibility.first_hits(origins, np.repeat(facing, PROBES_PER_SIDE, axis=0), directions)
+        hit = prim >= 0
+        seen[side, rows] = hit.reshape(-1, PROBES_PER_SIDE).mean(axis=1)
+        met_back[side, rows] = (hit & ~front).reshape(-1, PROBES_PER_SIDE).mean(axis=1)
+        own = _direct(lamps, sky, ReceivingPoints.at(centre[rows], facing), visibility, seed)
+        # One bounce: what each ray meets sends its emission and its albedo times its own direct light.
+        which = np.flatnonzero(hit)
+        target = patch_of_triangle[prim[which]]
+        target_side = np.where(front[which], 0, 1)
+        outward = np.where(front[which], 1.0, -1.0)[:, None] * normal[target]
+        points = origins[which] + distance[which, None] * directions[which]
+        bounce = np.zeros(len(prim))
+        bounce[which] = emits[target_side, target] + albedo[target] * _direct(lamps, sky, ReceivingPoints.at(points, outward), visibility, seed + 2)
+        light[side, rows] = own + bounce.reshape(-1, PROBES_PER_SIDE).mean(axis=1)
     front_light, back_light = light
     sees_back = seen[1] - seen[0] > SEES_MORE
     sees_front = seen[0] - seen[1] > SEES_MORE
-    # Seeing more of the scene wins only if some light arrives there (a face turned towards nothing
-    # lit gains nothing); light wins where neither side sees clearly more.
-    prefer_back = (sees_back & (back_light > GLIMMER * front_light) & (back_light > 0)) | (~sees_front & (front_light < DARKER * back_light))
-    prefer_front = (sees_front & (front_light > GLIMMER * back_light) & (front_light > 0)) | (~sees_back & (back_light < DARKER * front_light))
+    neither = ~sees_back & ~sees_front
+    # Seeing more of the scene wins if some light arrives there (a face turned towards nothing lit
+    # gains nothing). Where neither side sees more: a face whose front looks at the backs of the
+    # faces around it while its back looks at their fronts is wound against them (one flipped face of
+    # a box); failing that, a side in the dark loses to a lit one.
+    against = (met_back[0] > AGAINST) & (seen[1] - met_back[1] > AGAINST)
+    along = (met_back[1] > AGAINST) & (seen[0] - met_back[0] > AGAINST)
+    prefer_back = ((sees_back & (back_light > GLIMMER * front_light) & (back_light > 0))
+                   | (neither & against) | (neither & ~along & (front_light < DARKER * back_light)))
+    prefer_front = ((sees_front & (front_light > GLIMMER * back_light) & (front_light > 0))
+                    | (neither & along) | (neither & ~against & (back_light < DARKER * front_light)))
     vote = np.where(live, area * (prefer_back.astype(float) - prefer_front), 0.0)
     fixed = (exitance > 0) & (sides_emitting == 1)
     flip = np.zeros(count, dtype=bool)

@@ -105,11 +105,13 @@ def turned(scene: Scene, orders: list[np.ndarray], flips: list[np.ndarray]) -> t
     return Scene(surfaces, scene.lamps, scene.sky), composed
 
 
-def prepare(scene: Scene) -> tuple[Prepared, list[str]]:
-    """The scene normalised for the bake (module docstring), and report lines on the faces turned."""
+def prepare(scene: Scene) -> tuple[Prepared, list[str], Visibility]:
+    """The scene normalised for the bake (module docstring), report lines on the faces turned, and a
+    tracer of all its triangles (the turned faces' windings do not matter to it)."""
     scene, centre = recentred(scene)
     scene, orders = concave_quads_split(scene)
     tris, tri_patch, _ = scene.triangles()
-    orientation = orient(scene, Visibility(tris, triangle_patch=tri_patch), tri_patch)
+    tracer = Visibility(tris, triangle_patch=tri_patch)
+    orientation = orient(scene, tracer, tri_patch)
     scene, orders = turned(scene, orders, orientation.flip)
-    return Prepared(scene, orders, centre), orientation.notes
+    return Prepared(scene, orders, centre), orientation.notes, tracer

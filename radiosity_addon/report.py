@@ -27,6 +27,7 @@ class BakeReport:
 
     vpl_count: int = 0
     texel_count: int = 0  # lightmap texels lit from the elements (0: every texel is a VPL)
+    gathering_texels: int = 0  # of those, texels that gathered their bounced light by rays
     patch_count: int = 0
     shots: int = 0  # progressive shots (shooting solve)
     gathers: int = 0  # products with the factor matrix or the cluster links (gathering solves)
@@ -39,6 +40,8 @@ class BakeReport:
     unshot_fraction: float = 0.0
     stop_reason: str = ""
     converged: bool = False
+    stopped_by_time_limit: bool = False  # the time limit ended the bake: the light is what it had then
+    previews: int = 0  # previews sent while baking
     emitted_power: float = 0.0
     direct_power: float = 0.0  # power lamps and sky deliver (reflected share), before bounces
     seconds: dict[str, float] = field(default_factory=dict)

@@ -38,11 +38,20 @@ class StopRule:
     power_threshold: stop when unshot power x rho_max / (1 - rho_max) / emitted power falls below it.
     display_rule:    stop when no VPL's radiosity can still change by half an 8-bit display step of
                      the brightest reflector (used when power_threshold is None).
+    deadline:        time.perf_counter() time to stop at with the light so far (the bake's time
+                     limit, `time_limit` seconds from its start, which the stop reason quotes).
     """
 
     power_threshold: float | None = None
     max_shots: int | None = None
+    deadline: float | None = None
     time_limit: float | None = None
+
+    def out_of_time(self) -> bool:
+        return self.deadline is not None and time.perf_counter() >= self.deadline
+
+    def timed_out(self, residual: float) -> str:
+        return f"stopped by the time limit ({self.time_limit:g} s) at residual {residual:.2e}"
 
 
 @dataclass
@@ -174,6 +183,18 @@ class ShotKernel:
         self.vpls = VPLSet(**fields)
         self.footprint_area = self.footprint_area * share
         self.open_share = share
+
+    def area_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, P, 3) points and (N, P) weights averaging a function over each VPL's open footprint
+        (the mid-field Gauss points); a VPL whose footprint only stands in for its area (a clustered
+        element) gets its own position, weight 1."""
+        points, weights = self._mid_points.copy(), self._mid_weights.copy()
+        if self.probed is not None:
+            stand_in = ~self.probed
+            points[stand_in] = self.vpls.position[stand_in, None, :]
+            weights[stand_in] = 0.0
+            weights[stand_in, 0] = 1.0
+        return points, weights
 
     def _inside(self, points: np.ndarray) -> np.ndarray:
         """(N, P) which quadrature points of each footprint lie inside a closed object, probed in
@@ -500,6 +521,7 @@ def solve(
     method: str = "auto",
     direct: np.ndarray | None = None,
     assembly_progress: Callable[[float], None] | None = None,
+    on_iterate: Callable[[np.ndarray, np.ndarray], None] | None = None,
 ) -> SolveResult:
     """Solve B = E + diag(rho) F B until the stop rule holds. reflectance, emission: (N, C).
 
@@ -512,6 +534,9 @@ def solve(
     and solves on it by GMRES (`_accelerate`); "hierarchical" solves the same way on the cluster
     links (`ShotKernel.cluster_factors`, measured N^1.25-1.5 in time); "auto" chooses (`_iterative_method`).
     assembly_progress(share done) is called while the matrix or the links are assembled.
+    on_iterate(B, F B) is called with each improved radiosity of a gathering solve (after each of
+    its first bounces, then after each GMRES cycle). If the rule's deadline passes while the
+    factors are assembled, the result is the source light alone (no bounce), said so in its reason.
     """
     if method not in ("auto", "southwell", "accelerated", "hierarchical"):
         raise ValueError(f"unknown solve method {method!r}")
@@ -540,15 +565,25 @@ def solve(
         method = _iterative_method(kernel, rule, iterative)
     if method in ("accelerated", "hierarchical"):
         link_count = 0
-        if method == "accelerated":
-            matrix = kernel.factor_matrix(assembly_progress, should_cancel)
-            product, described = (lambda x: gather(matrix, x)), "GMRES on the dense factor matrix"
-        else:
-            links = kernel.cluster_factors(assembly_progress, should_cancel, source=emission.max(axis=1) > 0)
-            product, described, link_count = links.product, f"GMRES on {links.links:,} cluster and pair links", links.links
+        stop = (lambda: should_cancel() or rule.out_of_time()) if should_cancel is not None else rule.out_of_time
+        try:
+            if method == "accelerated":
+                matrix = kernel.factor_matrix(assembly_progress, stop)
+                product, described = (lambda x: gather(matrix, x)), "GMRES on the dense factor matrix"
+            else:
+                links = kernel.cluster_factors(assembly_progress, stop, source=emission.max(axis=1) > 0)
+                product, described, link_count = links.product, f"GMRES on {links.links:,} cluster and pair links", links.links
+        except BakeCancelled:
+            if not rule.out_of_time() or (should_cancel is not None and should_cancel()):
+                raise
+            return SolveResult(radiosity=source.copy(), unshot=source.copy(), shots=0,
+                               rays_cast=kernel.visibility.rays_cast if kernel.visibility is not None else 0,
+                               residual=residual_now(), unshot_fraction=float(power.sum()) / emitted if emitted > 0 else 0.0,
+                               stop_reason=f"stopped by the time limit ({rule.time_limit:g} s) while the form factors were computed, "
+                                           "before the first bounce", converged=False, history=history, method=method)
         x, residual_vector, sweeps, stop_reason, converged, bound = _accelerate(
             product, described, reflectance, source, rule, emitted, rho_max, area, is_reflector, started, history,
-            progress, should_cancel)
+            progress, should_cancel, on_iterate)
         return SolveResult(
             radiosity=x,
             unshot=residual_vector,
@@ -585,8 +620,8 @@ def solve(
             if rule.max_shots is not None and shots >= rule.max_shots:
                 return f"stopped by the shot cap ({rule.max_shots}) at residual {residual:.2e}", False, shots
             now = time.perf_counter()
-            if rule.time_limit is not None and now - started >= rule.time_limit:
-                return f"stopped by the time limit ({rule.time_limit:g} s) at residual {residual:.2e}", False, shots
+            if rule.out_of_time():
+                return rule.timed_out(residual), False, shots
             if should_cancel is not None and should_cancel():
                 raise BakeCancelled("bake cancelled")
             if progress is not None and now - last_report > 0.1:
@@ -646,10 +681,13 @@ def _iterative_method(kernel: ShotKernel, rule: StopRule, iterative: bool) -> st
 
 
 GMRES_RESTART = 24  # Krylov vectors per GMRES cycle
+# Jacobi sweeps before GMRES: each adds one bounce of light, so a preview shows them one by one, and
+# GMRES starts from light already spread through the scene.
+FIRST_BOUNCES = 2
 
 
 def _accelerate(product, described, reflectance, emission, rule, emitted, rho_max, area, is_reflector,
-                started, history, progress, should_cancel):
+                started, history, progress, should_cancel, on_iterate=None):
     """Solve (I - M) B = E, M = diag(rho) F, by restarted GMRES (product(x) = F x: the dense matrix
     or the cluster links, `described` in the stop reason), each cycle safeguarded, then one Jacobi
     sweep; the colour channels run in lockstep, so each step's gather is one product F X for all
@@ -671,7 +709,8 @@ def _accelerate(product, described, reflectance, emission, rule, emitted, rho_ma
     weight = np.where(weight > 0, weight, 1.0)[:, None]
     inv_weight = 1.0 / weight
     x = emission.copy()
-    residual = emission + reflectance * product(x) - x
+    gathered = product(x)
+    residual = emission + reflectance * gathered - x
     amplification = 1.0 / (1.0 - rho_max)
     # Per-VPL bound for the display rule: ||(I - M)^-1 r||_inf <= ||r||_inf / (1 - q), q = max row sum of M.
     q = float((reflectance.max(axis=1) * product(np.ones((n, 1)))[:, 0]).max()) if n else 0.0
@@ -721,7 +760,7 @@ def _accelerate(product, described, reflectance, emission, rule, emitted, rho_ma
         basis[0] = b / np.where(done, 1.0, beta)
         gathers = 0
         for k in range(m):
-            if done.all():
+            if done.all() or (k > 0 and rule.out_of_time()):
                 break
             if should_cancel is not None and should_cancel():
                 raise BakeCancelled("bake cancelled")
@@ -754,6 +793,7 @@ def _accelerate(product, described, reflectance, emission, rule, emitted, rho_ma
     bound = bound_of(residual)
     history.append((0, bound))
     stop_reason, converged = "", False
+    bounces = 0
     while True:
         if rule.power_threshold is not None:
             if bound < rule.power_threshold:
@@ -771,26 +811,30 @@ def _accelerate(product, described, reflectance, emission, rule, emitted, rho_ma
         if rule.max_shots is not None and sweeps * n >= rule.max_shots:
             stop_reason = f"stopped by the shot cap ({rule.max_shots}, a sweep counting as {n} shots) at residual {bound:.2e}"
             break
-        now = time.perf_counter()
-        if rule.time_limit is not None and now - started >= rule.time_limit:
-            stop_reason = f"stopped by the time limit ({rule.time_limit:g} s) at residual {bound:.2e}"
+        if rule.out_of_time():
+            stop_reason = rule.timed_out(bound)
             break
         if should_cancel is not None and should_cancel():
             raise BakeCancelled("bake cancelled")
         if progress is not None:
             progress(sweeps * n, bound)
-        before = norm1(residual)
-        dx, gathers = gmres_cycle(residual, early_target(x + residual))  # x + r: one sweep ahead, lit at the start
-        trial = x + dx
-        r_trial = emission + reflectance * product(trial) - trial
-        sweeps += gathers + 1
-        keep = (trial >= 0).all(axis=0) & (norm1(r_trial) <= before)
-        x[:, keep], residual[:, keep] = trial[:, keep], r_trial[:, keep]
-        # Jacobi sweep: B <- B + r = E + M B, so r <- M r.
+        if bounces >= FIRST_BOUNCES:
+            before = norm1(residual)
+            dx, gathers = gmres_cycle(residual, early_target(x + residual))  # x + r: one sweep ahead, lit at the start
+            trial = x + dx
+            r_trial = emission + reflectance * product(trial) - trial
+            sweeps += gathers + 1
+            keep = (trial >= 0).all(axis=0) & (norm1(r_trial) <= before)
+            x[:, keep], residual[:, keep] = trial[:, keep], r_trial[:, keep]
+        # Jacobi sweep: B <- B + r = E + M B, so r <- M r; the first ones are the first bounces.
         x = x + residual
-        residual = emission + reflectance * product(x) - x
+        gathered = product(x)
+        residual = emission + reflectance * gathered - x
         sweeps += 1
+        bounces += 1
         bound = bound_of(residual)
         history.append((sweeps * n, bound))
+        if on_iterate is not None:
+            on_iterate(x, gathered)
     stop_reason = f"{stop_reason} ({described}, {sweeps} gathers)"
     return x, residual, sweeps, stop_reason, converged, bound

@@ -4,7 +4,11 @@ Direct light (lamps, sky, emitting surfaces) is evaluated at every texel (direct
 as sharp as the texels. Bounced light varies slowly and comes from the solve: each element's
 irradiance from reflected light, F (B - E), is interpolated to the texels from the elements around
 them that face the same way, lie on the same surface sheet and are in view (one ray each, so no
-light leaks through a wall or past a contact line).
+light leaks through a wall or past a contact line). A texel with too little such support (on an
+object smaller than the spacing, a column or a chair leg, whose few elements face every way) gathers
+instead: GATHER_RAYS cosine rays, each taking the reflected radiosity B - E of the element facing it
+nearest to where it lands. Both are fixed weights on the elements' values, computed once, so the
+texels follow the solve at the cost of two sparse products (the bake's previews use that).
 """
 from __future__ import annotations
 
@@ -13,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .direct import EmitterSet
+from .geometry import tangent_frame
 from .receivers import Receivers
 from .sampling import VPLSet
 from .scene import Scene
@@ -23,6 +28,9 @@ INTERPOLATION_RADIUS = 1.5
 NEIGHBOURS = 8  # most elements a texel interpolates from
 NORMAL_COS = 0.7  # an element whose normal is further than ~45 degrees from the texel's gives nothing
 RECEIVERS_PER_CHUNK = 1 << 15  # texels whose candidates are gathered at once (bounds the temporaries)
+CANDIDATES_PER_CHUNK = 1 << 22  # (texel, element) candidate pairs at once, at most (about 300 MB of temporaries)
+SUPPORT = 0.5  # a texel whose in-view neighbours weigh less than this (one element in the same plane weighs 1) gathers
+GATHER_RAYS = 32  # rays a gathering texel casts
 MAX_EMITTER_PATCHES = 256  # emitting faces lit one by one; beyond (or textured), the emitting elements
 
 
@@ -35,7 +43,6 @@ class Stencil:
     cols: np.ndarray
     weights: np.ndarray
     receivers: int
-    orphans: int  # receivers that found no element to interpolate from
 
     def apply(self, values: np.ndarray) -> np.ndarray:
         out = np.zeros((self.receivers,) + values.shape[1:])
@@ -71,23 +78,30 @@ def _candidates(positions: np.ndarray, sorted_keys: np.ndarray, order: np.ndarra
     return np.concatenate(rows), np.concatenate(cols)
 
 
-def interpolation_stencil(receivers: Receivers, elements: VPLSet, spacing: float, visibility: Visibility | None) -> Stencil:
+def _element_grid(elements: VPLSet, cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sorted cell keys, the element order they sort, and the grid's origin, for `_candidates`."""
+    origin = elements.position.min(axis=0) - cell
+    keys = _cell_keys(np.floor((elements.position - origin) / cell).astype(np.int64))
+    order = np.argsort(keys, kind="stable")
+    return keys[order], order, origin
+
+
+def interpolation_stencil(receivers: Receivers, elements: VPLSet, spacing: float, visibility: Visibility | None,
+                          support: float = SUPPORT) -> tuple[Stencil, np.ndarray]:
     """Weights that carry element values to the receivers: elements within INTERPOLATION_RADIUS
     spacings, facing within ~45 degrees of the receiver, off its tangent plane by at most half their
     distance (not a parallel sheet above or below), weighted by (1 - (d / R)^2)^2 times how well they
-    face the same way, the NEIGHBOURS best, and of those the ones a ray reaches. A receiver left with
-    none takes the nearest element facing its way within three radii, unseen or not."""
+    face the same way, the NEIGHBOURS best, and of those the ones a ray reaches. Also returns the
+    receivers whose weights sum to less than `support` (to gather instead; `gather_stencil`); their
+    rows are left out of the stencil."""
     radius = INTERPOLATION_RADIUS * spacing
-    origin = elements.position.min(axis=0) - radius
-    cells = np.floor((elements.position - origin) / radius).astype(np.int64)
-    keys = _cell_keys(cells)
-    order = np.argsort(keys, kind="stable")
-    sorted_keys = keys[order]
+    sorted_keys, order, origin = _element_grid(elements, radius)
     lifted = visibility.lift(elements.position, elements.normal) if visibility is not None else None
-    all_rows, all_cols, all_weights = [], [], []
-    orphans = []
-    for start in range(0, len(receivers), RECEIVERS_PER_CHUNK):
-        stop = min(start + RECEIVERS_PER_CHUNK, len(receivers))
+    per_cell = max(1.0, len(elements) / max(len(np.unique(sorted_keys)), 1))
+    chunk = int(max(1024, min(RECEIVERS_PER_CHUNK, CANDIDATES_PER_CHUNK / (27 * per_cell))))
+    all_rows, all_cols, all_weights, weak = [], [], [], []
+    for start in range(0, len(receivers), chunk):
+        stop = min(start + chunk, len(receivers))
         position = receivers.position[start:stop]
         normal = receivers.normal[start:stop]
         rows, cols = _candidates(position, sorted_keys, order, origin, radius)
@@ -108,39 +122,71 @@ def interpolation_stencil(receivers: Receivers, elements: VPLSet, spacing: float
             ends = visibility.lift(position[rows], normal[rows])
             weight = weight * visibility.visible_lifted(ends, lifted[cols])
         total = np.bincount(rows, weights=weight, minlength=stop - start)
-        lonely = np.flatnonzero(total <= 0)
-        if len(lonely):
-            near_rows, near_cols = _nearest_facing(position[lonely], normal[lonely], elements, 3.0 * radius)
-            rows = np.concatenate([rows, lonely[near_rows]])
-            cols = np.concatenate([cols, near_cols])
-            weight = np.concatenate([weight, np.ones(len(near_rows))])
-            total = np.bincount(rows, weights=weight, minlength=stop - start)
-            orphans.append(int((total <= 0).sum()))
-        live = weight > 0
+        strong = total >= support
+        live = (weight > 0) & strong[rows]
         rows, cols, weight = rows[live], cols[live], weight[live]
         all_rows.append(start + rows)
         all_cols.append(cols)
         all_weights.append(weight / total[rows])
-    return Stencil(np.concatenate(all_rows) if all_rows else np.zeros(0, dtype=np.int64),
-                   np.concatenate(all_cols) if all_cols else np.zeros(0, dtype=np.int64),
-                   np.concatenate(all_weights) if all_weights else np.zeros(0),
-                   len(receivers), int(sum(orphans)))
+        weak.append(start + np.flatnonzero(~strong))
+    stencil = Stencil(np.concatenate(all_rows) if all_rows else np.zeros(0, dtype=np.int64),
+                      np.concatenate(all_cols) if all_cols else np.zeros(0, dtype=np.int64),
+                      np.concatenate(all_weights) if all_weights else np.zeros(0), len(receivers))
+    return stencil, np.concatenate(weak) if weak else np.zeros(0, dtype=np.int64)
 
 
-def _nearest_facing(position: np.ndarray, normal: np.ndarray, elements: VPLSet, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """For each point, the nearest element within `radius` whose normal faces its way: (row, element) pairs."""
-    origin = elements.position.min(axis=0) - radius
-    keys = _cell_keys(np.floor((elements.position - origin) / radius).astype(np.int64))
-    order = np.argsort(keys, kind="stable")
-    rows, cols = _candidates(position, keys[order], order, origin, radius)
-    offset = elements.position[cols] - position[rows]
-    distance2 = np.einsum("kd,kd->k", offset, offset)
-    ok = (np.einsum("kd,kd->k", elements.normal[cols], normal[rows]) > 0) & (distance2 < radius * radius)
-    rows, cols, distance2 = rows[ok], cols[ok], distance2[ok]
-    by = np.lexsort((distance2, rows))
-    rows, cols = rows[by], cols[by]
-    first = np.concatenate([[True], rows[1:] != rows[:-1]]) if len(rows) else np.zeros(0, dtype=bool)
-    return rows[first], cols[first]
+def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: VPLSet, spacing: float, tracer: Visibility,
+                   seed: int = 0) -> Stencil:
+    """Weights by which each receiver in `rows` gathers the elements' reflected radiosity: GATHER_RAYS
+    cosine rays about its shading normal (stratified, rotated per receiver), each giving 1 /
+    GATHER_RAYS of the value of the element nearest to where it lands among those within an
+    interpolation radius that face back along it; a ray that escapes or finds none gives nothing
+    (the sky is direct light). The irradiance gathered is then sum(weights x B) (radiosity leaving
+    a Lambertian surface as seen along a ray, pi L, over the cosine-weighted rays). `tracer` traces
+    every triangle of the scene."""
+    count = len(rows)
+    if not count:
+        return Stencil(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), len(receivers))
+    rng = np.random.default_rng(seed)
+    k = np.arange(GATHER_RAYS)
+    r = np.sqrt((k + rng.random((count, GATHER_RAYS))) / GATHER_RAYS)
+    phi = 2.0 * np.pi * (k * 0.6180339887 + rng.random((count, 1)))
+    shading = receivers.shading[rows]
+    u, v = tangent_frame(shading)
+    directions = ((r * np.cos(phi))[..., None] * u[:, None] + (r * np.sin(phi))[..., None] * v[:, None]
+                  + np.sqrt(np.clip(1.0 - r * r, 0.0, None))[..., None] * shading[:, None]).reshape(-1, 3)
+    lift = np.repeat(receivers.normal[rows], GATHER_RAYS, axis=0)
+    above = np.einsum("kd,kd->k", directions, lift) > 0  # rays into the surface itself meet it
+    origins = np.repeat(receivers.position[rows], GATHER_RAYS, axis=0)
+    prim, _, distance = tracer.first_hits(origins, lift, directions)
+    hit = np.flatnonzero(above & (prim >= 0))
+    points = origins[hit] + distance[hit, None] * directions[hit]
+    ray, cols = _landing_elements(points, directions[hit], elements, INTERPOLATION_RADIUS * spacing)
+    return Stencil(rows[hit[ray] // GATHER_RAYS], cols, np.full(len(cols), 1.0 / GATHER_RAYS), len(receivers))
+
+
+def _landing_elements(points: np.ndarray, directions: np.ndarray, elements: VPLSet, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """For rays landing at `points` along `directions`: (ray, element) pairs of the nearest element
+    within `radius` (27 grid cells of that size around the point) facing back along each ray, in
+    chunks of at most CANDIDATES_PER_CHUNK candidate pairs."""
+    sorted_keys, order, origin = _element_grid(elements, radius)
+    per_cell = max(1.0, len(elements) / max(len(np.unique(sorted_keys)), 1))
+    chunk = int(max(1024, CANDIDATES_PER_CHUNK / (27 * per_cell)))
+    rays, picks = [], []
+    for start in range(0, len(points), chunk):
+        stop = min(start + chunk, len(points))
+        ray, cols = _candidates(points[start:stop], sorted_keys, order, origin, radius)
+        offset = elements.position[cols] - points[start + ray]
+        distance2 = np.einsum("kd,kd->k", offset, offset)
+        keep = (np.einsum("kd,kd->k", elements.normal[cols], directions[start + ray]) < 0) & (distance2 < radius * radius)
+        ray, cols, distance2 = ray[keep], cols[keep], distance2[keep]
+        by = np.lexsort((distance2, ray))
+        ray, cols = ray[by], cols[by]
+        first = np.concatenate([[True], ray[1:] != ray[:-1]]) if len(ray) else np.zeros(0, dtype=bool)
+        rays.append(start + ray[first])
+        picks.append(cols[first])
+    empty = np.zeros(0, dtype=np.int64)
+    return (np.concatenate(rays), np.concatenate(picks)) if rays else (empty, empty)
 
 
 def emitter_set(scene: Scene, elements: VPLSet) -> EmitterSet:

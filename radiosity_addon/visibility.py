@@ -88,9 +88,10 @@ class Visibility:
             inside &= back
         return inside
 
-    def first_hits(self, points: np.ndarray, lift: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(M,) the triangle each ray from a surface point (lifted along `lift`) along its direction
-        meets first (-1: none) and whether it meets that triangle's front side (its winding's)."""
+    def first_hits(self, points: np.ndarray, lift: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M,) the triangle each ray from a surface point (lifted along `lift`) along its unit
+        direction meets first (-1: none), whether it meets that triangle's front side (its
+        winding's), and how far from the point (scene units)."""
         start = self.lift(points, lift)
         direction = np.asarray(directions, dtype=np.float32)
         reach = np.full(len(start), 2.0, dtype=np.float32)  # past the unit-sized scene
@@ -100,7 +101,8 @@ class Visibility:
         front = np.zeros(len(prim), dtype=bool)
         found = prim >= 0
         front[found] = np.einsum("nd,nd->n", direction[found], self._triangle_normal[prim[found]]) < 0.0
-        return prim, front
+        distance = np.asarray(hit["tfar"], dtype=np.float64) * self.diagonal + self.offset * self.diagonal
+        return prim, front, distance
 
     def lift(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """(M, 3) float32 ray ends in Embree's coordinates: each point lifted off its surface by the

@@ -171,17 +171,18 @@ def test_clear_restores_the_file():
     assert bake() == {"FINISHED"}
 
 
-@pytest.mark.parametrize("after_checks, phase", [(0, "checks"), (2, "lightmap UVs"), (7, "form factors")])
-def test_cancel_leaves_the_file_as_it_was(after_checks, phase):
-    """Cancelled before any work, between phases, and while the solver assembles its factors."""
+@pytest.mark.parametrize("after_checks, at, phase", [(0, "", "checks"), (-1, "lightmap UVs", "Preparing: lightmap UVs"),
+                                                     (-1, "form factors", "Bounces: form factors")])
+def test_cancel_leaves_the_file_as_it_was(after_checks, at, phase):
+    """Cancelled before any work, while preparing, and while the solver assembles its factors."""
     lit_pair_scene()
     assert bake() == {"FINISHED"}  # a previous bake must survive the cancelled one untouched
     before = snapshot()
     image = bpy.data.images[IMAGE]
     pixels = np.empty(len(image.pixels), dtype=np.float32)
     image.pixels.foreach_get(pixels)
-    assert bake(spacing=0.05, cancel_after_checks=after_checks) == {"CANCELLED"}
-    assert sys.modules["bl_ext.radiosity_test.radiosity_baker.operators.bake"].BakeJob.last.cancelled_in == phase
+    assert bake(spacing=0.05, cancel_after_checks=after_checks, cancel_at=at) == {"CANCELLED"}
+    assert sys.modules["bl_ext.radiosity_test.radiosity_baker.operators.bake"].BakeJob.last.cancelled_in.startswith(phase)
     assert snapshot() == before
     again = np.empty(len(image.pixels), dtype=np.float32)
     image.pixels.foreach_get(again)

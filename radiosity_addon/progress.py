@@ -1,0 +1,140 @@
+"""How far a bake has come, in the artist's terms: phases, the share done, the time left, previews.
+
+A bake runs four phases: Preparing (reading the geometry into elements and texels), Direct light
+(every texel's light straight from lamps, sky and emitters), Bounces (the radiosity solve) and
+Writing textures. Once the elements and texels are known, each phase gets a share of the bar in
+proportion to its expected work (counts of rays, factor pairs and gathers times rough costs per
+unit); within a phase the share done comes from the phase's own count, so the bar fills from 0 to
+1 without ever going back. The time left is measured, not predicted: the time spent since the
+plan was made over the share of the bar covered since, once enough of it is covered to tell.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from .settings import BakeCancelled
+
+PHASES = ("Preparing", "Direct light", "Bounces", "Writing textures")
+# Rough costs per unit of work on one core of the machines the accuracy study ran on; only their
+# ratios matter (they share out the bar between phases).
+SECONDS_PER_RAY = 1.5e-7
+SECONDS_PER_PAIR = 4e-7  # one factor pair of the dense matrix (kernel, visibility ray, both ways)
+SECONDS_PER_LINK = 2e-6  # one cluster link (walk, sigma points, probe rays)
+SECONDS_PER_ENTRY = 1.5e-9  # one matrix entry or link of a gather
+SECONDS_PER_TEXEL = 4e-6  # interpolating and writing one texel
+PREPARING_SHARE = 0.05  # of the bar, before the plan is known
+PREVIEW_INTERVAL = 1.0  # seconds between previews, at least
+PREVIEW_BUDGET = 0.1  # previews may take at most this share of the bake's time so far
+
+
+@dataclass
+class Progress:
+    """What the progress callback receives.
+
+    phase:        one of PHASES, in the artist's words.
+    fraction:     share of the whole bake done, 0 to 1, never decreasing.
+    seconds_left: measured estimate of the time left, None until there is enough to measure.
+    residual:     bound on the light still missing from the solve, as a share of the emitted light
+                  (1 before the first bounce).
+    detail:       the technical step, for tooltips and logs ("form factors 40%", "gather 5").
+    """
+
+    phase: str
+    fraction: float
+    seconds_left: float | None
+    residual: float
+    detail: str = ""
+
+
+class Tracker:
+    """Keeps the phase shares, reports progress, polls for a cancel and watches the time limit."""
+
+    def __init__(self, progress: Callable[[Progress], None] | None, should_cancel: Callable[[], bool] | None,
+                 time_limit: float | None) -> None:
+        self.callback = progress
+        self.should_cancel = should_cancel
+        self.started = time.perf_counter()
+        self.deadline = None if time_limit is None else self.started + time_limit
+        self.shares = {PHASES[0]: PREPARING_SHARE}
+        self.phase = PHASES[0]
+        self.base = 0.0  # bar covered by the phases before this one
+        self.fraction = 0.0
+        self.residual = 1.0
+        self.planned_at: tuple[float, float] | None = None  # (time, fraction) when the plan was made
+
+    def plan(self, direct: float, assembly: float, solve: float, write: float) -> None:
+        """Share the rest of the bar by the expected seconds of each later phase."""
+        rest = max(direct, 0.0) + max(assembly + solve, 0.0) + max(write, 0.0)
+        remaining = 1.0 - self.fraction
+        if rest <= 0:
+            rest, direct, assembly, solve, write = 1.0, 0.0, 0.0, 0.0, 1.0
+        self.shares = {PHASES[0]: self.fraction, PHASES[1]: remaining * direct / rest,
+                       PHASES[2]: remaining * (assembly + solve) / rest, PHASES[3]: remaining * write / rest}
+        self.planned_at = (time.perf_counter(), self.fraction)
+
+    def begin(self, phase: str) -> None:
+        """Move on to `phase` (the bar jumps to the end of the phases before it)."""
+        index = PHASES.index(phase)
+        self.base = sum(self.shares.get(p, 0.0) for p in PHASES[:index])
+        self.phase = phase
+        self.tell(0.0)
+
+    def tell(self, done: float, detail: str = "", residual: float | None = None) -> None:
+        """The current phase is `done` (0 to 1) through; raises BakeCancelled if asked to stop."""
+        if self.should_cancel is not None and self.should_cancel():
+            raise BakeCancelled("bake cancelled")
+        if residual is not None:
+            self.residual = residual
+        share = self.shares.get(self.phase, 0.0)
+        self.fraction = max(self.fraction, min(1.0, self.base + share * min(max(done, 0.0), 1.0)))
+        if self.callback is not None:
+            self.callback(Progress(self.phase, self.fraction, self.seconds_left(), self.residual, detail))
+
+    def seconds_left(self) -> float | None:
+        if self.planned_at is None:
+            return None
+        since, at = self.planned_at
+        covered = self.fraction - at
+        if covered < 0.05 * (1.0 - at):
+            return None
+        return (time.perf_counter() - since) * (1.0 - self.fraction) / covered
+
+    def out_of_time(self) -> bool:
+        return self.deadline is not None and time.perf_counter() >= self.deadline
+
+    def cancelled(self) -> bool:
+        return self.should_cancel is not None and self.should_cancel()
+
+    def stop_asked(self) -> bool:
+        """For loops that can stop early: a cancel or the time limit."""
+        return self.cancelled() or self.out_of_time()
+
+
+class Previewer:
+    """Calls `preview(lightmaps, phase)` with the bake so far, at most every PREVIEW_INTERVAL
+    seconds and only while previews have cost under PREVIEW_BUDGET of the time spent."""
+
+    def __init__(self, preview: Callable[[list, str], None] | None, started: float) -> None:
+        self.preview = preview
+        self.started = started
+        self.last = -float("inf")
+        self.spent = 0.0
+        self.count = 0
+
+    def due(self) -> bool:
+        if self.preview is None:
+            return False
+        now = time.perf_counter()
+        return now - self.last >= PREVIEW_INTERVAL and self.spent <= PREVIEW_BUDGET * (now - self.started)
+
+    def show(self, make: Callable[[], list], phase: str, force: bool = False) -> None:
+        """Build the lightmaps with `make()` and send them, if a preview is due (or `force`)."""
+        if self.preview is None or not (force or self.due()):
+            return
+        began = time.perf_counter()
+        self.preview(make(), phase)
+        self.last = time.perf_counter()
+        self.spent += self.last - began
+        self.count += 1
