@@ -155,6 +155,19 @@ def apply_view(scene: bpy.types.Scene) -> None:
             view.inputs[0].default_value = flat
 
 
+def exr_path(blend_path: str) -> str:
+    """Where Save EXR puts the lightmap: a 'radiosity' folder beside the saved .blend."""
+    return os.path.join(os.path.dirname(os.path.abspath(blend_path)), "radiosity", names.IMAGE.replace(" ", "_") + ".exr")
+
+
+def save_lightmap_exr(image: bpy.types.Image, path: str, write_to: str | None = None) -> None:
+    """Save the lightmap as OpenEXR; `path` becomes the image's file path. The bytes go to `write_to`
+    instead when the caller moves that file to `path` itself (scripts/bake.py stages its outputs)."""
+    image.filepath_raw = path
+    image.file_format = "OPEN_EXR"
+    image.save(filepath=write_to or path)
+
+
 def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool = False) -> list[dict]:
     """Write a successful bake into the file; returns [{name, image, uv_layer}] per baked object."""
     lightmaps = result.lightmaps
@@ -181,11 +194,9 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
     image.pixels.foreach_set(atlas.ravel())
     image.update()
     if save_exr and bpy.data.filepath:
-        folder = os.path.join(os.path.dirname(bpy.data.filepath), "radiosity")
-        os.makedirs(folder, exist_ok=True)
-        image.filepath_raw = os.path.join(folder, names.IMAGE.replace(" ", "_") + ".exr")
-        image.file_format = "OPEN_EXR"
-        image.save()
+        path = exr_path(bpy.data.filepath)
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        save_lightmap_exr(image, path)
     image.pack()
 
     objects = []

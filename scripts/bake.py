@@ -4,39 +4,131 @@
     blender -b FILE.blend --python scripts/bake.py -- [options]   (Blender; options after --)
 
 Without FILE (and with no file loaded) it bakes the built-in demo scene, a Cornell-like box.
-Outputs are written only after the bake, render and save all succeeded. Any failure prints one
-line on stderr and exits 1.
+
+Exit codes:
+    0    baked; every output was written.
+    1    refused or failed (a bad option or value, a bad file or scene, an output that cannot be
+         written, an error in Blender): one line on stderr says what and names the setting, object
+         or path at fault; nothing was written.
+    3    baked, but the time limit stopped the solve before its threshold: every output was written
+         with the lighting reached so far; the report's stop reason and residual say how far.
+    130  cancelled by SIGINT (Ctrl-C), 143 cancelled by SIGTERM: nothing was written.
+
+Time limit: `--time-limit S` caps the bake at S seconds and keeps the best lighting reached by then;
+0 means no limit; leaving it out keeps the file's own setting (the sidebar's Time Limit).
+
+Nothing is lost: the input file is only read. Every output is first written as a hidden temporary
+file beside its target (so a saved .blend's relative texture and library paths are remapped for
+where it goes) and all of them are renamed into place together once the bake, the save and the
+render have succeeded; a replaced .blend keeps its old bytes as `.blend1`, as Blender's own save
+does. Every output path is checked, and the panel's Save EXR folder beside `--output` made, before
+the bake starts.
+
+How it runs: this process checks the options and the output paths, then runs the bake in a child
+process (the same Python with the bpy module, or the same Blender binary) whose messages it keeps:
+Blender's warnings and tracebacks reach stderr only with --verbose. A signal kills the child at
+once, rendering included, and removes every temporary file.
 """
 from __future__ import annotations
 
 import argparse
 import importlib.util
 import json
+import math
 import os
+import shutil
+import signal
+import subprocess
 import sys
 import tempfile
+import time
+import traceback
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "scripts"))
+from staged_outputs import OutputError, OutputSet  # noqa: E402
+
 EXTENSION_ID = "radiosity_baker"
+EXIT_FAILED, EXIT_TIME_LIMIT = 1, 3
+WORKER_FLAG = "--worker"
+EXIT_GRACE_SECONDS = 30  # how long a child that has reported may take to exit
+MAX_SAMPLES = 1 << 24  # Cycles' own limit
 
 
-def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="bake.py", description="Bake radiosity into a .blend's materials.")
+class Refused(RuntimeError):
+    """A bad option or value: refused before anything is read or written."""
+
+
+class Cancelled(BaseException):
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, not usage + message
+        raise Refused(message)
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def _threshold(text: str) -> float | str:
+    return "auto" if text.strip().lower() == "auto" else _number(text)
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="bake.py", description="Bake radiosity into a .blend's materials.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="exit codes: 0 baked; 1 refused or failed, nothing written; 3 baked, but the time limit "
+               "stopped the solve (outputs written with the lighting so far); 130 cancelled by SIGINT, "
+               "143 by SIGTERM, nothing written")
     parser.add_argument("file", nargs="?", help=".blend to bake (default: the loaded file, else the demo scene)")
     parser.add_argument("--quality", choices=("draft", "medium", "high", "reference"),
                         help="a quality preset: spacing relative to the scene's size and a threshold (default: the file's setting)")
-    parser.add_argument("--spacing", type=float, help="point spacing in scene units (overrides --quality)")
-    parser.add_argument("--threshold", type=float, help="stop at this residual (fraction of emitted light)")
+    parser.add_argument("--spacing", type=_number, help="point spacing in scene units, > 0 (overrides --quality)")
+    parser.add_argument("--threshold", type=_threshold,
+                        help="stop at this residual, a fraction of the emitted light in (0, 1), or 'auto': "
+                             "once the unshot light changes no texel by half an 8-bit step")
     parser.add_argument("--visibility", choices=("auto", "on", "off"))
     for effect in ("colour", "interreflection", "unreachable"):
         parser.add_argument(f"--{effect}", choices=("auto", "on", "off"), help=f"override the automatic {effect} decision")
-    parser.add_argument("--time-limit", type=float, help="seconds of shooting at most")
+    parser.add_argument("--time-limit", type=_number,
+                        help="seconds the whole bake may take, >= 0 (0: no limit); when reached, the lighting "
+                             "so far is kept and the exit code is 3")
     parser.add_argument("--report", help="write the bake report as JSON here")
-    parser.add_argument("--output", help="save the baked .blend here")
+    parser.add_argument("--output", help="save the baked .blend here (the input itself: its old bytes become .blend1)")
     parser.add_argument("--render", help="render the baked result with Cycles to this PNG")
-    parser.add_argument("--samples", type=int, default=16, help="Cycles samples for --render (default 16)")
-    return parser.parse_args(argv)
+    parser.add_argument("--samples", type=_integer, default=16, help="Cycles samples for --render, >= 1 (default 16)")
+    parser.add_argument("--verbose", action="store_true", help="show Blender's own messages, warnings and tracebacks")
+    return parser
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    """Parse and check every value as given, before Blender can clamp it."""
+    args = build_parser().parse_args(argv)
+    if args.spacing is not None and not (math.isfinite(args.spacing) and args.spacing > 0):
+        raise Refused(f"--spacing must be a finite number of scene units > 0, got {args.spacing:g}")
+    if args.threshold not in (None, "auto") and not (math.isfinite(args.threshold) and 0 < args.threshold < 1):
+        raise Refused(f"--threshold must be between 0 and 1 (exclusive) or 'auto', got {args.threshold:g}")
+    if args.time_limit is not None and not (math.isfinite(args.time_limit) and args.time_limit >= 0):
+        raise Refused(f"--time-limit must be a finite number of seconds >= 0 (0: no limit), got {args.time_limit:g}")
+    if not 1 <= args.samples <= MAX_SAMPLES:
+        raise Refused(f"--samples must be a whole number from 1 to {MAX_SAMPLES}, got {args.samples}")
+    return args
 
 
 def script_args() -> list[str]:
@@ -47,8 +139,219 @@ def script_args() -> list[str]:
     return []
 
 
+def one_line(text: str, limit: int = 400) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+# ---------------------------------------------------------------------------------------------------
+# This process: check, stage, supervise the child, commit.
+
+_signals: list[int] = []
+
+
+def _on_signal(signum: int, _frame) -> None:
+    _signals.append(signum)
+
+
+def _check_cancel() -> None:
+    if _signals:
+        raise Cancelled(_signals[0])
+
+
+def _in_blender_binary() -> bool:
+    bpy = sys.modules.get("bpy")
+    return bpy is not None and bool(getattr(bpy.app, "binary_path", ""))
+
+
+def _input_path(args: argparse.Namespace) -> str | None:
+    if args.file:
+        path = os.path.abspath(os.path.expanduser(args.file))
+        if not os.path.exists(path):
+            raise Refused(f"no such file: {args.file}")
+        if not os.path.isfile(path):
+            raise Refused(f"{args.file} is not a file")
+        if not os.access(path, os.R_OK):
+            raise Refused(f"cannot read {args.file}")
+        return path
+    if _in_blender_binary():
+        import bpy
+
+        return bpy.data.filepath or None
+    return None
+
+
+def _worker_command(job_dir: str) -> list[str]:
+    script = str(Path(__file__).resolve())
+    if _in_blender_binary():
+        import bpy
+
+        return [bpy.app.binary_path, "-b", "--python-exit-code", "1", "--python", script, "--", WORKER_FLAG, job_dir]
+    return [sys.executable, script, WORKER_FLAG, job_dir]
+
+
+def _die_with_parent() -> None:
+    """In the child: be killed if this process dies, even by SIGKILL (Linux)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _run_worker(job_dir: str, verbose: bool) -> dict:
+    """Run the bake in a child; returns its status, or raises Cancelled (child killed) or
+    RuntimeError (child died without reporting)."""
+    log_path = os.path.join(job_dir, "worker.log")
+    status_path = os.path.join(job_dir, "status.json")
+    env = dict(os.environ, TMPDIR=os.path.join(job_dir, "tmp"))  # Blender's session folder goes in here too
+    os.mkdir(env["TMPDIR"])
+    with open(log_path, "wb") as log:
+        process = subprocess.Popen(_worker_command(job_dir), stdin=subprocess.DEVNULL, stderr=None if verbose else log,
+                                   env=env, start_new_session=True,
+                                   preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+        reported_at = None
+        while True:
+            if _signals:
+                _kill(process)
+                raise Cancelled(_signals[0])
+            try:
+                code = process.wait(timeout=0.05)
+                break
+            except subprocess.TimeoutExpired:
+                pass
+            if reported_at is None and os.path.exists(status_path):
+                reported_at = time.monotonic()
+            if reported_at is not None and time.monotonic() - reported_at > EXIT_GRACE_SECONDS:
+                _kill(process)
+                raise RuntimeError(f"Blender did not exit within {EXIT_GRACE_SECONDS} s of finishing the bake")
+    status = _read_json(status_path)
+    if status is not None and code == 0:
+        return status
+    if status is not None and "error" in status:
+        return status
+    if code < 0:
+        name = signal.Signals(-code).name
+        cause = ("it was killed, probably for lack of memory: use a larger --spacing" if -code == signal.SIGKILL
+                 else f"Blender crashed ({name})")
+    else:
+        cause = f"Blender exited with code {code}"
+    last = _last_line(log_path)
+    return {"error": f"{cause} {'after' if status else 'before'} finishing the bake" + (f"; its last message: {last}" if last else "")}
+
+
+def _kill(process: subprocess.Popen) -> None:
+    try:
+        os.killpg(process.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    process.wait()
+
+
+def _read_json(path: str) -> dict | None:
+    try:
+        with open(path, encoding="utf-8") as handle:
+            return json.load(handle)
+    except (OSError, ValueError):
+        return None
+
+
+def _write_json(path: str, data: dict) -> None:
+    """Written whole or not at all: a reader never sees half of it."""
+    with open(path + ".part", "w", encoding="utf-8") as handle:
+        json.dump(data, handle, indent=2)
+    os.replace(path + ".part", path)
+
+
+def _last_line(path: str) -> str:
+    try:
+        with open(path, encoding="utf-8", errors="replace") as handle:
+            lines = [line.strip() for line in handle if line.strip()]
+    except OSError:
+        return ""
+    return one_line(lines[-1], 200) if lines else ""
+
+
+def supervise(argv: list[str]) -> int:
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    job_dir = tempfile.mkdtemp(prefix="radiosity_bake_")
+    outputs = OutputSet()
+    committed = False
+    try:
+        args = parse_args(argv)
+        input_path = _input_path(args)
+        requested = [(option, getattr(args, option[2:])) for option in ("--output", "--render", "--report")]
+        outputs = OutputSet.plan([(o, p) for o, p in requested if p], input_path)
+        outputs.reserve()
+        _check_cancel()
+        _write_json(os.path.join(job_dir, "job.json"), {"argv": argv, "input": input_path, "outputs": outputs.to_dict()})
+        status = _run_worker(job_dir, args.verbose)
+        _adopt_worker_outputs(outputs, job_dir)
+        if "error" in status:
+            raise RuntimeError(status["error"])
+        for note in status.get("notes", []):
+            print(note)
+        committed = _commit(outputs)
+        print(status["summary"])
+        return EXIT_TIME_LIMIT if status.get("time_limited") else 0
+    except Cancelled as cancel:
+        print(f"radiosity bake cancelled ({signal.Signals(cancel.signum).name}); nothing was written", file=sys.stderr)
+        return 128 + cancel.signum
+    except (Refused, OutputError, RuntimeError, OSError) as error:
+        print(f"radiosity bake failed: {one_line(error)}", file=sys.stderr)
+        return EXIT_FAILED
+    except Exception as error:  # a bug of this script: still one line, still nothing written
+        print(f"radiosity bake failed: unexpected {type(error).__name__}: {one_line(error)}", file=sys.stderr)
+        return EXIT_FAILED
+    finally:
+        if not committed:
+            _adopt_worker_outputs(outputs, job_dir)
+            outputs.discard()
+        shutil.rmtree(job_dir, ignore_errors=True)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _adopt_worker_outputs(outputs: OutputSet, job_dir: str) -> None:
+    """Take over the outputs the child planned itself (Save EXR's file, known only once the .blend
+    is open), once."""
+    path = os.path.join(job_dir, "worker_outputs.json")
+    extra = _read_json(path)
+    if extra is not None:
+        outputs.extend(OutputSet.from_dict(extra))
+        os.unlink(path)
+
+
+def _commit(outputs: OutputSet) -> bool:
+    """Rename the outputs into place with SIGINT/SIGTERM held; a signal that came meanwhile undoes it."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    can_hold = hasattr(signal, "pthread_sigmask")
+    if can_hold:
+        signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        _check_cancel()
+        outputs.commit()
+        pending = (signal.sigpending() & held) if can_hold else set()
+        if pending or _signals:
+            outputs.undo()
+            raise Cancelled(_signals[0] if _signals else min(pending))
+        outputs.finish()
+        return True
+    finally:
+        if can_hold:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, held)  # a held signal is delivered (and recorded) here
+
+
+# ---------------------------------------------------------------------------------------------------
+# The child: open, bake, write the staged files, report.
+
+_registered = []  # the extension package if this script registered it (unregistered before exit)
+
+
 def load_extension():
-    """The extension's package: the installed and enabled one if Blender has it, else the repo's own."""
+    """The extension's package: the installed and enabled one if Blender has it, else the repo's own
+    (registered here)."""
     for name, module in list(sys.modules.items()):
         if name.startswith("bl_ext.") and name.endswith("." + EXTENSION_ID):
             return module
@@ -58,13 +361,38 @@ def load_extension():
     sys.modules[EXTENSION_ID] = module
     spec.loader.exec_module(module)
     module.register()
+    _registered.append(module)
     return module
+
+
+def _set(props, name: str, value, option: str, label: str) -> None:
+    """Write a checked value into the scene's setting and make sure Blender kept it (it clamps)."""
+    setattr(props, name, value)
+    stored = getattr(props, name)
+    if isinstance(value, float) and not math.isclose(stored, value, rel_tol=1e-6, abs_tol=1e-30):
+        raise Refused(f"{option} {value:g} is outside what Blender's {label} setting holds (it became {stored:g})")
+
+
+def apply_options(props, args: argparse.Namespace, view_layer) -> None:
+    if args.quality is not None:
+        props.quality = args.quality.upper()
+    if args.spacing is not None or args.threshold is not None:
+        if props.quality != "CUSTOM":  # keep the preset's other value
+            props.spacing, props.threshold = props.effective_spacing_and_threshold(view_layer)
+        props.quality = "CUSTOM"
+    if args.spacing is not None:
+        _set(props, "spacing", args.spacing, "--spacing", "Spacing")
+    if args.threshold is not None:
+        _set(props, "threshold", 0.0 if args.threshold == "auto" else args.threshold, "--threshold", "Threshold")
+    if args.time_limit is not None:
+        _set(props, "time_limit", args.time_limit, "--time-limit", "Time Limit")
+    for effect in ("visibility", "colour", "interreflection", "unreachable"):
+        if getattr(args, effect) is not None:
+            setattr(props, effect, getattr(args, effect))
 
 
 def render(scene, path: str, samples: int) -> None:
     import bpy
-
-    sys.path.insert(0, str(REPO / "scripts"))
     from demo_scene import default_camera
 
     temporary = None
@@ -74,9 +402,12 @@ def render(scene, path: str, samples: int) -> None:
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.samples = samples
+    if scene.cycles.samples != samples:
+        raise Refused(f"--samples {samples} is more than this Cycles takes ({scene.cycles.samples} at most)")
     scene.cycles.use_denoising = False
     scene.cycles.max_bounces = 1  # the baked view is pure emission
     scene.render.image_settings.file_format = "PNG"
+    scene.render.use_file_extension = False
     scene.render.filepath = path
     try:
         bpy.ops.render.render(write_still=True, scene=scene.name)
@@ -84,98 +415,113 @@ def render(scene, path: str, samples: int) -> None:
         if temporary is not None:
             scene.camera = None
             bpy.data.objects.remove(temporary, do_unlink=True)
-    if not os.path.exists(path):
-        raise RuntimeError(f"render wrote no image to {path}")
+    if not os.path.exists(path) or os.path.getsize(path) == 0:
+        raise RuntimeError(f"the render wrote no image for --render {path}")
 
 
-def run(args: argparse.Namespace) -> None:
+def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
     import bpy
 
-    if args.file:
-        if not os.path.exists(args.file):
-            raise RuntimeError(f"no such file: {args.file}")
-        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(args.file))
-    demo = not args.file and not bpy.data.filepath
-    if demo:
+    outputs = OutputSet.from_dict(job["outputs"])
+    notes = []
+    if job["input"]:
+        bpy.ops.wm.open_mainfile(filepath=job["input"])
+    else:
         bpy.ops.wm.read_homefile(use_empty=True)
     extension = load_extension()
-    if demo:
-        sys.path.insert(0, str(REPO / "scripts"))
+    if not job["input"]:
         from demo_scene import build_demo_scene
 
         build_demo_scene()
     scene = bpy.context.scene
     props = scene.radiosity
-    if args.quality is not None:
-        props.quality = args.quality.upper()
-    if args.spacing is not None or args.threshold is not None:
-        if props.quality != "CUSTOM":  # keep the preset's other value
-            props.spacing, props.threshold = props.effective_spacing_and_threshold(bpy.context.view_layer)
-        props.quality = "CUSTOM"
-    if args.spacing is not None:
-        props.spacing = args.spacing
-    if args.threshold is not None:
-        props.threshold = args.threshold
-    if args.visibility is not None:
-        props.visibility = args.visibility
-    if args.time_limit is not None:
-        props.time_limit = args.time_limit
-    for effect in ("colour", "interreflection", "unreachable"):
-        if getattr(args, effect) is not None:
-            setattr(props, effect, getattr(args, effect))
+    apply_options(props, args, bpy.context.view_layer)
 
-    messages = []
+    save_exr, exr = props.save_exr, None
+    if save_exr and outputs.target("--output"):
+        exr = OutputSet.plan([("Save EXR", extension.operators.result_io.exr_path(outputs.target("--output")))])
+        _write_json(os.path.join(job_dir, "worker_outputs.json"), exr.to_dict())  # before anything is made
+        exr.reserve()
+    elif save_exr:
+        notes.append("Save EXR is on, but without --output no .blend is saved, so no EXR was written")
+
+    props.save_exr = False  # the operator would write it beside the input; it goes beside the output
     try:
         outcome = bpy.ops.radiosity.bake()
     except RuntimeError as error:  # the operator's ERROR report
         raise RuntimeError(str(error).strip().removeprefix("Error: ").strip()) from None
+    finally:
+        props.save_exr = save_exr
     if "FINISHED" not in outcome:
-        raise RuntimeError("the bake did not finish " + " ".join(messages))
+        raise RuntimeError("the bake did not finish")
     report = extension.operators.bake.last_report(scene)
     props.view = "BAKED"
 
-    with tempfile.TemporaryDirectory(prefix="radiosity_bake_") as staging:
-        staged = {}
-        if args.render:
-            staged[args.render] = os.path.join(staging, "render.png")
-            render(scene, staged[args.render], args.samples)
-        if args.output:
-            staged[args.output] = os.path.join(staging, "out.blend")
-            bpy.ops.wm.save_as_mainfile(filepath=staged[args.output], copy=True, compress=True)
-        if args.report:
-            staged[args.report] = os.path.join(staging, "report.json")
-            with open(staged[args.report], "w", encoding="utf-8") as handle:
-                json.dump(report, handle, indent=2)
-        for target, source in staged.items():
-            os.makedirs(os.path.dirname(os.path.abspath(target)), exist_ok=True)
-            os.replace(source, target) if _same_device(source, target) else _copy(source, target)
-    print(f"baked {len(report.get('objects', []))} objects: {report.get('vpl_count')} points, "
-          f"{report.get('shots') or report.get('gathers')} {'shots' if report.get('shots') else 'gathers'}, residual {100 * report.get('residual', 0):.2f}%, "
-          f"{report.get('total_seconds', 0):.1f} s")
+    if exr is not None:
+        image = bpy.data.images[extension.operators.names.IMAGE]
+        extension.operators.result_io.save_lightmap_exr(image, exr.outputs[0].target, write_to=exr.outputs[0].staged)
+    staged = outputs.staged("--output")
+    if staged:
+        os.unlink(staged)  # the reservation: Blender's save would keep it as a .blend1
+        bpy.ops.wm.save_as_mainfile(filepath=staged, copy=True, compress=True, relative_remap=True)
+    if outputs.staged("--render"):
+        render(scene, outputs.staged("--render"), args.samples)
+    if outputs.staged("--report"):
+        with open(outputs.staged("--report"), "w", encoding="utf-8") as handle:
+            json.dump(report, handle, indent=2)
+    solve = f"{report.get('shots') or report.get('gathers')} {'shots' if report.get('shots') else 'gathers'}"
+    summary = (f"baked {len(report.get('objects', []))} objects: {report.get('vpl_count')} points, {solve}, "
+               f"residual {100 * report.get('residual', 0):.2f}%, {report.get('total_seconds', 0):.1f} s")
+    time_limited = str(report.get("stop_reason", "")).startswith("stopped by the time limit")
+    if time_limited:
+        summary += f"; {report['stop_reason']}"
+    return {"summary": summary, "notes": notes, "time_limited": time_limited}
 
 
-def _same_device(source: str, target: str) -> bool:
-    return os.stat(source).st_dev == os.stat(os.path.dirname(os.path.abspath(target))).st_dev
+def _error_line(error: BaseException) -> str:
+    if isinstance(error, MemoryError):
+        return "out of memory during the bake; use a larger --spacing"
+    if isinstance(error, KeyboardInterrupt):
+        return "interrupted"
+    if isinstance(error, (Refused, OutputError, RuntimeError, ValueError)) and str(error).strip():
+        return one_line(error)
+    return f"unexpected {type(error).__name__}: {one_line(error)}"
 
 
-def _copy(source: str, target: str) -> None:
-    import shutil
+def work(job_dir: str) -> int:
+    """The child's whole run: every outcome becomes status.json; the exit itself must be clean."""
+    job = _read_json(os.path.join(job_dir, "job.json"))
+    try:
+        args = parse_args(job["argv"])
+        status = bake(args, job, job_dir)
+    except BaseException as error:  # everything, MemoryError and KeyboardInterrupt included, is one line
+        traceback.print_exc()  # into the log the parent keeps
+        status = {"error": _error_line(error)}
+    _write_json(os.path.join(job_dir, "status.json"), status)
+    for module in _registered:
+        module.unregister()
+        release_extension(module)
+    return 0
 
-    shutil.copyfile(source, target)
+
+def release_extension(package) -> None:
+    """Let the bpy module exit cleanly once `package` (an extension) is unregistered; only for a
+    process about to exit. Blender 4.5's bpy module hangs at exit while an operator stays registered,
+    so unregistering comes first. Blender 4.2's also keeps unregistered PropertyGroup classes and
+    update callbacks; their functions' globals hold the bpy module, which is then never freed, so
+    Blender's exit never runs and the process crashes after Python's (exit code 139). Emptying the
+    package's module namespaces breaks that chain."""
+    prefix = package.__name__
+    for name, module in list(sys.modules.items()):
+        if name == prefix or name.startswith(prefix + "."):
+            module.__dict__.clear()
 
 
 def main() -> int:
-    try:
-        args = parse_args(script_args())
-    except SystemExit as exit_:
-        return int(exit_.code or 0)
-    try:
-        run(args)
-    except Exception as error:  # one clear line, nothing written
-        message = " ".join(str(error).split()) or type(error).__name__
-        print(f"radiosity bake failed: {message}", file=sys.stderr)
-        return 1
-    return 0
+    argv = script_args()
+    if argv[:1] == [WORKER_FLAG] and len(argv) == 2:
+        return work(argv[1])
+    return supervise(argv)
 
 
 if __name__ == "__main__":
