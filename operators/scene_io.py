@@ -326,7 +326,7 @@ def lamp_from_light(obj: bpy.types.Object, name: str, notes: list[str]) -> Lamp 
     scale = np.linalg.norm(matrix[:3, :3], axis=0)
     direction = -matrix[:3, 2]  # lights point along their local -Z
     axis_u = matrix[:3, 0]
-    power = float(light.energy) * 2.0 ** float(getattr(light, "exposure", 0.0))  # no exposure before Blender 4.3
+    power = float(light.energy) * 2.0 ** float(getattr(light, "exposure", 0.0))  # Blender 4.2 has none
     colour = np.array(light.color[:3], dtype=np.float64)
     if getattr(light, "use_temperature", False):
         notes.append(f"lamp '{name}': colour temperature not read; used its Color only")
