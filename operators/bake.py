@@ -80,9 +80,18 @@ class BakeJob:
 
 
 def _error_text(error: BaseException) -> str:
+    """One line naming what is at fault."""
     if isinstance(error, BakeInputError):
-        return str(error)
-    return f"bake failed: {type(error).__name__}: {error}"
+        return " ".join(str(error).split())
+    if isinstance(error, MemoryError):
+        return "the bake ran out of memory; use a larger Spacing or a coarser Quality"
+    return f"bake failed: {type(error).__name__}: {' '.join(str(error).split())}"
+
+
+def _was_cancelled(job: BakeJob) -> bool:
+    if isinstance(job.error, (BakeCancelled, KeyboardInterrupt)):
+        return True
+    return job.error is None and job.cancelled and job.result is None
 
 
 def _store_report(props, result, read: SceneRead, objects: list[dict]) -> None:
@@ -109,11 +118,11 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
     props = getattr(context.scene, names.SCENE_PROPERTY)
     props.is_baking = False
     props.progress_text = ""
-    if isinstance(job.error, BakeCancelled) or (job.error is None and job.cancelled and job.result is None):
+    if _was_cancelled(job):
         operator.report({"WARNING"}, "Radiosity bake cancelled; nothing was changed")
         return {"CANCELLED"}
     if job.error is not None:
-        if not isinstance(job.error, BakeInputError):
+        if not isinstance(job.error, (BakeInputError, MemoryError)):
             log.exception("bake failed", exc_info=job.error)
         operator.report({"ERROR"}, _error_text(job.error))
         return {"CANCELLED"}
@@ -133,12 +142,16 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
 
 def _prepare(context: bpy.types.Context, operator: bpy.types.Operator) -> BakeJob | None:
     props = getattr(context.scene, names.SCENE_PROPERTY)
-    settings = props.to_settings(context.view_layer)
     try:
+        settings = props.to_settings(context.view_layer)
         settings.validate()
         read = read_scene(context)
     except BakeInputError as error:
-        operator.report({"ERROR"}, str(error))
+        operator.report({"ERROR"}, _error_text(error))
+        return None
+    except Exception as error:  # noqa: BLE001 - a bug reading the scene: still one line in the report
+        log.exception("reading the scene failed")
+        operator.report({"ERROR"}, f"reading the scene failed: {type(error).__name__}: {' '.join(str(error).split())}")
         return None
     return BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks)
 

@@ -1,11 +1,13 @@
 """Scene settings of a bake and the last bake's report (bpy.types.Scene.radiosity)."""
 from __future__ import annotations
 
+import math
+
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..radiosity_addon.estimates import PRESETS, preset
-from ..radiosity_addon.settings import BakeSettings
+from ..radiosity_addon.settings import BakeInputError, BakeSettings
 from .scene_io import scene_extent
 
 _extents: dict[int, tuple[float, float]] = {}  # view layer pointer -> (area, diagonal), until the next depsgraph update
@@ -144,7 +146,19 @@ class RadiositySettings(bpy.types.PropertyGroup):
         return (chosen.spacing(diagonal) if diagonal > 0 else float(self.spacing)), chosen.threshold
 
     def to_settings(self, view_layer: bpy.types.ViewLayer) -> BakeSettings:
+        """The bake's settings, each checked as stored: the fields' limits bind only the sidebar, and a
+        script or an ID property can hold anything (BakeInputError names the setting and the value)."""
         spacing, threshold = self.effective_spacing_and_threshold(view_layer)
+        if not (math.isfinite(spacing) and spacing > 0):
+            if self.quality != "CUSTOM":
+                raise BakeInputError(f"setting 'Quality' ({self.quality.title()}) cannot size the points: the visible "
+                                     f"meshes' size is not finite (an object has infinite or NaN vertices)")
+            raise BakeInputError(f"setting 'Spacing' must be a finite distance above 0, got {spacing:g}")
+        if not (math.isfinite(threshold) and 0 <= threshold < 1):
+            raise BakeInputError(f"setting 'Threshold' must be from 0 (automatic) to below 1, got {threshold:g}")
+        time_limit = float(self.time_limit)
+        if not (math.isfinite(time_limit) and time_limit >= 0):
+            raise BakeInputError(f"setting 'Time Limit' must be a finite number of seconds (0: no limit), got {time_limit:g}")
         return BakeSettings(
             spacing=spacing,
             threshold=threshold if threshold > 0 else None,
@@ -152,7 +166,7 @@ class RadiositySettings(bpy.types.PropertyGroup):
             colour=self.colour,
             interreflection=self.interreflection,
             unreachable=self.unreachable,
-            time_limit=float(self.time_limit) if self.time_limit > 0 else None,
+            time_limit=time_limit if time_limit > 0 else None,
         )
 
 

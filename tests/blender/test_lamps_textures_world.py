@@ -27,10 +27,17 @@ def scene_io():
     return sys.modules["bl_ext.radiosity_test.radiosity_baker.operators.scene_io"]
 
 
+def node_tree(owner: bpy.types.Material | bpy.types.World) -> bpy.types.NodeTree:
+    """A material's or world's node tree: before Blender 5.0 a new one has none until use_nodes."""
+    if owner.node_tree is None:
+        owner.use_nodes = True
+    return owner.node_tree
+
+
 def diffuse_material(name: str, colour=(REFLECTANCE,) * 3) -> bpy.types.Material:
     """A Lambertian Diffuse BSDF (Principled's specular layer would dim Cycles' diffuse pass)."""
     material = bpy.data.materials.new(name)
-    tree = material.node_tree
+    tree = node_tree(material)
     for node in list(tree.nodes):
         tree.nodes.remove(node)
     out = tree.nodes.new("ShaderNodeOutputMaterial")
@@ -45,14 +52,21 @@ def diffuse_material(name: str, colour=(REFLECTANCE,) * 3) -> bpy.types.Material
 def set_world(colour=(0.0, 0.0, 0.0), strength: float = 1.0) -> None:
     world = bpy.context.scene.world or bpy.data.worlds.new("World")
     bpy.context.scene.world = world
-    background = world.node_tree.nodes["Background"]
+    background = node_tree(world).nodes["Background"]
     background.inputs["Color"].default_value = (*colour, 1.0)
     background.inputs["Strength"].default_value = strength
 
 
+NEWER_THAN_4_2 = {"exposure", "normalize"}  # light settings Blender 4.2 does not have
+
+
 def add_lamp(kind: str, location, rotation=(0.0, 0.0, 0.0), **settings) -> bpy.types.Object:
+    """A lamp with `settings`; on Blender 4.2 those it lacks are left out (its lamps behave as with
+    exposure 0 and Normalize on), for both our bake and Cycles'."""
     light = bpy.data.lights.new(f"{kind.title()} Light", kind)
     for name, value in settings.items():
+        if name in NEWER_THAN_4_2 and not hasattr(light, name):
+            continue
         setattr(light, name, value)
     obj = bpy.data.objects.new(f"{kind.title()} Lamp", light)
     obj.location = location
@@ -228,7 +242,9 @@ def test_lamp_units_and_frames():
     lamps = {lamp.kind: lamp for lamp in read.scene.lamps}
     a, s = lamps["area"], lamps["sun"]
     assert a.size == pytest.approx((3.0, 1.0)) and a.shape == "rectangle"
-    assert a.power == pytest.approx(10.0 * 2.0 * 3.0 * 1.0)  # 2^exposure x area (energy per m^2)
+    exposure = 2.0 if hasattr(area.data, "exposure") else 1.0  # 2^exposure
+    per_area = 3.0 if hasattr(area.data, "normalize") else 1.0  # Normalize off: energy per m^2, times the area
+    assert a.power == pytest.approx(10.0 * exposure * per_area)
     np.testing.assert_allclose(a.direction, [0, 0, -1], atol=1e-6)
     np.testing.assert_allclose(a.axis_u, [0, 1, 0], atol=1e-6)  # local X turned 90 degrees about Z
     assert s.power == pytest.approx(4.0) and s.radius == pytest.approx(math.radians(1.0))
@@ -424,7 +440,7 @@ def test_lamps_outside_a_closed_room_do_not_light_it():
 def test_non_uniform_world_uses_its_mean_with_a_note():
     clear_scene()
     world = bpy.context.scene.world
-    tree = world.node_tree
+    tree = node_tree(world)
     environment = tree.nodes.new("ShaderNodeTexEnvironment")
     image = bpy.data.images.new("Sky Map", 16, 8, float_buffer=True)
     pixels = np.ones((8, 16, 4), dtype=np.float32)
