@@ -117,9 +117,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+NUMBER_OPTIONS = ("--spacing", "--threshold", "--time-limit", "--samples")
+
+
+def _attach_negative_numbers(argv: list[str]) -> list[str]:
+    """`--spacing -1e-3` as `--spacing=-1e-3`: argparse takes a value that starts with '-' and is not
+    a plain negative integer or decimal for an option, and would say "expected one argument"."""
+    joined, i = [], 0
+    while i < len(argv):
+        if argv[i] in NUMBER_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-"):
+            try:
+                float(argv[i + 1])
+            except ValueError:
+                pass
+            else:
+                joined.append(f"{argv[i]}={argv[i + 1]}")
+                i += 2
+                continue
+        joined.append(argv[i])
+        i += 1
+    return joined
+
+
 def parse_args(argv: list[str]) -> argparse.Namespace:
     """Parse and check every value as given, before Blender can clamp it."""
-    args = build_parser().parse_args(argv)
+    args = build_parser().parse_args(_attach_negative_numbers(argv))
     if args.spacing is not None and not (math.isfinite(args.spacing) and args.spacing > 0):
         raise Refused(f"--spacing must be a finite number of scene units > 0, got {args.spacing:g}")
     if args.threshold not in (None, "auto") and not (math.isfinite(args.threshold) and 0 < args.threshold < 1):
