@@ -93,9 +93,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="bake.py", description="Bake radiosity into a .blend's materials.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="exit codes: 0 baked; 1 refused or failed, nothing written; 3 baked, but the time limit "
-               "stopped the solve (outputs written with the lighting so far); 130 cancelled by SIGINT, "
-               "143 by SIGTERM, nothing written")
+        epilog="exit codes:\n"
+               "  0    baked; every output written\n"
+               "  1    refused or failed (one line on stderr says why); nothing written\n"
+               "  3    baked, but the time limit stopped the solve: outputs written with the lighting so far\n"
+               "  130  cancelled by SIGINT, 143 by SIGTERM; nothing written")
     parser.add_argument("file", nargs="?", help=".blend to bake (default: the loaded file, else the demo scene)")
     parser.add_argument("--quality", choices=("draft", "medium", "high", "reference"),
                         help="a quality preset: spacing relative to the scene's size and a threshold (default: the file's setting)")
@@ -162,7 +164,8 @@ def script_args() -> list[str]:
 
 
 def one_line(text: str, limit: int = 400) -> str:
-    text = " ".join(str(text).split())
+    """Whitespace folded, Blender's "Error: " prefix dropped, at most `limit` characters."""
+    text = " ".join(str(text).split()).removeprefix("Error: ")
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
@@ -471,7 +474,7 @@ def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
     try:
         outcome = bpy.ops.radiosity.bake()
     except RuntimeError as error:  # the operator's ERROR report
-        raise RuntimeError(str(error).strip().removeprefix("Error: ").strip()) from None
+        raise RuntimeError(one_line(error)) from None
     finally:
         props.save_exr = save_exr
     if "FINISHED" not in outcome:

@@ -1,0 +1,47 @@
+"""The sidebar's settings are checked as stored before a bake: the fields' limits bind only the
+sidebar, and a script or an ID property can hold any number (Blender would clamp or read it as 0)."""
+from __future__ import annotations
+
+import math
+
+import bpy
+import pytest
+
+from demo_scene import build_demo_scene
+
+IMAGE = "Radiosity Lightmap"
+
+BAD = [
+    ("spacing", -1.0, "Spacing"), ("spacing", math.nan, "Spacing"), ("spacing", math.inf, "Spacing"),
+    ("threshold", 2.0, "Threshold"), ("threshold", 1.0, "Threshold"), ("threshold", -1.0, "Threshold"),
+    ("threshold", math.nan, "Threshold"),
+    ("time_limit", -5.0, "Time Limit"), ("time_limit", math.nan, "Time Limit"), ("time_limit", math.inf, "Time Limit"),
+]
+
+
+@pytest.mark.parametrize("name, value, label", BAD, ids=[f"{n}={v}" for n, v, _ in BAD])
+def test_bad_stored_setting_is_refused_naming_it(name, value, label):
+    build_demo_scene()
+    props = bpy.context.scene.radiosity
+    props.quality = "CUSTOM"
+    props.spacing = 0.25
+    props[name] = value  # as a script or an old file could store it, past the field's limits
+    with pytest.raises(RuntimeError) as raised:
+        bpy.ops.radiosity.bake()
+    message = str(raised.value).strip()
+    assert len(message.splitlines()) == 1, message
+    assert f"'{label}'" in message and f"{value:g}" in message, message
+    assert IMAGE not in bpy.data.images  # nothing was baked
+
+
+def test_zero_threshold_and_time_limit_mean_automatic_and_no_limit():
+    build_demo_scene()
+    props = bpy.context.scene.radiosity
+    props.quality = "CUSTOM"
+    props.spacing = 0.25
+    props.threshold = 0.0
+    props.time_limit = 0.0
+    settings = props.to_settings(bpy.context.view_layer)
+    assert settings.threshold is None and settings.time_limit is None
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    assert "8-bit" in props.last_stop_reason
