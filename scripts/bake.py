@@ -25,14 +25,13 @@ does. Every output path is checked, and the panel's Save EXR folder beside `--ou
 the bake starts.
 
 How it runs: this process checks the options and the output paths, then runs the bake in a child
-process (the same Python with the bpy module, or the same Blender binary) whose messages it keeps:
-Blender's warnings and tracebacks reach stderr only with --verbose. A signal kills the child at
-once, rendering included, and removes every temporary file.
+process (scripts/bake_worker.py, in the same Python with the bpy module or the same Blender binary)
+whose messages it keeps: Blender's warnings and tracebacks reach stderr only with --verbose. A
+signal kills the child at once, rendering included, and every temporary file is removed.
 """
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
 import os
@@ -42,18 +41,17 @@ import subprocess
 import sys
 import tempfile
 import time
-import traceback
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "scripts"))
 from staged_outputs import OutputError, OutputSet  # noqa: E402
 
-EXTENSION_ID = "radiosity_baker"
 EXIT_FAILED, EXIT_TIME_LIMIT = 1, 3
-WORKER_FLAG = "--worker"
+WORKER = Path(__file__).resolve().parent / "bake_worker.py"
 EXIT_GRACE_SECONDS = 30  # how long a child that has reported may take to exit
 MAX_SAMPLES = 1 << 24  # Cycles' own limit
+JOB, STATUS, WORKER_OUTPUTS = "job.json", "status.json", "worker_outputs.json"  # files in the job folder
 
 
 class Refused(RuntimeError):
@@ -170,7 +168,7 @@ def one_line(text: str, limit: int = 400) -> str:
 
 
 # ---------------------------------------------------------------------------------------------------
-# This process: check, stage, supervise the child, commit.
+# This process: check, stage, supervise the child (scripts/bake_worker.py), commit.
 
 _signals: list[int] = []
 
@@ -207,12 +205,11 @@ def _input_path(args: argparse.Namespace) -> str | None:
 
 
 def _worker_command(job_dir: str) -> list[str]:
-    script = str(Path(__file__).resolve())
     if _in_blender_binary():
         import bpy
 
-        return [bpy.app.binary_path, "-b", "--python-exit-code", "1", "--python", script, "--", WORKER_FLAG, job_dir]
-    return [sys.executable, script, WORKER_FLAG, job_dir]
+        return [bpy.app.binary_path, "-b", "--python-exit-code", "1", "--python", str(WORKER), "--", job_dir]
+    return [sys.executable, str(WORKER), job_dir]
 
 
 def _die_with_parent() -> None:
@@ -229,13 +226,14 @@ def _run_worker(job_dir: str, verbose: bool) -> dict:
     """Run the bake in a child; returns its status, or raises Cancelled (child killed) or
     RuntimeError (child died without reporting)."""
     log_path = os.path.join(job_dir, "worker.log")
-    status_path = os.path.join(job_dir, "status.json")
+    status_path = os.path.join(job_dir, STATUS)
     env = dict(os.environ, TMPDIR=os.path.join(job_dir, "tmp"))  # Blender's session folder goes in here too
     os.mkdir(env["TMPDIR"])
     with open(log_path, "wb") as log:
+        # preexec_fn is unsafe in a process with threads, as Blender's own is
+        die_with_parent = _die_with_parent if sys.platform.startswith("linux") and not _in_blender_binary() else None
         process = subprocess.Popen(_worker_command(job_dir), stdin=subprocess.DEVNULL, stderr=None if verbose else log,
-                                   env=env, start_new_session=True,
-                                   preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+                                   env=env, start_new_session=True, preexec_fn=die_with_parent)
         reported_at = None
         while True:
             if _signals:
@@ -267,8 +265,12 @@ def _run_worker(job_dir: str, verbose: bool) -> dict:
 
 
 def _kill(process: subprocess.Popen) -> None:
+    """Kill the child and anything it started (it leads its own session) at once."""
     try:
-        os.killpg(process.pid, signal.SIGKILL)
+        if hasattr(os, "killpg"):
+            os.killpg(process.pid, signal.SIGKILL)
+        else:  # Windows
+            process.kill()
     except (ProcessLookupError, PermissionError):
         pass
     process.wait()
@@ -310,7 +312,7 @@ def supervise(argv: list[str]) -> int:
         outputs = OutputSet.plan([(o, p) for o, p in requested if p], input_path)
         outputs.reserve()
         _check_cancel()
-        _write_json(os.path.join(job_dir, "job.json"), {"argv": argv, "input": input_path, "outputs": outputs.to_dict()})
+        _write_json(os.path.join(job_dir, JOB), {"argv": argv, "input": input_path, "outputs": outputs.to_dict()})
         status = _run_worker(job_dir, args.verbose)
         _adopt_worker_outputs(outputs, job_dir)
         if "error" in status:
@@ -341,7 +343,7 @@ def supervise(argv: list[str]) -> int:
 def _adopt_worker_outputs(outputs: OutputSet, job_dir: str) -> None:
     """Take over the outputs the child planned itself (Save EXR's file, known only once the .blend
     is open), once."""
-    path = os.path.join(job_dir, "worker_outputs.json")
+    path = os.path.join(job_dir, WORKER_OUTPUTS)
     extra = _read_json(path)
     if extra is not None:
         outputs.extend(OutputSet.from_dict(extra))
@@ -368,185 +370,8 @@ def _commit(outputs: OutputSet) -> bool:
             signal.pthread_sigmask(signal.SIG_UNBLOCK, held)  # a held signal is delivered (and recorded) here
 
 
-# ---------------------------------------------------------------------------------------------------
-# The child: open, bake, write the staged files, report.
-
-_registered = []  # the extension package if this script registered it (unregistered before exit)
-
-
-def load_extension():
-    """The extension's package: the installed and enabled one if Blender has it, else the repo's own
-    (registered here)."""
-    for name, module in list(sys.modules.items()):
-        if name.startswith("bl_ext.") and name.endswith("." + EXTENSION_ID):
-            return module
-    spec = importlib.util.spec_from_file_location(
-        EXTENSION_ID, REPO / "__init__.py", submodule_search_locations=[str(REPO)])
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[EXTENSION_ID] = module
-    spec.loader.exec_module(module)
-    module.register()
-    _registered.append(module)
-    return module
-
-
-def _set(props, name: str, value, option: str, label: str) -> None:
-    """Write a checked value into the scene's setting and make sure Blender kept it (it clamps)."""
-    setattr(props, name, value)
-    stored = getattr(props, name)
-    if isinstance(value, float) and not math.isclose(stored, value, rel_tol=1e-6, abs_tol=1e-30):
-        raise Refused(f"{option} {value:g} is outside what Blender's {label} setting holds (it became {stored:g})")
-
-
-def apply_options(props, args: argparse.Namespace, view_layer) -> None:
-    if args.quality is not None:
-        props.quality = args.quality.upper()
-    if args.spacing is not None or args.threshold is not None:
-        if props.quality != "CUSTOM":  # keep the preset's other value
-            props.spacing, props.threshold = props.effective_spacing_and_threshold(view_layer)
-        props.quality = "CUSTOM"
-    if args.spacing is not None:
-        _set(props, "spacing", args.spacing, "--spacing", "Spacing")
-    if args.threshold is not None:
-        _set(props, "threshold", 0.0 if args.threshold == "auto" else args.threshold, "--threshold", "Threshold")
-    if args.time_limit is not None:
-        _set(props, "time_limit", args.time_limit, "--time-limit", "Time Limit")
-    for effect in ("visibility", "colour", "interreflection", "unreachable"):
-        if getattr(args, effect) is not None:
-            setattr(props, effect, getattr(args, effect))
-
-
-def render(scene, path: str, samples: int) -> None:
-    import bpy
-    from demo_scene import default_camera
-
-    temporary = None
-    if scene.camera is None:
-        temporary = default_camera(scene)
-        scene.camera = temporary
-    scene.render.engine = "CYCLES"
-    scene.cycles.device = "CPU"
-    scene.cycles.samples = samples
-    if scene.cycles.samples != samples:
-        raise Refused(f"--samples {samples} is more than this Cycles takes ({scene.cycles.samples} at most)")
-    scene.cycles.use_denoising = False
-    scene.cycles.max_bounces = 1  # the baked view is pure emission
-    scene.render.image_settings.file_format = "PNG"
-    scene.render.use_file_extension = False
-    scene.render.filepath = path
-    try:
-        bpy.ops.render.render(write_still=True, scene=scene.name)
-    finally:
-        if temporary is not None:
-            scene.camera = None
-            bpy.data.objects.remove(temporary, do_unlink=True)
-    if not os.path.exists(path) or os.path.getsize(path) == 0:
-        raise RuntimeError(f"the render wrote no image for --render {path}")
-
-
-def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
-    import bpy
-
-    outputs = OutputSet.from_dict(job["outputs"])
-    notes = []
-    if job["input"]:
-        bpy.ops.wm.open_mainfile(filepath=job["input"])
-    else:
-        bpy.ops.wm.read_homefile(use_empty=True)
-    extension = load_extension()
-    if not job["input"]:
-        from demo_scene import build_demo_scene
-
-        build_demo_scene()
-    scene = bpy.context.scene
-    props = scene.radiosity
-    apply_options(props, args, bpy.context.view_layer)
-
-    save_exr, exr = props.save_exr, None
-    if save_exr and outputs.target("--output"):
-        exr = OutputSet.plan([("Save EXR", extension.operators.result_io.exr_path(outputs.target("--output")))])
-        _write_json(os.path.join(job_dir, "worker_outputs.json"), exr.to_dict())  # before anything is made
-        exr.reserve()
-    elif save_exr:
-        notes.append("Save EXR is on, but without --output no .blend is saved, so no EXR was written")
-
-    props.save_exr = False  # the operator would write it beside the input; it goes beside the output
-    try:
-        outcome = bpy.ops.radiosity.bake()
-    except RuntimeError as error:  # the operator's ERROR report
-        raise RuntimeError(one_line(error)) from None
-    finally:
-        props.save_exr = save_exr
-    if "FINISHED" not in outcome:
-        raise RuntimeError("the bake did not finish")
-    report = extension.operators.bake.last_report(scene)
-    props.view = "BAKED"
-
-    if exr is not None:
-        image = bpy.data.images[extension.operators.names.IMAGE]
-        extension.operators.result_io.save_lightmap_exr(image, exr.outputs[0].target, write_to=exr.outputs[0].staged)
-    staged = outputs.staged("--output")
-    if staged:
-        os.unlink(staged)  # the reservation: Blender's save would keep it as a .blend1
-        bpy.ops.wm.save_as_mainfile(filepath=staged, copy=True, compress=True, relative_remap=True)
-    if outputs.staged("--render"):
-        render(scene, outputs.staged("--render"), args.samples)
-    if outputs.staged("--report"):
-        with open(outputs.staged("--report"), "w", encoding="utf-8") as handle:
-            json.dump(report, handle, indent=2)
-    solve = f"{report.get('shots') or report.get('gathers')} {'shots' if report.get('shots') else 'gathers'}"
-    summary = (f"baked {len(report.get('objects', []))} objects: {report.get('vpl_count')} points, {solve}, "
-               f"residual {100 * report.get('residual', 0):.2f}%, {report.get('total_seconds', 0):.1f} s")
-    time_limited = str(report.get("stop_reason", "")).startswith("stopped by the time limit")
-    if time_limited:
-        summary += f"; {report['stop_reason']}"
-    return {"summary": summary, "notes": notes, "time_limited": time_limited}
-
-
-def _error_line(error: BaseException) -> str:
-    if isinstance(error, MemoryError):
-        return "out of memory during the bake; use a larger --spacing"
-    if isinstance(error, KeyboardInterrupt):
-        return "interrupted"
-    if isinstance(error, (Refused, OutputError, RuntimeError, ValueError)) and str(error).strip():
-        return one_line(error)
-    return f"unexpected {type(error).__name__}: {one_line(error)}"
-
-
-def work(job_dir: str) -> int:
-    """The child's whole run: every outcome becomes status.json; the exit itself must be clean."""
-    job = _read_json(os.path.join(job_dir, "job.json"))
-    try:
-        args = parse_args(job["argv"])
-        status = bake(args, job, job_dir)
-    except BaseException as error:  # everything, MemoryError and KeyboardInterrupt included, is one line
-        traceback.print_exc()  # into the log the parent keeps
-        status = {"error": _error_line(error)}
-    _write_json(os.path.join(job_dir, "status.json"), status)
-    for module in _registered:
-        module.unregister()
-        release_extension(module)
-    return 0
-
-
-def release_extension(package) -> None:
-    """Let the bpy module exit cleanly once `package` (an extension) is unregistered; only for a
-    process about to exit. Blender 4.5's bpy module hangs at exit while an operator stays registered,
-    so unregistering comes first. Blender 4.2's also keeps unregistered PropertyGroup classes and
-    update callbacks; their functions' globals hold the bpy module, which is then never freed, so
-    Blender's exit never runs and the process crashes after Python's (exit code 139). Emptying the
-    package's module namespaces breaks that chain."""
-    prefix = package.__name__
-    for name, module in list(sys.modules.items()):
-        if name == prefix or name.startswith(prefix + "."):
-            module.__dict__.clear()
-
-
 def main() -> int:
-    argv = script_args()
-    if argv[:1] == [WORKER_FLAG] and len(argv) == 2:
-        return work(argv[1])
-    return supervise(argv)
+    return supervise(script_args())
 
 
 if __name__ == "__main__":

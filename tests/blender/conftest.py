@@ -58,12 +58,12 @@ def fresh_file(extension):
 
 def pytest_sessionfinish(session, exitstatus):
     """Disable the extension before the interpreter exits: with it registered, Blender 4.5's bpy
-    module hangs at exit and 4.2's crashes (see scripts/bake.py, release_extension)."""
+    module hangs at exit and 4.2's crashes (see scripts/bake_worker.py, release_extension)."""
     if EXTENSION_MODULE not in sys.modules:
         return
     import addon_utils
     import bpy
-    from bake import release_extension
+    from bake_worker import release_extension
 
     package = sys.modules[EXTENSION_MODULE]
     if EXTENSION_MODULE in bpy.context.preferences.addons:

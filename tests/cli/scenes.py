@@ -20,7 +20,7 @@ import bpy
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "scripts"))
-from bake import load_extension, release_extension  # noqa: E402
+from bake_worker import load_extension, release_extension  # noqa: E402
 from demo_scene import build_demo_scene, clear_scene, mesh_object, principled_material, quad_object  # noqa: E402
 
 
