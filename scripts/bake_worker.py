@@ -100,12 +100,18 @@ def render(scene, path: str, samples: int) -> None:
         raise RuntimeError(f"the render wrote no image for --render {path}")
 
 
+def step(text: str) -> None:
+    """Progress on stdout, one line per step (a pipeline's log shows where a bake is)."""
+    print(f"radiosity bake: {text}", flush=True)
+
+
 def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
     import bpy
 
     outputs = OutputSet.from_dict(job["outputs"])
     notes = []
     if job["input"]:
+        step(f"opening {job['input']}")
         bpy.ops.wm.open_mainfile(filepath=job["input"])
     else:
         bpy.ops.wm.read_homefile(use_empty=True)
@@ -128,6 +134,7 @@ def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
 
     props.save_exr = False  # the operator would write it beside the input; it goes beside the output
     try:
+        step("baking")
         outcome = bpy.ops.radiosity.bake()
     except RuntimeError as error:  # the operator's ERROR report
         raise RuntimeError(one_line(error)) from None
@@ -144,8 +151,10 @@ def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
     staged = outputs.staged("--output")
     if staged:
         os.unlink(staged)  # the reservation: Blender's save would keep it as a .blend1
+        step("saving the .blend")
         bpy.ops.wm.save_as_mainfile(filepath=staged, copy=True, compress=True, relative_remap=True)
     if outputs.staged("--render"):
+        step(f"rendering ({args.samples} samples)")
         render(scene, outputs.staged("--render"), args.samples)
     if outputs.staged("--report"):
         with open(outputs.staged("--report"), "w", encoding="utf-8") as handle:

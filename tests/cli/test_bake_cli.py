@@ -333,8 +333,10 @@ def test_time_limit_stops_with_exit_3_and_writes_the_lighting_so_far(work, scene
 
 MOMENTS = {  # when the signal comes: (stdout marker or None, seconds after it, spacing, extra options)
     "start": (None, 0.3, "0.25", ()),  # while the child starts
-    "bake": ("Read blend", 1.0, "0.03", ()),  # a bake of about 15 s
-    "render": ("Saved copy", 1.5, "0.25", ("--samples", "100000")),  # the render comes right after the save
+    "open": ("radiosity bake: opening", 0.0, "0.25", ()),
+    "bake": ("radiosity bake: baking", 0.5, "0.03", ()),  # a bake of about 15 s
+    "save": ("radiosity bake: saving", 0.0, "0.25", ("--samples", "100000")),
+    "render": ("radiosity bake: rendering", 1.0, "0.25", ("--samples", "100000")),
 }
 
 
@@ -350,6 +352,30 @@ def test_signal_leaves_nothing(work, scenes, moment, signum):
                          "--report", out / "r.json", "--render", out / "b.png")
     seen, _latency = signal_when(process, marker, delay, signum)
     if moment == "bake":
-        assert "Saved copy" not in seen  # the signal came before the save
+        assert "radiosity bake: saving" not in seen  # the signal came before the save
     done = subprocess.CompletedProcess(process.args, process.returncode, seen + process.stdout.read(), process.stderr.read())
     assert_refused(done, before, work, "cancelled", signal.Signals(signum).name, code=128 + signum)
+
+
+@pytest.mark.xfail(strict=True, reason="engine: a bake stopped by the time limit must keep at least the direct light; "
+                                       "today it keeps its first gather, black off the emitters")
+def test_time_limited_bake_keeps_at_least_the_direct_light(work, scenes):
+    source = work.copy(scenes, "box.blend")
+    direct, limited = work.root / "direct.blend", work.root / "limited.blend"
+    done = work.run(source, "--spacing", "0.1", "--interreflection", "off", "--output", direct)
+    assert done.returncode == 0, done.stderr
+    done = work.run(source, "--spacing", "0.1", "--threshold", "1e-6", "--time-limit", "0.05", "--output", limited)
+    assert done.returncode == 3, done.stderr
+    reopen(direct, (
+        "import numpy as np\n"
+        "def texels(path):\n"
+        "    bpy.ops.wm.open_mainfile(filepath=path)\n"
+        "    image = bpy.data.images['Radiosity Lightmap']\n"
+        "    pixels = np.empty(len(image.pixels), dtype=np.float32)\n"
+        "    image.pixels.foreach_get(pixels)\n"
+        "    return pixels.reshape(-1, 4)\n"
+        f"direct, limited = texels({str(direct)!r}), texels({str(limited)!r})\n"
+        "assert direct.shape == limited.shape\n"
+        "lit = (direct[:, 3] > 0) & (direct[:, :3].max(axis=1) > 0)\n"
+        "short = (limited[lit, :3] < 0.99 * direct[lit, :3]).any(axis=1)\n"
+        "assert lit.sum() > 100 and not short.any(), f'{short.sum()} of {lit.sum()} lit texels below the direct light'\n"))
