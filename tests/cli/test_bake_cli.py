@@ -100,12 +100,25 @@ def test_two_outputs_on_one_path_are_refused(work, scenes, clash):
     assert_refused(done, before, work, "same file", clash[0], clash[1])
 
 
+@pytest.mark.parametrize("via_link", [False, True], ids=["same name", "through a symlink"])
 @pytest.mark.parametrize("option", ["--report", "--render"])
-def test_an_output_on_the_input_is_refused(work, scenes, option):
+def test_an_output_on_the_input_is_refused(work, scenes, option, via_link):
     source = work.copy(scenes, "box.blend")
+    target = source
+    if via_link:
+        target = work.root / "alias.blend"
+        target.symlink_to(source)
     before = work.files()
-    done = work.run(source, *FAST, option, source)
+    done = work.run(source, *FAST, option, target)
     assert_refused(done, before, work, option, "input file")
+
+
+def test_paths_with_spaces_and_accents(work, scenes):
+    source = work.copy(scenes, "box.blend")
+    out = work.root / "sortie à côté" / "b b.blend"
+    done = work.run(source, *FAST, "--output", out, "--report", out.with_suffix(".json"))
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in out.parent.iterdir()) == ["b b.blend", "b b.json"]
 
 
 def test_output_backup_clashing_with_another_output_is_refused(work, scenes):
