@@ -154,20 +154,25 @@ class RadiositySettings(bpy.types.PropertyGroup):
         diagonal = (extent(view_layer) if cached else scene_extent(view_layer))[1]
         return (chosen.spacing(diagonal) if diagonal > 0 else float(self.spacing)), chosen.threshold
 
+    def label(self, name: str) -> str:
+        """The sidebar's name of a setting, for messages."""
+        return self.bl_rna.properties[name].name
+
     def to_settings(self, view_layer: bpy.types.ViewLayer) -> BakeSettings:
         """The bake's settings, each checked as stored: the fields' limits bind only the sidebar, and a
         script or an ID property can hold anything (BakeInputError names the setting and the value)."""
         spacing, threshold = self.effective_spacing_and_threshold(view_layer)
         if not (math.isfinite(spacing) and spacing > 0):
             if self.quality != "CUSTOM":
-                raise BakeInputError(f"setting 'Quality' ({self.quality.title()}) cannot size the points: the visible "
-                                     f"meshes' size is not finite (an object has infinite or NaN vertices)")
-            raise BakeInputError(f"setting 'Spacing' must be a finite distance above 0, got {spacing:g}")
+                raise BakeInputError(f"setting '{self.label('quality')}' ({self.quality.title()}) cannot size the points: "
+                                     "the visible meshes' size is not finite (an object has infinite or NaN vertices)")
+            raise BakeInputError(f"setting '{self.label('spacing')}' must be a finite distance above 0, got {spacing:g}")
         if not (math.isfinite(threshold) and 0 <= threshold < 1):
-            raise BakeInputError(f"setting 'Threshold' must be from 0 (automatic) to below 1, got {threshold:g}")
+            raise BakeInputError(f"setting '{self.label('threshold')}' must be from 0 (automatic) to below 1, got {threshold:g}")
         time_limit = float(self.time_limit)
         if not (math.isfinite(time_limit) and time_limit >= 0):
-            raise BakeInputError(f"setting 'Time Limit' must be a finite number of seconds (0: no limit), got {time_limit:g}")
+            raise BakeInputError(f"setting '{self.label('time_limit')}' must be a finite number of seconds "
+                                 f"(0: no limit), got {time_limit:g}")
         return BakeSettings(
             spacing=spacing,
             threshold=threshold if threshold > 0 else None,

@@ -46,12 +46,12 @@ def load_extension():
     return module
 
 
-def _set(props, name: str, value, option: str, label: str) -> None:
+def _set(props, name: str, value, option: str) -> None:
     """Write a checked value into the scene's setting and make sure Blender kept it (it clamps)."""
     setattr(props, name, value)
     stored = getattr(props, name)
     if isinstance(value, float) and not math.isclose(stored, value, rel_tol=1e-6, abs_tol=1e-30):
-        raise Refused(f"{option} {value:g} is outside what Blender's {label} setting holds (it became {stored:g})")
+        raise Refused(f"{option} {value:g} is outside what the '{props.label(name)}' setting holds (it became {stored:g})")
 
 
 def apply_options(props, args: argparse.Namespace, view_layer) -> None:
@@ -62,11 +62,11 @@ def apply_options(props, args: argparse.Namespace, view_layer) -> None:
             props.spacing, props.threshold = props.effective_spacing_and_threshold(view_layer)
         props.quality = "CUSTOM"
     if args.spacing is not None:
-        _set(props, "spacing", args.spacing, "--spacing", "Spacing")
+        _set(props, "spacing", args.spacing, "--spacing")
     if args.threshold is not None:
-        _set(props, "threshold", 0.0 if args.threshold == "auto" else args.threshold, "--threshold", "Threshold")
+        _set(props, "threshold", 0.0 if args.threshold == "auto" else args.threshold, "--threshold")
     if args.time_limit is not None:
-        _set(props, "time_limit", args.time_limit, "--time-limit", "Time Limit")
+        _set(props, "time_limit", args.time_limit, "--time-limit")
     for effect in ("visibility", "colour", "interreflection", "unreachable"):
         if getattr(args, effect) is not None:
             setattr(props, effect, getattr(args, effect))

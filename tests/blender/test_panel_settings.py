@@ -11,16 +11,13 @@ from demo_scene import build_demo_scene
 
 IMAGE = "Radiosity Lightmap"
 
-BAD = [
-    ("spacing", -1.0, "Spacing"), ("spacing", math.nan, "Spacing"), ("spacing", math.inf, "Spacing"),
-    ("threshold", 2.0, "Threshold"), ("threshold", 1.0, "Threshold"), ("threshold", -1.0, "Threshold"),
-    ("threshold", math.nan, "Threshold"),
-    ("time_limit", -5.0, "Time Limit"), ("time_limit", math.nan, "Time Limit"), ("time_limit", math.inf, "Time Limit"),
-]
+BAD = [("spacing", -1.0), ("spacing", math.nan), ("spacing", math.inf),
+       ("threshold", 2.0), ("threshold", 1.0), ("threshold", -1.0), ("threshold", math.nan),
+       ("time_limit", -5.0), ("time_limit", math.nan), ("time_limit", math.inf)]
 
 
-@pytest.mark.parametrize("name, value, label", BAD, ids=[f"{n}={v}" for n, v, _ in BAD])
-def test_bad_stored_setting_is_refused_naming_it(name, value, label):
+@pytest.mark.parametrize("name, value", BAD, ids=[f"{n}={v}" for n, v in BAD])
+def test_bad_stored_setting_is_refused_naming_it(name, value):
     build_demo_scene()
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
@@ -30,6 +27,7 @@ def test_bad_stored_setting_is_refused_naming_it(name, value, label):
         bpy.ops.radiosity.bake()
     message = str(raised.value).strip()
     assert len(message.splitlines()) == 1, message
+    label = props.bl_rna.properties[name].name  # as the sidebar shows it
     assert f"'{label}'" in message and f"{value:g}" in message, message
     assert IMAGE not in bpy.data.images  # nothing was baked
 
