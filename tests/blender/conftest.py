@@ -3,8 +3,7 @@
 The extension is installed the way a user gets it: the linux-x64 zip is built with
 scripts/build_extension.py, installed into a temporary extension repo (under the temporary
 BLENDER_USER_RESOURCES set in tests/conftest.py) with Blender's own `package_install_files`, and
-enabled. Each test starts from a fresh home file. At the end of the session the extension is
-disabled again, so the bpy module exits cleanly and pytest's exit code is its own.
+enabled. Each test starts from a fresh home file.
 """
 from __future__ import annotations
 
@@ -54,18 +53,3 @@ def fresh_file(extension):
     assert EXTENSION_MODULE in bpy.context.preferences.addons
     yield
     bpy.ops.wm.read_homefile(app_template="")
-
-
-def pytest_sessionfinish(session, exitstatus):
-    """Disable the extension before the interpreter exits: with it registered, Blender 4.5's bpy
-    module hangs at exit and 4.2's crashes (see scripts/bake_worker.py, release_extension)."""
-    if EXTENSION_MODULE not in sys.modules:
-        return
-    import addon_utils
-    import bpy
-    from bake_worker import release_extension
-
-    package = sys.modules[EXTENSION_MODULE]
-    if EXTENSION_MODULE in bpy.context.preferences.addons:
-        addon_utils.disable(EXTENSION_MODULE, default_set=True)
-    release_extension(package)
