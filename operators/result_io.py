@@ -181,10 +181,13 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
         for material_name in obj_read.materials:
             if material_name is not None and material_name not in bpy.data.materials:
                 raise ValueError(f"material '{material_name}' was removed during the bake; bake again")
-    (width, height), places = pack_atlas([(lm.width, lm.height) for lm in lightmaps])
+    baked = [(lm, obj_read, surface) for lm, obj_read, surface in zip(lightmaps, read.objects, read.scene.surfaces) if lm is not None]
+    if not baked:
+        raise ValueError("no object got a lightmap")
+    (width, height), places = pack_atlas([(lm.width, lm.height) for lm, _, _ in baked])
     atlas = np.zeros((height, width, 4), dtype=np.float32)
     loop_uvs = []
-    for lm, place, obj_read, surface in zip(lightmaps, places, read.objects, read.scene.surfaces):
+    for (lm, obj_read, surface), place in zip(baked, places):
         atlas[place.y:place.y + lm.height, place.x:place.x + lm.width] = lm.pixels
         uv = polygon_loop_uvs(obj_read.polygon_sizes, lm.uv, surface.patch_source)
         uv = (uv * [lm.width, lm.height] + [place.x, place.y]) / [width, height]
@@ -201,7 +204,7 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
 
     objects = []
     wired: set[str] = set()
-    for obj_read, uv in zip(read.objects, loop_uvs):
+    for (_, obj_read, _), uv in zip(baked, loop_uvs):
         obj = bpy.data.objects[obj_read.object_name]
         mesh = obj.data
         layer = _uv_layer(mesh)

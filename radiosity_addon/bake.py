@@ -205,6 +205,21 @@ def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.nd
     return lightmaps
 
 
+def _without_empty_surfaces(scene: Scene, report: BakeReport) -> tuple[Scene, list[int]]:
+    """The scene without surfaces that have no faces or no area (each skipped with a report line,
+    unless none is left: then the checks refuse the scene), and the indices of those kept."""
+    kept = []
+    for index, surface in enumerate(scene.surfaces):
+        finite = np.isfinite(surface.positions).all()
+        if finite and (surface.patch_count == 0 or not surface_area(surface).sum() > 0):
+            report.skipped.append(f"object '{surface.name}': no faces with any area, nothing to bake")
+        else:
+            kept.append(index)
+    if not kept or len(kept) == len(scene.surfaces):
+        return scene, list(range(len(scene.surfaces)))
+    return Scene([scene.surfaces[i] for i in kept], scene.lamps, scene.sky), kept
+
+
 def _light_decisions(scene: Scene, textured: bool) -> list[EffectDecision]:
     """Lamps, sky and textures are simulated exactly when the scene has them."""
     lamps = [lamp for lamp in scene.lamps if lamp.power > 0 and lamp.colour.max() > 0]
@@ -240,6 +255,8 @@ def bake(
         clock = now
 
     tracker.begin("Preparing")
+    surface_count = len(scene.surfaces)
+    scene, baked = _without_empty_surfaces(scene, report)
     check_scene(scene, settings, report.notes)
     prepared, notes, tracer = prepare(scene)
     scene = prepared.scene
@@ -405,4 +422,7 @@ def bake(
     report.previews = previews.count
     tracker.tell(1.0, "done")
     phase_done("textures")
-    return BakeResult(lightmaps, report, vpls.position + prepared.centre, radiosity, vpls.surface)
+    every: list[Lightmap | None] = [None] * surface_count
+    for index, lightmap in zip(baked, lightmaps):
+        every[index] = lightmap
+    return BakeResult(every, report, vpls.position + prepared.centre, radiosity, np.asarray(baked)[vpls.surface])

@@ -2,10 +2,9 @@
 object or setting at fault, and a bake that would not fit in memory is refused before it allocates."""
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
+from . import resources
 from .scene import AREA_SHAPES, LAMP_KINDS, Lamp, Scene, Surface
 from .settings import BakeInputError, BakeSettings
 
@@ -14,7 +13,15 @@ from .settings import BakeInputError, BakeSettings
 # process's peak resident set (Embree's BVH and the interpreter included) was 82-90 KB per VPL at
 # 70.7k over two runs (links per VPL grow slowly with N).
 BYTES_PER_VPL = 96 * 1024
-BYTES_PER_TEXEL = 64  # float64 splat, dilation and float32 RGBA
+# A texel lit from the elements: its receiver (centre, normals, jittered points, material), its
+# direct light, its interpolation weights and the lightmap's float RGBA; the Cornell box at 1.0M
+# texels peaked at 1.25 GB (all of the process).
+BYTES_PER_TEXEL = 1536
+# A patch: its triangles, Embree's copy and BVH, and the orientation probes from both sides.
+BYTES_PER_PATCH = 2048
+# Solve elements per area over the spacing squared, at most: clustered elements measured 0.5-0.8
+# (elements.py), texels of an atlas at the spacing 1.0-1.3 (padding and partly covered texels).
+ELEMENTS_PER_SPACING_SQUARED = 1.3
 
 
 def surface_area(surface: Surface) -> np.ndarray:
@@ -33,7 +40,7 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
     if not scene.surfaces:
         raise BakeInputError("the scene has no visible mesh object with faces to bake")
     total_area = 0.0
-    texels = 0
+    patches = 0
     has_emitter = False
     for surface in scene.surfaces:
         name = surface.name
@@ -60,8 +67,7 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
             raise BakeInputError(f"object '{name}' has lightmap UVs but no lightmap size")
         has_emitter |= bool((surface.emission.max(axis=1) * area > 0).any())
         total_area += float(area.sum())
-        side = np.sqrt(area.sum()) / settings.spacing
-        texels += int(4 * side * side + 64)  # atlas of padded charts; generous
+        patches += surface.patch_count
     for lamp in scene.lamps:
         _check_lamp(lamp)
     if not np.isfinite(scene.sky).all() or (scene.sky < 0).any():
@@ -69,13 +75,16 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
     has_light = has_emitter or any(lamp.power > 0 and lamp.colour.max() > 0 for lamp in scene.lamps) or scene.sky.max() > 0
     if not has_light:
         raise BakeInputError("the scene has no light: no emitting material, no lamp and no world light")
-    vpl_estimate = total_area / settings.spacing**2
-    need = vpl_estimate * BYTES_PER_VPL + texels * BYTES_PER_TEXEL
+    elements = ELEMENTS_PER_SPACING_SQUARED * total_area / settings.spacing**2
+    texels = ELEMENTS_PER_SPACING_SQUARED * total_area / (settings.texel_size or settings.spacing) ** 2
+    need = elements * BYTES_PER_VPL + texels * BYTES_PER_TEXEL + patches * BYTES_PER_PATCH
     limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else memory_limit()
     if need > limit:
+        setting = "spacing" if elements * BYTES_PER_VPL >= texels * BYTES_PER_TEXEL else "texel_size"
+        value = settings.spacing if setting == "spacing" else (settings.texel_size or settings.spacing)
         raise BakeInputError(
-            f"setting 'spacing' = {settings.spacing:g} needs about {vpl_estimate:,.0f} VPLs and "
-            f"{need / 2**30:.1f} GiB, more than the {limit / 2**30:.1f} GiB available; use a larger spacing"
+            f"setting '{setting}' = {value:g} needs about {elements:,.0f} points, {texels:,.0f} texels and "
+            f"{need / 2**30:.1f} GiB, more than the {limit / 2**30:.1f} GiB this bake may use; use a larger {setting}"
         )
 
 
@@ -113,8 +122,7 @@ def _check_textures(surface: Surface) -> None:
 
 
 def memory_limit() -> float:
-    try:
-        pages = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        pages = 8 * 2**30
-    return 0.75 * pages
+    """Bytes a bake may plan to use: 3/4 of what this process may use at most (the smallest of
+    physical RAM, RLIMIT_AS and its cgroup's limit; resources.py), leaving room for Blender."""
+    limit = resources.memory_limit_bytes()
+    return 0.75 * (limit if limit is not None else 8 * 2**30)

@@ -213,7 +213,6 @@ def test_inf_vertex_names_the_object(work, scenes):
     assert_refused(done, before, work, "Odd Vertex")
 
 
-@pytest.mark.xfail(strict=True, reason="engine: one zero-area object aborts the bake instead of being skipped with a report line")
 def test_zero_area_object_is_skipped(work, scenes):
     source = work.copy(scenes, "zero_area.blend")
     report = work.root / "r.json"
@@ -370,8 +369,6 @@ def test_signal_leaves_nothing(work, scenes, moment, signum):
     assert_refused(done, before, work, "cancelled", signal.Signals(signum).name, code=128 + signum)
 
 
-@pytest.mark.xfail(strict=True, reason="engine: a bake stopped by the time limit must keep at least the direct light; "
-                                       "today it keeps its first gather, black off the emitters")
 def test_time_limited_bake_keeps_at_least_the_direct_light(work, scenes):
     source = work.copy(scenes, "box.blend")
     direct, limited = work.root / "direct.blend", work.root / "limited.blend"
