@@ -236,11 +236,10 @@ def _bad_spacing():
     (_no_light, 0.1, ["emit", "lamp", "world"]),
     (_only_hidden, 0.1, ["visible", "Lamp"]),
     (_nan_geometry, 0.1, ["Far Tile"]),
-    (_zero_area, 0.1, ["Flat Spot"]),
     (_bad_spacing, 0.0, ["spacing"]),
     (_bad_spacing, -1.0, ["spacing"]),
     (_bad_spacing, 1e-5, ["spacing", "GiB"]),
-], ids=["no-light", "only-hidden", "nan", "zero-area", "spacing-zero", "spacing-negative", "out-of-memory"])
+], ids=["no-light", "only-hidden", "nan", "spacing-zero", "spacing-negative", "out-of-memory"])
 def test_bad_input_is_refused_before_any_change(make, spacing, words):
     make()
     before = snapshot()
@@ -250,6 +249,14 @@ def test_bad_input_is_refused_before_any_change(make, spacing, words):
     for word in words:
         assert word.lower() in message.lower(), message
     assert snapshot() == before
+
+
+def test_an_object_with_no_area_is_skipped_and_the_rest_bakes():
+    _zero_area()
+    assert bake() == {"FINISHED"}
+    report = sys.modules["bl_ext.radiosity_test.radiosity_baker.operators.bake"].last_report(bpy.context.scene)
+    assert any("Flat Spot" in line for line in report["skipped"]), report["skipped"]
+    assert "Flat Spot" not in [entry["name"] for entry in report["objects"]]
 
 
 def test_save_exr_beside_a_saved_blend(tmp_path):
