@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .form_factors import point_polygon
-from .geometry import tangent_frame
+from .geometry import clip_polygons, polygon_centroid_3d, tangent_frame
 from .scene import Lamp
 from .visibility import Visibility
 
@@ -218,14 +218,16 @@ def _visible_fraction_of_area(lamp: Lamp, at: ReceivingPoints, visibility: Visib
     else:
         local = (square - 0.5) * [sx, sy]
     samples = lamp.position + local[:, :1] * u + local[:, 1:] * v
-    return visible_fraction_of_polygon(samples, lamp.direction, 1, at, visibility)
+    return visible_fraction_of_polygon(samples, lamp.direction, 1, at, visibility, area_lamp_polygon(lamp))
 
 
 def visible_fraction_of_polygon(samples: np.ndarray, normal: np.ndarray, sides: int, at: ReceivingPoints,
-                                visibility: Visibility) -> np.ndarray:
+                                visibility: Visibility, polygon: np.ndarray) -> np.ndarray:
     """(N,) share of a flat Lambertian source's unoccluded light that each point sees: one shadow
     ray to each of the (K, 3) sample points on it, weighted by the kernel cos cos / d^2 there
-    (`normal` the source's unit normal, emitting from `sides` sides); 1 where no sample reaches."""
+    (`normal` the source's unit normal, emitting from `sides` sides). A point no sample reaches
+    (they all lie behind its tangent plane, though part of the source, `polygon`'s live corners,
+    is in front of it) casts one ray to the centroid of that part instead."""
     points, normals = at.points, at.normals
     weight_sum = np.zeros(len(points))
     seen_sum = np.zeros(len(points))
@@ -241,7 +243,18 @@ def visible_fraction_of_polygon(samples: np.ndarray, normal: np.ndarray, sides: 
         if len(lit):
             seen = visibility.visible(at.origin(k)[lit], at.lift[lit], np.broadcast_to(sample, (len(lit), 3)), np.zeros((len(lit), 3)))
             seen_sum[lit] += weight[lit] * seen
-    return np.where(weight_sum > 0, seen_sum / np.where(weight_sum > 0, weight_sum, 1.0), 1.0)
+    fraction = np.where(weight_sum > 0, seen_sum / np.where(weight_sum > 0, weight_sum, 1.0), 1.0)
+    blind = np.flatnonzero(weight_sum <= 0)
+    if len(blind):
+        corners = np.broadcast_to(polygon, (len(blind),) + polygon.shape)
+        height = np.einsum("mkd,md->mk", corners - points[blind, None, :], normals[blind])
+        front, count = clip_polygons(corners, np.full(len(blind), len(polygon)), height)
+        reachable = count >= 3
+        if reachable.any():
+            target = polygon_centroid_3d(front[reachable])
+            rows = blind[reachable]
+            fraction[rows] = visibility.visible(at.origin(0)[rows], at.lift[rows], target, np.zeros((len(rows), 3)))
+    return fraction
 
 
 def polygon_samples(polygon: np.ndarray, count: int, samples: int, seed: int) -> np.ndarray:
@@ -291,7 +304,7 @@ def emitter_irradiance(emitters: EmitterSet, at: ReceivingPoints, visibility: Vi
             continue
         if visibility is not None:
             spots = polygon_samples(polygon, int(emitters.counts[m]), per_polygon, seed + 7919 * m)
-            factor = factor * visible_fraction_of_polygon(spots, emitters.normal[m], int(emitters.sides[m]), at.select(lit), visibility)
+            factor = factor * visible_fraction_of_polygon(spots, emitters.normal[m], int(emitters.sides[m]), at.select(lit), visibility, live)
         total[lit] += factor[:, None] * emitters.exitance[m][None, :]
     return total
 

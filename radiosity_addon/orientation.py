@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .direct import ReceivingPoints, lamp_irradiance
+from .direct import EmitterSet, ReceivingPoints, emitter_irradiance, lamp_irradiance
 from .geometry import tangent_frame
 from .scene import Scene, Surface
 from .visibility import Visibility
@@ -29,7 +29,12 @@ SEES_MORE = 0.25  # a side whose rays meet geometry this much more often than th
 AGAINST = 0.6  # ... failing that, a face whose front rays meet this share of backs, and back rays of fronts, is turned
 DARKER = 0.1  # ... failing that, a front side lit less than this share of its back side is turned
 SKY_PROBES = 4  # rays towards the sky from each point whose direct light is estimated
+DECISION_ROUNDS = 3
+WELD = 1e-7  # corners this close, relative to their surface's size, are one vertex for the sheets
+EMITTER_WORK = 5e7  # points x emitting faces whose direct light is estimated, at most
 GLIMMER = 0.05  # ... and the side that sees more must get at least this share of the other's light
+UNLIT = 1e-3  # ... and one that gets less than this share of it loses to the other side
+ENCLOSED = 0.5  # ... if that side's rays meet geometry at least this often
 BOTH_LIT = 0.2  # a face whose darker side still has this share of the other's light is lit on both
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
@@ -73,10 +78,34 @@ def _probe_directions(normals: np.ndarray, seed: int, probes: int = PROBES_PER_S
     return (r * np.cos(phi))[..., None] * u[:, None] + (r * np.sin(phi))[..., None] * v[:, None] + z[..., None] * normals[:, None]
 
 
-def _direct(lamps: list, sky: float, at: ReceivingPoints, visibility: Visibility, seed: int) -> np.ndarray:
-    """(N,) luminance of the direct light at the points: each lamp by one shadow ray, the sky by
-    the share of SKY_PROBES cosine rays that escape."""
+def _emitting_faces(scene: Scene, points: int) -> EmitterSet:
+    """The scene's emitting patches as polygons (luminance exitance, both sides where they emit so),
+    the brightest first and at most as many as keep points x emitters under EMITTER_WORK."""
+    polygons, counts, exitance, sides = [], [], [], []
+    for surface in scene.surfaces:
+        power = surface.emission @ LUMINANCE
+        emits = np.flatnonzero(power > 0)
+        corners = surface.patch_corners[emits]
+        tri = corners[:, 3] < 0
+        polygons.append(surface.positions[np.where(tri[:, None], np.concatenate([corners[:, :3], corners[:, :1]], axis=1), corners)])
+        counts.append(np.where(tri, 3, 4))
+        exitance.append(power[emits])
+        sides.append(np.full(len(emits), surface.emission_sides))
+    polygons, counts, exitance, sides = (np.concatenate(x) for x in (polygons, counts, exitance, sides))
+    vector = 0.5 * np.cross(polygons[:, 2] - polygons[:, 0], polygons[:, 3] - polygons[:, 1])
+    area = np.linalg.norm(vector, axis=1)
+    keep = np.argsort(-exitance * area)[: max(1, int(EMITTER_WORK // max(points, 1)))]
+    keep = keep[area[keep] > 0]
+    normal = vector[keep] / area[keep, None]
+    return EmitterSet(polygons[keep], counts[keep], np.repeat(exitance[keep, None], 3, axis=1), normal, area[keep], sides[keep])
+
+
+def _direct(lamps: list, sky: float, emitters: EmitterSet, at: ReceivingPoints, visibility: Visibility, seed: int) -> np.ndarray:
+    """(N,) luminance of the direct light at the points: each lamp and each emitting face by one
+    shadow ray, the sky by the share of SKY_PROBES cosine rays that escape."""
     total = np.zeros(len(at.points))
+    if len(emitters) and len(at.points):
+        total += emitter_irradiance(emitters, at, visibility, seed=seed, samples=len(emitters))[:, 0]
     for number, lamp in enumerate(lamps):
         total += lamp_irradiance(lamp, at, visibility, seed=seed + number, samples=1) @ LUMINANCE
     if sky > 0 and len(at.points):
@@ -100,9 +129,11 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     rows = np.flatnonzero(live)
     sky = float(scene.sky @ LUMINANCE)
     lamps = [lamp for lamp in scene.lamps if lamp.power > 0]
+    emitters = _emitting_faces(scene, (1 + PROBES_PER_SIDE) * 2 * len(rows))
     emits = np.stack([exitance, np.where(sides_emitting == 2, exitance, 0.0)])
     seen = np.zeros((2, count))  # share of each side's rays that meet geometry
-    met_back = np.zeros((2, count))  # ... that meet the back of a face
+    met = np.full((2, count, PROBES_PER_SIDE), -1, dtype=np.int64)  # the patch each ray meets
+    met_front = np.zeros((2, count, PROBES_PER_SIDE), dtype=bool)  # ... on the side its winding faces
     light = np.zeros((2, count))  # light arriving on each side: direct, and one bounce along the rays
     for side, sign in ((0, 1.0), (1, -1.0)):
         facing = sign * normal[rows]
@@ -111,8 +142,9 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         prim, front, distance = visibility.first_hits(origins, np.repeat(facing, PROBES_PER_SIDE, axis=0), directions)
         hit = prim >= 0
         seen[side, rows] = hit.reshape(-1, PROBES_PER_SIDE).mean(axis=1)
-        met_back[side, rows] = (hit & ~front).reshape(-1, PROBES_PER_SIDE).mean(axis=1)
-        own = _direct(lamps, sky, ReceivingPoints.at(centre[rows], facing), visibility, seed)
+        met[side, rows] = np.where(hit, patch_of_triangle[np.maximum(prim, 0)], -1).reshape(-1, PROBES_PER_SIDE)
+        met_front[side, rows] = front.reshape(-1, PROBES_PER_SIDE)
+        own = _direct(lamps, sky, emitters, ReceivingPoints.at(centre[rows], facing), visibility, seed)
         # One bounce: what each ray meets sends its emission and its albedo times its own direct light.
         which = np.flatnonzero(hit)
         target = patch_of_triangle[prim[which]]
@@ -120,29 +152,45 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         outward = np.where(front[which], 1.0, -1.0)[:, None] * normal[target]
         points = origins[which] + distance[which, None] * directions[which]
         bounce = np.zeros(len(prim))
-        bounce[which] = emits[target_side, target] + albedo[target] * _direct(lamps, sky, ReceivingPoints.at(points, outward), visibility, seed + 2)
+        bounce[which] = emits[target_side, target] + albedo[target] * _direct(lamps, sky, emitters, ReceivingPoints.at(points, outward), visibility, seed + 2)
         light[side, rows] = own + bounce.reshape(-1, PROBES_PER_SIDE).mean(axis=1)
     front_light, back_light = light
     sees_back = seen[1] - seen[0] > SEES_MORE
     sees_front = seen[0] - seen[1] > SEES_MORE
     neither = ~sees_back & ~sees_front
-    # Seeing more of the scene wins if some light arrives there (a face turned towards nothing lit
-    # gains nothing). Where neither side sees more: a face whose front looks at the backs of the
-    # faces around it while its back looks at their fronts is wound against them (one flipped face of
-    # a box); failing that, a side in the dark loses to a lit one.
-    against = (met_back[0] > AGAINST) & (seen[1] - met_back[1] > AGAINST)
-    along = (met_back[1] > AGAINST) & (seen[0] - met_back[0] > AGAINST)
-    prefer_back = ((sees_back & (back_light > GLIMMER * front_light) & (back_light > 0))
-                   | (neither & against) | (neither & ~along & (front_light < DARKER * back_light)))
-    prefer_front = ((sees_front & (front_light > GLIMMER * back_light) & (front_light > 0))
-                    | (neither & along) | (neither & ~against & (back_light < DARKER * front_light)))
-    vote = np.where(live, area * (prefer_back.astype(float) - prefer_front), 0.0)
     fixed = (exitance > 0) & (sides_emitting == 1)
+    hit = met >= 0
+
+    def decide(turned: np.ndarray) -> np.ndarray:
+        """Which patches to turn, given which the faces around them are turned (as the rays meet them)."""
+        # Seeing more of the scene wins if some light arrives there; if next to none does (UNLIT) while
+        # the other side is lit and itself looks into the scene (ENCLOSED: an inside-out block in a
+        # lit room, not a closed room lit from the open outside), the lit side wins (a face turned towards nothing lit gains nothing). Where
+        # neither side sees more: a face whose front looks at the backs of the
+        # faces around it while its back looks at their fronts is wound against them (one flipped face
+        # of a box); failing that, a side in the dark loses to a lit one.
+        front_now = met_front ^ turned[np.maximum(met, 0)]
+        met_back = (hit & ~front_now).mean(axis=2)
+        against = (met_back[0] > AGAINST) & (seen[1] - met_back[1] > AGAINST)
+        along = (met_back[1] > AGAINST) & (seen[0] - met_back[0] > AGAINST)
+        dark_front = front_light <= UNLIT * back_light
+        dark_back = back_light <= UNLIT * front_light
+        prefer_back = ((sees_back & (back_light > GLIMMER * front_light) & (back_light > 0)) | (sees_front & dark_front & (back_light > 0) & (seen[1] > ENCLOSED))
+                       | (neither & against) | (neither & ~along & (front_light < DARKER * back_light)))
+        prefer_front = ((sees_front & (front_light > GLIMMER * back_light) & (front_light > 0)) | (sees_back & dark_back & (front_light > 0) & (seen[0] > ENCLOSED))
+                        | (neither & along) | (neither & ~against & (back_light < DARKER * front_light)))
+        vote = np.where(live, area * (prefer_back.astype(float) - prefer_front), 0.0)
+        flip = np.zeros(count, dtype=bool)
+        for index, surface in enumerate(scene.surfaces):
+            mine = slice(first[index], first[index + 1])
+            flip[mine] = _sheet_flips(surface, vote[mine], area[mine])
+        return flip & ~fixed
+
+    # Which way the faces around a face are wound matters to it, so decide twice: the second time
+    # with the first decision's turns (an inside-out room is turned first, then what stands in it).
     flip = np.zeros(count, dtype=bool)
-    for index, surface in enumerate(scene.surfaces):
-        mine = slice(first[index], first[index + 1])
-        flip[mine] = _sheet_flips(surface, vote[mine], area[mine])
-    flip &= ~fixed
+    for _ in range(DECISION_ROUNDS):
+        flip = decide(flip)
     brighter = np.maximum(front_light, back_light)
     both = live & (np.minimum(front_light, back_light) >= BOTH_LIT * brighter) & (brighter > 0)
     flips, both_lit, notes = [], [], []
@@ -162,10 +210,14 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
 
 def _sheets(surface: Surface) -> tuple[np.ndarray, np.ndarray]:
     """Consistently wound sheets: (P,) a sheet label per patch and (P,) whether the patch is wound
-    against its sheet's reference. Two patches sharing an edge (used by exactly those two) belong
-    to one sheet, wound alike if they run along it in opposite directions. A sheet that cannot be
+    against its sheet's reference. Two patches sharing an edge (used by exactly those two; corners
+    within WELD of the surface's size are one) belong to one sheet, wound alike if they run along it in opposite directions. A sheet that cannot be
     wound consistently (a Moebius strip) leaves each of its patches a sheet of its own."""
-    corners = surface.patch_corners
+    # Corners at one place are one vertex (imported meshes split vertices along UV seams and hard edges).
+    extent = float(np.ptp(surface.positions, axis=0).max()) if len(surface.positions) else 1.0
+    _, welded = np.unique(np.rint(surface.positions / (WELD * max(extent, 1e-300))), axis=0, return_inverse=True)
+    welded = welded.reshape(-1)
+    corners = np.where(surface.patch_corners >= 0, welded[np.maximum(surface.patch_corners, 0)], -1)
     count = len(corners)
     size = np.where(corners[:, 3] >= 0, 4, 3)
     slot = np.arange(4)
@@ -175,7 +227,7 @@ def _sheets(surface: Surface) -> tuple[np.ndarray, np.ndarray]:
     face = np.repeat(np.arange(count), 4).reshape(count, 4)[live]
     a, b = start[live], end[live]
     forward = a < b
-    key = np.where(forward, a, b) * (int(len(surface.positions)) + 1) + np.where(forward, b, a)
+    key = np.where(forward, a, b) * (int(welded.max()) + 2) + np.where(forward, b, a)
     order = np.argsort(key, kind="stable")
     key, face, forward = key[order], face[order], forward[order]
     _, first, uses = np.unique(key, return_index=True, return_counts=True)

@@ -5,7 +5,10 @@ A texel receives at the centre of its square on the surface, weighing incoming l
 shading normal there (smooth or custom normals, as Cycles shades), and averages its shadows over
 SUBSAMPLES jittered points of its square, as Cycles' bake jitters within the texel. Points of the
 square that fall off the texel's patch are pulled back onto its triangle, so a texel on a chart
-border never takes light from beyond its own face.
+border never takes light from beyond its own face; and a centre on a chart border (xatlas puts
+borders on texel centres) is moved a quarter texel into its own triangle, where the part of the
+texel on the surface lies: on the border line itself a floor texel would lie in the plane of the
+wall it meets and see none of it.
 """
 from __future__ import annotations
 
@@ -65,7 +68,7 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
     """The receivers of every texel of `surface.lightmap_uv` whose centre lies on one of its triangles."""
     cover = cover_texels(surface)
     width = surface.lightmap_size[0]
-    owner, bary = cover.owner, cover.bary
+    owner, bary = cover.owner, _off_chart_borders(cover)
     corners = cover.corner_xyz[owner]  # (R, 3, 3)
     position = np.einsum("rk,rkd->rd", bary, corners)
     normal = cover.normal[owner]
@@ -119,6 +122,50 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
         reflectance=reflectance,
         emission=emission,
     )
+
+
+BORDER_INSET = 0.25  # texels a centre on a chart border moves into its triangle
+
+
+def _off_chart_borders(cover) -> np.ndarray:
+    """(R, 3) barycentric coordinates of the covered texels' centres, each at least BORDER_INSET
+    texels from its triangle's edges that are chart borders (edges no other triangle shares in the
+    atlas; an edge inside a chart keeps its centres where they are)."""
+    st = cover.corner_st  # (T, 3, 2); edge k is opposite corner k
+    start, end = np.roll(st, -1, axis=1), np.roll(st, -2, axis=1)
+    scale = 1e3  # texel coordinates to integers (float32 UVs of ~1e4 texels agree to ~1e-3)
+    a = np.rint(start * scale).astype(np.int64)
+    b = np.rint(end * scale).astype(np.int64)
+    first = (a[..., 0] < b[..., 0]) | ((a[..., 0] == b[..., 0]) & (a[..., 1] <= b[..., 1]))
+    key = np.where(first[..., None], np.concatenate([a, b], axis=-1), np.concatenate([b, a], axis=-1)).reshape(-1, 4)
+    _, inverse, uses = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    border = (uses[inverse.reshape(-1)] == 1).reshape(-1, 3) & cover.usable[:, None]
+    length = np.linalg.norm(end - start, axis=2)
+    twice_area = np.abs((st[:, 1, 0] - st[:, 0, 0]) * (st[:, 2, 1] - st[:, 0, 1]) - (st[:, 2, 0] - st[:, 0, 0]) * (st[:, 1, 1] - st[:, 0, 1]))
+    height = twice_area[:, None] / np.where(length > 0, length, 1.0)  # texels from each edge to its corner
+    floor = np.where(border, np.minimum(BORDER_INSET / np.where(height > 0, height, np.inf), 1.0 / 3.0), 0.0)
+    bary = cover.bary
+    lift = np.clip(floor[cover.owner] - bary, 0.0, None)
+    bary = (bary + lift) / (1.0 + lift.sum(axis=1, keepdims=True))
+    # A centre at a corner on the border (where no edge of its own triangle is one) moves a quarter
+    # texel towards the triangle's middle, or to it in a triangle smaller than that.
+    on_border = np.zeros((len(st), 3), dtype=bool)
+    vertex = np.rint(st * scale).astype(np.int64).reshape(-1, 2)
+    border_ends = np.concatenate([a[border], b[border]])
+    if len(border_ends):
+        _, index = np.unique(np.concatenate([border_ends, vertex]), axis=0, return_inverse=True)
+        index = index.reshape(-1)
+        on_border = np.isin(index[len(border_ends):], index[: len(border_ends)]).reshape(-1, 3)
+    tri_st = st[cover.owner]
+    point = np.einsum("rk,rkd->rd", bary, tri_st)
+    gap = np.linalg.norm(tri_st - point[:, None, :], axis=2)
+    near = (on_border[cover.owner] & (gap < BORDER_INSET)).any(axis=1)
+    if near.any():
+        middle = tri_st[near].mean(axis=1)
+        away = np.linalg.norm(middle - point[near], axis=1)
+        step = np.where(away > 0, np.minimum(BORDER_INSET / np.where(away > 0, away, 1.0), 1.0), 0.0)[:, None]
+        bary[near] = bary[near] + step * (1.0 / 3.0 - bary[near])
+    return bary
 
 
 def _second_triangle(surface: Surface) -> np.ndarray:
