@@ -11,16 +11,16 @@ from .effects import decide, decide_effects, reachable_patches
 from .lightmap import parametrize
 from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls, share_coincident
-from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon, emitter_irradiance, lamp_irradiance, sky_irradiance
+from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon
 from .materials import vpl_colours
 from .scene import Scene, Surface
 from .checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
 from .settings import BakeSettings
 from .progress import SECONDS_PER_ENTRY, SECONDS_PER_LINK, SECONDS_PER_PAIR, SECONDS_PER_RAY, SECONDS_PER_TEXEL, Previewer, Progress, Tracker
-from .solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
+from .solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, run_blocks, solve
 from .prepare import prepare
 from .receivers import Receivers, texel_receivers
-from .texel_light import emitter_set, gather_stencil, interpolation_stencil
+from .texel_light import TEXELS_PER_JOB, TexelJob, TexelLight, direct_light, emitter_set, light_texels, merged, share_tracers
 from .elements import cluster_elements, triangles_per_texel
 from .geometry import triangle_normals
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
@@ -171,20 +171,18 @@ def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, 
     return layouts, Receivers.concatenate(parts) if parts else None
 
 
-def _direct_light(scene: Scene, at: ReceivingPoints, emitters, visibility: Visibility | None, full: Visibility | None,
-                  tracker: Tracker, share: tuple[float, float]) -> np.ndarray:
-    """(N, 3) irradiance from lamps, sky and emitting surfaces at the points."""
-    incoming = np.zeros((len(at.points), 3))
-    steps = [lamp for lamp in scene.lamps if lamp.power > 0] + (["sky"] if scene.sky.max() > 0 else []) + (["emitters"] if len(emitters) else [])
-    for k, step in enumerate(steps):
-        if step == "sky":
-            incoming += sky_irradiance(scene.sky, at, full)
-        elif step == "emitters":
-            incoming += emitter_irradiance(emitters, at, visibility)
-        else:
-            incoming += lamp_irradiance(step, at, full, seed=scene.lamps.index(step))
-        tracker.tell(share[0] + (share[1] - share[0]) * (k + 1) / len(steps), "direct light")
-    return incoming
+def _light_texels(job: TexelJob, receivers: Receivers, tracker: Tracker) -> TexelLight:
+    """Every texel's direct light and stencils, TEXELS_PER_JOB at a time in one thread per CPU
+    (Embree and numpy release the GIL), in the Direct light phase's first nine tenths."""
+    starts = list(range(0, len(receivers), TEXELS_PER_JOB))
+    parts: dict[int, TexelLight] = {}
+
+    def task(k: int) -> None:
+        parts[k] = light_texels(job, receivers.select(slice(starts[k], starts[k] + TEXELS_PER_JOB)))
+
+    run_blocks([lambda k=k: task(k) for k in range(len(starts))], 0,
+               lambda done: tracker.tell(0.9 * done, "direct light"), tracker.should_cancel)
+    return merged([parts[k] for k in range(len(starts))], starts, len(receivers))
 
 
 def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.ndarray, value: np.ndarray,
@@ -327,20 +325,19 @@ def bake(
                  write=(texels or count) * SECONDS_PER_TEXEL)
 
     tracker.begin("Direct light")
-    element_points = ReceivingPoints.at(vpls.position, vpls.normal)
     if two_level:
-        # Elements take their direct light from every source as the texels do; the solve then
-        # carries only reflected light, B - E.
-        at = ReceivingPoints(receivers.position, receivers.shading, receivers.sub_points, receivers.normal)
-        texel_direct = _direct_light(scene, at, emitters, visibility, full, tracker, (0.0, 0.8))
-        # An element's direct light is its mean over the element (its footprint's Gauss points).
+        # Elements take their direct light from every source as the texels do (their mean over the
+        # element: its footprint's Gauss points); the solve then carries only reflected light, B - E.
+        job = TexelJob(scene.lamps, scene.sky, emitters, vpls, settings.spacing, tris[blockers] if visibility is not None else None,
+                       tris[shadowing] if full is not None else None, tris, diagonal)
+        share_tracers(job, visibility, full, tracer)
+        texel = _light_texels(job, receivers, tracker)
+        texel_direct, stencil, gathering = texel.direct, texel.stencil, texel.gathering
         points, weights = kernel.area_points()
         flat = ReceivingPoints.at(points.reshape(-1, 3), np.repeat(vpls.normal, points.shape[1], axis=0))
-        direct = np.einsum("np,npc->nc", weights, _direct_light(scene, flat, emitters, visibility, full, tracker, (0.8, 0.9))
+        direct = np.einsum("np,npc->nc", weights, direct_light(scene.lamps, scene.sky, emitters, flat, visibility, full)
                            .reshape(count, points.shape[1], 3))
-        stencil, weak = interpolation_stencil(receivers, vpls, settings.spacing, visibility)
-        gathering = gather_stencil(receivers, weak, vpls, settings.spacing, tracer)
-        report.gathering_texels = len(weak)
+        report.gathering_texels = int(len(np.unique(gathering.rows)))
         report.texel_count = texels
         texel_albedo = np.minimum(receivers.reflectance, REFLECTANCE_CAP)
 
@@ -357,7 +354,8 @@ def bake(
 
         previews.show(lambda: texel_preview(None, None), "Direct light", force=True)
     else:
-        direct = _direct_light(scene, element_points, EmitterSet.empty(), visibility, full, tracker, (0.0, 1.0))
+        direct = direct_light(scene.lamps, scene.sky, EmitterSet.empty(), ReceivingPoints.at(vpls.position, vpls.normal), visibility, full)
+        tracker.tell(1.0, "direct light")
     report.rays_cast += full.rays_cast if full is not None else 0
     report.direct_power = float(vpls.area @ (vpls.reflectance * direct).sum(axis=1))
     phase_done("direct")
@@ -365,7 +363,7 @@ def bake(
     tracker.begin("Bounces")
     reflectance = vpls.reflectance if colour else (vpls.reflectance @ LUMINANCE)[:, None]
     emission = (vpls.emission if colour else (vpls.emission @ LUMINANCE)[:, None]) * (0.0 if two_level else 1.0)
-    direct_light = vpls.reflectance * direct if colour else (vpls.reflectance * direct) @ LUMINANCE[:, None]
+    reflected_direct = vpls.reflectance * direct if colour else (vpls.reflectance * direct) @ LUMINANCE[:, None]
     open_share = kernel.open_share[:, None]
 
     def on_iterate(x: np.ndarray, gathered: np.ndarray) -> None:
@@ -385,13 +383,13 @@ def bake(
         interreflection=effects["interreflection"].enabled,
         progress=lambda shots, residual: tracker.tell(0.5 + 0.5 * np.log(max(residual, 1e-12)) / np.log(threshold), "gathers", residual),
         should_cancel=should_cancel,
-        direct=direct_light,
+        direct=reflected_direct,
         assembly_progress=lambda done: tracker.tell(0.5 * done, f"form factors {100 * done:.0f}%"),
         on_iterate=on_iterate,
     )
     if not two_level and "before the first bounce" in result.stop_reason:
         # Out of time before any bounce: the emitters still shoot once, so texels get their direct light.
-        first = solve(kernel, reflectance, emission, StopRule(), interreflection=False, should_cancel=should_cancel, direct=direct_light)
+        first = solve(kernel, reflectance, emission, StopRule(), interreflection=False, should_cancel=should_cancel, direct=reflected_direct)
         result = replace(first, stop_reason=result.stop_reason, converged=False, residual=result.residual)
     report.shots = result.shots
     report.gathers = result.sweeps

@@ -32,7 +32,9 @@ class Receivers:
     lifts rays off the surface; shading (R, 3) the shading normal that weighs incoming light;
     sub_points (R, SUBSAMPLES, 3) jittered points of the texel's square on its patch, where shadow
     rays start; surface, patch, texel (R,) which surface, patch and lightmap texel; reflectance and
-    emission (R, 3) the material at the centre (textures looked up at full resolution).
+    emission (R, 3) the material at the centre (textures looked up at full resolution); rotation
+    (R, 2) the texel's own random offsets in [0, 1) for the rays it casts, so its light does not
+    depend on which other texels it is computed with.
     """
 
     position: np.ndarray
@@ -44,6 +46,7 @@ class Receivers:
     texel: np.ndarray
     reflectance: np.ndarray
     emission: np.ndarray
+    rotation: np.ndarray
 
     def __len__(self) -> int:
         return len(self.texel)
@@ -56,12 +59,14 @@ class Receivers:
         return Receivers(**{name: getattr(self, name)[rows] for name in Receivers.__dataclass_fields__})
 
 
-def _subsample_offsets(count: int, seed: int) -> np.ndarray:
+def _subsample_offsets(count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """(count, SUBSAMPLES, 2) jittered offsets in texel units, one per cell of a 2 x 2 grid over
-    the texel square [-0.5, 0.5]^2, different for every texel and the same on every run."""
+    the texel square [-0.5, 0.5]^2, and (count, 2) rotations in [0, 1): different for every texel
+    and the same on every run."""
     rng = np.random.default_rng(seed)
     cells = np.stack(np.meshgrid(np.arange(SUBSAMPLE_SIDE), np.arange(SUBSAMPLE_SIDE), indexing="xy"), axis=-1).reshape(-1, 2)
-    return (cells[None] + rng.random((count, SUBSAMPLES, 2))) / SUBSAMPLE_SIDE - 0.5
+    offsets = (cells[None] + rng.random((count, SUBSAMPLES, 2))) / SUBSAMPLE_SIDE - 0.5
+    return offsets, rng.random((count, 2))
 
 
 def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Receivers:
@@ -78,7 +83,8 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
     # Jittered points: texel coordinates mapped through the owner triangle where they stay on it (or
     # on the patch's other triangle, for a quad), else clamped back onto the owner triangle.
     centre_st = np.stack([cover.texel % width, cover.texel // width], axis=1).astype(np.float64)
-    st = centre_st[:, None, :] + _subsample_offsets(count, seed + surface_index)  # (R, S, 2)
+    offsets, rotation = _subsample_offsets(count, seed + surface_index)
+    st = centre_st[:, None, :] + offsets  # (R, S, 2)
     flat = st.reshape(-1, 2)
     rep = np.repeat(np.arange(count), SUBSAMPLES)
     tri_st = cover.corner_st[owner][rep]
@@ -121,6 +127,7 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
         texel=cover.texel,
         reflectance=reflectance,
         emission=emission,
+        rotation=rotation,
     )
 
 

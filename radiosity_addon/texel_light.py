@@ -12,15 +12,16 @@ texels follow the solve at the cost of two sparse products (the bake's previews 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import uuid
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .direct import EmitterSet
+from .direct import EmitterSet, ReceivingPoints, emitter_irradiance, lamp_irradiance, sky_irradiance
 from .geometry import tangent_frame
 from .receivers import Receivers
 from .sampling import VPLSet
-from .scene import Scene
+from .scene import Lamp, Scene
 from .visibility import Visibility
 
 # Elements within this many spacings of a texel may give it their bounced light.
@@ -28,6 +29,7 @@ INTERPOLATION_RADIUS = 1.5
 NEIGHBOURS = 8  # most elements a texel interpolates from
 NORMAL_COS = 0.7  # an element whose normal is further than ~45 degrees from the texel's gives nothing
 RECEIVERS_PER_CHUNK = 1 << 15  # texels whose candidates are gathered at once (bounds the temporaries)
+TEXELS_PER_JOB = 1 << 14  # texels lit by one task (a thread's, or a cluster worker's, unit of work)
 CANDIDATES_PER_CHUNK = 1 << 22  # (texel, element) candidate pairs at once, at most (about 300 MB of temporaries)
 SUPPORT = 0.5  # a texel whose in-view neighbours weigh less than this (one element in the same plane weighs 1) gathers
 GATHER_RAYS = 32  # rays a gathering texel casts
@@ -135,10 +137,9 @@ def interpolation_stencil(receivers: Receivers, elements: VPLSet, spacing: float
     return stencil, np.concatenate(weak) if weak else np.zeros(0, dtype=np.int64)
 
 
-def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: VPLSet, spacing: float, tracer: Visibility,
-                   seed: int = 0) -> Stencil:
+def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: VPLSet, spacing: float, tracer: Visibility) -> Stencil:
     """Weights by which each receiver in `rows` gathers the elements' reflected radiosity: GATHER_RAYS
-    cosine rays about its shading normal (stratified, rotated per receiver), each giving 1 /
+    cosine rays about its shading normal (stratified, rotated by the receiver's own offsets), each giving 1 /
     GATHER_RAYS of the value of the element nearest to where it lands among those within an
     interpolation radius that face back along it; a ray that escapes or finds none gives nothing
     (the sky is direct light). The irradiance gathered is then sum(weights x B) (radiosity leaving
@@ -147,10 +148,10 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: VPLSet, spa
     count = len(rows)
     if not count:
         return Stencil(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), len(receivers))
-    rng = np.random.default_rng(seed)
     k = np.arange(GATHER_RAYS)
-    r = np.sqrt((k + rng.random((count, GATHER_RAYS))) / GATHER_RAYS)
-    phi = 2.0 * np.pi * (k * 0.6180339887 + rng.random((count, 1)))
+    rotation = receivers.rotation[rows]
+    r = np.sqrt(np.mod((k + 0.5) / GATHER_RAYS + rotation[:, :1], 1.0))
+    phi = 2.0 * np.pi * np.mod(k * 0.6180339887 + rotation[:, 1:], 1.0)
     shading = receivers.shading[rows]
     u, v = tangent_frame(shading)
     directions = ((r * np.cos(phi))[..., None] * u[:, None] + (r * np.sin(phi))[..., None] * v[:, None]
@@ -224,3 +225,89 @@ def _with_normals(polygons: np.ndarray, counts: np.ndarray, exitance: np.ndarray
     normal = vector_area / np.where(area > 0, area, 1.0)[:, None]
     keep = area > 0
     return EmitterSet(polygons[keep], counts[keep], exitance[keep], normal[keep], area[keep], sides[keep])
+
+
+@dataclass
+class TexelJob:
+    """Everything a chunk of texels needs to take its light, as plain arrays (it pickles, so a
+    cluster ships it to each worker once): the lights, the solve's elements, and the triangles
+    the rays test. blockers: triangles that can block a segment between two surface points (None:
+    occlusion is off); shadowing: those that can shadow lamps and the sky (None: none can); every
+    triangle of the scene for the gathering rays; diagonal: the scene's size, which sets the rays'
+    offsets. Tracers are built from them once per process (`tracers`)."""
+
+    lamps: list[Lamp]
+    sky: np.ndarray
+    emitters: EmitterSet
+    elements: VPLSet
+    spacing: float
+    blockers: np.ndarray | None
+    shadowing: np.ndarray | None
+    triangles: np.ndarray
+    diagonal: float
+    token: str = field(default_factory=lambda: uuid.uuid4().hex)
+
+
+@dataclass
+class TexelLight:
+    """What a chunk of texels takes: (R, 3) direct irradiance, and its rows of the interpolation
+    and gathering stencils (rows numbered within the chunk)."""
+
+    direct: np.ndarray
+    stencil: Stencil
+    gathering: Stencil
+
+
+_TRACERS: dict[str, tuple] = {}  # job token -> (blockers, shadowing, every triangle) tracers, per process
+
+
+def tracers(job: TexelJob) -> tuple[Visibility | None, Visibility | None, Visibility]:
+    """The job's three tracers, built on first use in this process and kept for its later chunks
+    (only the latest job's: a new bake frees the last one's)."""
+    if job.token not in _TRACERS:
+        _TRACERS.clear()
+        built = tuple(None if t is None or not len(t) else Visibility(t, job.diagonal) for t in (job.blockers, job.shadowing))
+        _TRACERS[job.token] = built + (Visibility(job.triangles, job.diagonal),)
+    return _TRACERS[job.token]
+
+
+def share_tracers(job: TexelJob, blockers: Visibility | None, shadowing: Visibility | None, everything: Visibility) -> None:
+    """Give this process's chunks of `job` tracers it already has (the bake's own)."""
+    _TRACERS.clear()
+    _TRACERS[job.token] = (blockers, shadowing, everything)
+
+
+def direct_light(lamps: list[Lamp], sky: np.ndarray, emitters: EmitterSet, at: ReceivingPoints,
+                 visibility: Visibility | None, shadowing: Visibility | None) -> np.ndarray:
+    """(N, 3) irradiance at the points from the lamps (seeded by their place in the scene's list),
+    the sky and the emitting surfaces."""
+    incoming = np.zeros((len(at.points), 3))
+    for number, lamp in enumerate(lamps):
+        if lamp.power > 0:
+            incoming += lamp_irradiance(lamp, at, shadowing, seed=number)
+    if sky.max() > 0:
+        incoming += sky_irradiance(sky, at, shadowing)
+    if len(emitters):
+        incoming += emitter_irradiance(emitters, at, visibility)
+    return incoming
+
+
+def light_texels(job: TexelJob, receivers: Receivers) -> TexelLight:
+    """A chunk of texels' direct light and their stencils onto the elements. The same texel gets
+    the same answer in whatever chunk and process it is computed."""
+    visibility, shadowing, tracer = tracers(job)
+    at = ReceivingPoints(receivers.position, receivers.shading, receivers.sub_points, receivers.normal)
+    direct = direct_light(job.lamps, job.sky, job.emitters, at, visibility, shadowing)
+    stencil, weak = interpolation_stencil(receivers, job.elements, job.spacing, visibility)
+    return TexelLight(direct, stencil, gather_stencil(receivers, weak, job.elements, job.spacing, tracer))
+
+
+def merged(parts: list[TexelLight], starts: list[int], count: int) -> TexelLight:
+    """Chunks' results (chunk k's rows start at starts[k]) as one result over `count` texels."""
+    def stencils(which: str) -> Stencil:
+        items = [getattr(p, which) for p in parts]
+        return Stencil(np.concatenate([st.rows + start for st, start in zip(items, starts)]) if items else np.zeros(0, dtype=np.int64),
+                       np.concatenate([st.cols for st in items]) if items else np.zeros(0, dtype=np.int64),
+                       np.concatenate([st.weights for st in items]) if items else np.zeros(0), count)
+    direct = np.concatenate([p.direct for p in parts]) if parts else np.zeros((0, 3))
+    return TexelLight(direct, stencils("stencil"), stencils("gathering"))
