@@ -17,10 +17,10 @@ from .scene import Scene, Surface
 from .checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
 from .settings import BakeSettings
 from .progress import SECONDS_PER_ENTRY, SECONDS_PER_LINK, SECONDS_PER_PAIR, SECONDS_PER_RAY, SECONDS_PER_TEXEL, Previewer, Progress, Tracker
-from .solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, run_blocks, solve
+from .solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
 from .prepare import prepare
 from .receivers import Receivers, texel_receivers
-from .texel_light import TEXELS_PER_JOB, TexelJob, TexelLight, direct_light, emitter_set, light_texels, merged, share_tracers
+from .texel_light import TEXELS_PER_JOB, TexelJob, TexelRunner, direct_light, emitter_set, local_texel_runner, merged, share_tracers
 from .elements import cluster_elements, triangles_per_texel
 from .geometry import triangle_normals
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
@@ -171,20 +171,6 @@ def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, 
     return layouts, Receivers.concatenate(parts) if parts else None
 
 
-def _light_texels(job: TexelJob, receivers: Receivers, tracker: Tracker) -> TexelLight:
-    """Every texel's direct light and stencils, TEXELS_PER_JOB at a time in one thread per CPU
-    (Embree and numpy release the GIL), in the Direct light phase's first nine tenths."""
-    starts = list(range(0, len(receivers), TEXELS_PER_JOB))
-    parts: dict[int, TexelLight] = {}
-
-    def task(k: int) -> None:
-        parts[k] = light_texels(job, receivers.select(slice(starts[k], starts[k] + TEXELS_PER_JOB)))
-
-    run_blocks([lambda k=k: task(k) for k in range(len(starts))], 0,
-               lambda done: tracker.tell(0.9 * done, "direct light"), tracker.should_cancel)
-    return merged([parts[k] for k in range(len(starts))], starts, len(receivers))
-
-
 def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.ndarray, value: np.ndarray,
                dilation: int) -> list[Lightmap | None]:
     """One lightmap per surface (None where it has no layout): `value` (M, 3) splatted into texel
@@ -234,13 +220,15 @@ def bake(
     progress: Callable[[Progress], None] | None = None,
     should_cancel: Callable[[], bool] | None = None,
     preview: Callable[[list[Lightmap | None], str], None] | None = None,
+    texel_runner: TexelRunner | None = None,
 ) -> BakeResult:
     """Bake the diffuse light of every surface into its lightmap. Never modifies the inputs'
     geometry; raises BakeInputError on bad input and BakeCancelled when should_cancel() says so.
     progress(Progress) follows the phases (progress.py); preview(lightmaps, phase) receives the
     lightmaps so far, about once a second, while the light is being solved. A time limit covers
     the whole bake: when it passes, the bake returns the light it has, never less than the
-    direct light, and its report says so."""
+    direct light, and its report says so. texel_runner lights the texels' chunks (texel_light.py:
+    in this process's threads by default, or on a cluster)."""
     report = BakeReport()
     tracker = Tracker(progress, should_cancel, settings.time_limit)
     previews = Previewer(preview, tracker.started)
@@ -331,7 +319,10 @@ def bake(
         job = TexelJob(scene.lamps, scene.sky, emitters, vpls, settings.spacing, tris[blockers] if visibility is not None else None,
                        tris[shadowing] if full is not None else None, tris, diagonal)
         share_tracers(job, visibility, full, tracer)
-        texel = _light_texels(job, receivers, tracker)
+        starts = list(range(0, texels, TEXELS_PER_JOB))
+        chunks = [receivers.select(slice(start, start + TEXELS_PER_JOB)) for start in starts]
+        runner = texel_runner or local_texel_runner
+        texel = merged(runner(job, chunks, lambda done: tracker.tell(0.9 * done, "direct light"), tracker.should_cancel), starts, texels)
         texel_direct, stencil, gathering = texel.direct, texel.stencil, texel.gathering
         points, weights = kernel.area_points()
         flat = ReceivingPoints.at(points.reshape(-1, 3), np.repeat(vpls.normal, points.shape[1], axis=0))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import uuid
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -22,6 +23,7 @@ from .geometry import tangent_frame
 from .receivers import Receivers
 from .sampling import VPLSet
 from .scene import Lamp, Scene
+from .solver import run_blocks
 from .visibility import Visibility
 
 # Elements within this many spacings of a texel may give it their bounced light.
@@ -300,6 +302,24 @@ def light_texels(job: TexelJob, receivers: Receivers) -> TexelLight:
     direct = direct_light(job.lamps, job.sky, job.emitters, at, visibility, shadowing)
     stencil, weak = interpolation_stencil(receivers, job.elements, job.spacing, visibility)
     return TexelLight(direct, stencil, gather_stencil(receivers, weak, job.elements, job.spacing, tracer))
+
+
+# How texel chunks get lit: runner(job, chunks, progress(share done), should_cancel()) -> one
+# TexelLight per chunk, in order. The bake's own runs them in threads (`local_texel_runner`); a
+# cluster's (cluster.py) on the workers of a Dask scheduler.
+TexelRunner = Callable[[TexelJob, list[Receivers], Callable[[float], None], Callable[[], bool] | None], list[TexelLight]]
+
+
+def local_texel_runner(job: TexelJob, chunks: list[Receivers], progress: Callable[[float], None],
+                       should_cancel: Callable[[], bool] | None) -> list[TexelLight]:
+    """Light the chunks in one thread per CPU (Embree and numpy release the GIL)."""
+    parts: dict[int, TexelLight] = {}
+
+    def task(k: int) -> None:
+        parts[k] = light_texels(job, chunks[k])
+
+    run_blocks([lambda k=k: task(k) for k in range(len(chunks))], 0, progress, should_cancel)
+    return [parts[k] for k in range(len(chunks))]
 
 
 def merged(parts: list[TexelLight], starts: list[int], count: int) -> TexelLight:
