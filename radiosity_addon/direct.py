@@ -225,24 +225,41 @@ def visible_fraction_of_polygon(samples: np.ndarray, normal: np.ndarray, sides: 
                                 visibility: Visibility, polygon: np.ndarray) -> np.ndarray:
     """(N,) share of a flat Lambertian source's unoccluded light that each point sees: one shadow
     ray to each of the (K, 3) sample points on it, weighted by the kernel cos cos / d^2 there
-    (`normal` the source's unit normal, emitting from `sides` sides). A point no sample reaches
+    (`normal` the source's unit normal, emitting from `sides` sides). Eight samples spread over the
+    source go first; a point they all reach (or none of them does) is fully lit (or in umbra), and
+    only the others, in a penumbra, take the rest. A point no sample reaches
     (they all lie behind its tangent plane, though part of the source, `polygon`'s live corners,
     is in front of it) casts one ray to the centroid of that part instead."""
     points, normals = at.points, at.normals
     weight_sum = np.zeros(len(points))
     seen_sum = np.zeros(len(points))
-    for k, sample in enumerate(samples):
-        offset = sample - points
-        distance2 = np.maximum(np.einsum("nd,nd->n", offset, offset), 1e-300)
-        towards = offset / np.sqrt(distance2)[:, None]
-        facing = -(towards @ normal)
-        facing = np.abs(facing) if sides == 2 else np.clip(facing, 0.0, None)
-        weight = np.clip(np.einsum("nd,nd->n", towards, normals), 0.0, None) * facing / distance2
-        weight_sum += weight
-        lit = np.flatnonzero(weight > 0)
-        if len(lit):
-            seen = visibility.visible(at.origin(k)[lit], at.lift[lit], np.broadcast_to(sample, (len(lit), 3)), np.zeros((len(lit), 3)))
-            seen_sum[lit] += weight[lit] * seen
+    # First a spread-out few samples; only points they do not all agree on (a penumbra) take the rest.
+    first = _spread_subset(len(samples))
+    unsure = np.ones(len(points), dtype=bool)
+    for stage, order in enumerate((first, np.setdiff1d(np.arange(len(samples)), first))):
+        rows = np.arange(len(points)) if stage == 0 else np.flatnonzero(unsure)
+        if not len(rows):
+            break
+        seen_any, missed_any = np.zeros(len(rows), dtype=bool), np.zeros(len(rows), dtype=bool)
+        for k in order:
+            offset = samples[k] - points[rows]
+            distance2 = np.maximum(np.einsum("nd,nd->n", offset, offset), 1e-300)
+            towards = offset / np.sqrt(distance2)[:, None]
+            facing = -(towards @ normal)
+            facing = np.abs(facing) if sides == 2 else np.clip(facing, 0.0, None)
+            weight = np.clip(np.einsum("nd,nd->n", towards, normals[rows]), 0.0, None) * facing / distance2
+            weight_sum[rows] += weight
+            lit = np.flatnonzero(weight > 0)
+            if len(lit):
+                at_lit = rows[lit]
+                seen = visibility.visible(at.origins[at_lit, k % at.origins.shape[1]], at.lift[at_lit],
+                                          np.broadcast_to(samples[k], (len(lit), 3)), np.zeros((len(lit), 3)))
+                seen_sum[at_lit] += weight[lit] * seen
+                seen_any[lit] |= seen
+                missed_any[lit] |= ~seen
+        if stage == 0:  # points all of whose first samples agree keep that verdict for the whole source
+            unsure = np.zeros(len(points), dtype=bool)
+            unsure[rows[seen_any & missed_any]] = True
     fraction = np.where(weight_sum > 0, seen_sum / np.where(weight_sum > 0, weight_sum, 1.0), 1.0)
     blind = np.flatnonzero(weight_sum <= 0)
     if len(blind):
@@ -255,6 +272,15 @@ def visible_fraction_of_polygon(samples: np.ndarray, normal: np.ndarray, sides: 
             rows = blind[reachable]
             fraction[rows] = visibility.visible(at.origin(0)[rows], at.lift[rows], target, np.zeros((len(rows), 3)))
     return fraction
+
+
+def _spread_subset(count: int, size: int = 8) -> np.ndarray:
+    """Indices of `size` of `count` stratified samples (in the row-major order of their grid) spread
+    over it as a Latin square: one per block of rows, at shifting offsets within it."""
+    if count <= size:
+        return np.arange(count)
+    block = count // size
+    return np.arange(size) * block + (np.arange(size) * 3) % block
 
 
 def polygon_samples(polygon: np.ndarray, count: int, samples: int, seed: int) -> np.ndarray:

@@ -2,16 +2,18 @@
 bake as Cycles renders them: Cycles lights both sides of every face, a lightmap texel holds one.
 
 Faces joined by shared edges into one consistently wound sheet are turned together, as Blender's
-Recalculate Normals would: the winding is made consistent across each sheet first, then the sheet's
-faces vote, by area, on which way it faces, so a sheet never comes out speckled. Each patch looks out
-from both of its sides with a few probe rays. A side that sees clearly more of
-the scene (its rays meet geometry where the other side's escape: the inside of an inside-out room,
-the top of a floor facing down) is the one to bake, if any light reaches it. Where both sides see as much (a block inside a
-room, inside-out or not, or a lone plane), the side that receives clearly more light wins: direct
-light from lamps, the sky and emitting faces, carried two bounces further along the probe rays. A
-face is turned only when its front side is the clear loser, so a correctly modelled scene is left
-as it is; faces lit well on both sides (a wall lit from both rooms) keep their front and are
-reported. Emitting faces that emit from their front only are never turned: their side is meant.
+Recalculate Normals would: the sheet's faces vote, by area, on which way it faces, so a sheet never
+comes out speckled. Each face looks out from both of its sides with a few probe rays and estimates
+the light arriving on each: lamps and emitting faces by a shadow ray, the sky by the probes that
+escape, one bounce at the probes' hit points. A back that sees clearly more of the scene (its rays
+meet geometry where the front's escape: the inside of an inside-out room, the top of a floor facing
+down) wins if more light arrives there; the underside of a floating plane lit from above sees more
+but gets less, and its front is meant. Where neither side sees more (a block inside a room,
+inside-out or not), a face wound against the faces around it (its front looks at their backs) is
+turned, and failing that a side in the dark loses to a lit one. The rest keep their front, so a
+correctly modelled scene is left as it is; faces lit well on both sides (a wall lit from both
+rooms) keep their front and are reported. Emitting faces that emit from their front only are never
+turned: their side is meant.
 """
 from __future__ import annotations
 
@@ -32,7 +34,6 @@ SKY_PROBES = 4  # rays towards the sky from each point whose direct light is est
 DECISION_ROUNDS = 3
 WELD = 1e-7  # corners this close, relative to their surface's size, are one vertex for the sheets
 EMITTER_WORK = 5e7  # points x emitting faces whose direct light is estimated, at most
-GLIMMER = 0.05  # ... and the side that sees more must get at least this share of the other's light
 UNLIT = 1e-3  # ... and one that gets less than this share of it loses to the other side
 ENCLOSED = 0.5  # ... if that side's rays meet geometry at least this often
 BOTH_LIT = 0.2  # a face whose darker side still has this share of the other's light is lit on both
@@ -163,21 +164,22 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
 
     def decide(turned: np.ndarray) -> np.ndarray:
         """Which patches to turn, given which the faces around them are turned (as the rays meet them)."""
-        # Seeing more of the scene wins if some light arrives there; if next to none does (UNLIT) while
-        # the other side is lit and itself looks into the scene (ENCLOSED: an inside-out block in a
-        # lit room, not a closed room lit from the open outside), the lit side wins (a face turned towards nothing lit gains nothing). Where
-        # neither side sees more: a face whose front looks at the backs of the
-        # faces around it while its back looks at their fronts is wound against them (one flipped face
-        # of a box); failing that, a side in the dark loses to a lit one.
+        # A back that sees more of the scene wins if more light arrives there (the inside of an
+        # inside-out room; not the underside of a floating plane lit from above, whose front is
+        # meant). A front that sees more keeps its side unless next to no light (UNLIT) arrives there
+        # while the back is lit and itself looks into the scene (ENCLOSED: an inside-out block in a
+        # lit room, not a closed room lit from the open outside). Where neither side sees more: a
+        # face whose front looks at the backs of the faces around it while its back looks at their
+        # fronts is wound against them (one flipped face of a box); failing that, a side in the dark
+        # loses to a lit one.
         front_now = met_front ^ turned[np.maximum(met, 0)]
         met_back = (hit & ~front_now).mean(axis=2)
         against = (met_back[0] > AGAINST) & (seen[1] - met_back[1] > AGAINST)
         along = (met_back[1] > AGAINST) & (seen[0] - met_back[0] > AGAINST)
         dark_front = front_light <= UNLIT * back_light
-        dark_back = back_light <= UNLIT * front_light
-        prefer_back = ((sees_back & (back_light > GLIMMER * front_light) & (back_light > 0)) | (sees_front & dark_front & (back_light > 0) & (seen[1] > ENCLOSED))
+        prefer_back = ((sees_back & (back_light > front_light)) | (sees_front & dark_front & (back_light > 0) & (seen[1] > ENCLOSED))
                        | (neither & against) | (neither & ~along & (front_light < DARKER * back_light)))
-        prefer_front = ((sees_front & (front_light > GLIMMER * back_light) & (front_light > 0)) | (sees_back & dark_back & (front_light > 0) & (seen[0] > ENCLOSED))
+        prefer_front = ((sees_front & ~(dark_front & (seen[1] > ENCLOSED)) & (front_light > 0)) | (sees_back & (front_light >= back_light) & (front_light > 0))
                         | (neither & along) | (neither & ~against & (back_light < DARKER * front_light)))
         vote = np.where(live, area * (prefer_back.astype(float) - prefer_front), 0.0)
         flip = np.zeros(count, dtype=bool)
