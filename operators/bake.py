@@ -11,6 +11,7 @@ import json
 import logging
 import threading
 import time
+from dataclasses import asdict
 
 import bpy
 from bpy.props import IntProperty
@@ -100,8 +101,10 @@ def _store_report(props, result, read: SceneRead, objects: list[dict]) -> None:
     props.last_seconds = float(report.total_seconds)
     props.last_stop_reason = str(report.stop_reason)
     props.last_effects = "\n".join(effect.describe() for effect in report.effects)
-    props.last_skipped = "\n".join(list(report.skipped) + list(report.notes))
-    props.last_report_json = report.to_json(objects=objects)
+    not_baked = set(read.skipped)  # listed apart (props.last_not_baked)
+    props.last_skipped = "\n".join([line for line in report.skipped if line not in not_baked] + list(report.notes))
+    props.last_not_baked = "\n".join(read.skipped)
+    props.last_report_json = report.to_json(objects=objects, accounts=[asdict(a) for a in read.accounts])
 
 
 def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operator) -> set[str]:
@@ -118,7 +121,8 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
         operator.report({"ERROR"}, _error_text(job.error))
         return {"CANCELLED"}
     try:
-        objects = result_io.write_result(context.scene, job.read, job.result, save_exr=props.save_exr)
+        objects = result_io.write_result(context.scene, job.read, job.result, save_exr=props.save_exr,
+                                          store=job.settings.store)
     except (ValueError, RuntimeError) as error:
         operator.report({"ERROR"}, f"writing the bake failed: {error}")
         return {"CANCELLED"}
@@ -136,7 +140,7 @@ def _prepare(context: bpy.types.Context, operator: bpy.types.Operator) -> BakeJo
     settings = props.to_settings(context.view_layer)
     try:
         settings.validate()
-        read = read_scene(context)
+        read = read_scene(context, settings)
     except BakeInputError as error:
         operator.report({"ERROR"}, str(error))
         return None
@@ -151,7 +155,7 @@ def _redraw(context: bpy.types.Context) -> None:
 
 
 class RADIOSITY_OT_bake(bpy.types.Operator):
-    """Bake progressive radiosity of the visible meshes into their materials"""
+    """Bake progressive radiosity of everything visible that renders into lightmaps shown by its materials"""
 
     bl_idname = names.BAKE
     bl_label = "Bake Radiosity"
@@ -235,7 +239,7 @@ class RADIOSITY_OT_cancel(bpy.types.Operator):
 
 
 class RADIOSITY_OT_clear(bpy.types.Operator):
-    """Remove the baked lightmap, its UV layers and nodes, restoring the original materials"""
+    """Remove the baked lightmap and everything the bake added to objects and materials"""
 
     bl_idname = names.CLEAR
     bl_label = "Clear Radiosity"
@@ -249,7 +253,7 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
         touched = result_io.clear(context.scene)
         props = getattr(context.scene, names.SCENE_PROPERTY)
         for name in ("last_vpls", "last_shots", "last_solve", "last_residual", "last_seconds", "last_stop_reason",
-                     "last_effects", "last_skipped", "last_report_json"):
+                     "last_effects", "last_skipped", "last_not_baked", "last_report_json"):
             props.property_unset(name)
         views.store_points(context.scene, None)
         self.report({"INFO"}, f"Radiosity cleared ({touched} items)")

@@ -1,4 +1,24 @@
-"""Every identifier the extension adds to a file or to Blender, in one place."""
+"""Every identifier the extension adds to a file or to Blender, in one place.
+
+What a bake adds is recognised by a tag, never by its name, so the user's own nodes, modifiers,
+attributes and UV layers are never touched, whatever they are called:
+
+- Datablocks (images, node groups, carrier objects and meshes) carry the ID property TAG, whose value
+  says what the datablock is (one of the ROLE_* strings). Their names are only for people; Blender may
+  suffix them (".001") when the user already has one of that name.
+- Material nodes: a material gets exactly one node from a bake, a Group node whose node tree is the
+  tagged ROLE_SHADER group: the node is ours exactly when its node tree is that group. (Nodes do take
+  custom properties in 4.2 and 5.0, checked, but a group reference needs no second bookkeeping and
+  keeps everything the bake adds to a material in one node.)
+  A Material Output the bake had to add is named in the material's own TAG property (a dict), with
+  whether the bake turned `use_nodes` on, so Clear removes exactly that.
+- Modifiers: the bake's Geometry Nodes modifier is recognised by its node group (tagged ROLE_WRITER).
+- The lightmap coordinates live in a generated corner attribute whose name is drawn once per file
+  (ATTRIBUTE_PREFIX plus random hex, kept in the writer group's ATTRIBUTE_KEY property) and checked
+  against every attribute name in the file, so it cannot collide with one of the user's.
+- Objects: the shader reads two custom properties, OBJECT_ID and COPY (names a user would not choose,
+  removed by Clear); the object's TAG property marks that the bake set them.
+"""
 
 # Operators
 BAKE = "radiosity.bake"
@@ -10,16 +30,37 @@ TOGGLE_POINTS = "radiosity.toggle_points"
 # Scene property group: bpy.types.Scene.radiosity
 SCENE_PROPERTY = "radiosity"
 
-# What a bake writes into the file
-UV_LAYER = "RadiosityLightmap"  # lightmap UV layer on each baked mesh
-IMAGE = "Radiosity Lightmap"  # the float atlas image holding every baked object's lightmap
-NODE_IMAGE = "Radiosity"  # Image Texture node
-NODE_UV = "Radiosity UV"  # UV Map node naming UV_LAYER
-NODE_EMISSION = "Radiosity Emission"  # Emission (strength 1) of the baked radiance
-NODE_DIFFUSE = "Radiosity Diffuse"  # Emission of the flat diffuse colour (the seed's first view)
-NODE_VIEW = "Radiosity View"  # Mix Shader: baked (0) / diffuse colour (1)
-NODE_SWITCH = "Radiosity Switch"  # Mix Shader: original shading (0) / radiosity view (1)
+# The ID property marking what a bake added or set, and its roles
+TAG = "radiosity_baker"
+ROLE_ATLAS = "atlas"  # the float image holding every baked surface's lightmap
+ROLE_SHADER = "shader"  # shader node group: lightmap lookup, store mode and the view switch
+ROLE_WRITER = "writer"  # geometry node group: copies lightmap coordinates from a carrier by corner index
+ROLE_CARRIER = "carrier"  # object and mesh holding one baked object's lightmap coordinates as vertices
+ROLE_OBJECT = "object"  # a user object whose OBJECT_ID / COPY properties the bake set
+
+# Display names of what a bake adds (people read these; code finds things by TAG)
+IMAGE = "Radiosity Lightmap"
+SHADER_GROUP = "Radiosity Bake"
+WRITER_GROUP = "Radiosity Lightmap Coordinates"
+MODIFIER = "Radiosity Lightmap"
+CARRIER_PREFIX = "Radiosity Carrier "
+NODE_GROUP_INSTANCE = "Radiosity Bake"  # the Group node in each material
 NODE_OUTPUT = "Radiosity Output"  # Material Output added only when a material had none
-ADDED_NODES = (NODE_IMAGE, NODE_UV, NODE_EMISSION, NODE_DIFFUSE, NODE_VIEW, NODE_SWITCH, NODE_OUTPUT)
-# ID property flags (on objects, meshes, materials) marking what the bake touched
-TAG = "radiosity_baked"
+
+# Inside the shader group (the group is ours, so these names are ours too)
+VALUE_SHOW_BAKE = "Show Bake"  # 1: the bake, 0: the material's own shading
+VALUE_SHOW_DIFFUSE = "Show Diffuse"  # 1: the flat diffuse colour instead of the bake
+VALUE_STORE = "Store Irradiance"  # 1: the texel is irradiance / pi, times the material's albedo
+IMAGE_NODE = "Lightmap"
+
+# The corner attribute with the lightmap coordinates (u, v) and the baked object's id
+ATTRIBUTE_PREFIX = "radiosity_lightmap_"
+ATTRIBUTE_KEY = "attribute"  # writer group property holding the drawn attribute name
+
+# Custom properties on user objects, read by the shader's Attribute nodes
+OBJECT_ID = "radiosity_baker_id"  # float id >= 1 of a baked object (read as Object attribute)
+COPY = "radiosity_baker_copy"  # (du, dv, code) read as Instancer attribute: an atlas offset and
+# code = the id of the one object allowed to use it, or COPY_ALL_INSTANCED (every object a
+# collection instancer instances), or COPY_NONE
+COPY_ALL_INSTANCED = -1.0
+COPY_NONE = -2.0

@@ -104,6 +104,16 @@ class RadiositySettings(bpy.types.PropertyGroup):
         name="Time Limit", default=0.0, min=0.0, unit="TIME_ABSOLUTE",
         description="Stop shooting after this many seconds (0: no limit)",
     )
+    store: EnumProperty(
+        name="Lightmap Holds",
+        items=[
+            ("irradiance", "Light", "The light arriving at each texel (irradiance / pi); each material multiplies "
+                                    "it by its own colour, so textures stay as sharp as in a render"),
+            ("radiosity", "Light x Colour", "The light leaving each texel, colour and emission baked in "
+                                            "(radiosity / pi), for export to engines that expect it"),
+        ],
+        default="irradiance",
+    )
     save_exr: BoolProperty(
         name="Save EXR", default=False,
         description="Also save the lightmap as an OpenEXR file in a 'radiosity' folder beside the saved .blend",
@@ -132,6 +142,7 @@ class RadiositySettings(bpy.types.PropertyGroup):
     last_stop_reason: StringProperty(name="Stopped")
     last_effects: StringProperty(name="Effects")  # one decision per line
     last_skipped: StringProperty(name="Skipped")  # one line per skipped object or note
+    last_not_baked: StringProperty(name="Not Baked")  # one line per renderable object without a lightmap
     last_report_json: StringProperty(name="Report JSON")
 
     def effective_spacing_and_threshold(self, view_layer: bpy.types.ViewLayer, cached: bool = False) -> tuple[float, float]:
@@ -153,6 +164,7 @@ class RadiositySettings(bpy.types.PropertyGroup):
             interreflection=self.interreflection,
             unreachable=self.unreachable,
             time_limit=float(self.time_limit) if self.time_limit > 0 else None,
+            store=self.store,
         )
 
 

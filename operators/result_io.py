@@ -1,12 +1,15 @@
-"""Engine BakeResult -> Blender: one float atlas image, a lightmap UV layer per mesh, nodes per material.
+"""Engine BakeResult -> Blender: one float atlas image, lightmap coordinates per baked object, one
+node per material.
 
-Design (why an atlas): objects that share a material must each show their own lighting, but a material
-can name only one image. So every baked object's lightmap is packed into one scene atlas image and each
-mesh's `RadiosityLightmap` UV layer points into that object's own rectangle of it. The shared material
-gets one set of nodes reading the atlas through that UV layer, and each object sees its own lighting:
-no per-object material copies, the artist keeps editing their own materials, and Clear only has to
-take out what was added. Nothing here runs before the engine has finished successfully, so a failed or
-cancelled bake never touches the file.
+Why an atlas: objects that share a material must each show their own lighting, but a material can
+name only one image. So every baked surface's lightmap is packed into one scene atlas image. Each
+baked object's coordinates point into its own rectangle; they reach its rendered (evaluated) mesh
+through the writer modifier (wiring.py) without applying or touching the user's modifiers, so a
+mirrored half, an array copy or a subdivided face each has texels of its own. The collection copies
+of an object share its coordinates: they are laid out as blocks, one block per instancer holding
+all the objects it instances at the same places, and the instancer's COPY property shifts them into
+its block. Nothing here runs before the engine has finished successfully, so a failed or cancelled
+bake never touches the file; everything is checked before the first write.
 """
 from __future__ import annotations
 
@@ -17,11 +20,11 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..radiosity_addon.lightmap import polygon_loop_uvs
-from . import names
-from .scene_io import SceneRead, output_node
+from . import names, wiring
+from .scene_io import LitSurface, SceneRead, loop_lightmap_uv
+from .scene_items import CARRIES_LIGHTMAP
 
-ATLAS_GAP = 2  # texels between objects' rectangles in the atlas
+ATLAS_GAP = 2  # texels between rectangles in the atlas
 MAX_ATLAS_SIZE = 16384
 
 
@@ -53,6 +56,78 @@ def pack_atlas(sizes: list[tuple[int, int]]) -> tuple[tuple[int, int], list[Plac
     return (atlas_width, atlas_height), places  # type: ignore[return-value]
 
 
+@dataclass
+class Layout:
+    """Where everything goes: the atlas size, each lit surface's texel origin, each baked object's
+    template origin (where its coordinates point) and each collection instancer's offset."""
+
+    size: tuple[int, int]
+    surface_origin: dict[int, tuple[int, int]]
+    template_origin: dict[str, tuple[int, int]]
+    instancer_offset: dict[str, tuple[int, int]]
+
+
+def layout(lit: list[LitSurface], sizes: dict[int, tuple[int, int]]) -> Layout:
+    """Objects instanced together (transitively) form a group, packed once as a block; every
+    collection instancer of a group gets its own copy of the block (the first one takes the
+    template block when none of the group's objects is rendered itself)."""
+    template = {}  # object -> its template surface (its own, else its first copy)
+    for surface in sorted(lit, key=lambda s: (s.instancer is not None, s.surface_index)):
+        template.setdefault(surface.object_name, surface)
+    parent = {name: name for name in template}
+
+    def root(name: str) -> str:
+        while parent[name] != name:
+            parent[name] = parent[parent[name]]
+            name = parent[name]
+        return name
+
+    members_of: dict[str, set[str]] = {}
+    for surface in lit:
+        if surface.instancer is not None:
+            members_of.setdefault(surface.instancer, set()).add(surface.object_name)
+    for members in members_of.values():
+        first, *rest = sorted(members)
+        for other in rest:
+            parent[root(other)] = root(first)
+    groups: dict[str, list[str]] = {}
+    for name in sorted(template):
+        groups.setdefault(root(name), []).append(name)
+    blocks: list[tuple[int, int]] = []
+    member_offset: dict[str, tuple[int, int]] = {}
+    template_block: dict[str, int] = {}
+    instancer_block: dict[str, int] = {}
+    own = {s.object_name for s in lit if s.instancer is None}
+    for key, members in groups.items():
+        block_size, places = pack_atlas([sizes[template[m].surface_index] for m in members])
+        for member, place in zip(members, places):
+            member_offset[member] = (place.x, place.y)
+        template_block[key] = len(blocks)
+        blocks.append(block_size)
+        users = sorted(e for e, m in members_of.items() if root(next(iter(m))) == key)
+        for number, instancer in enumerate(users):
+            if number == 0 and not own.intersection(members):
+                instancer_block[instancer] = template_block[key]
+            else:
+                instancer_block[instancer] = len(blocks)
+                blocks.append(block_size)
+    size, places = pack_atlas(blocks)
+    origin = [(p.x, p.y) for p in places]
+
+    def at(block: int, member: str) -> tuple[int, int]:
+        return origin[block][0] + member_offset[member][0], origin[block][1] + member_offset[member][1]
+
+    template_origin = {m: at(template_block[root(m)], m) for m in template}
+    surface_origin = {s.surface_index: at(template_block[root(s.object_name)] if s.instancer is None
+                                          else instancer_block[s.instancer], s.object_name) for s in lit}
+    instancer_offset = {}
+    for instancer, block in instancer_block.items():
+        key = root(next(iter(members_of[instancer])))
+        base = origin[template_block[key]]
+        instancer_offset[instancer] = (origin[block][0] - base[0], origin[block][1] - base[1])
+    return Layout(size, surface_origin, template_origin, instancer_offset)
+
+
 def scene_linear_colorspace() -> str:
     """The identifier of the scene-linear colour space, looked up in this Blender's colour management."""
     items = [item.identifier for item in
@@ -65,10 +140,11 @@ def scene_linear_colorspace() -> str:
 
 def _atlas_image(width: int, height: int) -> bpy.types.Image:
     """The bake's atlas image, made once and resized in place on a re-bake."""
-    image = bpy.data.images.get(names.IMAGE)
-    if image is None or not image.get(names.TAG):
+    found = wiring.tagged(bpy.data.images, names.ROLE_ATLAS)
+    image = found[0] if found else None
+    if image is None:
         image = bpy.data.images.new(names.IMAGE, width, height, float_buffer=True, alpha=True)
-        image[names.TAG] = True
+        image[names.TAG] = names.ROLE_ATLAS
     colorspace = scene_linear_colorspace()
     if image.colorspace_settings.name != colorspace:  # changing it reloads the buffer: do it before writing
         image.colorspace_settings.name = colorspace
@@ -77,105 +153,96 @@ def _atlas_image(width: int, height: int) -> bpy.types.Image:
     return image
 
 
-def _uv_layer(mesh: bpy.types.Mesh) -> bpy.types.MeshUVLoopLayer:
-    """The lightmap UV layer, made once; the active and render-active UV layers stay as they were."""
-    layer = mesh.uv_layers.get(names.UV_LAYER)
-    if layer is not None:
-        return layer
-    active = mesh.uv_layers.active.name if mesh.uv_layers.active is not None else None
-    render = next((uv.name for uv in mesh.uv_layers if uv.active_render), None)
-    layer = mesh.uv_layers.new(name=names.UV_LAYER, do_init=False)
-    if active is not None:
-        mesh.uv_layers.active = mesh.uv_layers[active]
-    if render is not None:
-        mesh.uv_layers[render].active_render = True
-    mesh[names.TAG] = True
-    return layer
-
-
-def _node(tree: bpy.types.NodeTree, name: str, kind: str, location: tuple[float, float]) -> bpy.types.Node:
-    node = tree.nodes.get(name)
-    if node is None or node.bl_idname != kind:
-        if node is not None:
-            tree.nodes.remove(node)
-        node = tree.nodes.new(kind)
-        node.name = name
-        node.label = name
-        node.location = location
-    return node
-
-
-def _wire_material(material: bpy.types.Material, image: bpy.types.Image,
-                   reflectance: tuple[float, float, float]) -> None:
-    """Add (or update) the bake nodes: UV Map -> Image 'Radiosity' -> Emission -> switch -> output."""
-    tree = material.node_tree
-    out = output_node(tree)
-    if out is None:
-        out = _node(tree, names.NODE_OUTPUT, "ShaderNodeOutputMaterial", (600, 0))
-    x, y = out.location.x, out.location.y - 400
-    uv = _node(tree, names.NODE_UV, "ShaderNodeUVMap", (x - 900, y))
-    uv.uv_map = names.UV_LAYER
-    tex = _node(tree, names.NODE_IMAGE, "ShaderNodeTexImage", (x - 700, y))
-    tex.image = image
-    tex.interpolation = "Linear"
-    tex.extension = "EXTEND"
-    emit = _node(tree, names.NODE_EMISSION, "ShaderNodeEmission", (x - 400, y))
-    emit.inputs["Strength"].default_value = 1.0
-    flat = _node(tree, names.NODE_DIFFUSE, "ShaderNodeEmission", (x - 400, y - 150))
-    flat.inputs["Color"].default_value = (*reflectance, 1.0)
-    flat.inputs["Strength"].default_value = 1.0
-    view = _node(tree, names.NODE_VIEW, "ShaderNodeMixShader", (x - 200, y))
-    switch = _node(tree, names.NODE_SWITCH, "ShaderNodeMixShader", (x - 50, y + 200))
-    links = tree.links
-    links.new(uv.outputs["UV"], tex.inputs["Vector"])
-    links.new(tex.outputs["Color"], emit.inputs["Color"])
-    links.new(emit.outputs["Emission"], view.inputs[1])
-    links.new(flat.outputs["Emission"], view.inputs[2])
-    links.new(view.outputs["Shader"], switch.inputs[2])
-    surface = out.inputs["Surface"]
-    if surface.is_linked and surface.links[0].from_node != switch:
-        links.new(surface.links[0].from_socket, switch.inputs[1])  # the original shading
-    links.new(switch.outputs["Shader"], surface)
-    material[names.TAG] = True
+def atlas_image() -> bpy.types.Image | None:
+    found = wiring.tagged(bpy.data.images, names.ROLE_ATLAS)
+    return found[0] if found else None
 
 
 def apply_view(scene: bpy.types.Scene) -> None:
-    """Set every baked material's switches from the scene's view setting."""
+    """Set the shader group's view switches from the scene's view setting (one group serves every
+    baked material)."""
     props = getattr(scene, names.SCENE_PROPERTY)
-    show_bake = 0.0 if props.view == "ORIGINAL" else 1.0
-    flat = 1.0 if props.view == "DIFFUSE" else 0.0
-    for material in bpy.data.materials:
-        if material.node_tree is None or not material.get(names.TAG):
-            continue
-        switch = material.node_tree.nodes.get(names.NODE_SWITCH)
-        view = material.node_tree.nodes.get(names.NODE_VIEW)
-        if switch is not None:
-            switch.inputs[0].default_value = show_bake
-        if view is not None:
-            view.inputs[0].default_value = flat
+    wiring.set_group_value(names.VALUE_SHOW_BAKE, 0.0 if props.view == "ORIGINAL" else 1.0)
+    wiring.set_group_value(names.VALUE_SHOW_DIFFUSE, 1.0 if props.view == "DIFFUSE" else 0.0)
 
 
-def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool = False) -> list[dict]:
-    """Write a successful bake into the file; returns [{name, image, uv_layer}] per baked object."""
-    lightmaps = result.lightmaps
-    # Everything that can fail is checked and computed before the first write.
-    for obj_read in read.objects:  # the scene may have changed while a modal bake ran
-        obj = bpy.data.objects.get(obj_read.object_name)
-        if obj is None or obj.data is None or obj.data.name != obj_read.mesh_name:
-            raise ValueError(f"object '{obj_read.object_name}' changed during the bake; bake again")
-        if len(obj.data.polygons) != len(obj_read.polygon_sizes):
-            raise ValueError(f"object '{obj_read.object_name}' was edited during the bake; bake again")
-        for material_name in obj_read.materials:
+# --- objects ------------------------------------------------------------------------------------------
+
+
+def _remove_wiring(obj: bpy.types.Object) -> None:
+    """Take the bake's modifier and properties off an object (its carrier goes with the sweep)."""
+    for modifier in [m for m in obj.modifiers if wiring.is_our_modifier(m)]:
+        obj.modifiers.remove(modifier)
+    for key in (names.OBJECT_ID, names.COPY, names.TAG):
+        if key in obj:
+            del obj[key]
+
+
+def _carrier(name: str, coordinates: np.ndarray) -> bpy.types.Object:
+    """A hidden object whose mesh's vertices are an object's lightmap coordinates, one per corner."""
+    mesh = bpy.data.meshes.new(names.CARRIER_PREFIX + name)
+    mesh.vertices.add(len(coordinates))
+    co = np.zeros((len(coordinates), 3), dtype=np.float32)
+    co[:, :2] = coordinates
+    mesh.vertices.foreach_set("co", co.ravel())
+    mesh[names.TAG] = names.ROLE_CARRIER
+    carrier = bpy.data.objects.new(names.CARRIER_PREFIX + name, mesh)
+    carrier[names.TAG] = names.ROLE_CARRIER
+    carrier.use_fake_user = True  # referenced only by the modifier: keep it through save and reload
+    return carrier
+
+
+def _remove_unused_carriers(keep: set[str]) -> None:
+    for carrier in wiring.tagged(bpy.data.objects, names.ROLE_CARRIER):
+        if carrier.name not in keep:
+            mesh = carrier.data
+            bpy.data.objects.remove(carrier)
+            if mesh is not None and mesh.users == 0 and mesh.get(names.TAG) == names.ROLE_CARRIER:
+                bpy.data.meshes.remove(mesh)
+
+
+def _instancers_in_file() -> list[bpy.types.Object]:
+    """Every object that can instance others (so its COPY must not let a copy show its source's light)."""
+    return [o for o in bpy.data.objects if o.library is None and (
+        o.instance_type != "NONE" or len(o.particle_systems)
+        or any(m.type == "NODES" and not wiring.is_our_modifier(m) for m in o.modifiers))]
+
+
+def _check(read: SceneRead) -> None:
+    """The scene may have changed while a modal bake ran: refuse before writing anything."""
+    for lit in read.lit:
+        obj = bpy.data.objects.get(lit.object_name)
+        if obj is None or obj.type not in CARRIES_LIGHTMAP or obj.library is not None:
+            raise ValueError(f"object '{lit.object_name}' changed during the bake; bake again")
+        if lit.instancer is not None and bpy.data.objects.get(lit.instancer) is None:
+            raise ValueError(f"object '{lit.instancer}' was removed during the bake; bake again")
+        for material_name in lit.materials:
             if material_name is not None and material_name not in bpy.data.materials:
                 raise ValueError(f"material '{material_name}' was removed during the bake; bake again")
-    (width, height), places = pack_atlas([(lm.width, lm.height) for lm in lightmaps])
+
+
+def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool = False,
+                 store: str = "irradiance") -> list[dict]:
+    """Write a successful bake into the file; returns [{name, instancer, image}] per baked surface."""
+    _check(read)
+    lightmaps = result.lightmaps
+    sizes = {lit.surface_index: (lightmaps[lit.surface_index].width, lightmaps[lit.surface_index].height)
+             for lit in read.lit}
+    places = layout(read.lit, sizes)
+    width, height = places.size
     atlas = np.zeros((height, width, 4), dtype=np.float32)
-    loop_uvs = []
-    for lm, place, obj_read, surface in zip(lightmaps, places, read.objects, read.scene.surfaces):
-        atlas[place.y:place.y + lm.height, place.x:place.x + lm.width] = lm.pixels
-        uv = polygon_loop_uvs(obj_read.polygon_sizes, lm.uv, surface.patch_source)
-        uv = (uv * [lm.width, lm.height] + [place.x, place.y]) / [width, height]
-        loop_uvs.append(uv.astype(np.float32))
+    for lit in read.lit:
+        lm = lightmaps[lit.surface_index]
+        x, y = places.surface_origin[lit.surface_index]
+        atlas[y:y + lm.height, x:x + lm.width] = lm.pixels
+    templates: dict[str, np.ndarray] = {}  # object -> (L, 2) atlas coordinates of its corners
+    for lit in sorted(read.lit, key=lambda s: (s.instancer is not None, s.surface_index)):
+        if lit.object_name in templates:
+            continue
+        lm = lightmaps[lit.surface_index]
+        x, y = places.template_origin[lit.object_name]
+        loop_uv = loop_lightmap_uv(lm.uv, lit)  # raises before any write if an n-gon was split
+        templates[lit.object_name] = (loop_uv * [lm.width, lm.height] + [x, y]) / [width, height]
 
     image = _atlas_image(width, height)
     image.pixels.foreach_set(atlas.ravel())
@@ -188,62 +255,78 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
         image.save()
     image.pack()
 
-    objects = []
-    wired: set[str] = set()
-    for obj_read, uv in zip(read.objects, loop_uvs):
-        obj = bpy.data.objects[obj_read.object_name]
-        mesh = obj.data
-        layer = _uv_layer(mesh)
-        layer.data.foreach_set("uv", uv.ravel())
-        mesh.update()
-        obj[names.TAG] = True
-        for material_name in obj_read.materials:
-            if material_name is None or material_name in wired:
-                continue
-            wired.add(material_name)
-            _wire_material(bpy.data.materials[material_name], image,
-                           obj_read.reflectance_by_material[material_name])
-        objects.append({"name": obj.name, "image": image.name, "uv_layer": names.UV_LAYER})
+    writer = wiring.writer_group()
+    inputs = wiring.writer_inputs(writer)
+    group = wiring.shader_group(image, writer[names.ATTRIBUTE_KEY])
+    group.nodes[names.VALUE_STORE].outputs[0].default_value = 1.0 if store == "irradiance" else 0.0
+
+    touched: set[str] = set()
+    carriers: set[str] = set()
+    for number, object_name in enumerate(sorted(templates), start=1):
+        obj = bpy.data.objects[object_name]
+        _remove_wiring(obj)
+        carrier = _carrier(object_name, templates[object_name])
+        carriers.add(carrier.name)
+        modifier = obj.modifiers.new(names.MODIFIER, "NODES")
+        modifier.node_group = writer
+        modifier[inputs["Carrier"]] = carrier
+        modifier[inputs["Id"]] = float(number)
+        modifier[inputs["Corners"]] = int(len(templates[object_name]))
+        modifier.show_in_editmode = False
+        obj[names.OBJECT_ID] = float(number)
+        obj[names.COPY] = (0.0, 0.0, float(number))
+        obj[names.TAG] = names.ROLE_OBJECT
+        touched.add(object_name)
+    for instancer, (dx, dy) in places.instancer_offset.items():
+        obj = bpy.data.objects[instancer]
+        obj[names.COPY] = (dx / width, dy / height, names.COPY_ALL_INSTANCED)
+        obj[names.TAG] = names.ROLE_OBJECT
+        touched.add(instancer)
+    for obj in _instancers_in_file():
+        if obj.name not in touched:
+            obj[names.COPY] = (0.0, 0.0, names.COPY_NONE)
+            obj[names.TAG] = names.ROLE_OBJECT
+            touched.add(obj.name)
+    for obj in bpy.data.objects:  # objects baked before and not now: their wiring goes
+        if obj.name not in touched and (obj.get(names.TAG) == names.ROLE_OBJECT
+                                        or any(wiring.is_our_modifier(m) for m in obj.modifiers)):
+            _remove_wiring(obj)
+    _remove_unused_carriers(carriers)
+
+    used = {name for lit in read.lit for name in lit.materials if name is not None}
+    for name in sorted(used):
+        material_read, mean = read.materials[name]
+        wiring.wire_material(bpy.data.materials[name], group, material_read, mean)
+    for material in bpy.data.materials:
+        if material.name not in used and names.TAG in material:
+            wiring.unwire_material(material)
+    for obj in templates:
+        bpy.data.objects[obj].update_tag()
     apply_view(scene)
-    return objects
+    surfaces = read.scene.surfaces
+    return [{"name": surfaces[lit.surface_index].name, "object": lit.object_name, "instancer": lit.instancer,
+             "image": image.name} for lit in read.lit]
 
 
 def clear(scene: bpy.types.Scene) -> int:
-    """Remove everything a bake added: nodes (rewiring the original shading back), UV layers, the atlas.
-    Returns how many datablocks were touched."""
+    """Remove everything a bake added: the material nodes (the original shading goes back), the
+    modifiers, carriers and object properties, the node groups and the atlas. Returns how many
+    datablocks were touched."""
     touched = 0
     for material in bpy.data.materials:
-        tree = material.node_tree
-        if tree is None or not material.get(names.TAG):
-            continue
-        switch = tree.nodes.get(names.NODE_SWITCH)
-        if switch is not None:
-            original = switch.inputs[1].links[0].from_socket if switch.inputs[1].is_linked else None
-            targets = [link.to_socket for link in switch.outputs["Shader"].links]
-            for socket in targets:
-                if original is not None:
-                    tree.links.new(original, socket)
-                else:
-                    for link in list(socket.links):
-                        tree.links.remove(link)
-        for name in names.ADDED_NODES:
-            node = tree.nodes.get(name)
-            if node is not None:
-                tree.nodes.remove(node)
-        del material[names.TAG]
-        touched += 1
-    for mesh in bpy.data.meshes:
-        layer = mesh.uv_layers.get(names.UV_LAYER)
-        if layer is not None:
-            mesh.uv_layers.remove(layer)
+        if names.TAG in material or (material.node_tree is not None and wiring.our_nodes(material.node_tree)):
+            wiring.unwire_material(material)
             touched += 1
-        if names.TAG in mesh:
-            del mesh[names.TAG]
     for obj in bpy.data.objects:
-        if names.TAG in obj:
-            del obj[names.TAG]
-    image = bpy.data.images.get(names.IMAGE)
-    if image is not None and image.get(names.TAG):
+        if obj.get(names.TAG) == names.ROLE_OBJECT or any(wiring.is_our_modifier(m) for m in obj.modifiers):
+            _remove_wiring(obj)
+            touched += 1
+    _remove_unused_carriers(set())
+    for role in (names.ROLE_SHADER, names.ROLE_WRITER):
+        for tree in wiring.tagged(bpy.data.node_groups, role):
+            bpy.data.node_groups.remove(tree)
+            touched += 1
+    for image in wiring.tagged(bpy.data.images, names.ROLE_ATLAS):
         bpy.data.images.remove(image)
         touched += 1
     return touched

@@ -31,6 +31,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--visibility", choices=("auto", "on", "off"))
     for effect in ("colour", "interreflection", "unreachable"):
         parser.add_argument(f"--{effect}", choices=("auto", "on", "off"), help=f"override the automatic {effect} decision")
+    parser.add_argument("--store", choices=("irradiance", "radiosity"),
+                        help="what the lightmap holds: the light arriving (default; materials multiply it by their "
+                             "colour) or the light leaving, colour included (for engines that expect it)")
     parser.add_argument("--time-limit", type=float, help="seconds of shooting at most")
     parser.add_argument("--report", help="write the bake report as JSON here")
     parser.add_argument("--output", help="save the baked .blend here")
@@ -120,6 +123,8 @@ def run(args: argparse.Namespace) -> None:
         props.visibility = args.visibility
     if args.time_limit is not None:
         props.time_limit = args.time_limit
+    if args.store is not None:
+        props.store = args.store
     for effect in ("colour", "interreflection", "unreachable"):
         if getattr(args, effect) is not None:
             setattr(props, effect, getattr(args, effect))

@@ -17,6 +17,18 @@ def _duration(seconds: float) -> str:
     return f"about {seconds / 3600:.1f} h"
 
 
+def draw_not_baked(layout: bpy.types.UILayout, props) -> None:
+    """The last bake's renderable objects that got no lightmap, one line each with why (lighting
+    only: they lit and shadowed the others; excluded: they took no part)."""
+    lines = props.last_not_baked.splitlines()
+    if not lines:
+        return
+    box = layout.box()
+    box.label(text="Not baked", icon="OBJECT_DATA")
+    for line in lines:
+        box.label(text=line)
+
+
 class SidebarPanel:
     """Where every panel of the tab lives: the 3D viewport's sidebar (N), tab "Radiosity"."""
 
@@ -49,6 +61,7 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
         column.prop(props, "colour")
         column.prop(props, "interreflection")
         column.prop(props, "unreachable")
+        column.prop(props, "store")
         column.prop(props, "time_limit")
         column.prop(props, "save_exr")
 
@@ -110,6 +123,7 @@ class RADIOSITY_PT_report(SidebarPanel, bpy.types.Panel):
         box = layout.box()
         for line in props.last_effects.splitlines():
             box.label(text=line)
+        draw_not_baked(layout, props)
         for line in props.last_skipped.splitlines():
             layout.label(text=line, icon="INFO")
 

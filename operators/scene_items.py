@@ -1,0 +1,239 @@
+"""The evaluated scene flattened into plain items: what Cycles renders, one entry per rendered copy.
+
+Like glTF-Blender-IO's importer builds a virtual node tree before it makes anything, the bake first
+walks `depsgraph.object_instances` once and keeps plain data: for every rendered copy of a surface,
+its world matrix, which original object (and instancer) it comes from, its evaluated mesh as arrays,
+and whether it can carry a lightmap; for lights, the evaluated light and its matrix. Everything that
+could be rendered but takes no part is accounted for with a reason. Nothing here writes.
+
+What the evaluated depsgraph shows (checked in bpy 4.2 and 5.0): a mesh object is one item with its
+whole modifier stack applied; a curve, text, surface or metaball object shows as its container plus
+its evaluated mesh as an instance of itself; collection instances, geometry-nodes instances and
+particle instances are items with `is_instance` and their instancer as `parent`. Objects hidden in the
+viewport are absent; objects disabled for renders are present and left out here, as Cycles does.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+
+# Object types that render as surfaces, and the ones that take a Geometry Nodes modifier (and so can
+# carry lightmap coordinates: checked, `modifiers.new` returns None on surfaces; metaballs take none)
+SURFACE_TYPES = ("MESH", "CURVE", "FONT", "SURFACE", "META")
+CARRIES_LIGHTMAP = ("MESH", "CURVE", "FONT")
+OTHER_RENDERED = {"CURVES": "hair curves", "POINTCLOUD": "a point cloud", "VOLUME": "a volume",
+                  "GPENCIL": "grease pencil", "GREASEPENCIL": "grease pencil"}
+TYPE_WORDS = {"SURFACE": "a NURBS surface", "META": "a metaball"}
+
+
+@dataclass
+class MeshData:
+    """An evaluated mesh as arrays, in the object's local space (shared by every copy of it)."""
+
+    positions: np.ndarray  # (V, 3) float64
+    polygon_sizes: np.ndarray  # (F,) loops per face
+    loop_vertex: np.ndarray  # (L,) vertex of each face corner
+    material_index: np.ndarray  # (F,)
+    corner_normals: np.ndarray  # (L, 3) shading normals, as Cycles shades
+    uv: dict[str, np.ndarray]  # UV map name -> (L, 2)
+    render_uv: str | None  # the active render UV map
+
+    @property
+    def loop_count(self) -> int:
+        return len(self.loop_vertex)
+
+
+@dataclass
+class Item:
+    """One rendered copy of a surface.
+
+    copy: "own" (the object's own geometry), "collection" (a collection instance's copy),
+    "particles" or "instances" (geometry-nodes, vertex or face instances).
+    lightmap_reason: why it gets no lightmap (it still lights and shadows), None if it can carry one.
+    """
+
+    name: str
+    object_name: str
+    instancer: str | None
+    copy: str
+    matrix: np.ndarray
+    mesh: MeshData
+    materials: list[str | None]
+    lightmap_reason: str | None = None
+
+
+@dataclass
+class LightItem:
+    name: str
+    light: bpy.types.Object  # evaluated; valid while the depsgraph is
+    matrix: np.ndarray
+
+
+@dataclass
+class Account:
+    """What became of one renderable object (or group of copies): baked, lighting only or excluded."""
+
+    name: str
+    status: str  # "baked", "lighting only", "excluded"
+    reason: str
+
+    def line(self) -> str:
+        return f"'{self.name}': {self.status}, {self.reason}"
+
+
+@dataclass
+class Flattened:
+    items: list[Item] = field(default_factory=list)
+    lights: list[LightItem] = field(default_factory=list)
+    accounts: list[Account] = field(default_factory=list)
+    skipped_lights: list[tuple[str, str]] = field(default_factory=list)  # (name, why)
+
+
+def mesh_data(mesh: bpy.types.Mesh) -> MeshData:
+    vertex_count, polygon_count, loop_count = len(mesh.vertices), len(mesh.polygons), len(mesh.loops)
+    co = np.empty(vertex_count * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    sizes = np.empty(polygon_count, dtype=np.int64)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    material_index = np.empty(polygon_count, dtype=np.int64)
+    mesh.polygons.foreach_get("material_index", material_index)
+    loop_vertex = np.empty(loop_count, dtype=np.int64)
+    mesh.loops.foreach_get("vertex_index", loop_vertex)
+    normals = np.empty(loop_count * 3, dtype=np.float32)
+    mesh.corner_normals.foreach_get("vector", normals)  # 4.1+: smooth, sharp edges and custom normals
+    uv = {}
+    for layer in mesh.uv_layers:
+        values = np.empty(loop_count * 2, dtype=np.float32)
+        layer.data.foreach_get("uv", values)
+        uv[layer.name] = values.reshape(-1, 2).astype(np.float64)
+    render = next((layer.name for layer in mesh.uv_layers if layer.active_render), None)
+    if render is None and len(mesh.uv_layers):
+        render = mesh.uv_layers[0].name
+    return MeshData(co.reshape(-1, 3).astype(np.float64), sizes, loop_vertex, material_index,
+                    normals.reshape(-1, 3).astype(np.float64), uv, render)
+
+
+def _indirect_only_objects(view_layer: bpy.types.ViewLayer) -> set[str]:
+    """Objects in collections set Indirect Only for this view layer (Cycles: light, but not seen)."""
+    found: set[str] = set()
+
+    def walk(layer_collection, inherited: bool) -> None:
+        flag = inherited or bool(getattr(layer_collection, "indirect_only", False))
+        if flag:
+            found.update(o.name for o in layer_collection.collection.objects)
+        for child in layer_collection.children:
+            walk(child, flag)
+
+    walk(view_layer.layer_collection, False)
+    return found
+
+
+def _is_holdout(obj: bpy.types.Object) -> bool:
+    return bool(getattr(obj, "is_holdout", False) or getattr(getattr(obj, "cycles", None), "is_holdout", False))
+
+
+def _copy_kind(instance, obj: bpy.types.Object, parent: bpy.types.Object | None) -> str:
+    if not instance.is_instance or parent is None or parent == obj:
+        return "own"
+    if instance.particle_system is not None:
+        return "particles"
+    if parent.instance_type == "COLLECTION" and parent.instance_collection is not None and \
+            obj.name in parent.instance_collection.all_objects:
+        return "collection"
+    return "instances"
+
+
+def _lightmap_reason(obj: bpy.types.Object, parent: bpy.types.Object | None, copy: str,
+                     materials: list[str | None], indirect: set[str]) -> str | None:
+    if copy == "particles":
+        return (f"a particle copy of '{obj.name}' from '{parent.name}': particle copies share their source's "
+                "mesh and coordinates, so none can hold a lightmap of its own")
+    if copy == "instances":
+        return (f"a geometry-nodes (or vertex/face) instance of '{obj.name}' made by '{parent.name}': instances "
+                "share their source's mesh and coordinates, so none can hold a lightmap of its own")
+    if _is_holdout(obj) or (parent is not None and _is_holdout(parent)):
+        return "a holdout: Cycles renders a hole there but lights the others with it"
+    if obj.name in indirect or (parent is not None and parent.name in indirect):
+        return "in an Indirect Only collection: Cycles does not show it, only its light"
+    if obj.type not in CARRIES_LIGHTMAP:
+        return f"{TYPE_WORDS.get(obj.type, obj.type.lower())} takes no modifiers, so nothing can carry its lightmap"
+    if obj.library is not None:
+        return "linked from a library (read-only here)"
+    if not any(m is not None for m in materials):
+        return "no material to show a lightmap in (it lights and shadows as Cycles' default grey 0.8)"
+    return None
+
+
+def flatten(context: bpy.types.Context) -> Flattened:
+    """Walk the evaluated depsgraph once into plain items (see the module's docstring)."""
+    view_layer = context.view_layer
+    depsgraph = context.evaluated_depsgraph_get()
+    indirect = _indirect_only_objects(view_layer)
+    out = Flattened()
+    meshes: dict[int, MeshData] = {}
+    seen: set[str] = set()  # original objects that appear (own geometry or as a container)
+    copies: dict[tuple, int] = {}  # (instancer, object, kind) -> count, to name and account for copies
+    excluded: dict[str, str] = {}
+    for instance in depsgraph.object_instances:
+        evaluated = instance.object
+        obj = evaluated.original
+        parent = instance.parent.original if instance.parent is not None else None
+        kind = _copy_kind(instance, obj, parent)
+        if kind == "own":
+            seen.add(obj.name)
+        owner = parent if kind != "own" else None
+        disabled = obj.hide_render or (owner is not None and owner.hide_render)
+        if evaluated.type == "LIGHT":
+            name = obj.name if owner is None else f"{owner.name} / {obj.name}"
+            if disabled:
+                out.skipped_lights.append((name, "disabled in renders"))
+            else:
+                out.lights.append(LightItem(name, evaluated, np.array(instance.matrix_world, dtype=np.float64)))
+            continue
+        if disabled:
+            excluded[obj.name if owner is None else f"{owner.name} / {obj.name}"] = "disabled in renders"
+            continue
+        if evaluated.type in OTHER_RENDERED:
+            excluded[obj.name] = f"{OTHER_RENDERED[evaluated.type]} is not a surface the bake can light"
+            continue
+        if evaluated.type != "MESH":  # a curve, text, surface or metaball's container: its mesh follows
+            continue
+        if not obj.visible_diffuse or (owner is not None and not owner.visible_diffuse):
+            excluded[obj.name] = "its Ray Visibility excludes Diffuse: it takes no part in diffuse light"
+            continue
+        mesh = evaluated.data
+        key = mesh.as_pointer()
+        if key not in meshes:
+            meshes[key] = mesh_data(mesh)
+        data = meshes[key]
+        if len(data.polygon_sizes) == 0:
+            if kind == "own":
+                excluded[obj.name] = "no faces"
+            continue
+        materials = [slot.material.original.name if slot.material is not None else None
+                     for slot in evaluated.material_slots]
+        count_key = (owner.name if owner else None, obj.name, kind)
+        copies[count_key] = copies.get(count_key, 0) + 1
+        number = copies[count_key]
+        if owner is None:
+            name = obj.name
+        else:
+            name = f"{owner.name} / {obj.name}" + (f" #{number}" if kind != "collection" or number > 1 else "")
+        reason = _lightmap_reason(obj, owner, kind, materials, indirect)
+        if kind == "collection" and number > 1 and reason is None:
+            reason = (f"a second copy of '{obj.name}' under '{owner.name}' (nested instancing): it shows the first "
+                      "copy's light, one lightmap rectangle per instancer and object")
+        out.items.append(Item(name, obj.name, owner.name if owner else None, kind,
+                              np.array(instance.matrix_world, dtype=np.float64), data, materials, reason))
+    for obj in view_layer.objects:
+        if obj is None or obj.name in seen or obj.name in excluded:
+            continue
+        if obj.type in SURFACE_TYPES or obj.type in OTHER_RENDERED:
+            hidden = not obj.visible_get(view_layer=view_layer)
+            excluded[obj.name] = "hidden in the viewport" if hidden else "renders nothing (no faces)"
+        elif obj.type == "LIGHT" and not obj.visible_get(view_layer=view_layer):
+            out.skipped_lights.append((obj.name, "hidden in the view layer"))
+    out.accounts = [Account(name, "excluded", reason) for name, reason in sorted(excluded.items())]
+    return out
