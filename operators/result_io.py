@@ -170,9 +170,12 @@ def apply_view(scene: bpy.types.Scene) -> None:
 
 
 def _remove_wiring(obj: bpy.types.Object) -> None:
-    """Take the bake's modifier and properties off an object (its carrier goes with the sweep)."""
+    """Take the bake's modifier, its carrier and the bake's properties off an object."""
     for modifier in [m for m in obj.modifiers if wiring.is_our_modifier(m)]:
+        carrier = modifier.get(wiring.writer_inputs(modifier.node_group)["Carrier"])
         obj.modifiers.remove(modifier)
+        if carrier is not None and carrier.get(names.TAG) == names.ROLE_CARRIER:
+            _remove_carrier(carrier)
     for key in (names.OBJECT_ID, names.COPY, names.TAG):
         if key in obj:
             del obj[key]
@@ -192,13 +195,17 @@ def _carrier(name: str, coordinates: np.ndarray) -> bpy.types.Object:
     return carrier
 
 
+def _remove_carrier(carrier: bpy.types.Object) -> None:
+    mesh = carrier.data
+    bpy.data.objects.remove(carrier)
+    if mesh is not None and mesh.users == 0 and mesh.get(names.TAG) == names.ROLE_CARRIER:
+        bpy.data.meshes.remove(mesh)
+
+
 def _remove_unused_carriers(keep: set[str]) -> None:
     for carrier in wiring.tagged(bpy.data.objects, names.ROLE_CARRIER):
         if carrier.name not in keep:
-            mesh = carrier.data
-            bpy.data.objects.remove(carrier)
-            if mesh is not None and mesh.users == 0 and mesh.get(names.TAG) == names.ROLE_CARRIER:
-                bpy.data.meshes.remove(mesh)
+            _remove_carrier(carrier)
 
 
 def _instancers_in_file() -> list[bpy.types.Object]:

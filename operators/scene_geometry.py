@@ -7,6 +7,8 @@ transpose of the object matrix, as Cycles transforms them.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..radiosity_addon.scene import NO_CORNER, Surface
@@ -14,29 +16,22 @@ from .scene_items import Item, MeshData
 from .scene_materials import MaterialRead, flatten
 
 
-def patch_loops(polygon_sizes: np.ndarray, mirrored: bool) -> tuple[np.ndarray, np.ndarray]:
+def patch_loops(mesh: MeshData, mirrored: bool) -> tuple[np.ndarray, np.ndarray]:
     """(P, 4) face corner (loop) of each patch corner (NO_CORNER for a triangle's fourth) and (P,)
-    the face of each patch. Triangles and quads stay whole, n-gons are fan-split from their first
-    corner; `mirrored` walks every face backwards (first corner kept)."""
-    sizes = np.asarray(polygon_sizes, dtype=np.int64)
+    the face of each patch. Triangles and quads stay whole (a quad is traced as (0, 1, 2), (0, 2, 3),
+    Blender's own split); n-gons become Blender's render triangles, which follow concave outlines.
+    `mirrored` reverses every patch's winding (first corner kept)."""
+    sizes = np.asarray(mesh.polygon_sizes, dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
-
-    def corner(face: np.ndarray, j: np.ndarray) -> np.ndarray:
-        n = sizes[face]
-        return starts[face] + ((-j) % n if mirrored else j % n)
-
     small = np.flatnonzero(sizes <= 4)
     slots = np.arange(4)
-    small_loops = np.where(slots[None, :] < sizes[small, None],
-                           corner(small[:, None], np.broadcast_to(slots, (len(small), 4))), NO_CORNER)
-    big = np.flatnonzero(sizes > 4)
-    fans = sizes[big] - 2
-    fan_face = np.repeat(big, fans)
-    k = np.arange(int(fans.sum())) - np.repeat(np.cumsum(fans) - fans, fans) + 1  # 1 .. n - 2
-    fan_loops = np.stack([corner(fan_face, np.zeros_like(k)), corner(fan_face, k), corner(fan_face, k + 1),
-                          np.full_like(k, NO_CORNER)], axis=1)
-    loops = np.concatenate([small_loops.reshape(-1, 4), fan_loops.reshape(-1, 4)])
-    source = np.concatenate([small, fan_face])
+    n = sizes[small, None]
+    order_in_face = (-slots[None, :]) % n if mirrored else np.broadcast_to(slots, (len(small), 4))
+    small_loops = np.where(slots[None, :] < n, starts[small, None] + order_in_face, NO_CORNER)
+    triangles = mesh.ngon_triangles[:, [0, 2, 1]] if mirrored else mesh.ngon_triangles
+    ngon_loops = np.concatenate([triangles, np.full((len(triangles), 1), NO_CORNER)], axis=1)
+    loops = np.concatenate([small_loops.reshape(-1, 4), ngon_loops.reshape(-1, 4)]).astype(np.int64)
+    source = np.concatenate([small, mesh.ngon_of_triangle]).astype(np.int64)
     order = np.argsort(source, kind="stable")
     return loops[order], source[order]
 
@@ -51,7 +46,7 @@ def world_geometry(mesh: MeshData, matrix: np.ndarray) -> tuple[np.ndarray, np.n
     of each patch (P,) and unit shading normals per patch corner (P, 4, 3)."""
     linear, offset = matrix[:3, :3], matrix[:3, 3]
     determinant = float(np.linalg.det(linear))
-    loops, source = patch_loops(mesh.polygon_sizes, determinant < 0)
+    loops, source = patch_loops(mesh, determinant < 0)
     positions = mesh.positions @ linear.T + offset
     valid = loops >= 0
     corners = np.where(valid, mesh.loop_vertex[np.maximum(loops, 0)], NO_CORNER)
@@ -126,10 +121,46 @@ def item_surface(item: Item, slot_reads: list[MaterialRead], images: dict[str, n
     return surface, loops
 
 
+def _as_triangles(surface: Surface) -> Surface:
+    """The same surface with every quad split into its two triangles (0, 1, 2) and (0, 2, 3), as it
+    is traced: a lighting-only surface writes no coordinates back, so its lightmap layout may split
+    a non-planar quad across charts (a NURBS or metaball mesh has many)."""
+    quad = np.flatnonzero(surface.is_quad)
+    if len(quad) == 0:
+        return surface
+    corners = surface.patch_corners
+    second = np.stack([corners[quad, 0], corners[quad, 2], corners[quad, 3], np.full(len(quad), NO_CORNER)], axis=1)
+    first = corners.copy()
+    first[quad, 3] = NO_CORNER
+    order = np.concatenate([np.arange(surface.patch_count), quad])
+
+    def per_patch(values, slots=None):
+        if values is None:
+            return None
+        values = np.asarray(values)
+        if slots is None:
+            return values[order]
+        extra = values[quad][:, [0, 2, 3, 3]]
+        extra[:, 3] = 0
+        head = values.copy()
+        head[quad, 3] = 0
+        return np.concatenate([head, extra])
+
+    return Surface(name=surface.name, positions=surface.positions, patch_corners=np.concatenate([first, second]),
+                   reflectance=per_patch(surface.reflectance), emission=per_patch(surface.emission),
+                   patch_source=per_patch(surface.patch_source), textures=surface.textures,
+                   material_uv=per_patch(surface.material_uv, slots=True),
+                   reflectance_texture=per_patch(surface.reflectance_texture),
+                   emission_texture=per_patch(surface.emission_texture),
+                   corner_normals=per_patch(surface.corner_normals, slots=True),
+                   emission_sides=surface.emission_sides, lightmap=False)
+
+
 def merge_surfaces(name: str, surfaces: list[Surface]) -> Surface:
-    """One lighting-only Surface holding several (the copies of one object): fewer, larger parts."""
+    """One lighting-only Surface holding several (the copies of one object): fewer, larger parts,
+    traced and laid out as triangles."""
     if len(surfaces) == 1:
-        return surfaces[0]
+        return _as_triangles(replace(surfaces[0], name=name))
     offsets = np.cumsum([0] + [len(s.positions) for s in surfaces])
     corners = np.concatenate([np.where(s.patch_corners >= 0, s.patch_corners + o, NO_CORNER)
                               for s, o in zip(surfaces, offsets)])
@@ -144,7 +175,7 @@ def merge_surfaces(name: str, surfaces: list[Surface]) -> Surface:
     if textures:
         material_uv = np.concatenate([s.material_uv if s.material_uv is not None else np.zeros((s.patch_count, 4, 2))
                                       for s in surfaces])
-    return Surface(
+    return _as_triangles(Surface(
         name=name,
         positions=np.concatenate([s.positions for s in surfaces]),
         patch_corners=corners,
@@ -158,4 +189,4 @@ def merge_surfaces(name: str, surfaces: list[Surface]) -> Surface:
         corner_normals=np.concatenate([s.corner_normals for s in surfaces]),
         emission_sides=2,
         lightmap=False,
-    )
+    ))

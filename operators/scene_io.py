@@ -101,9 +101,12 @@ def _slot_reads(item: Item, cache: dict, images: dict, notes: list[str]) -> list
 
 def _loop_uv(uv: np.ndarray, loops: np.ndarray, loop_count: int, name: str) -> np.ndarray:
     """(L, 2) one lightmap coordinate per face corner from (P, 4, 2) per patch corner; the corners an
-    n-gon's fan patches share must agree."""
+    n-gon's fan patches share must agree. Patches the layout left out (zero area: a fan triangle over
+    collinear corners, as booleans make) are skipped; their corners are also another patch's."""
     out = np.zeros((loop_count, 2))
-    valid = loops >= 0
+    edge1, edge2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    laid_out = np.abs(edge1[:, 0] * edge2[:, 1] - edge1[:, 1] * edge2[:, 0]) > 0
+    valid = (loops >= 0) & laid_out[:, None]
     out[loops[valid]] = uv[valid]
     if np.abs(out[loops[valid]] - uv[valid]).max(initial=0.0) > 1e-6:
         raise BakeInputError(f"object '{name}': the lightmap atlas split an n-gon across charts; triangulate it")
@@ -124,7 +127,7 @@ def read_scene(context: bpy.types.Context, settings: BakeSettings | None = None)
     if settings is None:
         settings = getattr(context.scene, "radiosity").to_settings(view_layer)
     flat = flatten(context)
-    notes: list[str] = []
+    notes: list[str] = list(flat.notes)
     accounts = list(flat.accounts)
     material_cache: dict[str, tuple[MaterialRead, tuple[float, float, float]]] = {}
     images: dict[str, np.ndarray | None] = {}

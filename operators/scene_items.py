@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
+from . import names
+
 # Object types that render as surfaces, and the ones that take a Geometry Nodes modifier (and so can
 # carry lightmap coordinates: checked, `modifiers.new` returns None on surfaces; metaballs take none)
 SURFACE_TYPES = ("MESH", "CURVE", "FONT", "SURFACE", "META")
@@ -39,6 +41,8 @@ class MeshData:
     corner_normals: np.ndarray  # (L, 3) shading normals, as Cycles shades
     uv: dict[str, np.ndarray]  # UV map name -> (L, 2)
     render_uv: str | None  # the active render UV map
+    ngon_triangles: np.ndarray  # (T, 3) corners of the n-gons' render triangles (Blender's, as Cycles')
+    ngon_of_triangle: np.ndarray  # (T,) the face of each
 
     @property
     def loop_count(self) -> int:
@@ -89,6 +93,7 @@ class Flattened:
     lights: list[LightItem] = field(default_factory=list)
     accounts: list[Account] = field(default_factory=list)
     skipped_lights: list[tuple[str, str]] = field(default_factory=list)  # (name, why)
+    notes: list[str] = field(default_factory=list)
 
 
 def mesh_data(mesh: bpy.types.Mesh) -> MeshData:
@@ -111,8 +116,17 @@ def mesh_data(mesh: bpy.types.Mesh) -> MeshData:
     render = next((layer.name for layer in mesh.uv_layers if layer.active_render), None)
     if render is None and len(mesh.uv_layers):
         render = mesh.uv_layers[0].name
+    triangles, faces = np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64)
+    if polygon_count and sizes.max() > 4:
+        count = len(mesh.loop_triangles)
+        triangles = np.empty(count * 3, dtype=np.int64)
+        faces = np.empty(count, dtype=np.int64)
+        mesh.loop_triangles.foreach_get("loops", triangles)
+        mesh.loop_triangles.foreach_get("polygon_index", faces)
+        keep = sizes[faces] > 4
+        triangles, faces = triangles.reshape(-1, 3)[keep], faces[keep]
     return MeshData(co.reshape(-1, 3).astype(np.float64), sizes, loop_vertex, material_index,
-                    normals.reshape(-1, 3).astype(np.float64), uv, render)
+                    normals.reshape(-1, 3).astype(np.float64), uv, render, triangles, faces)
 
 
 def _indirect_only_objects(view_layer: bpy.types.ViewLayer) -> set[str]:
@@ -134,9 +148,16 @@ def _is_holdout(obj: bpy.types.Object) -> bool:
     return bool(getattr(obj, "is_holdout", False) or getattr(getattr(obj, "cycles", None), "is_holdout", False))
 
 
+NO_ID = 2147483647  # an unused level of `persistent_id`
+
+
 def _copy_kind(instance, obj: bpy.types.Object, parent: bpy.types.Object | None) -> str:
-    if not instance.is_instance or parent is None or parent == obj:
+    if not instance.is_instance or parent is None:
         return "own"
+    if parent == obj:
+        # a curve, text, surface or metaball's mesh is an instance of itself at the first level only;
+        # any other self-instance is geometry a Geometry Nodes modifier instanced
+        return "own" if obj.type != "MESH" and tuple(instance.persistent_id)[1] == NO_ID else "instances"
     if instance.particle_system is not None:
         return "particles"
     if parent.instance_type == "COLLECTION" and parent.instance_collection is not None and \
@@ -151,8 +172,9 @@ def _lightmap_reason(obj: bpy.types.Object, parent: bpy.types.Object | None, cop
         return (f"a particle copy of '{obj.name}' from '{parent.name}': particle copies share their source's "
                 "mesh and coordinates, so none can hold a lightmap of its own")
     if copy == "instances":
-        return (f"a geometry-nodes (or vertex/face) instance of '{obj.name}' made by '{parent.name}': instances "
-                "share their source's mesh and coordinates, so none can hold a lightmap of its own")
+        source = f"of '{obj.name}' " if obj != parent else ""
+        return (f"a geometry-nodes (or vertex/face) instance {source}made by '{parent.name}': instances share "
+                "their source's mesh and coordinates, so none can hold a lightmap of its own")
     if _is_holdout(obj) or (parent is not None and _is_holdout(parent)):
         return "a holdout: Cycles renders a hole there but lights the others with it"
     if obj.name in indirect or (parent is not None and parent.name in indirect):
@@ -164,6 +186,24 @@ def _lightmap_reason(obj: bpy.types.Object, parent: bpy.types.Object | None, cop
     if not any(m is not None for m in materials):
         return "no material to show a lightmap in (it lights and shadows as Cycles' default grey 0.8)"
     return None
+
+
+def render_differences(obj: bpy.types.Object) -> list[str]:
+    """The modifiers that evaluate differently for renders than in the viewport (the bake reads the
+    viewport's evaluation; where the render's corner count differs, renders show the original shading)."""
+    found = []
+    for modifier in obj.modifiers:
+        if modifier.type == "NODES" and modifier.node_group is not None and \
+                modifier.node_group.get(names.TAG) == names.ROLE_WRITER:
+            continue
+        if modifier.show_viewport != modifier.show_render:
+            found.append(f"'{modifier.name}' is {'on' if modifier.show_render else 'off'} for renders only")
+        elif modifier.show_viewport and modifier.type in ("SUBSURF", "MULTIRES"):
+            viewport = modifier.levels
+            render = modifier.render_levels
+            if viewport != render:
+                found.append(f"'{modifier.name}' has {render} render levels, {viewport} in the viewport")
+    return found
 
 
 def flatten(context: bpy.types.Context) -> Flattened:
@@ -212,6 +252,11 @@ def flatten(context: bpy.types.Context) -> Flattened:
             if kind == "own":
                 excluded[obj.name] = "no faces"
             continue
+        if kind == "own" and obj.type == "MESH":
+            differences = render_differences(obj)
+            if differences:
+                out.notes.append(f"object '{obj.name}': baked as the viewport shows it; {'; '.join(differences)}: "
+                                 "renders show its lightmap only where they have the same faces")
         materials = [slot.material.original.name if slot.material is not None else None
                      for slot in evaluated.material_slots]
         count_key = (owner.name if owner else None, obj.name, kind)
@@ -231,8 +276,12 @@ def flatten(context: bpy.types.Context) -> Flattened:
         if obj is None or obj.name in seen or obj.name in excluded:
             continue
         if obj.type in SURFACE_TYPES or obj.type in OTHER_RENDERED:
-            hidden = not obj.visible_get(view_layer=view_layer)
-            excluded[obj.name] = "hidden in the viewport" if hidden else "renders nothing (no faces)"
+            if obj.hide_render:
+                excluded[obj.name] = "disabled in renders"
+            elif not obj.visible_get(view_layer=view_layer):
+                excluded[obj.name] = "hidden in the viewport"
+            else:
+                excluded[obj.name] = "renders nothing (no faces)"
         elif obj.type == "LIGHT" and not obj.visible_get(view_layer=view_layer):
             out.skipped_lights.append((obj.name, "hidden in the view layer"))
     out.accounts = [Account(name, "excluded", reason) for name, reason in sorted(excluded.items())]

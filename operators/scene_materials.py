@@ -301,6 +301,14 @@ class _Reader:
         return None
 
 
+def material_tree(material: bpy.types.Material) -> bpy.types.NodeTree | None:
+    """The node tree Cycles renders the material with, or None (before 5.0 a material can have its
+    nodes switched off; 5.0 always uses them and deprecates `use_nodes`)."""
+    if bpy.app.version < (5, 0, 0) and not material.use_nodes:
+        return None
+    return material.node_tree
+
+
 def output_node(tree: bpy.types.NodeTree) -> bpy.types.Node | None:
     """The Material Output that Cycles renders (falls back to any output)."""
     node = tree.get_output_node("CYCLES") or tree.get_output_node("ALL")
@@ -327,7 +335,7 @@ def read_material(material: bpy.types.Material, notes: list[str]) -> MaterialRea
     """Reflectance and exitance (pi x Blender's emitted radiance) of a material, each flat or times
     an image texture when the colour input is wired from an Image Texture node."""
     terms = None
-    tree = material.node_tree if getattr(material, "use_nodes", True) else None
+    tree = material_tree(material)
     reader = _Reader(material, notes)
     if tree is not None:
         out = output_node(tree)

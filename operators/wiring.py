@@ -3,7 +3,7 @@
 Two groups per file, found by their tag (names.py):
 
 - The writer (Geometry Nodes), run by a modifier appended at the end of each baked object's stack:
-  it copies the object's lightmap coordinates, stored as the vertex positions (u, v, 0) of a hidden
+  it copies the object's lightmap coordinates onto its own mesh (instances it holds are left alone), stored as the vertex positions (u, v, 0) of a hidden
   carrier mesh, onto the evaluated mesh's face corners by corner index, as the corner attribute
   (u, v, id). When the evaluated mesh no longer has the corner count it was baked with (the stack or
   the mesh changed since), it stores (0, 0, 0): the material then shows its own shading instead of
@@ -26,7 +26,7 @@ import bpy
 import numpy as np
 
 from . import names
-from .scene_materials import MaterialRead, output_node
+from .scene_materials import MaterialRead, material_tree, output_node
 
 # --- finding what is ours -----------------------------------------------------------------------
 
@@ -105,12 +105,20 @@ def writer_group() -> bpy.types.NodeTree:
     switch.input_type = "VECTOR"
     link(same.outputs[0], switch.inputs["Switch"])
     link(value.outputs[0], switch.inputs["True"])
+    # only the object's own mesh: instances it holds keep their source's geometry untouched
+    parts = n.new("GeometryNodeSeparateComponents")
+    link(group_in.outputs["Geometry"], parts.inputs[0])
     store = n.new("GeometryNodeStoreNamedAttribute")
     store.data_type, store.domain = "FLOAT_VECTOR", "CORNER"
     store.inputs["Name"].default_value = tree[names.ATTRIBUTE_KEY]
-    link(group_in.outputs["Geometry"], store.inputs["Geometry"])
+    link(parts.outputs["Mesh"], store.inputs["Geometry"])
     link(switch.outputs[0], store.inputs["Value"])
-    link(store.outputs[0], group_out.inputs[0])
+    join = n.new("GeometryNodeJoinGeometry")
+    link(store.outputs[0], join.inputs[0])
+    for name in ("Curve", "Point Cloud", "Volume", "Instances", "Grease Pencil"):
+        if name in parts.outputs:
+            link(parts.outputs[name], join.inputs[0])
+    link(join.outputs[0], group_out.inputs[0])
     return tree
 
 
@@ -259,9 +267,9 @@ def wire_material(material: bpy.types.Material, group: bpy.types.NodeTree, read:
     record = material[names.TAG].to_dict() if hasattr(material.get(names.TAG), "to_dict") else {}
     record.setdefault("output", "")
     record.setdefault("use_nodes", True)
-    if material.node_tree is None or not material.use_nodes:
+    if material_tree(material) is None:
         record["use_nodes"] = False
-        material.use_nodes = True
+        material.use_nodes = True  # before 5.0 only
     tree = material.node_tree
     out = output_node(tree)
     if out is None:
