@@ -208,6 +208,12 @@ def _remove_unused_carriers(keep: set[str]) -> None:
             _remove_carrier(carrier)
 
 
+def _wired_objects() -> list[bpy.types.Object]:
+    """User objects carrying the bake's modifier or properties (a list: unwiring removes carriers)."""
+    return [o for o in bpy.data.objects if o.get(names.TAG) == names.ROLE_OBJECT
+            or any(wiring.is_our_modifier(m) for m in o.modifiers)]
+
+
 def _instancers_in_file() -> list[bpy.types.Object]:
     """Every object that can instance others (so its COPY must not let a copy show its source's light)."""
     return [o for o in bpy.data.objects if o.library is None and (
@@ -294,9 +300,8 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
             obj[names.COPY] = (0.0, 0.0, names.COPY_NONE)
             obj[names.TAG] = names.ROLE_OBJECT
             touched.add(obj.name)
-    for obj in bpy.data.objects:  # objects baked before and not now: their wiring goes
-        if obj.name not in touched and (obj.get(names.TAG) == names.ROLE_OBJECT
-                                        or any(wiring.is_our_modifier(m) for m in obj.modifiers)):
+    for obj in _wired_objects():  # objects baked before and not now: their wiring goes
+        if obj.name not in touched:
             _remove_wiring(obj)
     _remove_unused_carriers(carriers)
 
@@ -324,10 +329,9 @@ def clear(scene: bpy.types.Scene) -> int:
         if names.TAG in material or (material.node_tree is not None and wiring.our_nodes(material.node_tree)):
             wiring.unwire_material(material)
             touched += 1
-    for obj in bpy.data.objects:
-        if obj.get(names.TAG) == names.ROLE_OBJECT or any(wiring.is_our_modifier(m) for m in obj.modifiers):
-            _remove_wiring(obj)
-            touched += 1
+    for obj in _wired_objects():
+        _remove_wiring(obj)
+        touched += 1
     _remove_unused_carriers(set())
     for role in (names.ROLE_SHADER, names.ROLE_WRITER):
         for tree in wiring.tagged(bpy.data.node_groups, role):

@@ -209,3 +209,18 @@ def cycles_diffuse(copies: list[dict], samples: int, seed: int) -> np.ndarray:
                                      use_clear=False)
     assert result == {"FINISHED"}, result
     return pixels(target)
+
+
+def object_texels(obj: bpy.types.Object) -> np.ndarray:
+    """(N, 4) the atlas texels inside the object's own rendered faces (as the material reads them)."""
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = evaluated.data
+    data = _arrays(mesh)
+    uv, shown = shown_coordinates(data["attribute"], len(data["loop_vertex"]), obj, None)
+    assert shown.all(), f"'{obj.name}' does not show its bake"
+    mesh.calc_loop_triangles()
+    triangles = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
+    mesh.loop_triangles.foreach_get("loops", triangles)
+    image = pixels(atlas())
+    mask = texel_mask(uv, triangles.reshape(-1, 3), (image.shape[1], image.shape[0])) & (image[..., 3] > 0)
+    return image[mask]

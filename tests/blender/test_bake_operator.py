@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from demo_scene import build_demo_scene, clear_scene, emission_material, mesh_object, principled_material, quad_object
+from lightmap_probe import atlas, attribute_name, object_texels, our_modifiers, our_nodes, shown_coordinates
 
-UV_LAYER = "RadiosityLightmap"
 IMAGE = "Radiosity Lightmap"
 
 
@@ -29,12 +29,13 @@ def snapshot() -> dict:
         },
         "meshes": {
             me.name: ([uv.name for uv in me.uv_layers], me.uv_layers.active_index,
-                      [uv.active_render for uv in me.uv_layers], sorted(me.keys()))
+                      [uv.active_render for uv in me.uv_layers], sorted(me.keys()), sorted(a.name for a in me.attributes))
             for me in bpy.data.meshes
         },
         "objects": {o.name: ([(s.link, s.material.name if s.material else None) for s in o.material_slots],
-                             sorted(o.keys()))
+                             sorted(o.keys()), [(m.name, m.type) for m in o.modifiers])
                     for o in bpy.data.objects},
+        "node_groups": sorted(g.name for g in bpy.data.node_groups),
     }
 
 
@@ -64,21 +65,8 @@ def bake(spacing: float = 0.1, **kwargs) -> set[str]:
 
 
 def object_mean_radiance(obj: bpy.types.Object) -> float:
-    """Mean baked radiance over the atlas texels inside the object's lightmap UV footprint."""
-    image = bpy.data.images[IMAGE]
-    width, height = image.size
-    pixels = np.empty(width * height * 4, dtype=np.float32)
-    image.pixels.foreach_get(pixels)
-    pixels = pixels.reshape(height, width, 4)
-    layer = obj.data.uv_layers[UV_LAYER]
-    uv = np.empty(len(layer.data) * 2, dtype=np.float32)
-    layer.data.foreach_get("uv", uv)
-    uv = uv.reshape(-1, 2)
-    x0, y0 = np.floor(uv.min(axis=0) * [width, height]).astype(int)
-    x1, y1 = np.ceil(uv.max(axis=0) * [width, height]).astype(int)
-    block = pixels[y0:y1, x0:x1]
-    covered = block[..., 3] > 0
-    return float(block[..., :3][covered].mean())
+    """Mean baked radiance over the atlas texels inside the object's own rendered faces."""
+    return float(object_texels(obj)[:, :3].mean())
 
 
 def test_extension_is_installed_from_the_zip(extension):
@@ -87,50 +75,54 @@ def test_extension_is_installed_from_the_zip(extension):
     assert hasattr(bpy.ops.radiosity, "bake")
 
 
-def test_bake_writes_image_uv_layers_and_nodes():
+def test_bake_writes_image_coordinates_and_nodes():
     lit_pair_scene()
-    before_uv = [uv.name for uv in bpy.data.objects["Mixed Faces"].data.uv_layers]
+    mixed = bpy.data.objects["Mixed Faces"]
+    before_uv = [uv.name for uv in mixed.data.uv_layers]
     assert bake() == {"FINISHED"}
 
-    image = bpy.data.images[IMAGE]
-    assert image.is_float
-    assert image.packed_file is not None
+    image = atlas()
+    assert image.name == IMAGE and image.is_float and image.packed_file is not None
     assert "linear" in image.colorspace_settings.name.lower()
     assert image.size[0] > 0 and image.size[1] > 0
     report = bpy.context.scene.radiosity
     assert report.last_vpls > 0 and report.last_seconds > 0
     assert report.last_solve.split()[0].isdigit() and int(report.last_solve.split()[0]) > 0
 
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    ids = set()
     for name in ("Lamp", "Near Tile", "Far Tile", "Mixed Faces"):
-        mesh = bpy.data.objects[name].data
-        assert [uv.name for uv in mesh.uv_layers].count(UV_LAYER) == 1
-    mixed = bpy.data.objects["Mixed Faces"].data
-    assert [uv.name for uv in mixed.uv_layers] == before_uv + [UV_LAYER]
-    assert mixed.uv_layers.active.name == "UVMap" and mixed.uv_layers["UVMap"].active_render
-    uv = np.empty(len(mixed.loops) * 2, dtype=np.float32)
-    mixed.uv_layers[UV_LAYER].data.foreach_get("uv", uv)
-    assert np.all((uv >= 0) & (uv <= 1)) and np.ptp(uv) > 0
+        obj = bpy.data.objects[name]
+        mine = our_modifiers(obj)
+        assert len(mine) == 1 and obj.modifiers[-1] == mine[0]  # one, at the end of the stack
+        evaluated = obj.evaluated_get(depsgraph).data
+        values = np.empty(len(evaluated.loops) * 3, dtype=np.float32)
+        evaluated.attributes[attribute_name()].data.foreach_get("vector", values)
+        uv, shown = shown_coordinates(values.reshape(-1, 3), len(evaluated.loops), obj, None)
+        assert shown.all() and np.all((uv >= 0) & (uv <= 1)) and np.ptp(uv) > 0
+        ids.add(obj["radiosity_baker_id"])
+        assert not obj.data.uv_layers.get("RadiosityLightmap")  # nothing is written into the user's mesh
+    assert len(ids) == 4
+    assert [uv.name for uv in mixed.data.uv_layers] == before_uv
+    assert mixed.data.uv_layers.active.name == "UVMap" and mixed.data.uv_layers["UVMap"].active_render
 
     for material in (bpy.data.materials["Grey"], bpy.data.materials["Lamp"]):
         tree = material.node_tree
-        assert [n.name for n in tree.nodes].count("Radiosity") == 1
-        tex = tree.nodes["Radiosity"]
-        assert tex.bl_idname == "ShaderNodeTexImage" and tex.image == image
-        uv_node = tex.inputs["Vector"].links[0].from_node
-        assert uv_node.bl_idname == "ShaderNodeUVMap" and uv_node.uv_map == UV_LAYER
-        emission = tex.outputs["Color"].links[0].to_node
-        assert emission.bl_idname == "ShaderNodeEmission" and emission.inputs["Strength"].default_value == 1.0
+        nodes = our_nodes(material)
+        assert len(nodes) == 1
         output = tree.get_output_node("CYCLES")
-        switch = output.inputs["Surface"].links[0].from_node
-        assert switch.name == "Radiosity Switch" and switch.inputs[0].default_value == 1.0
-    # the lamp's original Emission shader is still wired into the switch's "original" side
-    lamp_switch = bpy.data.materials["Lamp"].node_tree.nodes["Radiosity Switch"]
-    assert lamp_switch.inputs[1].links[0].from_node.bl_idname == "ShaderNodeEmission"
-
+        assert output.inputs["Surface"].links[0].from_node == nodes[0]
+        assert nodes[0].node_tree.nodes["Lightmap"].image == image
+    # the lamp's original Emission shader is still wired into the group's "original" side
+    lamp_group = our_nodes(bpy.data.materials["Lamp"])[0]
+    assert lamp_group.inputs["Shader"].links[0].from_node.bl_idname == "ShaderNodeEmission"
+    group = lamp_group.node_tree
+    assert group.nodes["Show Bake"].outputs[0].default_value == 1.0
     bpy.context.scene.radiosity.view = "ORIGINAL"
-    assert bpy.data.materials["Grey"].node_tree.nodes["Radiosity Switch"].inputs[0].default_value == 0.0
+    assert group.nodes["Show Bake"].outputs[0].default_value == 0.0
     bpy.ops.radiosity.set_view(mode="DIFFUSE")
-    assert bpy.data.materials["Grey"].node_tree.nodes["Radiosity View"].inputs[0].default_value == 1.0
+    assert group.nodes["Show Bake"].outputs[0].default_value == 1.0
+    assert group.nodes["Show Diffuse"].outputs[0].default_value == 1.0
 
 
 def test_invoke_runs_synchronously_in_background():
@@ -138,7 +130,7 @@ def test_invoke_runs_synchronously_in_background():
     lit_pair_scene()
     bpy.context.scene.radiosity.quality = "DRAFT"
     assert bpy.ops.radiosity.bake("INVOKE_DEFAULT") == {"FINISHED"}
-    assert IMAGE in bpy.data.images and not bpy.context.scene.radiosity.is_baking
+    assert atlas() is not None and not bpy.context.scene.radiosity.is_baking
 
 
 def test_objects_sharing_a_material_show_their_own_lighting():
@@ -167,6 +159,7 @@ def test_clear_restores_the_file():
     assert bpy.ops.radiosity.clear() == {"FINISHED"}
     assert snapshot() == before
     assert IMAGE not in bpy.data.images
+    assert not [o for o in bpy.data.objects if o.get("radiosity_baker")]
     # Clear then bake again works too
     assert bake() == {"FINISHED"}
 
@@ -177,7 +170,7 @@ def test_cancel_leaves_the_file_as_it_was(after_checks, phase):
     lit_pair_scene()
     assert bake() == {"FINISHED"}  # a previous bake must survive the cancelled one untouched
     before = snapshot()
-    image = bpy.data.images[IMAGE]
+    image = atlas()
     pixels = np.empty(len(image.pixels), dtype=np.float32)
     image.pixels.foreach_get(pixels)
     assert bake(spacing=0.05, cancel_after_checks=after_checks) == {"CANCELLED"}
@@ -194,15 +187,17 @@ def test_demo_scene_bakes():
     assert len(bpy.context.scene.radiosity.last_effects.splitlines()) >= 1
 
 
-def test_objects_without_faces_or_materials_are_skipped():
+def test_objects_without_faces_or_materials_are_accounted_for():
+    """A mesh without material lights and shadows as Cycles' default grey (it has no material to show a
+    lightmap in); a mesh without faces takes no part; the panel lists both."""
     lit_pair_scene()
     mesh_object("Bare", [(0, 0, 3), (1, 0, 3), (1, 1, 3)], [(0, 1, 2)], None)
     mesh_object("Points Only", [(0, 0, 3), (1, 0, 3)], [], principled_material("Unused", (1, 1, 1)))
     assert bake() == {"FINISHED"}
-    skipped = bpy.context.scene.radiosity.last_skipped
-    assert "'Bare': no material" in skipped
-    assert "'Points Only': no faces" in skipped
-    assert UV_LAYER not in bpy.data.objects["Bare"].data.uv_layers
+    not_baked = bpy.context.scene.radiosity.last_not_baked
+    assert "'Bare': lighting only, no material" in not_baked
+    assert "'Points Only': excluded, no faces" in not_baked
+    assert not our_modifiers(bpy.data.objects["Bare"])
 
 
 def _no_light():
@@ -258,7 +253,7 @@ def test_save_exr_beside_a_saved_blend(tmp_path):
     assert bake() == {"FINISHED"}
     exr = tmp_path / "radiosity" / "Radiosity_Lightmap.exr"
     assert exr.exists() and exr.read_bytes()[:4] == b"\x76\x2f\x31\x01"
-    assert bpy.data.images[IMAGE].packed_file is not None
+    assert atlas().packed_file is not None
 
 
 class _Reports:
@@ -282,7 +277,7 @@ def test_worker_thread_job_bakes_and_cancels(extension):
     assert job.done and job.error is None and "Radiosity" in job.status()
     reports = _Reports()
     assert ops.bake._finish(bpy.context, job, reports) == {"FINISHED"}
-    assert IMAGE in bpy.data.images
+    assert atlas() is not None
 
     before = snapshot()
     job = ops.bake.BakeJob(ops.scene_io.read_scene(bpy.context), settings)
@@ -364,3 +359,9 @@ def test_panels_draw_the_estimate_and_the_error_bound(extension):
     labels.clear()
     panel.RADIOSITY_PT_report.draw(fake, bpy.context)
     assert f"{100 * props.last_residual:.3g} % of light" in labels, labels
+    assert "Not baked" not in labels  # every object of this scene got a lightmap
+    mesh_object("Bare", [(0, 0, 3), (1, 0, 3), (1, 1, 3)], [(0, 1, 2)], None)
+    assert bake() == {"FINISHED"}
+    labels.clear()
+    panel.RADIOSITY_PT_report.draw(fake, bpy.context)
+    assert "Not baked" in labels and any(label.startswith("'Bare': lighting only") for label in labels), labels

@@ -24,17 +24,23 @@ def test_demo_bake_writes_report_blend_and_render(tmp_path):
     assert any(e["name"] == "occlusion" and e["enabled"] and e["forced"] for e in data["effects"])
     names = {o["name"] for o in data["objects"]}
     assert {"Floor", "Light", "Tall Block", "Left Wall"} <= names
-    assert all(o["uv_layer"] == "RadiosityLightmap" and o["image"] for o in data["objects"])
+    assert all(o["image"] == "Radiosity Lightmap" and o["instancer"] is None for o in data["objects"])
+    assert {a["status"] for a in data["accounts"]} == {"baked"}
     assert output.read_bytes()[:4] in (b"BLEN", b"\x28\xb5\x2f\xfd")  # plain or zstd-compressed
     assert render.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     # the saved file reopens baked: open it in a second process and look
     check = subprocess.run([sys.executable, "-c", (
-        "import bpy, sys; bpy.ops.wm.open_mainfile(filepath=sys.argv[1]);"
+        "import bpy, sys; import numpy as np; bpy.ops.wm.open_mainfile(filepath=sys.argv[1]);"
         "im = bpy.data.images['Radiosity Lightmap']; assert im.packed_file is not None and im.is_float;"
-        "m = bpy.data.materials['White']; assert 'Radiosity' in m.node_tree.nodes;"
-        "assert 'RadiosityLightmap' in bpy.data.objects['Floor'].data.uv_layers;"
-        "import numpy as np; p = np.empty(len(im.pixels), dtype=np.float32); im.pixels.foreach_get(p);"
+        "m = bpy.data.materials['White']; tag = 'radiosity_baker';"
+        "assert [n for n in m.node_tree.nodes if n.type == 'GROUP' and n.node_tree.get(tag) == 'shader'];"
+        "floor = bpy.data.objects['Floor']; assert floor.modifiers[-1].node_group.get(tag) == 'writer';"
+        "name = floor.modifiers[-1].node_group['attribute'];"
+        "ev = floor.evaluated_get(bpy.context.evaluated_depsgraph_get()).data;"
+        "v = np.empty(len(ev.loops) * 3, dtype=np.float32); ev.attributes[name].data.foreach_get('vector', v);"
+        "assert (v.reshape(-1, 3)[:, 2] == floor['radiosity_baker_id']).all();"
+        "p = np.empty(len(im.pixels), dtype=np.float32); im.pixels.foreach_get(p);"
         "assert p.max() > 1.0, p.max()"), str(output)], capture_output=True, text=True, timeout=120)
     assert check.returncode == 0, check.stderr[-2000:]
 

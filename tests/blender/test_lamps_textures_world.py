@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from demo_scene import clear_scene, mesh_object, principled_material, quad_object
-from test_bake_operator import IMAGE, UV_LAYER, bake
+from lightmap_probe import attribute_name, object_texels, shown_coordinates
+from test_bake_operator import IMAGE, bake
 
 SENTINEL = -1.0
 REFLECTANCE = 0.8
@@ -87,7 +88,13 @@ def cycles_direct(obj: bpy.types.Object, samples: int = CYCLES_SAMPLES, seed: in
         node.name = "Cycles Target"
         node.image = image
         tree.nodes.active = node
-    layer = obj.data.uv_layers[UV_LAYER]
+    layer = obj.data.uv_layers.get("Cycles Lightmap") or obj.data.uv_layers.new(name="Cycles Lightmap")
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data  # a plain mesh: same corners
+    values = np.empty(len(evaluated.loops) * 3, dtype=np.float32)
+    evaluated.attributes[attribute_name()].data.foreach_get("vector", values)
+    uv, shown = shown_coordinates(values.reshape(-1, 3), len(evaluated.loops), obj, None)
+    assert shown.all()
+    layer.data.foreach_set("uv", uv.astype(np.float32).ravel())
     obj.data.uv_layers.active = layer
     layer.active_render = True
     bpy.ops.object.select_all(action="DESELECT")
@@ -348,16 +355,7 @@ def test_textured_floor_colours_the_bounce_on_a_wall():
     assert bake(spacing=0.1) == {"FINISHED"}
 
     def mean_rgb(obj):
-        pixels = image_pixels(bpy.data.images[IMAGE])
-        height, width = pixels.shape[:2]
-        layer = obj.data.uv_layers[UV_LAYER]
-        uv = np.empty(len(layer.data) * 2, dtype=np.float32)
-        layer.data.foreach_get("uv", uv)
-        uv = uv.reshape(-1, 2)
-        x0, y0 = np.floor(uv.min(axis=0) * [width, height]).astype(int)
-        x1, y1 = np.ceil(uv.max(axis=0) * [width, height]).astype(int)
-        block = pixels[y0:y1, x0:x1]
-        return block[..., :3][block[..., 3] > 0].mean(axis=0)
+        return object_texels(obj)[:, :3].mean(axis=0)
 
     red_side, blue_side = mean_rgb(left), mean_rgb(right)
     print("wall left", red_side, "wall right", blue_side)
