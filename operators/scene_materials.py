@@ -116,7 +116,8 @@ def resolve(socket: bpy.types.NodeSocket, path: Path = ()) -> tuple[bpy.types.No
             if node.type == "REROUTE":
                 socket = node.inputs[0]
                 continue
-            if node.type == "GROUP" and node.node_tree is not None:
+            if node.type == "GROUP" and node.node_tree is not None and \
+                    node.node_tree.get(names.TAG) != names.ROLE_SHADER:  # an earlier bake's group stays whole
                 out = _group_output(node.node_tree)
                 inner = next((s for s in out.inputs if s.identifier == socket.identifier), None) if out else None
                 if inner is None:

@@ -132,7 +132,9 @@ def rendered_copies() -> list[dict]:
 
 
 def texel_mask(uv: np.ndarray, triangles: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """(h, w) texels whose centre lies inside one of the (T, 3) corner triangles in atlas space."""
+    """(h, w) texels whose centre lies strictly inside one of the (T, 3) corner triangles in atlas
+    space (a centre on a chart's border, where the layout puts them, is left out: which side of the
+    line it falls on would depend on rounding)."""
     width, height = size
     mask = np.zeros((height, width), dtype=bool)
     for a, b, c in (uv[triangles] * [width, height]):
@@ -148,7 +150,8 @@ def texel_mask(uv: np.ndarray, triangles: np.ndarray, size: tuple[int, int]) -> 
             return (d[0] - o[0]) * (p[..., 1] - o[1]) - (d[1] - o[1]) * (p[..., 0] - o[0])
 
         e0, e1, e2 = edge(a, b), edge(b, c), edge(c, a)
-        inside = ((e0 >= 0) & (e1 >= 0) & (e2 >= 0)) | ((e0 <= 0) & (e1 <= 0) & (e2 <= 0))
+        eps = 1e-4 * max(np.abs(e0).max(), 1e-12)
+        inside = ((e0 > eps) & (e1 > eps) & (e2 > eps)) | ((e0 < -eps) & (e1 < -eps) & (e2 < -eps))
         mask[ys[inside].astype(int), xs[inside].astype(int)] = True
     return mask
 
@@ -212,15 +215,15 @@ def cycles_diffuse(copies: list[dict], samples: int, seed: int) -> np.ndarray:
 
 
 def object_texels(obj: bpy.types.Object) -> np.ndarray:
-    """(N, 4) the atlas texels inside the object's own rendered faces (as the material reads them)."""
+    """(N, 4) the covered texels of the object's own lightmap rectangle (the bounding box of the
+    coordinates its rendered mesh reads; chart corners sit on texel centres, so the box is exact)."""
     evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    mesh = evaluated.data
-    data = _arrays(mesh)
+    data = _arrays(evaluated.data)
     uv, shown = shown_coordinates(data["attribute"], len(data["loop_vertex"]), obj, None)
     assert shown.all(), f"'{obj.name}' does not show its bake"
-    mesh.calc_loop_triangles()
-    triangles = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
-    mesh.loop_triangles.foreach_get("loops", triangles)
     image = pixels(atlas())
-    mask = texel_mask(uv, triangles.reshape(-1, 3), (image.shape[1], image.shape[0])) & (image[..., 3] > 0)
-    return image[mask]
+    height, width = image.shape[:2]
+    x0, y0 = np.floor(uv.min(axis=0) * [width, height]).astype(int)
+    x1, y1 = np.ceil(uv.max(axis=0) * [width, height]).astype(int)
+    block = image[y0:y1, x0:x1].reshape(-1, 4)
+    return block[block[:, 3] > 0]

@@ -26,11 +26,11 @@ def ops():
     return sys.modules["bl_ext.radiosity_test.radiosity_baker.operators"]
 
 
-def bake(store: str = "radiosity", spacing: float = SPACING) -> None:
+def bake(store: str = "radiosity", spacing: float = SPACING, threshold: float = 0.005) -> None:
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
     props.spacing = spacing
-    props.threshold = 0.005
+    props.threshold = threshold
     props.store = store
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
 

@@ -108,9 +108,16 @@ def test_shading_normals_are_read_as_cycles_shades():
     used = corners >= 0
     expected = local[corners[used]] @ np.linalg.inv(matrix[:3, :3])
     expected /= np.linalg.norm(expected, axis=1, keepdims=True)
-    np.testing.assert_allclose(found["Ball"].corner_normals[used], expected, atol=1e-4)
+    # Blender averages face normals at a vertex (not exactly radial near the poles): within 0.02,
+    # where face normals are up to 0.2 off on this 16 x 8 sphere
+    error = np.linalg.norm(found["Ball"].corner_normals[used] - expected, axis=1)
+    assert error.max() < 0.02, error.max()
+    p = found["Ball"].positions[np.maximum(corners, 0)]
+    face = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    face /= np.linalg.norm(face, axis=1, keepdims=True)
+    assert np.linalg.norm(face[:, None, :].repeat(4, 1)[used] - expected, axis=1).max() > 0.15
     # the tile: the custom normal turned 90 degrees about z
-    np.testing.assert_allclose(found["Tile"].corner_normals[0, :4], [[0.0, tilted[0], tilted[2]]] * 4, atol=1e-5)
+    np.testing.assert_allclose(found["Tile"].corner_normals[0, :4], [[0.0, tilted[0], tilted[2]]] * 4, atol=1e-4)  # stored compressed
 
 
 def test_a_material_without_nodes_before_5_is_read_by_its_display_colour():
