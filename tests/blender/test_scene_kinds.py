@@ -19,7 +19,7 @@ from lightmap_probe import (atlas, cycles_diffuse, our_modifiers, our_nodes, pix
 from test_lamps_textures_world import add_lamp, diffuse_material, set_world
 
 SPACING = 0.1
-CYCLES_SAMPLES = 64
+CYCLES_SAMPLES = 128
 
 
 def ops():
@@ -152,7 +152,7 @@ def kinds_scene() -> dict[str, bpy.types.Object]:
         bpy.context.scene.collection.objects.link(empty)
         objects[name] = empty
 
-    pebble = cube("Pebble", 0.12, (0.3, 2.4, 0.06), white)
+    pebble = cube("Pebble", 0.3, (1.2, 2.4, 0.15), white)
     objects["Pebble"] = pebble
     scatter = mesh_object("Scatter", [(-0.3, -0.3, 0.3), (0.3, -0.3, 0.3), (0.3, 0.3, 0.3), (-0.3, 0.3, 0.3)],
                           [(0, 1, 2, 3)], white)
@@ -301,12 +301,12 @@ def test_every_baked_copy_matches_cycles_per_object(baked_kinds):
 
     Why 3% holds for a correct bake: Cycles' own noise in an object's mean is measured from the two
     seeds (texel differences give each texel's sigma; the reference, the seeds' mean over N
-    independent texels, has sigma_texel / sqrt(2 N)) and is asserted below 1% (measured 0.05-0.5%
-    at 64 samples); three of those sigmas are within 1.5%. Our own error in an object's mean is the
-    texel error that does not average out: the texels of a small object straddle its contact line
-    and shadow edges, where the footprint integrals leave up to ~1% (README's hard cases: contact and
-    corners 0.2%, half-covered texels 0.7%). 1.5% + 1% with margin is 3%; measured errors stay within
-    1.5% on every object.
+    independent texels, has sigma_texel / sqrt(2 N)) and is asserted below 1% (measured 0.03-0.5%
+    at 128 samples), so three sigmas stay within 1.5%. Our own error in an object's mean is the
+    texel error that does not average out: a small object's texels straddle its contact line and
+    shadow edges, where the footprint integrals leave up to ~1% (README's hard cases: contact and
+    corners 0.2%, half-covered texels 0.7%). 1.5% + 1% with margin is 3%; measured: within 1.3% on
+    every object (tests/blender/test_scene_kinds.py -s prints them).
     """
     ours, first, second = baked_kinds["ours"], baked_kinds["first"], baked_kinds["second"]
     size = (ours.shape[1], ours.shape[0])
@@ -381,3 +381,33 @@ def test_copies_show_only_their_own_light(baked_kinds):
         a.min(axis=0)[1] > b.max(axis=0)[1] or b.min(axis=0)[1] > a.max(axis=0)[1]
     lines = baked_kinds["report"]["accounts"]
     assert {line["status"] for line in lines} == {"baked", "lighting only", "excluded"}
+
+
+def test_a_mirrored_transform_gives_the_same_light_as_its_unmirrored_twin():
+    """A wedge and its linked duplicate mirrored by scale -1 in x, placed symmetrically under a sun
+    straight above on a symmetric floor: each face sees the mirror image of its twin's light, so
+    both lightmaps hold the same light. Tolerance: the two get separate xatlas layouts, so their
+    VPLs sit at different places on the same gradients; 1% of the mean covers that (the kinds scene
+    checks both against Cycles within 3%)."""
+    clear_scene()
+    set_world()
+    white = diffuse_material("White", (0.8, 0.8, 0.8))
+    quad_object("Floor", [(-2, -1, 0), (2, -1, 0), (2, 1, 0), (-2, 1, 0)], white)
+    add_lamp("SUN", (0, 0, 5), (0, 0, 0), energy=3.0)
+    mesh = wedge_mesh("Wedge")
+    mesh.materials.append(white)
+    plain = bpy.data.objects.new("Wedge", mesh)
+    plain.location = (0.5, -0.2, 0)
+    mirrored = bpy.data.objects.new("Mirrored Wedge", mesh)
+    mirrored.location, mirrored.scale = (-0.5, -0.2, 0), (-1, 1, 1)
+    for obj in (plain, mirrored):
+        bpy.context.scene.collection.objects.link(obj)
+    bake(spacing=0.05, threshold=1e-4)
+    from lightmap_probe import object_texels
+
+    means = {obj.name: object_texels(obj)[:, :3].mean() for obj in (plain, mirrored)}
+    print(means)
+    assert means["Mirrored Wedge"] == pytest.approx(means["Wedge"], rel=0.01)
+    # and the faces turned away from the sun are not what is lit: a mirrored copy whose winding
+    # were kept would face inwards and receive no direct light at all
+    assert means["Mirrored Wedge"] > 0.5 * 0.8 * 3.0 / math.pi
