@@ -145,7 +145,8 @@ def _indirect_only_objects(view_layer: bpy.types.ViewLayer) -> set[str]:
 
 
 def _is_holdout(obj: bpy.types.Object) -> bool:
-    return bool(getattr(obj, "is_holdout", False) or getattr(getattr(obj, "cycles", None), "is_holdout", False))
+    # Object.is_holdout (3.0+); reading obj.cycles instead would add Cycles' settings to the object in 4.2
+    return bool(getattr(obj, "is_holdout", False))
 
 
 NO_ID = 2147483647  # an unused level of `persistent_id`

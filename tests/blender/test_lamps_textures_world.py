@@ -31,6 +31,8 @@ def scene_io():
 def diffuse_material(name: str, colour=(REFLECTANCE,) * 3) -> bpy.types.Material:
     """A Lambertian Diffuse BSDF (Principled's specular layer would dim Cycles' diffuse pass)."""
     material = bpy.data.materials.new(name)
+    if material.node_tree is None:  # before 5.0
+        material.use_nodes = True
     tree = material.node_tree
     for node in list(tree.nodes):
         tree.nodes.remove(node)
@@ -54,6 +56,8 @@ def set_world(colour=(0.0, 0.0, 0.0), strength: float = 1.0) -> None:
 def add_lamp(kind: str, location, rotation=(0.0, 0.0, 0.0), **settings) -> bpy.types.Object:
     light = bpy.data.lights.new(f"{kind.title()} Light", kind)
     for name, value in settings.items():
+        if not hasattr(light, name):  # 4.2 has no light exposure or normalize
+            pytest.skip(f"lights have no '{name}' in Blender {bpy.app.version_string}")
         setattr(light, name, value)
     obj = bpy.data.objects.new(f"{kind.title()} Lamp", light)
     obj.location = location

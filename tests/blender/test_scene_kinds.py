@@ -37,6 +37,8 @@ def bake(store: str = "radiosity", spacing: float = SPACING, threshold: float = 
 
 def emission_only(name: str, strength: float) -> bpy.types.Material:
     material = bpy.data.materials.new(name)
+    if material.node_tree is None:  # before 5.0
+        material.use_nodes = True
     tree = material.node_tree
     for node in list(tree.nodes):
         tree.nodes.remove(node)

@@ -47,6 +47,8 @@ def test_principled_albedo_default_grey_and_emission_in_a_group():
     group.links.new(inner_in.outputs["Strength"], emit.inputs["Strength"])
     group.links.new(emit.outputs[0], inner_out.inputs[0])
     glow = bpy.data.materials.new("Grouped Glow")
+    if glow.node_tree is None:  # before 5.0
+        glow.use_nodes = True
     tree = glow.node_tree
     for node in list(tree.nodes):
         tree.nodes.remove(node)

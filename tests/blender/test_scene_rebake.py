@@ -102,7 +102,9 @@ def user_things() -> dict:
     materials = {}
     for material in bpy.data.materials:
         tree = material.node_tree
-        mine = {n.name for n in our_nodes(material)} if tree is not None else set()
+        if tree is None:
+            continue
+        mine = {n.name for n in our_nodes(material)}
         materials[material.name] = sorted((n.name, n.bl_idname, n.label) for n in tree.nodes if n.name not in mine)
     return {
         "materials": materials,
