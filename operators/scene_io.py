@@ -63,7 +63,7 @@ def scene_extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float]:
     """Surface area and bounding-box diagonal, in world units, of what the view layer renders as
     surfaces (evaluated: modifiers and instances included; area exact for uniform scale): what the
     quality presets and the pre-bake estimate need, cheap enough to run while drawing the panel."""
-    depsgraph = bpy.context.evaluated_depsgraph_get()
+    depsgraph = view_layer.depsgraph
     area, low, high = 0.0, np.full(3, np.inf), np.full(3, -np.inf)
     areas: dict[int, float] = {}
     for instance in depsgraph.object_instances:

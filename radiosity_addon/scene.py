@@ -3,7 +3,8 @@
 A *patch* is one face of the input mesh: a triangle or a quad (possibly non-planar).
 Quads are rendered, traced and sampled as the two triangles (0,1,2) and (0,2,3), which is
 what Blender's renderer and Embree see too, so a VPL always lies on the traced surface.
-N-gons are fan-split into triangle patches by the caller (see `triangulate_polygons`).
+N-gons are split into triangle patches by the caller (`triangulate_polygons` fans them; the Blender
+reader takes Blender's own render triangles, which follow concave outlines).
 """
 from __future__ import annotations
 

@@ -413,3 +413,34 @@ def test_a_mirrored_transform_gives_the_same_light_as_its_unmirrored_twin():
     # and the faces turned away from the sun are not what is lit: a mirrored copy whose winding
     # were kept would face inwards and receive no direct light at all
     assert means["Mirrored Wedge"] > 0.5 * 0.8 * 3.0 / math.pi
+
+
+def test_render_flags_decide_what_takes_part():
+    """As Cycles renders: a holdout and an Indirect Only collection's object light the others but are
+    not seen (lighting only); an object invisible to diffuse rays or disabled for renders takes no
+    part; a lamp disabled for renders does not shoot."""
+    clear_scene()
+    set_world()
+    white = diffuse_material("White")
+    quad_object("Floor", [(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)], white)
+    add_lamp("SUN", (0, 0, 3), energy=1.0)
+    off = add_lamp("POINT", (0, 0, 1), energy=10.0)
+    off.name, off.hide_render = "Render Off Lamp", True
+    cube("Holdout", 0.3, (1, 1, 0.15), white).is_holdout = True
+    hidden_side = bpy.data.collections.new("Indirect")
+    bpy.context.scene.collection.children.link(hidden_side)
+    cube("Indirect Box", 0.3, (-1, 1, 0.15), white, hidden_side)
+    bpy.context.view_layer.layer_collection.children["Indirect"].indirect_only = True
+    cube("No Diffuse", 0.3, (1, -1, 0.15), white).visible_diffuse = False
+    cube("Render Off", 0.3, (-1, -1, 0.15), white).hide_render = True
+    scene_read = read()
+    status = accounts(scene_read)
+    assert status["Holdout"][0] == "lighting only" and "holdout" in status["Holdout"][1]
+    assert status["Indirect Box"][0] == "lighting only" and "Indirect Only" in status["Indirect Box"][1]
+    assert status["No Diffuse"][0] == "excluded" and "Diffuse" in status["No Diffuse"][1]
+    assert status["Render Off"] == ("excluded", "disabled in renders")
+    assert status["Floor"][0] == "baked"
+    assert [lamp.name for lamp in scene_read.scene.lamps] == ["Sun Lamp"]
+    assert any("'Render Off Lamp': disabled in renders" in line for line in scene_read.notes), scene_read.notes
+    names = {s.name for s in scene_read.scene.surfaces}
+    assert names == {"Floor", "Holdout", "Indirect Box"}
