@@ -245,10 +245,16 @@ def flatten(context: bpy.types.Context) -> Flattened:
             excluded[obj.name] = "its Ray Visibility excludes Diffuse: it takes no part in diffuse light"
             continue
         mesh = evaluated.data
+        # An object's evaluated mesh lives as long as the depsgraph, so copies of it share one read;
+        # geometry instanced by Geometry Nodes (and a curve's own mesh) is temporary: read each time
+        shared = kind in ("collection", "particles") or not instance.is_instance
         key = mesh.as_pointer()
-        if key not in meshes:
-            meshes[key] = mesh_data(mesh)
-        data = meshes[key]
+        if not shared:
+            data = mesh_data(mesh)
+        else:
+            if key not in meshes:
+                meshes[key] = mesh_data(mesh)
+            data = meshes[key]
         if len(data.polygon_sizes) == 0:
             if kind == "own":
                 excluded[obj.name] = "no faces"

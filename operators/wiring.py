@@ -11,7 +11,9 @@ Two groups per file, found by their tag (names.py):
 - The shader group, one Group node per material between the original shading and the output:
     atlas coordinate = (u, v) + the Instancer attribute COPY's (du, dv): a collection instancer
     holds its copies' rectangle offset; Cycles falls back to the object's own COPY when the object
-    is not instanced (checked with renders in bpy 5.0).
+    is not instanced, or its instancer lacks COPY (checked with Cycles renders in bpy 5.0; EEVEE's draw
+    code states that its object-attribute lookup mirrors Cycles', not rendered here: no GPU). So every
+    object able to instance others gets a COPY that lets no copy show its source's light.
     shown = the object's id matches the attribute's and COPY's code allows it (the object's own id,
     or "every object I instance"); particle and geometry-nodes copies, objects baked no more and
     objects that were never baked fail the test and keep their own shading.
@@ -292,7 +294,8 @@ def wire_material(material: bpy.types.Material, group: bpy.types.NodeTree, read:
         tree.links.new(node.outputs["Shader"], surface)
     albedo = tree.nodes.get(read.albedo_node) if read.albedo_node else None
     emitter = tree.nodes.get(read.emission_node) if read.emission_node else None
-    _feed(tree, albedo, ("Base Color", "Color"), node.inputs["Albedo"], read.reflectance)
+    # without a top-level shader to read from, the albedo is the material's mean (a texture's mean too)
+    _feed(tree, albedo, ("Base Color", "Color"), node.inputs["Albedo"], mean_reflectance)
     principled = albedo if albedo is not None and albedo.type == "BSDF_PRINCIPLED" else None
     _feed(tree, principled, ("Metallic",), node.inputs["Metallic"], 0.0)
     _feed(tree, principled, ("Transmission Weight", "Transmission"), node.inputs["Transmission"], 0.0)

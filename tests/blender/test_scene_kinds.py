@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 
 from demo_scene import clear_scene, mesh_object, quad_object
-from lightmap_probe import (atlas, cycles_diffuse, our_modifiers, our_nodes, pixels, rendered_copies,
-                            shown_coordinates, texel_mask)
+from lightmap_probe import atlas, cycles_diffuse, object_texels, pixels, rendered_copies, texel_mask
 from test_lamps_textures_world import add_lamp, diffuse_material, set_world
 
 SPACING = 0.1
@@ -216,10 +215,10 @@ def test_every_kind_is_read_from_the_evaluated_scene():
     objects = kinds_scene()
     scene_read = read()
     surfaces = {s.name: s for s in scene_read.scene.surfaces}
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    stack = objects["Stack"].evaluated_get(depsgraph).data
-    # the whole stack: mirror x array x bevel x subdivision, as rendered
-    assert surfaces["Stack"].patch_count == len(stack.polygons) > 4 * 6 * 4
+    # the whole stack: mirror x array x bevel x subdivision, as rendered (no reference to evaluated data
+    # is kept past this line: the next test's fresh file frees it)
+    rendered_faces = len(objects["Stack"].evaluated_get(bpy.context.evaluated_depsgraph_get()).data.polygons)
+    assert surfaces["Stack"].patch_count == rendered_faces > 4 * 6 * 4
     np.testing.assert_allclose(np.sort(surfaces["Stack"].positions[:, 1])[[0, -1]], [-2.2, 2.2], atol=0.02)
     assert surfaces["Cut"].patch_count > 6  # the boolean's cut faces
     for name in ("Pipe", "Sign"):
@@ -405,8 +404,6 @@ def test_a_mirrored_transform_gives_the_same_light_as_its_unmirrored_twin():
     for obj in (plain, mirrored):
         bpy.context.scene.collection.objects.link(obj)
     bake(spacing=0.05, threshold=1e-4)
-    from lightmap_probe import object_texels
-
     means = {obj.name: object_texels(obj)[:, :3].mean() for obj in (plain, mirrored)}
     print(means)
     assert means["Mirrored Wedge"] == pytest.approx(means["Wedge"], rel=0.01)

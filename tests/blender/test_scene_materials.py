@@ -14,7 +14,7 @@ from mathutils import Matrix
 
 from demo_scene import clear_scene, mesh_object, principled_material, quad_object
 from lightmap_probe import atlas, our_nodes
-from test_lamps_textures_world import add_lamp, diffuse_material, halves_image, set_uv, set_world, textured_material
+from test_lamps_textures_world import add_lamp, diffuse_material, set_uv, set_world, textured_material
 from test_scene_kinds import bake
 
 
@@ -187,7 +187,7 @@ def test_irradiance_store_wires_the_material_colour_and_renders_the_texture_shar
     floor's irradiance / pi (what the engine stores for it: sun S straight above, E = S), matches a
     plain render of the lit floor at full texture resolution. With store radiosity the same
     lightmap is shown as is (the texture's detail is gone)."""
-    floor = textured_floor()
+    textured_floor()
     plain = render(str(tmp_path / "plain.exr"))
     bake("irradiance", spacing=0.25)
     node = our_nodes(bpy.data.materials["Checker Floor"])[0]
@@ -222,4 +222,3 @@ def test_irradiance_store_wires_the_material_colour_and_renders_the_texture_shar
     image.update()
     flat = render(str(tmp_path / "flat.exr"))
     np.testing.assert_allclose(flat[inside], SUN / math.pi, rtol=0.02)  # the texel as is: no texture
-    del floor
