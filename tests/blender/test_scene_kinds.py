@@ -18,7 +18,7 @@ from lightmap_probe import atlas, cycles_diffuse, object_texels, pixels, rendere
 from test_lamps_textures_world import add_lamp, diffuse_material, set_world
 
 SPACING = 0.1
-CYCLES_SAMPLES = 128
+CYCLES_SAMPLES = 256
 
 
 def ops():
@@ -144,8 +144,9 @@ def kinds_scene() -> dict[str, bpy.types.Object]:
     bpy.context.scene.collection.objects.link(blob)
     objects["Blob"] = blob
 
-    props = bpy.data.collections.new("Props")  # instanced only, not linked to the scene itself
-    cube("Crate", 0.35, (0, 0, 0.175), white, props)
+    props = bpy.data.collections.new("Props")  # rendered itself and through two instancers
+    bpy.context.scene.collection.children.link(props)
+    cube("Crate", 0.35, (0.3, 0.3, 0.175), white, props)
     for name, location in (("Props A", (2.2, 0.3, 0)), ("Props B", (2.2, 1.8, 0))):
         empty = bpy.data.objects.new(name, None)
         empty.instance_type, empty.instance_collection = "COLLECTION", props
@@ -240,7 +241,7 @@ def test_every_kind_is_read_from_the_evaluated_scene():
 
     status = accounts(scene_read)
     for name in ("Floor", "Stack", "Cut", "Pipe", "Sign", "Pebble", "Scatter", "Emitter", "Block", "Block Twin",
-                 "Mirrored Block", "Props A / Crate", "Props B / Crate"):
+                 "Mirrored Block", "Crate", "Props A / Crate", "Props B / Crate"):
         assert status[name][0] == "baked", (name, status.get(name))
     for name, words in (("Shell", "NURBS surface"), ("Blob", "metaball"), ("Bare", "no material"),
                         ("Emitter / Pebble (4 copies)", "particle"), ("Scatter / Pebble (4 copies)", "geometry-nodes")):
@@ -302,12 +303,12 @@ def test_every_baked_copy_matches_cycles_per_object(baked_kinds):
 
     Why 3% holds for a correct bake: Cycles' own noise in an object's mean is measured from the two
     seeds (texel differences give each texel's sigma; the reference, the seeds' mean over N
-    independent texels, has sigma_texel / sqrt(2 N)) and is asserted below 1% (measured 0.03-0.5%
-    at 128 samples), so three sigmas stay within 1.5%. Our own error in an object's mean is the
-    texel error that does not average out: a small object's texels straddle its contact line and
-    shadow edges, where the footprint integrals leave up to ~1% (README's hard cases: contact and
-    corners 0.2%, half-covered texels 0.7%). 1.5% + 1% with margin is 3%; measured: within 1.3% on
-    every object (tests/blender/test_scene_kinds.py -s prints them).
+    independent texels, has sigma_texel / sqrt(2 N)) and is asserted below 1% (measured 0.02-0.55%
+    at 256 samples, the most on the 12 texels of the smallest cube), so three sigmas stay within
+    1.7%. Our own error in an object's mean is the texel error that does not average out: a small
+    object's texels straddle its contact line and shadow edges, where the footprint integrals leave
+    up to ~1% (README's hard cases: contact and corners 0.2%, half-covered texels 0.7%). 1.7% + 1%
+    is under 3%; measured: within 1.6% on every object (`pytest -s` prints them).
     """
     ours, first, second = baked_kinds["ours"], baked_kinds["first"], baked_kinds["second"]
     size = (ours.shape[1], ours.shape[0])
@@ -325,7 +326,7 @@ def test_every_baked_copy_matches_cycles_per_object(baked_kinds):
         results[copy["name"]] = (int(both.sum()), mean / reference - 1.0, noise)
     print({k: (n, round(100 * e, 2), round(100 * s, 2)) for k, (n, e, s) in results.items()})
     expected = {"Floor", "Stack", "Cut", "Pipe", "Pebble", "Scatter", "Emitter", "Block", "Block Twin",
-                "Mirrored Block", "Props A / Crate", "Props B / Crate"}
+                "Mirrored Block", "Crate", "Props A / Crate", "Props B / Crate"}
     assert expected <= set(results), expected - set(results)
     for name, (texels, error, noise) in results.items():
         assert texels >= 10, (name, texels)
@@ -371,15 +372,17 @@ def test_copies_show_only_their_own_light(baked_kinds):
     shown = {}
     for copy in baked_kinds["copies"]:
         shown.setdefault(copy["name"], []).append(bool(copy["shown"].all()))
-    for name in ("Floor", "Stack", "Pipe", "Sign", "Block", "Block Twin", "Mirrored Block", "Props A / Crate",
-                 "Props B / Crate", "Pebble"):
+    for name in ("Floor", "Stack", "Pipe", "Sign", "Block", "Block Twin", "Mirrored Block", "Crate",
+                 "Props A / Crate", "Props B / Crate", "Pebble"):
         assert shown[name] == [True], (name, shown[name])
     for name in ("Scatter / Pebble", "Emitter / Pebble", "Shell", "Blob"):
         assert not any(shown[name]), (name, shown[name])
-    a = next(c for c in baked_kinds["copies"] if c["name"] == "Props A / Crate")["uv"]
-    b = next(c for c in baked_kinds["copies"] if c["name"] == "Props B / Crate")["uv"]
-    assert a.min(axis=0)[0] > b.max(axis=0)[0] or b.min(axis=0)[0] > a.max(axis=0)[0] or \
-        a.min(axis=0)[1] > b.max(axis=0)[1] or b.min(axis=0)[1] > a.max(axis=0)[1]
+    crates = [next(c for c in baked_kinds["copies"] if c["name"] == name)["uv"]
+              for name in ("Crate", "Props A / Crate", "Props B / Crate")]
+    for i, a in enumerate(crates):  # the object and its two collection copies: three rectangles apart
+        for b in crates[i + 1:]:
+            assert a.min(axis=0)[0] > b.max(axis=0)[0] or b.min(axis=0)[0] > a.max(axis=0)[0] or \
+                a.min(axis=0)[1] > b.max(axis=0)[1] or b.min(axis=0)[1] > a.max(axis=0)[1]
     lines = baked_kinds["report"]["accounts"]
     assert {line["status"] for line in lines} == {"baked", "lighting only", "excluded"}
 
