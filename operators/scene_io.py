@@ -19,6 +19,7 @@ import numpy as np
 from ..radiosity_addon.lightmap import parametrize
 from ..radiosity_addon.scene import Scene, Surface
 from ..radiosity_addon.settings import BakeInputError, BakeSettings
+from . import names
 from .scene_geometry import item_surface, merge_surfaces
 from .scene_items import Account, Item, flatten
 from .scene_lights import lamp_from_light, lamp_skip_reason, read_world
@@ -63,7 +64,9 @@ def scene_extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float]:
     """Surface area and bounding-box diagonal, in world units, of what the view layer renders as
     surfaces (evaluated: modifiers and instances included; area exact for uniform scale): what the
     quality presets and the pre-bake estimate need, cheap enough to run while drawing the panel."""
-    depsgraph = view_layer.depsgraph
+    # the context's evaluated depsgraph (a view layer's own may be unevaluated: bpy 4.2 crashes walking it)
+    context = bpy.context
+    depsgraph = context.evaluated_depsgraph_get() if context.view_layer == view_layer else view_layer.depsgraph
     area, low, high = 0.0, np.full(3, np.inf), np.full(3, -np.inf)
     areas: dict[int, float] = {}
     for instance in depsgraph.object_instances:
@@ -125,7 +128,7 @@ def read_scene(context: bpy.types.Context, settings: BakeSettings | None = None)
     """
     view_layer = context.view_layer
     if settings is None:
-        settings = getattr(context.scene, "radiosity").to_settings(view_layer)
+        settings = getattr(context.scene, names.SCENE_PROPERTY).to_settings(view_layer)
     flat = flatten(context)
     notes: list[str] = list(flat.notes)
     accounts = list(flat.accounts)

@@ -177,6 +177,7 @@ def _lightmap_reason(obj: bpy.types.Object, parent: bpy.types.Object | None, cop
         return (f"a geometry-nodes (or vertex/face) instance {source}made by '{parent.name}': instances share "
                 "their source's mesh and coordinates, so none can hold a lightmap of its own")
     if _is_holdout(obj) or (parent is not None and _is_holdout(parent)):
+        # checked: a Cycles Diffuse bake of a floor under a holdout emitter is the same as without holdout
         return "a holdout: Cycles renders a hole there but lights the others with it"
     if obj.name in indirect or (parent is not None and parent.name in indirect):
         return "in an Indirect Only collection: Cycles does not show it, only its light"
@@ -204,6 +205,9 @@ def render_differences(obj: bpy.types.Object) -> list[str]:
             render = modifier.render_levels
             if viewport != render:
                 found.append(f"'{modifier.name}' has {render} render levels, {viewport} in the viewport")
+    data = obj.data
+    if obj.type in ("CURVE", "FONT") and data.render_resolution_u not in (0, data.resolution_u):
+        found.append(f"its render resolution is {data.render_resolution_u}, {data.resolution_u} in the viewport")
     return found
 
 
@@ -259,7 +263,7 @@ def flatten(context: bpy.types.Context) -> Flattened:
             if kind == "own":
                 excluded[obj.name] = "no faces"
             continue
-        if kind == "own" and obj.type == "MESH":
+        if kind == "own" and obj.type in CARRIES_LIGHTMAP:
             differences = render_differences(obj)
             if differences:
                 out.notes.append(f"object '{obj.name}': baked as the viewport shows it; {'; '.join(differences)}: "
