@@ -5,7 +5,7 @@ A floor under a sun with N particle copies of a small cube (lighting only: each 
 into one surface) and N/10 collection instances of a bevelled box (each baked into its own
 rectangle). Medians of 3 reads; one engine bake per N (its time is the denominator).
 
-    .venv/bin/python bench/scene_read_bench.py [--counts 100 1000 4000]
+    .venv/bin/python bench/scene_read_bench.py [--counts 100 1000] [--spacing 0.3]
 
 writes docs/scene_read_bench.json.
 """
@@ -42,6 +42,7 @@ def build(count: int) -> None:
     settings = emitter.particle_systems[0].settings
     settings.type, settings.count, settings.hair_length = "HAIR", count, 0.05
     settings.render_type, settings.instance_object = "OBJECT", grain
+    settings.particle_size = 1.0
     props = bpy.data.collections.new("Props")
     bpy.ops.mesh.primitive_cube_add(size=0.3)
     box = bpy.context.object
@@ -60,8 +61,8 @@ def build(count: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--counts", type=int, nargs="+", default=[100, 1000, 4000])
-    parser.add_argument("--spacing", type=float, default=0.2)
+    parser.add_argument("--counts", type=int, nargs="+", default=[100, 1000])
+    parser.add_argument("--spacing", type=float, default=0.3)
     args = parser.parse_args()
     import bpy
 
@@ -90,8 +91,8 @@ def main() -> None:
                    vpls=result.report.vpl_count)
         print(json.dumps(row))
         rows.append(row)
-    out = REPO / "docs" / "scene_read_bench.json"
-    out.write_text(json.dumps({"spacing": args.spacing, "rows": rows}, indent=2) + "\n")
+        out = REPO / "docs" / "scene_read_bench.json"  # after each row: a long run keeps what it measured
+        out.write_text(json.dumps({"spacing": args.spacing, "rows": rows}, indent=2) + "\n")
     print(f"wrote {out}")
 
 

@@ -14,7 +14,7 @@ import time
 from dataclasses import asdict
 
 import bpy
-from bpy.props import IntProperty
+from bpy.props import IntProperty, StringProperty
 
 from ..radiosity_addon import bake as engine
 from ..radiosity_addon.settings import BakeCancelled, BakeInputError
@@ -30,10 +30,11 @@ class BakeJob:
     current: "BakeJob | None" = None  # the running modal bake, for the Cancel button
     last: "BakeJob | None" = None  # the latest job, finished or not (tests read how it ended)
 
-    def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1) -> None:
+    def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1, cancel_at: str = "") -> None:
         self.read = read
         self.settings = settings
         self.cancel_after_checks = cancel_after_checks
+        self.cancel_at = cancel_at
         self.checks = 0
         self.cancelled = False
         self.cancelled_in: str | None = None  # the phase the testing hook cancelled in
@@ -49,9 +50,11 @@ class BakeJob:
 
     def _should_cancel(self) -> bool:
         self.checks += 1
-        if 0 <= self.cancel_after_checks < self.checks and not self.cancelled:
+        latest = self.latest
+        reached = bool(self.cancel_at) and latest is not None and (latest.phase == self.cancel_at or latest.detail.startswith(self.cancel_at))
+        if (0 <= self.cancel_after_checks < self.checks or reached) and not self.cancelled:
             self.cancelled = True
-            self.cancelled_in = self.latest.phase if self.latest is not None else "checks"
+            self.cancelled_in = f"{latest.phase}: {latest.detail}" if latest is not None else "checks"
         return self.cancelled
 
     def run(self) -> None:
@@ -74,16 +77,23 @@ class BakeJob:
         if self.latest is None:
             return f"Radiosity: preparing ({elapsed:.0f} s)  Esc to cancel"
         p = self.latest
-        if p.done is not None:
-            return f"Radiosity: {p.phase} {100 * p.done:.0f}% ({elapsed:.0f} s)  Esc to cancel"
-        return (f"Radiosity: {p.phase}, {p.shots} shots, residual {100 * p.residual:.2f}% "
-                f"({elapsed:.0f} s)  Esc to cancel")
+        left = f", about {p.seconds_left:.0f} s left" if p.seconds_left is not None else ""
+        return f"Radiosity: {p.phase} {100 * p.fraction:.0f}%{left} ({elapsed:.0f} s)  Esc to cancel"
 
 
 def _error_text(error: BaseException) -> str:
+    """One line naming what is at fault."""
     if isinstance(error, BakeInputError):
-        return str(error)
-    return f"bake failed: {type(error).__name__}: {error}"
+        return " ".join(str(error).split())
+    if isinstance(error, MemoryError):
+        return "the bake ran out of memory; use a larger Spacing or a coarser Quality"
+    return f"bake failed: {type(error).__name__}: {' '.join(str(error).split())}"
+
+
+def _was_cancelled(job: BakeJob) -> bool:
+    if isinstance(job.error, (BakeCancelled, KeyboardInterrupt)):
+        return True
+    return job.error is None and job.cancelled and job.result is None
 
 
 def _store_report(props, result, read: SceneRead, objects: list[dict]) -> None:
@@ -101,6 +111,11 @@ def _store_report(props, result, read: SceneRead, objects: list[dict]) -> None:
     props.last_seconds = float(report.total_seconds)
     props.last_stop_reason = str(report.stop_reason)
     props.last_effects = "\n".join(effect.describe() for effect in report.effects)
+    names_without = {read.scene.surfaces[lit.surface_index].name for lit in read.lit
+                     if result.lightmaps[lit.surface_index] is None}  # the engine skipped them (no area)
+    for account in read.accounts:
+        if account.name in names_without:
+            account.status, account.reason = "excluded", "no surface area to bake"
     not_baked = set(read.skipped)  # listed apart (props.last_not_baked)
     props.last_skipped = "\n".join([line for line in report.skipped if line not in not_baked] + list(report.notes))
     props.last_not_baked = "\n".join(read.skipped)
@@ -112,11 +127,11 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
     props = getattr(context.scene, names.SCENE_PROPERTY)
     props.is_baking = False
     props.progress_text = ""
-    if isinstance(job.error, BakeCancelled) or (job.error is None and job.cancelled and job.result is None):
+    if _was_cancelled(job):
         operator.report({"WARNING"}, "Radiosity bake cancelled; nothing was changed")
         return {"CANCELLED"}
     if job.error is not None:
-        if not isinstance(job.error, BakeInputError):
+        if not isinstance(job.error, (BakeInputError, MemoryError)):
             log.exception("bake failed", exc_info=job.error)
         operator.report({"ERROR"}, _error_text(job.error))
         return {"CANCELLED"}
@@ -127,7 +142,8 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
         operator.report({"ERROR"}, f"writing the bake failed: {error}")
         return {"CANCELLED"}
     _store_report(props, job.result, job.read, objects)
-    views.store_points(context.scene, job.result)
+    views.store_points(context.scene, job.result, job.read.scene)
+    props.view = "BAKED"  # a new bake shows itself, whatever view was chosen before
     report = job.result.report
     operator.report({"INFO"}, f"Radiosity baked {len(objects)} objects: {report.vpl_count} points, "
                               f"{report.solve_summary()}, residual {100 * report.residual:.2f}%, "
@@ -137,14 +153,18 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
 
 def _prepare(context: bpy.types.Context, operator: bpy.types.Operator) -> BakeJob | None:
     props = getattr(context.scene, names.SCENE_PROPERTY)
-    settings = props.to_settings(context.view_layer)
     try:
+        settings = props.to_settings(context.view_layer)
         settings.validate()
         read = read_scene(context, settings)
     except BakeInputError as error:
-        operator.report({"ERROR"}, str(error))
+        operator.report({"ERROR"}, _error_text(error))
         return None
-    return BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks)
+    except Exception as error:  # noqa: BLE001 - a bug reading the scene: still one line in the report
+        log.exception("reading the scene failed")
+        operator.report({"ERROR"}, f"reading the scene failed: {type(error).__name__}: {' '.join(str(error).split())}")
+        return None
+    return BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks, cancel_at=operator.cancel_at)
 
 
 def _redraw(context: bpy.types.Context) -> None:
@@ -164,6 +184,10 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
     cancel_after_checks: IntProperty(
         name="Cancel After Checks", default=-1, options={"HIDDEN", "SKIP_SAVE"},
         description="Testing hook: answer 'cancel' once the engine has asked this many times (-1: never)",
+    )
+    cancel_at: StringProperty(
+        name="Cancel At", default="", options={"HIDDEN", "SKIP_SAVE"},
+        description="Testing hook: answer 'cancel' once the engine reports this phase, or a step starting with this",
     )
 
     @classmethod
@@ -205,12 +229,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             text = job.status()
             props.progress_text = text.replace("  Esc to cancel", "")
             if job.latest is not None:
-                threshold = job.settings.threshold or 0.004
-                residual = max(job.latest.residual, 1e-12)
-                # progress on a log scale from residual 1 down to the threshold
-                import math
-
-                props.progress = min(1.0, max(0.0, math.log(residual) / math.log(threshold)))
+                props.progress = job.latest.fraction
             context.workspace.status_text_set(text)
             _redraw(context)
             return {"RUNNING_MODAL"}
@@ -253,7 +272,7 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
         touched = result_io.clear(context.scene)
         props = getattr(context.scene, names.SCENE_PROPERTY)
         for name in ("last_vpls", "last_shots", "last_solve", "last_residual", "last_seconds", "last_stop_reason",
-                     "last_effects", "last_skipped", "last_not_baked", "last_report_json"):
+                     "last_effects", "last_skipped", "last_not_baked", "last_report_json", "view"):
             props.property_unset(name)
         views.store_points(context.scene, None)
         self.report({"INFO"}, f"Radiosity cleared ({touched} items)")

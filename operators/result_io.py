@@ -234,22 +234,38 @@ def _check(read: SceneRead) -> None:
                 raise ValueError(f"material '{material_name}' was removed during the bake; bake again")
 
 
+def exr_path(blend_path: str) -> str:
+    """Where Save EXR puts the lightmap: a 'radiosity' folder beside the saved .blend."""
+    return os.path.join(os.path.dirname(os.path.abspath(blend_path)), "radiosity", names.IMAGE.replace(" ", "_") + ".exr")
+
+
+def save_lightmap_exr(image: bpy.types.Image, path: str, write_to: str | None = None) -> None:
+    """Save the lightmap as OpenEXR; `path` becomes the image's file path. The bytes go to `write_to`
+    instead when the caller moves that file to `path` itself (scripts/bake.py stages its outputs)."""
+    image.filepath_raw = path
+    image.file_format = "OPEN_EXR"
+    image.save(filepath=write_to or path)
+
+
 def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool = False,
                  store: str = "irradiance") -> list[dict]:
     """Write a successful bake into the file; returns [{name, instancer, image}] per baked surface."""
     _check(read)
     lightmaps = result.lightmaps
+    baked = [lit for lit in read.lit if lightmaps[lit.surface_index] is not None]  # the engine skips zero-area ones
+    if not baked:
+        raise ValueError("no object got a lightmap")
     sizes = {lit.surface_index: (lightmaps[lit.surface_index].width, lightmaps[lit.surface_index].height)
-             for lit in read.lit}
-    places = layout(read.lit, sizes)
+             for lit in baked}
+    places = layout(baked, sizes)
     width, height = places.size
     atlas = np.zeros((height, width, 4), dtype=np.float32)
-    for lit in read.lit:
+    for lit in baked:
         lm = lightmaps[lit.surface_index]
         x, y = places.surface_origin[lit.surface_index]
         atlas[y:y + lm.height, x:x + lm.width] = lm.pixels
     templates: dict[str, np.ndarray] = {}  # object -> (L, 2) atlas coordinates of its corners
-    for lit in sorted(read.lit, key=lambda s: (s.instancer is not None, s.surface_index)):
+    for lit in sorted(baked, key=lambda s: (s.instancer is not None, s.surface_index)):
         if lit.object_name in templates:
             continue
         lm = lightmaps[lit.surface_index]
@@ -261,11 +277,9 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
     image.pixels.foreach_set(atlas.ravel())
     image.update()
     if save_exr and bpy.data.filepath:
-        folder = os.path.join(os.path.dirname(bpy.data.filepath), "radiosity")
-        os.makedirs(folder, exist_ok=True)
-        image.filepath_raw = os.path.join(folder, names.IMAGE.replace(" ", "_") + ".exr")
-        image.file_format = "OPEN_EXR"
-        image.save()
+        path = exr_path(bpy.data.filepath)
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        save_lightmap_exr(image, path)
     image.pack()
 
     writer = wiring.writer_group()
@@ -305,7 +319,7 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
             _remove_wiring(obj)
     _remove_unused_carriers(carriers)
 
-    used = {name for lit in read.lit for name in lit.materials if name is not None}
+    used = {name for lit in baked for name in lit.materials if name is not None}
     for name in sorted(used):
         material_read, mean = read.materials[name]
         wiring.wire_material(bpy.data.materials[name], group, material_read, mean)
@@ -317,7 +331,7 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
     apply_view(scene)
     surfaces = read.scene.surfaces
     return [{"name": surfaces[lit.surface_index].name, "object": lit.object_name, "instancer": lit.instancer,
-             "image": image.name} for lit in read.lit]
+             "image": image.name} for lit in baked]
 
 
 def clear(scene: bpy.types.Scene) -> int:

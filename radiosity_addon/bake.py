@@ -1,7 +1,6 @@
 """The bake pipeline: checks -> lightmap UVs -> VPLs -> effect decisions -> shooting -> lightmaps."""
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass, replace
 from typing import Callable
@@ -12,11 +11,18 @@ from .effects import decide, decide_effects, reachable_patches
 from .lightmap import parametrize
 from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls, share_coincident
-from .direct import area_lamp_polygon, lamp_irradiance, sky_irradiance
+from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon, emitter_irradiance, lamp_irradiance, sky_irradiance
 from .materials import vpl_colours
-from .scene import AREA_SHAPES, LAMP_KINDS, Lamp, Scene, Surface
-from .settings import BakeCancelled, BakeInputError, BakeSettings
-from .solver import FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
+from .scene import Scene, Surface
+from .checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
+from .settings import BakeSettings
+from .progress import SECONDS_PER_ENTRY, SECONDS_PER_LINK, SECONDS_PER_PAIR, SECONDS_PER_RAY, SECONDS_PER_TEXEL, Previewer, Progress, Tracker
+from .solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
+from .prepare import prepare
+from .receivers import Receivers, texel_receivers
+from .texel_light import emitter_set, gather_stencil, interpolation_stencil
+from .elements import cluster_elements, triangles_per_texel
+from .geometry import triangle_normals
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
 from .visibility import RAY_OFFSET, Visibility
 
@@ -24,23 +30,6 @@ from .visibility import RAY_OFFSET, Visibility
 # reflectors has no finite solution, and Blender's "white" base colour is exactly 1.0.
 REFLECTANCE_CAP = 0.999
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709, for solving coloured scenes in grey
-# VPL arrays, footprints, and the cluster and pair links of the hierarchical solve with its walk's
-# temporaries: tracemalloc's peak over a bake was 34 KB per VPL at 3k VPLs and 43 KB at 9.4k; the
-# process's peak resident set (Embree's BVH and the interpreter included) was 82-90 KB per VPL at
-# 70.7k over two runs (links per VPL grow slowly with N).
-BYTES_PER_VPL = 96 * 1024
-BYTES_PER_TEXEL = 64  # float64 splat, dilation and float32 RGBA
-
-
-@dataclass
-class Progress:
-    """Sent to the progress callback: phase name, shots so far (a matrix gather counts as one shot
-    per VPL), the residual bound, and for the form-factor phase the share of it done."""
-
-    phase: str
-    shots: int
-    residual: float
-    done: float | None = None
 
 
 @dataclass
@@ -53,109 +42,6 @@ class BakeResult:
     vpl_positions: np.ndarray
     vpl_radiosity: np.ndarray
     vpl_surface: np.ndarray
-
-
-def _surface_area(surface: Surface) -> np.ndarray:
-    tris, patch_of_tri = surface.triangles()
-    corners = surface.positions[tris]
-    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
-    per_patch = np.zeros(surface.patch_count)
-    np.add.at(per_patch, patch_of_tri, area)
-    return per_patch
-
-
-def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
-    """Raise BakeInputError naming the object or setting at fault, before any heavy work.
-    Reflectance in (REFLECTANCE_CAP, 1] will be clamped to the cap (noted when the VPLs are placed)."""
-    settings.validate()
-    if not scene.surfaces:
-        raise BakeInputError("the scene has no visible mesh object with faces to bake")
-    total_area = 0.0
-    texels = 0
-    has_emitter = False
-    for surface in scene.surfaces:
-        name = surface.name
-        if surface.patch_count == 0:
-            raise BakeInputError(f"object '{name}' has no faces")
-        if not np.isfinite(surface.positions).all():
-            raise BakeInputError(f"object '{name}' has NaN or infinite vertex positions")
-        corners = surface.patch_corners
-        used = np.where(corners < 0, 0, corners)
-        if corners.min(initial=0) < -1 or used.max(initial=0) >= len(surface.positions):
-            raise BakeInputError(f"object '{name}' has faces that index missing vertices")
-        for label, values in (("reflectance", surface.reflectance), ("emission", surface.emission)):
-            if not np.isfinite(values).all():
-                raise BakeInputError(f"object '{name}' has a NaN or infinite {label}")
-            if (values < 0).any():
-                raise BakeInputError(f"object '{name}' has a negative {label}")
-        if (surface.reflectance > 1.0).any():
-            raise BakeInputError(f"object '{name}' has a reflectance above 1, which would create energy")
-        _check_textures(surface)
-        area = _surface_area(surface)
-        if not area.sum() > 0:
-            raise BakeInputError(f"object '{name}' has zero surface area")
-        if surface.lightmap_uv is not None and (surface.lightmap_size is None or min(surface.lightmap_size) < 1):
-            raise BakeInputError(f"object '{name}' has lightmap UVs but no lightmap size")
-        has_emitter |= bool((surface.emission.max(axis=1) * area > 0).any())
-        total_area += float(area.sum())
-        side = np.sqrt(area.sum()) / settings.spacing
-        texels += int(4 * side * side + 64)  # atlas of padded charts; generous
-    for lamp in scene.lamps:
-        _check_lamp(lamp)
-    if not np.isfinite(scene.sky).all() or (scene.sky < 0).any():
-        raise BakeInputError("the world (sky) colour must be finite and non-negative")
-    has_light = has_emitter or any(lamp.power > 0 and lamp.colour.max() > 0 for lamp in scene.lamps) or scene.sky.max() > 0
-    if not has_light:
-        raise BakeInputError("the scene has no light: no emitting material, no lamp and no world light")
-    vpl_estimate = total_area / settings.spacing**2
-    need = vpl_estimate * BYTES_PER_VPL + texels * BYTES_PER_TEXEL
-    limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else _memory_limit()
-    if need > limit:
-        raise BakeInputError(
-            f"setting 'spacing' = {settings.spacing:g} needs about {vpl_estimate:,.0f} VPLs and "
-            f"{need / 2**30:.1f} GiB, more than the {limit / 2**30:.1f} GiB available; use a larger spacing"
-        )
-
-
-def _check_lamp(lamp: Lamp) -> None:
-    if lamp.kind not in LAMP_KINDS:
-        raise BakeInputError(f"lamp '{lamp.name}' has unknown kind {lamp.kind!r}; expected one of {LAMP_KINDS}")
-    numbers = np.concatenate([lamp.colour, lamp.position, lamp.direction, lamp.axis_u, np.asarray(lamp.size, float),
-                              [lamp.power, lamp.radius, lamp.spot_size, lamp.spot_blend]])
-    if not np.isfinite(numbers).all():
-        raise BakeInputError(f"lamp '{lamp.name}' has a NaN or infinite setting")
-    if lamp.power < 0 or (lamp.colour < 0).any() or lamp.radius < 0:
-        raise BakeInputError(f"lamp '{lamp.name}' has a negative power, colour or radius")
-    if not np.isclose(np.linalg.norm(lamp.direction), 1.0):
-        raise BakeInputError(f"lamp '{lamp.name}' has no direction")
-    if lamp.kind == "area":
-        if lamp.shape not in AREA_SHAPES:
-            raise BakeInputError(f"lamp '{lamp.name}' has unknown shape {lamp.shape!r}; expected one of {AREA_SHAPES}")
-        if min(lamp.size) <= 0 or not np.isclose(np.linalg.norm(lamp.axis_u), 1.0):
-            raise BakeInputError(f"area lamp '{lamp.name}' needs a positive size and an axis in its plane")
-
-
-def _check_textures(surface: Surface) -> None:
-    name = surface.name
-    for label in ("reflectance_texture", "emission_texture"):
-        index = getattr(surface, label)
-        if (index >= len(surface.textures)).any() or (index < -1).any():
-            raise BakeInputError(f"object '{name}' refers to a texture it does not have ({label})")
-        if (index >= 0).any() and surface.material_uv is None:
-            raise BakeInputError(f"object '{name}' has textured faces but no material UVs")
-    for texture in surface.textures:
-        if texture.size == 0 or not np.isfinite(texture).all() or (texture < 0).any():
-            raise BakeInputError(f"object '{name}' has a texture that is empty, negative, NaN or infinite")
-    if surface.material_uv is not None and not np.isfinite(surface.material_uv).all():
-        raise BakeInputError(f"object '{name}' has NaN or infinite material UVs")
-
-
-def _memory_limit() -> float:
-    try:
-        pages = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        pages = 8 * 2**30
-    return 0.75 * pages
 
 
 def _drop_unreachable(scene: Scene, vpls: VPLSet, setting: str) -> tuple[VPLSet, EffectDecision]:
@@ -213,6 +99,127 @@ def _lit_by_lamps_or_sky(scene: Scene, corners: np.ndarray, normals: np.ndarray)
     return lit
 
 
+# A surface with more patches than this per texel of the spacing is solved on clustered elements
+# (elements.py): its lightmap atlas at the spacing would hold far more texels than its area needs.
+CLUSTER_ABOVE_TRIANGLES_PER_TEXEL = 0.5
+# ... and so is one whose atlas at the spacing still holds more VPLs than this many times its area
+# over the spacing squared (a coarse mesh cut into many small charts), plus a few per chart.
+FRAGMENTED_ATLAS = 3.0
+
+
+def _surface_elements(surface: Surface, index: int, settings: BakeSettings, origin: np.ndarray):
+    """A surface's solve elements and, when they are the texels of its lightmap atlas at the
+    spacing, that atlas's UVs and size (else None: clustered elements, elements.py)."""
+    spacing = settings.spacing
+    if surface.lightmap_uv is None and triangles_per_texel(surface, spacing) > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:
+        return cluster_elements(surface, index, spacing, origin), None
+    if surface.lightmap_uv is None:
+        layout = parametrize(surface, spacing, settings.padding)
+    else:
+        layout = (surface.lightmap_uv, tuple(surface.lightmap_size))
+    sampled = replace(surface, lightmap_uv=layout[0], lightmap_size=layout[1])
+    part = place_vpls(sampled, index)
+    if surface.lightmap_uv is None and len(part) > FRAGMENTED_ATLAS * surface_area(surface).sum() / spacing**2 + 64:
+        return cluster_elements(surface, index, spacing, origin), None
+    if (sampled.reflectance_texture >= 0).any() or (sampled.emission_texture >= 0).any():
+        part.reflectance, part.emission = vpl_colours(sampled, part.patch, part.position)
+    return part, layout
+
+
+def _smooth_shaded(surface: Surface) -> bool:
+    """Whether the surface's shading normals bend away from its faces' (by more than ~2 degrees)."""
+    if surface.corner_normals is None:
+        return False
+    tris, patch_of_tri = surface.triangles()
+    normal, _ = triangle_normals(surface.positions[tris])
+    slots = surface.triangle_corner_slots()
+    shading = surface.corner_normals[patch_of_tri[:, None], slots]  # (T, 3, 3)
+    return bool((np.einsum("tkd,td->tk", shading, normal) < 0.9994).any())
+
+
+def _two_level(settings: BakeSettings, scene: Scene, clustered: bool) -> bool:
+    """Whether the light is solved on elements at the spacing and each texel lit from them: when
+    asked, or when texels are finer than the spacing, some surface is solved on clustered elements,
+    or some surface is smooth-shaded (texels then weigh light by their own shading normals)."""
+    if settings.two_level != "auto":
+        return settings.two_level == "on"
+    finer = settings.texel_size is not None and settings.texel_size < 0.99 * settings.spacing
+    return finer or clustered or any(_smooth_shaded(s) for s in scene.surfaces)
+
+
+def _as_rgb(values: np.ndarray) -> np.ndarray:
+    """(N, C) values of a solve in three channels or in grey (C = 1) as (N, 3)."""
+    return values if values.shape[1] == 3 else np.repeat(values, 3, axis=1)
+
+
+def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, tracker: Tracker):
+    """Each lightmap surface's atlas at the texel size (a surface whose elements are the texels of its
+    atlas at that size keeps that atlas; None for lighting-only surfaces) and its texels' receivers."""
+    texel_size = settings.texel_size or settings.spacing
+    parts, layouts = [], []
+    for index, surface in enumerate(scene.surfaces):
+        if not surface.lightmap:
+            layouts.append(None)
+            continue
+        if texel_size == settings.spacing and element_layouts[index] is not None:
+            uv, size = element_layouts[index]
+        else:
+            uv, size = parametrize(surface, texel_size, settings.padding)
+        layouts.append((uv, size))
+        parts.append(texel_receivers(replace(surface, lightmap_uv=uv, lightmap_size=size), index))
+        tracker.tell(0.5 + 0.5 * (index + 1) / len(scene.surfaces), "lightmap UVs")
+    return layouts, Receivers.concatenate(parts) if parts else None
+
+
+def _direct_light(scene: Scene, at: ReceivingPoints, emitters, visibility: Visibility | None, full: Visibility | None,
+                  tracker: Tracker, share: tuple[float, float]) -> np.ndarray:
+    """(N, 3) irradiance from lamps, sky and emitting surfaces at the points."""
+    incoming = np.zeros((len(at.points), 3))
+    steps = [lamp for lamp in scene.lamps if lamp.power > 0] + (["sky"] if scene.sky.max() > 0 else []) + (["emitters"] if len(emitters) else [])
+    for k, step in enumerate(steps):
+        if step == "sky":
+            incoming += sky_irradiance(scene.sky, at, full)
+        elif step == "emitters":
+            incoming += emitter_irradiance(emitters, at, visibility)
+        else:
+            incoming += lamp_irradiance(step, at, full, seed=scene.lamps.index(step))
+        tracker.tell(share[0] + (share[1] - share[0]) * (k + 1) / len(steps), "direct light")
+    return incoming
+
+
+def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.ndarray, value: np.ndarray,
+               dilation: int) -> list[Lightmap | None]:
+    """One lightmap per surface (None where it has no layout): `value` (M, 3) splatted into texel
+    `texel` (M,) of the lightmap of surface `surface_of` (M,), grown `dilation` texels past its charts."""
+    lightmaps: list[Lightmap | None] = []
+    for index, (surface, layout) in enumerate(zip(scene.surfaces, layouts)):
+        if layout is None or not surface.lightmap:
+            lightmaps.append(None)
+            continue
+        uv, (width, height) = layout
+        mine = surface_of == index
+        image, covered = splat_radiance(width, height, texel[mine], value[mine])
+        if dilation:
+            image, covered = dilate(image, covered, dilation)
+        lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
+    return lightmaps
+
+
+def _without_empty_surfaces(scene: Scene, report: BakeReport) -> tuple[Scene, list[int]]:
+    """The scene without surfaces that have no faces or no area (each skipped with a report line,
+    unless none is left: then the checks refuse the scene), and the indices of those kept."""
+    kept = []
+    for index, surface in enumerate(scene.surfaces):
+        finite = np.isfinite(surface.positions).all()
+        if finite and (surface.patch_count == 0 or not surface_area(surface).sum() > 0):
+            report.skipped.append(f"object '{surface.name}': no faces with any area, nothing to bake")
+        else:
+            kept.append(index)
+    if not kept or len(kept) == len(scene.surfaces):
+        return scene, list(range(len(scene.surfaces)))
+    return Scene([scene.surfaces[i] for i in kept], scene.lamps, scene.sky), kept
+
+
 def _light_decisions(scene: Scene, textured: bool) -> list[EffectDecision]:
     """Lamps, sky and textures are simulated exactly when the scene has them."""
     lamps = [lamp for lamp in scene.lamps if lamp.power > 0 and lamp.colour.max() > 0]
@@ -228,10 +235,17 @@ def bake(
     settings: BakeSettings,
     progress: Callable[[Progress], None] | None = None,
     should_cancel: Callable[[], bool] | None = None,
+    preview: Callable[[list[Lightmap | None], str], None] | None = None,
 ) -> BakeResult:
-    """Bake diffuse radiosity of every surface into its lightmap. Never modifies the inputs'
-    geometry; raises BakeInputError on bad input and BakeCancelled when should_cancel() says so."""
+    """Bake the diffuse light of every surface into its lightmap. Never modifies the inputs'
+    geometry; raises BakeInputError on bad input and BakeCancelled when should_cancel() says so.
+    progress(Progress) follows the phases (progress.py); preview(lightmaps, phase) receives the
+    lightmaps so far, about once a second, while the light is being solved. A time limit covers
+    the whole bake: when it passes, the bake returns the light it has, never less than the
+    direct light, and its report says so."""
     report = BakeReport()
+    tracker = Tracker(progress, should_cancel, settings.time_limit)
+    previews = Previewer(preview, tracker.started)
     clock = time.perf_counter()
 
     def phase_done(name: str) -> None:
@@ -240,46 +254,40 @@ def bake(
         report.seconds[name] = report.seconds.get(name, 0.0) + now - clock
         clock = now
 
-    def tell(phase: str, shots: int = 0, residual: float = 1.0) -> None:
-        if should_cancel is not None and should_cancel():
-            raise BakeCancelled("bake cancelled")
-        if progress is not None:
-            progress(Progress(phase, shots, residual))
-
+    tracker.begin("Preparing")
+    surface_count = len(scene.surfaces)
+    scene, baked = _without_empty_surfaces(scene, report)
     check_scene(scene, settings, report.notes)
+    prepared, notes, tracer = prepare(scene)
+    scene = prepared.scene
+    report.notes += notes
     phase_done("check")
 
-    tell("lightmap UVs")
-    uvs: list[tuple[np.ndarray, tuple[int, int]]] = []
-    for surface in scene.surfaces:
-        if surface.lightmap_uv is None:
-            uvs.append(parametrize(surface, settings.spacing, settings.padding))
-        else:
-            uvs.append((surface.lightmap_uv, tuple(surface.lightmap_size)))
-        tell("lightmap UVs")
-    phase_done("lightmap")
-
+    corners = np.concatenate([s.positions for s in scene.surfaces])
+    low = corners.min(axis=0)
+    uvs: list[tuple[np.ndarray, tuple[int, int]] | None] = []
     parts = []
-    for index, (surface, (uv, size)) in enumerate(zip(scene.surfaces, uvs)):
-        sampled = replace(surface, lightmap_uv=uv, lightmap_size=size)
-        part = place_vpls(sampled, index)
-        if (sampled.reflectance_texture >= 0).any() or (sampled.emission_texture >= 0).any():
-            part.reflectance, part.emission = vpl_colours(sampled, part.patch, part.position)
+    for index, surface in enumerate(scene.surfaces):
+        part, layout = _surface_elements(surface, index, settings, low)
+        uvs.append(layout)
         if (part.reflectance > REFLECTANCE_CAP).any():  # flat or textured (a texture times a factor)
             report.notes.append(f"object '{surface.name}': reflectance above {REFLECTANCE_CAP} clamped to {REFLECTANCE_CAP}")
         part.reflectance = np.minimum(part.reflectance, REFLECTANCE_CAP)
         parts.append(part)
+        tracker.tell(0.3 * (index + 1) / len(scene.surfaces), "lightmap UVs")
+    two_level = _two_level(settings, scene, any(layout is None for layout in uvs))
+    phase_done("lightmap")
+
     # Coincident layers (duplicated faces, an emitter laid on its ceiling) shoot as one surface; planes
     # closer than the visibility ray offset are one plane, since rays cannot tell them apart.
-    corners = np.concatenate([s.positions for s in scene.surfaces])
-    diagonal = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0))) or 1.0
+    diagonal = float(np.linalg.norm(corners.max(axis=0) - low)) or 1.0
     vpls = share_coincident(VPLSet.concatenate(parts), RAY_OFFSET * diagonal)
     vpls, unreachable = _drop_unreachable(scene, vpls, settings.unreachable)
     report.vpl_count = len(vpls)
     report.patch_count = sum(s.patch_count for s in scene.surfaces)
     tris, tri_patch, patch_base = scene.triangles()
     phase_done("sampling")
-    tell("effects")
+    tracker.tell(0.35, "effects")
 
     light_colours = np.array([lamp.colour for lamp in scene.lamps if lamp.power > 0] + [scene.sky]).reshape(-1, 3)
     effects, blockers, shadowing = decide_effects(vpls, tris, settings.visibility, settings.colour, settings.interreflection, light_colours)
@@ -292,71 +300,129 @@ def bake(
         forced=settings.threshold is not None,
     )
     report.effects = [unreachable, *effects.values(), convergence]
-    if effects["colour"].enabled:
-        reflectance, emission = vpls.reflectance, vpls.emission
-    else:
-        reflectance = (vpls.reflectance @ LUMINANCE)[:, None]
-        emission = (vpls.emission @ LUMINANCE)[:, None]
+    colour = effects["colour"].enabled
     visibility = Visibility(tris[blockers], diagonal, tri_patch[blockers]) if effects["occlusion"].enabled and blockers.any() else None
     # The dense factor matrix may take half of what the memory check allows less what the VPLs
     # already hold, at most its own cap; otherwise the solve shoots (memory O(N)).
-    limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else _memory_limit()
+    limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else memory_limit()
     kernel = ShotKernel(vpls, visibility, matrix_bytes=int(min(FACTOR_MATRIX_BYTES, 0.5 * limit - BYTES_PER_VPL * len(vpls))),
-                        patch_ids=patch_base[vpls.surface] + vpls.patch, should_cancel=should_cancel)
+                        patch_ids=patch_base[vpls.surface] + vpls.patch, should_cancel=should_cancel, probed=vpls.exact_footprint)
     vpls = kernel.vpls  # footprints partly inside closed objects moved to their open part
     report.effects += _light_decisions(scene, textured=any((s.reflectance_texture >= 0).any() or (s.emission_texture >= 0).any() for s in scene.surfaces))
-    direct = np.zeros((len(vpls), 3))
-    if scene.lamps or scene.sky.max() > 0:
-        # Lamps and the sky may lie outside every convex region: their rays see every triangle that
-        # lies in front of some surface, even in a convex enclosure.
-        full = Visibility(tris[shadowing], diagonal) if shadowing.any() else None
-        for number, lamp in enumerate(scene.lamps):
-            if lamp.power > 0:
-                direct += lamp_irradiance(lamp, vpls.position, vpls.normal, full, seed=number)
-                tell("lamps")
-        if scene.sky.max() > 0:
-            direct += sky_irradiance(scene.sky, vpls.position, vpls.normal, full)
-        report.rays_cast += full.rays_cast if full is not None else 0
-    direct_light = vpls.reflectance * direct if effects["colour"].enabled else (vpls.reflectance * direct) @ LUMINANCE[:, None]
+    # Lamps and the sky may lie outside every convex region: their rays see every triangle that
+    # lies in front of some surface, even in a convex enclosure.
+    full = Visibility(tris[shadowing], diagonal) if (scene.lamps or scene.sky.max() > 0) and shadowing.any() else None
+    layouts, receivers = (_texel_layouts(scene, settings, uvs, tracker) if two_level else (uvs, None))
+    emitters = emitter_set(scene, vpls) if two_level else None
     phase_done("effects")
 
-    rule = StopRule(settings.threshold, settings.max_shots, settings.time_limit)
+    count = len(vpls)
+    texels = len(receivers) if receivers is not None else 0
+    rays = SOFT_SAMPLES * sum(lamp.power > 0 for lamp in scene.lamps) + (SKY_SAMPLES if scene.sky.max() > 0 else 0)
+    rays += 64 if emitters is not None and len(emitters) else 0
+    dense = count <= DENSE_UP_TO
+    tracker.plan(direct=rays * (texels or count) * SECONDS_PER_RAY,
+                 assembly=0.5 * count * count * SECONDS_PER_PAIR if dense else 1000 * count * SECONDS_PER_LINK,
+                 solve=14 * (count * count if dense else 1000 * count) * SECONDS_PER_ENTRY,
+                 write=(texels or count) * SECONDS_PER_TEXEL)
+
+    tracker.begin("Direct light")
+    element_points = ReceivingPoints.at(vpls.position, vpls.normal)
+    if two_level:
+        # Elements take their direct light from every source as the texels do; the solve then
+        # carries only reflected light, B - E.
+        at = ReceivingPoints(receivers.position, receivers.shading, receivers.sub_points, receivers.normal)
+        texel_direct = _direct_light(scene, at, emitters, visibility, full, tracker, (0.0, 0.8))
+        # An element's direct light is its mean over the element (its footprint's Gauss points).
+        points, weights = kernel.area_points()
+        flat = ReceivingPoints.at(points.reshape(-1, 3), np.repeat(vpls.normal, points.shape[1], axis=0))
+        direct = np.einsum("np,npc->nc", weights, _direct_light(scene, flat, emitters, visibility, full, tracker, (0.8, 0.9))
+                           .reshape(count, points.shape[1], 3))
+        stencil, weak = interpolation_stencil(receivers, vpls, settings.spacing, visibility)
+        gathering = gather_stencil(receivers, weak, vpls, settings.spacing, tracer)
+        report.gathering_texels = len(weak)
+        report.texel_count = texels
+        texel_albedo = np.minimum(receivers.reflectance, REFLECTANCE_CAP)
+
+        def texel_value(incoming: np.ndarray) -> np.ndarray:
+            return incoming if settings.store == "irradiance" else receivers.emission + texel_albedo * incoming
+
+        def texel_preview(reflected: np.ndarray | None, gathered: np.ndarray | None, dilation: int = 0) -> list:
+            """Texels lit directly plus, given the elements' reflected radiosity B - E and the
+            irradiance F (B - E) it gives them, their bounced light."""
+            incoming = texel_direct
+            if reflected is not None:
+                incoming = incoming + stencil.apply(_as_rgb(gathered)) + gathering.apply(_as_rgb(reflected))
+            return _lightmaps(scene, layouts, receivers.surface, receivers.texel, texel_value(incoming), dilation)
+
+        previews.show(lambda: texel_preview(None, None), "Direct light", force=True)
+    else:
+        direct = _direct_light(scene, element_points, EmitterSet.empty(), visibility, full, tracker, (0.0, 1.0))
+    report.rays_cast += full.rays_cast if full is not None else 0
+    report.direct_power = float(vpls.area @ (vpls.reflectance * direct).sum(axis=1))
+    phase_done("direct")
+
+    tracker.begin("Bounces")
+    reflectance = vpls.reflectance if colour else (vpls.reflectance @ LUMINANCE)[:, None]
+    emission = (vpls.emission if colour else (vpls.emission @ LUMINANCE)[:, None]) * (0.0 if two_level else 1.0)
+    direct_light = vpls.reflectance * direct if colour else (vpls.reflectance * direct) @ LUMINANCE[:, None]
+    open_share = kernel.open_share[:, None]
+
+    def on_iterate(x: np.ndarray, gathered: np.ndarray) -> None:
+        if two_level:
+            previews.show(lambda: texel_preview(x, gathered), "Bounces")
+        else:
+            value = _as_rgb(x) if settings.store == "radiosity" else direct + _as_rgb(gathered)
+            previews.show(lambda: _lightmaps(scene, layouts, vpls.surface, vpls.texel, value * open_share, 0), "Bounces")
+
+    rule = StopRule(settings.threshold, settings.max_shots, tracker.deadline, settings.time_limit)
+    threshold = settings.threshold or 4e-3
     result = solve(
         kernel,
         reflectance,
         emission,
         rule,
         interreflection=effects["interreflection"].enabled,
-        progress=(lambda shots, residual: progress(Progress("shooting", shots, residual))) if progress else None,
+        progress=lambda shots, residual: tracker.tell(0.5 + 0.5 * np.log(max(residual, 1e-12)) / np.log(threshold), "gathers", residual),
         should_cancel=should_cancel,
         direct=direct_light,
-        assembly_progress=(lambda done: progress(Progress("form factors", 0, 1.0, done))) if progress else None,
+        assembly_progress=lambda done: tracker.tell(0.5 * done, f"form factors {100 * done:.0f}%"),
+        on_iterate=on_iterate,
     )
+    if not two_level and "before the first bounce" in result.stop_reason:
+        # Out of time before any bounce: the emitters still shoot once, so texels get their direct light.
+        first = solve(kernel, reflectance, emission, StopRule(), interreflection=False, should_cancel=should_cancel, direct=direct_light)
+        result = replace(first, stop_reason=result.stop_reason, converged=False, residual=result.residual)
     report.shots = result.shots
     report.gathers = result.sweeps
     report.solve_method = result.method
     report.links = result.links
     report.rays_cast += result.rays_cast
-    report.direct_power = float(vpls.area @ (vpls.reflectance * direct).sum(axis=1))
     report.rays_skipped = visibility.rays_skipped if visibility is not None else 0
     report.residual = result.residual
     report.unshot_fraction = result.unshot_fraction
     report.stop_reason = result.stop_reason
     report.converged = result.converged
+    report.stopped_by_time_limit = "time limit" in result.stop_reason
     report.emitted_power = float(vpls.area @ vpls.emission.sum(axis=1))
-    radiosity = result.radiosity if result.radiosity.shape[1] == 3 else np.repeat(result.radiosity, 3, axis=1)
+    radiosity = _as_rgb(result.radiosity) + (vpls.emission if two_level else 0.0)
     phase_done("solve")
-    tell("textures", result.shots, result.residual)
 
-    lightmaps = []
-    for index, (surface, (uv, (width, height))) in enumerate(zip(scene.surfaces, uvs)):
-        if not surface.lightmap:
-            lightmaps.append(None)
-            continue
-        mine = vpls.surface == index
-        # A texel holds the mean over its area: the part inside a closed object is black.
-        image, covered = splat_radiance(width, height, vpls.texel[mine], radiosity[mine] * kernel.open_share[mine, None])
-        image, covered = dilate(image, covered, settings.dilation)
-        lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
+    tracker.begin("Writing textures")
+    if two_level:
+        bounced = result.product(result.radiosity) if result.product is not None and result.sweeps else np.zeros((count, 1))
+        lightmaps = texel_preview(result.radiosity if result.sweeps else np.zeros((count, 1)), bounced, settings.dilation)
+    else:
+        store = radiosity
+        if settings.store == "irradiance":
+            gathered = _as_rgb(result.product(result.radiosity)) if result.product is not None else np.zeros((count, 3))
+            store = direct + gathered
+        lightmaps = _lightmaps(scene, layouts, vpls.surface, vpls.texel, store * open_share, settings.dilation)
+    lightmaps = [None if lm is None else replace(lm, uv=prepared.caller_uv(index, lm.uv)) for index, lm in enumerate(lightmaps)]
+    report.previews = previews.count
+    tracker.tell(1.0, "done")
     phase_done("textures")
-    return BakeResult(lightmaps, report, vpls.position, radiosity, vpls.surface)
+    every: list[Lightmap | None] = [None] * surface_count
+    for index, lightmap in zip(baked, lightmaps):
+        every[index] = lightmap
+    return BakeResult(every, report, vpls.position + prepared.centre, radiosity, np.asarray(baked)[vpls.surface])

@@ -1,0 +1,226 @@
+"""The light of each lightmap texel when the radiosity is solved on coarser elements.
+
+Direct light (lamps, sky, emitting surfaces) is evaluated at every texel (direct.py), so shadows are
+as sharp as the texels. Bounced light varies slowly and comes from the solve: each element's
+irradiance from reflected light, F (B - E), is interpolated to the texels from the elements around
+them that face the same way, lie on the same surface sheet and are in view (one ray each, so no
+light leaks through a wall or past a contact line). A texel with too little such support (on an
+object smaller than the spacing, a column or a chair leg, whose few elements face every way) gathers
+instead: GATHER_RAYS cosine rays, each taking the reflected radiosity B - E of the element facing it
+nearest to where it lands. Both are fixed weights on the elements' values, computed once, so the
+texels follow the solve at the cost of two sparse products (the bake's previews use that).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .direct import EmitterSet
+from .geometry import tangent_frame
+from .receivers import Receivers
+from .sampling import VPLSet
+from .scene import Scene
+from .visibility import Visibility
+
+# Elements within this many spacings of a texel may give it their bounced light.
+INTERPOLATION_RADIUS = 1.5
+NEIGHBOURS = 8  # most elements a texel interpolates from
+NORMAL_COS = 0.7  # an element whose normal is further than ~45 degrees from the texel's gives nothing
+RECEIVERS_PER_CHUNK = 1 << 15  # texels whose candidates are gathered at once (bounds the temporaries)
+CANDIDATES_PER_CHUNK = 1 << 22  # (texel, element) candidate pairs at once, at most (about 300 MB of temporaries)
+SUPPORT = 0.5  # a texel whose in-view neighbours weigh less than this (one element in the same plane weighs 1) gathers
+GATHER_RAYS = 32  # rays a gathering texel casts
+MAX_EMITTER_PATCHES = 256  # emitting faces lit one by one; beyond (or textured), the emitting elements
+
+
+@dataclass
+class Stencil:
+    """Interpolation weights from elements to receivers: entry k gives receiver rows[k] the share
+    weights[k] of element cols[k]'s value; each receiver's weights sum to 1 (or it has none)."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    weights: np.ndarray
+    receivers: int
+
+    def apply(self, values: np.ndarray) -> np.ndarray:
+        out = np.zeros((self.receivers,) + values.shape[1:])
+        np.add.at(out, self.rows, self.weights[:, None] * values[self.cols])
+        return out
+
+
+def _cell_keys(cells: np.ndarray) -> np.ndarray:
+    return (cells[:, 0] * 2097152 + cells[:, 1]) * 2097152 + cells[:, 2]
+
+
+def _candidates(positions: np.ndarray, sorted_keys: np.ndarray, order: np.ndarray, origin: np.ndarray,
+                cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """(receiver, element) pairs of elements in the 27 grid cells around each position."""
+    base = np.floor((positions - origin) / cell).astype(np.int64)
+    rows, cols = [], []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                key = _cell_keys(base + np.array([dx, dy, dz]))
+                start = np.searchsorted(sorted_keys, key, side="left")
+                stop = np.searchsorted(sorted_keys, key, side="right")
+                count = stop - start
+                total = int(count.sum())
+                if not total:
+                    continue
+                owner = np.repeat(np.arange(len(positions)), count)
+                first = np.repeat(start - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
+                rows.append(owner)
+                cols.append(order[first + np.arange(total)])
+    if not rows:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    return np.concatenate(rows), np.concatenate(cols)
+
+
+def _element_grid(elements: VPLSet, cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sorted cell keys, the element order they sort, and the grid's origin, for `_candidates`."""
+    origin = elements.position.min(axis=0) - cell
+    keys = _cell_keys(np.floor((elements.position - origin) / cell).astype(np.int64))
+    order = np.argsort(keys, kind="stable")
+    return keys[order], order, origin
+
+
+def interpolation_stencil(receivers: Receivers, elements: VPLSet, spacing: float, visibility: Visibility | None,
+                          support: float = SUPPORT) -> tuple[Stencil, np.ndarray]:
+    """Weights that carry element values to the receivers: elements within INTERPOLATION_RADIUS
+    spacings, facing within ~45 degrees of the receiver, off its tangent plane by at most half their
+    distance (not a parallel sheet above or below), weighted by (1 - (d / R)^2)^2 times how well they
+    face the same way, the NEIGHBOURS best, and of those the ones a ray reaches. Also returns the
+    receivers whose weights sum to less than `support` (to gather instead; `gather_stencil`); their
+    rows are left out of the stencil."""
+    radius = INTERPOLATION_RADIUS * spacing
+    sorted_keys, order, origin = _element_grid(elements, radius)
+    lifted = visibility.lift(elements.position, elements.normal) if visibility is not None else None
+    per_cell = max(1.0, len(elements) / max(len(np.unique(sorted_keys)), 1))
+    chunk = int(max(1024, min(RECEIVERS_PER_CHUNK, CANDIDATES_PER_CHUNK / (27 * per_cell))))
+    all_rows, all_cols, all_weights, weak = [], [], [], []
+    for start in range(0, len(receivers), chunk):
+        stop = min(start + chunk, len(receivers))
+        position = receivers.position[start:stop]
+        normal = receivers.normal[start:stop]
+        rows, cols = _candidates(position, sorted_keys, order, origin, radius)
+        offset = elements.position[cols] - position[rows]
+        distance2 = np.einsum("kd,kd->k", offset, offset)
+        facing = np.einsum("kd,kd->k", elements.normal[cols], normal[rows])
+        height = np.abs(np.einsum("kd,kd->k", offset, normal[rows]))
+        keep = (distance2 < radius * radius) & (facing > NORMAL_COS) & (height * height <= 0.25 * distance2 + 1e-6 * radius * radius)
+        rows, cols, distance2, facing = rows[keep], cols[keep], distance2[keep], facing[keep]
+        weight = (1.0 - distance2 / (radius * radius)) ** 2 * (facing - NORMAL_COS) / (1.0 - NORMAL_COS)
+        # The NEIGHBOURS heaviest per receiver.
+        by = np.lexsort((-weight, rows))
+        rows, cols, weight = rows[by], cols[by], weight[by]
+        rank = np.arange(len(rows)) - np.searchsorted(rows, rows)
+        best = rank < NEIGHBOURS
+        rows, cols, weight = rows[best], cols[best], weight[best]
+        if visibility is not None and len(rows):
+            ends = visibility.lift(position[rows], normal[rows])
+            weight = weight * visibility.visible_lifted(ends, lifted[cols])
+        total = np.bincount(rows, weights=weight, minlength=stop - start)
+        strong = total >= support
+        live = (weight > 0) & strong[rows]
+        rows, cols, weight = rows[live], cols[live], weight[live]
+        all_rows.append(start + rows)
+        all_cols.append(cols)
+        all_weights.append(weight / total[rows])
+        weak.append(start + np.flatnonzero(~strong))
+    stencil = Stencil(np.concatenate(all_rows) if all_rows else np.zeros(0, dtype=np.int64),
+                      np.concatenate(all_cols) if all_cols else np.zeros(0, dtype=np.int64),
+                      np.concatenate(all_weights) if all_weights else np.zeros(0), len(receivers))
+    return stencil, np.concatenate(weak) if weak else np.zeros(0, dtype=np.int64)
+
+
+def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: VPLSet, spacing: float, tracer: Visibility,
+                   seed: int = 0) -> Stencil:
+    """Weights by which each receiver in `rows` gathers the elements' reflected radiosity: GATHER_RAYS
+    cosine rays about its shading normal (stratified, rotated per receiver), each giving 1 /
+    GATHER_RAYS of the value of the element nearest to where it lands among those within an
+    interpolation radius that face back along it; a ray that escapes or finds none gives nothing
+    (the sky is direct light). The irradiance gathered is then sum(weights x B) (radiosity leaving
+    a Lambertian surface as seen along a ray, pi L, over the cosine-weighted rays). `tracer` traces
+    every triangle of the scene."""
+    count = len(rows)
+    if not count:
+        return Stencil(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), len(receivers))
+    rng = np.random.default_rng(seed)
+    k = np.arange(GATHER_RAYS)
+    r = np.sqrt((k + rng.random((count, GATHER_RAYS))) / GATHER_RAYS)
+    phi = 2.0 * np.pi * (k * 0.6180339887 + rng.random((count, 1)))
+    shading = receivers.shading[rows]
+    u, v = tangent_frame(shading)
+    directions = ((r * np.cos(phi))[..., None] * u[:, None] + (r * np.sin(phi))[..., None] * v[:, None]
+                  + np.sqrt(np.clip(1.0 - r * r, 0.0, None))[..., None] * shading[:, None]).reshape(-1, 3)
+    lift = np.repeat(receivers.normal[rows], GATHER_RAYS, axis=0)
+    above = np.einsum("kd,kd->k", directions, lift) > 0  # rays into the surface itself meet it
+    origins = np.repeat(receivers.position[rows], GATHER_RAYS, axis=0)
+    prim, _, distance = tracer.first_hits(origins, lift, directions)
+    hit = np.flatnonzero(above & (prim >= 0))
+    points = origins[hit] + distance[hit, None] * directions[hit]
+    ray, cols = _landing_elements(points, directions[hit], elements, INTERPOLATION_RADIUS * spacing)
+    return Stencil(rows[hit[ray] // GATHER_RAYS], cols, np.full(len(cols), 1.0 / GATHER_RAYS), len(receivers))
+
+
+def _landing_elements(points: np.ndarray, directions: np.ndarray, elements: VPLSet, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """For rays landing at `points` along `directions`: (ray, element) pairs of the nearest element
+    within `radius` (27 grid cells of that size around the point) facing back along each ray, in
+    chunks of at most CANDIDATES_PER_CHUNK candidate pairs."""
+    sorted_keys, order, origin = _element_grid(elements, radius)
+    per_cell = max(1.0, len(elements) / max(len(np.unique(sorted_keys)), 1))
+    chunk = int(max(1024, CANDIDATES_PER_CHUNK / (27 * per_cell)))
+    rays, picks = [], []
+    for start in range(0, len(points), chunk):
+        stop = min(start + chunk, len(points))
+        ray, cols = _candidates(points[start:stop], sorted_keys, order, origin, radius)
+        offset = elements.position[cols] - points[start + ray]
+        distance2 = np.einsum("kd,kd->k", offset, offset)
+        keep = (np.einsum("kd,kd->k", elements.normal[cols], directions[start + ray]) < 0) & (distance2 < radius * radius)
+        ray, cols, distance2 = ray[keep], cols[keep], distance2[keep]
+        by = np.lexsort((distance2, ray))
+        ray, cols = ray[by], cols[by]
+        first = np.concatenate([[True], ray[1:] != ray[:-1]]) if len(ray) else np.zeros(0, dtype=bool)
+        rays.append(start + ray[first])
+        picks.append(cols[first])
+    empty = np.zeros(0, dtype=np.int64)
+    return (np.concatenate(rays), np.concatenate(picks)) if rays else (empty, empty)
+
+
+def emitter_set(scene: Scene, elements: VPLSet) -> EmitterSet:
+    """The scene's emitting surfaces as polygons for `direct.emitter_irradiance`: its emitting faces
+    while there are at most MAX_EMITTER_PATCHES and none is textured, else the emitting elements'
+    footprints, each with its own (textured) exitance."""
+    polygons, counts, exitance, sides = [], [], [], []
+    textured = False
+    for surface in scene.surfaces:
+        emits = np.flatnonzero(surface.emission.max(axis=1) > 0)
+        textured |= bool((surface.emission_texture[emits] >= 0).any())
+        corners = surface.patch_corners[emits]
+        is_tri = corners[:, 3] < 0
+        idx = np.where(is_tri[:, None], np.concatenate([corners[:, :3], corners[:, :1]], axis=1), corners)
+        polygons.append(surface.positions[idx])
+        counts.append(np.where(is_tri, 3, 4))
+        exitance.append(surface.emission[emits])
+        sides.append(np.full(len(emits), surface.emission_sides))
+    polygons = np.concatenate(polygons) if polygons else np.zeros((0, 4, 3))
+    if textured or len(polygons) > MAX_EMITTER_PATCHES:
+        emits = np.flatnonzero(elements.emission.max(axis=1) > 0)
+        fp = elements.footprint[emits]
+        padding = np.all(fp == fp[:, :1], axis=2)
+        padding[:, :3] = False
+        count = np.where((~padding).all(axis=1), fp.shape[1], np.argmax(padding, axis=1))
+        side_of = np.array([s.emission_sides for s in scene.surfaces])
+        return _with_normals(fp, count, elements.emission[emits], side_of[elements.surface[emits]])
+    return _with_normals(polygons, np.concatenate(counts), np.concatenate(exitance), np.concatenate(sides))
+
+
+def _with_normals(polygons: np.ndarray, counts: np.ndarray, exitance: np.ndarray, sides: np.ndarray) -> EmitterSet:
+    rolled = np.roll(polygons, -1, axis=1)
+    vector_area = 0.5 * np.cross(polygons, rolled).sum(axis=1)
+    area = np.linalg.norm(vector_area, axis=1)
+    normal = vector_area / np.where(area > 0, area, 1.0)[:, None]
+    keep = area > 0
+    return EmitterSet(polygons[keep], counts[keep], exitance[keep], normal[keep], area[keep], sides[keep])
