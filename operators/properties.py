@@ -114,7 +114,7 @@ class RadiositySettings(bpy.types.PropertyGroup):
         description="Stop after this many seconds and keep the light bounced so far (0: no limit)",
     )
     store: EnumProperty(
-        name="Lightmap Holds",
+        name="Lightmap",
         items=[
             ("irradiance", "Light", "The light arriving at each texel (irradiance / pi); each material multiplies "
                                     "it by its own colour, so textures stay as sharp as in a render"),
@@ -122,6 +122,8 @@ class RadiositySettings(bpy.types.PropertyGroup):
                                             "(radiosity / pi), for export to engines that expect it"),
         ],
         default="irradiance",
+        description="What a lightmap texel holds: the light arriving (irradiance / pi), which each material "
+                    "multiplies by its own colour, or the light leaving (radiosity / pi), colour included",
     )
     save_exr: BoolProperty(
         name="Save EXR", default=False,

@@ -57,10 +57,12 @@ def lit_pair_scene(shared: bool = True) -> None:
 
 
 def bake(spacing: float = 0.1, **kwargs) -> set[str]:
+    """Bake with texels holding radiosity (what Cycles' Diffuse bake writes, the tests' reference)."""
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
     props.spacing = spacing
     props.threshold = 0.02
+    props.store = "radiosity"
     return bpy.ops.radiosity.bake(**kwargs)
 
 

@@ -13,7 +13,7 @@ import pytest
 from mathutils import Matrix
 
 from demo_scene import clear_scene, mesh_object, principled_material, quad_object
-from lightmap_probe import atlas, our_nodes
+from lightmap_probe import atlas, our_nodes, pixels
 from test_lamps_textures_world import add_lamp, diffuse_material, set_uv, set_world, textured_material
 from test_scene_kinds import bake
 
@@ -183,42 +183,30 @@ def render(path: str) -> np.ndarray:
 
 def test_irradiance_store_wires_the_material_colour_and_renders_the_texture_sharp(tmp_path):
     """With store irradiance the material's own Base Color feed (the image) multiplies the lightmap:
-    the node graph says so, and a Cycles render of the baked view, with the lightmap holding the
-    floor's irradiance / pi (what the engine stores for it: sun S straight above, E = S), matches a
-    plain render of the lit floor at full texture resolution. With store radiosity the same
-    lightmap is shown as is (the texture's detail is gone)."""
+    the node graph says so, the texels hold the floor's irradiance / pi (sun S straight above: E = S,
+    within 1%), and a Cycles render of the baked view matches a plain render of the lit floor at the
+    texture's full resolution. With store radiosity the texels hold colour too and the render loses
+    the texture's detail finer than a texel."""
     textured_floor()
     plain = render(str(tmp_path / "plain.exr"))
+    inside = np.s_[8:-8, 8:-8]  # the floor fills the frame; keep off its edges
+    contrast = plain[inside][..., 0].max() / plain[inside][..., 0].min()
+    assert contrast > 5  # the checker: 0.9 against 0.1
+
     bake("irradiance", spacing=0.25)
     node = our_nodes(bpy.data.materials["Checker Floor"])[0]
     texture = next(n for n in bpy.data.materials["Checker Floor"].node_tree.nodes if n.type == "TEX_IMAGE")
     assert node.inputs["Albedo"].links[0].from_socket == texture.outputs["Color"]
-    group = node.node_tree
-    assert group.nodes["Store Irradiance"].outputs[0].default_value == 1.0
-    image = atlas()
-    values = np.empty(len(image.pixels), dtype=np.float32)
-    image.pixels.foreach_get(values)
-    values = values.reshape(-1, 4)
-    values[:, :3] = SUN / math.pi  # the irradiance / pi the engine stores for this floor
-    image.pixels.foreach_set(values.ravel())
-    image.update()
+    assert node.node_tree.nodes["Store Irradiance"].outputs[0].default_value == 1.0
+    texels = pixels(atlas())
+    np.testing.assert_allclose(texels[texels[..., 3] > 0][:, :3], SUN / math.pi, rtol=0.01)
     bpy.context.scene.radiosity.view = "BAKED"
     baked = render(str(tmp_path / "baked.exr"))
-    inside = np.s_[8:-8, 8:-8]  # the floor fills the frame; keep off its edges
     error = np.abs(baked[inside] - plain[inside]).mean() / plain[inside].mean()
     print("irradiance store vs plain render: mean abs difference", error)
     assert error < 0.03
-    # the checker's contrast is there at full resolution (8 texels a square, the lightmap has 8 in all)
-    assert baked[inside][..., 0].max() > 5 * baked[inside][..., 0].min()
 
     bake("radiosity", spacing=0.25)
     assert our_nodes(bpy.data.materials["Checker Floor"])[0].node_tree.nodes["Store Irradiance"].outputs[0].default_value == 0.0
-    image = atlas()
-    values = np.empty(len(image.pixels), dtype=np.float32)
-    image.pixels.foreach_get(values)
-    values = values.reshape(-1, 4)
-    values[:, :3] = SUN / math.pi
-    image.pixels.foreach_set(values.ravel())
-    image.update()
-    flat = render(str(tmp_path / "flat.exr"))
-    np.testing.assert_allclose(flat[inside], SUN / math.pi, rtol=0.02)  # the texel as is: no texture
+    blurred = render(str(tmp_path / "radiosity.exr"))
+    assert blurred[inside][..., 0].max() / blurred[inside][..., 0].min() < 0.5 * contrast
