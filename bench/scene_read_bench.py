@@ -66,10 +66,10 @@ def main() -> None:
     args = parser.parse_args()
     import bpy
 
-    import bake as bake_script
+    import bake_worker
 
     bpy.ops.wm.read_homefile(use_empty=True)
-    extension = bake_script.load_extension()
+    extension = bake_worker.load_extension()
     from radiosity_addon.bake import bake
     from radiosity_addon.settings import BakeSettings
 
