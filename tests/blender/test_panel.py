@@ -32,6 +32,7 @@ import pytest
 import blf  # after bpy: the bpy module provides it
 
 from demo_scene import build_demo_scene, principled_material
+from lightmap_probe import our_nodes
 
 SIDEBAR_PX = 250
 TAB_STRIP_PX = 20
@@ -261,9 +262,14 @@ def assert_fits(layouts: dict[str, FakeLayout]) -> None:
 
 
 def demo_with_notes() -> None:
-    """The demo box, plus what makes the report's long lines: a linked duplicate (skipped) and a
-    material whose colour comes from a node graph (a note)."""
+    """The demo box, plus what makes the report's long lines: a linked duplicate, a mesh without
+    material (lighting only, listed as not baked) and a material whose colour comes from a node
+    graph (a note)."""
     build_demo_scene()
+    bare = bpy.data.objects.new("Bare Box Without Any Material", bpy.data.objects["Tall Block"].data.copy())
+    bare.data.materials.clear()
+    bare.location = (6.0, 0.0, 0.5)
+    bpy.context.scene.collection.objects.link(bare)
     tall = bpy.data.objects["Tall Block"]
     twin = tall.copy()  # shares the mesh
     twin.name = "Tall Block Linked Duplicate"
@@ -315,7 +321,7 @@ def test_every_string_fits_before_during_and_after_a_bake(extension):
                for item in baking["RADIOSITY_PT_bake"].items())
 
     assert quick_bake() == {"FINISHED"}
-    assert "shares mesh" in props.last_skipped and "node graph" in props.last_skipped  # the long lines
+    assert "no material" in props.last_not_baked and "node graph" in props.last_skipped  # the long lines
     after = draw_all(extension)
     assert_fits(after)
     assert len(list(after["RADIOSITY_PT_report_details"].items())) > 2 * len(extension.operators.bake.last_report(
@@ -326,6 +332,9 @@ def test_every_string_fits_before_during_and_after_a_bake(extension):
                      if item.kind == "label" and item.what["icon"] in ("INFO", "BLANK1"))
     for line in props.last_skipped.splitlines():
         assert " ".join(extension.ui.panel._artist_words(line).split()) in shown, line
+    listed = " ".join(item.what["text"] for item in after["RADIOSITY_PT_report"].items() if item.kind == "label")
+    for line in props.last_not_baked.splitlines():
+        assert " ".join(line.split()) in listed, line
 
     assert bpy.ops.radiosity.clear() == {"FINISHED"}
     assert_fits(draw_all(extension))
@@ -410,8 +419,9 @@ def _view_items(extension) -> list[Item]:
 
 
 def _switches(material_name: str) -> tuple[float, float]:
-    nodes = bpy.data.materials[material_name].node_tree.nodes
-    return nodes["Radiosity Switch"].inputs[0].default_value, nodes["Radiosity View"].inputs[0].default_value
+    """(show the bake, show the flat colour) of the bake's shader group in the material."""
+    group = our_nodes(bpy.data.materials[material_name])[0].node_tree.nodes
+    return group["Show Bake"].outputs[0].default_value, group["Show Diffuse"].outputs[0].default_value
 
 
 def test_view_buttons_wait_for_a_bake_and_a_new_bake_shows_baked(extension):
