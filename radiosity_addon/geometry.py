@@ -28,7 +28,7 @@ def clip_polygons(poly: np.ndarray, count: np.ndarray, signed_distance: np.ndarr
     vertex. Returns (M, K + 1, D) polygons and their new counts; unused slots repeat vertex 0, which
     adds nothing to areas or contour integrals.
     """
-    m, k, _ = poly.shape
+    m, k, d = poly.shape
     slot = np.arange(k)
     live = slot[None, :] < count[:, None]
     nxt = (slot[None, :] + 1) % np.maximum(count, 1)[:, None]
@@ -41,7 +41,7 @@ def clip_polygons(poly: np.ndarray, count: np.ndarray, signed_distance: np.ndarr
     t = np.where(crosses, d_here / denom, 0.0)
     cut = poly + t[..., None] * (v_next - poly)
     # Two output slots per edge: the vertex if inside, then the crossing point if the edge crosses.
-    out = np.stack([poly, cut], axis=2).reshape(m, 2 * k, -1)
+    out = np.stack([poly, cut], axis=2).reshape(m, 2 * k, d)  # d, not -1, which cannot be inferred when m = 0
     valid = np.stack([live & inside, crosses], axis=2).reshape(m, 2 * k)
     order = np.argsort(~valid, axis=1, kind="stable")
     out = np.take_along_axis(out, order[..., None], axis=1)
