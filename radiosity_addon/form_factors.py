@@ -30,6 +30,11 @@ MID_FIELD_RADII = 16.0
 # where a point's inside/outside test (ShotKernel, Visibility.enclosed) would be a coin flip.
 NEAR_ORDER = 4
 MID_ORDER = 2  # Gauss points per side over each footprint of a mid-field pair
+# A polygon whose vertices all lie this close to a point's tangent plane, relative to their distance
+# from it, lies in that plane. Positions carry float64 rounding of about 1e-16 of the scene's size,
+# which is below 1e-11 of a footprint's size for any spacing down to 1e-5 of the scene's size; a
+# point at 0.1 texel from a polygon lying across its plane loses at most ~1e-7 of that factor.
+COPLANAR_TOLERANCE = 1e-8
 
 
 def point_disc(area: float | np.ndarray, cos_shooter: np.ndarray, cos_receiver: np.ndarray, distance2: np.ndarray) -> np.ndarray:
@@ -58,6 +63,10 @@ def point_polygon_relative(rel: np.ndarray, normals: np.ndarray, counts: np.ndar
     counts = np.full(m, k) if counts is None else np.asarray(counts)
     nx, ny, nz = normals[:, 0:1], normals[:, 1:2], normals[:, 2:3]
     distance = rel[..., 0] * nx + rel[..., 1] * ny + rel[..., 2] * nz
+    # A polygon lying in the point's tangent plane is seen edge-on: it subtends nothing. Lambert's sum
+    # would give 1 when it surrounds the point (its limit from in front), so the two layers of a
+    # back-to-back wall, or a face and its duplicate, would exchange everything on a rounding error.
+    flat = (np.abs(distance) <= COPLANAR_TOLERANCE * np.abs(rel).max(axis=(1, 2))[:, None]).all(axis=1)
     # Only polygons reaching behind the tangent plane need clipping (most far ones do not).
     # (a vertex a rounding error behind the plane, as on a shared edge, changes nothing measurable)
     behind = (distance < -1e-9 * np.abs(rel).max(axis=2)).any(axis=1)
@@ -80,7 +89,7 @@ def point_polygon_relative(rel: np.ndarray, normals: np.ndarray, counts: np.ndar
     theta = np.arctan2(cross_len, ax * bx + ay * by + az * bz)
     n_dot_gamma = (cx * nx + cy * ny + cz * nz) / np.where(cross_len > 0, cross_len, 1.0)
     result = np.abs(np.einsum("mk,mk->m", theta, n_dot_gamma)) / (2.0 * np.pi)
-    result[new_count < 3] = 0.0
+    result[(new_count < 3) | flat] = 0.0
     return result
 
 

@@ -34,7 +34,7 @@ class BakeReport:
     # matrix) or "hierarchical" (GMRES on cluster links)
     links: int = 0  # cluster and pair links (hierarchical solve)
     rays_cast: int = 0
-    rays_skipped: int = 0  # pairs too close to need a ray (segment no longer than two ray offsets)
+    rays_skipped: int = 0  # pairs too close to need a ray (coincident ray ends)
     residual: float = 0.0
     unshot_fraction: float = 0.0
     stop_reason: str = ""

@@ -121,14 +121,20 @@ class Visibility:
         not depend on which end the ray starts from: the factor matrix casts one ray per pair and
         uses it both ways. (A point on a contact line, a floor texel centre at the foot of a wall,
         would otherwise see the wall it touches at distance zero from its own end only.) All in
-        float32, as Embree takes it; segments no longer than two offsets are unblocked. Rays that
-        miss the occluders are not filtered here: Embree rejects them at its root box several
-        times faster than a numpy slab test (measured 25 vs 85-115 ns a ray).
+        float32, as Embree takes it. Rays that miss the occluders are not filtered here: Embree
+        rejects them at its root box several times faster than a numpy slab test (measured 25 vs
+        85-115 ns a ray).
+
+        A segment no longer than two offsets joins points at the same spot on two layers (the two
+        sides of a zero-thickness wall, a face laid on another): trimmed, it would be empty and
+        always unblocked, and the two sides of a back-to-back wall would see each other. It is
+        cast whole instead, so a layer lying between the two lifted ends blocks it, as it blocks
+        every other ray reaching that side; zero-length segments (coincident ends) are unblocked.
         """
         direction = end - start
         length = np.sqrt(np.einsum("nd,nd->n", direction, direction))
         result = np.ones(len(end), dtype=bool)
-        cast = length > np.float32(2.0 * self.offset)
+        cast = length > 0
         every = bool(cast.all())  # the usual case: no compaction copies
         if not every:
             cast = np.flatnonzero(cast)
@@ -137,7 +143,7 @@ class Visibility:
         self.rays_skipped += len(end) - count
         if not count:
             return result
-        trim = np.float32(self.offset) / length
+        trim = np.where(length > np.float32(2.0 * self.offset), np.float32(self.offset) / length, np.float32(0.0))
         origins = start + trim[:, None] * direction
         dists = np.float32(1.0) - np.float32(2.0) * trim
         unblocked = np.asarray(self._scene.run(origins, direction, query="OCCLUDED", dists=dists)) < 0
