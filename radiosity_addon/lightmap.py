@@ -13,55 +13,124 @@ INSIDE_TOLERANCE = 1e-4  # texels; a centre on an edge counts as inside (xatlas 
 # texel centres, and its float32 UVs land within ~1e-6 texel of them)
 
 
+# Texels per scene unit given to xatlas, as a share of 1 / spacing. xatlas stretches every chart to a
+# whole number of texels between its border texel centres, rounding its extent up; a face whose side
+# is an exact multiple of the spacing (as modelled scenes often are) sits on the edge of that rounding,
+# where a rounding error of 1e-7 adds a row of texels (10% more on a 10-texel wall). 0.1% less keeps
+# such charts at their exact count for position errors up to 1e-3 texel on a chart of a few texels.
+TEXEL_DENSITY = 0.999
+# Triangles smaller than this many texels of area (after float32 rounding) are left out of the atlas:
+# xatlas drops faces below float32's epsilon itself and returns NaN UVs for exactly flat ones, and
+# such a triangle carries a millionth of a texel's light.
+SMALLEST_TRIANGLE = 1e-6
+
+
 def parametrize(surface: Surface, spacing: float, padding: int) -> tuple[np.ndarray, tuple[int, int]]:
     """Make lightmap UVs for one surface with xatlas at 1/spacing texels per scene unit.
 
-    Returns (P, 4, 2) UVs per patch corner and the atlas (width, height). Degenerate (zero-area)
-    triangles are left out of the atlas and get UV (0, 0); they carry no VPLs.
+    Returns (P, 4, 2) UVs per patch corner and the atlas (width, height). Degenerate triangles (under
+    SMALLEST_TRIANGLE texels of area) are left out of the atlas and get UV (0, 0); they carry no VPLs.
+
+    A quad holds one UV per corner, so its two triangles must lie in one chart. xatlas may cut a
+    non-planar quad's two triangles apart (a twisted strip folds 30 degrees or more across each
+    quad); such quads are then laid flat (each triangle unfolded about their shared diagonal, so
+    texels keep their size on both) and charted apart from the rest, in the same atlas.
     """
+    tris, patch_of_tri = surface.triangles()
+    # xatlas sees the surface recentred (float32 keeps the precision a far-from-origin object would
+    # lose) and measured in texels: its absolute epsilons (degenerate-face area, vertex welding) are
+    # then fractions of a texel at every scene size, and the atlas is the same at every scale.
+    positions = ((surface.positions - surface.positions.mean(axis=0)) * (TEXEL_DENSITY / spacing)).astype(np.float32)
+    _, area = triangle_normals(positions.astype(np.float64)[tris])
+    keep = area > SMALLEST_TRIANGLE
+    if not keep.any():
+        raise BakeInputError(f"object '{surface.name}' is too small for a lightmap at {spacing:g} per texel: its largest "
+                             f"face covers {float(area.max(initial=0.0)):.1e} of a texel")
+    apart = np.zeros(surface.patch_count, dtype=bool)
+    while True:
+        patch_uv, size, split = _atlas(surface, positions, tris, patch_of_tri, keep, apart, spacing, padding)
+        if not split.any():
+            return patch_uv, size
+        if apart[split].all():  # a flat quad split: cannot happen, both triangles share its plane
+            face = int(surface.patch_source[np.flatnonzero(split)[0]])
+            raise BakeInputError(f"object '{surface.name}': the lightmap atlas split face {face} across two charts; "
+                                 "triangulate that face")
+        apart |= split
+
+
+def _atlas(surface: Surface, positions: np.ndarray, tris: np.ndarray, patch_of_tri: np.ndarray, keep: np.ndarray,
+           apart: np.ndarray, spacing: float, padding: int) -> tuple[np.ndarray, tuple[int, int], np.ndarray]:
+    """One xatlas run over the surface's triangles of `keep` at `positions` (float32, in texels),
+    except the quads marked `apart`, which go in laid flat (`_flat_quads`). Returns the patch UVs,
+    the atlas size and (P,) the quads whose two triangles landed in different charts."""
     import xatlas
 
-    tris, patch_of_tri = surface.triangles()
-    slots = surface.triangle_corner_slots()
-    corners = surface.positions[tris]
-    _, area = triangle_normals(corners)
-    scale = float(np.ptp(surface.positions, axis=0).max()) if len(surface.positions) else 0.0
-    keep = area > (1e-12 * scale * scale)
-    if not keep.any():
-        raise BakeInputError(f"object '{surface.name}' has no face with a non-zero area")
-    # Recentre so float32 keeps the precision a far-from-origin object would lose.
-    centre = surface.positions.mean(axis=0)
-    positions = (surface.positions - centre).astype(np.float32)
     atlas = xatlas.Atlas()
-    atlas.add_mesh(positions, tris[keep].astype(np.uint32))
+    together = keep & ~apart[patch_of_tri]
+    meshes = []
+    if together.any():
+        atlas.add_mesh(positions, tris[together].astype(np.uint32))
+        meshes.append(np.flatnonzero(together))
+    flat = np.flatnonzero(apart)
+    if len(flat):
+        flat_positions, faces, rows = _flat_quads(surface, flat, keep, TEXEL_DENSITY / spacing)
+        atlas.add_mesh(flat_positions.astype(np.float32), faces.astype(np.uint32))
+        meshes.append(rows)
     chart_options = xatlas.ChartOptions()
     pack_options = xatlas.PackOptions()
-    pack_options.texels_per_unit = float(1.0 / spacing)
+    pack_options.texels_per_unit = 1.0
     pack_options.padding = int(padding)
     pack_options.bilinear = True
     atlas.generate(chart_options, pack_options)
-    _, indices, uvs = atlas.get_mesh(0)
     tri_uv = np.zeros((len(tris), 3, 2))
-    tri_uv[keep] = uvs.astype(np.float64)[indices]
+    for number, rows in enumerate(meshes):
+        _, indices, uvs = atlas.get_mesh(number)
+        tri_uv[rows] = uvs.astype(np.float64)[indices]
+    tri_uv[~np.isfinite(tri_uv).all(axis=(1, 2))] = 0.0  # a triangle xatlas found degenerate after all
     patch_uv = np.zeros((surface.patch_count, 4, 2))
-    patch_uv[patch_of_tri[:, None], slots] = tri_uv
+    patch_uv[patch_of_tri[:, None], surface.triangle_corner_slots()] = tri_uv
     # A quad's two triangles must agree on the corners they share, or one UV per corner cannot hold them.
+    split = np.zeros(surface.patch_count, dtype=bool)
     quad_tri = np.flatnonzero(keep & (np.arange(len(tris)) >= surface.patch_count))
     if len(quad_tri):
-        patch = patch_of_tri[quad_tri]
-        first = patch  # the first triangle of patch p is triangle p
-        shared_first = tri_uv[first][:, [0, 2]]
-        shared_second = tri_uv[quad_tri][:, [0, 1]]
-        both = keep[first]
-        gap = np.abs(shared_first - shared_second).max(axis=(1, 2)) * max(atlas.width, atlas.height)
-        split = both & (gap > 1e-3)
-        if split.any():
-            face = int(surface.patch_source[patch[split][0]])
-            raise BakeInputError(
-                f"object '{surface.name}': the lightmap atlas split face {face} across two charts; "
-                "triangulate that face or make it planar"
-            )
-    return patch_uv, (int(atlas.width), int(atlas.height))
+        first = patch_of_tri[quad_tri]  # the first triangle of patch p is triangle p
+        gap = np.abs(tri_uv[first][:, [0, 2]] - tri_uv[quad_tri][:, [0, 1]]).max(axis=(1, 2)) * max(atlas.width, atlas.height)
+        split[first[keep[first] & (gap > 1e-3)]] = True
+    return patch_uv, (int(atlas.width), int(atlas.height)), split
+
+
+def _flat_quads(surface: Surface, quads: np.ndarray, keep: np.ndarray, unit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The quads laid flat in the plane z = 0, each apart from the others on a grid (xatlas charts
+    only connected faces together): corners 0 and 2 on the x axis, corner 1 below it and corner 3
+    above it, at their true distances from both, so each triangle keeps its shape and the quad its
+    winding. Returns (4n, 3) positions in texels, their triangles (0, 1, 2), (0, 2, 3) where kept,
+    and those triangles' rows in `Surface.triangles` order."""
+    xyz = surface.positions[surface.patch_corners[quads]]  # (n, 4, 3)
+    diagonal = xyz[:, 2] - xyz[:, 0]
+    length = np.linalg.norm(diagonal, axis=1)
+    axis = diagonal / np.where(length > 0, length, 1.0)[:, None]
+    flat = np.zeros((len(quads), 4, 2))
+    flat[:, 2, 0] = length
+    for corner, side in ((1, -1.0), (3, 1.0)):
+        offset = xyz[:, corner] - xyz[:, 0]
+        along = np.einsum("nd,nd->n", offset, axis)
+        across = np.linalg.norm(offset - along[:, None] * axis, axis=1)
+        flat[:, corner] = np.stack([along, side * across], axis=1)
+    flat *= unit
+    flat -= flat.min(axis=1, keepdims=True)
+    cell = float(flat.max()) + 4.0  # texels; the quads never touch
+    side = int(np.ceil(np.sqrt(len(quads))))
+    slot = np.arange(len(quads))
+    flat += cell * np.stack([slot % side, slot // side], axis=1)[:, None, :]
+    positions = np.concatenate([flat.reshape(-1, 2), np.zeros((4 * len(quads), 1))], axis=1)
+    base = 4 * slot
+    # Triangle rows: the first triangle of patch p is row p; its second follows the patches, in order.
+    second_row = np.full(surface.patch_count, -1)
+    second_row[np.flatnonzero(surface.is_quad)] = surface.patch_count + np.arange(int(surface.is_quad.sum()))
+    rows = np.concatenate([quads, second_row[quads]])
+    faces = np.concatenate([np.stack([base, base + 1, base + 2], axis=1), np.stack([base, base + 2, base + 3], axis=1)])
+    kept = keep[rows]
+    return positions, faces[kept], rows[kept]
 
 
 def polygon_loop_uvs(polygon_sizes: np.ndarray, patch_uv: np.ndarray, patch_source: np.ndarray) -> np.ndarray:
