@@ -155,6 +155,19 @@ def apply_view(scene: bpy.types.Scene) -> None:
             view.inputs[0].default_value = flat
 
 
+def exr_path(blend_path: str) -> str:
+    """Where Save EXR puts the lightmap: a 'radiosity' folder beside the saved .blend."""
+    return os.path.join(os.path.dirname(os.path.abspath(blend_path)), "radiosity", names.IMAGE.replace(" ", "_") + ".exr")
+
+
+def save_lightmap_exr(image: bpy.types.Image, path: str, write_to: str | None = None) -> None:
+    """Save the lightmap as OpenEXR; `path` becomes the image's file path. The bytes go to `write_to`
+    instead when the caller moves that file to `path` itself (scripts/bake.py stages its outputs)."""
+    image.filepath_raw = path
+    image.file_format = "OPEN_EXR"
+    image.save(filepath=write_to or path)
+
+
 def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool = False) -> list[dict]:
     """Write a successful bake into the file; returns [{name, image, uv_layer}] per baked object."""
     lightmaps = result.lightmaps
@@ -168,10 +181,13 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
         for material_name in obj_read.materials:
             if material_name is not None and material_name not in bpy.data.materials:
                 raise ValueError(f"material '{material_name}' was removed during the bake; bake again")
-    (width, height), places = pack_atlas([(lm.width, lm.height) for lm in lightmaps])
+    baked = [(lm, obj_read, surface) for lm, obj_read, surface in zip(lightmaps, read.objects, read.scene.surfaces) if lm is not None]
+    if not baked:
+        raise ValueError("no object got a lightmap")
+    (width, height), places = pack_atlas([(lm.width, lm.height) for lm, _, _ in baked])
     atlas = np.zeros((height, width, 4), dtype=np.float32)
     loop_uvs = []
-    for lm, place, obj_read, surface in zip(lightmaps, places, read.objects, read.scene.surfaces):
+    for (lm, obj_read, surface), place in zip(baked, places):
         atlas[place.y:place.y + lm.height, place.x:place.x + lm.width] = lm.pixels
         uv = polygon_loop_uvs(obj_read.polygon_sizes, lm.uv, surface.patch_source)
         uv = (uv * [lm.width, lm.height] + [place.x, place.y]) / [width, height]
@@ -181,16 +197,14 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
     image.pixels.foreach_set(atlas.ravel())
     image.update()
     if save_exr and bpy.data.filepath:
-        folder = os.path.join(os.path.dirname(bpy.data.filepath), "radiosity")
-        os.makedirs(folder, exist_ok=True)
-        image.filepath_raw = os.path.join(folder, names.IMAGE.replace(" ", "_") + ".exr")
-        image.file_format = "OPEN_EXR"
-        image.save()
+        path = exr_path(bpy.data.filepath)
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        save_lightmap_exr(image, path)
     image.pack()
 
     objects = []
     wired: set[str] = set()
-    for obj_read, uv in zip(read.objects, loop_uvs):
+    for (_, obj_read, _), uv in zip(baked, loop_uvs):
         obj = bpy.data.objects[obj_read.object_name]
         mesh = obj.data
         layer = _uv_layer(mesh)

@@ -171,17 +171,18 @@ def test_clear_restores_the_file():
     assert bake() == {"FINISHED"}
 
 
-@pytest.mark.parametrize("after_checks, phase", [(0, "checks"), (2, "lightmap UVs"), (7, "form factors")])
-def test_cancel_leaves_the_file_as_it_was(after_checks, phase):
-    """Cancelled before any work, between phases, and while the solver assembles its factors."""
+@pytest.mark.parametrize("after_checks, at, phase", [(0, "", "checks"), (-1, "lightmap UVs", "Preparing: lightmap UVs"),
+                                                     (-1, "form factors", "Bounces: form factors")])
+def test_cancel_leaves_the_file_as_it_was(after_checks, at, phase):
+    """Cancelled before any work, while preparing, and while the solver assembles its factors."""
     lit_pair_scene()
     assert bake() == {"FINISHED"}  # a previous bake must survive the cancelled one untouched
     before = snapshot()
     image = bpy.data.images[IMAGE]
     pixels = np.empty(len(image.pixels), dtype=np.float32)
     image.pixels.foreach_get(pixels)
-    assert bake(spacing=0.05, cancel_after_checks=after_checks) == {"CANCELLED"}
-    assert sys.modules["bl_ext.radiosity_test.radiosity_baker.operators.bake"].BakeJob.last.cancelled_in == phase
+    assert bake(spacing=0.05, cancel_after_checks=after_checks, cancel_at=at) == {"CANCELLED"}
+    assert sys.modules["bl_ext.radiosity_test.radiosity_baker.operators.bake"].BakeJob.last.cancelled_in.startswith(phase)
     assert snapshot() == before
     again = np.empty(len(image.pixels), dtype=np.float32)
     image.pixels.foreach_get(again)
@@ -235,11 +236,10 @@ def _bad_spacing():
     (_no_light, 0.1, ["emit", "lamp", "world"]),
     (_only_hidden, 0.1, ["visible", "Lamp"]),
     (_nan_geometry, 0.1, ["Far Tile"]),
-    (_zero_area, 0.1, ["Flat Spot"]),
     (_bad_spacing, 0.0, ["spacing"]),
     (_bad_spacing, -1.0, ["spacing"]),
     (_bad_spacing, 1e-5, ["spacing", "GiB"]),
-], ids=["no-light", "only-hidden", "nan", "zero-area", "spacing-zero", "spacing-negative", "out-of-memory"])
+], ids=["no-light", "only-hidden", "nan", "spacing-zero", "spacing-negative", "out-of-memory"])
 def test_bad_input_is_refused_before_any_change(make, spacing, words):
     make()
     before = snapshot()
@@ -249,6 +249,14 @@ def test_bad_input_is_refused_before_any_change(make, spacing, words):
     for word in words:
         assert word.lower() in message.lower(), message
     assert snapshot() == before
+
+
+def test_an_object_with_no_area_is_skipped_and_the_rest_bakes():
+    _zero_area()
+    assert bake() == {"FINISHED"}
+    report = sys.modules["bl_ext.radiosity_test.radiosity_baker.operators.bake"].last_report(bpy.context.scene)
+    assert any("Flat Spot" in line for line in report["skipped"]), report["skipped"]
+    assert "Flat Spot" not in [entry["name"] for entry in report["objects"]]
 
 
 def test_save_exr_beside_a_saved_blend(tmp_path):
@@ -337,7 +345,7 @@ class _Layout:
         self.labels = labels
 
     def __getattr__(self, name):
-        if name in ("column", "row", "box", "grid_flow"):
+        if name in ("column", "row", "box", "grid_flow", "split"):
             return lambda *args, **kwargs: self
         if name == "label":
             return lambda text="", **kwargs: self.labels.append(text)
@@ -359,8 +367,9 @@ def test_panels_draw_the_estimate_and_the_error_bound(extension):
     fake = type("Panel", (), {"layout": _Layout(labels)})()
     panel.RADIOSITY_PT_bake.draw(fake, bpy.context)
     expected = estimates.estimate_vpl_count(area, spacing)
-    assert any(label.startswith(f"Estimate: {expected:,} points") for label in labels), labels
+    assert labels[labels.index("Points") + 1] == f"about {expected:,}", labels
+    assert labels[labels.index("Time") + 1] == panel._duration(estimates.estimate_seconds(expected)), labels
     assert bake() == {"FINISHED"}
     labels.clear()
     panel.RADIOSITY_PT_report.draw(fake, bpy.context)
-    assert f"{100 * props.last_residual:.3g} % of light" in labels, labels
+    assert labels[labels.index("Error Bound") + 1] == f"{100 * props.last_residual:.3g}% of light", labels
