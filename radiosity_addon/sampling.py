@@ -26,6 +26,13 @@ EDGE_TOLERANCE = 1e-3  # texels; UV edge endpoints this close are one point (flo
 COPLANAR_COS = 0.999  # neighbours whose normals are within ~2.6 degrees lie in one plane for a footprint
 SPILL_TOLERANCE = 1e-3  # texel areas; a merged footprint may differ this much from the region it covers (float32 UVs)
 FOOTPRINT_CORNERS = 8
+# A quad folded along its diagonal by more than ~30 degrees (a twisted strip's; xatlas cuts such
+# quads apart) has its footprints clipped to each triangle: lying flat on one triangle, a footprint
+# hangs off the fold, inside the object under a convex fold (a twisted bar's quads folded 46 and 69
+# degrees: furnace VPLs 50% off -> 6% and 11%). Below, a flat footprint's overhang costs less than
+# the strip along the diagonal that clipping leaves unsampled (a 22-degree fold: walls 1.8% off flat,
+# 4.2% clipped).
+FOLDED_COS = 0.866
 
 
 @dataclass
@@ -74,8 +81,14 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
     patch_st = surface.lightmap_uv * texel_space - 0.5  # (P, 4, 2)
     is_tri = surface.patch_corners[:, 3] < 0
     patch_st[is_tri, 3] = patch_st[is_tri, 0]
-    internal, region = _internal_edges(surface, patch_st, normal[: surface.patch_count])
-    footprint, fp_area = _footprints(centre_st, owner, patch, texel, (width, height), patch_st, internal, region, corner_st, corner_xyz)
+    # Footprints are clipped to flat convex cells: a patch, or each triangle of a quad that is concave
+    # in the atlas (the half-planes of a concave quad's edges cut away part of it) or folded.
+    cell_st, cell_of_tri, cell_patch = _convex_cells(patch_st, patch_of_tri, corner_st, normal)
+    cell_normal = np.zeros((len(cell_st), 3))
+    cell_normal[cell_of_tri[::-1]] = normal[::-1]  # each cell's first triangle
+    internal, region = _internal_edges(_materials(surface)[cell_patch], cell_st, cell_normal)
+    cell = cell_of_tri[owner]
+    footprint, fp_area = _footprints(centre_st, owner, cell, texel, (width, height), cell_st, internal, region, corner_st, corner_xyz)
     # A VPL sits at the centroid of what it stands for: the texel centre inside a chart, pulled in
     # from a chart border (xatlas puts borders on texel centres). Shooting from the border itself
     # would misplace a quarter-texel footprint by a quarter texel, and a VPL on a concave edge would
@@ -98,19 +111,21 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
         texel = np.concatenate([texel, tiny_texel])
         owner = np.concatenate([owner, tri_of_tiny])
         patch = np.concatenate([patch, tiny_patch])
+        cell = np.concatenate([cell, cell_of_tri[tri_of_tiny]])
         position = np.concatenate([position, tiny_position])
         footprint = np.concatenate([footprint, tiny_footprint])
         fp_area = np.concatenate([fp_area, tiny_area])
 
     # Rescale so the VPLs of each region stand for exactly its area (energy is conserved per region
     # of one material, so per emitter).
-    region_area = np.zeros(surface.patch_count)
-    np.add.at(region_area, region[patch_of_tri[usable]], area3d[usable])
-    vpl_region = region[patch]
+    regions = len(cell_st)
+    region_area = np.zeros(regions)
+    np.add.at(region_area, region[cell_of_tri[usable]], area3d[usable])
+    vpl_region = region[cell]
     weight = np.where(fp_area > 0, fp_area, 0.0)
-    total_weight = np.zeros(surface.patch_count)
+    total_weight = np.zeros(regions)
     np.add.at(total_weight, vpl_region, weight)
-    even_split = region_area[vpl_region] / np.bincount(vpl_region, minlength=surface.patch_count)[vpl_region]
+    even_split = region_area[vpl_region] / np.bincount(vpl_region, minlength=regions)[vpl_region]
     has_weight = total_weight[vpl_region] > 0
     area = np.where(has_weight, weight * region_area[vpl_region] / np.where(has_weight, total_weight[vpl_region], 1.0), even_split)
 
@@ -127,6 +142,34 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
         footprint=footprint,
         exact_footprint=np.ones(count, dtype=bool),
     )
+
+
+def _convex_cells(patch_st: np.ndarray, patch_of_tri: np.ndarray, corner_st: np.ndarray,
+                  normal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The flat convex pieces footprints are clipped to: every patch whose corners in the atlas
+    ((P, 4, 2), a triangle's corner 3 repeating corner 0) all turn its way, and each triangle of a
+    quad with a corner turning against it (concave in the atlas) or folded along its diagonal (its
+    triangles' unit normals, (T, 3), further apart than FOLDED_COS). Returns (C, 4, 2) cell corners (a triangle's corner 3
+    repeating corner 0), (T,) each triangle's cell in `Surface.triangles` order (a quad's first
+    triangle is row p, its second follows the patches) and (C,) each cell's patch."""
+    count = len(patch_st)
+    edge = np.roll(patch_st, -1, axis=1) - patch_st  # edge k runs from corner k to k + 1
+    before = np.roll(edge, 1, axis=1)  # the edge arriving at corner k
+    turn = before[..., 0] * edge[..., 1] - before[..., 1] * edge[..., 0]
+    tolerance = 1e-9 * np.linalg.norm(before, axis=2) * np.linalg.norm(edge, axis=2)
+    against = (np.sign(polygon_area_2d(patch_st))[:, None] * turn < -tolerance).any(axis=1)
+    second_rows = np.arange(count, len(patch_of_tri))
+    folded = np.einsum("td,td->t", normal[patch_of_tri[second_rows]], normal[second_rows]) < FOLDED_COS
+    concave = np.zeros(count, dtype=bool)
+    concave[patch_of_tri[second_rows]] = against[patch_of_tri[second_rows]] | folded
+    first_rows = np.flatnonzero(concave)
+    second_rows = second_rows[concave[patch_of_tri[second_rows]]]
+    cells = patch_st.copy()
+    cells[first_rows] = np.concatenate([corner_st[first_rows], corner_st[first_rows][:, :1]], axis=1)
+    extra = np.concatenate([corner_st[second_rows], corner_st[second_rows][:, :1]], axis=1)
+    cell_of_tri = patch_of_tri.copy()
+    cell_of_tri[second_rows] = count + np.arange(len(second_rows))
+    return np.concatenate([cells, extra]), cell_of_tri, np.concatenate([np.arange(count), patch_of_tri[second_rows]])
 
 
 def _clip_to_patches(poly: np.ndarray, vertex_count: np.ndarray, patch_st: np.ndarray, open_edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -241,15 +284,24 @@ def _drop_redundant_corners(poly: np.ndarray) -> np.ndarray:
     return poly_now
 
 
-def _internal_edges(surface: Surface, patch_st: np.ndarray, patch_normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Which patch edges lie inside a chart, and the regions they join.
+def _materials(surface: Surface) -> np.ndarray:
+    """(P,) a label per patch, equal for patches of the same material."""
+    _, material = np.unique(
+        np.column_stack([surface.reflectance, surface.emission, surface.reflectance_texture, surface.emission_texture]),
+        axis=0, return_inverse=True)
+    return material.reshape(-1)
 
-    An edge is internal when edges of other patches of the same material, in the same plane and on
+
+def _internal_edges(material: np.ndarray, patch_st: np.ndarray, patch_normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which edges of the cells (patches, or triangles of concave quads: `_convex_cells`) lie inside
+    a chart, and the regions they join.
+
+    An edge is internal when edges of other cells of the same material, in the same plane and on
     its other side, cover it in UV: either one edge with the same endpoints (a shared edge) or
-    several collinear ones (a T-junction). Returns (P, 4) bool, edge k running from corner k to
-    k + 1, and (P,) region labels (patches joined through internal edges share the smallest index).
+    several collinear ones (a T-junction). Returns (C, 4) bool, edge k running from corner k to
+    k + 1, and (C,) region labels (cells joined through internal edges share the smallest index).
     """
-    count = surface.patch_count
+    count = len(patch_st)
     a = patch_st.reshape(-1, 2)
     b = np.roll(patch_st, -1, axis=1).reshape(-1, 2)
     edge_patch = np.repeat(np.arange(count), 4)
@@ -257,10 +309,6 @@ def _internal_edges(surface: Surface, patch_st: np.ndarray, patch_normal: np.nda
     length = np.linalg.norm(direction, axis=1)
     live = length > EDGE_TOLERANCE
     orientation = np.sign(polygon_area_2d(patch_st))
-    _, material = np.unique(
-        np.column_stack([surface.reflectance, surface.emission, surface.reflectance_texture, surface.emission_texture]),
-        axis=0, return_inverse=True)
-    material = material.reshape(-1)
 
     def compatible(e: np.ndarray, f: np.ndarray) -> np.ndarray:
         """Edges e and f (index arrays) bound neighbours that may share footprints."""
