@@ -68,7 +68,8 @@ class VPLSet:
 
 def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
     """One VPL per lightmap texel whose centre falls on a patch of the surface, plus one at the
-    centroid of any non-degenerate patch too small to contain a texel centre."""
+    centroid of every non-degenerate patch of a region (patches joined inside a chart) too small to
+    contain a texel centre."""
     width, height = surface.lightmap_size
     cover = cover_texels(surface)
     texel, owner = cover.texel, cover.owner
@@ -95,10 +96,12 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
     # lie on the other wall's plane.
     position = polygon_centroid_3d(footprint)
 
-    # Patches with no texel centre on them still get one VPL at their centroid.
-    has_vpl = np.zeros(surface.patch_count, dtype=bool)
-    has_vpl[patch] = True
-    tiny_tri = np.flatnonzero(usable & ~has_vpl[patch_of_tri])
+    # Patches with no texel centre on them still get one VPL at their centroid, unless their region
+    # has texels: those stand for the whole region, and their footprints reach across the edges
+    # into such a patch (a needle between two texel centres would otherwise count twice).
+    has_vpl = np.zeros(len(cell_st), dtype=bool)
+    has_vpl[region[cell]] = True
+    tiny_tri = np.flatnonzero(usable & ~has_vpl[region[cell_of_tri]])
     tiny_patch, first_tri = np.unique(patch_of_tri[tiny_tri], return_index=True)
     if len(tiny_patch):
         tri_of_tiny = tiny_tri[first_tri]
