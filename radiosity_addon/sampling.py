@@ -152,9 +152,10 @@ def _convex_cells(patch_st: np.ndarray, patch_of_tri: np.ndarray, corner_st: np.
     """The flat convex pieces footprints are clipped to: every patch whose corners in the atlas
     ((P, 4, 2), a triangle's corner 3 repeating corner 0) all turn its way, and each triangle of a
     quad with a corner turning against it (concave in the atlas) or folded along its diagonal (its
-    triangles' unit normals, (T, 3), further apart than FOLDED_COS). Returns (C, 4, 2) cell corners (a triangle's corner 3
-    repeating corner 0), (T,) each triangle's cell in `Surface.triangles` order (a quad's first
-    triangle is row p, its second follows the patches) and (C,) each cell's patch."""
+    triangles' unit normals, (T, 3), further apart than FOLDED_COS). Returns (C, 4, 2) cell corners
+    (a triangle's corner 3 repeating corner 0), (T,) each triangle's cell in `Surface.triangles`
+    order (a quad's first triangle is row p, its second follows the patches) and (C,) each cell's
+    patch."""
     count = len(patch_st)
     edge = np.roll(patch_st, -1, axis=1) - patch_st  # edge k runs from corner k to k + 1
     before = np.roll(edge, 1, axis=1)  # the edge arriving at corner k
@@ -163,10 +164,10 @@ def _convex_cells(patch_st: np.ndarray, patch_of_tri: np.ndarray, corner_st: np.
     against = (np.sign(polygon_area_2d(patch_st))[:, None] * turn < -tolerance).any(axis=1)
     second_rows = np.arange(count, len(patch_of_tri))
     folded = np.einsum("td,td->t", normal[patch_of_tri[second_rows]], normal[second_rows]) < FOLDED_COS
-    concave = np.zeros(count, dtype=bool)
-    concave[patch_of_tri[second_rows]] = against[patch_of_tri[second_rows]] | folded
-    first_rows = np.flatnonzero(concave)
-    second_rows = second_rows[concave[patch_of_tri[second_rows]]]
+    split = np.zeros(count, dtype=bool)
+    split[patch_of_tri[second_rows]] = against[patch_of_tri[second_rows]] | folded
+    first_rows = np.flatnonzero(split)
+    second_rows = second_rows[split[patch_of_tri[second_rows]]]
     cells = patch_st.copy()
     cells[first_rows] = np.concatenate([corner_st[first_rows], corner_st[first_rows][:, :1]], axis=1)
     extra = np.concatenate([corner_st[second_rows], corner_st[second_rows][:, :1]], axis=1)
@@ -296,8 +297,8 @@ def _materials(surface: Surface) -> np.ndarray:
 
 
 def _internal_edges(material: np.ndarray, patch_st: np.ndarray, patch_normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Which edges of the cells (patches, or triangles of concave quads: `_convex_cells`) lie inside
-    a chart, and the regions they join.
+    """Which edges of the cells (patches, or triangles of concave or folded quads: `_convex_cells`)
+    lie inside a chart, and the regions they join.
 
     An edge is internal when edges of other cells of the same material, in the same plane and on
     its other side, cover it in UV: either one edge with the same endpoints (a shared edge) or
