@@ -8,7 +8,7 @@ from typing import Callable
 import numpy as np
 
 from .effects import decide, decide_effects, reachable_patches
-from .lightmap import parametrize
+from .lightmap import SMALLEST_TRIANGLE, parametrize
 from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls, share_coincident
 from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon
@@ -111,7 +111,8 @@ def _surface_elements(surface: Surface, index: int, settings: BakeSettings, orig
     """A surface's solve elements and, when they are the texels of its lightmap atlas at the
     spacing, that atlas's UVs and size (else None: clustered elements, elements.py)."""
     spacing = settings.spacing
-    if surface.lightmap_uv is None and triangles_per_texel(surface, spacing) > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:
+    may_cluster = surface.lightmap_uv is None and settings.two_level != "off"  # "off": every texel an element
+    if may_cluster and triangles_per_texel(surface, spacing) > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:
         return cluster_elements(surface, index, spacing, origin), None
     if surface.lightmap_uv is None:
         layout = parametrize(surface, spacing, settings.padding)
@@ -119,7 +120,7 @@ def _surface_elements(surface: Surface, index: int, settings: BakeSettings, orig
         layout = (surface.lightmap_uv, tuple(surface.lightmap_size))
     sampled = replace(surface, lightmap_uv=layout[0], lightmap_size=layout[1])
     part = place_vpls(sampled, index)
-    if surface.lightmap_uv is None and len(part) > FRAGMENTED_ATLAS * surface_area(surface).sum() / spacing**2 + 64:
+    if may_cluster and len(part) > FRAGMENTED_ATLAS * surface_area(surface).sum() / spacing**2 + 64:
         return cluster_elements(surface, index, spacing, origin), None
     if (sampled.reflectance_texture >= 0).any() or (sampled.emission_texture >= 0).any():
         part.reflectance, part.emission = vpl_colours(sampled, part.patch, part.position)
@@ -189,14 +190,20 @@ def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.nd
     return lightmaps
 
 
-def _without_empty_surfaces(scene: Scene, report: BakeReport) -> tuple[Scene, list[int]]:
-    """The scene without surfaces that have no faces or no area (each skipped with a report line,
-    unless none is left: then the checks refuse the scene), and the indices of those kept."""
+def _without_empty_surfaces(scene: Scene, settings: BakeSettings, report: BakeReport) -> tuple[Scene, list[int]]:
+    """The scene without surfaces that have no faces, no area, or only faces far smaller than a
+    texel (each skipped with a report line, unless none is left: then the checks refuse the
+    scene), and the indices of those kept."""
+    texel = min(settings.spacing, settings.texel_size or settings.spacing)
     kept = []
     for index, surface in enumerate(scene.surfaces):
         finite = np.isfinite(surface.positions).all()
-        if finite and (surface.patch_count == 0 or not surface_area(surface).sum() > 0):
+        area = surface_area(surface) if finite and surface.patch_count else np.zeros(0)
+        if finite and not area.sum() > 0:
             report.skipped.append(f"object '{surface.name}': no faces with any area, nothing to bake")
+        elif finite and area.max() < SMALLEST_TRIANGLE * texel * texel:
+            report.skipped.append(f"object '{surface.name}': every face is under a millionth of a texel "
+                                  f"({texel:g} across), too small to bake")
         else:
             kept.append(index)
     if not kept or len(kept) == len(scene.surfaces):
@@ -242,7 +249,7 @@ def bake(
 
     tracker.begin("Preparing")
     surface_count = len(scene.surfaces)
-    scene, baked = _without_empty_surfaces(scene, report)
+    scene, baked = _without_empty_surfaces(scene, settings, report)
     check_scene(scene, settings, report.notes)
     prepared, notes, tracer = prepare(scene)
     scene = prepared.scene
@@ -299,7 +306,7 @@ def bake(
     # lies in front of some surface, even in a convex enclosure.
     full = Visibility(tris[shadowing], diagonal) if (scene.lamps or scene.sky.max() > 0) and shadowing.any() else None
     layouts, receivers = (_texel_layouts(scene, settings, uvs, tracker) if two_level else (uvs, None))
-    emitters = emitter_set(scene, vpls) if two_level else None
+    emitters = emitter_set(scene, settings.spacing) if two_level else None
     phase_done("effects")
 
     count = len(vpls)

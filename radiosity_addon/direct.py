@@ -51,7 +51,9 @@ class ReceivingPoints:
 class EmitterSet:
     """Emitting surfaces as flat polygons: (M, K, 3) corners (the first counts[m] live, the rest
     repeating corner 0), (M,) counts, (M, 3) exitance (W/m^2 per channel), (M, 3) unit normals,
-    (M,) areas and (M,) sides (1: only in front of the normal, 2: both sides)."""
+    (M,) areas, (M,) sides (1: only in front of the normal, 2: both sides) and (M,) group: polygons
+    of one group (the many faces of an emissive sign, a piece of it each) shoot together,
+    `emitter_irradiance`; None: every polygon on its own."""
 
     polygons: np.ndarray
     counts: np.ndarray
@@ -59,6 +61,7 @@ class EmitterSet:
     normal: np.ndarray
     area: np.ndarray
     sides: np.ndarray
+    group: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.counts)
@@ -308,30 +311,123 @@ def emitter_irradiance(emitters: EmitterSet, at: ReceivingPoints, visibility: Vi
                        samples: int = 64) -> np.ndarray:
     """(N, 3) irradiance the emitting polygons deliver: exitance x Lambert's exact factor from each
     point to each polygon it is in front of (either side for a two-sided emitter), times the share
-    of the polygon the point sees, from `samples` shadow rays shared out over the polygons (at
-    least one each)."""
+    of the polygon the point sees, from `samples` shadow rays shared out over the polygons or their
+    groups (at least GROUP_SAMPLES a group; one a polygon). A point farther than NEAR_GROUP radii
+    from a group takes its light from the group's shadow samples alone (each sample a piece of its
+    area: the kernel is smooth there); a nearer one sums Lambert's factor over the group's polygons."""
     total = np.zeros((len(at.points), 3))
-    per_polygon = max(1, samples // max(len(emitters), 1))
-    for m in range(len(emitters)):
-        polygon = emitters.polygons[m]
-        # Points in the polygon's own plane (the emitter's texels, coplanar neighbours) see none of it.
-        height = (at.points - polygon[0]) @ emitters.normal[m]
-        off_plane = 1e-6 * np.sqrt(emitters.area[m])
-        facing = np.flatnonzero(np.abs(height) > off_plane if emitters.sides[m] == 2 else height > off_plane)
-        if not len(facing):
-            continue
-        live = polygon[: emitters.counts[m]]
-        # Lambert's factor is the same from either side of a flat polygon; point_polygon clips it to
-        # each point's tangent plane.
-        factor = point_polygon(at.points[facing], at.normals[facing], live)
-        lit = facing[factor > 0]
-        factor = factor[factor > 0]
-        if not len(lit):
-            continue
-        if visibility is not None:
-            spots = polygon_samples(polygon, int(emitters.counts[m]), per_polygon, seed + 7919 * m)
-            factor = factor * visible_fraction_of_polygon(spots, emitters.normal[m], int(emitters.sides[m]), at.select(lit), visibility, live)
-        total[lit] += factor[:, None] * emitters.exitance[m][None, :]
+    groups = np.arange(len(emitters)) if emitters.group is None else emitters.group
+    order = np.argsort(groups, kind="stable")
+    bounds = np.flatnonzero(np.diff(groups[order])) + 1
+    members = np.split(order, bounds) if len(order) else []
+    per_polygon = max(1, samples // max(len(members), 1))
+    for k, member in enumerate(members):
+        if len(member) == 1:
+            total += _polygon_irradiance(emitters, int(member[0]), at, visibility, per_polygon, seed + 7919 * int(member[0]))
+        else:
+            total += _group_irradiance(emitters, member, at, visibility, max(GROUP_SAMPLES, per_polygon), seed + 104729 * k)
+    return total
+
+
+NEAR_GROUP = 3.0  # radii of a group of emitting polygons within which a point sums their exact factors
+GROUP_SAMPLES = 8
+
+
+def _in_front(emitters: EmitterSet, m: int, points: np.ndarray) -> np.ndarray:
+    """Which points polygon m lights: in front of its plane (either side for a two-sided emitter),
+    off it (the emitter's own texels and coplanar neighbours see none of it)."""
+    height = (points - emitters.polygons[m, 0]) @ emitters.normal[m]
+    off_plane = 1e-6 * np.sqrt(emitters.area[m])
+    return np.abs(height) > off_plane if emitters.sides[m] == 2 else height > off_plane
+
+
+def _polygon_irradiance(emitters: EmitterSet, m: int, at: ReceivingPoints, visibility: Visibility | None,
+                        count: int, seed: int) -> np.ndarray:
+    total = np.zeros((len(at.points), 3))
+    facing = np.flatnonzero(_in_front(emitters, m, at.points))
+    if not len(facing):
+        return total
+    polygon = emitters.polygons[m]
+    live = polygon[: emitters.counts[m]]
+    # Lambert's factor is the same from either side of a flat polygon; point_polygon clips it to
+    # each point's tangent plane.
+    factor = point_polygon(at.points[facing], at.normals[facing], live)
+    lit = facing[factor > 0]
+    factor = factor[factor > 0]
+    if not len(lit):
+        return total
+    if visibility is not None:
+        spots = polygon_samples(polygon, int(emitters.counts[m]), count, seed)
+        factor = factor * visible_fraction_of_polygon(spots, emitters.normal[m], int(emitters.sides[m]), at.select(lit), visibility, live)
+    total[lit] = factor[:, None] * emitters.exitance[m][None, :]
+    return total
+
+
+def _group_irradiance(emitters: EmitterSet, member: np.ndarray, at: ReceivingPoints, visibility: Visibility | None,
+                      count: int, seed: int) -> np.ndarray:
+    """A group's light: stratified samples over its polygons by area, each standing for an equal
+    share of the group's area; far points sum the samples' kernels times their visibility, near
+    ones Lambert's exact factors over the polygons times the samples' visible share."""
+    points, normals = at.points, at.normals
+    area = emitters.area[member]
+    centre = (area[:, None] * emitters.polygons[member, 0]).sum(axis=0) / area.sum()
+    radius = float(np.linalg.norm(emitters.polygons[member] - centre, axis=2).max())
+    cumulative = np.cumsum(area) / area.sum()
+    square = _stratified_square(count, seed)
+    pick = np.minimum(np.searchsorted(cumulative, (np.arange(count) + 0.5) / count), len(member) - 1)
+    which = member[pick]
+    # a point in each picked polygon's fan triangle (0, 1, 2) or (0, 2, 3), area-uniform
+    corners = emitters.polygons[which]
+    second = (emitters.counts[which] == 4) & (square[:, 0] > 0.5)
+    u = np.where(emitters.counts[which] == 4, np.mod(2 * square[:, 0], 1.0), square[:, 0])
+    root = np.sqrt(u)[:, None]
+    b = np.where(second[:, None], corners[:, 2], corners[:, 1])
+    c = np.where(second[:, None], corners[:, 3], corners[:, 2])
+    spots = (1 - root) * corners[:, 0] + root * (1 - square[:, 1:]) * b + root * square[:, 1:] * c
+    piece = area.sum() / count
+    distance = np.linalg.norm(points - centre, axis=1)
+    near = distance < NEAR_GROUP * radius
+    total = np.zeros((len(points), 3))
+    # Far points: the samples' kernels, each one ray.
+    far = np.flatnonzero(~near)
+    if len(far):
+        for k in range(count):
+            m = int(which[k])
+            offset = spots[k] - points[far]
+            d2 = np.maximum(np.einsum("nd,nd->n", offset, offset), 1e-300)
+            towards = offset / np.sqrt(d2)[:, None]
+            facing = -(towards @ emitters.normal[m])
+            facing = np.abs(facing) if emitters.sides[m] == 2 else np.clip(facing, 0.0, None)
+            kernel = np.clip(np.einsum("nd,nd->n", towards, normals[far]), 0.0, None) * facing / (np.pi * d2) * piece
+            lit = np.flatnonzero(kernel > 0)
+            if not len(lit):
+                continue
+            if visibility is not None:
+                rows = far[lit]
+                seen = visibility.visible(at.origins[rows, k % at.origins.shape[1]], at.lift[rows],
+                                          np.broadcast_to(spots[k], (len(lit), 3)), np.zeros((len(lit), 3)))
+                kernel[lit] *= seen
+            total[far] += kernel[:, None] * emitters.exitance[m][None, :]
+    # Near points: exact factors over every polygon of the group, times the visible share.
+    close = np.flatnonzero(near)
+    if len(close):
+        exact = np.zeros((len(close), 3))
+        for m in member:
+            facing = np.flatnonzero(_in_front(emitters, int(m), points[close]))
+            if len(facing):
+                factor = point_polygon(points[close][facing], normals[close][facing], emitters.polygons[m][: emitters.counts[m]])
+                exact[facing] += factor[:, None] * emitters.exitance[m][None, :]
+        lit = np.flatnonzero(exact.max(axis=1) > 0)
+        if len(lit) and visibility is not None:
+            # the group as one source for the shadow estimate: its mean normal, both sides if any polygon emits both ways
+            vector = (area[:, None] * emitters.normal[member]).sum(axis=0)
+            normal = vector / max(np.linalg.norm(vector), 1e-300)
+            sides = 2 if (emitters.sides[member] == 2).any() or np.linalg.norm(vector) < 0.5 * area.sum() else 1
+            largest = int(member[np.argmax(area)])
+            share = visible_fraction_of_polygon(spots, normal, sides, at.select(close[lit]), visibility,
+                                                emitters.polygons[largest][: emitters.counts[largest]])
+            exact[lit] *= share[:, None]
+        total[close] += exact
     return total
 
 

@@ -57,7 +57,7 @@ def _sub_triangles(corners: np.ndarray, spacing: float) -> tuple[np.ndarray, np.
     return np.concatenate(centroids), np.concatenate(owners)
 
 
-def _normal_bin(normal: np.ndarray) -> np.ndarray:
+def normal_bin(normal: np.ndarray) -> np.ndarray:
     """One of 6 x NORMAL_BINS_PER_SIDE^2 direction bins for each unit normal (cube-map cells)."""
     major = np.argmax(np.abs(normal), axis=1)
     rows = np.arange(len(normal))
@@ -80,7 +80,7 @@ def cluster_elements(surface: Surface, surface_index: int, spacing: float, origi
     pieces = np.bincount(owner, minlength=len(tris))
     piece_area = area[owner] / pieces[owner]
     cell = np.floor((centroid - origin) / spacing).astype(np.int64)
-    key = np.column_stack([cell, _normal_bin(normal[owner])])
+    key = np.column_stack([cell, normal_bin(normal[owner])])
     _, element = np.unique(key, axis=0, return_inverse=True)
     element = element.reshape(-1)
     piece_normal = normal[owner]

@@ -70,10 +70,26 @@ def _subsample_offsets(count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Receivers:
-    """The receivers of every texel of `surface.lightmap_uv` whose centre lies on one of its triangles."""
+    """The receivers of every texel of `surface.lightmap_uv` whose centre lies on one of its
+    triangles; and of triangles too small to hold a texel centre (a chain link, a screw), each the
+    texel nearest to its middle in the atlas, if no other triangle holds it, receiving at the
+    triangle's centroid: so every chart gets light."""
     cover = cover_texels(surface)
-    width = surface.lightmap_size[0]
-    owner, bary = cover.owner, _off_chart_borders(cover)
+    width, height = surface.lightmap_size
+    texel, owner, bary = cover.texel, cover.owner, _off_chart_borders(cover)
+    holds = np.zeros(len(cover.usable), dtype=bool)
+    holds[owner] = True
+    tiny = np.flatnonzero(cover.usable & ~holds)
+    if len(tiny):
+        middle = cover.corner_st[tiny].mean(axis=1)
+        x = np.clip(np.rint(middle[:, 0]), 0, width - 1).astype(np.int64)
+        y = np.clip(np.rint(middle[:, 1]), 0, height - 1).astype(np.int64)
+        order = np.argsort(-cover.area[tiny], kind="stable")  # the largest triangle takes a shared texel
+        wanted, first = np.unique((y * width + x)[order], return_index=True)
+        free = ~np.isin(wanted, texel)
+        texel = np.concatenate([texel, wanted[free]])
+        owner = np.concatenate([owner, tiny[order][first][free]])
+        bary = np.concatenate([bary, np.full((int(free.sum()), 3), 1.0 / 3.0)])
     corners = cover.corner_xyz[owner]  # (R, 3, 3)
     position = np.einsum("rk,rkd->rd", bary, corners)
     normal = cover.normal[owner]
@@ -82,7 +98,7 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
 
     # Jittered points: texel coordinates mapped through the owner triangle where they stay on it (or
     # on the patch's other triangle, for a quad), else clamped back onto the owner triangle.
-    centre_st = np.stack([cover.texel % width, cover.texel // width], axis=1).astype(np.float64)
+    centre_st = np.stack([texel % width, texel // width], axis=1).astype(np.float64)
     offsets, rotation = _subsample_offsets(count, seed + surface_index)
     st = centre_st[:, None, :] + offsets  # (R, S, 2)
     flat = st.reshape(-1, 2)
@@ -124,7 +140,7 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
         sub_points=sub_points,
         surface=np.full(count, surface_index, dtype=np.int64),
         patch=patch,
-        texel=cover.texel,
+        texel=texel,
         reflectance=reflectance,
         emission=emission,
         rotation=rotation,

@@ -19,6 +19,8 @@ from typing import Callable
 import numpy as np
 
 from .direct import EmitterSet, ReceivingPoints, emitter_irradiance, lamp_irradiance, sky_irradiance
+from .elements import normal_bin
+from .materials import vpl_colours
 from .geometry import tangent_frame
 from .receivers import Receivers
 from .sampling import VPLSet
@@ -35,7 +37,7 @@ TEXELS_PER_JOB = 1 << 14  # texels lit by one task (a thread's, or a cluster wor
 CANDIDATES_PER_CHUNK = 1 << 22  # (texel, element) candidate pairs at once, at most (about 300 MB of temporaries)
 SUPPORT = 0.5  # a texel whose in-view neighbours weigh less than this (one element in the same plane weighs 1) gathers
 GATHER_RAYS = 32  # rays a gathering texel casts
-MAX_EMITTER_PATCHES = 256  # emitting faces lit one by one; beyond (or textured), the emitting elements
+MAX_EMITTER_PATCHES = 256  # emitting faces lit one by one; beyond, in groups (direct.emitter_irradiance)
 
 
 @dataclass
@@ -95,7 +97,7 @@ def interpolation_stencil(receivers: Receivers, elements: VPLSet, spacing: float
     """Weights that carry element values to the receivers: elements within INTERPOLATION_RADIUS
     spacings, facing within ~45 degrees of the receiver, off its tangent plane by at most half their
     distance (not a parallel sheet above or below), weighted by (1 - (d / R)^2)^2 times how well they
-    face the same way, the NEIGHBOURS best, and of those the ones a ray reaches. Also returns the
+    face the same way, the NEIGHBOURS best (and any tied with the last), and of those the ones a ray reaches. Also returns the
     receivers whose weights sum to less than `support` (to gather instead; `gather_stencil`); their
     rows are left out of the stencil."""
     radius = INTERPOLATION_RADIUS * spacing
@@ -120,7 +122,11 @@ def interpolation_stencil(receivers: Receivers, elements: VPLSet, spacing: float
         by = np.lexsort((-weight, rows))
         rows, cols, weight = rows[by], cols[by], weight[by]
         rank = np.arange(len(rows)) - np.searchsorted(rows, rows)
-        best = rank < NEIGHBOURS
+        # Neighbours tied with the last one kept are kept too (on a regular grid, which of equals
+        # survived a cut would depend on rounding).
+        cut = np.full(stop - start, -np.inf)
+        cut[rows[rank == NEIGHBOURS - 1]] = weight[rank == NEIGHBOURS - 1]
+        best = (rank < NEIGHBOURS) | (weight >= cut[rows] * (1.0 - 1e-9))
         rows, cols, weight = rows[best], cols[best], weight[best]
         if visibility is not None and len(rows):
             ends = visibility.lift(position[rows], normal[rows])
@@ -192,41 +198,56 @@ def _landing_elements(points: np.ndarray, directions: np.ndarray, elements: VPLS
     return (np.concatenate(rays), np.concatenate(picks)) if rays else (empty, empty)
 
 
-def emitter_set(scene: Scene, elements: VPLSet) -> EmitterSet:
-    """The scene's emitting surfaces as polygons for `direct.emitter_irradiance`: its emitting faces
-    while there are at most MAX_EMITTER_PATCHES and none is textured, else the emitting elements'
-    footprints, each with its own (textured) exitance."""
-    polygons, counts, exitance, sides = [], [], [], []
-    textured = False
+def emitter_set(scene: Scene, spacing: float) -> EmitterSet:
+    """The scene's emitting faces as polygons for `direct.emitter_irradiance`, each with its mean
+    exitance (an emission texture averaged over the face). Beyond MAX_EMITTER_PATCHES faces (an
+    emissive sign of many triangles) they are grouped as solve elements are (a cell one spacing wide
+    and the way they face), and each group shoots as one source."""
+    polygons, counts, exitance, sides, centres = [], [], [], [], []
     for surface in scene.surfaces:
         emits = np.flatnonzero(surface.emission.max(axis=1) > 0)
-        textured |= bool((surface.emission_texture[emits] >= 0).any())
         corners = surface.patch_corners[emits]
         is_tri = corners[:, 3] < 0
         idx = np.where(is_tri[:, None], np.concatenate([corners[:, :3], corners[:, :1]], axis=1), corners)
-        polygons.append(surface.positions[idx])
+        xyz = surface.positions[idx]
+        polygons.append(xyz)
         counts.append(np.where(is_tri, 3, 4))
-        exitance.append(surface.emission[emits])
+        centres.append(np.where(is_tri[:, None], xyz[:, :3].mean(axis=1), xyz.mean(axis=1)))
+        textured = surface.emission_texture[emits] >= 0
+        mean = surface.emission[emits].copy()
+        if textured.any():
+            mean[textured] = _mean_over_faces(surface, emits[textured], xyz[textured], is_tri[textured])
+        exitance.append(mean)
         sides.append(np.full(len(emits), surface.emission_sides))
-    polygons = np.concatenate(polygons) if polygons else np.zeros((0, 4, 3))
-    if textured or len(polygons) > MAX_EMITTER_PATCHES:
-        emits = np.flatnonzero(elements.emission.max(axis=1) > 0)
-        fp = elements.footprint[emits]
-        padding = np.all(fp == fp[:, :1], axis=2)
-        padding[:, :3] = False
-        count = np.where((~padding).all(axis=1), fp.shape[1], np.argmax(padding, axis=1))
-        side_of = np.array([s.emission_sides for s in scene.surfaces])
-        return _with_normals(fp, count, elements.emission[emits], side_of[elements.surface[emits]])
-    return _with_normals(polygons, np.concatenate(counts), np.concatenate(exitance), np.concatenate(sides))
-
-
-def _with_normals(polygons: np.ndarray, counts: np.ndarray, exitance: np.ndarray, sides: np.ndarray) -> EmitterSet:
-    rolled = np.roll(polygons, -1, axis=1)
-    vector_area = 0.5 * np.cross(polygons, rolled).sum(axis=1)
+    if not polygons:
+        return EmitterSet.empty()
+    polygons, counts, exitance, sides, centres = (np.concatenate(x) for x in (polygons, counts, exitance, sides, centres))
+    vector_area = 0.5 * np.cross(polygons, np.roll(polygons, -1, axis=1)).sum(axis=1)
     area = np.linalg.norm(vector_area, axis=1)
-    normal = vector_area / np.where(area > 0, area, 1.0)[:, None]
     keep = area > 0
-    return EmitterSet(polygons[keep], counts[keep], exitance[keep], normal[keep], area[keep], sides[keep])
+    normal = vector_area[keep] / area[keep, None]
+    group = None
+    if keep.sum() > MAX_EMITTER_PATCHES:
+        cell = np.floor((centres[keep] - centres[keep].min(axis=0)) / spacing).astype(np.int64)
+        _, group = np.unique(np.column_stack([cell, normal_bin(normal)]), axis=0, return_inverse=True)
+        group = group.reshape(-1)
+    return EmitterSet(polygons[keep], counts[keep], exitance[keep], normal, area[keep], sides[keep], group)
+
+
+def _mean_over_faces(surface, patches: np.ndarray, corners: np.ndarray, is_tri: np.ndarray) -> np.ndarray:
+    """(n, 3) mean emission over each face, from its texture at 16 points (a 4 x 4 grid of its
+    triangle or quad)."""
+    t = (np.arange(4) + 0.5) / 4
+    u, v = (g.ravel() for g in np.meshgrid(t, t))
+    quad_points = (((1 - u) * (1 - v))[None, :, None] * corners[:, None, 0] + (u * (1 - v))[None, :, None] * corners[:, None, 1]
+                   + (u * v)[None, :, None] * corners[:, None, 2] + ((1 - u) * v)[None, :, None] * corners[:, None, 3])
+    fold = u + v > 1  # triangles: fold the square onto the triangle (0, 1, 2)
+    a, b = np.where(fold, 1 - v, u), np.where(fold, 1 - u, v)
+    tri_points = corners[:, None, 0] + a[None, :, None] * (corners[:, None, 1] - corners[:, None, 0]) + b[None, :, None] * (corners[:, None, 2] - corners[:, None, 0])
+    points = np.where(is_tri[:, None, None], tri_points, quad_points)
+    _, emission = vpl_colours(surface, np.repeat(patches, 16), points.reshape(-1, 3))
+    return emission.reshape(len(patches), 16, 3).mean(axis=1)
+
 
 
 @dataclass

@@ -227,3 +227,29 @@ def object_texels(obj: bpy.types.Object) -> np.ndarray:
     x1, y1 = np.ceil(uv.max(axis=0) * [width, height]).astype(int)
     block = image[y0:y1, x0:x1].reshape(-1, 4)
     return block[block[:, 3] > 0]
+
+
+def surface_mean(obj: bpy.types.Object) -> np.ndarray:
+    """(3,) the object's shown lightmap averaged over its surface: each render triangle's area times
+    the atlas read (nearest texel) at its three points (2/3, 1/6, 1/6) — the mean light over the
+    object, whatever how its charts happen to be cut into texels."""
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = evaluated.data
+    data = _arrays(mesh)
+    uv, shown = shown_coordinates(data["attribute"], len(data["loop_vertex"]), obj, None)
+    assert shown.all(), f"'{obj.name}' does not show its bake"
+    mesh.calc_loop_triangles()
+    loops = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
+    mesh.loop_triangles.foreach_get("loops", loops)
+    loops = loops.reshape(-1, 3)
+    world = np.array(obj.matrix_world)
+    xyz = data["co"][data["loop_vertex"][loops]].astype(np.float64) @ world[:3, :3].T
+    area = 0.5 * np.linalg.norm(np.cross(xyz[:, 1] - xyz[:, 0], xyz[:, 2] - xyz[:, 0]), axis=1)
+    image = pixels(atlas())
+    height, width = image.shape[:2]
+    rule = np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
+    points = np.einsum("qk,tkd->tqd", rule, uv[loops])  # (T, 3, 2)
+    x = np.clip((points[..., 0] * width).astype(int), 0, width - 1)
+    y = np.clip((points[..., 1] * height).astype(int), 0, height - 1)
+    values = image[y, x, :3].mean(axis=1)  # (T, 3)
+    return (area[:, None] * values).sum(axis=0) / area.sum()

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from demo_scene import clear_scene, mesh_object, quad_object
-from lightmap_probe import atlas, cycles_diffuse, object_texels, pixels, rendered_copies, texel_mask
+from lightmap_probe import atlas, cycles_diffuse, object_texels, pixels, rendered_copies, surface_mean, texel_mask
 from test_lamps_textures_world import add_lamp, diffuse_material, set_world
 
 SPACING = 0.1
@@ -395,9 +395,13 @@ def test_copies_show_only_their_own_light(baked_kinds):
 def test_a_mirrored_transform_gives_the_same_light_as_its_unmirrored_twin():
     """A wedge and its linked duplicate mirrored by scale -1 in x, placed symmetrically under a sun
     straight above on a symmetric floor: each face sees the mirror image of its twin's light, so
-    both lightmaps hold the same light. Tolerance: the two get separate xatlas layouts, so their
-    VPLs sit at different places on the same gradients; 1% of the mean covers that (the kinds scene
-    checks both against Cycles within 3%)."""
+    both lightmaps hold the same light over the surface. Compared as each object's mean over its
+    surface (the lightmap read at three points of every render triangle, weighted by area): the two
+    get separate xatlas layouts, so their texels sit at different places on the same gradients and
+    border texels cover different shares of them (a plain mean over texels differed by 3%); the
+    surface mean of the nearest texel then differs by the texel's quadrature error on each face,
+    well under 1% at 0.05 m texels on faces 0.35-0.6 m wide (the kinds scene checks both against
+    Cycles within 3%)."""
     clear_scene()
     set_world()
     white = diffuse_material("White", (0.8, 0.8, 0.8))
@@ -412,12 +416,14 @@ def test_a_mirrored_transform_gives_the_same_light_as_its_unmirrored_twin():
     for obj in (plain, mirrored):
         bpy.context.scene.collection.objects.link(obj)
     bake(spacing=0.05, threshold=1e-4)
-    means = {obj.name: object_texels(obj)[:, :3].mean() for obj in (plain, mirrored)}
+    means = {obj.name: surface_mean(obj).mean() for obj in (plain, mirrored)}
     print(means)
     assert means["Mirrored Wedge"] == pytest.approx(means["Wedge"], rel=0.01)
     # and the faces turned away from the sun are not what is lit: a mirrored copy whose winding
-    # were kept would face inwards and receive no direct light at all
-    assert means["Mirrored Wedge"] > 0.5 * 0.8 * 3.0 / math.pi
+    # were kept would face inwards and receive no direct light at all. Lit right, the ramp alone
+    # (0.278 of the wedge's 0.872 m^2, facing the sun at cos 0.863) brings the surface mean
+    # 0.8 x 3 x 0.863 x 0.278 / 0.872 / pi = 0.21; ask for half of that.
+    assert means["Mirrored Wedge"] > 0.5 * 0.8 * 3.0 * 0.863 * 0.278 / 0.872 / math.pi
 
 
 def test_render_flags_decide_what_takes_part():

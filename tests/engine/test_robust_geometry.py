@@ -264,10 +264,7 @@ def reference_bake(kind: str, two_level: str):
     return REFERENCES[kind, two_level]
 
 
-TWO_LEVEL_TIES = pytest.mark.xfail(
-    strict=True, reason="texel_light.interpolation_stencil cuts its NEIGHBOURS by rank among equal weights, which "
-                        "rounding orders differently at other scales (up to 0.8% of a surface's light)")
-PATHS = [pytest.param("off", id="texel-exact"), pytest.param("on", id="two-level", marks=TWO_LEVEL_TIES)]
+PATHS = [pytest.param("off", id="texel-exact"), pytest.param("on", id="two-level")]
 
 
 @pytest.mark.parametrize("two_level", PATHS)
