@@ -1,0 +1,385 @@
+"""Real assets: what a bake costs against the surface area over the spacing squared, and its light
+against Cycles, on meshes nobody here modelled. One command:
+
+    .venv/bin/python bench/real_assets.py ASSET...           # every asset, all four presets; ~40 min on 2 cores
+    .venv/bin/python bench/real_assets.py --quick [ASSET]    # one asset (default: the room), Draft, few
+                                                             # samples; writes out/real-assets-quick/, never docs/
+
+ASSET is a glTF file imported with Blender's own importer (`bpy.ops.import_scene.gltf`). The public
+assets stay out of git; the ones measured in docs/real_assets.json are
+- `sponza_s_lod4.glb`, a decimated Crytek Sponza (187k triangles, one mesh without material,
+  inside-out), in the GitHub repository nakamura196/3d-progressive-loading-react;
+- `DamagedHelmet.glb` (15k triangles, textured metal), complete in the GitHub repository vilbeyli/VQModels;
+- `Lantern/Lantern.gltf` (three meshes, a thin chain), from Khronos' glTF sample assets.
+A furnished room built here in code (walls with a window, table, chairs, shelves, a box sofa,
+smooth-shaded curved objects; about 3k faces) is always measured too, so the benchmark runs without them.
+
+Each asset is set up once (import; grey diffuse material on meshes without one; a sun and a sky for
+Sponza, the helmet and the lantern, the room's own sun, sky and ceiling lamp; a camera), read into an
+engine Scene with the extension's own scene reader (operators/scene_io.read_scene), and then:
+- Cost: one bake per quality preset (radiosity_addon/estimates.py PRESETS, spacing = the panel's scene
+  diagonal / texels_per_diagonal), each in its own process: triangles, lightmap charts (connected
+  pieces of the lightmap UVs the bake returns), solve elements (report.vpl_count), texels
+  (report.texel_count, or the elements when every texel is one), area / spacing^2, wall time and peak
+  resident memory (os.wait4's rusage of the child). Against the models behind them: the panel's point
+  estimate (estimates.estimate_vpl_count on the panel's area), its time estimate (estimate_seconds of
+  that count), and the memory check's need (checks.check_scene) over the memory of a child that only
+  loads the scene.
+- Light: Cycles' Diffuse bake (bench/cycles_ref.py: the same albedos, every texture flattened to its
+  value at each face's centroid in both bakes; our lightmap UVs; bounce and clamp limits lifted;
+  margin 0 and a sentinel prefill, so only texels Cycles bakes itself count) of the scene as the engine
+  bakes it (radiosity_addon.prepare: recentred, faces turned to the side the scene is on), twice (two
+  seeds, same layout: its own noise), plus a direct-light-only bake. Scored over texels Cycles bakes
+  itself whose eight neighbours it bakes too (chart borders excluded): ratio of mean luminance and
+  texel relative RMSE (bench/truth.metrics), over all those texels and over the bounce-only ones
+  (direct light under 1% of the texel's light).
+- A picture: our bake rendered as scripts/bake.py renders it (Cycles, emission-only view of the bake)
+  beside Cycles' path-traced render of the original scene, from the same camera.
+Writes docs/real_assets.json and docs/real_assets_<asset>.png and prints the table.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import pickle
+import subprocess
+import sys
+import time
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+DOCS = ROOT / "docs"
+QUICK_OUT = ROOT / "out" / "real-assets-quick"  # out/ is git-ignored
+PRESET_KEYS = ("DRAFT", "MEDIUM", "HIGH", "REFERENCE")
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+BOUNCE_ONLY = 0.01  # a texel whose direct light is under this share of its light is bounce-only
+
+# Per asset (matched on the file name): how it is lit, the camera (location, target, lens in mm),
+# the exposure of both pictures, and which presets get a Cycles comparison in a full run (Cycles'
+# cost follows the texel count; Sponza's is about 20 spp-seconds per thousand texels here).
+SETUPS = {
+    "sponza": dict(sun=(3.0, (0.35, -0.25, -0.90), 1.0), sky=(0.30, 0.38, 0.50), camera=((-10, -2, 1), (10, 1, 3), 18),
+                   exposure=1.5, compare=("DRAFT",)),
+    "helmet": dict(sun=(3.0, (-0.4, 0.6, -0.7), 1.0), sky=(0.30, 0.38, 0.50), camera=((1.6, -3.4, 0.9), (0, 0, 0.1), 50),
+                   exposure=0.0, compare=("DRAFT", "MEDIUM")),
+    "lantern": dict(sun=(3.0, (-0.5, 0.5, -0.7), 1.0), sky=(0.30, 0.38, 0.50), camera=((12, -32, 17), (4, 0, 14), 40),
+                    exposure=0.0, compare=("DRAFT", "MEDIUM")),
+    "room": dict(sun=(4.0, (-0.35, 0.75, -0.55), 0.5), sky=(0.25, 0.32, 0.45), camera=((2.7, -2.2, 1.7), (-1.0, 1.0, 0.6), 20),
+                 exposure=1.0, compare=("DRAFT", "MEDIUM")),
+}
+
+
+def asset_key(path: str) -> str:
+    stem = Path(path).stem.lower()
+    return next((key for key in SETUPS if key in stem), stem)
+
+
+def log(message: str) -> None:
+    print(message, flush=True)
+
+
+# ---------------------------------------------------------------- scenes as plain data between processes
+
+
+def scene_to_plain(scene) -> dict:
+    """An engine Scene (of any module path: the extension's copy inside Blender) as dicts of arrays."""
+    return {"surfaces": [{f.name: getattr(s, f.name) for f in fields(s)} for s in scene.surfaces],
+            "lamps": [{f.name: getattr(lamp, f.name) for f in fields(lamp)} for lamp in scene.lamps],
+            "sky": np.asarray(scene.sky)}
+
+
+def scene_from_plain(plain: dict):
+    from radiosity_addon.scene import Lamp, Scene, Surface
+
+    return Scene([Surface(**s) for s in plain["surfaces"]], [Lamp(**lamp) for lamp in plain["lamps"]], plain["sky"])
+
+
+def flattened(scene):
+    """The scene with every texture replaced by its value at each face's centroid (the albedos and
+    emission both bakes of the Cycles comparison use)."""
+    from dataclasses import replace
+
+    from radiosity_addon.materials import vpl_colours
+
+    surfaces = []
+    for index, s in enumerate(scene.surfaces):
+        if (s.reflectance_texture < 0).all() and (s.emission_texture < 0).all():
+            surfaces.append(s)
+            continue
+        corners = s.patch_corners
+        count = np.where(corners[:, 3] >= 0, 4, 3)
+        xyz = s.positions[np.where(corners < 0, corners[:, :1], corners)]
+        centroid = np.where((count == 4)[:, None], xyz.mean(axis=1), xyz[:, :3].mean(axis=1))
+        reflectance, emission = vpl_colours(s, np.arange(s.patch_count), centroid)
+        surfaces.append(replace(s, reflectance=np.clip(reflectance, 0, 1), emission=emission, textures=[], material_uv=None,
+                                reflectance_texture=None, emission_texture=None))
+    return type(scene)(surfaces, scene.lamps, scene.sky)
+
+
+def lightmap_charts(surface, uv: np.ndarray) -> int:
+    """Connected pieces of a surface's lightmap UVs: patches sharing a vertex at the same UV."""
+    corners = surface.patch_corners
+    live = corners >= 0
+    patch = np.repeat(np.arange(len(corners)), 4).reshape(-1, 4)[live]
+    texel = np.round(uv[live] * 2**20).astype(np.int64)
+    key = np.stack([corners[live], texel[:, 0], texel[:, 1]], axis=1)
+    _, node = np.unique(key, axis=0, return_inverse=True)
+    node = node.reshape(-1)
+    label = np.arange(len(corners))
+    while True:  # each patch takes the smallest label of the corners it shares
+        corner_label = np.full(int(node.max()) + 1, len(corners))
+        np.minimum.at(corner_label, node, label[patch])
+        updated = label.copy()
+        np.minimum.at(updated, patch, corner_label[node])
+        updated = updated[updated]
+        if np.array_equal(updated, label):
+            return int(len(np.unique(label)))
+        label = updated
+
+
+# ---------------------------------------------------------------- stages, each run in its own process
+
+
+def run_stage(args: list[str], log_path: Path) -> tuple[dict, float, float]:
+    """Run `real_assets.py --stage ...` in a child; returns its RESULT, wall seconds, peak RSS (bytes)."""
+    start = time.perf_counter()
+    with log_path.open("a") as handle:
+        child = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), *args], stdout=subprocess.PIPE,
+                                 stderr=handle, text=True)
+        out = child.stdout.read()
+        _, status, usage = os.wait4(child.pid, 0)
+        child.returncode = os.waitstatus_to_exitcode(status)
+        handle.write(out)
+    wall = time.perf_counter() - start
+    lines = [line for line in out.splitlines() if line.startswith("RESULT ")]
+    if child.returncode != 0 or not lines:
+        raise RuntimeError(f"stage {' '.join(args[:2])} failed (exit {child.returncode}); see {log_path}")
+    return json.loads(lines[-1][len("RESULT "):]), wall, usage.ru_maxrss * 1024.0
+
+
+def stage_load(work: Path) -> dict:
+    """Only load the scene: the resident memory every bake process starts from."""
+    import radiosity_addon.bake  # noqa: F401  (the engine's imports, embreex and xatlas included)
+
+    scene = scene_from_plain(pickle.loads((work / "scene.pkl").read_bytes())["scene"])
+    return {"surfaces": len(scene.surfaces)}
+
+
+def stage_bake(work: Path, key: str, flat: bool) -> dict:
+    from radiosity_addon.bake import bake
+    from radiosity_addon.checks import BYTES_PER_TEXEL, BYTES_PER_VPL, surface_area
+    from radiosity_addon.estimates import preset
+    from radiosity_addon.settings import BakeSettings
+
+    saved = pickle.loads((work / "scene.pkl").read_bytes())
+    scene = scene_from_plain(saved["scene"])
+    if flat:
+        scene = flattened(scene)
+    chosen = preset(key)
+    spacing = chosen.spacing(saved["diagonal"])
+    settings = BakeSettings(spacing=spacing, threshold=chosen.threshold)
+    start = time.perf_counter()
+    result = bake(scene, settings)
+    seconds = time.perf_counter() - start
+    report = result.report
+    areas = [float(surface_area(s).sum()) for s in scene.surfaces]
+    # The memory check's need (checks.check_scene): elements and an atlas of padded charts.
+    atlas = sum(int(4 * a / spacing**2 + 64) for a in areas)
+    need = sum(areas) / spacing**2 * BYTES_PER_VPL + atlas * BYTES_PER_TEXEL
+    lightmaps = [(lm.width, lm.height, lm.pixels, lm.uv) if lm is not None else None for lm in result.lightmaps]
+    (work / f"bake_{key.lower()}{'_flat' if flat else ''}.pkl").write_bytes(pickle.dumps({"lightmaps": lightmaps}))
+    charts = sum(lightmap_charts(s, lm.uv) for s, lm in zip(scene.surfaces, result.lightmaps) if lm is not None)
+    return {"preset": key, "spacing": spacing, "threshold": chosen.threshold, "elements": report.vpl_count,
+            "texels": report.texel_count or report.vpl_count, "two_level": bool(report.texel_count), "charts": charts,
+            "engine_area": sum(areas), "bake_seconds": seconds, "phases": report.seconds, "check_need_bytes": need,
+            "solve": report.solve_summary(), "residual": report.residual, "notes": report.notes[:12],
+            "effects": [e.describe() for e in report.effects]}
+
+
+def main_stage(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--stage", required=True)
+    parser.add_argument("--work", type=Path, required=True)
+    parser.add_argument("--asset", default="")
+    parser.add_argument("--preset", default="DRAFT")
+    parser.add_argument("--flat", action="store_true")
+    parser.add_argument("--samples", type=int, default=1024)
+    parser.add_argument("--picture-samples", type=int, default=64)
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args(argv)
+    if args.stage == "load":
+        result = stage_load(args.work)
+    elif args.stage == "bake":
+        result = stage_bake(args.work, args.preset, args.flat)
+    else:
+        import real_assets_blender as blender_side
+
+        if args.stage == "setup":
+            result = blender_side.stage_setup(args.asset, args.work)
+        elif args.stage == "cycles":
+            result = blender_side.stage_cycles(args.work, args.preset, args.flat, args.samples)
+        elif args.stage == "picture":
+            result = blender_side.stage_picture(args.work, args.preset, args.out, args.picture_samples)
+        else:
+            parser.error(f"unknown stage {args.stage}")
+    print("RESULT " + json.dumps(result, default=float), flush=True)
+    return 0
+
+
+# ---------------------------------------------------------------- the benchmark
+
+
+def measure_asset(path: str, work: Path, cfg: argparse.Namespace, out: Path) -> dict:
+    from radiosity_addon.estimates import estimate_seconds, estimate_vpl_count
+
+    name = asset_key(path)
+    work.mkdir(parents=True, exist_ok=True)
+    log_path = work / "stages.log"
+    log(f"{name}: {path}")
+    setup, setup_wall, _ = run_stage(["--stage", "setup", "--asset", path, "--work", str(work)], log_path)
+    log(f"  {setup['triangles']:,} triangles in {setup['objects']} objects, area {setup['area']:.4g}, diagonal "
+        f"{setup['diagonal']:.4g} (set up and read in {setup_wall:.0f} s); {len(setup['notes'])} reader notes")
+    _, _, baseline = run_stage(["--stage", "load", "--work", str(work)], log_path)
+    entry = {"asset": name, "path": path, **setup, "load_only_peak_bytes": baseline, "presets": [], "cycles": []}
+    setting = SETUPS.get(name, {})
+    for key in cfg.presets:
+        bake, wall, peak = run_stage(["--stage", "bake", "--work", str(work), "--preset", key], log_path)
+        per = setup["area"] / bake["spacing"] ** 2
+        estimate = estimate_vpl_count(setup["area"], bake["spacing"])
+        row = {**bake, "process_seconds": wall, "peak_bytes": peak, "area_over_spacing2": per, "estimate": estimate,
+               "estimate_error": bake["elements"] / estimate - 1.0, "elements_per_area": bake["elements"] / per,
+               "texels_per_area": bake["texels"] / per, "estimate_seconds": estimate_seconds(estimate),
+               "seconds_over_estimate": bake["bake_seconds"] / estimate_seconds(estimate),
+               "memory_over_check": (peak - baseline) / bake["check_need_bytes"]}
+        entry["presets"].append(row)
+        log(f"  {key:9s} spacing {bake['spacing']:.4g}: {bake['elements']:7,} elements, {bake['texels']:8,} texels, "
+            f"{bake['charts']:6,} charts, area/h^2 {per:8,.0f}, estimate {estimate:7,} ({row['estimate_error']:+.0%}); "
+            f"{bake['bake_seconds']:6.1f} s (estimate {row['estimate_seconds']:.1f} s), peak {peak / 2**30:.2f} GB")
+    textured = setup["textured"]
+    for key in [k for k in cfg.presets if k in (setting.get("compare", ("DRAFT",)) if not cfg.quick else ("DRAFT",))]:
+        if textured:
+            run_stage(["--stage", "bake", "--work", str(work), "--preset", key, "--flat"], log_path)
+        cmp_, wall, _ = run_stage(["--stage", "cycles", "--work", str(work), "--preset", key, "--samples", str(cfg.samples)]
+                                  + (["--flat"] if textured else []), log_path)
+        entry["cycles"].append(cmp_)
+        a, b = cmp_["all"], cmp_["bounce_only"]
+        log(f"  Cycles {key:9s} {cfg.samples} spp x 2 ({cmp_['cycles_seconds']:.0f} s a bake): {a['texels']:,} texels, mean ratio "
+            f"{a['mean_ratio']:.3f}, RMSE {a['rel_rmse']:.1%} (Cycles' noise {a['rel_floor']:.1%}); bounce-only {b['texels']:,}: "
+            f"{b['mean_ratio']:.3f}, {b['rel_rmse']:.1%} ({b['rel_floor']:.1%})")
+    picture = out / f"real_assets_{name}.png"
+    shot, wall, _ = run_stage(["--stage", "picture", "--work", str(work), "--preset", cfg.picture_preset, "--out", str(picture),
+                               "--picture-samples", str(cfg.picture_samples)], log_path)
+    entry["picture"] = {"file": picture.name, "preset": cfg.picture_preset, **shot}
+    log(f"  picture {picture} ({wall:.0f} s)")
+    return entry
+
+
+def verdicts(entry: dict) -> dict:
+    """The issue's rules, each as measured: true or false, never left out."""
+    rows = entry["presets"]
+    within2 = lambda x: 0.5 <= x <= 2.0  # noqa: E731
+    out = {
+        "elements_follow_area": all(within2(r["elements_per_area"]) for r in rows),
+        "texels_follow_area": all(within2(r["texels_per_area"]) for r in rows),
+        "time_follows_estimate": all(within2(r["seconds_over_estimate"]) for r in rows),
+        "memory_follows_check": all(within2(r["memory_over_check"]) for r in rows),
+        "estimate_within_30_percent": all(abs(r["estimate_error"]) <= 0.3 for r in rows),
+    }
+    for c in entry["cycles"]:
+        for part in ("all", "bounce_only"):
+            m = c[part]
+            if m["texels"]:
+                out[f"cycles_{c['preset'].lower()}_{part}_mean_within_3_percent"] = abs(m["mean_ratio"] - 1) <= 0.03
+                out[f"cycles_{c['preset'].lower()}_{part}_rmse_within_10_percent"] = m["rel_rmse"] <= 0.10
+    if entry["asset"] == "sponza":
+        draft = next((r for r in rows if r["preset"] == "DRAFT"), None)
+        if draft is not None:
+            out["sponza_draft_within_2_min_and_3_gb"] = draft["process_seconds"] <= 120 and draft["peak_bytes"] <= 3e9
+    return out
+
+
+def table(results: list[dict]) -> str:
+    lines = ["| asset | triangles | preset | spacing | charts | elements | texels | area/h^2 | estimate (err) | bake s (est.) | peak GB |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for e in results:
+        for r in e["presets"]:
+            lines.append(f"| {e['asset']} | {e['triangles']:,} | {r['preset'].lower()} | {r['spacing']:.3g} | {r['charts']:,} | "
+                         f"{r['elements']:,} ({r['elements_per_area']:.2f}x) | {r['texels']:,} ({r['texels_per_area']:.2f}x) | "
+                         f"{r['area_over_spacing2']:,.0f} | {r['estimate']:,} ({r['estimate_error']:+.0%}) | "
+                         f"{r['bake_seconds']:.1f} ({r['estimate_seconds']:.1f}) | {r['peak_bytes'] / 2**30:.2f} |")
+    lines += ["", "| asset | preset | Cycles spp x 2 | texels scored | mean ratio | texel RMSE (Cycles' noise) | "
+              "bounce-only texels | mean ratio | texel RMSE (noise) |", "|---|---|---|---|---|---|---|---|---|"]
+    for e in results:
+        for c in e["cycles"]:
+            a, b = c["all"], c["bounce_only"]
+            lines.append(f"| {e['asset']} | {c['preset'].lower()} | {c['samples']} | {a['texels']:,} | {a['mean_ratio']:.3f} | "
+                         f"{a['rel_rmse']:.1%} ({a['rel_floor']:.1%}) | {b['texels']:,} | {b['mean_ratio']:.3f} | "
+                         f"{b['rel_rmse']:.1%} ({b['rel_floor']:.1%}) |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if "--stage" in argv:
+        return main_stage(argv)
+    parser = argparse.ArgumentParser(description="Real assets: cost against area / spacing^2 and light against Cycles "
+                                                 "(see the module docstring for where to get the assets)")
+    parser.add_argument("assets", nargs="*", help="glTF files to measure (the built-in room is always measured too)")
+    parser.add_argument("--quick", action="store_true", help="one asset (the first given, else the room), Draft, "
+                                                             "few samples; writes out/real-assets-quick/, never docs/")
+    parser.add_argument("--out", type=Path, help="where the JSON and pictures go (default docs/)")
+    parser.add_argument("--work", type=Path, help="scratch folder for scenes and bakes (default out/real-assets-work)")
+    parser.add_argument("--samples", type=int, default=1024, help="Cycles samples per texel of each comparison bake")
+    parser.add_argument("--picture-samples", type=int, default=32, help="Cycles samples of the original scene's picture")
+    args = parser.parse_args(argv)
+    for path in args.assets:
+        if not Path(path).is_file():
+            parser.error(f"no such asset file: {path}")
+    if args.quick:
+        args.out = args.out or QUICK_OUT
+        if args.out.resolve() == DOCS.resolve():
+            parser.error("--quick does not write docs/: give another --out")
+        assets = (args.assets or ["room"])[:1]
+        cfg = argparse.Namespace(presets=("DRAFT",), samples=min(args.samples, 16), picture_samples=min(args.picture_samples, 8),
+                                 picture_preset="DRAFT", quick=True)
+    else:
+        args.out = args.out or DOCS
+        assets = list(args.assets) + ["room"]
+        cfg = argparse.Namespace(presets=PRESET_KEYS, samples=args.samples, picture_samples=args.picture_samples,
+                                 picture_preset="MEDIUM", quick=False)
+    work_root = args.work or (ROOT / "out" / ("real-assets-quick-work" if args.quick else "real-assets-work"))
+    args.out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    results = []
+    for path in assets:
+        results.append(measure_asset(path, work_root / asset_key(path), cfg, args.out))
+        results[-1]["verdicts"] = verdicts(results[-1])
+    total = time.perf_counter() - started
+    data = {"command": "python bench/real_assets.py " + " ".join(argv), "engine_commit": _git_head(), "cpus": os.cpu_count(),
+            "total_seconds": total, "load_average_at_end": os.getloadavg(), "config": vars(cfg), "assets": results}
+    (args.out / "real_assets.json").write_text(json.dumps(data, indent=1, default=float) + "\n")
+    log(table(results))
+    for e in results:
+        failed = [k for k, v in e["verdicts"].items() if not v]
+        log(f"{e['asset']}: {'all rules hold' if not failed else 'not met: ' + ', '.join(failed)}")
+    log(f"done in {total / 60:.1f} min; wrote {args.out / 'real_assets.json'} and the pictures beside it")
+    return 0
+
+
+def _git_head() -> str:
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
