@@ -72,7 +72,7 @@ SETUPS = {
                    exposure=0.0, compare=("DRAFT", "MEDIUM")),
     "lantern": dict(sun=(3.0, (-0.5, 0.5, -0.7), 1.0), sky=(0.30, 0.38, 0.50), camera=((12, -32, 17), (4, 0, 14), 40),
                     exposure=0.0, compare=("DRAFT", "MEDIUM")),
-    "room": dict(sun=(4.0, (-0.35, 0.75, -0.55), 0.5), sky=(0.25, 0.32, 0.45), camera=((2.7, -2.2, 1.7), (-1.0, 1.0, 0.6), 20),
+    "room": dict(sun=(4.0, (-0.35, -0.75, -0.55), 0.5), sky=(0.25, 0.32, 0.45), camera=((2.7, -2.2, 1.7), (-1.0, 1.0, 0.6), 20),
                  exposure=1.0, compare=("DRAFT", "MEDIUM")),
 }
 
