@@ -23,8 +23,17 @@ from real_assets import BOUNCE_ONLY, LUMINANCE, SETUPS, asset_key, flattened, sc
 GREY = (0.8, 0.8, 0.8)  # Cycles' default surface colour, given to meshes without a material
 
 
+def _bake_script():
+    """The headless bake's Blender side (scripts/bake_worker.py; scripts/bake.py before it was split)."""
+    try:
+        import bake_worker as module
+    except ImportError:
+        import bake as module
+    return module
+
+
 def _extension():
-    from bake import load_extension  # scripts/bake.py: the repo's extension, registered
+    load_extension = _bake_script().load_extension  # the repo's extension, registered
 
     module = load_extension()
     return module, sys.modules[module.__name__ + ".operators.scene_io"], sys.modules[module.__name__ + ".operators.result_io"]
@@ -258,7 +267,7 @@ def stage_cycles(work: Path, key: str, flat: bool, samples: int) -> dict:
     if flat:
         scene = flattened(scene)
     ours = pickle.loads((work / f"bake_{key.lower()}{'_flat' if flat else ''}.pkl").read_bytes())["lightmaps"]
-    prepared, _ = prepare(scene)
+    prepared = prepare(scene)[0]
     maps, texel_sets, inside = [], [], []
     for index, (surface, order, lm) in enumerate(zip(prepared.scene.surfaces, prepared.order, ours)):
         width, height, pixels, uv = lm
@@ -296,9 +305,7 @@ def _render(scene, path: Path, samples: int, exposure: float, baked: bool) -> No
     scene.view_settings.view_transform = "Standard"
     scene.view_settings.exposure = exposure
     if baked:
-        from bake import render  # scripts/bake.py: Cycles, emission-only view of the bake
-
-        render(scene, str(path), samples)
+        _bake_script().render(scene, str(path), samples)  # Cycles, emission-only view of the bake
         return
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
