@@ -24,7 +24,8 @@ engine Scene with the extension's own scene reader (operators/scene_io.read_scen
   resident memory (os.wait4's rusage of the child). Against the models behind them: the panel's point
   estimate (estimates.estimate_vpl_count on the panel's area), its time estimate (estimate_seconds of
   that count), and the memory check's need (checks.check_scene) over the memory of a child that only
-  loads the scene.
+  loads the scene. And the share of the surface area whose lightmap texel (under each triangle's UV
+  centroid) is black, or holds nothing at all: what renders black.
 - Light: Cycles' Diffuse bake (bench/cycles_ref.py: the same albedos, every texture flattened to its
   value at each face's centroid in both bakes; our lightmap UVs; bounce and clamp limits lifted;
   margin 0 and a sentinel prefill, so only texels Cycles bakes itself count) of the scene as the engine
@@ -32,7 +33,9 @@ engine Scene with the extension's own scene reader (operators/scene_io.read_scen
   seeds, same layout: its own noise), plus a direct-light-only bake. Scored over texels Cycles bakes
   itself whose eight neighbours it bakes too (chart borders excluded): ratio of mean luminance and
   texel relative RMSE (bench/truth.metrics), over all those texels and over the bounce-only ones
-  (direct light under 1% of the texel's light).
+  (direct light under 1% of the texel's light). A diagnostic bake with every back side absorbing
+  (the engine reflects light off front sides only; Cycles off both) gives the share of Cycles' light
+  that one-sided reflection keeps.
 - A picture: our bake rendered as scripts/bake.py renders it (Cycles, emission-only view of the bake)
   beside Cycles' path-traced render of the original scene, from the same camera.
 Writes docs/real_assets.json and docs/real_assets_<asset>.png and prints the table.
@@ -67,7 +70,7 @@ BOUNCE_ONLY = 0.01  # a texel whose direct light is under this share of its ligh
 # cost follows the texel count; Sponza's is about 20 spp-seconds per thousand texels here).
 SETUPS = {
     "sponza": dict(sun=(3.0, (0.35, -0.25, -0.90), 1.0), sky=(0.30, 0.38, 0.50), camera=((-10, -2, 1), (10, 1, 3), 18),
-                   exposure=1.5, compare=("DRAFT",)),
+                   exposure=1.5, compare=("DRAFT", "REFERENCE")),
     "helmet": dict(sun=(3.0, (-0.4, 0.6, -0.7), 1.0), sky=(0.30, 0.38, 0.50), camera=((1.6, -3.4, 0.9), (0, 0, 0.1), 50),
                    exposure=0.0, compare=("DRAFT", "MEDIUM")),
     "lantern": dict(sun=(3.0, (-0.5, 0.5, -0.7), 1.0), sky=(0.30, 0.38, 0.50), camera=((12, -32, 17), (4, 0, 14), 40),
@@ -122,6 +125,19 @@ def flattened(scene):
         surfaces.append(replace(s, reflectance=np.clip(reflectance, 0, 1), emission=emission, textures=[], material_uv=None,
                                 reflectance_texture=None, emission_texture=None))
     return type(scene)(surfaces, scene.lamps, scene.sky)
+
+
+def unlit_area(surface, lightmap) -> tuple[float, float]:
+    """Surface area whose lightmap texel (the one under each triangle's UV centroid) holds nothing
+    (alpha 0, not reached by the dilation either) and whose texel is black: what renders black."""
+    tris, patch_of_tri = surface.triangles()
+    corners = surface.positions[tris]
+    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    uv = lightmap.uv[patch_of_tri[:, None], surface.triangle_corner_slots()].mean(axis=1)
+    x = np.clip((uv[:, 0] * lightmap.width).astype(np.int64), 0, lightmap.width - 1)
+    y = np.clip((uv[:, 1] * lightmap.height).astype(np.int64), 0, lightmap.height - 1)
+    texel = lightmap.pixels[y, x]
+    return float(area[texel[:, 3] <= 0].sum()), float(area[(texel[:, :3] @ LUMINANCE) <= 0].sum())
 
 
 def lightmap_charts(surface, uv: np.ndarray) -> int:
@@ -197,9 +213,11 @@ def stage_bake(work: Path, key: str, flat: bool) -> dict:
     lightmaps = [(lm.width, lm.height, lm.pixels, lm.uv) if lm is not None else None for lm in result.lightmaps]
     (work / f"bake_{key.lower()}{'_flat' if flat else ''}.pkl").write_bytes(pickle.dumps({"lightmaps": lightmaps}))
     charts = sum(lightmap_charts(s, lm.uv) for s, lm in zip(scene.surfaces, result.lightmaps) if lm is not None)
+    unlit = np.array([unlit_area(s, lm) for s, lm in zip(scene.surfaces, result.lightmaps) if lm is not None]).sum(axis=0)
     return {"preset": key, "spacing": spacing, "threshold": chosen.threshold, "elements": report.vpl_count,
             "texels": report.texel_count or report.vpl_count, "two_level": bool(report.texel_count), "charts": charts,
-            "engine_area": sum(areas), "bake_seconds": seconds, "phases": report.seconds, "check_need_bytes": need,
+            "engine_area": sum(areas), "empty_area_share": unlit[0] / sum(areas), "black_area_share": unlit[1] / sum(areas),
+            "bake_seconds": seconds, "phases": report.seconds, "check_need_bytes": need,
             "solve": report.solve_summary(), "residual": report.residual, "notes": report.notes[:12],
             "effects": [e.describe() for e in report.effects]}
 
@@ -262,7 +280,8 @@ def measure_asset(path: str, work: Path, cfg: argparse.Namespace, out: Path) -> 
         entry["presets"].append(row)
         log(f"  {key:9s} spacing {bake['spacing']:.4g}: {bake['elements']:7,} elements, {bake['texels']:8,} texels, "
             f"{bake['charts']:6,} charts, area/h^2 {per:8,.0f}, estimate {estimate:7,} ({row['estimate_error']:+.0%}); "
-            f"{bake['bake_seconds']:6.1f} s (estimate {row['estimate_seconds']:.1f} s), peak {peak / 2**30:.2f} GB")
+            f"{bake['bake_seconds']:6.1f} s (estimate {row['estimate_seconds']:.1f} s), peak {peak / 2**30:.2f} GB; "
+            f"{bake['black_area_share']:.1%} of the area black ({bake['empty_area_share']:.1%} on empty texels)")
     textured = setup["textured"]
     for key in [k for k in cfg.presets if k in (setting.get("compare", ("DRAFT",)) if not cfg.quick else ("DRAFT",))]:
         if textured:
@@ -273,7 +292,8 @@ def measure_asset(path: str, work: Path, cfg: argparse.Namespace, out: Path) -> 
         a, b = cmp_["all"], cmp_["bounce_only"]
         log(f"  Cycles {key:9s} {cfg.samples} spp x 2 ({cmp_['cycles_seconds']:.0f} s a bake): {a['texels']:,} texels, mean ratio "
             f"{a['mean_ratio']:.3f}, RMSE {a['rel_rmse']:.1%} (Cycles' noise {a['rel_floor']:.1%}); bounce-only {b['texels']:,}: "
-            f"{b['mean_ratio']:.3f}, {b['rel_rmse']:.1%} ({b['rel_floor']:.1%})")
+            f"{b['mean_ratio']:.3f}, {b['rel_rmse']:.1%} ({b['rel_floor']:.1%}); Cycles one-sided / two-sided "
+            f"{cmp_['one_sided_over_two_sided']:.3f} (bounce-only {cmp_['one_sided_over_two_sided_bounce_only']:.3f})")
     picture = out / f"real_assets_{name}.png"
     shot, wall, _ = run_stage(["--stage", "picture", "--work", str(work), "--preset", cfg.picture_preset, "--out", str(picture),
                                "--picture-samples", str(cfg.picture_samples)], log_path)
@@ -307,22 +327,26 @@ def verdicts(entry: dict) -> dict:
 
 
 def table(results: list[dict]) -> str:
-    lines = ["| asset | triangles | preset | spacing | charts | elements | texels | area/h^2 | estimate (err) | bake s (est.) | peak GB |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| asset | triangles | preset | spacing | charts | elements (/ area/h^2) | texels (/ area/h^2) | area/h^2 | "
+             "elements vs estimate | bake s (estimate) | peak GB (/ check) | area black (on empty texels) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in results:
         for r in e["presets"]:
             lines.append(f"| {e['asset']} | {e['triangles']:,} | {r['preset'].lower()} | {r['spacing']:.3g} | {r['charts']:,} | "
                          f"{r['elements']:,} ({r['elements_per_area']:.2f}x) | {r['texels']:,} ({r['texels_per_area']:.2f}x) | "
                          f"{r['area_over_spacing2']:,.0f} | {r['estimate']:,} ({r['estimate_error']:+.0%}) | "
-                         f"{r['bake_seconds']:.1f} ({r['estimate_seconds']:.1f}) | {r['peak_bytes'] / 2**30:.2f} |")
-    lines += ["", "| asset | preset | Cycles spp x 2 | texels scored | mean ratio | texel RMSE (Cycles' noise) | "
-              "bounce-only texels | mean ratio | texel RMSE (noise) |", "|---|---|---|---|---|---|---|---|---|"]
+                         f"{r['bake_seconds']:.1f} ({r['estimate_seconds']:.1f}) | {r['peak_bytes'] / 2**30:.2f} ({r['memory_over_check']:.1f}x) | "
+                         f"{r['black_area_share']:.1%} ({r['empty_area_share']:.1%}) |")
+    lines += ["", "Cycles comparison: texels inside charts (all / bounce-only), then every texel Cycles bakes itself "
+              "(chart borders included). RMSE relative to Cycles' mean over those texels; in brackets Cycles' own noise.", "",
+              "| asset | preset | spp x 2 | texels | mean ratio | texel RMSE (noise) | bounce-only texels | mean ratio | "
+              "texel RMSE (noise) | with borders: texels | mean ratio | texel RMSE |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in results:
         for c in e["cycles"]:
-            a, b = c["all"], c["bounce_only"]
+            a, b, w = c["all"], c["bounce_only"], c["with_borders"]
             lines.append(f"| {e['asset']} | {c['preset'].lower()} | {c['samples']} | {a['texels']:,} | {a['mean_ratio']:.3f} | "
                          f"{a['rel_rmse']:.1%} ({a['rel_floor']:.1%}) | {b['texels']:,} | {b['mean_ratio']:.3f} | "
-                         f"{b['rel_rmse']:.1%} ({b['rel_floor']:.1%}) |")
+                         f"{b['rel_rmse']:.1%} ({b['rel_floor']:.1%}) | {w['texels']:,} | {w['mean_ratio']:.3f} | {w['rel_rmse']:.1%} |")
     return "\n".join(lines)
 
 

@@ -254,6 +254,21 @@ def _scores(ours: np.ndarray, a: np.ndarray, b: np.ndarray) -> dict:
     return m
 
 
+def _black_back_sides() -> None:
+    """Every material of the Cycles scene reflects on its front side only (its back side absorbs),
+    as the engine's light transport does: the diagnostic one-sided bake."""
+    for material in bpy.data.materials:
+        tree = material.node_tree
+        out = next(node for node in tree.nodes if node.type == "OUTPUT_MATERIAL")
+        shader = out.inputs["Surface"].links[0].from_socket
+        geometry, mix, black = (tree.nodes.new(kind) for kind in ("ShaderNodeNewGeometry", "ShaderNodeMixShader", "ShaderNodeBsdfDiffuse"))
+        black.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+        tree.links.new(geometry.outputs["Backfacing"], mix.inputs[0])
+        tree.links.new(shader, mix.inputs[1])
+        tree.links.new(black.outputs["BSDF"], mix.inputs[2])
+        tree.links.new(mix.outputs["Shader"], out.inputs["Surface"])
+
+
 def stage_cycles(work: Path, key: str, flat: bool, samples: int) -> dict:
     """Cycles' Diffuse bake of the scene as the engine bakes it into our lightmap's texels, scored."""
     from dataclasses import replace
@@ -280,23 +295,34 @@ def stage_cycles(work: Path, key: str, flat: bool, samples: int) -> dict:
     first, seconds_a = baker.bake(samples, seed=1)
     second, seconds_b = baker.bake(samples, seed=2)
     direct, seconds_d = baker.bake(max(samples // 4, 4), seed=3, passes=("DIRECT",))
-    rows = {"ours": [], "a": [], "b": [], "direct": [], "inner": []}
-    for (width, height, pixels, _), r, a, b, dl, whole in zip(ours, texel_sets, first, second, direct, inside):
+    _black_back_sides()
+    one_sided, _ = baker.bake(max(samples // 4, 4), seed=4)
+    rows = {"ours": [], "a": [], "b": [], "direct": [], "inner": [], "one_sided": []}
+    for (width, height, pixels, _), r, a, b, dl, whole, one in zip(ours, texel_sets, first, second, direct, inside, one_sided):
         # Texels Cycles baked itself in both bakes (and the direct one), not emitting.
-        baked = (a > SENTINEL / 2).all(axis=2) & (b > SENTINEL / 2).all(axis=2) & (dl > SENTINEL / 2).all(axis=2)
+        baked = ((a > SENTINEL / 2).all(axis=2) & (b > SENTINEL / 2).all(axis=2) & (dl > SENTINEL / 2).all(axis=2)
+                 & (one > SENTINEL / 2).all(axis=2))
         keep = baked.reshape(-1)[r.texel] & (r.emission.max(axis=1) <= 0)
         texel = r.texel[keep]
         rows["inner"].append(whole.reshape(-1)[texel])
         rows["ours"].append(pixels.reshape(-1, 4)[texel, :3].astype(np.float64))
-        for name, image in (("a", a), ("b", b), ("direct", dl)):
+        for name, image in (("a", a), ("b", b), ("direct", dl), ("one_sided", one)):
             rows[name].append(image.reshape(-1, 3)[texel])
-    ours_v, a, b, dl, inner = (np.concatenate(rows[k]) for k in ("ours", "a", "b", "direct", "inner"))
+    ours_v, a, b, dl, inner, one = (np.concatenate(rows[k]) for k in ("ours", "a", "b", "direct", "inner", "one_sided"))
     light = 0.5 * (a + b) @ LUMINANCE
     bounce = (dl @ LUMINANCE) < BOUNCE_ONLY * light
+    scene_mean = float(0.5 * (a[inner] + b[inner]).mean()) if inner.any() else float("nan")
     return {"preset": key, "samples": samples, "flattened_textures": flat, "cycles_seconds": 0.5 * (seconds_a + seconds_b),
             "direct_seconds": seconds_d, "texels_ours": int(sum(len(r.texel) for r in texel_sets)),
-            "all": _scores(ours_v[inner], a[inner], b[inner]), "bounce_only": _scores(ours_v[inner & bounce], a[inner & bounce], b[inner & bounce]),
-            "with_borders": _scores(ours_v, a, b), "with_borders_bounce_only": _scores(ours_v[bounce], a[bounce], b[bounce])}
+            "all": _scores(ours_v[inner], a[inner], b[inner]),
+            "bounce_only": dict(_scores(ours_v[inner & bounce], a[inner & bounce], b[inner & bounce]), scene_mean=scene_mean),
+            "with_borders": _scores(ours_v, a, b), "with_borders_bounce_only": _scores(ours_v[bounce], a[bounce], b[bounce]),
+            # Diagnostic: Cycles with every back side absorbing (the engine reflects light off front sides only).
+            "one_sided_over_two_sided": float((one[inner] @ LUMINANCE).mean() / (0.5 * (a[inner] + b[inner]) @ LUMINANCE).mean())
+            if inner.any() else float("nan"),
+            "one_sided_over_two_sided_bounce_only": float((one[inner & bounce] @ LUMINANCE).mean()
+                                                          / (0.5 * (a[inner & bounce] + b[inner & bounce]) @ LUMINANCE).mean())
+            if (inner & bounce).any() else float("nan")}
 
 
 def _render(scene, path: Path, samples: int, exposure: float, baked: bool) -> None:
