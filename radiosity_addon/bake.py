@@ -18,7 +18,7 @@ from .checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
 from .settings import BakeSettings
 from .progress import SECONDS_PER_ENTRY, SECONDS_PER_LINK, SECONDS_PER_PAIR, SECONDS_PER_RAY, SECONDS_PER_TEXEL, Previewer, Progress, Tracker
 from .solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
-from .prepare import prepare
+from .prepare import back_sheets, prepare
 from .receivers import Receivers, texel_receivers
 from .texel_light import TEXELS_PER_JOB, TexelJob, TexelRunner, direct_light, emitter_set, local_texel_runner, merged, share_tracers
 from .elements import cluster_elements, triangles_per_texel
@@ -269,12 +269,33 @@ def bake(
         parts.append(part)
         tracker.tell(0.3 * (index + 1) / len(scene.surfaces), "lightmap UVs")
     two_level = _two_level(settings, scene, any(layout is None for layout in uvs))
+    # Faces whose other side reflects light too get it as a lighting-only sheet (Cycles lights both sides).
+    baked_surfaces = len(scene.surfaces)
+    sheets = back_sheets(prepared, emit=not two_level)
+    for index, sheet in enumerate(sheets, start=baked_surfaces):
+        part, layout = _surface_elements(sheet, index, settings, low)
+        part.reflectance = np.minimum(part.reflectance, REFLECTANCE_CAP)
+        parts.append(part)
+        uvs.append(layout)
+    if sheets:
+        scene = Scene(scene.surfaces + sheets, scene.lamps, scene.sky)
     phase_done("lightmap")
 
     # Coincident layers (duplicated faces, an emitter laid on its ceiling) shoot as one surface; planes
     # closer than the visibility ray offset are one plane, since rays cannot tell them apart.
     diagonal = float(np.linalg.norm(corners.max(axis=0) - low)) or 1.0
-    vpls = share_coincident(VPLSet.concatenate(parts), RAY_OFFSET * diagonal)
+    vpls = VPLSet.concatenate(parts)
+    if sheets:
+        # A back sheet lying on another face turned its way (the other half of a wall of two faces back
+        # to back) is that face already: those of its points go.
+        shared = share_coincident(vpls, RAY_OFFSET * diagonal)
+        lies_on = (vpls.surface >= baked_surfaces) & (shared.area < vpls.area * (1.0 - 1e-9))
+        vpls = VPLSet(**{name: getattr(vpls, name)[~lies_on] for name in VPLSet.__dataclass_fields__})
+        back = vpls.surface >= baked_surfaces
+        faces = len(np.unique(np.stack([vpls.surface[back], vpls.patch[back]], axis=1), axis=0)) if back.any() else 0
+        if faces:
+            report.notes.append(f"{faces} faces also reflect (or emit) light from their other side, as in Cycles")
+    vpls = share_coincident(vpls, RAY_OFFSET * diagonal)
     vpls, unreachable = _drop_unreachable(scene, vpls, settings.unreachable)
     report.vpl_count = len(vpls)
     report.patch_count = sum(s.patch_count for s in scene.surfaces)
@@ -284,6 +305,10 @@ def bake(
 
     light_colours = np.array([lamp.colour for lamp in scene.lamps if lamp.power > 0] + [scene.sky]).reshape(-1, 3)
     effects, blockers, shadowing = decide_effects(vpls, tris, settings.visibility, settings.colour, settings.interreflection, light_colours)
+    # A back sheet lies on its faces: it adds nothing to what blocks rays, and a ray must meet the face
+    # itself, whose side tells inside from outside (Visibility.enclosed).
+    front = tri_patch < patch_base[baked_surfaces]
+    blockers, shadowing = blockers & front, shadowing & front
     convergence = EffectDecision(
         "convergence",
         True,
@@ -421,4 +446,5 @@ def bake(
     every: list[Lightmap | None] = [None] * surface_count
     for index, lightmap in zip(baked, lightmaps):
         every[index] = lightmap
-    return BakeResult(every, report, vpls.position + prepared.centre, radiosity, np.asarray(baked)[vpls.surface])
+    own = vpls.surface < baked_surfaces  # the points of the caller's surfaces, not of the back sheets
+    return BakeResult(every, report, vpls.position[own] + prepared.centre, radiosity[own], np.asarray(baked)[vpls.surface[own]])

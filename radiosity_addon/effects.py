@@ -68,8 +68,10 @@ def light_blockers(sides: tuple[np.ndarray, np.ndarray] | None, count: int) -> n
     return np.ones(count, dtype=bool) if sides is None else sides[1]
 
 
-# Largest patch count the pairwise "can anything reach this patch" test looks at.
+# Largest patch count the pairwise "can anything reach this patch" test looks at (its P x P x 4
+# heights, 4 bytes each, are computed a block of rows at a time).
 REACHABILITY_PATCH_LIMIT = 6000
+REACHABILITY_BLOCK = 256
 
 
 def reachable_patches(corners: np.ndarray, normals: np.ndarray, sources: np.ndarray) -> np.ndarray:
@@ -85,9 +87,11 @@ def reachable_patches(corners: np.ndarray, normals: np.ndarray, sources: np.ndar
     scale = float(np.ptp(corners.reshape(-1, 3), axis=0).max()) or 1.0
     tolerance = 1e-9 * scale
     offset = np.einsum("pd,pd->p", corners[:, 0], normals)
-    # ahead[q, p]: some corner of q is in front of p's plane.
-    heights = np.einsum("qkd,pd->qpk", corners, normals) - offset[None, :, None]
-    ahead = (heights > tolerance).any(axis=2)
+    # ahead[q, p]: some corner of q is in front of p's plane (one block of q at a time).
+    ahead = np.empty((count, count), dtype=bool)
+    for start in range(0, count, REACHABILITY_BLOCK):
+        block = corners[start : start + REACHABILITY_BLOCK]
+        ahead[start : start + REACHABILITY_BLOCK] = ((np.einsum("qkd,pd->qpk", block, normals) - offset[None, :, None]) > tolerance).any(axis=2)
     mutual = ahead & ahead.T
     np.fill_diagonal(mutual, False)
     return (mutual & sources[:, None]).any(axis=0)

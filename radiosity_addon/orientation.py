@@ -26,7 +26,9 @@ from .geometry import tangent_frame
 from .scene import Scene, Surface
 from .visibility import Visibility
 
-PROBES_PER_SIDE = 12  # cosine-distributed rays from each side of each patch
+PROBES_PER_SIDE = 12  # cosine-distributed rays from each side of each patch ...
+PROBE_BUDGET = 4_000_000  # ... fewer (down to MIN_PROBES) where patches x 2 sides x probes would pass this
+MIN_PROBES = 4
 SEES_MORE = 0.25  # a side whose rays meet geometry this much more often than the other's is the one
 AGAINST = 0.6  # ... failing that, a face whose front rays meet this share of backs, and back rays of fronts, is turned
 DARKER = 0.1  # ... failing that, a front side lit less than this share of its back side is turned
@@ -37,16 +39,20 @@ EMITTER_WORK = 5e7  # points x emitting faces whose direct light is estimated, a
 UNLIT = 1e-3  # ... and one that gets less than this share of it loses to the other side
 ENCLOSED = 0.5  # ... if that side's rays meet geometry at least this often
 BOTH_LIT = 0.2  # a face whose darker side still has this share of the other's light is lit on both
+BACK_REFLECTS = 0.05  # ... and from this share on, the side not baked still reflects light into the scene
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
 @dataclass
 class Orientation:
-    """flip: per surface, (P,) which patches to turn; both_lit: per surface, how many patches are
-    lit on both sides (their front was kept); notes: one line per object with turned faces."""
+    """flip: per surface, (P,) which patches to turn; back_lit: per surface, (P,) patches whose
+    other side (the one not baked) gets at least BACK_REFLECTS of the baked side's light and looks
+    into the scene (SEES_MORE of its rays meet geometry), so that its reflection matters (a sheet
+    open to the light on both sides: a curtain, a lamp shade; not a closed room's outside); notes:
+    one line per object with turned faces or faces lit on both sides."""
 
     flip: list[np.ndarray]
-    both_lit: list[int]
+    back_lit: list[np.ndarray]
     notes: list[str]
 
 
@@ -130,21 +136,22 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     rows = np.flatnonzero(live)
     sky = float(scene.sky @ LUMINANCE)
     lamps = [lamp for lamp in scene.lamps if lamp.power > 0]
-    emitters = _emitting_faces(scene, (1 + PROBES_PER_SIDE) * 2 * len(rows))
+    probes = int(np.clip(PROBE_BUDGET // max(2 * len(rows), 1), MIN_PROBES, PROBES_PER_SIDE))
+    emitters = _emitting_faces(scene, (1 + probes) * 2 * len(rows))
     emits = np.stack([exitance, np.where(sides_emitting == 2, exitance, 0.0)])
     seen = np.zeros((2, count))  # share of each side's rays that meet geometry
-    met = np.full((2, count, PROBES_PER_SIDE), -1, dtype=np.int64)  # the patch each ray meets
-    met_front = np.zeros((2, count, PROBES_PER_SIDE), dtype=bool)  # ... on the side its winding faces
+    met = np.full((2, count, probes), -1, dtype=np.int64)  # the patch each ray meets
+    met_front = np.zeros((2, count, probes), dtype=bool)  # ... on the side its winding faces
     light = np.zeros((2, count))  # light arriving on each side: direct, and one bounce along the rays
     for side, sign in ((0, 1.0), (1, -1.0)):
         facing = sign * normal[rows]
-        directions = _probe_directions(facing, seed + side).reshape(-1, 3)
-        origins = np.repeat(centre[rows], PROBES_PER_SIDE, axis=0)
-        prim, front, distance = visibility.first_hits(origins, np.repeat(facing, PROBES_PER_SIDE, axis=0), directions)
+        directions = _probe_directions(facing, seed + side, probes).reshape(-1, 3)
+        origins = np.repeat(centre[rows], probes, axis=0)
+        prim, front, distance = visibility.first_hits(origins, np.repeat(facing, probes, axis=0), directions)
         hit = prim >= 0
-        seen[side, rows] = hit.reshape(-1, PROBES_PER_SIDE).mean(axis=1)
-        met[side, rows] = np.where(hit, patch_of_triangle[np.maximum(prim, 0)], -1).reshape(-1, PROBES_PER_SIDE)
-        met_front[side, rows] = front.reshape(-1, PROBES_PER_SIDE)
+        seen[side, rows] = hit.reshape(-1, probes).mean(axis=1)
+        met[side, rows] = np.where(hit, patch_of_triangle[np.maximum(prim, 0)], -1).reshape(-1, probes)
+        met_front[side, rows] = front.reshape(-1, probes)
         own = _direct(lamps, sky, emitters, ReceivingPoints.at(centre[rows], facing), visibility, seed)
         # One bounce: what each ray meets sends its emission and its albedo times its own direct light.
         which = np.flatnonzero(hit)
@@ -154,7 +161,7 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         points = origins[which] + distance[which, None] * directions[which]
         bounce = np.zeros(len(prim))
         bounce[which] = emits[target_side, target] + albedo[target] * _direct(lamps, sky, emitters, ReceivingPoints.at(points, outward), visibility, seed + 2)
-        light[side, rows] = own + bounce.reshape(-1, PROBES_PER_SIDE).mean(axis=1)
+        light[side, rows] = own + bounce.reshape(-1, probes).mean(axis=1)
     front_light, back_light = light
     sees_back = seen[1] - seen[0] > SEES_MORE
     sees_front = seen[0] - seen[1] > SEES_MORE
@@ -195,19 +202,23 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         flip = decide(flip)
     brighter = np.maximum(front_light, back_light)
     both = live & (np.minimum(front_light, back_light) >= BOTH_LIT * brighter) & (brighter > 0)
-    flips, both_lit, notes = [], [], []
+    baked_side = np.where(flip, back_light, front_light)
+    other_side = np.where(flip, front_light, back_light)
+    other_seen = np.where(flip, seen[0], seen[1])
+    back_lit = live & (other_side >= BACK_REFLECTS * baked_side) & (other_side > 0) & (other_seen >= SEES_MORE)
+    flips, backs, notes = [], [], []
     for index, surface in enumerate(scene.surfaces):
         mine = slice(first[index], first[index + 1])
         flips.append(flip[mine].copy())
-        both_lit.append(int(both[mine].sum()))
-        turned = int(flip[mine].sum())
+        backs.append(back_lit[mine].copy())
+        turned, lit_both = int(flip[mine].sum()), int(both[mine].sum())
         if turned:
             notes.append(f"object '{surface.name}': {turned} of {surface.patch_count} faces face away from the scene; "
                          "baked on the side the scene is on, as Cycles lights it")
-        if both_lit[-1]:
-            notes.append(f"object '{surface.name}': {both_lit[-1]} faces are lit on both sides; "
-                         "a lightmap holds one side, their front side was baked")
-    return Orientation(flips, both_lit, notes)
+        if lit_both:
+            notes.append(f"object '{surface.name}': {lit_both} faces are lit on both sides; a lightmap holds one side, "
+                         "the one that sees the scene was baked (both sides reflect light)")
+    return Orientation(flips, backs, notes)
 
 
 def _sheets(surface: Surface) -> tuple[np.ndarray, np.ndarray]:
