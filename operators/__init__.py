@@ -14,9 +14,11 @@ def register() -> None:
     _register_classes()
     properties.register()
     views.register()
+    bake.register()
 
 
 def unregister() -> None:
+    bake.unregister()
     views.unregister()
     properties.unregister()
     _unregister_classes()

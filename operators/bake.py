@@ -1,83 +1,135 @@
 """Bake, Cancel and Clear operators.
 
-The scene is read in the main thread, the pure engine runs in a worker thread (modal operator, a timer
-polls its progress), and the result is written to bpy in the main thread only after the engine has
-succeeded: an error or a cancel leaves the file exactly as it was. In background mode the same
-operator runs synchronously in `execute`.
+The scene is read in the main thread; the pure engine then runs in a child process
+(radiosity_addon/bake_process.py), so numpy and Embree never hold Blender's interpreter lock and the
+UI stays responsive; a timer of the modal operator shows its progress and previews (preview.py).
+The result is written to bpy in the main thread only after the engine has succeeded: an error, a
+cancel or a closed file leaves the file exactly as it was. In background mode the same operator
+runs the engine synchronously, in this process, in `execute`.
 """
 from __future__ import annotations
 
 import json
 import logging
-import threading
 import time
+from typing import Callable
 
 import bpy
 from bpy.props import IntProperty, StringProperty
 
 from ..radiosity_addon import bake as engine
+from ..radiosity_addon.bake_process import BakeProcess, Canceller, Preview
+from ..radiosity_addon.estimates import duration
 from ..radiosity_addon.settings import BakeCancelled, BakeInputError
-from . import names, result_io, views
+from . import names, preview, result_io, views
 from .scene_io import SceneRead, read_scene
 
 log = logging.getLogger(__name__)
 
+TICK_SECONDS = 0.1  # how often the modal operator looks at the running bake
+# Called with each engine Progress of every bake, in whichever thread receives it (scripts/bake_worker.py
+# writes the headless progress from here).
+progress_listeners: list[Callable[[engine.Progress], None]] = []
+
 
 class BakeJob:
-    """One engine run: the inputs, a cancel flag the engine polls, and the latest progress."""
+    """One engine run: `run` bakes in this process (background mode), `start` in a child process (the
+    modal operator). Holds the inputs, the cancel, the latest progress and preview frame, the outcome."""
 
     current: "BakeJob | None" = None  # the running modal bake, for the Cancel button
     last: "BakeJob | None" = None  # the latest job, finished or not (tests read how it ended)
 
-    def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1, cancel_at: str = "") -> None:
+    def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1, cancel_at: str = "",
+                 previews: bool = False) -> None:
         self.read = read
         self.settings = settings
-        self.cancel_after_checks = cancel_after_checks
-        self.cancel_at = cancel_at
-        self.checks = 0
-        self.cancelled = False
-        self.cancelled_in: str | None = None  # the phase the testing hook cancelled in
-        BakeJob.last = self
+        self.canceller = Canceller(cancel_after_checks, cancel_at)
+        self.previews = previews
+        self.process: BakeProcess | None = None
         self.latest: engine.Progress | None = None
+        self.frame: preview.Frame | None = None  # the latest preview, ready to draw
+        self._surfaces: preview.Surfaces | None = None
         self.result = None
         self.error: BaseException | None = None
+        self.abandoned = False  # the file was closed under it: nothing is written
         self.started = time.monotonic()
-        self.thread: threading.Thread | None = None
+        BakeJob.last = self
 
     def _progress(self, progress: engine.Progress) -> None:
         self.latest = progress
+        self.canceller.saw(progress)
+        for listener in progress_listeners:
+            listener(progress)
 
-    def _should_cancel(self) -> bool:
-        self.checks += 1
-        latest = self.latest
-        reached = bool(self.cancel_at) and latest is not None and (latest.phase == self.cancel_at or latest.detail.startswith(self.cancel_at))
-        if (0 <= self.cancel_after_checks < self.checks or reached) and not self.cancelled:
-            self.cancelled = True
-            self.cancelled_in = f"{latest.phase}: {latest.detail}" if latest is not None else "checks"
-        return self.cancelled
+    def _preview(self, shown: Preview) -> None:
+        """In the thread reading the bake's process: the preview made ready to draw."""
+        if self._surfaces is None:
+            self._surfaces = preview.Surfaces.of(self.read.scene)
+        self.frame = preview.make_frame(self._surfaces, shown.lightmaps, shown.phase, shown.number, self.frame)
+
+    @property
+    def cancelled(self) -> bool:
+        return self.canceller.asked
+
+    @property
+    def cancelled_in(self) -> str | None:
+        return self.process.cancelled_in if self.process is not None else self.canceller.cancelled_in
+
+    def cancel(self) -> None:
+        """Stop the bake (Esc, Cancel Bake); it ends as cancelled."""
+        self.canceller.cancel()
+        if self.process is not None:
+            self.process.cancel()
+
+    def abandon(self) -> None:
+        """The file is going away: end the bake at once and write nothing."""
+        self.abandoned = True
+        self.cancel()
+        if self.process is not None:
+            self.process.kill()
 
     def run(self) -> None:
         try:
             self.result = engine.bake(self.read.scene, self.settings, progress=self._progress,
-                                      should_cancel=self._should_cancel)
-        except BaseException as error:  # reported in the main thread
+                                      should_cancel=self.canceller)
+        except BaseException as error:  # reported by _finish
             self.error = error
 
     def start(self) -> None:
-        self.thread = threading.Thread(target=self.run, name="radiosity-bake", daemon=True)
-        self.thread.start()
+        self.process = BakeProcess(self.read.scene, self.settings, previews=self.previews,
+                                   after_checks=self.canceller.after_checks, at=self.canceller.at)
+        self.process.progress_listeners.append(self._progress)
+        self.process.preview_listeners.append(self._preview)
+        self.process.start()
+        if self.canceller.asked:
+            self.process.cancel()
 
     @property
     def done(self) -> bool:
-        return self.thread is not None and not self.thread.is_alive()
+        if self.process is None:
+            return self.result is not None or self.error is not None
+        if not self.process.done:
+            return False
+        self.result, self.error = self.process.result, self.process.error
+        return True
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until a started job ends (scripts and tests; the modal operator never waits)."""
+        return self.process.wait(timeout) and self.done
+
+    def words(self) -> tuple[str, str]:
+        """The bar's text (phase and share done) and the time left, in the panel's words."""
+        p = self.latest
+        if p is None:
+            return "Preparing 0%", "estimating"
+        left = duration(p.seconds_left) if p.seconds_left is not None else "estimating"
+        return f"{p.phase} {100 * p.fraction:.0f}%", left
 
     def status(self) -> str:
-        elapsed = time.monotonic() - self.started
-        if self.latest is None:
-            return f"Radiosity: preparing ({elapsed:.0f} s)  Esc to cancel"
-        p = self.latest
-        left = f", about {p.seconds_left:.0f} s left" if p.seconds_left is not None else ""
-        return f"Radiosity: {p.phase} {100 * p.fraction:.0f}%{left} ({elapsed:.0f} s)  Esc to cancel"
+        """The status bar's line: what the panel shows, with the time spent and how to cancel."""
+        bar, left = self.words()
+        spent = duration(time.monotonic() - self.started, about=False)
+        return f"Radiosity: {bar}, {left} left ({spent} spent)  Esc to cancel"
 
 
 def _error_text(error: BaseException) -> str:
@@ -92,7 +144,7 @@ def _error_text(error: BaseException) -> str:
 def _was_cancelled(job: BakeJob) -> bool:
     if isinstance(job.error, (BakeCancelled, KeyboardInterrupt)):
         return True
-    return job.error is None and job.cancelled and job.result is None
+    return job.error is None and (job.cancelled or job.abandoned) and job.result is None
 
 
 def _store_report(props, result, read: SceneRead, objects: list[dict]) -> None:
@@ -118,7 +170,6 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
     """Main thread: report an error/cancel, or write the result."""
     props = getattr(context.scene, names.SCENE_PROPERTY)
     props.is_baking = False
-    props.progress_text = ""
     if _was_cancelled(job):
         operator.report({"WARNING"}, "Radiosity bake cancelled; nothing was changed")
         return {"CANCELLED"}
@@ -142,7 +193,7 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
     return {"FINISHED"}
 
 
-def _prepare(context: bpy.types.Context, operator: bpy.types.Operator) -> BakeJob | None:
+def _prepare(context: bpy.types.Context, operator: bpy.types.Operator, previews: bool = False) -> BakeJob | None:
     props = getattr(context.scene, names.SCENE_PROPERTY)
     try:
         settings = props.to_settings(context.view_layer)
@@ -155,7 +206,8 @@ def _prepare(context: bpy.types.Context, operator: bpy.types.Operator) -> BakeJo
         log.exception("reading the scene failed")
         operator.report({"ERROR"}, f"reading the scene failed: {type(error).__name__}: {' '.join(str(error).split())}")
         return None
-    return BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks, cancel_at=operator.cancel_at)
+    return BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks, cancel_at=operator.cancel_at,
+                   previews=previews)
 
 
 def _redraw(context: bpy.types.Context) -> None:
@@ -195,41 +247,55 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
     def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
         if bpy.app.background or context.window is None:
             return self.execute(context)
-        job = _prepare(context, self)
+        job = _prepare(context, self, previews=True)
         if job is None:
             return {"CANCELLED"}
-        props = getattr(context.scene, names.SCENE_PROPERTY)
-        props.is_baking = True
-        props.progress = 0.0
+        getattr(context.scene, names.SCENE_PROPERTY).is_baking = True
         self._job = job
+        self._shown = 0  # the preview frame on screen
         BakeJob.current = job
         job.start()
-        self._timer = context.window_manager.event_timer_add(0.2, window=context.window)
+        self._timer = context.window_manager.event_timer_add(TICK_SECONDS, window=context.window)
         context.window_manager.modal_handler_add(self)
         context.workspace.status_text_set(job.status())
         return {"RUNNING_MODAL"}
 
     def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
         job: BakeJob = self._job
+        if job.abandoned:  # the file was closed (load_pre): nothing of this bake is written
+            self._end(context)
+            return {"CANCELLED"}
         if event.type == "ESC" and event.value == "PRESS":
-            job.cancelled = True
+            job.cancel()
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        props = getattr(context.scene, names.SCENE_PROPERTY)
         if not job.done:
-            text = job.status()
-            props.progress_text = text.replace("  Esc to cancel", "")
-            if job.latest is not None:
-                props.progress = job.latest.fraction
-            context.workspace.status_text_set(text)
+            frame = job.frame
+            if frame is not None and frame.number != self._shown:
+                self._shown = frame.number
+                preview.show(frame)
+            context.workspace.status_text_set(job.status())
             _redraw(context)
             return {"RUNNING_MODAL"}
-        context.window_manager.event_timer_remove(self._timer)
-        context.workspace.status_text_set(None)
-        BakeJob.current = None
+        self._end(context)
         outcome = _finish(context, job, self)
         _redraw(context)
         return outcome
+
+    def cancel(self, context: bpy.types.Context) -> None:
+        """Blender ends the operator (its window closed, Blender quits): stop the bake, write nothing."""
+        self._job.abandon()
+        self._end(context)
+
+    def _end(self, context: bpy.types.Context) -> None:
+        if getattr(self, "_timer", None) is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+        if BakeJob.current is self._job:
+            BakeJob.current = None
+        preview.clear()
 
 
 class RADIOSITY_OT_cancel(bpy.types.Operator):
@@ -244,7 +310,7 @@ class RADIOSITY_OT_cancel(bpy.types.Operator):
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         if BakeJob.current is not None:
-            BakeJob.current.cancelled = True
+            BakeJob.current.cancel()
         return {"FINISHED"}
 
 
@@ -276,4 +342,28 @@ def last_report(scene: bpy.types.Scene) -> dict:
     return json.loads(text) if text else {}
 
 
+@bpy.app.handlers.persistent
+def _abandon_on_load(*_args) -> None:
+    """Another file is being opened (or a new one made): the running bake belongs to the old one."""
+    job = BakeJob.current
+    if job is not None:
+        job.abandon()
+        BakeJob.current = None
+    preview.clear()
+
+
 classes = (RADIOSITY_OT_bake, RADIOSITY_OT_cancel, RADIOSITY_OT_clear)
+
+
+def register() -> None:
+    bpy.app.handlers.load_pre.append(_abandon_on_load)
+    preview.register()
+
+
+def unregister() -> None:
+    if _abandon_on_load in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_abandon_on_load)
+    if BakeJob.current is not None:
+        BakeJob.current.abandon()
+        BakeJob.current = None
+    preview.unregister()

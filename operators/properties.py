@@ -131,10 +131,8 @@ class RadiositySettings(bpy.types.PropertyGroup):
                               description="Draw the points that sampled the light (VPLs) in the viewport, "
                                           "coloured by their brightness")
 
-    # Progress and the last bake's report (read-only in the UI)
+    # A bake is running (the settings are greyed out), and the last bake's report (read-only in the UI)
     is_baking: BoolProperty(default=False, options={"SKIP_SAVE"})
-    progress: FloatProperty(default=0.0, min=0.0, max=1.0, subtype="FACTOR", options={"SKIP_SAVE"})
-    progress_text: StringProperty(default="", options={"SKIP_SAVE"})
     last_vpls: IntProperty(name="Points")
     last_shots: IntProperty(name="Shots")
     last_solve: StringProperty(name="Solve")  # shots, or gathers on the factor matrix or the cluster links

@@ -245,7 +245,17 @@ def bake(
     direct light, and its report says so."""
     report = BakeReport()
     tracker = Tracker(progress, should_cancel, settings.time_limit)
-    previews = Previewer(preview, tracker.started)
+
+    def as_result(lightmaps: list[Lightmap | None]) -> list[Lightmap | None]:
+        """Lightmaps of the prepared scene's surfaces as the caller's: UVs in the caller's corner
+        order, one entry per surface of the scene given (None for those skipped)."""
+        every: list[Lightmap | None] = [None] * surface_count
+        for index, lightmap in enumerate(lightmaps):
+            every[baked[index]] = None if lightmap is None else replace(lightmap, uv=prepared.caller_uv(index, lightmap.uv))
+        return every
+
+    previews = Previewer(None if preview is None else lambda lightmaps, phase: preview(as_result(lightmaps), phase),
+                         tracker.started)
     clock = time.perf_counter()
 
     def phase_done(name: str) -> None:
@@ -358,6 +368,15 @@ def bake(
         previews.show(lambda: texel_preview(None, None), "Direct light", force=True)
     else:
         direct = _direct_light(scene, element_points, EmitterSet.empty(), visibility, full, tracker, (0.0, 1.0))
+
+        def direct_preview() -> list:
+            # Emitting surfaces light the elements only in the solve's first sweep, after the factors
+            # are built; the preview computes their light ahead (the bake itself does not use it).
+            incoming = direct + emitter_irradiance(emitter_set(scene, vpls), element_points, visibility)
+            value = incoming if settings.store == "irradiance" else vpls.emission + vpls.reflectance * incoming
+            return _lightmaps(scene, layouts, vpls.surface, vpls.texel, value * kernel.open_share[:, None], 0)
+
+        previews.show(direct_preview, "Direct light", force=True)
     report.rays_cast += full.rays_cast if full is not None else 0
     report.direct_power = float(vpls.area @ (vpls.reflectance * direct).sum(axis=1))
     phase_done("direct")
@@ -418,11 +437,7 @@ def bake(
             gathered = _as_rgb(result.product(result.radiosity)) if result.product is not None else np.zeros((count, 3))
             store = direct + gathered
         lightmaps = _lightmaps(scene, layouts, vpls.surface, vpls.texel, store * open_share, settings.dilation)
-    lightmaps = [None if lm is None else replace(lm, uv=prepared.caller_uv(index, lm.uv)) for index, lm in enumerate(lightmaps)]
     report.previews = previews.count
     tracker.tell(1.0, "done")
     phase_done("textures")
-    every: list[Lightmap | None] = [None] * surface_count
-    for index, lightmap in zip(baked, lightmaps):
-        every[index] = lightmap
-    return BakeResult(every, report, vpls.position + prepared.centre, radiosity, np.asarray(baked)[vpls.surface])
+    return BakeResult(as_result(lightmaps), report, vpls.position + prepared.centre, radiosity, np.asarray(baked)[vpls.surface])

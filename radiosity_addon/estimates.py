@@ -71,3 +71,14 @@ def estimate_seconds(vpl_count: int) -> float:
     n = max(vpl_count, 1)
     fitted = SECONDS_AT_1000 * (min(n, STUDY_LARGEST) / 1000.0) ** SECONDS_EXPONENT
     return fitted * (n / STUDY_LARGEST) ** LARGE_EXPONENT if n > STUDY_LARGEST else fitted
+
+
+def duration(seconds: float, about: bool = True) -> str:
+    """A time span in an artist's words: "about 12 s", "about 3 min", "about 1.5 h" ("12 s" without `about`)."""
+    if seconds < 60:
+        text = f"{max(seconds, 1):.0f} s"
+    elif seconds < 3600:
+        text = f"{seconds / 60:.0f} min"
+    else:
+        text = f"{seconds / 3600:.1f} h"
+    return f"about {text}" if about else text

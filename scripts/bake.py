@@ -24,6 +24,10 @@ render have succeeded; a replaced .blend keeps its old bytes as `.blend1`, as Bl
 does. Every output path is checked, and the panel's Save EXR folder beside `--output` made, before
 the bake starts.
 
+Progress: a bake that runs longer than a few seconds prints a line on stderr every 4 s, such as
+`radiosity bake: Bounces 45%, about 12 s left (8 s in)`; `--quiet` prints none. On failure the last
+line of stderr is the one line that says why (with --quiet, the only one).
+
 How it runs: this process checks the options and the output paths, then runs the bake in a child
 process (scripts/bake_worker.py, in the same Python with the bpy module or the same Blender binary)
 whose messages it keeps: Blender's warnings and tracebacks reach stderr only with --verbose. A
@@ -51,7 +55,8 @@ EXIT_FAILED, EXIT_TIME_LIMIT = 1, 3
 WORKER = Path(__file__).resolve().parent / "bake_worker.py"
 EXIT_GRACE_SECONDS = 30  # how long a child that has reported may take to exit
 MAX_SAMPLES = 1 << 24  # Cycles' own limit
-JOB, STATUS, WORKER_OUTPUTS = "job.json", "status.json", "worker_outputs.json"  # files in the job folder
+JOB, STATUS, WORKER_OUTPUTS, PROGRESS = "job.json", "status.json", "worker_outputs.json", "progress.json"  # in the job folder
+PROGRESS_EVERY = 4.0  # seconds between progress lines on stderr (the first comes this long into the bake)
 
 
 class Refused(RuntimeError):
@@ -114,6 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--render", help="render the baked result with Cycles to this PNG")
     parser.add_argument("--samples", type=_integer, default=16, help="Cycles samples for --render, >= 1 (default 16)")
     parser.add_argument("--verbose", action="store_true", help="show Blender's own messages, warnings and tracebacks")
+    parser.add_argument("--quiet", action="store_true",
+                        help=f"print no progress lines (otherwise a bake prints one on stderr every {PROGRESS_EVERY:g} s, "
+                             "each starting 'radiosity bake: ' and a phase; a failure's one line comes last)")
     return parser
 
 
@@ -222,7 +230,32 @@ def _die_with_parent() -> None:
         pass
 
 
-def _run_worker(job_dir: str, verbose: bool) -> dict:
+class ProgressPrinter:
+    """Prints the child's latest progress (its PROGRESS file) on stderr every PROGRESS_EVERY seconds
+    while the bake runs, with the time since the bake began."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.began: float | None = None  # when the bake's first progress appeared
+        self.printed = 0.0
+
+    def poll(self) -> None:
+        now = time.monotonic()
+        if self.began is not None and now - self.printed < PROGRESS_EVERY:
+            return
+        progress = _read_json(self.path)
+        if progress is None:
+            return
+        if self.began is None:
+            self.began = self.printed = now
+            return
+        if progress.get("fraction", 0) >= 1.0:  # baked: saving and rendering print their own steps
+            return
+        self.printed = now
+        print(f"radiosity bake: {progress['line']} ({now - self.began:.0f} s in)", file=sys.stderr, flush=True)
+
+
+def _run_worker(job_dir: str, verbose: bool, quiet: bool = False) -> dict:
     """Run the bake in a child; returns its status, or raises Cancelled (child killed) or
     RuntimeError (child died without reporting)."""
     log_path = os.path.join(job_dir, "worker.log")
@@ -235,7 +268,10 @@ def _run_worker(job_dir: str, verbose: bool) -> dict:
         process = subprocess.Popen(_worker_command(job_dir), stdin=subprocess.DEVNULL, stderr=None if verbose else log,
                                    env=env, start_new_session=True, preexec_fn=die_with_parent)
         reported_at = None
+        printer = None if quiet else ProgressPrinter(os.path.join(job_dir, PROGRESS))
         while True:
+            if printer is not None:
+                printer.poll()
             if _signals:
                 _kill(process)
                 raise Cancelled(_signals[0])
@@ -313,7 +349,7 @@ def supervise(argv: list[str]) -> int:
         outputs.reserve()
         _check_cancel()
         _write_json(os.path.join(job_dir, JOB), {"argv": argv, "input": input_path, "outputs": outputs.to_dict()})
-        status = _run_worker(job_dir, args.verbose)
+        status = _run_worker(job_dir, args.verbose, args.quiet)
         _adopt_worker_outputs(outputs, job_dir)
         if "error" in status:
             raise RuntimeError(status["error"])

@@ -17,11 +17,12 @@ import json
 import math
 import os
 import sys
+import time
 import traceback
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bake import JOB, REPO, STATUS, WORKER_OUTPUTS, Refused, _read_json, _write_json, one_line, parse_args  # noqa: E402
+from bake import JOB, PROGRESS, REPO, STATUS, WORKER_OUTPUTS, Refused, _read_json, _write_json, one_line, parse_args  # noqa: E402
 from staged_outputs import OutputError, OutputSet  # noqa: E402
 
 EXTENSION_ID = "radiosity_baker"
@@ -100,6 +101,26 @@ def render(scene, path: str, samples: int) -> None:
         raise RuntimeError(f"the render wrote no image for --render {path}")
 
 
+class ProgressWriter:
+    """Keeps the bake's latest progress in a file, in words, for the parent to print (bake.py):
+    at most every WRITE_EVERY seconds, and at every new phase."""
+
+    WRITE_EVERY = 0.25
+
+    def __init__(self, path: str, duration) -> None:
+        self.path, self.duration = path, duration
+        self.written, self.phase = 0.0, ""
+
+    def __call__(self, progress) -> None:
+        now = time.monotonic()
+        if progress.phase == self.phase and now - self.written < self.WRITE_EVERY and progress.fraction < 1.0:
+            return
+        self.written, self.phase = now, progress.phase
+        left = f", {self.duration(progress.seconds_left)} left" if progress.seconds_left is not None else ""
+        _write_json(self.path, {"phase": progress.phase, "fraction": progress.fraction,
+                                "line": f"{progress.phase} {100 * progress.fraction:.0f}%{left}"})
+
+
 def step(text: str) -> None:
     """Progress on stdout, one line per step (a pipeline's log shows where a bake is)."""
     print(f"radiosity bake: {text}", flush=True)
@@ -133,6 +154,9 @@ def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
         notes.append("Save EXR is on, but without --output no .blend is saved, so no EXR was written")
 
     props.save_exr = False  # the operator would write it beside the input; it goes beside the output
+    listeners = extension.operators.bake.progress_listeners
+    writer = ProgressWriter(os.path.join(job_dir, PROGRESS), extension.radiosity_addon.estimates.duration)
+    listeners.append(writer)
     try:
         step("baking")
         outcome = bpy.ops.radiosity.bake()
@@ -140,6 +164,7 @@ def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
         raise RuntimeError(one_line(error)) from None
     finally:
         props.save_exr = save_exr
+        listeners.remove(writer)
     if "FINISHED" not in outcome:
         raise RuntimeError("the bake did not finish")
     report = extension.operators.bake.last_report(scene)

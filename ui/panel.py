@@ -14,7 +14,7 @@ import bpy
 from ..operators import names, views
 from ..operators.bake import BakeJob
 from ..operators.properties import extent
-from ..radiosity_addon.estimates import estimate_seconds, estimate_vpl_count
+from ..radiosity_addon.estimates import duration, estimate_seconds, estimate_vpl_count
 
 # Characters per wrapped line of free text in the default sidebar (at most the limit the panel
 # test derives from the sidebar's width and Blender's font size).
@@ -37,14 +37,6 @@ EFFECT_LABELS = {
 SOLVER_LABELS = {"accelerated": "full matrix", "hierarchical": "clustered", "southwell": "shooting"}
 # Terms of art in the report's free text (effect reasons, notes) and the panel's words for them.
 ARTIST_WORDS = (("VPLs", "points"), ("VPL", "point"), ("unshot light", "light not yet bounced"), ("residual", "error bound"))
-
-
-def _duration(seconds: float) -> str:
-    if seconds < 60:
-        return f"about {max(seconds, 1):.0f} s"
-    if seconds < 3600:
-        return f"about {seconds / 60:.0f} min"
-    return f"about {seconds / 3600:.1f} h"
 
 
 def _length(context: bpy.types.Context, value: float) -> str:
@@ -123,8 +115,11 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
             _pair(values, "Error Bound", _share(threshold) if threshold > 0 else "automatic")
         column.prop(props, "time_limit")
 
-        if BakeJob.current is not None:
-            layout.progress(factor=props.progress, type="BAR", text=props.progress_text or "Baking...")
+        job = BakeJob.current
+        if job is not None:
+            bar, left = job.words()
+            layout.progress(factor=job.latest.fraction if job.latest is not None else 0.0, type="BAR", text=bar)
+            _pair(layout.column(align=True), "Time Left", left)
             layout.operator(names.CANCEL, icon="CANCEL")
             return
         area = extent(context.view_layer)[0]
@@ -132,7 +127,7 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
             points = estimate_vpl_count(area, spacing)
             estimate = layout.column(align=True)
             _pair(estimate, "Points", f"about {points:,}")
-            _pair(estimate, "Time", _duration(estimate_seconds(points)))
+            _pair(estimate, "Time", duration(estimate_seconds(points)))
         else:
             layout.label(text="No visible mesh to bake", icon="INFO")
         row = layout.row(align=True)

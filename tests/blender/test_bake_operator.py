@@ -277,8 +277,8 @@ class _Reports:
         self.lines.append((set(kind), text))
 
 
-def test_worker_thread_job_bakes_and_cancels(extension):
-    """The modal operator's path without a window: engine in a worker thread, writes in this thread."""
+def test_process_job_bakes_and_cancels(extension):
+    """The modal operator's path without a window: the engine in a child process, writes in this thread."""
     ops = extension.operators
     lit_pair_scene()
     read = ops.scene_io.read_scene(bpy.context)
@@ -286,17 +286,17 @@ def test_worker_thread_job_bakes_and_cancels(extension):
 
     job = ops.bake.BakeJob(read, settings)
     job.start()
-    job.thread.join(timeout=120)
-    assert job.done and job.error is None and "Radiosity" in job.status()
+    assert job.wait(timeout=120)
+    assert job.error is None and "Radiosity" in job.status()
     reports = _Reports()
     assert ops.bake._finish(bpy.context, job, reports) == {"FINISHED"}
     assert IMAGE in bpy.data.images
 
     before = snapshot()
     job = ops.bake.BakeJob(ops.scene_io.read_scene(bpy.context), settings)
-    job.cancelled = True  # what Esc and the Cancel button do
+    job.cancel()  # what Esc and the Cancel button do
     job.start()
-    job.thread.join(timeout=120)
+    assert job.wait(timeout=120)
     assert ops.bake._finish(bpy.context, job, reports) == {"CANCELLED"}
     assert "cancelled" in reports.lines[-1][1]
     assert snapshot() == before
@@ -368,7 +368,7 @@ def test_panels_draw_the_estimate_and_the_error_bound(extension):
     panel.RADIOSITY_PT_bake.draw(fake, bpy.context)
     expected = estimates.estimate_vpl_count(area, spacing)
     assert labels[labels.index("Points") + 1] == f"about {expected:,}", labels
-    assert labels[labels.index("Time") + 1] == panel._duration(estimates.estimate_seconds(expected)), labels
+    assert labels[labels.index("Time") + 1] == estimates.duration(estimates.estimate_seconds(expected)), labels
     assert bake() == {"FINISHED"}
     labels.clear()
     panel.RADIOSITY_PT_report.draw(fake, bpy.context)

@@ -305,7 +305,8 @@ def test_every_string_fits_before_during_and_after_a_bake(extension):
         assert_fits(draw_all(extension))
 
     job_class = extension.operators.bake.BakeJob
-    job_class.current, props.is_baking = object(), True  # what a running modal bake shows
+    progress = extension.radiosity_addon.progress.Progress("Writing textures", 1.0, 3599.0, 0.001, "textures")
+    job_class.current, props.is_baking = running_job(extension, progress), True  # what a running modal bake shows
     try:
         baking = draw_all(extension)
     finally:
@@ -331,22 +332,37 @@ def test_every_string_fits_before_during_and_after_a_bake(extension):
     assert_fits(draw_all(extension))
 
 
-@pytest.mark.xfail(strict=True, reason="the progress line (phase, counts, residual) is to be rewritten with "
-                                       "the bake's phases and time left")
+def running_job(extension, progress):
+    """A modal bake's job as the panel sees it: its latest progress, 12 minutes in."""
+    job = extension.operators.bake.BakeJob.__new__(extension.operators.bake.BakeJob)
+    job.latest, job.started = progress, time.monotonic() - 754.0
+    return job
+
+
 def test_the_progress_line_fits(extension):
+    """Every phase, share done and time left the bar and its row can show, at the longest."""
     build_demo_scene()
     bake_module = extension.operators.bake
-    job = bake_module.BakeJob.__new__(bake_module.BakeJob)
-    job.started = time.monotonic() - 12.0
-    job.latest = extension.radiosity_addon.bake.Progress("shooting", 5751, 1.5661)
+    Progress = extension.radiosity_addon.progress.Progress
     props = bpy.context.scene.radiosity
-    props.progress_text = job.status().replace("  Esc to cancel", "")  # as the modal operator sets it
-    bake_module.BakeJob.current, props.is_baking = object(), True
+    shown = []
     try:
-        layouts = {"RADIOSITY_PT_bake": draw(extension, "RADIOSITY_PT_bake")}
+        for phase in extension.radiosity_addon.progress.PHASES:
+            for fraction in (0.0, 0.5, 1.0):
+                for left in (None, 0.4, 59.4, 3599.0, 10 * 3600.0):
+                    job = running_job(extension, Progress(phase, fraction, left, 1.0, "form factors 40%"))
+                    bake_module.BakeJob.current, props.is_baking = job, True
+                    layout = draw(extension, "RADIOSITY_PT_bake")
+                    assert_fits({"RADIOSITY_PT_bake": layout})
+                    bar = next(item for item in layout.items() if item.kind == "progress").what["text"]
+                    assert bar == f"{phase} {100 * fraction:.0f}%"
+                    words = job.words()
+                    assert ("Time Left", words[1]) in pairs(layout)
+                    assert f"{bar}, {words[1]} left" in job.status()  # the status bar says the same
+                    shown.append(words[1])
     finally:
         bake_module.BakeJob.current, props.is_baking = None, False
-    assert_fits(layouts)
+    assert {"estimating", "about 1 s", "about 59 s", "about 60 min", "about 10.0 h"} <= set(shown)
 
 
 def test_labels_use_the_artists_words_and_tooltips_the_terms(extension):

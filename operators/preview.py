@@ -1,0 +1,186 @@
+"""The live preview of a running bake: the lightmaps so far, drawn over the viewport's meshes.
+
+Why a draw handler and not an image in the file: the preview must never touch the user's data, so
+that Cancel leaves the file exactly as it was and a save or an undo during a bake never holds a
+half-made lightmap. A `gpu` draw handler reads nothing of the file and writes nothing into it: it
+draws the engine's own copy of the baked surfaces (world-space triangles, read when the bake
+started) textured with each preview lightmap, in every shading mode. It is dropped on every exit
+(finished, cancelled, failed, file closed, add-on disabled).
+
+Frames are made off Blender's main thread (`make_frame`, in the thread that reads the bake's
+process): each preview lightmap grown past its charts (so filtering never pulls in black) and
+turned into display values. The main thread only swaps the frame in; the draw handler uploads it
+once (`_draw`, only in a window: there is no GPU in background mode).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from ..radiosity_addon.textures import dilate
+
+GROW_TEXELS = 2  # preview texels grown past chart borders
+# Drawn this share of the way towards the eye (perspective) or this share of the clip range nearer
+# (orthographic), so the preview wins the depth test against the meshes it lies on.
+DEPTH_NUDGE = 1e-3
+
+
+@dataclass
+class Surfaces:
+    """The baked surfaces as the preview draws them: per engine surface, its triangles' corners in
+    world space (3T, 3) float32 and, to index the lightmap UVs per triangle corner, each triangle's
+    patch and corner slots."""
+
+    corners: list[np.ndarray]
+    patch_of_tri: list[np.ndarray]
+    slots: list[np.ndarray]
+
+    @staticmethod
+    def of(scene) -> "Surfaces":
+        corners, patches, slots = [], [], []
+        for surface in scene.surfaces:
+            tris, patch_of_tri = surface.triangles()
+            corners.append(np.ascontiguousarray(surface.positions[tris].reshape(-1, 3), dtype=np.float32))
+            patches.append(patch_of_tri)
+            slots.append(surface.triangle_corner_slots())
+        return Surfaces(corners, patches, slots)
+
+
+@dataclass
+class Layer:
+    """One surface of a frame: triangle corners and their lightmap UVs (3T, 2), and the lightmap as
+    display RGBA, rows from the bottom, (height * width * 4) float32."""
+
+    corners: np.ndarray
+    uv: np.ndarray
+    pixels: np.ndarray
+    width: int
+    height: int
+
+
+@dataclass
+class Frame:
+    layers: list[Layer]
+    phase: str
+    number: int
+
+
+def display_values(radiance: np.ndarray) -> np.ndarray:
+    """Scene-linear radiance to display values: clipped to [0, 1], then the sRGB transfer curve."""
+    linear = np.clip(np.nan_to_num(radiance, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
+    return np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * linear ** (1 / 2.4) - 0.055)
+
+
+def make_frame(surfaces: Surfaces, lightmaps: list, phase: str, number: int, previous: Frame | None = None) -> Frame:
+    """The preview lightmaps (one per engine surface, or None) as a frame to draw. UVs equal to the
+    previous frame's are that frame's own arrays, so the draw handler keeps its vertex buffers."""
+    layers = []
+    old = previous.layers if previous is not None else []
+    for index, lightmap in enumerate(lightmaps):
+        if lightmap is None:
+            continue
+        corners = surfaces.corners[index]
+        uv = lightmap.uv[surfaces.patch_of_tri[index][:, None], surfaces.slots[index]].reshape(-1, 2).astype(np.float32)
+        before = next((layer for layer in old if layer.corners is corners), None)
+        if before is not None and np.array_equal(before.uv, uv):
+            uv = before.uv
+        pixels = lightmap.pixels
+        image, covered = dilate(pixels[..., :3], pixels[..., 3] > 0, GROW_TEXELS)
+        rgba = np.empty(image.shape[:2] + (4,), dtype=np.float32)
+        rgba[..., :3] = display_values(image)
+        rgba[..., 3] = covered
+        layers.append(Layer(corners, uv, rgba.ravel(), lightmap.width, lightmap.height))
+    return Frame(layers, phase, number)
+
+
+_frame: Frame | None = None
+_gpu: dict = {}  # what the draw handler made from the frame: its number, textures and batches
+_handle = None
+
+
+def show(frame: Frame | None) -> None:
+    """Draw this frame from now on (None: no preview)."""
+    global _frame
+    _frame = frame
+    if frame is None:
+        _gpu.clear()
+    _redraw()
+
+
+def clear() -> None:
+    show(None)
+
+
+def current() -> Frame | None:
+    return _frame
+
+
+def _redraw() -> None:
+    window_manager = bpy.context.window_manager if bpy.context else None
+    for window in (window_manager.windows if window_manager else []):
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
+
+
+def _upload(frame: Frame) -> None:
+    """GPU textures and batches for the frame, keeping the batches of layers whose UVs are unchanged."""
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+
+    shader = gpu.shader.from_builtin("IMAGE")
+    batches = _gpu.get("batches", [])
+    kept, textures = [], []
+    for layer in frame.layers:
+        batch = next((b for corners, uv, b in batches if corners is layer.corners and uv is layer.uv), None)
+        if batch is None:
+            batch = batch_for_shader(shader, "TRIS", {"pos": layer.corners, "texCoord": layer.uv})
+        kept.append((layer.corners, layer.uv, batch))
+        data = gpu.types.Buffer("FLOAT", layer.pixels.size, layer.pixels)
+        textures.append((gpu.types.GPUTexture((layer.width, layer.height), format="RGBA16F", data=data), batch))
+    _gpu.update(number=frame.number, batches=kept, layers=textures, shader=shader)
+
+
+def _draw() -> None:
+    frame = _frame
+    if frame is None or not frame.layers:
+        return
+    import gpu
+    from mathutils import Matrix
+
+    if _gpu.get("number") != frame.number:
+        _upload(frame)
+    region = bpy.context.region_data
+    view = gpu.matrix.get_model_view_matrix()
+    if region is None or region.is_perspective:
+        nudge = Matrix.Diagonal((1 - DEPTH_NUDGE, 1 - DEPTH_NUDGE, 1 - DEPTH_NUDGE, 1))
+    else:
+        nudge = Matrix.Translation((0.0, 0.0, DEPTH_NUDGE * bpy.context.space_data.clip_end))
+    shader = _gpu["shader"]
+    gpu.state.depth_test_set("LESS_EQUAL")
+    gpu.state.blend_set("ALPHA")
+    with gpu.matrix.push_pop():
+        gpu.matrix.load_matrix(nudge @ view)
+        for texture, batch in _gpu["layers"]:
+            shader.bind()
+            shader.uniform_sampler("image", texture)
+            batch.draw(shader)
+    gpu.state.blend_set("NONE")
+    gpu.state.depth_test_set("NONE")
+
+
+def register() -> None:
+    global _handle
+    if not bpy.app.background and _handle is None:
+        _handle = bpy.types.SpaceView3D.draw_handler_add(_draw, (), "WINDOW", "POST_VIEW")
+
+
+def unregister() -> None:
+    global _handle, _frame
+    if _handle is not None:
+        bpy.types.SpaceView3D.draw_handler_remove(_handle, "WINDOW")
+        _handle = None
+    _frame = None
+    _gpu.clear()

@@ -1,0 +1,288 @@
+"""Run a bake in a child process, so the caller's own interpreter stays free.
+
+The engine's numpy and Embree calls hold Python's global lock for long stretches, so a bake in a
+thread of Blender's process starves Blender's main thread (its UI) however the work is split. A child
+process has a lock of its own. The child is this Python (`sys.executable`: Blender's bundled one, or
+the venv's with the bpy module) running this file; it imports the engine under the parent's own
+package name (the extension's parent packages are stood in for, their `__init__` never runs, so the
+child never imports bpy), so the engine's plain dataclasses of numpy arrays pickle across unchanged.
+
+Messages are pickles, each after its 8-byte length, over the child's stdin (the request, then
+"cancel") and a private duplicate of its stdout (progress, previews, then the result or the error).
+Whatever else the child prints goes to its stderr. When the parent goes away its end of stdin
+closes and the child exits at once; `kill` ends it at once too.
+"""
+from __future__ import annotations
+
+import importlib
+import importlib.machinery
+import os
+import pickle
+import struct
+import subprocess
+import sys
+import threading
+import time
+import traceback
+import types
+from dataclasses import dataclass
+from typing import BinaryIO, Callable
+
+HEADER = struct.Struct("<Q")
+PROGRESS_EVERY = 0.05  # seconds between progress messages at most (a new phase is always sent)
+CANCEL_GRACE = 5.0  # seconds a cancelled child may take to stop before it is killed
+
+
+def send(stream: BinaryIO, message: object) -> None:
+    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    stream.write(HEADER.pack(len(data)))
+    stream.write(data)
+    stream.flush()
+
+
+def receive(stream: BinaryIO) -> object:
+    """The next message; EOFError when the other side has closed."""
+    head = stream.read(HEADER.size)
+    if len(head) < HEADER.size:
+        raise EOFError
+    size = HEADER.unpack(head)[0]
+    data = stream.read(size)
+    if len(data) < size:
+        raise EOFError
+    return pickle.loads(data)
+
+
+class Canceller:
+    """The bake's `should_cancel`: true once `cancel()` was called, or, as a testing hook, once the
+    engine has asked more than `after_checks` times (-1: never) or has reported a phase, or a step
+    starting with `at` ("" never). `cancelled_in` tells where it said so."""
+
+    def __init__(self, after_checks: int = -1, at: str = "") -> None:
+        self.after_checks = after_checks
+        self.at = at
+        self.checks = 0
+        self.asked = False
+        self.latest = None  # the last Progress seen
+        self.cancelled_in: str | None = None
+
+    def cancel(self) -> None:
+        self.asked = True
+
+    def saw(self, progress) -> None:
+        self.latest = progress
+
+    def __call__(self) -> bool:
+        self.checks += 1
+        latest = self.latest
+        reached = bool(self.at) and latest is not None and (latest.phase == self.at or latest.detail.startswith(self.at))
+        hooked = 0 <= self.after_checks < self.checks or reached
+        if (hooked or self.asked) and self.cancelled_in is None:
+            self.cancelled_in = f"{latest.phase}: {latest.detail}" if latest is not None else "checks"
+        return hooked or self.asked
+
+
+@dataclass
+class Preview:
+    """The latest preview: the lightmaps so far (bake.py's preview), the phase, and its number."""
+
+    lightmaps: list
+    phase: str
+    number: int
+
+
+class BakeProcess:
+    """One bake in a child process. Read `progress`, `preview`, `done`, then `result` or `error`
+    (`cancelled_in` tells where a cancel took effect); `cancel()` asks the child to stop (it is
+    killed if it has not within CANCEL_GRACE), `kill()` ends it at once. Nothing here blocks: a
+    thread of this process feeds the child and reads its messages."""
+
+    def __init__(self, scene, settings, previews: bool = False, after_checks: int = -1, at: str = "") -> None:
+        self.request = {"scene": scene, "settings": settings, "previews": previews,
+                        "after_checks": after_checks, "at": at}
+        self.progress_listeners: list[Callable] = []  # called with each Progress, in the reading thread
+        self.preview_listeners: list[Callable] = []  # called with each Preview, in the reading thread
+        self.progress = None
+        self.preview: Preview | None = None
+        self.result = None
+        self.error: BaseException | None = None
+        self.cancelled_in: str | None = None
+        self.process: subprocess.Popen | None = None
+        self._finished = threading.Event()
+        self._cancel_at: float | None = None
+        self._killed = False
+        self._lock = threading.Lock()
+
+    def start(self) -> None:
+        flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # Windows: no console window for the child
+        self.process = subprocess.Popen([sys.executable, os.path.abspath(__file__)], stdin=subprocess.PIPE,
+                                        stdout=subprocess.PIPE, creationflags=flags)
+        threading.Thread(target=self._talk, name="radiosity-bake-pipe", daemon=True).start()
+
+    @property
+    def done(self) -> bool:
+        if not self._finished.is_set() and self._cancel_at is not None and time.monotonic() > self._cancel_at:
+            self.kill()
+        return self._finished.is_set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the bake has ended (for scripts and tests; never from Blender's UI)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self.done:
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                return False
+            self._finished.wait(0.05 if left is None else min(left, 0.05))
+        return True
+
+    def cancel(self) -> None:
+        with self._lock:
+            if self._cancel_at is not None or self.process is None or self._finished.is_set():
+                return
+            self._cancel_at = time.monotonic() + CANCEL_GRACE
+            try:
+                send(self.process.stdin, "cancel")
+            except (OSError, ValueError):
+                pass
+
+    def kill(self) -> None:
+        """End the child now; the bake ends as cancelled unless it had already ended."""
+        if self.process is not None and self.process.poll() is None:
+            self._killed = True
+            self.process.kill()
+
+    def _talk(self) -> None:
+        process = self.process
+        try:
+            root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+            send(process.stdin, {"path": list(sys.path), "package": __package__ or "", "root": root})
+            send(process.stdin, self.request)
+            self.request = None
+            while True:
+                kind, *body = receive(process.stdout)
+                if kind == "progress":
+                    self.progress = body[0]
+                    for listener in self.progress_listeners:
+                        listener(body[0])
+                elif kind == "preview":
+                    self.preview = Preview(body[0], body[1], self.preview.number + 1 if self.preview is not None else 1)
+                    for listener in self.preview_listeners:
+                        listener(self.preview)
+                elif kind == "result":
+                    self.result, self.cancelled_in = body
+                    break
+                elif kind == "error":
+                    self.error, self.cancelled_in = body
+                    break
+        except EOFError:
+            pass
+        except BaseException as error:  # a broken pipe or an unreadable message: the bake failed
+            self.error = error
+        finally:
+            process.wait()
+            if self.result is None and self.error is None:
+                from .settings import BakeCancelled
+
+                code = process.returncode
+                if self._killed or self._cancel_at is not None:
+                    self.error = BakeCancelled("bake cancelled")
+                elif code == -9:  # SIGKILL from outside: the system's out-of-memory killer, most likely
+                    self.error = MemoryError("the bake's process was killed, probably for lack of memory")
+                elif code < 0:
+                    self.error = RuntimeError(f"the bake's process was ended by signal {-code}")
+                else:
+                    self.error = RuntimeError(f"the bake's process ended unexpectedly (exit code {code})")
+            for stream in (process.stdin, process.stdout):
+                try:
+                    stream.close()
+                except OSError:
+                    pass
+            self._finished.set()
+
+
+def serve(inbox: BinaryIO, outbox: BinaryIO) -> None:
+    """The child's side: bake the request, sending progress, previews and the outcome."""
+    from .bake import bake
+    from .settings import BakeCancelled
+
+    request = receive(inbox)
+    canceller = Canceller(request["after_checks"], request["at"])
+    lock = threading.Lock()
+    pending = [None, 0.0, ""]  # progress not yet sent, when the last was sent, its phase
+
+    def post(*message) -> None:
+        with lock:
+            send(outbox, message)
+
+    def flush() -> None:
+        if pending[0] is not None:
+            post("progress", pending[0])
+            pending[0] = None
+
+    def listen() -> None:  # the parent's messages: "cancel", or the end of its pipe
+        try:
+            while True:
+                if receive(inbox) == "cancel":
+                    canceller.cancel()
+        except (EOFError, OSError):
+            os._exit(1)  # the parent is gone: nobody wants the result
+
+    def progress(report) -> None:
+        canceller.saw(report)
+        pending[0] = report
+        now = time.monotonic()
+        if report.phase != pending[2] or report.fraction >= 1.0 or now - pending[1] >= PROGRESS_EVERY:
+            pending[1], pending[2] = now, report.phase
+            flush()
+
+    def preview(lightmaps, phase) -> None:
+        flush()
+        post("preview", lightmaps, phase)
+
+    threading.Thread(target=listen, name="radiosity-bake-inbox", daemon=True).start()
+    try:
+        result = bake(request["scene"], request["settings"], progress=progress, should_cancel=canceller,
+                      preview=preview if request["previews"] else None)
+        flush()
+        post("result", result, canceller.cancelled_in)
+        outbox.close()
+    except BaseException as error:  # every outcome goes to the parent
+        flush()
+        if not isinstance(error, (BakeCancelled, MemoryError)) and type(error).__name__ != "BakeInputError":
+            traceback.print_exc()
+        try:
+            pickle.dumps(error)
+        except Exception:  # noqa: BLE001 - an exception that does not pickle still reaches the parent
+            error = RuntimeError(f"{type(error).__name__}: {error}")
+        post("error", error, canceller.cancelled_in)
+        outbox.close()
+
+
+def _stand_in_parents(package: str, root: str) -> None:
+    """Empty packages for the parents of `package` (the extension's own `__init__` imports bpy):
+    the innermost is the folder `root`, so `package` and its modules import from there."""
+    parts = package.split(".")[:-1]
+    for depth in range(1, len(parts) + 1):
+        name = ".".join(parts[:depth])
+        module = types.ModuleType(name)
+        module.__path__ = [root] if depth == len(parts) else []
+        module.__spec__ = importlib.machinery.ModuleSpec(name, None, is_package=True)
+        sys.modules[name] = module
+
+
+def _boot() -> None:
+    inbox = sys.stdin.buffer
+    outbox = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray output (C libraries too) goes to stderr
+    sys.stdout = sys.stderr
+    header = receive(inbox)
+    sys.path[:] = header["path"]
+    if header["package"]:
+        _stand_in_parents(header["package"], header["root"])
+    module = importlib.import_module((header["package"] + "." if header["package"] else "") + "bake_process")
+    module.serve(inbox, outbox)
+    sys.stderr.flush()
+    os._exit(0)  # not a normal exit: the inbox thread is still reading stdin
+
+
+if __name__ == "__main__":
+    _boot()
