@@ -19,9 +19,10 @@ from bpy.props import IntProperty, StringProperty
 
 from ..radiosity_addon import bake as engine
 from ..radiosity_addon.bake_process import BakeProcess, Canceller, Preview
-from ..radiosity_addon.estimates import duration
+from ..radiosity_addon.estimates import Counts, direct_rays, duration
 from ..radiosity_addon.settings import BakeCancelled, BakeInputError
 from . import names, preview, result_io, views
+from .properties import throughput
 from .scene_io import SceneRead, read_scene
 
 log = logging.getLogger(__name__)
@@ -40,7 +41,7 @@ class BakeJob:
     last: "BakeJob | None" = None  # the latest job, finished or not (tests read how it ended)
 
     def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1, cancel_at: str = "",
-                 previews: bool = False) -> None:
+                 previews: bool = False, began: float | None = None) -> None:
         self.read = read
         self.settings = settings
         self.canceller = Canceller(cancel_after_checks, cancel_at)
@@ -52,7 +53,7 @@ class BakeJob:
         self.result = None
         self.error: BaseException | None = None
         self.abandoned = False  # the file was closed under it: nothing is written
-        self.started = time.monotonic()
+        self.started = time.monotonic() if began is None else began  # when the bake was asked for
         BakeJob.last = self
 
     def _progress(self, progress: engine.Progress) -> None:
@@ -184,6 +185,7 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
         operator.report({"ERROR"}, f"writing the bake failed: {error}")
         return {"CANCELLED"}
     _store_report(props, job.result, job.read, objects)
+    _record_throughput(job)
     views.store_points(context.scene, job.result, job.read.scene)
     props.view = "BAKED"  # a new bake shows itself, whatever view was chosen before
     report = job.result.report
@@ -193,7 +195,17 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
     return {"FINISHED"}
 
 
+def _record_throughput(job: BakeJob) -> None:
+    """Teach this machine's estimate how long this bake took, from the sidebar's click to the end."""
+    report, scene = job.result.report, job.read.scene
+    two_level = report.texel_count > 0
+    rays = direct_rays(sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0), two_level)
+    counts = Counts(report.vpl_count, report.texel_count, report.patch_count, rays)
+    throughput().record(counts, time.monotonic() - job.started)
+
+
 def _prepare(context: bpy.types.Context, operator: bpy.types.Operator, previews: bool = False) -> BakeJob | None:
+    began = time.monotonic()
     props = getattr(context.scene, names.SCENE_PROPERTY)
     try:
         settings = props.to_settings(context.view_layer)
@@ -207,7 +219,7 @@ def _prepare(context: bpy.types.Context, operator: bpy.types.Operator, previews:
         operator.report({"ERROR"}, f"reading the scene failed: {type(error).__name__}: {' '.join(str(error).split())}")
         return None
     return BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks, cancel_at=operator.cancel_at,
-                   previews=previews)
+                   previews=previews, began=began)
 
 
 def _redraw(context: bpy.types.Context) -> None:

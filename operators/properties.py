@@ -2,24 +2,38 @@
 from __future__ import annotations
 
 import math
+import os
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from ..radiosity_addon.estimates import PRESETS, preset
+from ..radiosity_addon.estimates import PRESETS, SceneStats, Throughput, preset
 from ..radiosity_addon.settings import BakeInputError, BakeSettings
 from .scene_io import scene_extent
 
-_extents: dict[int, tuple[float, float]] = {}  # view layer pointer -> (area, diagonal), until the next depsgraph update
+_extents: dict[int, tuple] = {}  # view layer pointer -> scene_extent, until the next depsgraph update
+_throughput: list[Throughput] = []  # this machine's measured speed, once read
 
 
-def extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float]:
-    """Surface area and diagonal of the visible meshes, cached between depsgraph updates (the panel
-    draws this on every redraw)."""
+def extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float, SceneStats]:
+    """Surface area, diagonal and estimate statistics of the visible meshes (scene_io.scene_extent),
+    cached between depsgraph updates (the panel draws this on every redraw)."""
     key = view_layer.as_pointer()
     if key not in _extents:
         _extents[key] = scene_extent(view_layer)
     return _extents[key]
+
+
+def throughput() -> Throughput:
+    """This machine's measured bake speed (estimates.Throughput), kept in the extension's user folder."""
+    if not _throughput:
+        package = __package__.rsplit(".", 1)[0]
+        try:
+            folder = bpy.utils.extension_path_user(package, create=True)
+        except (ValueError, AttributeError):  # not installed as an extension (scripts/bake_worker.py's own copy)
+            folder = bpy.utils.user_resource("CONFIG", path="radiosity_baker", create=True)
+        _throughput.append(Throughput(os.path.join(folder, "throughput.json") if folder else None))
+    return _throughput[0]
 
 
 @bpy.app.handlers.persistent
@@ -196,4 +210,5 @@ def unregister() -> None:
         if _forget_extents in handlers:
             handlers.remove(_forget_extents)
     _extents.clear()
+    _throughput.clear()
     del bpy.types.Scene.radiosity

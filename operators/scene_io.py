@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 import bpy
 import numpy as np
 
+from ..radiosity_addon.estimates import ObjectStats, SceneStats
 from ..radiosity_addon.scene import Lamp, Scene, Surface, triangulate_polygons
 from ..radiosity_addon.settings import BakeInputError
 from . import names
@@ -458,24 +459,45 @@ def visible_mesh_objects(view_layer: bpy.types.ViewLayer) -> tuple[list[bpy.type
     return visible, [o.name for o in hidden]
 
 
-def scene_extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float]:
+def scene_extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float, SceneStats]:
     """Surface area and bounding-box diagonal, in world units, of the visible meshes (before
-    modifiers, scaled by each object's transform): what the quality presets and the pre-bake
-    estimate need, cheap enough to run while drawing the panel."""
+    modifiers, scaled by each object's transform), and what the pre-bake estimate needs of them
+    (each face's area and the patch count, the lamps and whether the world shines): cheap enough
+    to run while drawing the panel."""
     area, low, high = 0.0, np.full(3, np.inf), np.full(3, -np.inf)
+    objects = []
     for obj in visible_mesh_objects(view_layer)[0]:
         mesh = obj.data
         if not len(mesh.polygons):
             continue
         local = np.empty(len(mesh.polygons))
         mesh.polygons.foreach_get("area", local)
+        sizes = np.empty(len(mesh.polygons), dtype=np.int64)
+        mesh.polygons.foreach_get("loop_total", sizes)
         matrix = np.array(obj.matrix_world)
         # Exact for uniform scale; a fair estimate otherwise.
-        area += float(local.sum()) * abs(float(np.linalg.det(matrix[:3, :3]))) ** (2.0 / 3.0)
+        faces = local * abs(float(np.linalg.det(matrix[:3, :3]))) ** (2.0 / 3.0)
+        area += float(faces.sum())
+        objects.append(ObjectStats.of(faces, int(np.where(sizes <= 4, 1, sizes - 2).sum())))
         corners = np.array([list(c) for c in obj.bound_box]) @ matrix[:3, :3].T + matrix[:3, 3]
         low, high = np.minimum(low, corners.min(axis=0)), np.maximum(high, corners.max(axis=0))
     diagonal = float(np.linalg.norm(high - low)) if np.isfinite(low).all() else 0.0
-    return area, diagonal
+    lamps = sum(1 for obj in view_layer.objects if obj is not None and obj.type == "LIGHT"
+                and _lamp_skip_reason(obj, view_layer) is None)
+    return area, diagonal, SceneStats(tuple(objects), lamps, _world_shines(view_layer.id_data))
+
+
+def _world_shines(scene: bpy.types.Scene) -> bool:
+    """Whether the world may light the scene (for the estimate; `read_world` reads it for the bake)."""
+    world = scene.world
+    if world is None:
+        return False
+    tree = world.node_tree
+    background = next((n for n in tree.nodes if n.type == "BACKGROUND"), None) if tree is not None else None
+    if background is None:
+        return max(world.color) > 0
+    colour = background.inputs["Color"]
+    return background.inputs["Strength"].default_value > 0 and (colour.is_linked or max(colour.default_value[:3]) > 0)
 
 
 def _mesh_arrays(mesh: bpy.types.Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

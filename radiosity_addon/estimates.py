@@ -1,12 +1,22 @@
-"""What a bake will cost and how close it will come, before it runs: the quality presets and the fits
-behind the sidebar's estimate, all measured by the accuracy study (bench/accuracy_study.py, whose rows
-are in docs/accuracy.csv) on the Cornell box against a Cycles reference. They are estimates for
-scenes like that one (a closed room with blocks, lit by one panel); tests/engine/test_estimates.py
-checks them against the committed study, so a new study that moves them fails until they follow.
+"""What a bake will cost and how close it will come, before it runs.
+
+The quality presets carry what the accuracy study (bench/accuracy_study.py, docs/accuracy.csv)
+measured on the Cornell box against a Cycles reference. The points, texels and time a bake will take
+follow what the engine builds (`estimate_counts`) and a cost model fitted by bench/estimates_bench.py
+(docs/estimates.json), scaled by the machine's own measured throughput (`Throughput`: the ratio of
+measured to modelled time of its latest bakes); until a machine has baked, or while its bakes
+disagree, the time is a range. tests/engine/test_estimates.py checks the constants against the
+committed results, so a new study or bench that moves them fails until they follow.
 """
 from __future__ import annotations
 
+import json
+import math
+import os
+import statistics
 from dataclasses import dataclass
+
+import numpy as np
 
 # The study's Cornell box (radiosity_addon.scenes.cornell_box): a 2 x 2 x 2 room.
 STUDY_DIAGONAL = 12.0**0.5
@@ -42,18 +52,6 @@ PRESETS = (
     QualityPreset("REFERENCE", "Reference", STUDY_DIAGONAL / 0.07, 1e-4, 0.0076, 0.050, 9.1),
 )
 
-# Wall seconds of a whole bake against its VPL count N, t = SECONDS_AT_1000 * (N / 1000) ** SECONDS_EXPONENT:
-# the least-squares line in log-log through the study's Cornell rows (all spacings and thresholds,
-# 876 to STUDY_LARGEST VPLs, on a 2-core machine). Past that the estimate grows as N^LARGE_EXPONENT
-# from the fit's value there: the hierarchical solve's largest exponent over 5k -> 18k -> 71k VPLs in
-# bench/engine_bench.py (docs/engine_bench.json). Draft and Medium measure the same RMSE on this box
-# (Medium's texels do not line up with the blocks' edges); Medium's p95 is lower.
-SECONDS_AT_1000 = 0.39
-SECONDS_EXPONENT = 1.28
-STUDY_LARGEST = 10897
-LARGE_EXPONENT = 1.45
-
-
 def preset(key: str) -> QualityPreset:
     for candidate in PRESETS:
         if candidate.key == key:
@@ -61,16 +59,173 @@ def preset(key: str) -> QualityPreset:
     raise KeyError(f"no quality preset {key!r}")
 
 
-def estimate_vpl_count(area: float, spacing: float) -> int:
-    """About how many VPLs a bake places: one per texel of side `spacing` over the surface area."""
-    return max(round(area / spacing**2), 1) if spacing > 0 else 0
+# --- what a bake will build -------------------------------------------------------------------
+#
+# Measured by bench/estimates_bench.py (docs/estimates.json) on the demo box, the Cornell box and
+# the public assets, against what the engine built (bake.py: a surface with more patches than
+# CLUSTER_ABOVE_TRIANGLES_PER_TEXEL per texel of the spacing is solved on clustered elements and lit
+# through a texel atlas; the others' texels are their elements).
+CLUSTERED_ELEMENTS = 0.65  # clustered elements per area / spacing^2 (elements.py: 0.5-0.8)
+ATLAS_TEXELS = 1.3  # texels of a clustered surface's atlas per area / spacing^2 (charts' borders)
+# A face's atlas texels are (sqrt(its area) / spacing + FACE_BORDER)^2: xatlas puts chart borders on
+# texel centres (+1) and a side rounds up to whole texels (+1/2 on average); fitted between the two on
+# the demo and Cornell boxes.
+FACE_BORDER = 1.25
 
 
-def estimate_seconds(vpl_count: int) -> float:
-    """About how long a whole bake of this many VPLs takes on the study's machine."""
-    n = max(vpl_count, 1)
-    fitted = SECONDS_AT_1000 * (min(n, STUDY_LARGEST) / 1000.0) ** SECONDS_EXPONENT
-    return fitted * (n / STUDY_LARGEST) ** LARGE_EXPONENT if n > STUDY_LARGEST else fitted
+@dataclass(frozen=True)
+class ObjectStats:
+    """What the estimate needs of one visible mesh: its world-space area, the sum of the square roots
+    of its faces' areas, its faces, and its patches (a triangle or quad is one, an n-gon n - 2)."""
+
+    area: float
+    root_area_sum: float
+    faces: int
+    patches: int
+
+    @staticmethod
+    def of(face_areas: np.ndarray, patches: int) -> "ObjectStats":
+        return ObjectStats(float(face_areas.sum()), float(np.sqrt(np.maximum(face_areas, 0.0)).sum()), len(face_areas), patches)
+
+
+@dataclass(frozen=True)
+class SceneStats:
+    objects: tuple[ObjectStats, ...]
+    lamps: int = 0  # lamps that shine
+    sky: bool = False  # world light
+
+    @property
+    def area(self) -> float:
+        return float(sum(o.area for o in self.objects))
+
+    @property
+    def patches(self) -> int:
+        return sum(o.patches for o in self.objects)
+
+
+@dataclass(frozen=True)
+class Counts:
+    """What a bake will build: solve elements (the points), lightmap texels lit from them (0 when
+    every texel is an element), patches, and direct-light rays per receiving texel or point."""
+
+    elements: int
+    texels: int
+    patches: int
+    rays_per_receiver: int
+
+
+def estimate_counts(stats: SceneStats, spacing: float) -> Counts:
+    """The points and texels a bake at `spacing` builds, by the engine's own rule for each object."""
+    from .bake import CLUSTER_ABOVE_TRIANGLES_PER_TEXEL
+
+    elements = texels = 0.0
+    clustered = False
+    for obj in stats.objects:
+        cells = obj.area / spacing**2
+        if cells <= 0:
+            continue
+        if obj.patches / cells > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:
+            clustered = True
+            elements += CLUSTERED_ELEMENTS * cells
+            texels += ATLAS_TEXELS * cells
+        else:  # the sum over faces of (sqrt(area) / spacing + FACE_BORDER)^2
+            atlas = cells + 2 * FACE_BORDER * obj.root_area_sum / spacing + FACE_BORDER**2 * obj.faces
+            elements += atlas
+            texels += atlas
+    if not clustered:
+        texels = 0.0  # one level: the texels are the elements
+    return Counts(max(round(elements), 1), round(texels), stats.patches, direct_rays(stats.lamps, stats.sky, clustered))
+
+
+def direct_rays(lamps: int, sky: bool, two_level: bool) -> int:
+    """Shadow rays per receiver of the direct light (direct.py): per lamp and for the sky; with
+    neither, a two-level bake's texels take the emitting surfaces' light by rays."""
+    from .direct import SKY_SAMPLES, SOFT_SAMPLES
+
+    rays = SOFT_SAMPLES * lamps + (SKY_SAMPLES if sky else 0)
+    return rays or (64 if two_level else 0)
+
+
+# --- how long it will take -----------------------------------------------------------------------
+#
+# A bake's wall seconds as a sum of work units times seconds per unit (bench/estimates_bench.py fits
+# the seconds per unit on its bakes, docs/estimates.json): the patches (reading, orienting, the
+# atlas), the pairwise reachability test over patches (effects.reachable_patches, skipped past its
+# patch limit), the direct light's rays, the factor pairs of the solve (past the dense matrix's
+# limit the cluster links, growing as N^LARGE_EXPONENT, the engine bench's measured exponent), and
+# the texels written. A machine's own bakes then scale the sum (Throughput).
+WORK = ("patches", "patch pairs", "rays", "factor pairs", "texels")
+SECONDS_PER_UNIT = {"start": 0.3, "patches": 1.5e-4, "patch pairs": 7e-7, "rays": 1.5e-7, "factor pairs": 4e-7,
+                    "texels": 1e-5}
+LARGE_EXPONENT = 1.45
+
+
+def work_units(counts: Counts) -> dict[str, float]:
+    from .effects import REACHABILITY_PATCH_LIMIT
+    from .solver import DENSE_UP_TO
+
+    n = float(counts.elements)
+    pairs = n * n if n <= DENSE_UP_TO else DENSE_UP_TO**2 * (n / DENSE_UP_TO) ** LARGE_EXPONENT
+    receivers = counts.texels or counts.elements
+    return {"patches": float(counts.patches),
+            "patch pairs": float(counts.patches) ** 2 if counts.patches <= REACHABILITY_PATCH_LIMIT else 0.0,
+            "rays": float(counts.rays_per_receiver * receivers), "factor pairs": pairs,
+            "texels": float(receivers)}
+
+
+def model_seconds(counts: Counts) -> float:
+    """Seconds of a whole bake of these counts on the machine the costs were fitted on."""
+    units = work_units(counts)
+    return SECONDS_PER_UNIT["start"] + sum(SECONDS_PER_UNIT[name] * units[name] for name in WORK)
+
+
+# How many of a machine's latest bakes its throughput is taken from, and how far their ratios may
+# spread (largest over smallest) for the estimate to be one number rather than a range.
+REMEMBERED_BAKES = 8
+SURE_SPREAD = 1.5
+UNSURE_RANGE = (0.5, 2.0)  # the range around the model before this machine has baked anything
+
+
+class Throughput:
+    """A machine's own measured speed: for each of its latest bakes, the measured seconds over what
+    the model says for the counts it built. Kept as JSON at `path` (Blender's user folder for the
+    extension); a missing or unreadable file is a machine with no bakes yet."""
+
+    def __init__(self, path: str | None) -> None:
+        self.path = path
+        self.ratios: list[float] = []
+        if path is not None:
+            try:
+                with open(path, encoding="utf-8") as handle:
+                    ratios = json.load(handle).get("ratios", [])
+                self.ratios = [float(r) for r in ratios if isinstance(r, (int, float)) and 0 < r < 1e6][-REMEMBERED_BAKES:]
+            except (OSError, ValueError, AttributeError):
+                self.ratios = []
+
+    def record(self, counts: Counts, seconds: float) -> None:
+        """Remember one finished bake (its real counts and wall seconds) and save."""
+        if not (seconds > 0 and math.isfinite(seconds)):
+            return
+        self.ratios = (self.ratios + [seconds / model_seconds(counts)])[-REMEMBERED_BAKES:]
+        if self.path is not None:
+            try:
+                os.makedirs(os.path.dirname(self.path), exist_ok=True)
+                with open(self.path + ".part", "w", encoding="utf-8") as handle:
+                    json.dump({"ratios": self.ratios}, handle)
+                os.replace(self.path + ".part", self.path)
+            except OSError:
+                pass  # an estimate is not worth failing a bake over
+
+    def seconds(self, counts: Counts) -> tuple[float, float]:
+        """The time a bake of these counts will take here: (low, high), equal when sure."""
+        model = model_seconds(counts)
+        if not self.ratios:
+            return model * UNSURE_RANGE[0], model * UNSURE_RANGE[1]
+        low, high = min(self.ratios), max(self.ratios)
+        if high / low > SURE_SPREAD:
+            return model * low, model * high
+        middle = statistics.median(self.ratios)
+        return model * middle, model * middle
 
 
 def duration(seconds: float, about: bool = True) -> str:
@@ -82,3 +237,11 @@ def duration(seconds: float, about: bool = True) -> str:
     else:
         text = f"{seconds / 3600:.1f} h"
     return f"about {text}" if about else text
+
+
+def duration_range(low: float, high: float) -> str:
+    """ "about 12 s" when sure, else "5 s to 20 s"."""
+    shown = duration(low, about=False), duration(high, about=False)
+    if high <= 1.05 * low or shown[0] == shown[1]:
+        return duration(0.5 * (low + high))
+    return f"{shown[0]} to {shown[1]}"

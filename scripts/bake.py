@@ -24,6 +24,10 @@ render have succeeded; a replaced .blend keeps its old bytes as `.blend1`, as Bl
 does. Every output path is checked, and the panel's Save EXR folder beside `--output` made, before
 the bake starts.
 
+Estimate: before baking, a line `radiosity bake: estimate: about 1,700 points, about 4 s` on stdout
+gives the points and the time the sidebar would show (a range until this machine has baked a few
+times); `--dry-run` prints it and stops.
+
 Progress: a bake that runs longer than a few seconds prints a line on stderr every 4 s, such as
 `radiosity bake: Bounces 45%, about 12 s left (8 s in)`; `--quiet` prints none. On failure the last
 line of stderr is the one line that says why (with --quiet, the only one).
@@ -119,6 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--render", help="render the baked result with Cycles to this PNG")
     parser.add_argument("--samples", type=_integer, default=16, help="Cycles samples for --render, >= 1 (default 16)")
     parser.add_argument("--verbose", action="store_true", help="show Blender's own messages, warnings and tracebacks")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="check the options and the file, print the estimated points and time (from this "
+                             "machine's earlier bakes), and stop: nothing is baked or written")
     parser.add_argument("--quiet", action="store_true",
                         help=f"print no progress lines (otherwise a bake prints one on stderr every {PROGRESS_EVERY:g} s, "
                              "each starting 'radiosity bake: ' and a phase; a failure's one line comes last)")
@@ -355,6 +362,9 @@ def supervise(argv: list[str]) -> int:
             raise RuntimeError(status["error"])
         for note in status.get("notes", []):
             print(note)
+        if status.get("dry_run"):
+            print(status["summary"])
+            return 0
         committed = _commit(outputs)
         print(status["summary"])
         return EXIT_TIME_LIMIT if status.get("time_limited") else 0

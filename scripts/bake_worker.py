@@ -121,6 +121,15 @@ class ProgressWriter:
                                 "line": f"{progress.phase} {100 * progress.fraction:.0f}%{left}"})
 
 
+def estimate(extension, scene, view_layer) -> str:
+    """The sidebar's estimate of the bake as set: its points and time on this machine."""
+    estimates = extension.radiosity_addon.estimates
+    spacing, _ = scene.radiosity.effective_spacing_and_threshold(view_layer)
+    counts = estimates.estimate_counts(extension.operators.scene_io.scene_extent(view_layer)[2], spacing)
+    seconds = extension.operators.properties.throughput().seconds(counts)
+    return f"about {counts.elements:,} points, {estimates.duration_range(*seconds)}"
+
+
 def step(text: str) -> None:
     """Progress on stdout, one line per step (a pipeline's log shows where a bake is)."""
     print(f"radiosity bake: {text}", flush=True)
@@ -144,6 +153,10 @@ def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
     scene = bpy.context.scene
     props = scene.radiosity
     apply_options(props, args, bpy.context.view_layer)
+    bpy.context.view_layer.update()  # the demo's new objects, for the estimate
+    step(f"estimate: {estimate(extension, scene, bpy.context.view_layer)}")
+    if args.dry_run:
+        return {"summary": "dry run: nothing baked, nothing written", "notes": notes, "dry_run": True}
 
     save_exr, exr = props.save_exr, None
     if save_exr and outputs.target("--output"):

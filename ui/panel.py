@@ -13,8 +13,8 @@ import bpy
 
 from ..operators import names, views
 from ..operators.bake import BakeJob
-from ..operators.properties import extent
-from ..radiosity_addon.estimates import duration, estimate_seconds, estimate_vpl_count
+from ..operators.properties import extent, throughput
+from ..radiosity_addon.estimates import duration_range, estimate_counts
 
 # Characters per wrapped line of free text in the default sidebar (at most the limit the panel
 # test derives from the sidebar's width and Blender's font size).
@@ -122,12 +122,12 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
             _pair(layout.column(align=True), "Time Left", left)
             layout.operator(names.CANCEL, icon="CANCEL")
             return
-        area = extent(context.view_layer)[0]
+        area, _, stats = extent(context.view_layer)
         if area > 0:
-            points = estimate_vpl_count(area, spacing)
+            counts = estimate_counts(stats, spacing)
             estimate = layout.column(align=True)
-            _pair(estimate, "Points", f"about {points:,}")
-            _pair(estimate, "Time", duration(estimate_seconds(points)))
+            _pair(estimate, "Points", f"about {counts.elements:,}")
+            _pair(estimate, "Time", duration_range(*throughput().seconds(counts)))
         else:
             layout.label(text="No visible mesh to bake", icon="INFO")
         row = layout.row(align=True)

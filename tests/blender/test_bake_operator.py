@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 import sys
 
 import bpy
@@ -366,10 +367,16 @@ def test_panels_draw_the_estimate_and_the_error_bound(extension):
     labels: list[str] = []
     fake = type("Panel", (), {"layout": _Layout(labels)})()
     panel.RADIOSITY_PT_bake.draw(fake, bpy.context)
-    expected = estimates.estimate_vpl_count(area, spacing)
-    assert labels[labels.index("Points") + 1] == f"about {expected:,}", labels
-    assert labels[labels.index("Time") + 1] == estimates.duration(estimates.estimate_seconds(expected)), labels
+    _, _, stats = extension.operators.scene_io.scene_extent(bpy.context.view_layer)
+    assert stats.area == pytest.approx(area)
+    counts = estimates.estimate_counts(stats, spacing)
+    assert labels[labels.index("Points") + 1] == f"about {counts.elements:,}", labels
+    throughput = extension.operators.properties.throughput()
+    ratios = list(throughput.ratios)
+    assert labels[labels.index("Time") + 1] == estimates.duration_range(*throughput.seconds(counts)), labels
     assert bake() == {"FINISHED"}
+    assert len(throughput.ratios) == min(len(ratios) + 1, estimates.REMEMBERED_BAKES)  # the machine learnt its speed
+    assert os.path.isfile(throughput.path)
     labels.clear()
     panel.RADIOSITY_PT_report.draw(fake, bpy.context)
     assert labels[labels.index("Error Bound") + 1] == f"{100 * props.last_residual:.3g}% of light", labels

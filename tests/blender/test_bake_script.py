@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import json
+import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -50,3 +52,41 @@ def test_failure_is_one_line_and_writes_nothing(tmp_path):
     done = run(str(tmp_path / "missing.blend"), "--report", str(report))
     assert done.returncode == 1 and "no such file" in done.stderr
     assert not report.exists()
+
+
+PROGRESS_LINE = re.compile(r"radiosity bake: (Preparing|Direct light|Bounces|Writing textures) (\d+)%"
+                           r"(, about [0-9.]+ (s|min|h) left)? \((\d+) s in\)$")
+
+
+def test_a_long_bake_prints_its_progress_on_stderr_unless_quiet(tmp_path):
+    """A progress line every PROGRESS_EVERY (4) seconds, so never 5 s without one; a failure's line
+    (here a Ctrl-C) comes last; --quiet prints none."""
+    process = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.07", "--threshold", "1e-4",
+                                "--report", str(tmp_path / "r.json")], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                               text=True)
+    lines = []
+    try:
+        for line in process.stderr:
+            lines.append(line.rstrip("\n"))
+            if len(lines) == 3:
+                process.send_signal(signal.SIGINT)
+                break
+        rest = process.stderr.read()
+        process.wait(timeout=60)
+    finally:
+        process.kill()
+    lines += [line for line in rest.splitlines() if line.strip()]
+    assert process.returncode == 130, lines
+    progress = [PROGRESS_LINE.match(line) for line in lines[:-1]]
+    assert len(progress) >= 3 and all(progress), lines
+    assert lines[-1].startswith("radiosity bake cancelled") and not PROGRESS_LINE.match(lines[-1])
+    stamps = [int(match.group(5)) for match in progress]
+    assert all(0 < later - earlier <= 5 for earlier, later in zip(stamps, stamps[1:])), stamps
+    assert stamps[0] <= 5
+    shares = [int(match.group(2)) for match in progress]
+    assert shares == sorted(shares), shares
+    assert not (tmp_path / "r.json").exists()
+
+    done = run("--spacing", "0.1", "--threshold", "1e-3", "--quiet")
+    assert done.returncode == 0 and done.stderr.strip() == "", done.stderr
+    assert "--quiet" in run("--help").stdout

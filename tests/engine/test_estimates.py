@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from radiosity_addon import estimates
@@ -32,28 +33,106 @@ def test_presets_carry_the_measured_error_and_cost(fit):
         assert p.relative_cost == pytest.approx(measured["relative_cost"], rel=0.05), p.key
 
 
-def test_time_estimate_is_the_studys_fit(fit):
-    assert estimates.SECONDS_AT_1000 == pytest.approx(fit["seconds_at_1000"], rel=0.05)
-    assert estimates.SECONDS_EXPONENT == pytest.approx(fit["seconds_exponent"], abs=0.02)
-    assert estimates.STUDY_LARGEST == fit["largest_vpls"]
-
-
 def test_presets_get_finer_and_dearer_in_order():
     spacings = [p.spacing(1.0) for p in estimates.PRESETS]
     costs = [p.relative_cost for p in estimates.PRESETS]
     assert spacings == sorted(spacings, reverse=True) and costs == sorted(costs)
 
 
-def test_vpl_estimate_is_area_over_texel_area():
-    assert estimates.estimate_vpl_count(24.0, 0.1) == 2400
-    assert estimates.estimate_vpl_count(1e-9, 0.1) == 1
+def _stats_of(scene) -> estimates.SceneStats:
+    """What the panel reads of a scene (scene_io.scene_extent), from the engine's own surfaces."""
+    from radiosity_addon.checks import surface_area
+
+    objects = tuple(estimates.ObjectStats.of(surface_area(s), s.patch_count) for s in scene.surfaces)
+    return estimates.SceneStats(objects, sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0))
 
 
-def test_time_estimate_is_continuous_past_the_study_and_follows_the_engine_bench():
-    """Past the study's largest bake the estimate grows without a jump, as N^LARGE_EXPONENT: the
-    hierarchical solve's largest exponent in the committed engine bench (to the 0.05 it is rounded to)."""
-    edge = estimates.STUDY_LARGEST
-    assert estimates.estimate_seconds(edge + 1) == pytest.approx(estimates.estimate_seconds(edge), rel=1e-3)
-    assert estimates.estimate_seconds(2 * edge) == pytest.approx(2**estimates.LARGE_EXPONENT * estimates.estimate_seconds(edge))
+@pytest.mark.parametrize("spacing", [0.25, 0.14, 0.1])
+def test_the_point_estimate_follows_what_the_engine_places(spacing):
+    """On the Cornell box, whose faces are each a chart of the atlas: the elements and (one level:
+    none) texels the engine builds, within 10% (the faces' borders on texel centres)."""
+    from radiosity_addon.bake import bake
+    from radiosity_addon.scenes import cornell_box
+    from radiosity_addon.settings import BakeSettings
+
+    scene = cornell_box()
+    counts = estimates.estimate_counts(_stats_of(scene), spacing)
+    report = bake(scene, BakeSettings(spacing=spacing, threshold=0.5)).report
+    assert counts.elements == pytest.approx(report.vpl_count, rel=0.1)
+    assert counts.texels == report.texel_count == 0
+    assert counts.patches == report.patch_count
+
+
+def test_detailed_meshes_are_estimated_as_clustered_elements_and_an_atlas():
+    """A finely cut sphere (many triangles per texel) is solved on clustered elements: fewer points
+    than its area over the spacing squared, and an atlas of texels lit from them."""
+    from radiosity_addon.checks import surface_area
+    from radiosity_addon.scene import Scene, Surface
+
+    rings, sides = 24, 48
+    theta, phi = np.meshgrid(np.linspace(0, np.pi, rings + 1), np.linspace(0, 2 * np.pi, sides, endpoint=False), indexing="ij")
+    points = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1).reshape(-1, 3)
+    index = np.arange((rings + 1) * sides).reshape(rings + 1, sides)
+    quads = np.stack([index[:-1], np.roll(index[:-1], -1, axis=1), np.roll(index[1:], -1, axis=1), index[1:]], axis=-1).reshape(-1, 4)
+    sphere = Surface("Sphere", points, quads, reflectance=0.5, emission=0.0)
+    stats = estimates.SceneStats((estimates.ObjectStats.of(surface_area(sphere), sphere.patch_count),), lamps=1)
+    spacing = 0.4
+    cells = surface_area(sphere).sum() / spacing**2
+    counts = estimates.estimate_counts(stats, spacing)
+    assert counts.elements == round(estimates.CLUSTERED_ELEMENTS * cells)
+    assert counts.texels == round(estimates.ATLAS_TEXELS * cells) and counts.rays_per_receiver == 64
+    assert estimates.estimate_counts(stats, 10.0).texels == 0  # coarse enough: its texels are its elements
+
+
+def test_throughput_is_a_range_until_a_machine_agrees_with_itself(tmp_path):
+    counts = estimates.Counts(2000, 0, 20, 0)
+    model = estimates.model_seconds(counts)
+    path = str(tmp_path / "folder" / "throughput.json")
+    fresh = estimates.Throughput(path)
+    assert fresh.seconds(counts) == (model * estimates.UNSURE_RANGE[0], model * estimates.UNSURE_RANGE[1])
+    fresh.record(counts, 3.0 * model)
+    fresh.record(counts, 3.3 * model)
+    again = estimates.Throughput(path)  # kept on disk
+    assert again.ratios == pytest.approx([3.0, 3.3])
+    low, high = again.seconds(estimates.Counts(4000, 0, 20, 0))
+    assert low == high == pytest.approx(3.15 * estimates.model_seconds(estimates.Counts(4000, 0, 20, 0)))
+    again.record(counts, 9.0 * model)  # a bake three times slower than the others: unsure again
+    assert again.seconds(counts) == pytest.approx((3.0 * model, 9.0 * model))
+    for _ in range(estimates.REMEMBERED_BAKES):
+        again.record(counts, 2.0 * model)
+    assert estimates.Throughput(path).ratios == pytest.approx([2.0] * estimates.REMEMBERED_BAKES)
+    (tmp_path / "broken.json").write_text("{not json")
+    assert estimates.Throughput(str(tmp_path / "broken.json")).ratios == []
+
+
+def test_durations_read_as_an_artist_says_them():
+    assert estimates.duration(0.2) == "about 1 s" and estimates.duration(59.4) == "about 59 s"
+    assert estimates.duration(150) == "about 2 min" and estimates.duration(5400) == "about 1.5 h"
+    assert estimates.duration_range(10, 10.2) == "about 10 s"
+    assert estimates.duration_range(10, 40) == "10 s to 40 s" and estimates.duration_range(30, 200) == "30 s to 3 min"
+
+
+def test_the_costs_are_the_benchs_fit():
+    """estimates.SECONDS_PER_UNIT is what bench/estimates_bench.py fitted (docs/estimates.json), and
+    there the estimate met the real time: within 30% when one number, inside the range otherwise."""
+    data = json.loads((ROOT / "docs" / "estimates.json").read_text())
+    for name, value in data["seconds_per_unit"].items():
+        assert estimates.SECONDS_PER_UNIT[name] == pytest.approx(value, rel=0.01, abs=1e-12), name
+    scenes = {row["scene"] for row in data["table"]}
+    assert {"demo", "cornell"} <= scenes and len(scenes) >= 4
+    for row in data["table"]:
+        assert abs(row["points_error"]) <= 0.3 or row["scene"] not in ("demo", "cornell"), row
+
+
+def test_time_estimate_past_the_dense_limit_follows_the_engine_bench():
+    """Past the dense matrix's limit the solve's work grows as N^LARGE_EXPONENT, the hierarchical
+    solve's largest exponent in the committed engine bench (to the 0.05 it is rounded to), without a jump."""
+    from radiosity_addon.solver import DENSE_UP_TO
+
+    edge = estimates.Counts(DENSE_UP_TO, 0, 10, 0)
+    beyond = estimates.Counts(2 * DENSE_UP_TO, 0, 10, 0)
+    assert estimates.work_units(beyond)["factor pairs"] == pytest.approx(2**estimates.LARGE_EXPONENT * DENSE_UP_TO**2)
+    assert estimates.work_units(estimates.Counts(DENSE_UP_TO + 1, 0, 10, 0))["factor pairs"] == pytest.approx(
+        estimates.work_units(edge)["factor pairs"], rel=1e-3)
     bench = json.loads((ROOT / "docs" / "engine_bench.json").read_text())
     assert estimates.LARGE_EXPONENT == pytest.approx(bench["scaling_exponent"], abs=0.05)

@@ -1,0 +1,234 @@
+"""The sidebar's estimates against what bakes really build and take, on this machine.
+
+    .venv/bin/python bench/estimates_bench.py [--quick] [--out docs/estimates.json]
+
+Each case is baked in its own process (the bpy module, the extension loaded from this repository):
+the demo box and the Cornell box at every preset, and the public assets in /work/assets (imported
+with Blender's glTF importer, lit by a sun and a blue sky) at Draft, Medium and High (Sponza at
+Draft only: minutes per bake). For each, before the bake, the panel's own estimate (points, texels,
+patches, rays: estimates.estimate_counts on scene_io.scene_extent), and after it what the engine
+built and the wall seconds of the operator (reading the scene, the engine, writing the result).
+
+Then:
+- the seconds per unit of work (estimates.SECONDS_PER_UNIT) are fitted to all the bakes by
+  non-negative least squares on the relative error (the bakes keep the panel's scene statistics,
+  so --rows FILE re-scores an edited estimate without baking again);
+- the time estimate is scored as a user meets it: bakes in order, each estimated by the fitted
+  model times the Throughput of the bakes before it (the first is a range);
+- every number goes to --out with the table, and the table is printed.
+--quick bakes the demo and Cornell boxes only (a minute) and writes to a scratch file.
+Takes about 20 minutes on a 2-core machine (Sponza is most of it).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+ASSETS = Path(os.environ.get("RADIOSITY_ASSETS", "/work/assets"))
+GLTF = {"Suzanne": ASSETS / "Suzanne" / "Suzanne.gltf", "DamagedHelmet": ASSETS / "DamagedHelmet.glb",
+        "Lantern": ASSETS / "Lantern" / "Lantern.gltf", "Sponza": ASSETS / "sponza_s_lod4.glb"}
+PRESETS = ("DRAFT", "MEDIUM", "HIGH", "REFERENCE")
+
+
+def cases(quick: bool) -> list[tuple[str, str]]:
+    found = [(scene, quality) for scene in ("demo", "cornell") for quality in PRESETS]
+    if not quick:
+        for name, path in GLTF.items():
+            if path.exists():
+                found += [(name, q) for q in (("DRAFT",) if name == "Sponza" else PRESETS[:3])]
+    return found
+
+
+def build_scene(name: str) -> None:
+    """The case's scene in the current (empty) file."""
+    import bpy
+
+    if name == "demo":
+        from demo_scene import build_demo_scene
+
+        build_demo_scene()
+    elif name == "cornell":  # the engine's Cornell box (the accuracy study's), as Blender meshes
+        from demo_scene import emission_material, principled_material
+
+        from radiosity_addon.scenes import cornell_box
+
+        materials = {}
+        for surface in cornell_box().surfaces:
+            mesh = bpy.data.meshes.new(surface.name)
+            faces = [tuple(int(v) for v in corners if v >= 0) for corners in surface.patch_corners]
+            mesh.from_pydata([tuple(map(float, p)) for p in surface.positions], [], faces)
+            for patch in range(surface.patch_count):
+                key = tuple(surface.reflectance[patch]) + tuple(surface.emission[patch])
+                if key not in materials:
+                    emission = np.asarray(key[3:])
+                    materials[key] = (emission_material(f"m{len(materials)}", tuple(emission / emission.max()),
+                                                        float(emission.max() / np.pi)) if emission.max() > 0
+                                      else principled_material(f"m{len(materials)}", key[:3]))
+                if materials[key].name not in mesh.materials:
+                    mesh.materials.append(materials[key])
+                mesh.polygons[patch].material_index = list(mesh.materials).index(materials[key])
+            obj = bpy.data.objects.new(surface.name, mesh)
+            bpy.context.scene.collection.objects.link(obj)
+    else:
+        bpy.ops.import_scene.gltf(filepath=str(GLTF[name]))
+        grey = bpy.data.materials.new("Grey")
+        grey.diffuse_color = (0.8, 0.8, 0.8, 1)
+        if grey.node_tree is None:
+            grey.use_nodes = True
+        for obj in bpy.context.scene.objects:
+            if obj.type == "MESH" and not any(slot.material for slot in obj.material_slots):
+                obj.data.materials.append(grey)
+        sun = bpy.data.lights.new("Sun", "SUN")
+        sun.energy, sun.angle = 3.0, math.radians(2)
+        lamp = bpy.data.objects.new("Sun", sun)
+        lamp.rotation_euler = (math.radians(40), math.radians(10), math.radians(30))
+        bpy.context.scene.collection.objects.link(lamp)
+        world = bpy.data.worlds.new("Sky")
+        bpy.context.scene.world = world
+        if world.node_tree is None:
+            world.use_nodes = True
+        background = world.node_tree.nodes["Background"]
+        background.inputs["Color"].default_value = (0.4, 0.5, 0.7, 1)
+        background.inputs["Strength"].default_value = 0.5
+    bpy.context.view_layer.update()
+
+
+def bake_one(name: str, quality: str) -> dict:
+    """In the child: the estimate, the bake, what it built."""
+    sys.path[:0] = [str(ROOT), str(ROOT / "scripts"), str(ROOT / "bench")]
+    import bpy
+    from bake_worker import load_extension
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    extension = load_extension()
+    build_scene(name)
+    props = bpy.context.scene.radiosity
+    props.quality = quality
+    view_layer = bpy.context.view_layer
+    spacing, _ = props.effective_spacing_and_threshold(view_layer)
+    estimates = extension.radiosity_addon.estimates
+    _, _, stats = extension.operators.scene_io.scene_extent(view_layer)
+    counts = estimates.estimate_counts(stats, spacing)
+    began = time.monotonic()
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    seconds = time.monotonic() - began
+    report = extension.operators.bake.last_report(bpy.context.scene)
+    scene = extension.operators.bake.BakeJob.last.read.scene
+    actual = estimates.Counts(report["vpl_count"], report["texel_count"], report["patch_count"],
+                              estimates.direct_rays(sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0),
+                                                    report["texel_count"] > 0))
+    extension.unregister()
+    return {"scene": name, "quality": quality, "spacing": spacing,
+            "stats": {"objects": [o.__dict__ for o in stats.objects], "lamps": stats.lamps, "sky": stats.sky},
+            "estimated": counts.__dict__, "actual": actual.__dict__, "seconds": seconds,
+            "engine_seconds": report["seconds"], "solve_method": report["solve_method"]}
+
+
+def fit_costs(rows: list[dict], estimates) -> dict[str, float]:
+    """Seconds per unit of work minimising the relative error over the bakes (non-negative)."""
+    names = ["start", *estimates.WORK]
+    design = np.array([[1.0] + [estimates.work_units(estimates.Counts(**row["actual"]))[n] for n in estimates.WORK]
+                       for row in rows])
+    target = np.array([row["seconds"] for row in rows])
+    weights = 1.0 / target
+    scale = design.max(axis=0)
+    scale[scale == 0] = 1.0
+    solution = nonnegative_least_squares(design / scale * weights[:, None], target * weights)
+    return dict(zip(names, (solution / scale).tolist()))
+
+
+def nonnegative_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """min |a x - b| with x >= 0, by dropping the most negative coefficient until none is left."""
+    free = np.ones(a.shape[1], dtype=bool)
+    while True:
+        x = np.zeros(a.shape[1])
+        x[free] = np.linalg.lstsq(a[:, free], b, rcond=None)[0]
+        if (x >= 0).all():
+            return x
+        free[np.argmin(x)] = False
+
+
+def score(rows: list[dict], estimates) -> list[dict]:
+    """Each bake's estimate as a user meets it: the counts, and the time from the bakes before it."""
+    throughput = estimates.Throughput(None)
+    table = []
+    for row in rows:
+        stats = row["stats"]
+        stats = estimates.SceneStats(tuple(estimates.ObjectStats(**o) for o in stats["objects"]), stats["lamps"], stats["sky"])
+        estimated, actual = estimates.estimate_counts(stats, row["spacing"]), estimates.Counts(**row["actual"])
+        low, high = throughput.seconds(estimated)
+        table.append({
+            "scene": row["scene"], "quality": row["quality"],
+            "points": (estimated.elements, actual.elements), "texels": (estimated.texels, actual.texels),
+            "estimated": estimated.__dict__,
+            "seconds": (low, high, row["seconds"]),
+            "points_error": estimated.elements / actual.elements - 1,
+            "texels_error": estimated.texels / actual.texels - 1 if actual.texels else None,
+            "model_error": estimates.model_seconds(estimated) * (statistics_median(throughput.ratios) or 1.0) / row["seconds"] - 1,
+            "within": low <= row["seconds"] <= high if low < high else abs(low / row["seconds"] - 1) <= 0.3,
+            "range": low < high,
+        })
+        throughput.record(actual, row["seconds"])
+    return table
+
+
+def statistics_median(values):
+    return float(np.median(values)) if values else None
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--out", default=None)
+    parser.add_argument("--one", nargs=2, help=argparse.SUPPRESS)
+    parser.add_argument("--rows", help="reuse the bakes of an earlier --out instead of baking")
+    args = parser.parse_args()
+    if args.one:
+        print("ROW " + json.dumps(bake_one(*args.one)), flush=True)
+        os._exit(0)  # the bpy module's own exit is slow and noisy
+    out = Path(args.out or (Path(tempfile.gettempdir()) / "estimates_quick.json" if args.quick else ROOT / "docs" / "estimates.json"))
+    sys.path.insert(0, str(ROOT))
+    from radiosity_addon import estimates
+
+    if args.rows:
+        rows = json.loads(Path(args.rows).read_text())["bakes"]
+    else:
+        rows = []
+        for name, quality in cases(args.quick):
+            done = subprocess.run([sys.executable, __file__, "--one", name, quality], capture_output=True, text=True,
+                                  env=dict(os.environ, BLENDER_USER_RESOURCES=tempfile.mkdtemp(prefix="estimates_")))
+            line = next((l for l in done.stdout.splitlines() if l.startswith("ROW ")), None)
+            if line is None:
+                raise SystemExit(f"{name} {quality} failed: {done.stderr[-2000:]}")
+            rows.append(json.loads(line[4:]))
+            print(f"{name} {quality}: {rows[-1]['actual']} in {rows[-1]['seconds']:.1f} s", flush=True)
+    costs = fit_costs(rows, estimates)
+    estimates.SECONDS_PER_UNIT.update(costs)  # the table scores the fitted model (estimates.py carries it)
+    table = score(rows, estimates)
+    within = sum(r["within"] for r in table)
+    out.write_text(json.dumps({"seconds_per_unit": costs, "bakes": rows, "table": table,
+                               "time_within_30_percent": within, "bakes_scored": len(table)}, indent=2) + "\n")
+    print(f"fitted seconds per unit: {costs}")
+    print("| scene | preset | points est / real | texels est / real | time est | real | |")
+    for r in table:
+        low, high, real = r["seconds"]
+        shown = f"{low:.1f}-{high:.1f} s" if r["range"] else f"{low:.1f} s"
+        print(f"| {r['scene']} | {r['quality'].title()} | {r['points'][0]:,} / {r['points'][1]:,} ({100 * r['points_error']:+.0f}%) "
+              f"| {r['texels'][0]:,} / {r['texels'][1]:,} | {shown} | {real:.1f} s | {'ok' if r['within'] else 'off'} |")
+    ranges = sum(r["range"] for r in table)
+    print(f"time within 30% (one number) or inside the range shown: {within} of {len(table)} ({ranges} ranges); "
+          f"written to {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,121 @@
+"""What the live preview costs and how free the main thread stays, as the sidebar's bake runs it.
+
+    .venv/bin/python bench/preview_bench.py [--runs 3] [--spacing 0.1] [--out docs/preview_bench.json]
+
+On the demo box (scripts/demo_scene.py), the engine in a child process as the modal operator runs it
+(operators/bake.py BakeJob.start):
+- the whole bake with previews and without, `--runs` times each, interleaved: the medians and their
+  ratio (the preview's share of the bake's time, which must stay under 10%), and when the first
+  preview (the direct light) reached this process after the start;
+- the main thread's gaps while the bake runs: it sleeps 10 ms between looks at the job, as the
+  operator's timer does; the worst and the mean extra wait, for the engine in a child process and,
+  as the UI had it before, in a thread of this process.
+Writes the numbers to `--out` (JSON) and prints them; about a minute.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "scripts")]
+
+import bpy  # noqa: E402
+
+from bake_worker import load_extension  # noqa: E402
+from demo_scene import build_demo_scene  # noqa: E402
+
+SLEEP = 0.01
+
+
+def watch(job, alive) -> dict:
+    """Sleep-and-look from the main thread until `alive()` is false: the gaps past each sleep, and
+    when the first preview frame was there."""
+    gaps, first = [], None
+    started = last = time.perf_counter()
+    while alive():
+        time.sleep(SLEEP)
+        now = time.perf_counter()
+        gaps.append(now - last - SLEEP)
+        last = now
+        if first is None and getattr(job, "frame", None) is not None:
+            first = (now - started, job.frame.phase)
+    return {"seconds": time.perf_counter() - started, "worst_gap": max(gaps), "mean_gap": statistics.fmean(gaps),
+            "first_preview": first}
+
+
+def in_process(extension, read, settings, previews: bool) -> dict:
+    job = extension.operators.bake.BakeJob(read, settings, previews=previews)
+    job.start()
+    seen = watch(job, lambda: not job.done)
+    assert job.error is None, job.error
+    seen["previews"] = job.result.report.previews
+    return seen
+
+
+def in_thread(extension, read, settings) -> dict:
+    job = extension.operators.bake.BakeJob(read, settings)
+    thread = threading.Thread(target=job.run)
+    thread.start()
+    seen = watch(job, thread.is_alive)
+    assert job.error is None, job.error
+    return seen
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--spacing", type=float, default=0.1)
+    parser.add_argument("--out", default=str(ROOT / "docs" / "preview_bench.json"))
+    args = parser.parse_args()
+    bpy.ops.wm.read_homefile(use_empty=True)
+    extension = load_extension()
+    build_demo_scene()
+    props = bpy.context.scene.radiosity
+    props.quality, props.spacing, props.threshold = "CUSTOM", args.spacing, 0.001
+    read = extension.operators.scene_io.read_scene(bpy.context)
+    settings = props.to_settings(bpy.context.view_layer)
+
+    runs = {"with previews": [], "without": [], "engine in a thread": []}
+    for _ in range(args.runs):
+        runs["with previews"].append(in_process(extension, read, settings, True))
+        runs["without"].append(in_process(extension, read, settings, False))
+        runs["engine in a thread"].append(in_thread(extension, read, settings))
+
+    def median(kind: str, key: str) -> float:
+        return statistics.median(run[key] for run in runs[kind])
+
+    with_previews, without = median("with previews", "seconds"), median("without", "seconds")
+    results = {
+        "scene": f"demo box, spacing {args.spacing}, threshold 0.001, {len(read.scene.surfaces)} objects",
+        "runs": args.runs,
+        "seconds_with_previews": with_previews,
+        "seconds_without": without,
+        "preview_share": with_previews / without - 1.0,
+        "previews_per_bake": median("with previews", "previews"),
+        "first_preview_seconds": statistics.median(run["first_preview"][0] for run in runs["with previews"]),
+        "first_preview_phase": runs["with previews"][0]["first_preview"][1],
+        "worst_gap_child_process": max(run["worst_gap"] for kind in ("with previews", "without") for run in runs[kind]),
+        "mean_gap_child_process": statistics.median(run["mean_gap"] for run in runs["with previews"] + runs["without"]),
+        "worst_gap_thread": max(run["worst_gap"] for run in runs["engine in a thread"]),
+        "mean_gap_thread": median("engine in a thread", "mean_gap"),
+        "all_runs": runs,
+    }
+    Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
+    for key, value in results.items():
+        if key != "all_runs":
+            print(f"{key}: {value}")
+    extension.unregister()
+
+
+if __name__ == "__main__":
+    main()
+    sys.stdout.flush()
+    import os
+
+    os._exit(0)
