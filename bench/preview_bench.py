@@ -4,9 +4,11 @@
 
 On the demo box (scripts/demo_scene.py), the engine in a child process as the modal operator runs it
 (operators/bake.py BakeJob.start):
-- the whole bake with previews and without, `--runs` times each, interleaved: the medians and their
-  ratio (the preview's share of the bake's time, which must stay under 10%), and when the first
-  preview (the direct light) reached this process after the start;
+- the whole bake with previews and without, `--runs` times each, interleaved: the medians of the wall
+  time and of the CPU time (the child's and this process's) and their ratios, the seconds the
+  previews took themselves (sent by the child, made into frames here) over the bake's own time (the
+  preview's share, which must stay under 10%), and when the first preview (the direct light)
+  reached this process after the start;
 - the main thread's gaps while the bake runs: it sleeps 10 ms between looks at the job, as the
   operator's timer does; the worst and the mean extra wait, for the engine in a child process and,
   as the UI had it before, in a thread of this process.
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import statistics
 import sys
 import threading
@@ -51,10 +54,16 @@ def watch(job, alive) -> dict:
 
 def in_process(extension, read, settings, previews: bool) -> dict:
     job = extension.operators.bake.BakeJob(read, settings, previews=previews)
+    children, mine = resource.getrusage(resource.RUSAGE_CHILDREN), time.process_time()
     job.start()
     seen = watch(job, lambda: not job.done)
     assert job.error is None, job.error
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    seen["cpu_seconds"] = (after.ru_utime + after.ru_stime - children.ru_utime - children.ru_stime
+                           + time.process_time() - mine)
     seen["previews"] = job.result.report.previews
+    seen["preview_seconds"] = job.process.preview_seconds + job.preview_seconds
+    seen["engine_seconds"] = job.result.report.total_seconds
     return seen
 
 
@@ -96,7 +105,13 @@ def main() -> None:
         "runs": args.runs,
         "seconds_with_previews": with_previews,
         "seconds_without": without,
-        "preview_share": with_previews / without - 1.0,
+        "wall_share": with_previews / without - 1.0,
+        "cpu_seconds_with_previews": median("with previews", "cpu_seconds"),
+        "cpu_seconds_without": median("without", "cpu_seconds"),
+        "cpu_share": median("with previews", "cpu_seconds") / median("without", "cpu_seconds") - 1.0,
+        "preview_seconds": median("with previews", "preview_seconds"),
+        "preview_share_measured": statistics.median(run["preview_seconds"] / run["engine_seconds"]
+                                                    for run in runs["with previews"]),
         "previews_per_bake": median("with previews", "previews"),
         "first_preview_seconds": statistics.median(run["first_preview"][0] for run in runs["with previews"]),
         "first_preview_phase": runs["with previews"][0]["first_preview"][1],

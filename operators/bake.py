@@ -50,6 +50,7 @@ class BakeJob:
         self.latest: engine.Progress | None = None
         self.frame: preview.Frame | None = None  # the latest preview, ready to draw
         self._surfaces: preview.Surfaces | None = None
+        self.preview_seconds = 0.0  # what making the frames cost this process
         self.result = None
         self.error: BaseException | None = None
         self.abandoned = False  # the file was closed under it: nothing is written
@@ -64,9 +65,11 @@ class BakeJob:
 
     def _preview(self, shown: Preview) -> None:
         """In the thread reading the bake's process: the preview made ready to draw."""
+        began = time.perf_counter()
         if self._surfaces is None:
             self._surfaces = preview.Surfaces.of(self.read.scene)
         self.frame = preview.make_frame(self._surfaces, shown.lightmaps, shown.phase, shown.number, self.frame)
+        self.preview_seconds += time.perf_counter() - began
 
     @property
     def cancelled(self) -> bool:

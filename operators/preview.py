@@ -159,7 +159,8 @@ def _draw() -> None:
     else:
         nudge = Matrix.Translation((0.0, 0.0, DEPTH_NUDGE * bpy.context.space_data.clip_end))
     shader = _gpu["shader"]
-    gpu.state.depth_test_set("LESS_EQUAL")
+    gpu.state.depth_test_set("LESS_EQUAL")  # against the meshes' own depth: what they hide stays hidden
+    gpu.state.depth_mask_set(False)
     gpu.state.blend_set("ALPHA")
     with gpu.matrix.push_pop():
         gpu.matrix.load_matrix(nudge @ view)
@@ -168,6 +169,7 @@ def _draw() -> None:
             shader.uniform_sampler("image", texture)
             batch.draw(shader)
     gpu.state.blend_set("NONE")
+    gpu.state.depth_mask_set(True)
     gpu.state.depth_test_set("NONE")
 
 

@@ -92,7 +92,7 @@ class Preview:
 
 class BakeProcess:
     """One bake in a child process. Read `progress`, `preview`, `done`, then `result` or `error`
-    (`cancelled_in` tells where a cancel took effect); `cancel()` asks the child to stop (it is
+    (`cancelled_in` tells where a cancel took effect, `preview_seconds` what the previews cost it); `cancel()` asks the child to stop (it is
     killed if it has not within CANCEL_GRACE), `kill()` ends it at once. Nothing here blocks: a
     thread of this process feeds the child and reads its messages."""
 
@@ -106,6 +106,7 @@ class BakeProcess:
         self.result = None
         self.error: BaseException | None = None
         self.cancelled_in: str | None = None
+        self.preview_seconds = 0.0  # what sending the previews cost the child
         self.process: subprocess.Popen | None = None
         self._finished = threading.Event()
         self._cancel_at: float | None = None
@@ -168,10 +169,10 @@ class BakeProcess:
                     for listener in self.preview_listeners:
                         listener(self.preview)
                 elif kind == "result":
-                    self.result, self.cancelled_in = body
+                    self.result, self.cancelled_in, self.preview_seconds = body
                     break
                 elif kind == "error":
-                    self.error, self.cancelled_in = body
+                    self.error, self.cancelled_in, self.preview_seconds = body
                     break
         except EOFError:
             pass
@@ -208,6 +209,7 @@ def serve(inbox: BinaryIO, outbox: BinaryIO) -> None:
     canceller = Canceller(request["after_checks"], request["at"])
     lock = threading.Lock()
     pending = [None, 0.0, ""]  # progress not yet sent, when the last was sent, its phase
+    spent = [0.0]  # seconds spent sending previews
 
     def post(*message) -> None:
         with lock:
@@ -235,15 +237,17 @@ def serve(inbox: BinaryIO, outbox: BinaryIO) -> None:
             flush()
 
     def preview(lightmaps, phase) -> None:
+        began = time.perf_counter()
         flush()
         post("preview", lightmaps, phase)
+        spent[0] += time.perf_counter() - began
 
     threading.Thread(target=listen, name="radiosity-bake-inbox", daemon=True).start()
     try:
         result = bake(request["scene"], request["settings"], progress=progress, should_cancel=canceller,
                       preview=preview if request["previews"] else None)
         flush()
-        post("result", result, canceller.cancelled_in)
+        post("result", result, canceller.cancelled_in, spent[0])
         outbox.close()
     except BaseException as error:  # every outcome goes to the parent
         flush()
@@ -253,7 +257,7 @@ def serve(inbox: BinaryIO, outbox: BinaryIO) -> None:
             pickle.dumps(error)
         except Exception:  # noqa: BLE001 - an exception that does not pickle still reaches the parent
             error = RuntimeError(f"{type(error).__name__}: {error}")
-        post("error", error, canceller.cancelled_in)
+        post("error", error, canceller.cancelled_in, spent[0])
         outbox.close()
 
 

@@ -66,7 +66,10 @@ def preset(key: str) -> QualityPreset:
 # CLUSTER_ABOVE_TRIANGLES_PER_TEXEL per texel of the spacing is solved on clustered elements and lit
 # through a texel atlas; the others' texels are their elements).
 CLUSTERED_ELEMENTS = 0.65  # clustered elements per area / spacing^2 (elements.py: 0.5-0.8)
-ATLAS_TEXELS = 1.3  # texels of a clustered surface's atlas per area / spacing^2 (charts' borders)
+# A clustered surface's atlas: texels per area / spacing^2 and per patch (its charts, each at least a
+# texel and a border, follow the patches), fitted to the assets' bakes.
+ATLAS_TEXELS = 0.6
+CHART_TEXELS = 0.1
 # A face's atlas texels are (sqrt(its area) / spacing + FACE_BORDER)^2: xatlas puts chart borders on
 # texel centres (+1) and a side rounds up to whole texels (+1/2 on average); fitted between the two on
 # the demo and Cornell boxes.
@@ -127,7 +130,7 @@ def estimate_counts(stats: SceneStats, spacing: float) -> Counts:
         if obj.patches / cells > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:
             clustered = True
             elements += CLUSTERED_ELEMENTS * cells
-            texels += ATLAS_TEXELS * cells
+            texels += ATLAS_TEXELS * cells + CHART_TEXELS * obj.patches
         else:  # the sum over faces of (sqrt(area) / spacing + FACE_BORDER)^2
             atlas = cells + 2 * FACE_BORDER * obj.root_area_sum / spacing + FACE_BORDER**2 * obj.faces
             elements += atlas
@@ -155,8 +158,8 @@ def direct_rays(lamps: int, sky: bool, two_level: bool) -> int:
 # limit the cluster links, growing as N^LARGE_EXPONENT, the engine bench's measured exponent), and
 # the texels written. A machine's own bakes then scale the sum (Throughput).
 WORK = ("patches", "patch pairs", "rays", "factor pairs", "texels")
-SECONDS_PER_UNIT = {"start": 0.3, "patches": 1.5e-4, "patch pairs": 7e-7, "rays": 1.5e-7, "factor pairs": 4e-7,
-                    "texels": 1e-5}
+SECONDS_PER_UNIT = {"start": 1.95, "patches": 4.95e-4, "patch pairs": 4.35e-7, "rays": 7.91e-6, "factor pairs": 5.90e-7,
+                    "texels": 9.27e-6}
 LARGE_EXPONENT = 1.45
 
 

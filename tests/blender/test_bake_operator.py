@@ -361,14 +361,13 @@ def test_panels_draw_the_estimate_and_the_error_bound(extension):
     props = bpy.context.scene.radiosity
     props.quality = "DRAFT"
     estimates = extension.radiosity_addon.estimates
-    area, _ = extension.operators.scene_io.scene_extent(bpy.context.view_layer)
+    area, _, stats = extension.operators.scene_io.scene_extent(bpy.context.view_layer)
     spacing, _ = props.effective_spacing_and_threshold(bpy.context.view_layer)
     panel = extension.ui.panel
     labels: list[str] = []
     fake = type("Panel", (), {"layout": _Layout(labels)})()
     panel.RADIOSITY_PT_bake.draw(fake, bpy.context)
-    _, _, stats = extension.operators.scene_io.scene_extent(bpy.context.view_layer)
-    assert stats.area == pytest.approx(area)
+    assert stats.area == pytest.approx(area) and stats.patches == 3 + 4 + 1 + 1  # the lamp and two tiles, a hexagon's fan, a quad, a triangle
     counts = estimates.estimate_counts(stats, spacing)
     assert labels[labels.index("Points") + 1] == f"about {counts.elements:,}", labels
     throughput = extension.operators.properties.throughput()

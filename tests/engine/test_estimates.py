@@ -80,8 +80,10 @@ def test_detailed_meshes_are_estimated_as_clustered_elements_and_an_atlas():
     cells = surface_area(sphere).sum() / spacing**2
     counts = estimates.estimate_counts(stats, spacing)
     assert counts.elements == round(estimates.CLUSTERED_ELEMENTS * cells)
-    assert counts.texels == round(estimates.ATLAS_TEXELS * cells) and counts.rays_per_receiver == 64
-    assert estimates.estimate_counts(stats, 10.0).texels == 0  # coarse enough: its texels are its elements
+    assert counts.texels == round(estimates.ATLAS_TEXELS * cells + estimates.CHART_TEXELS * sphere.patch_count)
+    assert counts.rays_per_receiver == 64
+    fine = estimates.estimate_counts(stats, 0.02)  # texels far smaller than its faces: each texel an element
+    assert fine.texels == 0 and fine.elements > surface_area(sphere).sum() / 0.02**2
 
 
 def test_throughput_is_a_range_until_a_machine_agrees_with_itself(tmp_path):
