@@ -303,6 +303,9 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         self._end(context)
 
     def _end(self, context: bpy.types.Context) -> None:
+        props = getattr(context.scene, names.SCENE_PROPERTY, None) if context.scene is not None else None
+        if props is not None:
+            props.is_baking = False
         if getattr(self, "_timer", None) is not None:
             context.window_manager.event_timer_remove(self._timer)
             self._timer = None

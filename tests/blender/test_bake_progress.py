@@ -192,3 +192,19 @@ def test_a_child_that_dies_is_a_failure_in_one_line():
     assert outcome == {"CANCELLED"}
     kind, text = modal.reports[-1]
     assert kind == {"ERROR"} and "\n" not in text and "memory" in text, text
+
+
+@pytest.mark.parametrize("quality", ["DRAFT", "MEDIUM"])
+def test_the_panels_point_estimate_is_within_30_percent_on_the_demo(extension, quality):
+    """What the sidebar says before the bake (scene_extent, estimate_counts) against what the bake placed."""
+    build_demo_scene()
+    bpy.context.view_layer.update()
+    props = bpy.context.scene.radiosity
+    props.quality = quality
+    spacing, _ = props.effective_spacing_and_threshold(bpy.context.view_layer)
+    stats = extension.operators.properties.extent(bpy.context.view_layer)[2]
+    counts = extension.radiosity_addon.estimates.estimate_counts(stats, spacing)
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    placed = bpy.context.scene.radiosity.last_vpls
+    assert counts.elements == pytest.approx(placed, rel=0.3), (counts, placed)
+    assert counts.texels == extension.operators.bake.last_report(bpy.context.scene)["texel_count"] == 0
