@@ -11,7 +11,7 @@ from .effects import decide, decide_effects, reachable_patches
 from .lightmap import parametrize
 from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls, share_coincident
-from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon, emitter_irradiance, lamp_irradiance, sky_irradiance
+from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon, emitter_irradiance
 from .materials import vpl_colours
 from .scene import Scene, Surface
 from .checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
@@ -20,7 +20,7 @@ from .progress import SECONDS_PER_ENTRY, SECONDS_PER_LINK, SECONDS_PER_PAIR, SEC
 from .solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
 from .prepare import prepare
 from .receivers import Receivers, texel_receivers
-from .texel_light import emitter_set, gather_stencil, interpolation_stencil
+from .texel_light import TEXELS_PER_JOB, TexelJob, TexelRunner, direct_light, emitter_set, local_texel_runner, merged, share_tracers
 from .elements import cluster_elements, triangles_per_texel
 from .geometry import triangle_normals
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
@@ -171,22 +171,6 @@ def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, 
     return layouts, Receivers.concatenate(parts) if parts else None
 
 
-def _direct_light(scene: Scene, at: ReceivingPoints, emitters, visibility: Visibility | None, full: Visibility | None,
-                  tracker: Tracker, share: tuple[float, float]) -> np.ndarray:
-    """(N, 3) irradiance from lamps, sky and emitting surfaces at the points."""
-    incoming = np.zeros((len(at.points), 3))
-    steps = [lamp for lamp in scene.lamps if lamp.power > 0] + (["sky"] if scene.sky.max() > 0 else []) + (["emitters"] if len(emitters) else [])
-    for k, step in enumerate(steps):
-        if step == "sky":
-            incoming += sky_irradiance(scene.sky, at, full)
-        elif step == "emitters":
-            incoming += emitter_irradiance(emitters, at, visibility)
-        else:
-            incoming += lamp_irradiance(step, at, full, seed=scene.lamps.index(step))
-        tracker.tell(share[0] + (share[1] - share[0]) * (k + 1) / len(steps), "direct light")
-    return incoming
-
-
 def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.ndarray, value: np.ndarray,
                dilation: int) -> list[Lightmap | None]:
     """One lightmap per surface (None where it has no layout): `value` (M, 3) splatted into texel
@@ -236,13 +220,15 @@ def bake(
     progress: Callable[[Progress], None] | None = None,
     should_cancel: Callable[[], bool] | None = None,
     preview: Callable[[list[Lightmap | None], str], None] | None = None,
+    texel_runner: TexelRunner | None = None,
 ) -> BakeResult:
     """Bake the diffuse light of every surface into its lightmap. Never modifies the inputs'
     geometry; raises BakeInputError on bad input and BakeCancelled when should_cancel() says so.
     progress(Progress) follows the phases (progress.py); preview(lightmaps, phase) receives the
     lightmaps so far, about once a second, while the light is being solved. A time limit covers
     the whole bake: when it passes, the bake returns the light it has, never less than the
-    direct light, and its report says so."""
+    direct light, and its report says so. texel_runner lights the texels' chunks (texel_light.py:
+    in this process's threads by default, or on a cluster)."""
     report = BakeReport()
     tracker = Tracker(progress, should_cancel, settings.time_limit)
 
@@ -337,20 +323,22 @@ def bake(
                  write=(texels or count) * SECONDS_PER_TEXEL)
 
     tracker.begin("Direct light")
-    element_points = ReceivingPoints.at(vpls.position, vpls.normal)
     if two_level:
-        # Elements take their direct light from every source as the texels do; the solve then
-        # carries only reflected light, B - E.
-        at = ReceivingPoints(receivers.position, receivers.shading, receivers.sub_points, receivers.normal)
-        texel_direct = _direct_light(scene, at, emitters, visibility, full, tracker, (0.0, 0.8))
-        # An element's direct light is its mean over the element (its footprint's Gauss points).
+        # Elements take their direct light from every source as the texels do (their mean over the
+        # element: its footprint's Gauss points); the solve then carries only reflected light, B - E.
+        job = TexelJob(scene.lamps, scene.sky, emitters, vpls, settings.spacing, tris[blockers] if visibility is not None else None,
+                       tris[shadowing] if full is not None else None, tris, diagonal)
+        share_tracers(job, visibility, full, tracer)
+        starts = list(range(0, texels, TEXELS_PER_JOB))
+        chunks = [receivers.select(slice(start, start + TEXELS_PER_JOB)) for start in starts]
+        runner = texel_runner or local_texel_runner
+        texel = merged(runner(job, chunks, lambda done: tracker.tell(0.9 * done, "direct light"), tracker.should_cancel), starts, texels)
+        texel_direct, stencil, gathering = texel.direct, texel.stencil, texel.gathering
         points, weights = kernel.area_points()
         flat = ReceivingPoints.at(points.reshape(-1, 3), np.repeat(vpls.normal, points.shape[1], axis=0))
-        direct = np.einsum("np,npc->nc", weights, _direct_light(scene, flat, emitters, visibility, full, tracker, (0.8, 0.9))
+        direct = np.einsum("np,npc->nc", weights, direct_light(scene.lamps, scene.sky, emitters, flat, visibility, full)
                            .reshape(count, points.shape[1], 3))
-        stencil, weak = interpolation_stencil(receivers, vpls, settings.spacing, visibility)
-        gathering = gather_stencil(receivers, weak, vpls, settings.spacing, tracer)
-        report.gathering_texels = len(weak)
+        report.gathering_texels = int(len(np.unique(gathering.rows)))
         report.texel_count = texels
         texel_albedo = np.minimum(receivers.reflectance, REFLECTANCE_CAP)
 
@@ -367,7 +355,9 @@ def bake(
 
         previews.show(lambda: texel_preview(None, None), "Direct light", force=True)
     else:
-        direct = _direct_light(scene, element_points, EmitterSet.empty(), visibility, full, tracker, (0.0, 1.0))
+        element_points = ReceivingPoints.at(vpls.position, vpls.normal)
+        direct = direct_light(scene.lamps, scene.sky, EmitterSet.empty(), element_points, visibility, full)
+        tracker.tell(1.0, "direct light")
 
         def direct_preview() -> list:
             # Emitting surfaces light the elements only in the solve's first sweep, after the factors
@@ -384,7 +374,7 @@ def bake(
     tracker.begin("Bounces")
     reflectance = vpls.reflectance if colour else (vpls.reflectance @ LUMINANCE)[:, None]
     emission = (vpls.emission if colour else (vpls.emission @ LUMINANCE)[:, None]) * (0.0 if two_level else 1.0)
-    direct_light = vpls.reflectance * direct if colour else (vpls.reflectance * direct) @ LUMINANCE[:, None]
+    reflected_direct = vpls.reflectance * direct if colour else (vpls.reflectance * direct) @ LUMINANCE[:, None]
     open_share = kernel.open_share[:, None]
 
     def on_iterate(x: np.ndarray, gathered: np.ndarray) -> None:
@@ -404,13 +394,13 @@ def bake(
         interreflection=effects["interreflection"].enabled,
         progress=lambda shots, residual: tracker.tell(0.5 + 0.5 * np.log(max(residual, 1e-12)) / np.log(threshold), "gathers", residual),
         should_cancel=should_cancel,
-        direct=direct_light,
+        direct=reflected_direct,
         assembly_progress=lambda done: tracker.tell(0.5 * done, f"form factors {100 * done:.0f}%"),
         on_iterate=on_iterate,
     )
     if not two_level and "before the first bounce" in result.stop_reason:
         # Out of time before any bounce: the emitters still shoot once, so texels get their direct light.
-        first = solve(kernel, reflectance, emission, StopRule(), interreflection=False, should_cancel=should_cancel, direct=direct_light)
+        first = solve(kernel, reflectance, emission, StopRule(), interreflection=False, should_cancel=should_cancel, direct=reflected_direct)
         result = replace(first, stop_reason=result.stop_reason, converged=False, residual=result.residual)
     report.shots = result.shots
     report.gathers = result.sweeps
