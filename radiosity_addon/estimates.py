@@ -125,8 +125,8 @@ def estimate_counts(stats: SceneStats, spacing: float) -> Counts:
     clustered = False
     for obj in stats.objects:
         cells = obj.area / spacing**2
-        if cells <= 0:
-            continue
+        if not (math.isfinite(cells) and math.isfinite(obj.root_area_sum) and cells > 0):
+            continue  # nothing to estimate (the bake's checks name an object with NaN or infinite vertices)
         if obj.patches / cells > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:
             clustered = True
             elements += CLUSTERED_ELEMENTS * cells

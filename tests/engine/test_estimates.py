@@ -86,6 +86,15 @@ def test_detailed_meshes_are_estimated_as_clustered_elements_and_an_atlas():
     assert fine.texels == 0 and fine.elements > surface_area(sphere).sum() / 0.02**2
 
 
+def test_an_object_with_nan_or_infinite_vertices_leaves_the_estimate_to_the_checks():
+    good = estimates.ObjectStats.of(np.array([1.0, 1.0]), 2)
+    for bad in (np.nan, np.inf):
+        stats = estimates.SceneStats((good, estimates.ObjectStats.of(np.array([1.0, bad]), 2)))
+        counts, alone = estimates.estimate_counts(stats, 0.1), estimates.estimate_counts(estimates.SceneStats((good,)), 0.1)
+        assert (counts.elements, counts.texels) == (alone.elements, alone.texels)
+    assert estimates.estimate_counts(estimates.SceneStats((good,)), float("nan")).elements == 1
+
+
 def test_throughput_is_a_range_until_a_machine_agrees_with_itself(tmp_path):
     counts = estimates.Counts(2000, 0, 20, 0)
     model = estimates.model_seconds(counts)
