@@ -6,6 +6,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
@@ -87,6 +88,16 @@ def test_a_long_bake_prints_its_progress_on_stderr_unless_quiet(tmp_path):
     assert shares == sorted(shares), shares
     assert not (tmp_path / "r.json").exists()
 
-    done = run("--spacing", "0.1", "--threshold", "1e-3", "--quiet")
-    assert done.returncode == 0 and done.stderr.strip() == "", done.stderr
+    quiet = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.07", "--threshold", "1e-4", "--quiet"],
+                             stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        for line in quiet.stdout:  # the bake has begun: more than PROGRESS_EVERY of it, then Ctrl-C
+            if "radiosity bake: baking" in line:
+                break
+        time.sleep(6.0)
+        quiet.send_signal(signal.SIGINT)
+        _, errors = quiet.communicate(timeout=60)
+    finally:
+        quiet.kill()
+    assert quiet.returncode == 130 and len(errors.strip().splitlines()) == 1, errors
     assert "--quiet" in run("--help").stdout

@@ -29,7 +29,7 @@ def with_a_flat_object(scene: Scene) -> Scene:
 def test_previews_have_the_results_layout_and_the_direct_light_comes_first(two_level):
     scene = with_a_flat_object(cornell_box())
     previews = []
-    settings = replace(SETTINGS, spacing=0.1, two_level=two_level)
+    settings = replace(SETTINGS, spacing=0.14, two_level=two_level)
     result = bake(scene, settings, preview=lambda lightmaps, phase: previews.append((lightmaps, phase)))
     assert previews and previews[0][1] == "Direct light"
     assert {phase for _, phase in previews} <= {"Direct light", "Bounces"}

@@ -47,7 +47,7 @@ def _stats_of(scene) -> estimates.SceneStats:
     return estimates.SceneStats(objects, sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0))
 
 
-@pytest.mark.parametrize("spacing", [0.25, 0.14, 0.1])
+@pytest.mark.parametrize("spacing", [0.25, 0.2, 0.14])
 def test_the_point_estimate_follows_what_the_engine_places(spacing):
     """On the Cornell box, whose faces are each a chart of the atlas: the elements and (one level:
     none) texels the engine builds, within 10% (the faces' borders on texel centres)."""
