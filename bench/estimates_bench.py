@@ -10,7 +10,9 @@ patches, rays: estimates.estimate_counts on scene_io.scene_extent), and after it
 built and the wall seconds of the operator (reading the scene, the engine, writing the result).
 
 Then:
-- the seconds per unit of work (estimates.SECONDS_PER_UNIT) are fitted to all the bakes by
+- the clustered elements and their atlas's texels per area and per patch (estimates.CLUSTERED_ELEMENTS,
+  ATLAS_TEXELS, CHART_TEXELS) are fitted to the bakes of detailed meshes, and the seconds per unit
+  of work (estimates.SECONDS_PER_UNIT) to all the bakes by
   non-negative least squares on the relative error (the bakes keep the panel's scene statistics,
   so --rows FILE re-scores an edited estimate without baking again);
 - the time estimate is scored as a user meets it: bakes in order, each estimated by the fitted
@@ -134,6 +136,26 @@ def bake_one(name: str, quality: str) -> dict:
             "engine_seconds": report["seconds"], "solve_method": report["solve_method"]}
 
 
+def fit_clustered(rows: list[dict], estimates) -> dict[str, float]:
+    """The bakes whose every object is solved on clustered elements: the elements per area over the
+    spacing squared with the least worst relative error (the harmonic mean of the extremes), and
+    the atlas's texels per area over the spacing squared and per patch by relative least squares."""
+    from radiosity_addon.bake import CLUSTER_ABOVE_TRIANGLES_PER_TEXEL
+
+    points, design = [], []
+    for row in rows:
+        objects, spacing = row["stats"]["objects"], row["spacing"]
+        cells = [o["area"] / spacing**2 for o in objects]
+        if not all(c > 0 and o["patches"] / c > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL for o, c in zip(objects, cells)):
+            continue
+        texels = row["actual"]["texels"]
+        points.append(row["actual"]["elements"] / sum(cells))
+        design.append([sum(cells) / texels, sum(o["patches"] for o in objects) / texels])
+    atlas, chart = np.linalg.lstsq(np.array(design), np.ones(len(design)), rcond=None)[0]
+    return {"clustered_elements": 2 / (1 / min(points) + 1 / max(points)), "atlas_texels": float(atlas),
+            "chart_texels": float(chart), "bakes": len(points)}
+
+
 def fit_costs(rows: list[dict], estimates) -> dict[str, float]:
     """Seconds per unit of work minimising the relative error over the bakes (non-negative)."""
     names = ["start", *estimates.WORK]
@@ -212,13 +234,17 @@ def main() -> None:
                 raise SystemExit(f"{name} {quality} failed: {done.stderr[-2000:]}")
             rows.append(json.loads(line[4:]))
             print(f"{name} {quality}: {rows[-1]['actual']} in {rows[-1]['seconds']:.1f} s", flush=True)
-    costs = fit_costs(rows, estimates)
-    estimates.SECONDS_PER_UNIT.update(costs)  # the table scores the fitted model (estimates.py carries it)
+    costs, clustered = fit_costs(rows, estimates), fit_clustered(rows, estimates)
+    # the table scores the fitted model (estimates.py carries it, to its rounding)
+    estimates.SECONDS_PER_UNIT.update(costs)
+    estimates.CLUSTERED_ELEMENTS = round(clustered["clustered_elements"], 2)
+    estimates.ATLAS_TEXELS, estimates.CHART_TEXELS = round(clustered["atlas_texels"], 2), round(clustered["chart_texels"], 2)
     table = score(rows, estimates)
     within = sum(r["within"] for r in table)
-    out.write_text(json.dumps({"seconds_per_unit": costs, "bakes": rows, "table": table,
+    out.write_text(json.dumps({"seconds_per_unit": costs, "clustered": clustered, "bakes": rows, "table": table,
                                "time_within_30_percent": within, "bakes_scored": len(table)}, indent=2) + "\n")
     print(f"fitted seconds per unit: {costs}")
+    print(f"fitted on the clustered bakes: {clustered}")
     print("| scene | preset | points est / real | texels est / real | time est | real | |")
     for r in table:
         low, high, real = r["seconds"]

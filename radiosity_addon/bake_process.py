@@ -92,8 +92,9 @@ class Preview:
 
 class BakeProcess:
     """One bake in a child process. Read `progress`, `preview`, `done`, then `result` or `error`
-    (`cancelled_in` tells where a cancel took effect, `preview_seconds` what the previews cost it); `cancel()` asks the child to stop (it is
-    killed if it has not within CANCEL_GRACE), `kill()` ends it at once. Nothing here blocks: a
+    (`cancelled_in` tells where a cancel took effect, `preview_seconds` what the previews cost the
+    child); `cancel()` asks the child to stop (it is killed if it has not within CANCEL_GRACE, or at
+    once if it has not had all its inputs yet), `kill()` ends it at once. Nothing here blocks: a
     thread of this process feeds the child and reads its messages."""
 
     def __init__(self, scene, settings, previews: bool = False, after_checks: int = -1, at: str = "") -> None:
@@ -111,7 +112,8 @@ class BakeProcess:
         self._finished = threading.Event()
         self._cancel_at: float | None = None
         self._killed = False
-        self._lock = threading.Lock()
+        self._sent = False  # the child has all its inputs: a cancel can be a message
+        self._lock = threading.Lock()  # one writer at a time on the child's stdin
 
     def start(self) -> None:
         flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # Windows: no console window for the child
@@ -140,6 +142,9 @@ class BakeProcess:
             if self._cancel_at is not None or self.process is None or self._finished.is_set():
                 return
             self._cancel_at = time.monotonic() + CANCEL_GRACE
+            if not self._sent:  # still being fed its inputs: it has done nothing worth waiting for
+                self.kill()
+                return
             try:
                 send(self.process.stdin, "cancel")
             except (OSError, ValueError):
@@ -158,6 +163,8 @@ class BakeProcess:
             send(process.stdin, {"path": list(sys.path), "package": __package__ or "", "root": root})
             send(process.stdin, self.request)
             self.request = None
+            with self._lock:
+                self._sent = True
             while True:
                 kind, *body = receive(process.stdout)
                 if kind == "progress":
@@ -176,10 +183,15 @@ class BakeProcess:
                     break
         except EOFError:
             pass
-        except BaseException as error:  # a broken pipe or an unreadable message: the bake failed
-            self.error = error
+        except BaseException as error:  # a broken pipe or an unreadable message: the bake failed,
+            if not (self._killed or self._cancel_at is not None):  # unless it was stopped on purpose
+                self.error = error
         finally:
-            process.wait()
+            try:
+                process.wait(timeout=CANCEL_GRACE)  # it exits right after its outcome
+            except subprocess.TimeoutExpired:
+                self.kill()
+                process.wait()
             if self.result is None and self.error is None:
                 from .settings import BakeCancelled
 
@@ -274,6 +286,8 @@ def _stand_in_parents(package: str, root: str) -> None:
 
 
 def _boot() -> None:
+    if sys.stderr is None:  # a parent without a console (Blender on Windows)
+        sys.stderr = open(os.devnull, "w")
     inbox = sys.stdin.buffer
     outbox = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray output (C libraries too) goes to stderr

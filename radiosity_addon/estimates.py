@@ -65,11 +65,12 @@ def preset(key: str) -> QualityPreset:
 # the public assets, against what the engine built (bake.py: a surface with more patches than
 # CLUSTER_ABOVE_TRIANGLES_PER_TEXEL per texel of the spacing is solved on clustered elements and lit
 # through a texel atlas; the others' texels are their elements).
-CLUSTERED_ELEMENTS = 0.65  # clustered elements per area / spacing^2 (elements.py: 0.5-0.8)
-# A clustered surface's atlas: texels per area / spacing^2 and per patch (its charts, each at least a
-# texel and a border, follow the patches), fitted to the assets' bakes.
-ATLAS_TEXELS = 0.6
-CHART_TEXELS = 0.1
+# A detailed surface: its clustered elements per area / spacing^2 (elements.py: 0.5-0.8; the least
+# worst relative error over the bench's bakes of detailed meshes), and its atlas's texels per area /
+# spacing^2 and per patch (the charts, each at least a texel and a border, follow the patches).
+CLUSTERED_ELEMENTS = 0.68
+ATLAS_TEXELS = 0.59
+CHART_TEXELS = 0.10
 # A face's atlas texels are (sqrt(its area) / spacing + FACE_BORDER)^2: xatlas puts chart borders on
 # texel centres (+1) and a side rounds up to whole texels (+1/2 on average); fitted between the two on
 # the demo and Cornell boxes.

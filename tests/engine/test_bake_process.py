@@ -92,6 +92,11 @@ def test_cancels_stop_the_child():
     watch(hooked)
     assert isinstance(hooked.error, BakeCancelled) and hooked.cancelled_in
 
+    early = BakeProcess(cornell_box(), settings)  # a cancel before the child has had its inputs
+    early.start()
+    early.cancel()
+    assert early.wait(timeout=60) and isinstance(early.error, BakeCancelled)
+
     killed = BakeProcess(cornell_box(), settings)
     killed.start()
     while killed.progress is None:

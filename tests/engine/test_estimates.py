@@ -129,6 +129,10 @@ def test_the_costs_are_the_benchs_fit():
     data = json.loads((ROOT / "docs" / "estimates.json").read_text())
     for name, value in data["seconds_per_unit"].items():
         assert estimates.SECONDS_PER_UNIT[name] == pytest.approx(value, rel=0.01, abs=1e-12), name
+    fitted = data["clustered"]
+    assert estimates.CLUSTERED_ELEMENTS == pytest.approx(fitted["clustered_elements"], abs=0.005)
+    assert estimates.ATLAS_TEXELS == pytest.approx(fitted["atlas_texels"], abs=0.005)
+    assert estimates.CHART_TEXELS == pytest.approx(fitted["chart_texels"], abs=0.005)
     scenes = {row["scene"] for row in data["table"]}
     assert {"demo", "cornell"} <= scenes and len(scenes) >= 4
     for row in data["table"]:
