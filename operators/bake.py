@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import threading
 import time
 from typing import Callable
 
@@ -18,7 +19,7 @@ import bpy
 from bpy.props import IntProperty, StringProperty
 
 from ..radiosity_addon import bake as engine
-from ..radiosity_addon.bake_process import BakeProcess, Canceller, Preview
+from ..radiosity_addon.bake_process import BakeProcess, Canceller, Preview, python_executable
 from ..radiosity_addon.estimates import Counts, direct_rays, duration
 from ..radiosity_addon.settings import BakeCancelled, BakeInputError
 from . import names, preview, result_io, views
@@ -100,6 +101,10 @@ class BakeJob:
             self.error = error
 
     def start(self) -> None:
+        if python_executable() is None:  # no interpreter for a child: a thread (the UI may stutter)
+            self._thread = threading.Thread(target=self.run, name="radiosity-bake", daemon=True)
+            self._thread.start()
+            return
         self.process = BakeProcess(self.read.scene, self.settings, previews=self.previews,
                                    after_checks=self.canceller.after_checks, at=self.canceller.at)
         self.process.progress_listeners.append(self._progress)
@@ -111,7 +116,8 @@ class BakeJob:
     @property
     def done(self) -> bool:
         if self.process is None:
-            return self.result is not None or self.error is not None
+            thread = getattr(self, "_thread", None)
+            return (thread is None or not thread.is_alive()) and (self.result is not None or self.error is not None)
         if not self.process.done:
             return False
         self.result, self.error = self.process.result, self.process.error
@@ -119,6 +125,9 @@ class BakeJob:
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until a started job ends (scripts and tests; the modal operator never waits)."""
+        if self.process is None:
+            self._thread.join(timeout)
+            return self.done
         return self.process.wait(timeout) and self.done
 
     def words(self) -> tuple[str, str]:

@@ -33,6 +33,18 @@ PROGRESS_EVERY = 0.05  # seconds between progress messages at most (a new phase 
 CANCEL_GRACE = 5.0  # seconds a cancelled child may take to stop before it is killed
 
 
+def python_executable() -> str | None:
+    """The Python interpreter to run the child in: this one (Blender's bundled Python is
+    `sys.executable`), or, where that names Blender itself (some Linux distributions' builds), the
+    interpreter in this Python's prefix; None if there is none."""
+    version = f"{sys.version_info.major}.{sys.version_info.minor}"
+    for candidate in (sys.executable, os.path.join(sys.prefix, "bin", f"python{version}"),
+                      os.path.join(sys.prefix, "bin", "python3"), os.path.join(sys.prefix, "python.exe")):
+        if candidate and os.path.basename(candidate).lower().startswith("python") and os.path.isfile(candidate):
+            return candidate
+    return None
+
+
 def send(stream: BinaryIO, message: object) -> None:
     data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
     stream.write(HEADER.pack(len(data)))
@@ -117,7 +129,7 @@ class BakeProcess:
 
     def start(self) -> None:
         flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # Windows: no console window for the child
-        self.process = subprocess.Popen([sys.executable, os.path.abspath(__file__)], stdin=subprocess.PIPE,
+        self.process = subprocess.Popen([python_executable(), os.path.abspath(__file__)], stdin=subprocess.PIPE,
                                         stdout=subprocess.PIPE, creationflags=flags)
         threading.Thread(target=self._talk, name="radiosity-bake-pipe", daemon=True).start()
 

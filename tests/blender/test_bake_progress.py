@@ -208,3 +208,15 @@ def test_the_panels_point_estimate_is_within_30_percent_on_the_demo(extension, q
     placed = bpy.context.scene.radiosity.last_vpls
     assert counts.elements == pytest.approx(placed, rel=0.3), (counts, placed)
     assert counts.texels == extension.operators.bake.last_report(bpy.context.scene)["texel_count"] == 0
+
+
+def test_without_an_interpreter_for_a_child_the_bake_runs_in_a_thread(monkeypatch):
+    build_demo_scene()
+    monkeypatch.setattr(ops().bake, "python_executable", lambda: None)
+    modal = Modal(spacing=0.25)
+    assert modal.job.process is None
+    outcome = {"RUNNING_MODAL"}
+    while outcome == {"RUNNING_MODAL"}:
+        time.sleep(SLEEP)
+        outcome = modal.tick()
+    assert outcome == {"FINISHED"} and IMAGE in bpy.data.images
