@@ -69,8 +69,8 @@ def preset(key: str) -> QualityPreset:
 # worst relative error over the bench's bakes of detailed meshes), and its atlas's texels per area /
 # spacing^2 and per patch (the charts, each at least a texel and a border, follow the patches).
 CLUSTERED_ELEMENTS = 0.68
-ATLAS_TEXELS = 0.59
-CHART_TEXELS = 0.10
+ATLAS_TEXELS = 0.52
+CHART_TEXELS = 0.09
 # A face's atlas texels are (sqrt(its area) / spacing + FACE_BORDER)^2: xatlas puts chart borders on
 # texel centres (+1) and a side rounds up to whole texels (+1/2 on average); fitted between the two on
 # the demo and Cornell boxes.
@@ -159,8 +159,7 @@ def direct_rays(lamps: int, sky: bool, two_level: bool) -> int:
 # limit the cluster links, growing as N^LARGE_EXPONENT, the engine bench's measured exponent), and
 # the texels written. A machine's own bakes then scale the sum (Throughput).
 WORK = ("patches", "patch pairs", "rays", "factor pairs", "texels")
-SECONDS_PER_UNIT = {"start": 1.95, "patches": 4.95e-4, "patch pairs": 4.35e-7, "rays": 7.91e-6, "factor pairs": 5.90e-7,
-                    "texels": 9.27e-6}
+SECONDS_PER_UNIT = {"start": 2.36, "patches": 0.0008, "patch pairs": 7.16e-07, "rays": 0.0, "factor pairs": 7.68e-07, "texels": 0.0}
 LARGE_EXPONENT = 1.45
 
 
