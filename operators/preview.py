@@ -50,9 +50,11 @@ class Surfaces:
 
 @dataclass
 class Layer:
-    """One surface of a frame: triangle corners and their lightmap UVs (3T, 2), and the lightmap as
-    display RGBA, rows from the bottom, (height * width * 4) float32."""
+    """One surface of a frame (`surface`: its index in the engine scene): triangle corners and their
+    lightmap UVs (3T, 2), and the lightmap as display RGBA, rows from the bottom, (height * width * 4)
+    float32."""
 
+    surface: int
     corners: np.ndarray
     uv: np.ndarray
     pixels: np.ndarray
@@ -91,7 +93,7 @@ def make_frame(surfaces: Surfaces, lightmaps: list, phase: str, number: int, pre
         rgba = np.empty(image.shape[:2] + (4,), dtype=np.float32)
         rgba[..., :3] = display_values(image)
         rgba[..., 3] = covered
-        layers.append(Layer(corners, uv, rgba.ravel(), lightmap.width, lightmap.height))
+        layers.append(Layer(index, corners, uv, rgba.ravel(), lightmap.width, lightmap.height))
     return Frame(layers, phase, number)
 
 

@@ -115,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--visibility", choices=("auto", "on", "off"))
     for effect in ("colour", "interreflection", "unreachable"):
         parser.add_argument(f"--{effect}", choices=("auto", "on", "off"), help=f"override the automatic {effect} decision")
+    parser.add_argument("--store", choices=("irradiance", "radiosity"),
+                        help="what the lightmap holds: the light arriving (default; materials multiply it by their "
+                             "colour) or the light leaving, colour included (for engines that expect it)")
     parser.add_argument("--time-limit", type=_number,
                         help="seconds the whole bake may take, >= 0 (0: no limit); when reached, the lighting "
                              "so far is kept and the exit code is 3")

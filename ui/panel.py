@@ -84,6 +84,18 @@ def _stop_words(reason: str) -> str:
     return reason.split(":")[0].split(" (")[0].removeprefix("stopped by the ")
 
 
+def draw_not_baked(layout: bpy.types.UILayout, props) -> None:
+    """The last bake's renderable objects that got no lightmap, one line each with why (lighting
+    only: they lit and shadowed the others; excluded: they took no part)."""
+    lines = props.last_not_baked.splitlines()
+    if not lines:
+        return
+    box = layout.box()
+    box.label(text="Not baked", icon="OBJECT_DATA")
+    for line in lines:
+        _wrapped(box, line)
+
+
 class SidebarPanel:
     """Where every panel of the tab lives: the 3D viewport's sidebar (N), tab "Radiosity"."""
 
@@ -150,7 +162,7 @@ class RADIOSITY_PT_options(SidebarPanel, bpy.types.Panel):
         layout.use_property_decorate = False
         column = layout.column()
         column.enabled = not props.is_baking
-        for name in ("visibility", "colour", "interreflection", "unreachable", "save_exr"):
+        for name in ("visibility", "colour", "interreflection", "unreachable", "store", "save_exr"):
             column.prop(props, name)
 
 
@@ -191,6 +203,7 @@ class RADIOSITY_PT_report(SidebarPanel, bpy.types.Panel):
         # (U rho_max / (1 - rho_max) / E), so the baked light is short of the converged one by at most this.
         _pair(column, "Error Bound", _share(props.last_residual))
         _pair(column, "Stopped", _stop_words(props.last_stop_reason))
+        draw_not_baked(layout, props)
         for line in props.last_skipped.splitlines():
             _wrapped(layout, _artist_words(line), icon="INFO")
 
