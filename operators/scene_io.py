@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
+from ..radiosity_addon.estimates import ObjectStats, SceneStats
 from ..radiosity_addon.lightmap import parametrize
 from ..radiosity_addon.scene import Scene, Surface
 from ..radiosity_addon.settings import BakeInputError, BakeSettings
@@ -60,31 +61,54 @@ class SceneRead:
         return [account.line() for account in self.accounts if account.status != "baked"]
 
 
-def scene_extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float]:
+def scene_extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float, SceneStats]:
     """Surface area and bounding-box diagonal, in world units, of what the view layer renders as
-    surfaces (evaluated: modifiers and instances included; area exact for uniform scale): what the
-    quality presets and the pre-bake estimate need, cheap enough to run while drawing the panel."""
+    surfaces (evaluated: modifiers and instances included; area exact for uniform scale), and what
+    the pre-bake estimate needs of them (per object: its area, the sum of its faces' square-root
+    areas, its faces and patches; the lamps that shine and whether the world does): cheap enough
+    to run while drawing the panel."""
     # the context's evaluated depsgraph (a view layer's own may be unevaluated: bpy 4.2 crashes walking it)
     context = bpy.context
     depsgraph = context.evaluated_depsgraph_get() if context.view_layer == view_layer else view_layer.depsgraph
     area, low, high = 0.0, np.full(3, np.inf), np.full(3, -np.inf)
-    areas: dict[int, float] = {}
+    meshes: dict[int, ObjectStats] = {}  # per mesh, unscaled
+    objects, lamps = [], 0
     for instance in depsgraph.object_instances:
         evaluated = instance.object
+        if evaluated.type == "LIGHT" and not evaluated.original.hide_render:
+            lamps += lamp_skip_reason(evaluated.original) is None
         if evaluated.type != "MESH" or evaluated.original.hide_render or not len(evaluated.data.polygons):
             continue
         mesh = evaluated.data
         key = mesh.as_pointer()
-        if key not in areas:
+        if key not in meshes:
             local = np.empty(len(mesh.polygons))
             mesh.polygons.foreach_get("area", local)
-            areas[key] = float(local.sum())
+            sizes = np.empty(len(mesh.polygons), dtype=np.int64)
+            mesh.polygons.foreach_get("loop_total", sizes)
+            meshes[key] = ObjectStats.of(local, int(np.where(sizes <= 4, 1, sizes - 2).sum()))
         matrix = np.array(instance.matrix_world)
-        area += areas[key] * abs(float(np.linalg.det(matrix[:3, :3]))) ** (2.0 / 3.0)
+        scale = abs(float(np.linalg.det(matrix[:3, :3]))) ** (1.0 / 3.0)
+        local = meshes[key]
+        objects.append(ObjectStats(local.area * scale**2, local.root_area_sum * scale, local.faces, local.patches))
+        area += objects[-1].area
         corners = np.array([list(c) for c in evaluated.bound_box]) @ matrix[:3, :3].T + matrix[:3, 3]
         low, high = np.minimum(low, corners.min(axis=0)), np.maximum(high, corners.max(axis=0))
     diagonal = float(np.linalg.norm(high - low)) if np.isfinite(low).all() else 0.0
-    return area, diagonal
+    return area, diagonal, SceneStats(tuple(objects), lamps, _world_shines(view_layer.id_data))
+
+
+def _world_shines(scene: bpy.types.Scene) -> bool:
+    """Whether the world may light the scene (for the estimate; `read_world` reads it for the bake)."""
+    world = scene.world
+    if world is None:
+        return False
+    tree = world.node_tree
+    background = next((n for n in tree.nodes if n.type == "BACKGROUND"), None) if tree is not None else None
+    if background is None:
+        return max(world.color) > 0
+    colour = background.inputs["Color"]
+    return background.inputs["Strength"].default_value > 0 and (colour.is_linked or max(colour.default_value[:3]) > 0)
 
 
 def _slot_reads(item: Item, cache: dict, images: dict, notes: list[str]) -> list[MaterialRead]:

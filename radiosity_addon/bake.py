@@ -11,7 +11,7 @@ from .effects import decide, decide_effects, reachable_patches
 from .lightmap import SMALLEST_TRIANGLE, parametrize
 from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls, share_coincident
-from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon
+from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon, emitter_irradiance
 from .materials import vpl_colours
 from .scene import Scene, Surface
 from .checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
@@ -238,7 +238,17 @@ def bake(
     in this process's threads by default, or on a cluster)."""
     report = BakeReport()
     tracker = Tracker(progress, should_cancel, settings.time_limit)
-    previews = Previewer(preview, tracker.started)
+
+    def as_result(lightmaps: list[Lightmap | None]) -> list[Lightmap | None]:
+        """Lightmaps of the prepared scene's surfaces as the caller's: UVs in the caller's corner
+        order, one entry per surface of the scene given (None for those skipped)."""
+        every: list[Lightmap | None] = [None] * surface_count
+        for index, (caller_index, lightmap) in enumerate(zip(baked, lightmaps)):  # back sheets come last, unbaked
+            every[caller_index] = None if lightmap is None else replace(lightmap, uv=prepared.caller_uv(index, lightmap.uv))
+        return every
+
+    previews = Previewer(None if preview is None else lambda lightmaps, phase: preview(as_result(lightmaps), phase),
+                         tracker.started)
     clock = time.perf_counter()
 
     def phase_done(name: str) -> None:
@@ -377,8 +387,19 @@ def bake(
 
         previews.show(lambda: texel_preview(None, None), "Direct light", force=True)
     else:
-        direct = direct_light(scene.lamps, scene.sky, EmitterSet.empty(), ReceivingPoints.at(vpls.position, vpls.normal), visibility, full)
+        element_points = ReceivingPoints.at(vpls.position, vpls.normal)
+        direct = direct_light(scene.lamps, scene.sky, EmitterSet.empty(), element_points, visibility, full)
         tracker.tell(1.0, "direct light")
+
+        def direct_preview() -> list:
+            # Emitting surfaces light the elements only in the solve's first sweep, after the factors
+            # are built; the preview computes their light ahead (the bake itself does not use it).
+            own_surfaces = Scene(scene.surfaces[:baked_surfaces], scene.lamps, scene.sky)  # back sheets' emission is two-sidedness
+            incoming = direct + emitter_irradiance(emitter_set(own_surfaces, settings.spacing), element_points, visibility)
+            value = incoming if settings.store == "irradiance" else vpls.emission + vpls.reflectance * incoming
+            return _lightmaps(scene, layouts, vpls.surface, vpls.texel, value * kernel.open_share[:, None], 0)
+
+        previews.show(direct_preview, "Direct light", force=True)
     report.rays_cast += full.rays_cast if full is not None else 0
     report.direct_power = float(vpls.area @ (vpls.reflectance * direct).sum(axis=1))
     phase_done("direct")
@@ -439,12 +460,9 @@ def bake(
             gathered = _as_rgb(result.product(result.radiosity)) if result.product is not None else np.zeros((count, 3))
             store = direct + gathered
         lightmaps = _lightmaps(scene, layouts, vpls.surface, vpls.texel, store * open_share, settings.dilation)
-    lightmaps = [None if lm is None else replace(lm, uv=prepared.caller_uv(index, lm.uv)) for index, lm in enumerate(lightmaps)]
     report.previews = previews.count
     tracker.tell(1.0, "done")
     phase_done("textures")
-    every: list[Lightmap | None] = [None] * surface_count
-    for index, lightmap in zip(baked, lightmaps):
-        every[index] = lightmap
     own = vpls.surface < baked_surfaces  # the points of the caller's surfaces, not of the back sheets
-    return BakeResult(every, report, vpls.position[own] + prepared.centre, radiosity[own], np.asarray(baked)[vpls.surface[own]])
+    return BakeResult(as_result(lightmaps), report, vpls.position[own] + prepared.centre, radiosity[own],
+                      np.asarray(baked)[vpls.surface[own]])

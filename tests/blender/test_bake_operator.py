@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 import sys
 
 import bpy
@@ -274,8 +275,8 @@ class _Reports:
         self.lines.append((set(kind), text))
 
 
-def test_worker_thread_job_bakes_and_cancels(extension):
-    """The modal operator's path without a window: engine in a worker thread, writes in this thread."""
+def test_process_job_bakes_and_cancels(extension):
+    """The modal operator's path without a window: the engine in a child process, writes in this thread."""
     ops = extension.operators
     lit_pair_scene()
     read = ops.scene_io.read_scene(bpy.context)
@@ -283,17 +284,17 @@ def test_worker_thread_job_bakes_and_cancels(extension):
 
     job = ops.bake.BakeJob(read, settings)
     job.start()
-    job.thread.join(timeout=120)
-    assert job.done and job.error is None and "Radiosity" in job.status()
+    assert job.wait(timeout=120)
+    assert job.error is None and "Radiosity" in job.status()
     reports = _Reports()
     assert ops.bake._finish(bpy.context, job, reports) == {"FINISHED"}
     assert atlas() is not None
 
     before = snapshot()
     job = ops.bake.BakeJob(ops.scene_io.read_scene(bpy.context), settings)
-    job.cancelled = True  # what Esc and the Cancel button do
+    job.cancel()  # what Esc and the Cancel button do
     job.start()
-    job.thread.join(timeout=120)
+    assert job.wait(timeout=120)
     assert ops.bake._finish(bpy.context, job, reports) == {"CANCELLED"}
     assert "cancelled" in reports.lines[-1][1]
     assert snapshot() == before
@@ -357,16 +358,21 @@ def test_panels_draw_the_estimate_and_the_error_bound(extension):
     props = bpy.context.scene.radiosity
     props.quality = "DRAFT"
     estimates = extension.radiosity_addon.estimates
-    area, _ = extension.operators.scene_io.scene_extent(bpy.context.view_layer)
+    area, _, stats = extension.operators.scene_io.scene_extent(bpy.context.view_layer)
     spacing, _ = props.effective_spacing_and_threshold(bpy.context.view_layer)
     panel = extension.ui.panel
     labels: list[str] = []
     fake = type("Panel", (), {"layout": _Layout(labels)})()
     panel.RADIOSITY_PT_bake.draw(fake, bpy.context)
-    expected = estimates.estimate_vpl_count(area, spacing)
-    assert labels[labels.index("Points") + 1] == f"about {expected:,}", labels
-    assert labels[labels.index("Time") + 1] == panel._duration(estimates.estimate_seconds(expected)), labels
+    assert stats.area == pytest.approx(area) and stats.patches == 3 + 4 + 1 + 1  # the lamp and two tiles, a hexagon's fan, a quad, a triangle
+    counts = estimates.estimate_counts(stats, spacing)
+    assert labels[labels.index("Points") + 1] == f"about {counts.elements:,}", labels
+    throughput = extension.operators.properties.throughput()
+    ratios = list(throughput.ratios)
+    assert labels[labels.index("Time") + 1] == estimates.duration_range(*throughput.seconds(counts)), labels
     assert bake() == {"FINISHED"}
+    assert len(throughput.ratios) == min(len(ratios) + 1, estimates.REMEMBERED_BAKES)  # the machine learnt its speed
+    assert os.path.isfile(throughput.path)
     labels.clear()
     panel.RADIOSITY_PT_report.draw(fake, bpy.context)
     assert labels[labels.index("Error Bound") + 1] == f"{100 * props.last_residual:.3g}% of light", labels

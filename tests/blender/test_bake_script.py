@@ -2,8 +2,11 @@
 from __future__ import annotations
 
 import json
+import re
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
@@ -56,3 +59,52 @@ def test_failure_is_one_line_and_writes_nothing(tmp_path):
     done = run(str(tmp_path / "missing.blend"), "--report", str(report))
     assert done.returncode == 1 and "no such file" in done.stderr
     assert not report.exists()
+
+
+PROGRESS_LINE = re.compile(r"radiosity bake: (Preparing|Direct light|Bounces|Writing textures) (\d+)%"
+                           r"(, about [0-9.]+ (s|min|h) left)? \((\d+) s in\)$")
+
+
+def test_a_long_bake_prints_its_progress_on_stderr_unless_quiet(tmp_path):
+    """A progress line every PROGRESS_EVERY (4) seconds, so never 5 s without one; a failure's line
+    (here a Ctrl-C) comes last; --quiet prints none."""
+    process = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.05", "--threshold", "1e-4",
+                                "--report", str(tmp_path / "r.json")], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                               text=True)
+    lines = []
+    try:
+        for line in process.stderr:
+            lines.append(line.rstrip("\n"))
+            if len(lines) == 3:
+                process.send_signal(signal.SIGINT)
+                break
+        rest = process.stderr.read()
+        process.wait(timeout=60)
+    finally:
+        process.kill()
+    lines += [line for line in rest.splitlines() if line.strip()]
+    assert process.returncode == 130, lines
+    progress = [PROGRESS_LINE.match(line) for line in lines[:-1]]
+    assert len(progress) >= 3 and all(progress), lines
+    assert lines[-1].startswith("radiosity bake cancelled") and not PROGRESS_LINE.match(lines[-1])
+    stamps = [int(match.group(5)) for match in progress]
+    assert all(0 < later - earlier <= 5 for earlier, later in zip(stamps, stamps[1:])), stamps
+    assert stamps[0] <= 5
+    shares = [int(match.group(2)) for match in progress]
+    assert shares == sorted(shares), shares
+    assert not (tmp_path / "r.json").exists()
+
+    quiet = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.05", "--threshold", "1e-4", "--quiet"],
+                             stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        for line in quiet.stdout:  # the bake has begun: more than PROGRESS_EVERY of it, then Ctrl-C
+            if "radiosity bake: baking" in line:
+                break
+        time.sleep(6.0)
+        assert quiet.poll() is None, "the bake ended before a progress line was due"
+        quiet.send_signal(signal.SIGINT)
+        _, errors = quiet.communicate(timeout=60)
+    finally:
+        quiet.kill()
+    assert quiet.returncode == 130 and len(errors.strip().splitlines()) == 1, errors
+    assert "--quiet" in run("--help").stdout
