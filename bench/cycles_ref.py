@@ -140,12 +140,17 @@ class CyclesBaker:
         self.images.append(image)
         self.sizes.append((lightmap.width, lightmap.height))
 
-    def bake(self, samples: int, seed: int = 0, mirror: bool = False, margin: int = 0) -> tuple[list[np.ndarray], float]:
+    def bake(self, samples: int, seed: int = 0, mirror: bool = False, margin: int = 0,
+             margin_type: str | None = None) -> tuple[list[np.ndarray], float]:
         """Returns one (h, w, 3) float64 radiance image per surface in the engine's texel layout
         (SENTINEL where Cycles baked nothing) and the wall seconds of the bake call.
         mirror: bake through the mirrored UV layer (then flipped back). margin: Cycles' own
-        fill of texels next to charts, as a user would bake (0 for the reference)."""
+        fill of texels next to charts, as a user would bake (0 for the reference); margin_type:
+        how it fills them ("EXTEND", or Blender's default "ADJACENT_FACES"; None keeps "EXTEND")."""
         bpy = self.bpy
+        bake_settings = self.context_scene.render.bake
+        if hasattr(bake_settings, "margin_type"):
+            bake_settings.margin_type = margin_type or "EXTEND"
         cy = self.context_scene.cycles
         cy.samples = int(samples)
         cy.seed = int(seed)

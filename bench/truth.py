@@ -73,3 +73,9 @@ def metrics(ours: np.ndarray, truth: np.ndarray, area: np.ndarray, floor: float 
         out["rel_floor"] = floor / mean_truth
         out["rel_rmse_above_floor"] = float(np.sqrt(max(rmse**2 - floor**2, 0.0))) / mean_truth
     return out
+
+
+def pair_noise(a: np.ndarray, b: np.ndarray) -> float:
+    """RMS noise of one of two independent, equally noisy unbiased estimates a, b of the same values
+    (over all entries): E[(a - b)^2] = 2 sigma^2. Their mean has noise pair_noise / sqrt(2)."""
+    return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2) / 2.0))

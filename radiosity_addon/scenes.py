@@ -144,6 +144,51 @@ def doorway_rooms(scale: float = 1.0) -> Scene:
     return Scene([_polygon_soup("rooms", polys, [q[1] for q in quads], [q[2] if len(q) > 2 else (0, 0, 0) for q in quads])])
 
 
+# An open-plan office's workstation: name -> ((x0, y0, z0), (x1, y1, z1)) of each box relative to
+# the workstation's corner, and its reflectance. Four boxes per workstation, none touching another.
+WORKSTATION = {
+    "desks": (((0.2, 0.9, 0.0), (1.6, 1.6, 0.74)), (0.55, 0.4, 0.25)),
+    "partitions": (((0.2, 1.65, 0.0), (1.6, 1.7, 1.2)), (0.3, 0.4, 0.6)),
+    "pedestals": (((1.62, 0.95, 0.0), (1.92, 1.45, 0.6)), (0.5, 0.5, 0.5)),
+    "chairs": (((0.65, 0.2, 0.0), (1.15, 0.7, 0.45)), (0.1, 0.1, 0.12)),
+}
+
+
+def office(columns: int = 10, rows: int = 5) -> Scene:
+    """An open-plan office 20 x 15 x 3 lit by ceiling panels: columns x rows workstations (desk,
+    partition, drawer pedestal, chair: four boxes standing on the floor, no bottom face, so 200
+    boxes by default) on a 1.95 x 3 grid. White walls and ceiling, grey floor; one light panel
+    0.6 wide, 1 mm below a hole in the ceiling, per 5 x 3.75 bay (12). One surface for the room
+    and one per kind of furniture."""
+    size_x, size_y, height = 20.0, 15.0, 3.0
+    white, grey = (0.73, 0.73, 0.73), (0.4, 0.4, 0.4)
+    low, high = (-size_x / 2, -size_y / 2, 0.0), (size_x / 2, size_y / 2, height)
+    left, right, near, far, floor, _ceiling = box_faces(low, high, inward=True)
+    quads = [(left, white), (right, white), (near, white), (far, white), (floor, grey)]
+    bays_x, bays_y = 4, 4
+    bay_x, bay_y = size_x / bays_x, size_y / bays_y
+    for i in range(bays_x):
+        for j in range(bays_y):
+            x0, y0 = low[0] + i * bay_x, low[1] + j * bay_y
+            bay_low, bay_high = (x0, y0), (x0 + bay_x, y0 + bay_y)
+            if (i + j) % 4 == 3:  # a bay without a panel: plain ceiling (12 panels of 16 bays)
+                quads.append((np.array([[x0, y0, height], [x0, y0 + bay_y, height], [x0 + bay_x, y0 + bay_y, height],
+                                        [x0 + bay_x, y0, height]]), white))
+                continue
+            ring, light = ceiling_with_light(bay_low, bay_high, height, (x0 + bay_x / 2, y0 + bay_y / 2), 0.3)
+            quads += [(quad, white) for quad in ring] + [(light, (0.78, 0.78, 0.78), (40.0, 34.0, 26.0))]
+    surfaces = [_polygon_soup("room", [np.asarray(q[0]) for q in quads], [q[1] for q in quads],
+                              [q[2] if len(q) > 2 else (0, 0, 0) for q in quads])]
+    for name, ((a, b), colour) in WORKSTATION.items():
+        faces = []
+        for c in range(columns):
+            for r in range(rows):
+                corner = np.array([-9.8 + 1.95 * c, -7.3 + 3.0 * r, 0.0])
+                faces += [f for k, f in enumerate(box_faces(corner + a, corner + b, inward=False)) if k != 4]
+        surfaces.append(_polygon_soup(name, faces, [colour] * len(faces), [(0, 0, 0)] * len(faces)))
+    return Scene(surfaces)
+
+
 def ceiling_with_light(low, high, z: float, centre, half: float):
     """A ceiling at height z over [low, high] in x, y (facing down) with a square hole of half-size
     `half` at `centre`: the four quads around the hole, and the light panel 1 mm below it (facing down)."""
