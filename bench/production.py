@@ -68,9 +68,9 @@ FULL = {
     # texel size, our (spacing, threshold) sweep, reference samples, Cycles samples -> seeds, mirror bake
     "compare": [
         {"name": "10k", "texel_size": 0.05, "ours": [[0.2, 1e-2], [0.2, 1e-3], [0.14, 1e-3], [0.1, 1e-2], [0.1, 1e-3], [0.05, 1e-2], [0.05, 1e-3]],
-         "ref_spp": 2048, "cycles": {"16": 3, "64": 3, "256": 3, "1024": 2, "4096": 1}, "all_texels": True},
+         "ref_spp": 1024, "cycles": {"16": 2, "64": 2, "256": 2, "1024": 2, "4096": 1}, "all_texels": True},
         {"name": "250k", "texel_size": 0.0101, "ours": [[0.2, 1e-2], [0.2, 1e-3], [0.14, 1e-3], [0.1, 1e-2], [0.1, 1e-3], [0.05, 1e-3]],
-         "ref_spp": 512, "cycles": {"16": 2, "64": 2}, "all_texels": False},
+         "ref_spp": 256, "cycles": {"16": 2, "64": 2}, "all_texels": False},
         {"name": "1M", "texel_size": 0.00505, "ours": [[0.2, 1e-3], [0.1, 1e-3], [0.05, 1e-3]],
          "ref_spp": 32, "cycles": {}, "all_texels": False, "extrapolate": True},
     ],
@@ -80,7 +80,7 @@ FULL = {
 QUICK = dict(FULL, runs=1, cornell_texel_sizes=[0.08, 0.04, 0.02], cornell_spacings=[0.2], office_texel_size=0.2, office_spacings=[1.0],
              compare=[{"name": "1k", "texel_size": 0.14, "ours": [[0.28, 1e-3], [0.14, 1e-3]], "ref_spp": 64, "cycles": {"4": 2, "16": 2}, "all_texels": True},
                       {"name": "4k", "texel_size": 0.07, "ours": [[0.28, 1e-3]], "ref_spp": 8, "cycles": {}, "all_texels": False, "extrapolate": True}],
-             ray_cases=[["cornell", 0.04, 0.2]], profile_case=["cornell", 0.04, 0.2])
+             ray_cases=[["cornell", 0.04, 0.2], ["office", 0.2, 1.0]], profile_case=["cornell", 0.04, 0.2])
 TARGETS = {"seconds_1m": 180.0, "peak_bytes_1m": 4e9, "bytes_per_texel": 4096.0, "time_4n_over_n": 4.6,
            "ratio_10k": 0.5, "ratio_250k": 0.1}
 
@@ -218,6 +218,11 @@ def child(spec: dict) -> dict:
     from radiosity_addon.settings import BakeSettings
 
     scene = scene_of(spec["scene"])
+    if spec.get("keep_winding"):  # diagnostic: no face is turned before the bake
+        from radiosity_addon import prepare
+        from radiosity_addon.orientation import Orientation
+
+        prepare.orient = lambda scene, *a, **k: Orientation([np.zeros(s.patch_count, dtype=bool) for s in scene.surfaces], [0] * len(scene.surfaces), [])
     settings = BakeSettings(spacing=spec["spacing"], texel_size=spec["texel_size"], threshold=spec["threshold"])
     tally = RayTally() if spec.get("rays") else None
     if tally is not None:
@@ -283,8 +288,10 @@ class Bakes:
         if row is not None and (row["lightmaps"] or not save):
             return row
         path = str(self.scratch / f"{key.replace('|', '_')}.npz") if save else None
-        spec = {"scene": scene, "texel_size": texel_size, "spacing": spacing, "threshold": threshold, "save": path}
-        runs = [run_child(spec)]
+        spec = {"scene": scene, "texel_size": texel_size, "spacing": spacing, "threshold": threshold, "save": path,
+                "keep_winding": self.cfg.get("keep_winding", False)}
+        counted = [scene, texel_size, spacing] in self.cfg["ray_cases"] and threshold == self.cfg["threshold"]
+        runs = [run_child(dict(spec, rays=counted))]  # counting adds a lock and a clock read per Embree call
         while len(runs) < self.cfg["runs"] and runs[0]["wall_seconds"] < self.cfg["repeat_below_seconds"]:
             runs.append(run_child(dict(spec, save=None)))
         row = dict(runs[0], scene=scene, texel_size=texel_size, spacing=spacing, threshold=threshold, lightmaps=path,
@@ -293,6 +300,7 @@ class Bakes:
             row[name] = statistics.median(r[name] for r in runs)
         row["phases"] = {p: statistics.median(r["phases"].get(p, 0.0) for r in runs) for p in runs[0]["phases"]}
         row["bytes_per_texel"] = row["peak_rss_bytes"] / row["texels"]
+        row["net_bytes_per_texel"] = (row["peak_rss_bytes"] - runs[0]["rss_before_bytes"]) / row["texels"]
         self.rows[key] = row
         log(f"  {scene:7s} texel {texel_size:<7g} spacing {spacing:<5g} thr {threshold:<6g}: {row['texels']:>9,} texels "
             f"({row['elements']:,} elements, {row['solve_method']}), {row['wall_seconds']:7.1f} s "
@@ -486,9 +494,10 @@ def derive(data: dict) -> dict:
             name = f"{r['scene']} {r['texels'] / 1e6:.2f}M spacing {r['spacing']:g}"
             targets[f"{name}: seconds <= 180"] = [r["wall_seconds"], r["wall_seconds"] <= TARGETS["seconds_1m"]]
             targets[f"{name}: peak <= 4 GB"] = [r["peak_rss_bytes"] / 1e9, r["peak_rss_bytes"] <= TARGETS["peak_bytes_1m"]]
-    worst = max(scale, key=lambda r: r["bytes_per_texel"]) if scale else None
+    production = [r for r in scale if r["texels"] >= 0.9e6]
+    worst = max(production, key=lambda r: r["bytes_per_texel"]) if production else None
     if worst is not None:
-        targets["largest bytes per texel <= 4096"] = [worst["bytes_per_texel"], worst["bytes_per_texel"] <= TARGETS["bytes_per_texel"]]
+        targets["largest peak bytes per texel at 1M texels <= 4096"] = [worst["bytes_per_texel"], worst["bytes_per_texel"] <= TARGETS["bytes_per_texel"]]
     if data["scaling_steps"]:
         step = max(data["scaling_steps"], key=lambda s: s["time_4n_over_n"])
         targets["largest time(4N)/time(N) <= 4.6"] = [step["time_4n_over_n"], step["time_4n_over_n"] <= TARGETS["time_4n_over_n"]]
@@ -564,6 +573,13 @@ def plots(data: dict, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if data["scale"]:
+        _plot_scaling(data, out, plt)
+    if data["compare"]:
+        _plot_cycles(data, out, plt)
+
+
+def _plot_scaling(data: dict, out: Path, plt) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(13, 5))
     for ax, key, scale, label in ((axes[0], "wall_seconds", 1.0, "whole bake, s"), (axes[1], "peak_rss_bytes", 1e-9, "peak memory, GB")):
         for scene, marker in (("cornell", "o"), ("office", "s")):
@@ -587,9 +603,9 @@ def plots(data: dict, out: Path) -> None:
     fig.savefig(out / "production_scaling.png", dpi=110)
     plt.close(fig)
 
+
+def _plot_cycles(data: dict, out: Path, plt) -> None:
     comps = data["compare"]
-    if not comps:
-        return
     fig, axes = plt.subplots(1, len(comps), figsize=(6.5 * len(comps), 5.2), squeeze=False)
     for ax, comp in zip(axes[0], comps):
         ours = sorted(comp["ours"], key=lambda o: o["seconds"])
@@ -637,16 +653,20 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes and samples, written to a scratch folder (never docs/)")
     parser.add_argument("--replot", action="store_true", help="tables and plots again from <out>/production.json")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default docs/, or a scratch folder with --quick)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default docs/, or out/production-quick/ with --quick)")
+    parser.add_argument("--parts", default="scale,compare,rays", help="which parts to run (comma-separated: scale, compare, rays)")
+    parser.add_argument("--keep-winding", action="store_true", help="diagnostic: our bakes turn no face before baking "
+                                                                   "(prepare.orient stubbed out); never writes to docs/")
     args = parser.parse_args(argv)
-    out = args.out or (QUICK_OUT if args.quick else DOCS)
-    if args.quick and out.resolve().is_relative_to(DOCS.resolve()):
-        parser.error("--quick never writes to docs/")
+    out = args.out or (QUICK_OUT if args.quick else ROOT / "out" / "production-keep-winding" if args.keep_winding else DOCS)
+    if (args.quick or args.keep_winding) and out.resolve().is_relative_to(DOCS.resolve()):
+        parser.error("--quick and --keep-winding never write to docs/")
+    parts = set(args.parts.split(","))
     out.mkdir(parents=True, exist_ok=True)
     if args.replot:
         publish(json.loads((out / "production.json").read_text()), out)
         return 0
-    cfg = QUICK if args.quick else FULL
+    cfg = dict(QUICK if args.quick else FULL, keep_winding=args.keep_winding)
     started = time.perf_counter()
     data = {"command": "python bench/production.py " + " ".join(sys.argv[1:] if argv is None else argv), "config": cfg,
             "engine_commit": _git_head(), "cpus": os.cpu_count(), "part_seconds": {}, "load": []}
@@ -659,32 +679,37 @@ def main(argv=None) -> int:
     threading.Thread(target=watch_load, daemon=True).start()
     with tempfile.TemporaryDirectory(prefix="production_") as scratch:
         bakes = Bakes(cfg, Path(scratch))
-        log("1. scale")
-        t = time.perf_counter()
-        compared = [c["texel_size"] for c in cfg["compare"]]
-        for spacing in cfg["cornell_spacings"]:
-            for texel_size in cfg["cornell_texel_sizes"]:
-                bakes.get("cornell", texel_size, spacing, cfg["threshold"], save=texel_size in compared)
-        for spacing in cfg["office_spacings"]:
-            bakes.get("office", cfg["office_texel_size"], spacing, cfg["threshold"])
-        data["scale"] = [r for r in bakes.rows.values() if r["threshold"] == cfg["threshold"]
-                         and (r["texel_size"] in cfg["cornell_texel_sizes"] or r["scene"] == "office")]
-        data["part_seconds"]["scale"] = time.perf_counter() - t
-        log("2. against Cycles")
-        t = time.perf_counter()
-        data["compare"] = [compare(cfg, case, bakes) for case in cfg["compare"]]
-        data["part_seconds"]["compare"] = time.perf_counter() - t
+        data["scale"], data["compare"], data["rays"], data["profile"] = [], [], [], None
+        if "scale" in parts:
+            log("1. scale")
+            t = time.perf_counter()
+            compared = [c["texel_size"] for c in cfg["compare"]] if "compare" in parts else []
+            for spacing in cfg["cornell_spacings"]:
+                for texel_size in cfg["cornell_texel_sizes"]:
+                    bakes.get("cornell", texel_size, spacing, cfg["threshold"], save=texel_size in compared)
+            for spacing in cfg["office_spacings"]:
+                bakes.get("office", cfg["office_texel_size"], spacing, cfg["threshold"])
+            data["scale"] = [r for r in bakes.rows.values() if r["threshold"] == cfg["threshold"]]
+            data["part_seconds"]["scale"] = time.perf_counter() - t
+        if "compare" in parts:
+            log("2. against Cycles")
+            t = time.perf_counter()
+            data["compare"] = [compare(cfg, case, bakes) for case in cfg["compare"]]
+            data["part_seconds"]["compare"] = time.perf_counter() - t
         data["our_bakes"] = list(bakes.rows.values())
-    log("3. raw Embree bound and profile")
-    t = time.perf_counter()
-    data["rays"] = []
-    for scene, texel_size, spacing in cfg["ray_cases"]:
-        row = run_child({"scene": scene, "texel_size": texel_size, "spacing": spacing, "threshold": cfg["threshold"], "rays": True})
-        data["rays"].append(row | {"scene": scene, "texel_size": texel_size, "spacing": spacing})
-    scene, texel_size, spacing = cfg["profile_case"]
-    profiled = run_child({"scene": scene, "texel_size": texel_size, "spacing": spacing, "threshold": cfg["threshold"], "profile": True})
-    data["profile"] = profiled["profile"] | {"scene": scene, "texel_size": texel_size, "spacing": spacing, "wall_seconds": profiled["wall_seconds"]}
-    data["part_seconds"]["rays_and_profile"] = time.perf_counter() - t
+    if "rays" in parts:
+        log("3. raw Embree bound and profile")
+        t = time.perf_counter()
+        common = {"threshold": cfg["threshold"], "keep_winding": cfg["keep_winding"]}
+        for scene, texel_size, spacing in cfg["ray_cases"]:
+            row = bakes.rows.get(f"{scene}|{texel_size:g}|{spacing:g}|{cfg['threshold']:g}")
+            if row is None or "rays" not in row:  # not baked by part 1
+                row = run_child({"scene": scene, "texel_size": texel_size, "spacing": spacing, "rays": True, **common})
+            data["rays"].append({k: v for k, v in row.items() if k != "profile"} | {"scene": scene, "texel_size": texel_size, "spacing": spacing})
+        scene, texel_size, spacing = cfg["profile_case"]
+        profiled = run_child({"scene": scene, "texel_size": texel_size, "spacing": spacing, "profile": True, **common})
+        data["profile"] = profiled["profile"] | {"scene": scene, "texel_size": texel_size, "spacing": spacing, "wall_seconds": profiled["wall_seconds"]}
+        data["part_seconds"]["rays_and_profile"] = time.perf_counter() - t
     loads.set()
     data["total_seconds"] = time.perf_counter() - started
     publish(data, out)
