@@ -426,15 +426,15 @@ def compare(cfg: dict, case: dict, bakes: Bakes) -> dict:
         runs = [cycles(int(samples), 100 + s, margin=16, margin_type="ADJACENT_FACES") for s in range(seeds)]
         seconds = [c["seconds"] for c in cycles_bakes[-seeds:]]
         scores = [error(v + emitted) for v in runs]
-        vs_ref = statistics.median(s["rel_rmse"] for s in scores) if int(samples) < case["ref_spp"] else None
+        vs_ref = statistics.median(s["rel_rmse"] for s in scores)  # unbiased whichever side has more samples
         pair = pair_noise(runs[0][inner], runs[1][inner]) / mean if seeds >= 2 else None
         out["cycles"].append({"samples": int(samples), "seconds": statistics.median(seconds), "seconds_runs": seconds, "margin": 16,
                               "rel_rmse": vs_ref if vs_ref is not None else pair, "rel_rmse_vs_ref": vs_ref, "rel_rmse_pair": pair,
                               "rel_rmse_raw": statistics.median(s["rel_rmse_raw"] for s in scores),
                               "rel_rmse_all": statistics.median(error_all(v + emitted) for v in runs) if all_texels is not None else None})
         c = out["cycles"][-1]
-        log(f"    cycles {samples:>5s} spp: {c['seconds']:6.1f} s  fair RMSE {c['rel_rmse']:.2%} (vs reference "
-            + (f"{vs_ref:.2%}" if vs_ref is not None else "-") + ", seed pair " + (f"{pair:.2%}" if pair is not None else "-") + ")")
+        log(f"    cycles {samples:>5s} spp: {c['seconds']:6.1f} s  fair RMSE {c['rel_rmse']:.2%} (vs reference {vs_ref:.2%}, seed pair "
+            + (f"{pair:.2%}" if pair is not None else "-") + ")")
     out["cycles_bakes"] = [dict(c, texel_count=len(emitted)) for c in cycles_bakes]
     out["cycles_noise_c"] = [c["rel_rmse_pair"] * math.sqrt(c["samples"]) for c in out["cycles"] if c["rel_rmse_pair"] is not None]
     out["extrapolate"] = bool(case.get("extrapolate"))
@@ -655,6 +655,10 @@ def main(argv=None) -> int:
     parser.add_argument("--replot", action="store_true", help="tables and plots again from <out>/production.json")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default docs/, or out/production-quick/ with --quick)")
     parser.add_argument("--parts", default="scale,compare,rays", help="which parts to run (comma-separated: scale, compare, rays)")
+    parser.add_argument("--resume", action="store_true", help="keep the parts <out>/production-partial.json already holds "
+                                                              "(written after each part) and run the rest")
+    parser.add_argument("--sizes", help="comma-separated names of the Cycles comparisons to run (default all: "
+                                        + ", ".join(c["name"] for c in FULL["compare"]) + ")")
     parser.add_argument("--keep-winding", action="store_true", help="diagnostic: our bakes turn no face before baking "
                                                                    "(prepare.orient stubbed out); never writes to docs/")
     args = parser.parse_args(argv)
@@ -667,9 +671,26 @@ def main(argv=None) -> int:
         publish(json.loads((out / "production.json").read_text()), out)
         return 0
     cfg = dict(QUICK if args.quick else FULL, keep_winding=args.keep_winding)
+    if args.sizes:
+        names = args.sizes.split(",")
+        unknown = sorted(set(names) - {c["name"] for c in cfg["compare"]})
+        if unknown:
+            parser.error(f"unknown size(s) {', '.join(unknown)}; choose from {', '.join(c['name'] for c in cfg['compare'])}")
+        cfg["compare"] = [c for c in cfg["compare"] if c["name"] in names]
     started = time.perf_counter()
     data = {"command": "python bench/production.py " + " ".join(sys.argv[1:] if argv is None else argv), "config": cfg,
-            "engine_commit": _git_head(), "cpus": os.cpu_count(), "part_seconds": {}, "load": []}
+            "engine_commit": _git_head(), "cpus": os.cpu_count(), "part_seconds": {}, "load": [],
+            "scale": [], "compare": [], "rays": [], "profile": None, "our_bakes": []}
+    partial = out / "production-partial.json"
+    if args.resume and partial.exists():
+        kept = json.loads(partial.read_text())
+        data.update({k: kept[k] for k in ("scale", "compare", "rays", "profile", "our_bakes", "part_seconds", "load")})
+        data["command"] = kept["command"] + "; then " + data["command"]
+        started -= sum(kept["part_seconds"].values())
+
+    def checkpoint() -> None:
+        partial.write_text(json.dumps(dict(data, load=list(data["load"])), default=float) + "\n")
+
     loads = threading.Event()
 
     def watch_load():
@@ -679,8 +700,9 @@ def main(argv=None) -> int:
     threading.Thread(target=watch_load, daemon=True).start()
     with tempfile.TemporaryDirectory(prefix="production_") as scratch:
         bakes = Bakes(cfg, Path(scratch))
-        data["scale"], data["compare"], data["rays"], data["profile"] = [], [], [], None
-        if "scale" in parts:
+        for row in data["our_bakes"]:  # resumed: measured already (their lightmaps are gone)
+            bakes.rows[f"{row['scene']}|{row['texel_size']:g}|{row['spacing']:g}|{row['threshold']:g}"] = dict(row, lightmaps=None)
+        if "scale" in parts and not data["scale"]:
             log("1. scale")
             t = time.perf_counter()
             compared = [c["texel_size"] for c in cfg["compare"]] if "compare" in parts else []
@@ -691,18 +713,24 @@ def main(argv=None) -> int:
                 bakes.get("office", cfg["office_texel_size"], spacing, cfg["threshold"])
             data["scale"] = [r for r in bakes.rows.values() if r["threshold"] == cfg["threshold"]]
             data["part_seconds"]["scale"] = time.perf_counter() - t
+            data["our_bakes"] = list(bakes.rows.values())
+            checkpoint()
         if "compare" in parts:
             log("2. against Cycles")
-            t = time.perf_counter()
-            data["compare"] = [compare(cfg, case, bakes) for case in cfg["compare"]]
-            data["part_seconds"]["compare"] = time.perf_counter() - t
-        data["our_bakes"] = list(bakes.rows.values())
-    if "rays" in parts:
+            for case in cfg["compare"]:
+                if any(c["name"] == case["name"] for c in data["compare"]):
+                    continue
+                t = time.perf_counter()
+                data["compare"].append(compare(cfg, case, bakes))
+                data["part_seconds"][f"compare {case['name']}"] = time.perf_counter() - t
+                data["our_bakes"] = list(bakes.rows.values())
+                checkpoint()
+    if "rays" in parts and not data["rays"]:
         log("3. raw Embree bound and profile")
         t = time.perf_counter()
         common = {"threshold": cfg["threshold"], "keep_winding": cfg["keep_winding"]}
         for scene, texel_size, spacing in cfg["ray_cases"]:
-            row = bakes.rows.get(f"{scene}|{texel_size:g}|{spacing:g}|{cfg['threshold']:g}")
+            row = bakes.rows.get(f"{scene}|{texel_size:g}|{spacing:g}|{cfg['threshold']:g}")  # part 1 counted its rays
             if row is None or "rays" not in row:  # not baked by part 1
                 row = run_child({"scene": scene, "texel_size": texel_size, "spacing": spacing, "rays": True, **common})
             data["rays"].append({k: v for k, v in row.items() if k != "profile"} | {"scene": scene, "texel_size": texel_size, "spacing": spacing})
@@ -710,6 +738,7 @@ def main(argv=None) -> int:
         profiled = run_child({"scene": scene, "texel_size": texel_size, "spacing": spacing, "profile": True, **common})
         data["profile"] = profiled["profile"] | {"scene": scene, "texel_size": texel_size, "spacing": spacing, "wall_seconds": profiled["wall_seconds"]}
         data["part_seconds"]["rays_and_profile"] = time.perf_counter() - t
+        checkpoint()
     loads.set()
     data["total_seconds"] = time.perf_counter() - started
     publish(data, out)
