@@ -1,9 +1,12 @@
 """Production-size lightmaps: how far the bake scales, how it compares with Cycles on the texels
 Cycles bakes itself, and how far it is from the raw speed of its ray work.
 
-    /work/main/.venv/bin/python bench/production.py           # full run (~60 min on this 2-core machine)
-    /work/main/.venv/bin/python bench/production.py --quick   # small sizes and samples, into a scratch folder
-    /work/main/.venv/bin/python bench/production.py --replot  # tables and plots again from docs/production.json
+    .venv/bin/python bench/production.py           # full run, 60 min here at load ~10 on 2 cores: scale 13,
+                                                   # Cycles at 10k 16, 250k 26, 1M 5, rays and profile 1
+    .venv/bin/python bench/production.py --quick   # small sizes and samples, ~1.5 min, into out/production-quick/
+    .venv/bin/python bench/production.py --replot  # tables and plots again from docs/production.json
+    .venv/bin/python bench/production.py --resume  # a run that stopped: keep the parts its checkpoint holds
+    .venv/bin/python bench/production.py --keep-winding --parts compare --sizes 10k   # diagnostic, into out/
 
 Writes docs/production.json, docs/production_scaling.png, docs/production_vs_cycles.png. Every bake of
 ours runs in its own process (`--child`): its wall time is that of the `bake()` call, its peak memory the
@@ -74,13 +77,13 @@ FULL = {
         {"name": "1M", "texel_size": 0.00505, "ours": [[0.2, 1e-3], [0.1, 1e-3], [0.05, 1e-3]],
          "ref_spp": 32, "cycles": {}, "all_texels": False, "extrapolate": True},
     ],
-    "levels": [0.1, 0.05, 0.03, 0.02, 0.015, 0.01, 0.007, 0.005],
     "ray_cases": [["cornell", 0.00505, 0.1], ["office", 0.0373, 0.5]], "profile_case": ["cornell", 0.00505, 0.1],
 }
 QUICK = dict(FULL, runs=1, cornell_texel_sizes=[0.08, 0.04, 0.02], cornell_spacings=[0.2], office_texel_size=0.2, office_spacings=[1.0],
              compare=[{"name": "1k", "texel_size": 0.14, "ours": [[0.28, 1e-3], [0.14, 1e-3]], "ref_spp": 64, "cycles": {"4": 2, "16": 2}, "all_texels": True},
                       {"name": "4k", "texel_size": 0.07, "ours": [[0.28, 1e-3]], "ref_spp": 8, "cycles": {}, "all_texels": False, "extrapolate": True}],
              ray_cases=[["cornell", 0.04, 0.2], ["office", 0.2, 1.0]], profile_case=["cornell", 0.04, 0.2])
+LEVELS = [0.2, 0.1, 0.05, 0.03, 0.02, 0.015, 0.01, 0.007, 0.005]  # error levels of the tables (relative RMSE)
 TARGETS = {"seconds_1m": 180.0, "peak_bytes_1m": 4e9, "bytes_per_texel": 4096.0, "time_4n_over_n": 4.6,
            "ratio_10k": 0.5, "ratio_250k": 0.1}
 
@@ -481,9 +484,9 @@ def derive(data: dict) -> dict:
     data["scaling_steps"] = scaling_steps(cornell)
     data["cycles_model"] = cycles_time_model(data["compare"]) if data["compare"] else None
     for comp in data["compare"]:
-        comp["table"] = fronts_table(comp, data["config"]["levels"], data["cycles_model"])
+        comp["table"] = fronts_table(comp, LEVELS, data["cycles_model"])
         if any(o.get("rel_rmse_all") is not None for o in comp["ours"]):
-            comp["table_all_texels"] = fronts_table(comp, data["config"]["levels"], None, "rel_rmse_all")
+            comp["table_all_texels"] = fronts_table(comp, LEVELS, None, "rel_rmse_all")
     spreads = [max(r["wall_runs"]) / min(r["wall_runs"]) - 1 for r in data.get("our_bakes", scale) if len(r["wall_runs"]) > 1]
     loads = [x[1] for x in data.get("load", [])]
     data["noise"] = {"runs_spread_median": statistics.median(spreads) if spreads else None, "runs_spread_max": max(spreads, default=None),
@@ -742,6 +745,7 @@ def main(argv=None) -> int:
     loads.set()
     data["total_seconds"] = time.perf_counter() - started
     publish(data, out)
+    partial.unlink(missing_ok=True)  # the run is whole: production.json holds it
     log(f"\ndone in {data['total_seconds'] / 60:.1f} min ({', '.join(f'{k} {v / 60:.1f}' for k, v in data['part_seconds'].items())} min); "
         f"load average over the run: median {statistics.median(x[1] for x in data['load']) if data['load'] else float('nan'):.1f}, "
         f"max {max((x[1] for x in data['load']), default=float('nan')):.1f}; wrote {out}/production.json and the plots")
