@@ -509,8 +509,8 @@ def derive(data: dict) -> dict:
         modelled = [e["ours_over_cycles_model"] for e in comp["table"] if e["ours_over_cycles_model"] is not None and not e["ours_bound"]]
         key = "measured" if measured and not comp["extrapolate"] else "Cycles by the model"
         ratios = measured if key == "measured" else modelled
-        if ratios:
-            targets[f"{comp['name']}: ours / Cycles at equal fair RMSE <= {goal:g} (worst level, {key})"] = [max(ratios), max(ratios) <= goal]
+        name = f"{comp['name']}: ours / Cycles at equal fair RMSE <= {goal:g} (worst level, {key})"
+        targets[name] = [max(ratios), max(ratios) <= goal] if ratios else [float("nan"), False]  # nan: no common level
     data["targets"] = targets
     return data
 
