@@ -112,8 +112,6 @@ def _mean_brightness(watched, frame, name: str) -> float:
     return float(pixels[..., :3][pixels[..., 3] > 0].mean())
 
 
-@pytest.mark.xfail(strict=True, reason="the solve loses the demo light's downward half (two-sided emission): the "
-                                       "baked floor is about 1/25 of its direct light")
 def test_each_preview_adds_light_to_the_one_before(watched_bake):
     """The first preview is the direct light alone: each later one, and the bake, only add bounced light."""
     watched = watched_bake

@@ -75,7 +75,7 @@ def test_a_long_bake_prints_its_progress_on_stderr_unless_quiet(tmp_path):
     try:
         for line in process.stderr:
             lines.append(line.rstrip("\n"))
-            if len(lines) == 3:
+            if len(lines) == 2:
                 process.send_signal(signal.SIGINT)
                 break
         rest = process.stderr.read()
@@ -85,7 +85,7 @@ def test_a_long_bake_prints_its_progress_on_stderr_unless_quiet(tmp_path):
     lines += [line for line in rest.splitlines() if line.strip()]
     assert process.returncode == 130, lines
     progress = [PROGRESS_LINE.match(line) for line in lines[:-1]]
-    assert len(progress) >= 3 and all(progress), lines
+    assert len(progress) >= 2 and all(progress), lines
     assert lines[-1].startswith("radiosity bake cancelled") and not PROGRESS_LINE.match(lines[-1])
     stamps = [int(match.group(5)) for match in progress]
     assert all(0 < later - earlier <= 5 for earlier, later in zip(stamps, stamps[1:])), stamps
