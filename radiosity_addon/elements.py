@@ -37,9 +37,9 @@ def triangles_per_texel(surface: Surface, spacing: float) -> float:
     return surface.patch_count / max(float(area.sum()) / spacing**2, 1e-300)
 
 
-def _sub_triangles(corners: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+def _sub_triangles(corners: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centroids and the owning triangle of every sub-triangle when each triangle is cut into m^2
-    (m = its longest edge over the spacing, rounded up) similar triangles."""
+    (m = its longest edge over the spacing, rounded up) similar triangles; and each triangle's m."""
     edges = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2).max(axis=1)
     cuts = np.maximum(np.ceil(edges / spacing - 1e-9), 1).astype(np.int64)
     centroids, owners = [], []
@@ -54,7 +54,7 @@ def _sub_triangles(corners: np.ndarray, spacing: float) -> tuple[np.ndarray, np.
         points = a[:, None] + u[None, :, None] * (b - a)[:, None] + v[None, :, None] * (c - a)[:, None]
         centroids.append(points.reshape(-1, 3))
         owners.append(np.repeat(rows, len(u)))
-    return np.concatenate(centroids), np.concatenate(owners)
+    return np.concatenate(centroids), np.concatenate(owners), cuts
 
 
 def normal_bin(normal: np.ndarray) -> np.ndarray:
@@ -75,7 +75,9 @@ def cluster_elements(surface: Surface, surface_index: int, spacing: float, origi
     corners = surface.positions[tris]
     normal, area = triangle_normals(corners)
     live = np.flatnonzero(area > 0)
-    centroid, owner = _sub_triangles(corners[live], spacing)
+    centroid, owner, cuts = _sub_triangles(corners[live], spacing)
+    reach_cuts = np.ones(len(tris), dtype=np.int64)
+    reach_cuts[live] = cuts
     owner = live[owner]
     pieces = np.bincount(owner, minlength=len(tris))
     piece_area = area[owner] / pieces[owner]
@@ -97,6 +99,19 @@ def cluster_elements(surface: Surface, surface_index: int, spacing: float, origi
     vector_area = np.stack([np.bincount(element, weights=piece_area * piece_normal[:, k], minlength=count) for k in range(3)], axis=1)
     length = np.linalg.norm(vector_area, axis=1, keepdims=True)
     element_normal = np.where(length > 0, vector_area / np.where(length > 0, length, 1.0), piece_normal[np.unique(element, return_index=True)[1]])
+    # On a curved surface (a bevel, a subdivided or smooth mesh) the mean of the pieces lies under
+    # the surface, inside the solid, where every ray from it is blocked by the element's own faces.
+    # Lift it along its normal above the highest corner of its pieces: then no ray into its
+    # hemisphere can meet them. A piece's corners lie (-1,-1), (2,-1), (-1,2) / 3m of its owner's
+    # edges b - a, c - a from its centroid (negated for the pieces standing on their tips).
+    n = element_normal[element]
+    along_b = np.einsum("ij,ij->i", corners[owner, 1] - corners[owner, 0], n)
+    along_c = np.einsum("ij,ij->i", corners[owner, 2] - corners[owner, 0], n)
+    reach = np.max(np.abs([along_b + along_c, 2 * along_b - along_c, 2 * along_c - along_b]), axis=0) / (3 * reach_cuts[owner])
+    height = np.einsum("ij,ij->i", centroid - position[element], n) + reach
+    lift = np.zeros(count)
+    np.maximum.at(lift, element, height)
+    position = position + lift[:, None] * element_normal
     patch = patch_of_tri[owner]
     reflectance, emission = vpl_colours(surface, patch, centroid)
 

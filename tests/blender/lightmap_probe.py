@@ -131,10 +131,15 @@ def rendered_copies() -> list[dict]:
     return out
 
 
+ON_EDGE = 0.01  # texels: float32 UVs of a few hundred texels agree to ~1e-4 texel, and a tie moves a centre ~1e-3
+
+
 def texel_mask(uv: np.ndarray, triangles: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """(h, w) texels whose centre lies strictly inside one of the (T, 3) corner triangles in atlas
-    space (a centre on a chart's border, where the layout puts them, is left out: which side of the
-    line it falls on would depend on rounding)."""
+    space, more than ON_EDGE texels from its edges. A centre on an edge is left out: on a chart's
+    border (where the layout puts them) or on the crease between two faces of a thin strip, which
+    face it belongs to is a rasteriser's tie-break on float32 UVs, and either face's light is a
+    correct value for it."""
     width, height = size
     mask = np.zeros((height, width), dtype=bool)
     for a, b, c in (uv[triangles] * [width, height]):
@@ -149,9 +154,9 @@ def texel_mask(uv: np.ndarray, triangles: np.ndarray, size: tuple[int, int]) -> 
         def edge(o, d):
             return (d[0] - o[0]) * (p[..., 1] - o[1]) - (d[1] - o[1]) * (p[..., 0] - o[0])
 
-        e0, e1, e2 = edge(a, b), edge(b, c), edge(c, a)
-        eps = 1e-4 * max(np.abs(e0).max(), 1e-12)
-        inside = ((e0 > eps) & (e1 > eps) & (e2 > eps)) | ((e0 < -eps) & (e1 < -eps) & (e2 < -eps))
+        # signed distances in texels from the three edges' lines
+        e0, e1, e2 = (edge(o, d) / max(float(np.hypot(*(d - o))), 1e-12) for o, d in ((a, b), (b, c), (c, a)))
+        inside = ((e0 > ON_EDGE) & (e1 > ON_EDGE) & (e2 > ON_EDGE)) | ((e0 < -ON_EDGE) & (e1 < -ON_EDGE) & (e2 < -ON_EDGE))
         mask[ys[inside].astype(int), xs[inside].astype(int)] = True
     return mask
 

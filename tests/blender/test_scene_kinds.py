@@ -297,11 +297,6 @@ def baked_kinds(extension):
                 report=ops().bake.last_report(bpy.data.scenes["Scene"]))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the engine's orientation and element changes (main at ae59a0c): a floating plane lit from above is "
-    "baked on its underside ('Scatter' -66%: 'faces face away from the scene'), and small objects drift "
-    "(Stack -6.4%, Crate -4.5%, Block -4.2%, Pipe +3.8%); the same scene read the same way was within 1.6% "
-    "of Cycles on every object with the engine of 8738911"))
 def test_every_baked_copy_matches_cycles_per_object(baked_kinds):
     """Per baked copy, the mean of our texels against Cycles' Diffuse bake of the same scene, over
     the texels Cycles baked itself (alpha 1), within 3%.
@@ -313,7 +308,8 @@ def test_every_baked_copy_matches_cycles_per_object(baked_kinds):
     1.7%. Our own error in an object's mean is the texel error that does not average out: a small
     object's texels straddle its contact line and shadow edges, where the footprint integrals leave
     up to ~1% (README's hard cases: contact and corners 0.2%, half-covered texels 0.7%). 1.7% + 1%
-    is under 3%; measured: within 1.6% on every object (`pytest -s` prints them).
+    is under 3%; measured: within 1.9% on every object (`pytest -s` prints them). Texels centred
+    on an edge are left out (`texel_mask`): there Cycles and we may each take a different face.
     """
     ours, first, second = baked_kinds["ours"], baked_kinds["first"], baked_kinds["second"]
     size = (ours.shape[1], ours.shape[0])

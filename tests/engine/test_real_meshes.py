@@ -200,3 +200,26 @@ def test_a_mirrored_room_gets_the_light_of_its_twin():
         assert gap.min(axis=1).max() < 1e-5  # the same point, to xatlas's float32 UVs
         peak = expected.vpl_radiosity.max()
         np.testing.assert_allclose(got.vpl_radiosity[mine], expected.vpl_radiosity[nearest], atol=2 / 255 / 12.92 * peak)
+
+
+def test_solve_elements_of_a_curved_mesh_stand_on_its_surface_not_inside_it():
+    """A finely cut sphere (96 x 192 faces, edges ~3 cm) at a spacing of 0.25: each solve element
+    gathers a ~0.25 m piece of the curved surface, whose mean point lies inside the sphere by about
+    the piece's sagitta (0.25^2 / 8 ~ 8 mm), where the element's own faces would block every ray
+    from it (a bevelled or subdivided box then bakes its rounded top black). Every element must
+    stand on or outside the faceted surface: no nearer the centre than the nearest face plane
+    (r cos of half a face's angle, 0.9997), and no farther out than a piece's own sagitta-sized
+    lift above the sphere (a 0.25 m element over a unit sphere: under 2%)."""
+    from radiosity_addon.elements import cluster_elements
+
+    sphere = smooth_sphere(rows=96, columns=192)
+    elements = cluster_elements(sphere, 0, 0.25, np.zeros(3))
+    tris, _ = sphere.triangles()
+    corners = sphere.positions[tris]
+    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    nearest_plane = np.einsum("ij,ij->i", corners[:, 0], normal).min()
+    distance = np.linalg.norm(elements.position, axis=1)
+    assert len(elements) > 100
+    assert distance.min() >= nearest_plane - 1e-9, (distance.min(), nearest_plane)
+    assert distance.max() < 1.02
