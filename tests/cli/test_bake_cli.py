@@ -334,7 +334,7 @@ def test_save_exr_writes_nothing_when_an_output_fails(work, scenes):
 def test_time_limit_stops_with_exit_3_and_writes_the_lighting_so_far(work, scenes):
     source = work.copy(scenes, "box.blend")
     report = work.root / "r.json"
-    done = work.run(source, "--spacing", "0.1", "--threshold", "1e-6", "--time-limit", "0.05", "--report", report)
+    done = work.run(source, "--spacing", "0.1", "--threshold", "1e-6", "--time-limit", "0.05", "--report", report, "--quiet")
     assert done.returncode == 3, done.stderr
     data = json.loads(report.read_text())
     assert data["stop_reason"].startswith("stopped by the time limit")
