@@ -22,8 +22,9 @@ engine Scene with the extension's own scene reader (operators/scene_io.read_scen
   pieces of the lightmap UVs the bake returns), solve elements (report.vpl_count), texels
   (report.texel_count, or the elements when every texel is one), area / spacing^2, wall time and peak
   resident memory (os.wait4's rusage of the child). Against the models behind them: the panel's point
-  estimate (estimates.estimate_vpl_count on the panel's area), its time estimate (estimate_seconds of
-  that count), and the memory check's need (checks.check_scene) over the memory of a child that only
+  estimate (estimates.estimate_counts of the panel's scene statistics), its uncalibrated time
+  estimate (estimates.model_seconds of those counts: the panel shows a range around it until it has
+  timed bakes of its own), and the memory check's need (checks.check_scene) over the memory of a child that only
   loads the scene. And the share of the surface area whose lightmap texel (under each triangle's UV
   centroid) is black, or holds nothing at all: what renders black.
 - Light: Cycles' Diffuse bake (bench/cycles_ref.py: the same albedos, every texture flattened to its
@@ -256,7 +257,7 @@ def main_stage(argv: list[str]) -> int:
 
 
 def measure_asset(path: str, work: Path, cfg: argparse.Namespace, out: Path) -> dict:
-    from radiosity_addon.estimates import estimate_seconds, estimate_vpl_count
+    from radiosity_addon.estimates import ObjectStats, SceneStats, estimate_counts, model_seconds
 
     name = asset_key(path)
     work.mkdir(parents=True, exist_ok=True)
@@ -271,11 +272,14 @@ def measure_asset(path: str, work: Path, cfg: argparse.Namespace, out: Path) -> 
     for key in cfg.presets:
         bake, wall, peak = run_stage(["--stage", "bake", "--work", str(work), "--preset", key], log_path)
         per = setup["area"] / bake["spacing"] ** 2
-        estimate = estimate_vpl_count(setup["area"], bake["spacing"])
+        stats = pickle.loads((work / "scene.pkl").read_bytes())["stats"]
+        stats = SceneStats(tuple(ObjectStats(**o) for o in stats["objects"]), stats["lamps"], stats["sky"])
+        counts = estimate_counts(stats, bake["spacing"])
+        estimate = counts.elements
         row = {**bake, "process_seconds": wall, "peak_bytes": peak, "area_over_spacing2": per, "estimate": estimate,
                "estimate_error": bake["elements"] / estimate - 1.0, "elements_per_area": bake["elements"] / per,
-               "texels_per_area": bake["texels"] / per, "estimate_seconds": estimate_seconds(estimate),
-               "seconds_over_estimate": bake["bake_seconds"] / estimate_seconds(estimate),
+               "estimate_texels": counts.texels, "texels_per_area": bake["texels"] / per, "estimate_seconds": model_seconds(counts),
+               "seconds_over_estimate": bake["bake_seconds"] / model_seconds(counts),
                "memory_over_check": (peak - baseline) / bake["check_need_bytes"]}
         entry["presets"].append(row)
         log(f"  {key:9s} spacing {bake['spacing']:.4g}: {bake['elements']:7,} elements, {bake['texels']:8,} texels, "

@@ -4,6 +4,7 @@ The furnished room the benchmark always measures is built here."""
 from __future__ import annotations
 
 import math
+import dataclasses
 import pickle
 import sys
 import time
@@ -217,10 +218,11 @@ def stage_setup(path: str, work: Path) -> dict:
     start = time.perf_counter()
     read = scene_io.read_scene(bpy.context)
     seconds = time.perf_counter() - start
-    area, diagonal = scene_io.scene_extent(bpy.context.view_layer)
+    area, diagonal, stats = scene_io.scene_extent(bpy.context.view_layer)
     bpy.ops.wm.save_as_mainfile(filepath=str(work / "asset.blend"))
     plain = scene_to_plain(read.scene)
-    (work / "scene.pkl").write_bytes(pickle.dumps({"scene": plain, "area": area, "diagonal": diagonal}))
+    (work / "scene.pkl").write_bytes(pickle.dumps({"scene": plain, "area": area, "diagonal": diagonal,
+                                                 "stats": dataclasses.asdict(stats)}))
     triangles = sum(int(((s["patch_corners"][:, 3] >= 0) + 1).sum()) for s in plain["surfaces"])
     textured = any((s["reflectance_texture"] >= 0).any() or (s["emission_texture"] >= 0).any() for s in plain["surfaces"])
     return {"objects": len(plain["surfaces"]), "triangles": triangles, "area": area, "diagonal": diagonal,
