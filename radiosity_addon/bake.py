@@ -23,6 +23,7 @@ from .receivers import Receivers, texel_receivers
 from .texel_light import TEXELS_PER_JOB, TexelJob, TexelRunner, direct_light, emitter_set, local_texel_runner, merged, share_tracers
 from .elements import cluster_elements, triangles_per_texel
 from .geometry import triangle_normals
+from .seams import find_seams, stitch
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
 from .visibility import RAY_OFFSET, Visibility
 
@@ -173,9 +174,10 @@ def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, 
 
 
 def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.ndarray, value: np.ndarray,
-               dilation: int) -> list[Lightmap | None]:
+               dilation: int, stitched: bool = False) -> list[Lightmap | None]:
     """One lightmap per surface (None where it has no layout): `value` (M, 3) splatted into texel
-    `texel` (M,) of the lightmap of surface `surface_of` (M,), grown `dilation` texels past its charts."""
+    `texel` (M,) of the lightmap of surface `surface_of` (M,), grown `dilation` texels past its charts,
+    and (`stitched`: the finished bake, not a preview) stitched across its smooth seams (seams.py)."""
     lightmaps: list[Lightmap | None] = []
     for index, (surface, layout) in enumerate(zip(scene.surfaces, layouts)):
         if layout is None or not surface.lightmap:
@@ -186,6 +188,8 @@ def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.nd
         image, covered = splat_radiance(width, height, texel[mine], value[mine])
         if dilation:
             image, covered = dilate(image, covered, dilation)
+        if stitched:
+            image = stitch(image, covered, find_seams(surface, uv, (width, height)))
         lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
     return lightmaps
 
@@ -377,13 +381,13 @@ def bake(
         def texel_value(incoming: np.ndarray) -> np.ndarray:
             return incoming if settings.store == "irradiance" else receivers.emission + texel_albedo * incoming
 
-        def texel_preview(reflected: np.ndarray | None, gathered: np.ndarray | None, dilation: int = 0) -> list:
+        def texel_preview(reflected: np.ndarray | None, gathered: np.ndarray | None, dilation: int = 0, stitched: bool = False) -> list:
             """Texels lit directly plus, given the elements' reflected radiosity B - E and the
             irradiance F (B - E) it gives them, their bounced light."""
             incoming = texel_direct
             if reflected is not None:
                 incoming = incoming + stencil.apply(_as_rgb(gathered)) + gathering.apply(_as_rgb(reflected))
-            return _lightmaps(scene, layouts, receivers.surface, receivers.texel, texel_value(incoming), dilation)
+            return _lightmaps(scene, layouts, receivers.surface, receivers.texel, texel_value(incoming), dilation, stitched)
 
         previews.show(lambda: texel_preview(None, None), "Direct light", force=True)
     else:
@@ -453,13 +457,13 @@ def bake(
     tracker.begin("Writing textures")
     if two_level:
         bounced = result.product(result.radiosity) if result.product is not None and result.sweeps else np.zeros((count, 1))
-        lightmaps = texel_preview(result.radiosity if result.sweeps else np.zeros((count, 1)), bounced, settings.dilation)
+        lightmaps = texel_preview(result.radiosity if result.sweeps else np.zeros((count, 1)), bounced, settings.dilation, True)
     else:
         store = radiosity
         if settings.store == "irradiance":
             gathered = _as_rgb(result.product(result.radiosity)) if result.product is not None else np.zeros((count, 3))
             store = direct + gathered
-        lightmaps = _lightmaps(scene, layouts, vpls.surface, vpls.texel, store * open_share, settings.dilation)
+        lightmaps = _lightmaps(scene, layouts, vpls.surface, vpls.texel, store * open_share, settings.dilation, True)
     report.previews = previews.count
     tracker.tell(1.0, "done")
     phase_done("textures")
