@@ -103,7 +103,8 @@ def scene_of(name: str):
 
 class RayTally:
     """Counts and times every EmbreeScene.run call by bake phase: Visibility's Embree scene is wrapped
-    when it is made, and the engine's phase functions, as the pipeline module calls them, set the label."""
+    when it is made, and the engine's phase functions, as the pipeline modules (bake, texel_light) call
+    them, set the label (one label for all threads: a phase running beside another may count as it)."""
 
     PHASES = {"prepare": "orientation probes", "ShotKernel": "footprint probes", "lamp_irradiance": "lamps",
               "sky_irradiance": "sky", "solve": "solve", "emitter_irradiance": "texel direct light",
@@ -113,7 +114,7 @@ class RayTally:
         self.phase, self.lock, self.counts, self.scenes = "other", threading.Lock(), {}, []
 
     def install(self, bake_module) -> None:
-        from radiosity_addon import visibility
+        from radiosity_addon import texel_light, visibility
 
         tally, original = self, visibility.Visibility.__init__
 
@@ -137,8 +138,10 @@ class RayTally:
             vis._scene = Counting(vis._scene, len(tally.scenes) - 1)
 
         visibility.Visibility.__init__ = init
-        for name, label in self.PHASES.items():
-            setattr(bake_module, name, self._labelled(getattr(bake_module, name), label))
+        for name, label in self.PHASES.items():  # wrapped where the pipeline calls it from
+            for module in (bake_module, texel_light):
+                if hasattr(module, name):
+                    setattr(module, name, self._labelled(getattr(module, name), label))
 
     def _labelled(self, function, label):
         def call(*args, **kwargs):
