@@ -20,6 +20,7 @@ import bpy
 from bpy.props import IntProperty, StringProperty
 
 from ..radiosity_addon import bake as engine
+from ..radiosity_addon.cluster import ClusterError, texel_runner
 from ..radiosity_addon.bake_process import BakeProcess, Canceller, Preview, python_executable
 from ..radiosity_addon.estimates import Counts, direct_rays, duration
 from ..radiosity_addon.settings import BakeCancelled, BakeInputError
@@ -43,9 +44,10 @@ class BakeJob:
     last: "BakeJob | None" = None  # the latest job, finished or not (tests read how it ended)
 
     def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1, cancel_at: str = "",
-                 previews: bool = False, began: float | None = None) -> None:
+                 previews: bool = False, began: float | None = None, cluster: str = "") -> None:
         self.read = read
         self.settings = settings
+        self.cluster = cluster  # a Dask scheduler's address (cluster.py), "" for this computer
         self.canceller = Canceller(cancel_after_checks, cancel_at)
         self.previews = previews
         self.process: BakeProcess | None = None
@@ -96,8 +98,9 @@ class BakeJob:
 
     def run(self) -> None:
         try:
-            self.result = engine.bake(self.read.scene, self.settings, progress=self._progress,
-                                      should_cancel=self.canceller)
+            with texel_runner(self.cluster) as runner:
+                self.result = engine.bake(self.read.scene, self.settings, progress=self._progress,
+                                          should_cancel=self.canceller, texel_runner=runner)
         except BaseException as error:  # reported by _finish
             self.error = error
 
@@ -107,7 +110,7 @@ class BakeJob:
             self._thread.start()
             return
         self.process = BakeProcess(self.read.scene, self.settings, previews=self.previews,
-                                   after_checks=self.canceller.after_checks, at=self.canceller.at)
+                                   after_checks=self.canceller.after_checks, at=self.canceller.at, cluster=self.cluster)
         self.process.progress_listeners.append(self._progress)
         self.process.preview_listeners.append(self._preview)
         self.process.start()
@@ -148,7 +151,7 @@ class BakeJob:
 
 def _error_text(error: BaseException) -> str:
     """One line naming what is at fault."""
-    if isinstance(error, BakeInputError):
+    if isinstance(error, (BakeInputError, ClusterError)):
         return " ".join(str(error).split())
     if isinstance(error, MemoryError):
         return "the bake ran out of memory; use a larger Spacing or a coarser Quality"
@@ -195,7 +198,7 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
         operator.report({"WARNING"}, "Radiosity bake cancelled; nothing was changed")
         return {"CANCELLED"}
     if job.error is not None:
-        if not isinstance(job.error, (BakeInputError, MemoryError)):
+        if not isinstance(job.error, (BakeInputError, ClusterError, MemoryError)):
             log.exception("bake failed", exc_info=job.error)
         operator.report({"ERROR"}, _error_text(job.error))
         return {"CANCELLED"}
@@ -231,6 +234,7 @@ def _prepare(context: bpy.types.Context, operator: bpy.types.Operator, previews:
     try:
         settings = props.to_settings(context.view_layer)
         settings.validate()
+        cluster = props.cluster_address()
         read = read_scene(context, settings)
     except BakeInputError as error:
         operator.report({"ERROR"}, _error_text(error))
@@ -240,7 +244,7 @@ def _prepare(context: bpy.types.Context, operator: bpy.types.Operator, previews:
         operator.report({"ERROR"}, f"reading the scene failed: {type(error).__name__}: {' '.join(str(error).split())}")
         return None
     return BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks, cancel_at=operator.cancel_at,
-                   previews=previews, began=began)
+                   previews=previews, began=began, cluster=cluster)
 
 
 def _redraw(context: bpy.types.Context) -> None:

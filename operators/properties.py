@@ -143,6 +143,11 @@ class RadiositySettings(bpy.types.PropertyGroup):
         name="Save EXR", default=False,
         description="Also save the lightmap as an OpenEXR file in a 'radiosity' folder beside the saved .blend",
     )
+    cluster: StringProperty(
+        name="Cluster", default="",
+        description="Dask scheduler address (tcp://HOST:PORT) whose workers light the lightmap's texels, or local:N "
+                    "for N worker processes on this computer; empty = this computer. Needs Dask (requirements-cluster.txt)",
+    )
     view: EnumProperty(
         name="View",
         items=[
@@ -182,6 +187,21 @@ class RadiositySettings(bpy.types.PropertyGroup):
     def label(self, name: str) -> str:
         """The sidebar's name of a setting, for messages."""
         return self.bl_rna.properties[name].name
+
+    def cluster_address(self) -> str:
+        """The Cluster setting as the bake takes it ("" for this computer), checked (BakeInputError)."""
+        from ..radiosity_addon.cluster import check_address, dask_missing
+
+        if not self.cluster.strip():
+            return ""
+        try:
+            address = check_address(self.cluster)
+        except ValueError as error:
+            raise BakeInputError(f"setting '{self.label('cluster')}': {error}") from None
+        missing = dask_missing()
+        if missing:
+            raise BakeInputError(f"setting '{self.label('cluster')}': {missing}")
+        return address
 
     def to_settings(self, view_layer: bpy.types.ViewLayer) -> BakeSettings:
         """The bake's settings, each checked as stored: the fields' limits bind only the sidebar, and a

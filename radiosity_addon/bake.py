@@ -355,6 +355,8 @@ def bake(
                  write=(texels or count) * SECONDS_PER_TEXEL)
 
     tracker.begin("Direct light")
+    if texel_runner is not None and not two_level:
+        report.notes.append("the texel runner (a cluster) had nothing to do: every texel is a solve element in this bake")
     if two_level:
         # Elements take their direct light from every source as the texels do (their mean over the
         # element: its footprint's Gauss points); the solve then carries only reflected light, B - E.

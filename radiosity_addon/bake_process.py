@@ -109,9 +109,10 @@ class BakeProcess:
     once if it has not had all its inputs yet), `kill()` ends it at once. Nothing here blocks: a
     thread of this process feeds the child and reads its messages."""
 
-    def __init__(self, scene, settings, previews: bool = False, after_checks: int = -1, at: str = "") -> None:
+    def __init__(self, scene, settings, previews: bool = False, after_checks: int = -1, at: str = "",
+                 cluster: str = "") -> None:
         self.request = {"scene": scene, "settings": settings, "previews": previews,
-                        "after_checks": after_checks, "at": at}
+                        "after_checks": after_checks, "at": at, "cluster": cluster}
         self.progress_listeners: list[Callable] = []  # called with each Progress, in the reading thread
         self.preview_listeners: list[Callable] = []  # called with each Preview, in the reading thread
         self.progress = None
@@ -227,6 +228,7 @@ class BakeProcess:
 def serve(inbox: BinaryIO, outbox: BinaryIO) -> None:
     """The child's side: bake the request, sending progress, previews and the outcome."""
     from .bake import bake
+    from .cluster import ClusterError, texel_runner
     from .settings import BakeCancelled
 
     request = receive(inbox)
@@ -268,14 +270,15 @@ def serve(inbox: BinaryIO, outbox: BinaryIO) -> None:
 
     threading.Thread(target=listen, name="radiosity-bake-inbox", daemon=True).start()
     try:
-        result = bake(request["scene"], request["settings"], progress=progress, should_cancel=canceller,
-                      preview=preview if request["previews"] else None)
+        with texel_runner(request["cluster"]) as runner:  # a cluster's workers light the texels
+            result = bake(request["scene"], request["settings"], progress=progress, should_cancel=canceller,
+                          preview=preview if request["previews"] else None, texel_runner=runner)
         flush()
         post("result", result, canceller.cancelled_in, spent[0])
         outbox.close()
     except BaseException as error:  # every outcome goes to the parent
         flush()
-        if not isinstance(error, (BakeCancelled, MemoryError)) and type(error).__name__ != "BakeInputError":
+        if not isinstance(error, (BakeCancelled, ClusterError, MemoryError)) and type(error).__name__ != "BakeInputError":
             traceback.print_exc()
         try:
             pickle.dumps(error)

@@ -28,6 +28,11 @@ Estimate: before baking, a line `radiosity bake: estimate: about 1,700 points, a
 gives the points and the time the sidebar would show (a range until this machine has baked a few
 times); `--dry-run` prints it and stops.
 
+Cluster: `--cluster tcp://HOST:PORT` lights the lightmap's texels on the workers of a running Dask
+scheduler (`dask scheduler`, `dask worker tcp://HOST:PORT`); `--cluster local:N` starts N worker
+processes on this computer for the bake. The scheduler is reached and every worker checked (Python,
+embreex, xatlas) before the bake starts; otherwise one line says which is at fault.
+
 Progress: a bake that runs longer than a few seconds prints a line on stderr every 4 s, such as
 `radiosity bake: Bounces 45%, about 12 s left (8 s in)`; `--quiet` prints none. On failure the last
 line of stderr is the one line that says why (with --quiet, the only one).
@@ -121,6 +126,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--time-limit", type=_number,
                         help="seconds the whole bake may take, >= 0 (0: no limit); when reached, the lighting "
                              "so far is kept and the exit code is 3")
+    parser.add_argument("--cluster", metavar="ADDRESS",
+                        help="light the texels on the workers of a Dask scheduler at tcp://HOST:PORT, or on N worker "
+                             "processes of this computer with local:N (needs Dask: pip install -r requirements-cluster.txt); "
+                             "'' for this computer (default: the file's Cluster setting)")
     parser.add_argument("--report", help="write the bake report as JSON here")
     parser.add_argument("--output", help="save the baked .blend here (the input itself: its old bytes become .blend1)")
     parser.add_argument("--render", help="render the baked result with Cycles to this PNG")
@@ -168,7 +177,25 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         raise Refused(f"--time-limit must be a finite number of seconds >= 0 (0: no limit), got {args.time_limit:g}")
     if not 1 <= args.samples <= MAX_SAMPLES:
         raise Refused(f"--samples must be a whole number from 1 to {MAX_SAMPLES}, got {args.samples}")
+    if args.cluster and args.cluster.strip():
+        args.cluster = _cluster_address(args.cluster)
     return args
+
+
+def _cluster_address(text: str) -> str:
+    """--cluster's address, checked for its form and for Dask being installed (nothing is reached yet:
+    the bake connects to the scheduler, and checks its workers, before it starts)."""
+    if str(REPO) not in sys.path:
+        sys.path.append(str(REPO))
+    from radiosity_addon.cluster import INSTALL_HINT, check_address, dask_missing
+
+    try:
+        address = check_address(text)
+    except ValueError as error:
+        raise Refused(f"--cluster: {error}") from None
+    if dask_missing():
+        raise Refused(f"--cluster needs Dask, which is not installed: {INSTALL_HINT}")
+    return address
 
 
 def script_args() -> list[str]:

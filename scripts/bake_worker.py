@@ -68,6 +68,8 @@ def apply_options(props, args: argparse.Namespace, view_layer) -> None:
         _set(props, "threshold", 0.0 if args.threshold == "auto" else args.threshold, "--threshold")
     if args.time_limit is not None:
         _set(props, "time_limit", args.time_limit, "--time-limit")
+    if args.cluster is not None:
+        props.cluster = args.cluster
     for effect in ("visibility", "colour", "interreflection", "unreachable", "store"):
         if getattr(args, effect, None) is not None:
             setattr(props, effect, getattr(args, effect))

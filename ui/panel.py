@@ -166,6 +166,23 @@ class RADIOSITY_PT_options(SidebarPanel, bpy.types.Panel):
             column.prop(props, name)
 
 
+class RADIOSITY_PT_advanced(SidebarPanel, bpy.types.Panel):
+    bl_label = "Advanced"
+    bl_idname = "RADIOSITY_PT_advanced"
+    bl_parent_id = "RADIOSITY_PT_bake"
+    bl_options = {"DEFAULT_CLOSED"}
+    bl_description = "Where the bake runs: this computer, or a Dask cluster"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        props = getattr(context.scene, names.SCENE_PROPERTY)
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        column = layout.column()
+        column.enabled = not props.is_baking
+        column.prop(props, "cluster")
+
+
 class RADIOSITY_PT_view(SidebarPanel, bpy.types.Panel):
     bl_label = "View"
     bl_idname = "RADIOSITY_PT_view"
@@ -236,4 +253,4 @@ class RADIOSITY_PT_report_details(SidebarPanel, bpy.types.Panel):
             _wrapped(layout, _artist_words(effect["reason"]))
 
 
-classes = (RADIOSITY_PT_bake, RADIOSITY_PT_options, RADIOSITY_PT_view, RADIOSITY_PT_report, RADIOSITY_PT_report_details)
+classes = (RADIOSITY_PT_bake, RADIOSITY_PT_options, RADIOSITY_PT_advanced, RADIOSITY_PT_view, RADIOSITY_PT_report, RADIOSITY_PT_report_details)
