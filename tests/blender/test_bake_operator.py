@@ -78,6 +78,14 @@ def test_extension_is_installed_from_the_zip(extension):
     assert hasattr(bpy.ops.radiosity, "bake")
 
 
+def test_the_zip_bundles_embree_and_xatlas_but_not_dask(extension_zip):
+    import zipfile
+
+    wheels = [name.rsplit("/", 1)[-1] for name in zipfile.ZipFile(extension_zip).namelist() if name.endswith(".whl")]
+    assert any(w.startswith("embreex-") for w in wheels) and any(w.startswith("xatlas-") for w in wheels)
+    assert not [w for w in wheels if w.split("-")[0] in ("dask", "distributed", "cloudpickle", "tornado")], wheels
+
+
 def test_bake_writes_image_coordinates_and_nodes():
     lit_pair_scene()
     mixed = bpy.data.objects["Mixed Faces"]

@@ -43,3 +43,25 @@ def test_zero_threshold_and_time_limit_mean_automatic_and_no_limit():
     assert settings.threshold is None and settings.time_limit is None
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
     assert "8-bit" in props.last_stop_reason
+
+
+def test_a_bad_cluster_address_is_refused_naming_the_setting():
+    build_demo_scene()
+    props = bpy.context.scene.radiosity
+    props.quality = "CUSTOM"
+    props.spacing = 0.25
+    props.cluster = "foo"
+    with pytest.raises(RuntimeError) as raised:
+        bpy.ops.radiosity.bake()
+    message = str(raised.value).strip()
+    assert len(message.splitlines()) == 1 and "'Cluster'" in message and "'foo'" in message, message
+    assert IMAGE not in bpy.data.images
+
+
+def test_the_cluster_setting_is_in_a_closed_advanced_panel(extension):
+    panel = bpy.types.RADIOSITY_PT_advanced
+    assert panel.bl_label == "Advanced" and panel.bl_parent_id == "RADIOSITY_PT_bake"
+    assert "DEFAULT_CLOSED" in panel.bl_options
+    setting = bpy.context.scene.radiosity.bl_rna.properties["cluster"]
+    assert setting.default == "" and "Dask scheduler address" in setting.description
+    assert "empty = this computer" in setting.description

@@ -88,6 +88,13 @@ def zero_area() -> None:
                 principled_material("Sliver", (0.5,) * 3))
 
 
+def smooth_ball() -> None:
+    """A smooth-shaded ball in the box: its texels are lit apart from the solve (two-level)."""
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=0.4, location=(0.3, 0.3, 0.4))
+    bpy.ops.object.shade_smooth()
+    bpy.context.object.data.materials.append(principled_material("Ball", (0.7, 0.7, 0.7)))
+
+
 def save_exr_on(path: Path) -> None:
     """The box with the panel's Save EXR on (the setting exists while the extension is registered)."""
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -108,5 +115,6 @@ if __name__ == "__main__":
     box(OUT / "nan.blend", odd_vertex(math.nan))
     box(OUT / "inf.blend", odd_vertex(math.inf))
     box(OUT / "zero_area.blend", zero_area)
+    box(OUT / "smooth.blend", smooth_ball)
     save_exr_on(OUT / "exr.blend")  # last: it registers the extension
     print("scenes in", os.fspath(OUT))

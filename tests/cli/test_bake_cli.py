@@ -42,6 +42,8 @@ BAD_VALUES = [
     (("--quality", "ultra"), "--quality", "ultra"),
     (("--visibility", "maybe"), "--visibility", "maybe"),
     (("--bogus",), "--bogus", ""),
+    (("--cluster", "foo"), "--cluster", "foo"),
+    (("--cluster", "local:0"), "--cluster", "local:0"),
     (("--spacing",), "--spacing", ""),
     (("a.blend", "b.blend"), "b.blend", ""),
 ]
@@ -389,3 +391,37 @@ def test_time_limited_bake_keeps_at_least_the_direct_light(work, scenes):
         "lit = (direct[:, 3] > 0) & (direct[:, :3].max(axis=1) > 0)\n"
         "short = (limited[lit, :3] < 0.99 * direct[lit, :3]).any(axis=1)\n"
         "assert lit.sum() > 100 and not short.any(), f'{short.sum()} of {lit.sum()} lit texels below the direct light'\n"))
+
+
+# --- a Dask cluster -----------------------------------------------------------------------------------
+
+def test_cluster_without_dask_says_how_to_install_it(monkeypatch):
+    import bake as cli  # scripts/bake.py
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if not installed
+    with pytest.raises(cli.Refused, match="--cluster needs Dask.*pip install -r requirements-cluster.txt"):
+        cli.parse_args(["--cluster", "tcp://farm:8786"])
+
+
+def test_unreachable_scheduler_is_one_line_before_the_bake(work, scenes):
+    import socket
+
+    pytest.importorskip("distributed")
+    source = work.copy(scenes, "box.blend")
+    with socket.socket() as probe:  # a port nobody listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    before = work.files()
+    done = work.run(source, *FAST, "--cluster", f"127.0.0.1:{port}", "--report", work.root / "r.json")
+    assert_refused(done, before, work, f"cannot reach the Dask scheduler at tcp://127.0.0.1:{port}")
+
+
+def test_a_bake_on_a_local_cluster(work, scenes):
+    pytest.importorskip("distributed")
+    source = work.copy(scenes, "smooth.blend")
+    report = work.root / "report.json"
+    done = work.run(source, *FAST, "--cluster", "local:2", "--report", report)
+    assert done.returncode == 0, done.stderr[-3000:]
+    baked = json.loads(report.read_text())
+    assert baked["texel_count"] > 0  # the texels were lit apart, on the cluster
+    assert not any("nothing to do" in note for note in baked["notes"])
