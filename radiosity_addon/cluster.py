@@ -97,15 +97,20 @@ def _engine_zip(package: str) -> tuple[str, bytes]:
 
 
 # Run on each worker when the zip is loaded (distributed's UploadFile): the engine's package under
-# the client's name, its parent packages stood in for (their own __init__ is not the engine's).
+# the client's name, its parent packages stood in for (their own __init__ is not the engine's). A
+# process that has the engine already keeps it, unless an older upload put it there.
 BOOT = '''"""Makes the radiosity engine in this zip importable as {package!r}."""
 import importlib, importlib.machinery, os, sys, types
 
 _zip = os.path.dirname(os.path.abspath(__file__))
 _package = {package!r}
-for _name in [n for n in sys.modules if n == _package or n.startswith(_package + ".")]:
-    del sys.modules[_name]  # an older upload's engine
-_parts = _package.split(".")
+_tag = {tag!r}
+_have = sys.modules.get(_package)
+_keep = _have is not None and getattr(_have, "__radiosity_upload__", _tag) == _tag  # its own engine, or this one
+if not _keep:
+    for _name in [n for n in sys.modules if n == _package or n.startswith(_package + ".")]:
+        del sys.modules[_name]  # an older upload's engine
+_parts = [] if _keep else _package.split(".")
 for _depth in range(1, len(_parts) + 1):
     _name = ".".join(_parts[:_depth])
     if _depth < len(_parts) and _name in sys.modules:
@@ -114,6 +119,7 @@ for _depth in range(1, len(_parts) + 1):
     _module.__path__ = [os.path.join(_zip, "radiosity_engine")] if _depth == len(_parts) else []
     _module.__spec__ = importlib.machinery.ModuleSpec(_name, None, is_package=True)
     _module.__spec__.submodule_search_locations = _module.__path__
+    _module.__radiosity_upload__ = _tag
     sys.modules[_name] = _module
     if _depth > 1:
         setattr(sys.modules[".".join(_parts[:_depth - 1])], _parts[_depth - 1], _module)
@@ -212,7 +218,8 @@ def _check_workers(client, address: str) -> None:
                                "workers need the same Python")
 
 
-def _ship_engine(client) -> None:
+def _ship_engine(client, scheduler: bool) -> None:
+    """Upload the engine to the workers, and to the scheduler unless it is this process (a local cluster's)."""
     from distributed.diagnostics.plugin import SchedulerUploadFile, UploadFile
 
     name, data = _engine_zip(__package__ or "radiosity_addon")
@@ -220,8 +227,8 @@ def _ship_engine(client) -> None:
         path = os.path.join(folder, name)
         with open(path, "wb") as handle:
             handle.write(data)
-        # The scheduler unpickles the tasks too (it needs the engine's classes, not its work).
-        client.register_plugin(SchedulerUploadFile(path), name=ENGINE_PLUGIN)
+        if scheduler:  # it unpickles the tasks too (it needs the engine's classes, not its work)
+            client.register_plugin(SchedulerUploadFile(path), name=ENGINE_PLUGIN)
         client.register_plugin(UploadFile(path), name=ENGINE_PLUGIN)
 
 
@@ -259,7 +266,7 @@ def texel_runner(address: str | None) -> Iterator[DaskTexelRunner | None]:
             local.close()
         raise ClusterError(f"cannot reach the Dask scheduler at {address}: {' '.join(str(error).split())}") from None
     try:
-        _ship_engine(client)
+        _ship_engine(client, scheduler=local is None)
         _check_workers(client, address)
         yield DaskTexelRunner(client, address)
     finally:

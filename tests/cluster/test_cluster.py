@@ -164,3 +164,34 @@ def test_a_killed_bake_process_stops_the_remote_work(dask_cluster, tmp_path):
     while dask_cluster.texel_tasks():
         assert time.monotonic() < deadline, "the scheduler kept the killed bake's tasks"
         time.sleep(0.2)
+
+
+def test_the_panels_bake_process_lights_the_texels_on_the_cluster(dask_cluster, single_process):
+    """The sidebar's bake runs in a child process (bake_process.py): the address goes with it."""
+    from radiosity_addon.bake_process import BakeProcess
+
+    dask_cluster.add_workers(1)
+    job = BakeProcess(cornell_box(), SETTINGS, cluster=dask_cluster.address)
+    job.start()
+    assert job.wait(timeout=300)
+    assert job.error is None
+    assert job.result.report.texel_count == single_process.report.texel_count
+    # Chunked as the bake chunks by default (the child does not see this test's smaller chunks): the same
+    # texels get the same light in whatever chunk.
+    assert_same_lightmaps(job.result, single_process)
+    log = (dask_cluster.folder / "worker1.log").read_text()
+    assert "Run out-of-band function 'environment'" in log  # the child checked the worker before the bake
+
+
+def test_the_panels_bake_process_gives_a_cluster_error_in_one_line(monkeypatch):
+    import socket
+
+    from radiosity_addon.bake_process import BakeProcess
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    job = BakeProcess(cornell_box(), SETTINGS, cluster=f"tcp://127.0.0.1:{port}")
+    job.start()
+    assert job.wait(timeout=120)
+    assert isinstance(job.error, cluster.ClusterError) and "cannot reach the Dask scheduler" in str(job.error)
