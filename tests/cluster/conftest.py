@@ -13,8 +13,6 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("distributed")
-
 DASK = str(Path(sys.executable).with_name("dask"))
 START_SECONDS = 60  # how long the scheduler and workers may take to start on a loaded machine
 

@@ -13,6 +13,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+pytest.importorskip("distributed")  # an optional extra (requirements-cluster.txt): skipped where it is not installed
+
 from radiosity_addon import bake as bake_module
 from radiosity_addon import cluster
 from radiosity_addon.bake import bake

@@ -43,5 +43,5 @@ def test_a_bake_without_a_cluster_never_imports_dask():
             "with texel_runner('') as runner:\n"
             "    assert runner is None\n"
             "    bake(cornell_box(), BakeSettings(spacing=0.3, two_level='on', texel_size=0.15), texel_runner=runner)\n"
-            "assert not {'dask', 'distributed'} & set(sys.modules), 'Dask was imported'")
+            "assert not [n for n in ('dask', 'distributed') if sys.modules.get(n) is not None], 'Dask was imported'")
     subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, timeout=120)
