@@ -197,3 +197,18 @@ def test_the_panels_bake_process_gives_a_cluster_error_in_one_line(monkeypatch):
     job.start()
     assert job.wait(timeout=120)
     assert isinstance(job.error, cluster.ClusterError) and "cannot reach the Dask scheduler" in str(job.error)
+
+
+def test_a_cancel_from_the_panel_stops_the_remote_work(dask_cluster):
+    """The sidebar's Cancel reaches the bake's process as a message (bake_process.py); its tasks go."""
+    from radiosity_addon.bake_process import BakeProcess
+
+    dask_cluster.add_workers(1)
+    settings = replace(SETTINGS, texel_size=0.01)  # about 280,000 texels, 18 tasks on one worker
+    job = BakeProcess(cornell_box(), settings, cluster=dask_cluster.address)
+    job.progress_listeners.append(lambda p: job.cancel() if p.detail == "direct light" else None)  # a task is done
+    job.start()
+    assert job.wait(timeout=300)
+    assert isinstance(job.error, BakeCancelled) and job.cancelled_in.startswith("Direct light")
+    assert job.process.returncode == 0  # it stopped by itself, not killed after the grace time
+    assert dask_cluster.texel_tasks() == []
