@@ -23,7 +23,7 @@ import sys
 import tempfile
 import time
 import zipfile
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from typing import Callable, Iterator
 
 from .settings import BakeCancelled
@@ -43,6 +43,10 @@ _LOCAL = re.compile(r"^local:([0-9]+)$")
 class ClusterError(RuntimeError):
     """The cluster cannot do the bake's work (unreachable, no workers, a worker without what the
     engine needs, a task that failed); the message is one line."""
+
+
+def _one_line(error: BaseException) -> str:
+    return f"{type(error).__name__}: {' '.join(str(error).split())}"
 
 
 def check_address(text: str) -> str:
@@ -138,6 +142,8 @@ class DaskTexelRunner:
 
     def __call__(self, job, chunks: list, progress: Callable[[float], None],
                  should_cancel: Callable[[], bool] | None) -> list:
+        from concurrent.futures import CancelledError
+
         from distributed import as_completed
 
         from .texel_light import light_texels
@@ -165,8 +171,13 @@ class DaskTexelRunner:
                     placement[k] = next(iter(who.get(future.key, ())), "")
                     future.release()  # the result is here: a worker lost later need not redo it
                 progress(len(parts) / max(len(chunks), 1))
+        except (OSError, CancelledError):  # distributed's CommClosedError, FuturesCancelledError (a list of every task)
+            if client.status == "running":
+                raise
+            raise ClusterError(f"lost the connection to the Dask scheduler at {self.address} during the bake") from None
         finally:
-            client.cancel(futures + [shipped], force=True)  # a cancel or a failure stops the rest
+            with suppress(Exception):  # a cancel or a failure stops the rest (nothing to stop without a scheduler)
+                client.cancel(futures + [shipped], force=True)
         self.placement = [placement[k] for k in range(len(chunks))]
         return [parts[k] for k in range(len(chunks))]
 
@@ -178,12 +189,16 @@ class DaskTexelRunner:
             except OSError as error:  # distributed's CommClosedError: a worker went away
                 if attempt == SHIP_ATTEMPTS - 1:
                     raise ClusterError(f"cannot send the scene to the workers of the cluster at {self.address}: "
-                                       f"{' '.join(str(error).split())}") from None
+                                       f"{_one_line(error)}") from None
                 time.sleep(1.0)
 
     def _result(self, future, count: int):
+        from concurrent.futures import CancelledError
+
         try:
             light = future.result()
+        except CancelledError:  # distributed's FutureCancelledError: the scheduler dropped the task
+            raise ClusterError(f"the cluster at {self.address} dropped the bake's tasks (its scheduler went away?)") from None
         except Exception as error:  # noqa: BLE001 - a task's failure, as one line
             from distributed import KilledWorker
 
@@ -191,7 +206,7 @@ class DaskTexelRunner:
                 raise ClusterError(f"the workers of the cluster at {self.address} kept dying while lighting texels "
                                    "(each one running that task was lost)") from None
             raise ClusterError(f"a worker of the cluster at {self.address} failed lighting texels: "
-                               f"{type(error).__name__}: {' '.join(str(error).split())}") from None
+                               f"{_one_line(error)}") from None
         if len(light.direct) != count:
             raise ClusterError(f"a worker of the cluster at {self.address} returned {len(light.direct)} texels of {count}")
         return light
@@ -207,7 +222,7 @@ def _check_workers(client, address: str) -> None:
         found = client.run(environment)
     except Exception as error:  # noqa: BLE001 - the engine's code did not load on some worker
         raise ClusterError(f"a worker of the cluster at {address} cannot load the engine: "
-                           f"{type(error).__name__}: {' '.join(str(error).split())}") from None
+                           f"{_one_line(error)}") from None
     python = "%d.%d" % sys.version_info[:2]
     for worker, seen in sorted(found.items()):
         if seen["missing"]:
@@ -251,7 +266,8 @@ def texel_runner(address: str | None) -> Iterator[DaskTexelRunner | None]:
 
     from distributed import Client, LocalCluster
 
-    for name in ("distributed", "tornado", "asyncio"):  # their warnings about a lost worker or a closed comm
+    # Their messages about a lost worker or a closed connection: the bake's outcome says what matters, in one line.
+    for name in [n for n in logging.root.manager.loggerDict if n.split(".")[0] in ("distributed", "tornado", "asyncio")]:
         logging.getLogger(name).setLevel(logging.CRITICAL)
     local = None
     try:
@@ -264,7 +280,7 @@ def texel_runner(address: str | None) -> Iterator[DaskTexelRunner | None]:
     except (OSError, TimeoutError) as error:
         if local is not None:
             local.close()
-        raise ClusterError(f"cannot reach the Dask scheduler at {address}: {' '.join(str(error).split())}") from None
+        raise ClusterError(f"cannot reach the Dask scheduler at {address}: {_one_line(error)}") from None
     try:
         _ship_engine(client, scheduler=local is None)
         _check_workers(client, address)

@@ -212,3 +212,17 @@ def test_a_cancel_from_the_panel_stops_the_remote_work(dask_cluster):
     assert isinstance(job.error, BakeCancelled) and job.cancelled_in.startswith("Direct light")
     assert job.process.returncode == 0  # it stopped by itself, not killed after the grace time
     assert dask_cluster.texel_tasks() == []
+
+
+def test_the_scheduler_lost_mid_bake_is_one_line(dask_cluster, small_chunks):
+    dask_cluster.add_workers(1)
+    scheduler = dask_cluster.processes[0]
+
+    def progress(p) -> None:
+        if p.detail == "direct light" and scheduler.poll() is None:  # a first task has ended
+            os.kill(scheduler.pid, signal.SIGKILL)
+
+    with pytest.raises(cluster.ClusterError, match="lost the connection to the Dask scheduler") as caught:
+        with cluster.texel_runner(dask_cluster.address) as runner:
+            bake(cornell_box(), SETTINGS, texel_runner=runner, progress=progress)
+    assert "\n" not in str(caught.value)
