@@ -30,8 +30,8 @@ from .settings import BakeCancelled
 
 CONNECT_SECONDS = 5.0  # how long to try to reach the scheduler
 WORKERS_SECONDS = 30.0  # how long to wait for a first worker (a local cluster's start included)
-POLL_SECONDS = 0.1
-SHIP_ATTEMPTS = 3  # tries at scattering the job while workers go away  # how often the bake looks at its tasks and its cancel
+POLL_SECONDS = 0.1  # how often the bake looks at its tasks and its cancel
+SHIP_ATTEMPTS = 3  # tries at scattering the job while workers go away
 MAX_LOCAL_WORKERS = 64
 WORKER_NEEDS = ("numpy", "embreex", "xatlas")
 INSTALL_HINT = "pip install -r requirements-cluster.txt"
