@@ -69,7 +69,7 @@ class BakeJob:
         """In the thread reading the bake's process: the preview made ready to draw."""
         began = time.perf_counter()
         if self._surfaces is None:
-            self._surfaces = preview.Surfaces.of(self.read.scene)
+            self._surfaces = preview.Surfaces.of(self.read.scene, self.settings.store)
         self.frame = preview.make_frame(self._surfaces, shown.lightmaps, shown.phase, shown.number, self.frame)
         self.preview_seconds += time.perf_counter() - began
 

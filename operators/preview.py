@@ -8,9 +8,16 @@ started) textured with each preview lightmap, in every shading mode. It is dropp
 (finished, cancelled, failed, file closed, add-on disabled).
 
 Frames are made off Blender's main thread (`make_frame`, in the thread that reads the bake's
-process): each preview lightmap grown past its charts (so filtering never pulls in black) and
-turned into display values. The main thread only swaps the frame in; the draw handler uploads it
-once (`_draw`, only in a window: there is no GPU in background mode).
+process): each preview lightmap grown past its charts (so filtering never pulls in black). The main
+thread only swaps the frame in; the draw handler uploads it once (`_draw`, only in a window: there
+is no GPU in background mode).
+
+What it draws is what the baked material will show: a lightmap that stores the light arriving
+(irradiance / pi) is multiplied by each face's diffuse albedo and the face's own emitted radiance is
+added, as the baked material does (wiring.py); a texture's albedo is its face's mean colour here. The
+result is clipped to [0, 1] and written as scene-linear: the viewport's overlay buffer is sRGB-encoded,
+so the GPU applies the display curve (checked in a Blender 4.3 window: a texel of 0.5 shows as 185 of
+255). The scene's view transform is not applied, so the preview matches the bake under "Standard".
 """
 from __future__ import annotations
 
@@ -30,32 +37,46 @@ DEPTH_NUDGE = 1e-3
 @dataclass
 class Surfaces:
     """The baked surfaces as the preview draws them: per engine surface, its triangles' corners in
-    world space (3T, 3) float32 and, to index the lightmap UVs per triangle corner, each triangle's
-    patch and corner slots."""
+    world space (3T, 3) float32; what the material makes of a texel at each corner, radiance =
+    albedo x texel + emission, both (3T, 3) float32; and, to index the lightmap UVs per triangle
+    corner, each triangle's patch and corner slots."""
 
     corners: list[np.ndarray]
+    albedo: list[np.ndarray]
+    emission: list[np.ndarray]
     patch_of_tri: list[np.ndarray]
     slots: list[np.ndarray]
 
     @staticmethod
-    def of(scene) -> "Surfaces":
-        corners, patches, slots = [], [], []
+    def of(scene, store: str = "irradiance") -> "Surfaces":
+        """`store` as the bake's settings say: "irradiance" (the material multiplies by the albedo and
+        adds the emission) or "radiosity" (the texel is the face's radiance already)."""
+        corners, albedo, emission, patches, slots = [], [], [], [], []
         for surface in scene.surfaces:
             tris, patch_of_tri = surface.triangles()
+            corner_patch = np.repeat(patch_of_tri, 3)
             corners.append(np.ascontiguousarray(surface.positions[tris].reshape(-1, 3), dtype=np.float32))
+            if store == "irradiance":
+                albedo.append(np.ascontiguousarray(surface.reflectance[corner_patch], dtype=np.float32))
+                emission.append(np.ascontiguousarray(surface.emission[corner_patch] / np.pi, dtype=np.float32))
+            else:
+                albedo.append(np.ones((len(corner_patch), 3), dtype=np.float32))
+                emission.append(np.zeros((len(corner_patch), 3), dtype=np.float32))
             patches.append(patch_of_tri)
             slots.append(surface.triangle_corner_slots())
-        return Surfaces(corners, patches, slots)
+        return Surfaces(corners, albedo, emission, patches, slots)
 
 
 @dataclass
 class Layer:
-    """One surface of a frame (`surface`: its index in the engine scene): triangle corners and their
-    lightmap UVs (3T, 2), and the lightmap as display RGBA, rows from the bottom, (height * width * 4)
-    float32."""
+    """One surface of a frame (`surface`: its index in the engine scene): triangle corners, their
+    albedo and emission (Surfaces) and lightmap UVs (3T, 2), and the lightmap as scene-linear RGBA
+    (alpha: covered), rows from the bottom, (height * width * 4) float32."""
 
     surface: int
     corners: np.ndarray
+    albedo: np.ndarray
+    emission: np.ndarray
     uv: np.ndarray
     pixels: np.ndarray
     width: int
@@ -69,10 +90,30 @@ class Frame:
     number: int
 
 
-def display_values(radiance: np.ndarray) -> np.ndarray:
-    """Scene-linear radiance to display values: clipped to [0, 1], then the sRGB transfer curve."""
-    linear = np.clip(np.nan_to_num(radiance, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
-    return np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * linear ** (1 / 2.4) - 0.055)
+# The largest texel value kept: a half float holds up to 65504, and albedo x texel clips at 1 anyway.
+TEXEL_MAX = 1e4
+# The preview's shader: a texel of light x the corner's albedo + its emission, clipped, scene-linear.
+VERTEX_SOURCE = """
+void main()
+{
+  uv_interp = texCoord;
+  albedo_interp = albedo;
+  emission_interp = emission;
+  gl_Position = ModelViewProjectionMatrix * vec4(pos, 1.0);
+}
+"""
+FRAGMENT_SOURCE = """
+void main()
+{
+  vec4 texel = texture(image, uv_interp);
+  fragColor = vec4(clamp(albedo_interp * texel.rgb + emission_interp, 0.0, 1.0), texel.a);
+}
+"""
+
+
+def texel_values(light: np.ndarray) -> np.ndarray:
+    """A lightmap's texels as the preview's texture holds them: finite, non-negative, at most TEXEL_MAX."""
+    return np.clip(np.nan_to_num(light, nan=0.0, posinf=TEXEL_MAX, neginf=0.0), 0.0, TEXEL_MAX)
 
 
 def make_frame(surfaces: Surfaces, lightmaps: list, phase: str, number: int, previous: Frame | None = None) -> Frame:
@@ -91,9 +132,10 @@ def make_frame(surfaces: Surfaces, lightmaps: list, phase: str, number: int, pre
         pixels = lightmap.pixels
         image, covered = dilate(pixels[..., :3], pixels[..., 3] > 0, GROW_TEXELS)
         rgba = np.empty(image.shape[:2] + (4,), dtype=np.float32)
-        rgba[..., :3] = display_values(image)
+        rgba[..., :3] = texel_values(image)
         rgba[..., 3] = covered
-        layers.append(Layer(index, corners, uv, rgba.ravel(), lightmap.width, lightmap.height))
+        layers.append(Layer(index, corners, surfaces.albedo[index], surfaces.emission[index], uv, rgba.ravel(),
+                            lightmap.width, lightmap.height))
     return Frame(layers, phase, number)
 
 
@@ -127,22 +169,46 @@ def _redraw() -> None:
                 area.tag_redraw()
 
 
+def _shader():
+    import gpu
+
+    shader = _gpu.get("shader")
+    if shader is None:
+        interface = gpu.types.GPUStageInterfaceInfo("radiosity_preview_interface")
+        interface.smooth("VEC2", "uv_interp")
+        interface.smooth("VEC3", "albedo_interp")
+        interface.smooth("VEC3", "emission_interp")
+        info = gpu.types.GPUShaderCreateInfo()
+        info.push_constant("MAT4", "ModelViewProjectionMatrix")
+        info.sampler(0, "FLOAT_2D", "image")
+        for slot, (kind, name) in enumerate((("VEC3", "pos"), ("VEC2", "texCoord"), ("VEC3", "albedo"),
+                                             ("VEC3", "emission"))):
+            info.vertex_in(slot, kind, name)
+        info.vertex_out(interface)
+        info.fragment_out(0, "VEC4", "fragColor")
+        info.vertex_source(VERTEX_SOURCE)
+        info.fragment_source(FRAGMENT_SOURCE)
+        shader = _gpu["shader"] = gpu.shader.create_from_info(info)
+    return shader
+
+
 def _upload(frame: Frame) -> None:
     """GPU textures and batches for the frame, keeping the batches of layers whose UVs are unchanged."""
     import gpu
     from gpu_extras.batch import batch_for_shader
 
-    shader = gpu.shader.from_builtin("IMAGE")
+    shader = _shader()
     batches = _gpu.get("batches", [])
     kept, textures = [], []
     for layer in frame.layers:
         batch = next((b for corners, uv, b in batches if corners is layer.corners and uv is layer.uv), None)
         if batch is None:
-            batch = batch_for_shader(shader, "TRIS", {"pos": layer.corners, "texCoord": layer.uv})
+            batch = batch_for_shader(shader, "TRIS", {"pos": layer.corners, "texCoord": layer.uv,
+                                                      "albedo": layer.albedo, "emission": layer.emission})
         kept.append((layer.corners, layer.uv, batch))
         data = gpu.types.Buffer("FLOAT", layer.pixels.size, layer.pixels)
         textures.append((gpu.types.GPUTexture((layer.width, layer.height), format="RGBA16F", data=data), batch))
-    _gpu.update(number=frame.number, batches=kept, layers=textures, shader=shader)
+    _gpu.update(number=frame.number, batches=kept, layers=textures)
 
 
 def _draw() -> None:

@@ -105,6 +105,29 @@ def test_previews_show_the_direct_light_first_then_the_bounces(watched_bake):
         assert layer.pixels.dtype == np.float32 and np.isfinite(layer.pixels).all()
 
 
+def test_previews_shade_as_the_baked_material(watched_bake):
+    """A texel of light arriving shows times the face's albedo plus its own emission, as the material
+    shows it: the red wall's albedo is red, the lamp glows (it would draw black on light alone)."""
+    watched = watched_bake
+    surfaces = watched.job.read.scene.surfaces
+    names = [s.name for s in surfaces]
+    assert watched.job.settings.store == "irradiance"
+    layers = {names[layer.surface]: layer for layer in watched.frames[0].layers}
+    for name in ("Left Wall", "Light"):
+        layer, surface = layers[name], surfaces[names.index(name)]
+        _, patch_of_tri = surface.triangles()
+        np.testing.assert_allclose(layer.albedo, np.repeat(surface.reflectance[patch_of_tri], 3, axis=0), rtol=1e-6)
+        np.testing.assert_allclose(layer.emission, np.repeat(surface.emission[patch_of_tri], 3, axis=0) / np.pi,
+                                   rtol=1e-6)
+        assert layer.albedo.shape == layer.emission.shape == layer.corners.shape
+    red = layers["Left Wall"].albedo
+    assert np.all(red[:, 0] > 2 * red[:, 1])
+    assert layers["Light"].emission.min() > 0 and layers["Left Wall"].emission.max() == 0
+    preview = sys.modules[f"{MODULE}.operators.preview"]
+    as_is = preview.Surfaces.of(watched.job.read.scene, "radiosity")  # the texel is the radiance already
+    assert all(np.all(a == 1) for a in as_is.albedo) and all(np.all(e == 0) for e in as_is.emission)
+
+
 def _mean_brightness(watched, frame, name: str) -> float:
     index = [s.name for s in watched.job.read.scene.surfaces].index(name)
     layer = next(layer for layer in frame.layers if layer.surface == index)
@@ -119,7 +142,7 @@ def test_each_preview_adds_light_to_the_one_before(watched_bake):
     names = [s.name for s in watched.job.read.scene.surfaces]
     for name in ("Floor", "Ceiling", "Back Wall", "Tall Block"):
         final = watched.job.result.lightmaps[names.index(name)].pixels
-        shown = preview.display_values(final[..., :3])[final[..., 3] > 0].mean()
+        shown = preview.texel_values(final[..., :3])[final[..., 3] > 0].mean()
         assert shown > _mean_brightness(watched, watched.frames[0], name) + 0.02, name
     # 2% for the iterates' wobble and the direct light's ray noise
     for before, after in zip(watched.frames, watched.frames[1:]):
