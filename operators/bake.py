@@ -243,11 +243,17 @@ def _prepare(context: bpy.types.Context, operator: bpy.types.Operator, previews:
                    previews=previews, began=began)
 
 
-def _redraw(context: bpy.types.Context) -> None:
+def _redraw(context: bpy.types.Context, region_type: str | None = None) -> None:
+    """Redraw the 3D viewports, or only their regions of this type ("UI": the sidebar)."""
     screen = context.window.screen if context.window else None
     for area in (screen.areas if screen else []):
-        if area.type == "VIEW_3D":
+        if area.type != "VIEW_3D":
+            continue
+        if region_type is None:
             area.tag_redraw()
+        for region in area.regions if region_type is not None else ():
+            if region.type == region_type:
+                region.tag_redraw()
 
 
 class RADIOSITY_OT_bake(bpy.types.Operator):
@@ -306,9 +312,9 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             frame = job.frame
             if frame is not None and frame.number != self._shown:
                 self._shown = frame.number
-                preview.show(frame)
+                preview.show(frame)  # redraws the viewports
             context.workspace.status_text_set(job.status())
-            _redraw(context)
+            _redraw(context, "UI")  # the bar: the viewport itself redraws only for a new preview
             return {"RUNNING_MODAL"}
         self._end(context)
         outcome = _finish(context, job, self)
