@@ -211,27 +211,31 @@ def _upload(frame: Frame) -> None:
     _gpu.update(number=frame.number, batches=kept, layers=textures)
 
 
+def towards_eye(share: float = DEPTH_NUDGE):
+    """In a viewport's draw handler: the view-space matrix that moves what is drawn this share of
+    the way towards the eye, so that it wins the depth test against the surface it lies on."""
+    from mathutils import Matrix
+
+    region = bpy.context.region_data
+    if region is None or region.is_perspective:
+        return Matrix.Diagonal((1 - share, 1 - share, 1 - share, 1))
+    return Matrix.Translation((0.0, 0.0, share * bpy.context.space_data.clip_end))
+
+
 def _draw() -> None:
     frame = _frame
     if frame is None or not frame.layers:
         return
     import gpu
-    from mathutils import Matrix
 
     if _gpu.get("number") != frame.number:
         _upload(frame)
-    region = bpy.context.region_data
-    view = gpu.matrix.get_model_view_matrix()
-    if region is None or region.is_perspective:
-        nudge = Matrix.Diagonal((1 - DEPTH_NUDGE, 1 - DEPTH_NUDGE, 1 - DEPTH_NUDGE, 1))
-    else:
-        nudge = Matrix.Translation((0.0, 0.0, DEPTH_NUDGE * bpy.context.space_data.clip_end))
     shader = _gpu["shader"]
     gpu.state.depth_test_set("LESS_EQUAL")  # against the meshes' own depth: what they hide stays hidden
     gpu.state.depth_mask_set(False)
     gpu.state.blend_set("ALPHA")
     with gpu.matrix.push_pop():
-        gpu.matrix.load_matrix(nudge @ view)
+        gpu.matrix.load_matrix(towards_eye() @ gpu.matrix.get_model_view_matrix())
         for texture, batch in _gpu["layers"]:
             shader.bind()
             shader.uniform_sampler("image", texture)

@@ -10,7 +10,7 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty
 
-from . import names
+from . import names, preview
 
 _points: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # scene name -> (positions, RGBA colours)
 _handle = None
@@ -19,6 +19,15 @@ _batch_cache: dict[str, object] = {}
 # The points' exposure: this percentile of the reflecting points' brightness shows as white.
 WHITE_PERCENTILE = 95.0
 DISPLAY_GAMMA = 2.2
+# Each point is a dot of POINT_PX in its colour inside a dark ring RING_PX wide, so that it shows on a
+# surface lit as brightly as itself; both are drawn POINT_NUDGE of the way towards the eye
+# (preview.towards_eye), or the surface they lie on would hide them: a point sprite has the depth of
+# its centre, so on a wall seen at a grazing angle the wall is nearer than half the sprite unless the
+# nudge covers the wall's depth across the sprite.
+POINT_NUDGE = 1e-2
+POINT_PX = 5.0
+RING_PX = 1.0
+RING_COLOUR = (0.0, 0.0, 0.0, 1.0)
 
 
 def has_bake(scene: bpy.types.Scene) -> bool:
@@ -62,6 +71,17 @@ def store_points(scene: bpy.types.Scene, result, model=None) -> None:
     _points[scene.name] = (np.asarray(result.vpl_positions, dtype=np.float32).reshape(-1, 3), colours)
 
 
+def _point_shader(kind: str):
+    """Blender's built-in shader for round points of this kind, or, where there is none (4.3 has
+    none), its plain one, which draws square points."""
+    import gpu
+
+    try:
+        return gpu.shader.from_builtin(f"POINT_{kind}")
+    except ValueError:
+        return gpu.shader.from_builtin(kind)
+
+
 def _draw() -> None:
     context = bpy.context
     scene = context.scene
@@ -71,18 +91,22 @@ def _draw() -> None:
     import gpu
     from gpu_extras.batch import batch_for_shader
 
-    batch = _batch_cache.get(scene.name)
-    try:
-        shader = gpu.shader.from_builtin("POINT_FLAT_COLOR")
-    except (ValueError, TypeError):  # older name
-        shader = gpu.shader.from_builtin("FLAT_COLOR")
-    if batch is None:
+    coloured, dark = _point_shader("FLAT_COLOR"), _point_shader("UNIFORM_COLOR")
+    batches = _batch_cache.get(scene.name)
+    if batches is None:
         positions, colours = _points[scene.name]
-        batch = batch_for_shader(shader, "POINTS", {"pos": positions, "color": colours})
-        _batch_cache[scene.name] = batch
-    gpu.state.point_size_set(5.0)
+        batches = _batch_cache[scene.name] = (batch_for_shader(dark, "POINTS", {"pos": positions}),
+                                              batch_for_shader(coloured, "POINTS", {"pos": positions, "color": colours}))
+    ring, dots = batches
     gpu.state.depth_test_set("LESS_EQUAL")
-    batch.draw(shader)
+    with gpu.matrix.push_pop():
+        gpu.matrix.load_matrix(preview.towards_eye(POINT_NUDGE) @ gpu.matrix.get_model_view_matrix())
+        gpu.state.point_size_set(POINT_PX + 2 * RING_PX)
+        dark.uniform_float("color", RING_COLOUR)
+        ring.draw(dark)
+        gpu.state.point_size_set(POINT_PX)
+        dots.draw(coloured)
+    gpu.state.point_size_set(1.0)
     gpu.state.depth_test_set("NONE")
 
 
