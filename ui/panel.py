@@ -36,7 +36,8 @@ EFFECT_LABELS = {
 # How the solve ran (BakeReport.solve_method), in the panel's words.
 SOLVER_LABELS = {"accelerated": "full matrix", "hierarchical": "clustered", "southwell": "shooting"}
 # Terms of art in the report's free text (effect reasons, notes) and the panel's words for them.
-ARTIST_WORDS = (("VPLs", "points"), ("VPL", "point"), ("unshot light", "light not yet bounced"), ("residual", "error bound"))
+ARTIST_WORDS = (("VPLs", "points"), ("VPL", "point"), ("unshot light", "light not yet bounced"), ("residual", "error bound"),
+                ("diffuse albedo", "diffuse colour"))
 
 
 def _length(context: bpy.types.Context, value: float) -> str:
