@@ -30,6 +30,7 @@ from .scene_io import SceneRead, read_scene
 log = logging.getLogger(__name__)
 
 TICK_SECONDS = 0.1  # how often the modal operator looks at the running bake
+ESTIMATING = "estimating"  # the time left before the bake can tell it
 # Called with each engine Progress of every bake, in whichever thread receives it (scripts/bake_worker.py
 # writes the headless progress from here).
 progress_listeners: list[Callable[[engine.Progress], None]] = []
@@ -135,15 +136,16 @@ class BakeJob:
         """The bar's text (phase and share done) and the time left, in the panel's words."""
         p = self.latest
         if p is None:
-            return "Preparing 0%", "estimating"
-        left = duration(p.seconds_left) if p.seconds_left is not None else "estimating"
+            return "Preparing 0%", ESTIMATING
+        left = duration(p.seconds_left) if p.seconds_left is not None else ESTIMATING
         return f"{p.phase} {100 * p.fraction:.0f}%", left
 
     def status(self) -> str:
         """The status bar's line: what the panel shows, with the time spent and how to cancel."""
         bar, left = self.words()
         spent = duration(time.monotonic() - self.started, about=False)
-        return f"Radiosity: {bar}, {left} left ({spent} spent)  Esc to cancel"
+        left = "estimating the time left" if left == ESTIMATING else f"{left} left"
+        return f"Radiosity: {bar}, {left} ({spent} spent)  Esc to cancel"
 
 
 def _error_text(error: BaseException) -> str:

@@ -368,7 +368,9 @@ def test_the_progress_line_fits(extension):
                     assert bar == f"{phase} {100 * fraction:.0f}%"
                     words = job.words()
                     assert ("Time Left", words[1]) in pairs(layout)
-                    assert f"{bar}, {words[1]} left" in job.status()  # the status bar says the same
+                    # the status bar says the same
+                    left = "estimating the time left" if left is None else f"{words[1]} left"
+                    assert f"{bar}, {left} (" in job.status()
                     shown.append(words[1])
     finally:
         bake_module.BakeJob.current, props.is_baking = None, False
