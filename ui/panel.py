@@ -37,7 +37,7 @@ EFFECT_LABELS = {
 SOLVER_LABELS = {"accelerated": "full matrix", "hierarchical": "clustered", "southwell": "shooting"}
 # Terms of art in the report's free text (effect reasons, notes) and the panel's words for them.
 ARTIST_WORDS = (("VPLs", "points"), ("VPL", "point"), ("unshot light", "light not yet bounced"), ("residual", "error bound"),
-                ("diffuse albedo", "diffuse colour"))
+                ("diffuse albedo", "diffuse colour"), ("patches", "faces"), ("patch", "face"))
 
 
 def _length(context: bpy.types.Context, value: float) -> str:

@@ -46,7 +46,7 @@ ENGLISH = "Use Material Preview or Rendered shading; the quick brown fox jumps o
 
 # Terms of art that belong in tooltips, never on the panel.
 JARGON = ("VPL", "gather", "factor matrix", "residual", "GMRES", "Southwell", "form factor", "unshot", "radiosity point",
-          "albedo")
+          "albedo", "patch")
 
 PANEL_IDS = ("RADIOSITY_PT_bake", "RADIOSITY_PT_options", "RADIOSITY_PT_view", "RADIOSITY_PT_report",
              "RADIOSITY_PT_report_details")
