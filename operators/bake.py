@@ -31,6 +31,7 @@ from .scene_io import SceneRead, read_scene
 log = logging.getLogger(__name__)
 
 TICK_SECONDS = 0.1  # how often the modal operator looks at the running bake
+ESTIMATING = "estimating"  # the time left before the bake can tell it
 # Called with each engine Progress of every bake, in whichever thread receives it (scripts/bake_worker.py
 # writes the headless progress from here).
 progress_listeners: list[Callable[[engine.Progress], None]] = []
@@ -71,7 +72,7 @@ class BakeJob:
         """In the thread reading the bake's process: the preview made ready to draw."""
         began = time.perf_counter()
         if self._surfaces is None:
-            self._surfaces = preview.Surfaces.of(self.read.scene)
+            self._surfaces = preview.Surfaces.of(self.read.scene, self.settings.store)
         self.frame = preview.make_frame(self._surfaces, shown.lightmaps, shown.phase, shown.number, self.frame)
         self.preview_seconds += time.perf_counter() - began
 
@@ -138,15 +139,16 @@ class BakeJob:
         """The bar's text (phase and share done) and the time left, in the panel's words."""
         p = self.latest
         if p is None:
-            return "Preparing 0%", "estimating"
-        left = duration(p.seconds_left) if p.seconds_left is not None else "estimating"
+            return "Preparing 0%", ESTIMATING
+        left = duration(p.seconds_left) if p.seconds_left is not None else ESTIMATING
         return f"{p.phase} {100 * p.fraction:.0f}%", left
 
     def status(self) -> str:
         """The status bar's line: what the panel shows, with the time spent and how to cancel."""
         bar, left = self.words()
         spent = duration(time.monotonic() - self.started, about=False)
-        return f"Radiosity: {bar}, {left} left ({spent} spent)  Esc to cancel"
+        left = "estimating the time left" if left == ESTIMATING else f"{left} left"
+        return f"Radiosity: {bar}, {left} ({spent} spent)  Esc to cancel"
 
 
 def _error_text(error: BaseException) -> str:
@@ -247,11 +249,17 @@ def _prepare(context: bpy.types.Context, operator: bpy.types.Operator, previews:
                    previews=previews, began=began, cluster=cluster)
 
 
-def _redraw(context: bpy.types.Context) -> None:
+def _redraw(context: bpy.types.Context, region_type: str | None = None) -> None:
+    """Redraw the 3D viewports, or only their regions of this type ("UI": the sidebar)."""
     screen = context.window.screen if context.window else None
     for area in (screen.areas if screen else []):
-        if area.type == "VIEW_3D":
+        if area.type != "VIEW_3D":
+            continue
+        if region_type is None:
             area.tag_redraw()
+        for region in area.regions if region_type is not None else ():
+            if region.type == region_type:
+                region.tag_redraw()
 
 
 class RADIOSITY_OT_bake(bpy.types.Operator):
@@ -310,9 +318,9 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             frame = job.frame
             if frame is not None and frame.number != self._shown:
                 self._shown = frame.number
-                preview.show(frame)
+                preview.show(frame)  # redraws the viewports
             context.workspace.status_text_set(job.status())
-            _redraw(context)
+            _redraw(context, "UI")  # the bar: the viewport itself redraws only for a new preview
             return {"RUNNING_MODAL"}
         self._end(context)
         outcome = _finish(context, job, self)
