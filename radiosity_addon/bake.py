@@ -308,7 +308,8 @@ def bake(
         back = vpls.surface >= baked_surfaces
         faces = len(np.unique(np.stack([vpls.surface[back], vpls.patch[back]], axis=1), axis=0)) if back.any() else 0
         if faces:
-            report.notes.append(f"{faces} faces also reflect (or emit) light from their other side, as in Cycles")
+            report.notes.append("1 face also reflects (or emits) light from its other side, as in Cycles" if faces == 1 else
+                                f"{faces} faces also reflect (or emit) light from their other side, as in Cycles")
     vpls = share_coincident(vpls, RAY_OFFSET * diagonal)
     vpls, unreachable = _drop_unreachable(scene, vpls, settings.unreachable)
     report.vpl_count = len(vpls)
