@@ -432,10 +432,11 @@ def bake(
         emission,
         rule,
         interreflection=effects["interreflection"].enabled,
-        progress=lambda shots, residual: tracker.tell(0.5 + 0.5 * np.log(max(residual, 1e-12)) / np.log(threshold), "gathers", residual),
+        progress=lambda shots, residual: tracker.tell(tracker.assembly_share + (1 - tracker.assembly_share)
+                                                      * np.log(max(residual, 1e-12)) / np.log(threshold), "gathers", residual),
         should_cancel=should_cancel,
         direct=reflected_direct,
-        assembly_progress=lambda done: tracker.tell(0.5 * done, f"form factors {100 * done:.0f}%"),
+        assembly_progress=lambda done: tracker.tell(tracker.assembly_share * done, f"form factors {100 * done:.0f}%"),
         on_iterate=on_iterate,
     )
     if not two_level and "before the first bounce" in result.stop_reason:

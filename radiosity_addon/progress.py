@@ -63,6 +63,7 @@ class Tracker:
         self.fraction = 0.0
         self.residual = 1.0
         self.planned_at: tuple[float, float] | None = None  # (time, fraction) when the plan was made
+        self.assembly_share = 0.5  # of the Bounces phase: building the factors, before the gathers
 
     def plan(self, direct: float, assembly: float, solve: float, write: float) -> None:
         """Share the rest of the bar by the expected seconds of each later phase."""
@@ -70,6 +71,7 @@ class Tracker:
         remaining = 1.0 - self.fraction
         if rest <= 0:
             rest, direct, assembly, solve, write = 1.0, 0.0, 0.0, 0.0, 1.0
+        self.assembly_share = assembly / (assembly + solve) if assembly + solve > 0 else 0.5
         self.shares = {PHASES[0]: self.fraction, PHASES[1]: remaining * direct / rest,
                        PHASES[2]: remaining * (assembly + solve) / rest, PHASES[3]: remaining * write / rest}
         self.planned_at = (time.perf_counter(), self.fraction)
