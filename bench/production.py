@@ -25,7 +25,9 @@ child's maximum resident set (resource.getrusage); medians of 3 runs where a run
    the reference's mean. Cycles' own error at a sample count is measured against the reference where it
    has fewer samples than the reference, and from its seed pairs (it is unbiased, so its error is its
    noise) everywhere, which also makes the reference pair itself a Cycles point. Pareto fronts of (time,
-   error) as bench/accuracy_study.py draws them give each side's time at each error level. 1M texels:
+   error) as bench/accuracy_study.py draws them give each side's time at each error level; the speed
+   targets take the worst ratio over the levels from 5% down that our front reaches (`level_ratios`:
+   where our fastest bake already beats a level, its time and the ratio are upper bounds). 1M texels:
    Cycles' time is extrapolated as t = a + b x texels x samples (least squares over every Cycles bake of
    this run, relative residuals) with the samples the error needs from the noise law sigma = c / sqrt(spp),
    c measured at 1M from a low-sample seed pair, which is also the reference our 1M error is measured
@@ -84,6 +86,9 @@ QUICK = dict(FULL, runs=1, cornell_texel_sizes=[0.08, 0.04, 0.02], cornell_spaci
                       {"name": "4k", "texel_size": 0.07, "ours": [[0.28, 1e-3]], "ref_spp": 8, "cycles": {}, "all_texels": False, "extrapolate": True}],
              ray_cases=[["cornell", 0.04, 0.2], ["office", 0.2, 1.0]], profile_case=["cornell", 0.04, 0.2])
 LEVELS = [0.2, 0.1, 0.05, 0.03, 0.02, 0.015, 0.01, 0.007, 0.005]  # error levels of the tables (relative RMSE)
+# The levels the speed targets hold at: a lightmap is baked to a texel RMSE of 5% or finer (coarser
+# levels show as noise, and Cycles reaches them with a handful of samples).
+TARGET_LEVELS = [level for level in LEVELS if level <= 0.05]
 TARGETS = {"seconds_1m": 180.0, "peak_bytes_1m": 4e9, "bytes_per_texel": 4096.0, "time_4n_over_n": 4.6,
            "ratio_10k": 0.5, "ratio_250k": 0.1}
 
@@ -508,14 +513,31 @@ def derive(data: dict) -> dict:
         step = max(data["scaling_steps"], key=lambda s: s["time_4n_over_n"])
         targets["largest time(4N)/time(N) <= 4.6"] = [step["time_4n_over_n"], step["time_4n_over_n"] <= TARGETS["time_4n_over_n"]]
     for comp, goal in zip(data["compare"], (TARGETS["ratio_10k"], TARGETS["ratio_250k"], TARGETS["ratio_250k"])):
-        measured = [e["ours_over_cycles"] for e in comp["table"] if e["ours_over_cycles"] is not None and not (e["ours_bound"] or e["cycles_bound"])]
-        modelled = [e["ours_over_cycles_model"] for e in comp["table"] if e["ours_over_cycles_model"] is not None and not e["ours_bound"]]
-        key = "measured" if measured and not comp["extrapolate"] else "Cycles by the model"
-        ratios = measured if key == "measured" else modelled
-        name = f"{comp['name']}: ours / Cycles at equal fair RMSE <= {goal:g} (worst level, {key})"
-        targets[name] = [max(ratios), max(ratios) <= goal] if ratios else [float("nan"), False]  # nan: no common level
+        comp["ratios"] = level_ratios(comp)
+        worst = max(comp["ratios"], key=lambda r: r["ratio"], default=None)
+        name = (f"{comp['name']}: ours / Cycles at equal fair RMSE <= {goal:g} at every level from "
+                f"{TARGET_LEVELS[0]:.0%} down that ours reaches (worst level)")
+        targets[name] = [worst["ratio"], worst["ratio"] <= goal] if worst else [float("nan"), False]  # nan: no common level
     data["targets"] = targets
     return data
+
+
+def level_ratios(comp: dict) -> list[dict]:
+    """Ours over Cycles at each of TARGET_LEVELS that our front reaches: Cycles' measured time where
+    it was measured to that level (and the size is not extrapolated), else its time by the model.
+    Where our fastest bake already beats the level, its time is an upper bound on ours, and so is
+    the ratio ("ours_bound")."""
+    rows = []
+    for e in comp["table"]:
+        if e["level"] not in TARGET_LEVELS or e["ours_seconds"] is None:
+            continue
+        measured = e["cycles_seconds"] is not None and not e["cycles_bound"] and not comp.get("extrapolate")
+        cycles_seconds = e["cycles_seconds"] if measured else e["cycles_model_seconds"]
+        if cycles_seconds:
+            rows.append({"level": e["level"], "ours_seconds": e["ours_seconds"], "ours_bound": e["ours_bound"],
+                         "cycles_seconds": cycles_seconds, "cycles": "measured" if measured else "model",
+                         "ratio": e["ours_seconds"] / cycles_seconds})
+    return rows
 
 
 def _fmt(seconds, bound=False) -> str:
