@@ -127,14 +127,45 @@ def percentile_of_the_p95_metric() -> int:
 
 
 
+@cache
+def production() -> dict:
+    return json.loads((DOCS / "production.json").read_text())
+
+
+README_LEVELS = (0.05, 0.02, 0.01)  # the error levels of the README's speed table
+
+
+def production_rows() -> list[str]:
+    """The README's speed table: per lightmap size of the production bench, ours and Cycles at each
+    README level our bake reaches (bench/production.py `level_ratios`)."""
+    rows = []
+    for comp in production()["compare"]:
+        for r in comp["ratios"]:
+            if not any(math.isclose(r["level"], wanted) for wanted in README_LEVELS):
+                continue
+            bound = "≤ " if r["ours_bound"] else ""
+            cycles_cell = secs(r["cycles_seconds"]) + (" (extrapolated)" if r["cycles"] == "model" else "")
+            rows.append(f"| {comp['texels_ours']:,} | {level(r['level'])} | {bound}{secs(r['ours_seconds'])} | {cycles_cell} | "
+                        f"{bound}{sig(r['ratio'])} |")
+    return rows
+
+
+PRODUCTION_HEADER = "| Lightmap texels | texel error | this bake | Cycles | this bake / Cycles |\n|---|---|---|---|---|"
+
+
 def readme_claims() -> list[str]:
     manifest = (ROOT / "blender_manifest.toml").read_text()
     major, minor, _ = re.search(r'blender_version_min = "(\d+)\.(\d+)\.(\d+)"', manifest).groups()
     python = re.search(r"python(\d+\.\d+)", (ROOT / ".ci" / "run").read_text()).group(1)
-    claims = [f"For Blender {major}.{minor} or newer", f"You need Python {python} with pip",
-                          f"on a {study_json()['cpus']}-core machine",
-                          f"| {percentile_of_the_p95_metric()}% of texels within |"]
+    rows = production_rows()
+    assert len(rows) >= 6  # three sizes, each at the README's levels it reaches
+    return [f"For Blender {major}.{minor} or newer", f"You need Python {python} with pip",
+            f"on a {production()['cpus']}-core machine", PRODUCTION_HEADER + "\n" + "\n".join(rows)]
 
+
+def preset_claims() -> list[str]:
+    """The quality presets' table and the study's Cycles comparison (docs/accuracy.md)."""
+    claims = [f"| {percentile_of_the_p95_metric()}% of texels within |"]
     fit = preset_fit(study())
     for p in PRESETS:
         measured = fit["presets"][p.key]
@@ -193,7 +224,7 @@ RATIO_ROWS = [
 def accuracy_claims() -> list[str]:
     config = study_json()["config"]
     floors = [float(r["rel_floor"]) for r in references()]
-    claims = [
+    claims = preset_claims() + [
         f"at {config['ref_samples']} samples, twice",
         f"{pct(min(floors))}–{pct(max(floors))} of the mean",
         f"Cycles at {min(config['cycles_samples'])} to {max(config['cycles_samples'])} samples",
