@@ -149,12 +149,12 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
         row.operator(names.CLEAR, icon="TRASH", text="")
 
 
-class RADIOSITY_PT_options(SidebarPanel, bpy.types.Panel):
-    bl_label = "Options"
-    bl_idname = "RADIOSITY_PT_options"
+class SettingsSubPanel(SidebarPanel):
+    """A closed sub-panel of the bake's settings `settings`, locked while a bake runs."""
+
     bl_parent_id = "RADIOSITY_PT_bake"
     bl_options = {"DEFAULT_CLOSED"}
-    bl_description = "What the bake simulates (Auto decides from the scene) and what it saves"
+    settings: tuple[str, ...] = ()
 
     def draw(self, context: bpy.types.Context) -> None:
         props = getattr(context.scene, names.SCENE_PROPERTY)
@@ -163,25 +163,22 @@ class RADIOSITY_PT_options(SidebarPanel, bpy.types.Panel):
         layout.use_property_decorate = False
         column = layout.column()
         column.enabled = not props.is_baking
-        for name in ("visibility", "colour", "interreflection", "unreachable", "store", "save_exr"):
+        for name in self.settings:
             column.prop(props, name)
 
 
-class RADIOSITY_PT_advanced(SidebarPanel, bpy.types.Panel):
+class RADIOSITY_PT_options(SettingsSubPanel, bpy.types.Panel):
+    bl_label = "Options"
+    bl_idname = "RADIOSITY_PT_options"
+    bl_description = "What the bake simulates (Auto decides from the scene) and what it saves"
+    settings = ("visibility", "colour", "interreflection", "unreachable", "store", "save_exr")
+
+
+class RADIOSITY_PT_advanced(SettingsSubPanel, bpy.types.Panel):
     bl_label = "Advanced"
     bl_idname = "RADIOSITY_PT_advanced"
-    bl_parent_id = "RADIOSITY_PT_bake"
-    bl_options = {"DEFAULT_CLOSED"}
     bl_description = "Where the bake runs: this computer, or a Dask cluster"
-
-    def draw(self, context: bpy.types.Context) -> None:
-        props = getattr(context.scene, names.SCENE_PROPERTY)
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        column = layout.column()
-        column.enabled = not props.is_baking
-        column.prop(props, "cluster")
+    settings = ("cluster",)
 
 
 class RADIOSITY_PT_view(SidebarPanel, bpy.types.Panel):
