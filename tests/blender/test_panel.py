@@ -218,7 +218,7 @@ def draw(extension, panel_id: str) -> FakeLayout:
     layout = FakeLayout()
     if hasattr(panel_class, "poll") and not panel_class.poll(bpy.context):
         return layout
-    panel_class.draw(type("Panel", (), {"layout": layout})(), bpy.context)
+    panel_class.draw(type("Panel", (), {"layout": layout, "settings": getattr(panel_class, "settings", ())})(), bpy.context)
     layout.resolve(CONTENT_PX)
     return layout
 
