@@ -24,6 +24,7 @@ import numpy as np
 from .direct import EmitterSet, ReceivingPoints, emitter_irradiance, lamp_irradiance
 from .geometry import tangent_frame
 from .scene import Scene, Surface
+from .texel_light import emitting_faces
 from .visibility import Visibility
 
 PROBES_PER_SIDE = 12  # cosine-distributed rays from each side of each patch ...
@@ -35,7 +36,7 @@ DARKER = 0.1  # ... failing that, a front side lit less than this share of its b
 SKY_PROBES = 4  # rays towards the sky from each point whose direct light is estimated
 DECISION_ROUNDS = 3
 WELD = 1e-7  # corners this close, relative to their surface's size, are one vertex for the sheets
-EMITTER_WORK = 5e7  # points x emitting faces whose direct light is estimated, at most
+EMITTER_WORK = 2e6  # points x emitting faces whose direct light is estimated, at most (the brightest first; ~1 s)
 UNLIT = 1e-3  # ... and one that gets less than this share of it loses to the other side
 ENCLOSED = 0.5  # ... if that side's rays meet geometry at least this often
 BOTH_LIT = 0.2  # a face whose darker side still has this share of the other's light is lit on both
@@ -86,17 +87,14 @@ def _probe_directions(normals: np.ndarray, seed: int, probes: int = PROBES_PER_S
 
 
 def _emitting_faces(scene: Scene, points: int) -> EmitterSet:
-    """The scene's emitting patches as polygons (luminance exitance, both sides where they emit so),
+    """The scene's emitting patches as polygons (luminance of their mean exitance, both sides where they emit so),
     the brightest first and at most as many as keep points x emitters under EMITTER_WORK."""
     polygons, counts, exitance, sides = [], [], [], []
     for surface in scene.surfaces:
-        power = surface.emission @ LUMINANCE
-        emits = np.flatnonzero(power > 0)
-        corners = surface.patch_corners[emits]
-        tri = corners[:, 3] < 0
-        polygons.append(surface.positions[np.where(tri[:, None], np.concatenate([corners[:, :3], corners[:, :1]], axis=1), corners)])
+        emits, xyz, tri, mean = emitting_faces(surface)
+        polygons.append(xyz)
         counts.append(np.where(tri, 3, 4))
-        exitance.append(power[emits])
+        exitance.append(mean @ LUMINANCE)
         sides.append(np.full(len(emits), surface.emission_sides))
     polygons, counts, exitance, sides = (np.concatenate(x) for x in (polygons, counts, exitance, sides))
     vector = 0.5 * np.cross(polygons[:, 2] - polygons[:, 0], polygons[:, 3] - polygons[:, 1])
@@ -130,7 +128,10 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     count = len(centre)
     first = np.cumsum([0] + [s.patch_count for s in scene.surfaces])
     albedo = np.concatenate([s.reflectance @ LUMINANCE for s in scene.surfaces])
-    exitance = np.concatenate([s.emission @ LUMINANCE for s in scene.surfaces])
+    exitance = np.zeros(count)  # each face's mean exitance, its emission texture averaged over it
+    for start, surface in zip(first, scene.surfaces):
+        emitting, _, _, mean = emitting_faces(surface)
+        exitance[start + emitting] = mean @ LUMINANCE
     sides_emitting = np.concatenate([np.full(s.patch_count, s.emission_sides) for s in scene.surfaces])
     live = area > 0
     rows = np.flatnonzero(live)

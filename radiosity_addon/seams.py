@@ -119,6 +119,13 @@ def _bilinear(points: np.ndarray, width: int, height: int) -> tuple[np.ndarray, 
     return ys * width + xs, weights
 
 
+def seam_texels(seams: Seams, width: int, height: int) -> np.ndarray:
+    """Flat indices (y * width + x) of every texel the seams' bilinear reads touch: those `stitch` may move."""
+    if not len(seams):
+        return np.zeros(0, dtype=np.int64)
+    return np.unique(np.concatenate([_bilinear(points, width, height)[0].ravel() for points in (seams.side_a, seams.side_b)]))
+
+
 def seam_mismatch(image: np.ndarray, seams: Seams) -> tuple[np.ndarray, np.ndarray]:
     """(S, C) the bilinear reads of `image` (h, w, C) on side a and on side b of every sample."""
     height, width = image.shape[:2]

@@ -24,7 +24,7 @@ from .materials import vpl_colours
 from .geometry import tangent_frame
 from .receivers import Receivers
 from .sampling import VPLSet
-from .scene import Lamp, Scene
+from .scene import Lamp, Scene, Surface
 from .solver import run_blocks
 from .visibility import Visibility
 
@@ -205,18 +205,10 @@ def emitter_set(scene: Scene, spacing: float) -> EmitterSet:
     and the way they face), and each group shoots as one source."""
     polygons, counts, exitance, sides, centres = [], [], [], [], []
     for surface in scene.surfaces:
-        emits = np.flatnonzero(surface.emission.max(axis=1) > 0)
-        corners = surface.patch_corners[emits]
-        is_tri = corners[:, 3] < 0
-        idx = np.where(is_tri[:, None], np.concatenate([corners[:, :3], corners[:, :1]], axis=1), corners)
-        xyz = surface.positions[idx]
+        emits, xyz, is_tri, mean = emitting_faces(surface)
         polygons.append(xyz)
         counts.append(np.where(is_tri, 3, 4))
         centres.append(np.where(is_tri[:, None], xyz[:, :3].mean(axis=1), xyz.mean(axis=1)))
-        textured = surface.emission_texture[emits] >= 0
-        mean = surface.emission[emits].copy()
-        if textured.any():
-            mean[textured] = _mean_over_faces(surface, emits[textured], xyz[textured], is_tri[textured])
         exitance.append(mean)
         sides.append(np.full(len(emits), surface.emission_sides))
     if not polygons:
@@ -232,6 +224,23 @@ def emitter_set(scene: Scene, spacing: float) -> EmitterSet:
         _, group = np.unique(np.column_stack([cell, normal_bin(normal)]), axis=0, return_inverse=True)
         group = group.reshape(-1)
     return EmitterSet(polygons[keep], counts[keep], exitance[keep], normal, area[keep], sides[keep], group)
+
+
+def emitting_faces(surface: Surface) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The surface's patches that emit: their indices, (n, 4, 3) corners (a triangle's first corner
+    repeated), whether each is a triangle, and (n, 3) mean exitance (an emission texture averaged
+    over the face). A face whose texture is black over it emits nothing and is left out (a glTF
+    emissive map lights a few faces of a mesh whose every face has the emissive factor)."""
+    emits = np.flatnonzero(surface.emission.max(axis=1) > 0)
+    corners = surface.patch_corners[emits]
+    is_tri = corners[:, 3] < 0
+    xyz = surface.positions[np.where(is_tri[:, None], np.concatenate([corners[:, :3], corners[:, :1]], axis=1), corners)]
+    mean = surface.emission[emits].copy()
+    textured = surface.emission_texture[emits] >= 0
+    if textured.any():
+        mean[textured] = _mean_over_faces(surface, emits[textured], xyz[textured], is_tri[textured])
+    lit = mean.max(axis=1) > 0
+    return emits[lit], xyz[lit], is_tri[lit], mean[lit]
 
 
 def _mean_over_faces(surface, patches: np.ndarray, corners: np.ndarray, is_tri: np.ndarray) -> np.ndarray:

@@ -114,11 +114,13 @@ def test_a_smooth_sphere_takes_light_by_its_shading_normals():
     """A 264-face sphere under a sun: each texel facing the sun (away from the terminator, where the
     faceted geometry shadows itself) holds E max(0, n . l) with n its shading normal (the corner
     normals interpolated at the texel's centre, renormalised), as Cycles shades it, not the flat
-    face normal: exact in closed form, so 1e-6 relative. The same sphere without its normals shades
+    face normal: exact in closed form, so 1e-6 relative (texels on a smooth seam, which seams.py
+    stitches to the other side, left out). The same sphere without its normals shades
     flat, and differs from the smooth one by more than 1% on most of those texels."""
     from dataclasses import replace
 
     from radiosity_addon.receivers import texel_receivers
+    from radiosity_addon.seams import find_seams, seam_texels
     from radiosity_addon.settings import BakeSettings
     sphere = smooth_sphere()
     sun = Lamp("sun", "sun", power=3.0, direction=np.array([-0.3, -0.2, -1.0]))
@@ -129,14 +131,19 @@ def test_a_smooth_sphere_takes_light_by_its_shading_normals():
     receivers = texel_receivers(replace(sphere, lightmap_uv=lightmap.uv, lightmap_size=(lightmap.width, lightmap.height)), 0)
     towards = -sun.direction
     facing = receivers.shading @ towards
-    lit = (facing > 0.3) & (receivers.normal @ towards > 0.3)
+    # texels on a smooth seam are stitched to their neighbours across it (seams.py): not exact
+    stitched = np.isin(receivers.texel, seam_texels(find_seams(sphere, lightmap.uv, (lightmap.width, lightmap.height)),
+                                                    lightmap.width, lightmap.height))
+    lit = (facing > 0.3) & (receivers.normal @ towards > 0.3) & ~stitched
     got = lightmap.pixels.reshape(-1, 4)[receivers.texel, 0] * np.pi
     np.testing.assert_allclose(got[lit], sun.power * facing[lit], rtol=1e-6)
     flat_map = flat.lightmaps[0]
     flat_receivers = texel_receivers(replace(sphere, corner_normals=None, lightmap_uv=flat_map.uv,
                                              lightmap_size=(flat_map.width, flat_map.height)), 0)
     flat_got = flat_map.pixels.reshape(-1, 4)[flat_receivers.texel, 0] * np.pi
-    flat_lit = flat_receivers.normal @ towards > 0.3
+    flat_seams = find_seams(replace(sphere, corner_normals=None), flat_map.uv, (flat_map.width, flat_map.height))
+    flat_stitched = np.isin(flat_receivers.texel, seam_texels(flat_seams, flat_map.width, flat_map.height))
+    flat_lit = (flat_receivers.normal @ towards > 0.3) & ~flat_stitched
     np.testing.assert_allclose(flat_got[flat_lit], sun.power * (flat_receivers.normal @ towards)[flat_lit], rtol=1e-6)
     smooth_exact = sun.power * np.clip(receivers.shading @ towards, 0, None)
     faceted = sun.power * np.clip(receivers.normal @ towards, 0, None)
