@@ -230,3 +230,42 @@ def test_solve_elements_of_a_curved_mesh_stand_on_its_surface_not_inside_it():
     assert len(elements) > 100
     assert distance.min() >= nearest_plane - 1e-9, (distance.min(), nearest_plane)
     assert distance.max() < 1.02
+
+
+def box_with_one_glowing_face(sides: int) -> Scene:
+    """A closed unit box, wound outward, whose every face has an emissive factor of 5 (as glTF gives a
+    mesh with an emissive map) and whose emission texture is black on all faces but the top; a point
+    lamp 2 m in front of it."""
+    corners = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], dtype=float)
+    faces = np.array([[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]])  # the top is 1
+    uv = np.tile(np.array([[0.25, 0.25], [0.75, 0.25], [0.75, 0.75], [0.25, 0.75]]), (6, 1, 1))
+    box = Surface("box", corners, faces, (0.8, 0.8, 0.8), (5.0, 5.0, 5.0), textures=[np.zeros((2, 2, 3)), np.ones((2, 2, 3))],
+                  material_uv=uv, emission_texture=np.array([0, 1, 0, 0, 0, 0]), emission_sides=sides)
+    return Scene([box], [Lamp("bulb", "point", power=100.0, position=(0.5, -2.0, 0.5))])
+
+
+def test_an_emission_map_black_on_most_faces_lights_only_where_it_glows():
+    """Only the face whose texture glows emits (texel_light.emitting_faces), at its texture's mean
+    times the factor: a face whose map is black over it is no emitter (DamagedHelmet's 15,452 faces
+    all had the factor; counting each as a light made its bake 14x slower and, in orientation,
+    every face glow)."""
+    from radiosity_addon.texel_light import emitter_set
+
+    emitters = emitter_set(box_with_one_glowing_face(sides=2), 0.25)
+    assert len(emitters) == 1
+    np.testing.assert_allclose(emitters.exitance, 5.0)
+    np.testing.assert_allclose(emitters.normal, [[0, 0, 1]], atol=1e-12)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "orientation turns the five dark faces of a closed box inside out when one face glows (front only "
+    "or both sides); a box whose faces all glow, or none, keeps its windings"))
+def test_a_closed_box_with_one_glowing_face_keeps_its_windings():
+    """The box is lit from outside by the lamp and its top glows upward: every face's outside is
+    where the light is, so orientation turns nothing."""
+    from radiosity_addon.orientation import orient
+    from radiosity_addon.visibility import Visibility
+
+    scene = box_with_one_glowing_face(sides=1)
+    tris, tri_patch, _ = scene.triangles()
+    assert not orient(scene, Visibility(tris, triangle_patch=tri_patch), tri_patch).flip[0].any()
