@@ -88,12 +88,15 @@ def find_seams(surface: Surface, uv: np.ndarray, size: tuple[int, int]) -> Seams
     face_normal = normal[: surface.patch_count]  # the first triangle of patch p is triangle p
     cos = np.einsum("ij,ij->i", face_normal[patch[first]], face_normal[patch[second]])
     smooth = cos >= np.cos(np.radians(SMOOTH_DEGREES))
-    if surface.corner_normals is not None:
+    if surface.corner_normals is not None:  # both ends share their shading normal: smooth whatever the angle
         n = surface.corner_normals
-        same = lambda e0, e1, c0, c1: np.einsum("ij,ij->i", n[patch[e0], c0], n[patch[e1], c1]) > 1 - 1e-6  # noqa: E731
-        fs, fe = np.where(forward[first], start[first], end[first]), np.where(forward[first], end[first], start[first])
-        ss, se = np.where(forward[second], start[second], end[second]), np.where(forward[second], end[second], start[second])
-        smooth |= same(first, second, fs, ss) & same(first, second, fe, se)
+
+        def corner(e: np.ndarray, at_low: bool) -> np.ndarray:
+            """The corner slot of edge e's end at its lower (or higher) welded vertex."""
+            return np.where(forward[e] == at_low, start[e], end[e])
+
+        smooth |= np.all([np.einsum("ij,ij->i", n[patch[first], corner(first, low)], n[patch[second], corner(second, low)]) > 1 - 1e-6
+                          for low in (True, False)], axis=0)
     stitched = split & smooth
     a0, a1, b0, b1 = (v[stitched] * scale for v in (a0, a1, b0, b1))
     length = np.maximum(np.linalg.norm(a1 - a0, axis=1), np.linalg.norm(b1 - b0, axis=1))
