@@ -174,10 +174,11 @@ def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, 
 
 
 def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.ndarray, value: np.ndarray,
-               dilation: int, stitched: bool = False) -> list[Lightmap | None]:
+               dilation: int, patch_of: np.ndarray | None = None) -> list[Lightmap | None]:
     """One lightmap per surface (None where it has no layout): `value` (M, 3) splatted into texel
     `texel` (M,) of the lightmap of surface `surface_of` (M,), grown `dilation` texels past its charts,
-    and (`stitched`: the finished bake, not a preview) stitched across its smooth seams (seams.py)."""
+    and, given the patch `patch_of` (M,) of each value (the finished bake, not a preview), stitched
+    across its smooth seams (seams.py)."""
     lightmaps: list[Lightmap | None] = []
     for index, (surface, layout) in enumerate(zip(scene.surfaces, layouts)):
         if layout is None or not surface.lightmap:
@@ -188,8 +189,10 @@ def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.nd
         image, covered = splat_radiance(width, height, texel[mine], value[mine])
         if dilation:
             image, covered = dilate(image, covered, dilation)
-        if stitched:
-            image = stitch(image, covered, find_seams(surface, uv, (width, height)))
+        if patch_of is not None:
+            owner = np.full(width * height, -1, dtype=np.int64)
+            owner[texel[mine]] = patch_of[mine]
+            image = stitch(image, covered, find_seams(surface, uv, (width, height)), owner)
         lightmaps.append(Lightmap(surface.name, width, height, to_rgba(image, covered), uv))
     return lightmaps
 
@@ -384,13 +387,14 @@ def bake(
         def texel_value(incoming: np.ndarray) -> np.ndarray:
             return incoming if settings.store == "irradiance" else receivers.emission + texel_albedo * incoming
 
-        def texel_preview(reflected: np.ndarray | None, gathered: np.ndarray | None, dilation: int = 0, stitched: bool = False) -> list:
+        def texel_preview(reflected: np.ndarray | None, gathered: np.ndarray | None, dilation: int = 0, final: bool = False) -> list:
             """Texels lit directly plus, given the elements' reflected radiosity B - E and the
             irradiance F (B - E) it gives them, their bounced light."""
             incoming = texel_direct
             if reflected is not None:
                 incoming = incoming + stencil.apply(_as_rgb(gathered)) + gathering.apply(_as_rgb(reflected))
-            return _lightmaps(scene, layouts, receivers.surface, receivers.texel, texel_value(incoming), dilation, stitched)
+            return _lightmaps(scene, layouts, receivers.surface, receivers.texel, texel_value(incoming), dilation,
+                              receivers.patch if final else None)
 
         previews.show(lambda: texel_preview(None, None), "Direct light", force=True)
     else:
@@ -467,7 +471,7 @@ def bake(
         if settings.store == "irradiance":
             gathered = _as_rgb(result.product(result.radiosity)) if result.product is not None else np.zeros((count, 3))
             store = direct + gathered
-        lightmaps = _lightmaps(scene, layouts, vpls.surface, vpls.texel, store * open_share, settings.dilation, True)
+        lightmaps = _lightmaps(scene, layouts, vpls.surface, vpls.texel, store * open_share, settings.dilation, vpls.patch)
     report.previews = previews.count
     tracker.tell(1.0, "done")
     phase_done("textures")

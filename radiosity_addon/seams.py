@@ -3,8 +3,8 @@ across it, as production lightmappers do (Bakery's and The Lightmapper's seam fi
 
 A split edge is an edge of two faces (vertices welded by position) whose corners have different
 lightmap UVs on the two sides. Bilinear filtering reads each side's own texels there, so two
-independently baked charts show a step along the edge. Where the faces meet flat or smoothly (within
-SMOOTH_DEGREES, or sharing their shading normals), the light is continuous across the edge, and the
+independently baked charts show a step along the edge. Where the faces meet flat or nearly (within
+SMOOTH_DEGREES), the light is continuous across the edge, and the
 texels the filter reads on both sides are moved, as little as possible, until the two sides agree:
 least squares over sample points along every such edge,
 
@@ -22,10 +22,10 @@ import numpy as np
 from .geometry import triangle_normals
 from .scene import Surface
 
-SMOOTH_DEGREES = 5.0  # faces meeting within this angle (or sharing shading normals) are stitched
+SMOOTH_DEGREES = 5.0  # faces meeting within this angle are stitched
 SAMPLES_PER_TEXEL = 2.0  # sample points per texel of a split edge's length (at least 2 per edge)
 STITCH_WEIGHT = 100.0
-FREE_WEIGHT = 1e-3  # the pull of an uncovered texel towards its dilated value
+FREE_WEIGHT = 0.1  # the pull of an uncovered (dilated) texel towards its value, against a covered one's 1
 CG_ITERATIONS = 200
 CG_TOLERANCE = 1e-10
 
@@ -39,6 +39,9 @@ class Seams:
     side_b: np.ndarray  # (S, 2)
     edges: int  # smooth split edges
     crease_edges: int  # split edges left alone
+    chart: np.ndarray | None = None  # (P,) the chart of each patch (patches joined by unsplit edges)
+    chart_a: np.ndarray | None = None  # (S,) the chart of side a's face at each sample, and of side b's
+    chart_b: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.side_a)
@@ -88,15 +91,7 @@ def find_seams(surface: Surface, uv: np.ndarray, size: tuple[int, int]) -> Seams
     face_normal = normal[: surface.patch_count]  # the first triangle of patch p is triangle p
     cos = np.einsum("ij,ij->i", face_normal[patch[first]], face_normal[patch[second]])
     smooth = cos >= np.cos(np.radians(SMOOTH_DEGREES))
-    if surface.corner_normals is not None:  # both ends share their shading normal: smooth whatever the angle
-        n = surface.corner_normals
-
-        def corner(e: np.ndarray, at_low: bool) -> np.ndarray:
-            """The corner slot of edge e's end at its lower (or higher) welded vertex."""
-            return np.where(forward[e] == at_low, start[e], end[e])
-
-        smooth |= np.all([np.einsum("ij,ij->i", n[patch[first], corner(first, low)], n[patch[second], corner(second, low)]) > 1 - 1e-6
-                          for low in (True, False)], axis=0)
+    chart = _charts(surface.patch_count, patch[first][~split], patch[second][~split])
     stitched = split & smooth
     a0, a1, b0, b1 = (v[stitched] * scale for v in (a0, a1, b0, b1))
     length = np.maximum(np.linalg.norm(a1 - a0, axis=1), np.linalg.norm(b1 - b0, axis=1))
@@ -106,7 +101,22 @@ def find_seams(surface: Surface, uv: np.ndarray, size: tuple[int, int]) -> Seams
     t = ((within + 0.5) / np.repeat(count, count))[:, None]
     side_a = a0[edge] + t * (a1 - a0)[edge]
     side_b = b0[edge] + t * (b1 - b0)[edge]
-    return Seams(side_a, side_b, int(stitched.sum()), int((split & ~smooth).sum()))
+    return Seams(side_a, side_b, int(stitched.sum()), int((split & ~smooth).sum()), chart,
+                 chart[patch[first][stitched]][edge], chart[patch[second][stitched]][edge])
+
+
+def _charts(count: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(count,) a label per patch, equal for patches joined through the edges (a[k], b[k])."""
+    label = np.arange(count)
+    while True:
+        low = np.minimum(label[a], label[b])
+        new = label.copy()
+        np.minimum.at(new, a, low)
+        np.minimum.at(new, b, low)
+        new = new[new]  # jump along the chains found so far
+        if np.array_equal(new, label):
+            return label
+        label = new
 
 
 def _bilinear(points: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
@@ -138,14 +148,24 @@ def seam_mismatch(image: np.ndarray, seams: Seams) -> tuple[np.ndarray, np.ndarr
     return np.einsum("sk,skc->sc", wa, flat[ia]), np.einsum("sk,skc->sc", wb, flat[ib])
 
 
-def stitch(image: np.ndarray, covered: np.ndarray, seams: Seams) -> np.ndarray:
+def stitch(image: np.ndarray, covered: np.ndarray, seams: Seams, texel_patch: np.ndarray | None = None) -> np.ndarray:
     """`image` (h, w, C) with the texels read along the seams moved so both sides agree (the
-    module's least squares); covered (h, w) texels are pulled towards their value, others are free."""
-    if not len(seams):
-        return image
+    module's least squares); covered (h, w) texels are pulled towards their value, others are free.
+    texel_patch (h * w,): the patch whose light each texel holds (-1: none, a dilated texel). A
+    sample whose filter reads a texel of another chart on either side (charts a texel or two
+    across, packed close) is left out: stitching it would pull that chart's light into this seam."""
     height, width = image.shape[:2]
     ia, wa = _bilinear(seams.side_a, width, height)
     ib, wb = _bilinear(seams.side_b, width, height)
+    if texel_patch is not None and len(seams):
+        def own(taps: np.ndarray, chart: np.ndarray) -> np.ndarray:
+            owner = texel_patch[taps]
+            return ((owner < 0) | (seams.chart[np.maximum(owner, 0)] == chart[:, None])).all(axis=1)
+
+        keep = own(ia, seams.chart_a) & own(ib, seams.chart_b)
+        ia, wa, ib, wb = ia[keep], wa[keep], ib[keep], wb[keep]
+    if not len(ia):
+        return image
     index = np.concatenate([ia, ib], axis=1)  # (S, 8)
     weight = np.concatenate([wa, -wb], axis=1)
     touched, local = np.unique(index, return_inverse=True)
@@ -176,6 +196,13 @@ def stitch(image: np.ndarray, covered: np.ndarray, seams: Seams) -> np.ndarray:
         new = np.einsum("ic,ic->c", r, r)
         p = r + (new / np.maximum(rr, 1e-300)) * p
         rr = new
+    # Each texel stays within the values its samples' eight taps held before: where the seams ask
+    # for more than the texels can give (several seams on one texel of a tiny chart, free texels
+    # barely held), the least squares would otherwise overshoot.
+    taps = x0[local]  # (S, 8, C)
+    low, high = np.full_like(x0, np.inf), np.full_like(x0, -np.inf)
+    np.minimum.at(low, local.reshape(-1), np.repeat(taps.min(axis=1), local.shape[1], axis=0))
+    np.maximum.at(high, local.reshape(-1), np.repeat(taps.max(axis=1), local.shape[1], axis=0))
     flat = flat.copy()
-    flat[touched] = np.maximum(np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0), 0.0)
+    flat[touched] = np.clip(np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0), low, high)
     return flat.reshape(image.shape).astype(image.dtype)

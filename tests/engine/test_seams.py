@@ -29,12 +29,12 @@ def mismatch(result, scene) -> tuple[np.ndarray, int]:
     return np.concatenate(values), edges
 
 
-@pytest.mark.parametrize("rows, columns, texel_size", [(12, 24, 0.05), (48, 96, 0.05)],
+@pytest.mark.parametrize("rows, columns, texel_size", [(48, 96, 0.02), (48, 96, 0.1)],
                          ids=["texels finer than faces", "faces finer than texels"])
 def test_smooth_split_edges_agree_on_both_sides(rows, columns, texel_size, monkeypatch):
-    """A smooth sphere under a sun (direct light only, so the light is continuous across every
-    edge): xatlas cuts it into charts along smooth edges. Unstitched, the two sides' bilinear reads
-    differ by up to a texel's change in light (over 10% at the 95th percentile here); stitched,
+    """A finely cut sphere (faces 3.75 degrees apart) under a sun (direct light only, so the light is
+    continuous across every edge): xatlas cuts it into charts along edges within SMOOTH_DEGREES. Unstitched, the two sides' bilinear reads
+    differ by up to a texel's change in light (over 5% at the 95th percentile here); stitched,
     they agree within the least squares' residual: the pull of each texel towards its own value
     against STITCH_WEIGHT, 1 / 100 of the step, so 1% at the 95th percentile and 2% at worst. The
     mean light stays within 0.5% (stitching moves only the texels the seams read)."""
@@ -42,11 +42,11 @@ def test_smooth_split_edges_agree_on_both_sides(rows, columns, texel_size, monke
     settings = BakeSettings(spacing=0.2, texel_size=texel_size, interreflection="off")
     stitched = bake(scene, settings)
     gap, edges = mismatch(stitched, scene)
-    monkeypatch.setattr(bake_module, "stitch", lambda image, covered, seams: image)
+    monkeypatch.setattr(bake_module, "stitch", lambda image, *rest: image)
     raw = bake(scene, settings)
     raw_gap, _ = mismatch(raw, scene)
     assert edges > 20
-    assert np.percentile(raw_gap, 95) > 0.1
+    assert np.percentile(raw_gap, 95) > 0.05
     assert np.percentile(gap, 95) < 0.01 and gap.max() < 0.02, (np.percentile(gap, 95), gap.max())
     mean = lambda r: r.lightmaps[0].pixels[r.lightmaps[0].pixels[..., 3] > 0][:, :3].mean()  # noqa: E731
     assert mean(stitched) == pytest.approx(mean(raw), rel=0.005)
