@@ -27,6 +27,8 @@ SMALL_ELEMENT = 0.5
 MERGE_COS = 0.5  # ~60 degrees
 MERGE_ROUNDS = 4
 CHAIN_COS = 0.2  # ~80 degrees: what a merged element may hold at most
+LIFT_COS = 0.9  # pieces facing within ~25 degrees of their element's normal set its lift
+MAX_LIFT = 0.1  # spacings: the most an element is lifted off its pieces' mean (a bin's ~30 degrees of curve over a spacing: ~0.07)
 
 
 def triangles_per_texel(surface: Surface, spacing: float) -> float:
@@ -109,9 +111,12 @@ def cluster_elements(surface: Surface, surface_index: int, spacing: float, origi
     along_c = np.einsum("ij,ij->i", corners[owner, 2] - corners[owner, 0], n)
     reach = np.max(np.abs([along_b + along_c, 2 * along_b - along_c, 2 * along_c - along_b]), axis=0) / (3 * reach_cuts[owner])
     height = np.einsum("ij,ij->i", centroid - position[element], n) + reach
+    along = np.einsum("ij,ij->i", piece_normal, n) > LIFT_COS  # the curve's own pieces, not a merged neighbour's
     lift = np.zeros(count)
-    np.maximum.at(lift, element, height)
-    position = position + lift[:, None] * element_normal
+    np.maximum.at(lift, element[along], height[along])
+    # ... but by no more than a curved piece's sagitta: a merged element of pieces facing far apart
+    # (CHAIN_COS) would otherwise float up to a spacing off the surface, into light it cannot see.
+    position = position + np.minimum(lift, MAX_LIFT * spacing)[:, None] * element_normal
     patch = patch_of_tri[owner]
     reflectance, emission = vpl_colours(surface, patch, centroid)
 
