@@ -86,12 +86,12 @@ def _probe_directions(normals: np.ndarray, seed: int, probes: int = PROBES_PER_S
     return (r * np.cos(phi))[..., None] * u[:, None] + (r * np.sin(phi))[..., None] * v[:, None] + z[..., None] * normals[:, None]
 
 
-def _emitting_faces(scene: Scene, points: int) -> EmitterSet:
-    """The scene's emitting patches as polygons (luminance of their mean exitance, both sides where they emit so),
-    the brightest first and at most as many as keep points x emitters under EMITTER_WORK."""
+def _emitting_faces(scene: Scene, faces: list[tuple], points: int) -> EmitterSet:
+    """The scene's emitting patches (`faces`: texel_light.emitting_faces of each surface) as polygons
+    (luminance of their mean exitance, both sides where they emit so), the brightest first and at
+    most as many as keep points x emitters under EMITTER_WORK."""
     polygons, counts, exitance, sides = [], [], [], []
-    for surface in scene.surfaces:
-        emits, xyz, tri, mean = emitting_faces(surface)
+    for surface, (emits, xyz, tri, mean) in zip(scene.surfaces, faces):
         polygons.append(xyz)
         counts.append(np.where(tri, 3, 4))
         exitance.append(mean @ LUMINANCE)
@@ -128,9 +128,9 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     count = len(centre)
     first = np.cumsum([0] + [s.patch_count for s in scene.surfaces])
     albedo = np.concatenate([s.reflectance @ LUMINANCE for s in scene.surfaces])
+    faces = [emitting_faces(surface) for surface in scene.surfaces]
     exitance = np.zeros(count)  # each face's mean exitance, its emission texture averaged over it
-    for start, surface in zip(first, scene.surfaces):
-        emitting, _, _, mean = emitting_faces(surface)
+    for start, (emitting, _, _, mean) in zip(first, faces):
         exitance[start + emitting] = mean @ LUMINANCE
     sides_emitting = np.concatenate([np.full(s.patch_count, s.emission_sides) for s in scene.surfaces])
     live = area > 0
@@ -138,7 +138,7 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     sky = float(scene.sky @ LUMINANCE)
     lamps = [lamp for lamp in scene.lamps if lamp.power > 0]
     probes = int(np.clip(PROBE_BUDGET // max(2 * len(rows), 1), MIN_PROBES, PROBES_PER_SIDE))
-    emitters = _emitting_faces(scene, (1 + probes) * 2 * len(rows))
+    emitters = _emitting_faces(scene, faces, (1 + probes) * 2 * len(rows))
     emits = np.stack([exitance, np.where(sides_emitting == 2, exitance, 0.0)])
     seen = np.zeros((2, count))  # share of each side's rays that meet geometry
     met = np.full((2, count, probes), -1, dtype=np.int64)  # the patch each ray meets
