@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
+from ..radiosity_addon.atlas_worker import AtlasWorker
 from ..radiosity_addon.estimates import ObjectStats, SceneStats
 from ..radiosity_addon.lightmap import parametrize
 from ..radiosity_addon.scene import Scene, Surface
@@ -179,10 +180,11 @@ def read_scene(context: bpy.types.Context, settings: BakeSettings | None = None)
     texel = settings.texel_size or settings.spacing
     layouts: dict[str, tuple[np.ndarray, tuple[int, int]]] = {}
     shared = {item.object_name for item, _, _ in lit_items if item.copy == "collection"}
-    for item, surface, loops in sorted(lit_items, key=lambda t: t[0].copy != "own"):
-        if item.object_name in shared and item.object_name not in layouts:
-            uv, size = parametrize(surface, texel, settings.padding)
-            layouts[item.object_name] = (_loop_uv(uv, loops, item.mesh.loop_count, item.name), size)
+    with AtlasWorker() as atlases:
+        for item, surface, loops in sorted(lit_items, key=lambda t: t[0].copy != "own"):
+            if item.object_name in shared and item.object_name not in layouts:
+                uv, size = parametrize(surface, texel, settings.padding, atlases)
+                layouts[item.object_name] = (_loop_uv(uv, loops, item.mesh.loop_count, item.name), size)
 
     surfaces: list[Surface] = []
     lit: list[LitSurface] = []

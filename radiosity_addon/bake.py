@@ -8,6 +8,7 @@ from typing import Callable
 import numpy as np
 
 from .effects import decide, decide_effects, reachable_patches
+from .atlas_worker import AtlasWorker
 from .lightmap import SMALLEST_TRIANGLE, parametrize
 from .report import BakeReport, EffectDecision
 from .sampling import VPLSet, place_vpls, share_coincident
@@ -108,7 +109,7 @@ CLUSTER_ABOVE_TRIANGLES_PER_TEXEL = 0.5
 FRAGMENTED_ATLAS = 3.0
 
 
-def _surface_elements(surface: Surface, index: int, settings: BakeSettings, origin: np.ndarray):
+def _surface_elements(surface: Surface, index: int, settings: BakeSettings, origin: np.ndarray, atlases: AtlasWorker):
     """A surface's solve elements and, when they are the texels of its lightmap atlas at the
     spacing, that atlas's UVs and size (else None: clustered elements, elements.py)."""
     spacing = settings.spacing
@@ -116,7 +117,7 @@ def _surface_elements(surface: Surface, index: int, settings: BakeSettings, orig
     if may_cluster and triangles_per_texel(surface, spacing) > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:
         return cluster_elements(surface, index, spacing, origin), None
     if surface.lightmap_uv is None:
-        layout = parametrize(surface, spacing, settings.padding)
+        layout = parametrize(surface, spacing, settings.padding, atlases)
     else:
         layout = (surface.lightmap_uv, tuple(surface.lightmap_size))
     sampled = replace(surface, lightmap_uv=layout[0], lightmap_size=layout[1])
@@ -154,7 +155,7 @@ def _as_rgb(values: np.ndarray) -> np.ndarray:
     return values if values.shape[1] == 3 else np.repeat(values, 3, axis=1)
 
 
-def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, tracker: Tracker):
+def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, tracker: Tracker, atlases: AtlasWorker):
     """Each lightmap surface's atlas at the texel size (a surface whose elements are the texels of its
     atlas at that size keeps that atlas; None for lighting-only surfaces) and its texels' receivers."""
     texel_size = settings.texel_size or settings.spacing
@@ -166,7 +167,7 @@ def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, 
         if texel_size == settings.spacing and element_layouts[index] is not None:
             uv, size = element_layouts[index]
         else:
-            uv, size = parametrize(surface, texel_size, settings.padding)
+            uv, size = parametrize(surface, texel_size, settings.padding, atlases)
         layouts.append((uv, size))
         parts.append(texel_receivers(replace(surface, lightmap_uv=uv, lightmap_size=size), index))
         tracker.tell(0.5 + 0.5 * (index + 1) / len(scene.surfaces), "lightmap UVs")
@@ -243,6 +244,12 @@ def bake(
     the whole bake: when it passes, the bake returns the light it has, never less than the
     direct light, and its report says so. texel_runner lights the texels' chunks (texel_light.py:
     in this process's threads by default, or on a cluster)."""
+    with AtlasWorker() as atlases:  # xatlas's own process (atlas_worker.py), for the whole bake
+        return _bake(scene, settings, progress, should_cancel, preview, texel_runner, atlases)
+
+
+def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview, texel_runner,
+          atlases: AtlasWorker) -> BakeResult:
     report = BakeReport()
     tracker = Tracker(progress, should_cancel, settings.time_limit)
 
@@ -278,7 +285,7 @@ def bake(
     uvs: list[tuple[np.ndarray, tuple[int, int]] | None] = []
     parts = []
     for index, surface in enumerate(scene.surfaces):
-        part, layout = _surface_elements(surface, index, settings, low)
+        part, layout = _surface_elements(surface, index, settings, low, atlases)
         uvs.append(layout)
         if (part.reflectance > REFLECTANCE_CAP).any():  # flat or textured (a texture times a factor)
             report.notes.append(f"object '{surface.name}': reflectance above {REFLECTANCE_CAP} clamped to {REFLECTANCE_CAP}")
@@ -290,7 +297,7 @@ def bake(
     baked_surfaces = len(scene.surfaces)
     sheets = back_sheets(prepared, emit=not two_level)
     for index, sheet in enumerate(sheets, start=baked_surfaces):
-        part, layout = _surface_elements(sheet, index, settings, low)
+        part, layout = _surface_elements(sheet, index, settings, low, atlases)
         part.reflectance = np.minimum(part.reflectance, REFLECTANCE_CAP)
         parts.append(part)
         uvs.append(layout)
@@ -348,7 +355,8 @@ def bake(
     # Lamps and the sky may lie outside every convex region: their rays see every triangle that
     # lies in front of some surface, even in a convex enclosure.
     full = Visibility(tris[shadowing], diagonal) if (scene.lamps or scene.sky.max() > 0) and shadowing.any() else None
-    layouts, receivers = (_texel_layouts(scene, settings, uvs, tracker) if two_level else (uvs, None))
+    layouts, receivers = (_texel_layouts(scene, settings, uvs, tracker, atlases) if two_level else (uvs, None))
+    atlases.close()
     emitters = emitter_set(scene, settings.spacing) if two_level else None
     phase_done("effects")
 

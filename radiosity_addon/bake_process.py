@@ -2,66 +2,26 @@
 
 The engine's numpy and Embree calls hold Python's global lock for long stretches, so a bake in a
 thread of Blender's process starves Blender's main thread (its UI) however the work is split. A child
-process has a lock of its own. The child is this Python (`sys.executable`: Blender's bundled one, or
-the venv's with the bpy module) running this file; it imports the engine under the parent's own
-package name (the extension's parent packages are stood in for, their `__init__` never runs, so the
-child never imports bpy), so the engine's plain dataclasses of numpy arrays pickle across unchanged.
-
-Messages are pickles, each after its 8-byte length, over the child's stdin (the request, then
-"cancel") and a private duplicate of its stdout (progress, previews, then the result or the error).
-Whatever else the child prints goes to its stderr. When the parent goes away its end of stdin
-closes and the child exits at once; `kill` ends it at once too.
+process has a lock of its own. The child (child_process.py: this Python, the engine imported under
+the parent's own package name, never bpy) reads the request, then "cancel", on its stdin and sends
+progress, previews, then the result or the error, on its stdout. When the parent goes away its end
+of stdin closes and the child exits at once; `kill` ends it at once too.
 """
 from __future__ import annotations
 
-import importlib
-import importlib.machinery
 import os
 import pickle
-import struct
 import subprocess
-import sys
 import threading
 import time
 import traceback
-import types
 from dataclasses import dataclass
 from typing import BinaryIO, Callable
 
-HEADER = struct.Struct("<Q")
+from . import child_process
+from .child_process import python_executable, receive, send
 PROGRESS_EVERY = 0.05  # seconds between progress messages at most (a new phase is always sent)
 CANCEL_GRACE = 5.0  # seconds a cancelled child may take to stop before it is killed
-
-
-def python_executable() -> str | None:
-    """The Python interpreter to run the child in: this one (Blender's bundled Python is
-    `sys.executable`), or, where that names Blender itself (some Linux distributions' builds), the
-    interpreter in this Python's prefix; None if there is none."""
-    version = f"{sys.version_info.major}.{sys.version_info.minor}"
-    for candidate in (sys.executable, os.path.join(sys.prefix, "bin", f"python{version}"),
-                      os.path.join(sys.prefix, "bin", "python3"), os.path.join(sys.prefix, "python.exe")):
-        if candidate and os.path.basename(candidate).lower().startswith("python") and os.path.isfile(candidate):
-            return candidate
-    return None
-
-
-def send(stream: BinaryIO, message: object) -> None:
-    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
-    stream.write(HEADER.pack(len(data)))
-    stream.write(data)
-    stream.flush()
-
-
-def receive(stream: BinaryIO) -> object:
-    """The next message; EOFError when the other side has closed."""
-    head = stream.read(HEADER.size)
-    if len(head) < HEADER.size:
-        raise EOFError
-    size = HEADER.unpack(head)[0]
-    data = stream.read(size)
-    if len(data) < size:
-        raise EOFError
-    return pickle.loads(data)
 
 
 class Canceller:
@@ -129,9 +89,7 @@ class BakeProcess:
         self._lock = threading.Lock()  # one writer at a time on the child's stdin
 
     def start(self) -> None:
-        flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # Windows: no console window for the child
-        self.process = subprocess.Popen([python_executable(), os.path.abspath(__file__)], stdin=subprocess.PIPE,
-                                        stdout=subprocess.PIPE, creationflags=flags)
+        self.process = child_process.start("bake_process", python_executable())
         threading.Thread(target=self._talk, name="radiosity-bake-pipe", daemon=True).start()
 
     @property
@@ -172,8 +130,6 @@ class BakeProcess:
     def _talk(self) -> None:
         process = self.process
         try:
-            root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-            send(process.stdin, {"path": list(sys.path), "package": __package__ or "", "root": root})
             send(process.stdin, self.request)
             self.request = None
             with self._lock:
@@ -286,36 +242,3 @@ def serve(inbox: BinaryIO, outbox: BinaryIO) -> None:
             error = RuntimeError(f"{type(error).__name__}: {error}")
         post("error", error, canceller.cancelled_in, spent[0])
         outbox.close()
-
-
-def _stand_in_parents(package: str, root: str) -> None:
-    """Empty packages for the parents of `package` (the extension's own `__init__` imports bpy):
-    the innermost is the folder `root`, so `package` and its modules import from there."""
-    parts = package.split(".")[:-1]
-    for depth in range(1, len(parts) + 1):
-        name = ".".join(parts[:depth])
-        module = types.ModuleType(name)
-        module.__path__ = [root] if depth == len(parts) else []
-        module.__spec__ = importlib.machinery.ModuleSpec(name, None, is_package=True)
-        sys.modules[name] = module
-
-
-def _boot() -> None:
-    if sys.stderr is None:  # a parent without a console (Blender on Windows)
-        sys.stderr = open(os.devnull, "w")
-    inbox = sys.stdin.buffer
-    outbox = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
-    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray output (C libraries too) goes to stderr
-    sys.stdout = sys.stderr
-    header = receive(inbox)
-    sys.path[:] = header["path"]
-    if header["package"]:
-        _stand_in_parents(header["package"], header["root"])
-    module = importlib.import_module((header["package"] + "." if header["package"] else "") + "bake_process")
-    module.serve(inbox, outbox)
-    sys.stderr.flush()
-    os._exit(0)  # not a normal exit: the inbox thread is still reading stdin
-
-
-if __name__ == "__main__":
-    _boot()

@@ -5,6 +5,7 @@ import numpy as np
 
 from dataclasses import dataclass
 
+from .atlas_worker import AtlasMesh, AtlasRequest, AtlasWorker
 from .geometry import polygon_area_2d, triangle_normals
 from .scene import Surface
 from .settings import BakeInputError
@@ -25,8 +26,10 @@ TEXEL_DENSITY = 0.999
 SMALLEST_TRIANGLE = 1e-6
 
 
-def parametrize(surface: Surface, spacing: float, padding: int) -> tuple[np.ndarray, tuple[int, int]]:
-    """Make lightmap UVs for one surface with xatlas at 1/spacing texels per scene unit.
+def parametrize(surface: Surface, spacing: float, padding: int,
+                worker: AtlasWorker | None = None) -> tuple[np.ndarray, tuple[int, int]]:
+    """Make lightmap UVs for one surface with xatlas at 1/spacing texels per scene unit, in `worker`'s
+    child process (atlas_worker.py; a worker of its own for this call if None).
 
     Returns (P, 4, 2) UVs per patch corner and the atlas (width, height). Degenerate triangles (under
     SMALLEST_TRIANGLE texels of area) are left out of the atlas and get UV (0, 0); they carry no VPLs.
@@ -36,6 +39,9 @@ def parametrize(surface: Surface, spacing: float, padding: int) -> tuple[np.ndar
     quad); such quads are then laid flat (each triangle unfolded about their shared diagonal, so
     texels keep their size on both) and charted apart from the rest, in the same atlas.
     """
+    if worker is None:
+        with AtlasWorker() as own:
+            return parametrize(surface, spacing, padding, own)
     tris, patch_of_tri = surface.triangles()
     # xatlas sees the surface recentred (float32 keeps the precision a far-from-origin object would
     # lose) and measured in texels: its absolute epsilons (degenerate-face area, vertex welding) are
@@ -48,7 +54,7 @@ def parametrize(surface: Surface, spacing: float, padding: int) -> tuple[np.ndar
                              f"face covers {float(area.max(initial=0.0)):.1e} of a texel")
     apart = np.zeros(surface.patch_count, dtype=bool)
     while True:
-        patch_uv, size, split = _atlas(surface, positions, tris, patch_of_tri, keep, apart, spacing, padding)
+        patch_uv, size, split = _atlas(surface, positions, tris, patch_of_tri, keep, apart, spacing, padding, worker)
         if not split.any():
             return patch_uv, size
         if apart[split].all():  # a flat quad split: cannot happen, both triangles share its plane
@@ -59,33 +65,25 @@ def parametrize(surface: Surface, spacing: float, padding: int) -> tuple[np.ndar
 
 
 def _atlas(surface: Surface, positions: np.ndarray, tris: np.ndarray, patch_of_tri: np.ndarray, keep: np.ndarray,
-           apart: np.ndarray, spacing: float, padding: int) -> tuple[np.ndarray, tuple[int, int], np.ndarray]:
+           apart: np.ndarray, spacing: float, padding: int,
+           worker: AtlasWorker) -> tuple[np.ndarray, tuple[int, int], np.ndarray]:
     """One xatlas run over the surface's triangles of `keep` at `positions` (float32, in texels),
     except the quads marked `apart`, which go in laid flat (`_flat_quads`). Returns the patch UVs,
     the atlas size and (P,) the quads whose two triangles landed in different charts."""
-    import xatlas
-
-    atlas = xatlas.Atlas()
     together = keep & ~apart[patch_of_tri]
-    meshes = []
+    meshes, rows_of = [], []
     if together.any():
-        atlas.add_mesh(positions, tris[together].astype(np.uint32))
-        meshes.append(np.flatnonzero(together))
+        meshes.append(AtlasMesh(positions, tris[together].astype(np.uint32)))
+        rows_of.append(np.flatnonzero(together))
     flat = np.flatnonzero(apart)
     if len(flat):
         flat_positions, faces, rows = _flat_quads(surface, flat, keep, TEXEL_DENSITY / spacing)
-        atlas.add_mesh(flat_positions.astype(np.float32), faces.astype(np.uint32))
-        meshes.append(rows)
-    chart_options = xatlas.ChartOptions()
-    pack_options = xatlas.PackOptions()
-    pack_options.texels_per_unit = 1.0
-    pack_options.padding = int(padding)
-    pack_options.bilinear = True
-    atlas.generate(chart_options, pack_options)
+        meshes.append(AtlasMesh(flat_positions.astype(np.float32), faces.astype(np.uint32)))
+        rows_of.append(rows)
+    atlas = worker.make(AtlasRequest(meshes, int(padding)), surface.name)
     tri_uv = np.zeros((len(tris), 3, 2))
-    for number, rows in enumerate(meshes):
-        _, indices, uvs = atlas.get_mesh(number)
-        tri_uv[rows] = uvs.astype(np.float64)[indices]
+    for rows, corner_uv in zip(rows_of, atlas.corner_uv):
+        tri_uv[rows] = corner_uv
     tri_uv[~np.isfinite(tri_uv).all(axis=(1, 2))] = 0.0  # a triangle xatlas found degenerate after all
     patch_uv = np.zeros((surface.patch_count, 4, 2))
     patch_uv[patch_of_tri[:, None], surface.triangle_corner_slots()] = tri_uv

@@ -110,15 +110,15 @@ def test_the_child_runs_in_a_python_interpreter(monkeypatch, tmp_path):
     """Where `sys.executable` names Blender itself, the interpreter of this Python's prefix; none: None."""
     import sys
 
-    from radiosity_addon import bake_process
+    from radiosity_addon import child_process
 
-    assert bake_process.python_executable() == sys.executable
+    assert child_process.python_executable() == sys.executable
     version = f"{sys.version_info.major}.{sys.version_info.minor}"
     (tmp_path / "bin").mkdir()
     python = tmp_path / "bin" / f"python{version}"
     python.write_text("")
     monkeypatch.setattr(sys, "executable", str(tmp_path / "blender"))
     monkeypatch.setattr(sys, "prefix", str(tmp_path))
-    assert bake_process.python_executable() == str(python)
+    assert child_process.python_executable() == str(python)
     python.unlink()
-    assert bake_process.python_executable() is None
+    assert child_process.python_executable() is None
