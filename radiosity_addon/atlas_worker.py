@@ -66,12 +66,13 @@ class AtlasRequest:
 
 @dataclass
 class AtlasOutput:
-    """The atlas's size and, per mesh of the request, its output triangles' corner UVs (F, 3, 2)
-    in [0, 1], in the order of the request's triangles."""
+    """The atlas's size and, per mesh of the request, its triangles' corner UVs (F, 3, 2) in [0, 1]
+    and (F,) the chart each lies in, in the order of the request's triangles."""
 
     width: int
     height: int
     corner_uv: list[np.ndarray] = field(default_factory=list)
+    chart: list[np.ndarray] = field(default_factory=list)
 
 
 def make_atlas(request: AtlasRequest) -> tuple[AtlasOutput, object]:
@@ -90,7 +91,9 @@ def make_atlas(request: AtlasRequest) -> tuple[AtlasOutput, object]:
     output = AtlasOutput(int(atlas.width), int(atlas.height))
     for number in range(len(request.meshes)):
         _, indices, uvs = atlas.get_mesh(number)
+        _, vertex_chart = atlas.get_mesh_vertex_assignment(number)
         output.corner_uv.append(uvs.astype(np.float64)[indices])
+        output.chart.append(vertex_chart.astype(np.int64)[indices[:, 0]])
     return output, atlas
 
 

@@ -78,3 +78,19 @@ def polygon_centroid_3d(poly: np.ndarray) -> np.ndarray:
     safe = np.where(total > 0, total, 1.0)
     centroid = np.einsum("mk,mkd->md", weight, centres) / safe[:, None]
     return np.where((total > 0)[:, None], centroid, poly.mean(axis=1))
+
+
+def connected_components(count: int, links: np.ndarray) -> np.ndarray:
+    """(count,) a component label per node (the lowest node index in it) of the undirected graph
+    whose edges are the rows of `links` (E, 2): label propagation with pointer jumping."""
+    label = np.arange(count)
+    while len(links):
+        lowest = np.minimum(label[links[:, 0]], label[links[:, 1]])
+        updated = label.copy()
+        np.minimum.at(updated, links[:, 0], lowest)
+        np.minimum.at(updated, links[:, 1], lowest)
+        updated = updated[updated]
+        if np.array_equal(updated, label):
+            break
+        label = updated
+    return label

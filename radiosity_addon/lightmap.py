@@ -6,7 +6,7 @@ import numpy as np
 from dataclasses import dataclass
 
 from .atlas_worker import AtlasMesh, AtlasRequest, AtlasWorker
-from .geometry import polygon_area_2d, triangle_normals
+from .geometry import connected_components, polygon_area_2d, triangle_normals
 from .scene import Surface
 from .settings import BakeInputError
 
@@ -81,10 +81,12 @@ def _atlas(surface: Surface, positions: np.ndarray, tris: np.ndarray, patch_of_t
         meshes.append(AtlasMesh(flat_positions.astype(np.float32), faces.astype(np.uint32)))
         rows_of.append(rows)
     atlas = worker.make(AtlasRequest(meshes, int(padding)), surface.name)
+    size = np.array([atlas.width, atlas.height], dtype=np.float64)
     tri_uv = np.zeros((len(tris), 3, 2))
-    for rows, corner_uv in zip(rows_of, atlas.corner_uv):
-        tri_uv[rows] = corner_uv
-    tri_uv[~np.isfinite(tri_uv).all(axis=(1, 2))] = 0.0  # a triangle xatlas found degenerate after all
+    for mesh, rows, corner_uv, chart in zip(meshes, rows_of, atlas.corner_uv, atlas.chart):
+        corner_uv[~np.isfinite(corner_uv).all(axis=(1, 2))] = 0.0  # a triangle xatlas found degenerate after all
+        xyz = mesh.positions.astype(np.float64)[mesh.faces.astype(np.int64)]
+        tri_uv[rows] = unstretch(corner_uv * size, xyz, chart) / size
     patch_uv = np.zeros((surface.patch_count, 4, 2))
     patch_uv[patch_of_tri[:, None], surface.triangle_corner_slots()] = tri_uv
     # A quad's two triangles must agree on the corners they share, or one UV per corner cannot hold them.
@@ -95,6 +97,48 @@ def _atlas(surface: Surface, positions: np.ndarray, tris: np.ndarray, patch_of_t
         gap = np.abs(tri_uv[first][:, [0, 2]] - tri_uv[quad_tri][:, [0, 1]]).max(axis=(1, 2)) * max(atlas.width, atlas.height)
         split[first[keep[first] & (gap > 1e-3)]] = True
     return patch_uv, (int(atlas.width), int(atlas.height)), split
+
+
+# xatlas stretches each chart along its two axes to whole numbers of texels (so that its corners lie
+# on texel centres): a chart a tenth of a texel wide becomes one texel wide, ten times its area. A
+# chart stretched by more than this along an axis is shrunk back along it (`unstretch`).
+STRETCH_KEPT = 1.1
+
+
+def unstretch(st: np.ndarray, xyz: np.ndarray, chart: np.ndarray) -> np.ndarray:
+    """(F, 3, 2) corner texel coordinates with each chart that xatlas stretched by over STRETCH_KEPT
+    along an atlas axis scaled back along it, about its lowest corner (which stays on its texel
+    centre), to one texel per unit of `xyz` (F, 3, 3), the corners' positions in texels.
+
+    The stretch along an axis is measured by the length in space of one texel step along it (the
+    columns of each triangle's Jacobian), the largest over the chart's triangles (but slivers under
+    a thousandth of its largest one), so that no triangle ends up coarser than asked. A chart of many small
+    pieces (a decimated scan cut into 26,000 charts) would otherwise hold 1.5 times the texels its
+    area needs; shrunk, it holds about as many (a chart smaller than a texel still gets one: the
+    receivers give a triangle that holds no texel centre the texel nearest its middle)."""
+    edges_uv = np.stack([st[:, 1] - st[:, 0], st[:, 2] - st[:, 0]], axis=2)  # (F, 2, 2)
+    edges_xyz = np.stack([xyz[:, 1] - xyz[:, 0], xyz[:, 2] - xyz[:, 0]], axis=2)  # (F, 3, 2)
+    det = edges_uv[:, 0, 0] * edges_uv[:, 1, 1] - edges_uv[:, 0, 1] * edges_uv[:, 1, 0]
+    ok = np.abs(det) > 1e-12
+    inverse = np.zeros_like(edges_uv)
+    inverse[ok] = np.linalg.inv(edges_uv[ok])
+    jacobian = edges_xyz @ inverse  # (F, 3, 2): space per texel step along u and v
+    step2 = (jacobian**2).sum(axis=1)  # (F, 2)
+    _, chart = np.unique(chart, return_inverse=True)
+    chart = chart.reshape(-1)
+    charts = int(chart.max()) + 1 if len(chart) else 0
+    area = np.where(ok, 0.5 * np.linalg.norm(np.cross(edges_xyz[:, :, 0], edges_xyz[:, :, 1]), axis=1), 0.0)
+    largest = np.zeros(charts)
+    np.maximum.at(largest, chart, area)
+    counted = ok & (area > 0) & (area >= 1e-3 * largest[chart])
+    step = np.zeros((charts, 2))
+    np.maximum.at(step, chart[counted], np.sqrt(step2[counted]))
+    factor = np.where((step > 0) & (step < 1.0 / STRETCH_KEPT), step, 1.0)
+    if (factor == 1.0).all():
+        return st
+    low = np.full((charts, 2), np.inf)
+    np.minimum.at(low, chart, st.min(axis=1))
+    return low[chart][:, None] + (st - low[chart][:, None]) * factor[chart][:, None]
 
 
 def _flat_quads(surface: Surface, quads: np.ndarray, keep: np.ndarray, unit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -243,3 +287,16 @@ def cover_texels(surface: Surface) -> TexelCover:
     owner, x, y, bary = owner[inside], x[inside], y[inside], bary[inside]
     texel, first = np.unique(y * width + x, return_index=True)
     return TexelCover(texel, owner[first], bary[first], tris, patch_of_tri, corner_st, corner_xyz, normal, area3d, usable)
+
+
+def uv_charts(cover: TexelCover) -> np.ndarray:
+    """(T,) a chart label per triangle of `cover`: triangles that share a corner in the atlas (to
+    1e-3 texel; xatlas gives a chart's triangles one UV per shared vertex) are in one chart."""
+    key = np.rint(cover.corner_st * 1e3).astype(np.int64).reshape(-1, 2)
+    _, vertex = np.unique(key, axis=0, return_inverse=True)
+    vertex = vertex.reshape(-1)
+    triangle = np.repeat(np.arange(len(cover.corner_st)), 3)
+    order = np.argsort(vertex, kind="stable")
+    same = vertex[order][1:] == vertex[order][:-1]
+    links = np.stack([triangle[order][1:][same], triangle[order][:-1][same]], axis=1)
+    return connected_components(len(cover.corner_st), links)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lightmap import INSIDE_TOLERANCE, barycentric, cover_texels
+from .lightmap import INSIDE_TOLERANCE, barycentric, cover_texels, uv_charts
 from .materials import vpl_colours
 from .scene import Surface
 
@@ -71,15 +71,18 @@ def _subsample_offsets(count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Receivers:
     """The receivers of every texel of `surface.lightmap_uv` whose centre lies on one of its
-    triangles; and of triangles too small to hold a texel centre (a chain link, a screw), each the
-    texel nearest to its middle in the atlas, if no other triangle holds it, receiving at the
-    triangle's centroid: so every chart gets light."""
+    triangles; and, for each chart too small to hold a texel centre (a chain link, a screw), the
+    texel nearest to the middle of its largest triangle, receiving at that triangle's centroid: so
+    every chart gets light (the texels round it are filled from it by dilation)."""
     cover = cover_texels(surface)
     width, height = surface.lightmap_size
     texel, owner, bary = cover.texel, cover.owner, _off_chart_borders(cover)
-    holds = np.zeros(len(cover.usable), dtype=bool)
-    holds[owner] = True
-    tiny = np.flatnonzero(cover.usable & ~holds)
+    chart = uv_charts(cover)
+    lit_chart = np.zeros(len(cover.usable), dtype=bool)
+    lit_chart[chart[owner]] = True
+    unlit = np.flatnonzero(cover.usable & ~lit_chart[chart])
+    order = unlit[np.lexsort((-cover.area[unlit], chart[unlit]))]  # each unlit chart's largest triangle first
+    tiny = order[np.concatenate([[True], chart[order][1:] != chart[order][:-1]])] if len(order) else order
     if len(tiny):
         middle = cover.corner_st[tiny].mean(axis=1)
         x = np.clip(np.rint(middle[:, 0]), 0, width - 1).astype(np.int64)
