@@ -10,8 +10,8 @@ patches, rays: estimates.estimate_counts on scene_io.scene_extent), and after it
 built and the wall seconds of the operator (reading the scene, the engine, writing the result).
 
 Then:
-- the clustered elements and their atlas's texels per area and per patch (estimates.CLUSTERED_ELEMENTS,
-  ATLAS_TEXELS, CHART_TEXELS) are fitted to the bakes of detailed meshes, and the seconds per unit
+- the clustered elements per area and their lightmap's texels beyond its area per patch
+  (estimates.CLUSTERED_ELEMENTS, CHART_TEXELS) are fitted to the bakes of detailed meshes, and the seconds per unit
   of work (estimates.SECONDS_PER_UNIT) to all the bakes by
   non-negative least squares on the relative error (the bakes keep the panel's scene statistics,
   so --rows FILE re-scores an edited estimate without baking again);
@@ -117,20 +117,21 @@ def bake_one(name: str, quality: str) -> dict:
     props = bpy.context.scene.radiosity
     props.quality = quality
     view_layer = bpy.context.view_layer
-    spacing, _ = props.effective_spacing_and_threshold(view_layer)
+    resolved = props.resolve(view_layer)
     estimates = extension.radiosity_addon.estimates
     _, _, stats = extension.operators.scene_io.scene_extent(view_layer)
-    counts = estimates.estimate_counts(stats, spacing)
+    counts = estimates.estimate_counts(stats, resolved.spacing, resolved.texel_size)
     began = time.monotonic()
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
     seconds = time.monotonic() - began
     report = extension.operators.bake.last_report(bpy.context.scene)
     scene = extension.operators.bake.BakeJob.last.read.scene
-    actual = estimates.Counts(report["vpl_count"], report["texel_count"], report["patch_count"],
+    actual = estimates.Counts(report["vpl_count"], report["texel_count"] if report["two_level"] else 0,
+                              report["patch_count"],
                               estimates.direct_rays(sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0),
-                                                    report["texel_count"] > 0))
+                                                    report["two_level"]))
     extension.unregister()
-    return {"scene": name, "quality": quality, "spacing": spacing,
+    return {"scene": name, "quality": quality, "spacing": resolved.spacing, "texel_size": resolved.texel_size,
             "stats": {"objects": [o.__dict__ for o in stats.objects], "lamps": stats.lamps, "sky": stats.sky},
             "estimated": counts.__dict__, "actual": actual.__dict__, "seconds": seconds,
             "engine_seconds": report["seconds"], "solve_method": report["solve_method"]}
@@ -139,21 +140,23 @@ def bake_one(name: str, quality: str) -> dict:
 def fit_clustered(rows: list[dict], estimates) -> dict[str, float]:
     """The bakes whose every object is solved on clustered elements: the elements per area over the
     spacing squared with the least worst relative error (the harmonic mean of the extremes), and
-    the atlas's texels per area over the spacing squared and per patch by relative least squares."""
+    the lightmap's texels beyond its area over the texel size squared, per patch, by relative least
+    squares."""
     from radiosity_addon.bake import CLUSTER_ABOVE_TRIANGLES_PER_TEXEL
 
-    points, design = [], []
+    points, design, target = [], [], []
     for row in rows:
         objects, spacing = row["stats"]["objects"], row["spacing"]
         cells = [o["area"] / spacing**2 for o in objects]
         if not all(c > 0 and o["patches"] / c > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL for o, c in zip(objects, cells)):
             continue
         texels = row["actual"]["texels"]
+        by_area = sum(o["area"] / (row["texel_size"] / o.get("lightmap_scale", 1.0)) ** 2 for o in objects)
         points.append(row["actual"]["elements"] / sum(cells))
-        design.append([sum(cells) / texels, sum(o["patches"] for o in objects) / texels])
-    atlas, chart = np.linalg.lstsq(np.array(design), np.ones(len(design)), rcond=None)[0]
-    return {"clustered_elements": 2 / (1 / min(points) + 1 / max(points)), "atlas_texels": float(atlas),
-            "chart_texels": float(chart), "bakes": len(points)}
+        design.append(sum(o["patches"] for o in objects) / texels)
+        target.append(1.0 - by_area / texels)
+    chart = float(np.dot(design, target) / np.dot(design, design))
+    return {"clustered_elements": 2 / (1 / min(points) + 1 / max(points)), "chart_texels": chart, "bakes": len(points)}
 
 
 def fit_costs(rows: list[dict], estimates) -> dict[str, float]:
@@ -187,7 +190,8 @@ def score(rows: list[dict], estimates) -> list[dict]:
     for row in rows:
         stats = row["stats"]
         stats = estimates.SceneStats(tuple(estimates.ObjectStats(**o) for o in stats["objects"]), stats["lamps"], stats["sky"])
-        estimated, actual = estimates.estimate_counts(stats, row["spacing"]), estimates.Counts(**row["actual"])
+        estimated = estimates.estimate_counts(stats, row["spacing"], row["texel_size"])
+        actual = estimates.Counts(**row["actual"])
         low, high = throughput.seconds(estimated)
         table.append({
             "scene": row["scene"], "quality": row["quality"],
@@ -238,7 +242,7 @@ def main() -> None:
     # the table scores the fitted model (estimates.py carries it, to its rounding)
     estimates.SECONDS_PER_UNIT.update(costs)
     estimates.CLUSTERED_ELEMENTS = round(clustered["clustered_elements"], 2)
-    estimates.ATLAS_TEXELS, estimates.CHART_TEXELS = round(clustered["atlas_texels"], 2), round(clustered["chart_texels"], 2)
+    estimates.CHART_TEXELS = round(clustered["chart_texels"], 2)
     table = score(rows, estimates)
     within = sum(r["within"] for r in table)
     out.write_text(json.dumps({"seconds_per_unit": costs, "clustered": clustered, "bakes": rows, "table": table,

@@ -142,12 +142,12 @@ def _smooth_shaded(surface: Surface) -> bool:
 
 def _two_level(settings: BakeSettings, scene: Scene, clustered: bool) -> bool:
     """Whether the light is solved on elements at the spacing and each texel lit from them: when
-    asked, or when texels are finer than the spacing, some surface is solved on clustered elements,
-    or some surface is smooth-shaded (texels then weigh light by their own shading normals)."""
+    asked, or when the lightmap has a texel size of its own (every bake from Blender), some surface
+    is solved on clustered elements, or some surface is smooth-shaded (texels then weigh light by
+    their own shading normals). Otherwise every texel is an element (the analytic checks)."""
     if settings.two_level != "auto":
         return settings.two_level == "on"
-    finer = settings.texel_size is not None and settings.texel_size < 0.99 * settings.spacing
-    return finer or clustered or any(_smooth_shaded(s) for s in scene.surfaces)
+    return settings.texel_size is not None or clustered or any(_smooth_shaded(s) for s in scene.surfaces)
 
 
 def _as_rgb(values: np.ndarray) -> np.ndarray:
@@ -156,14 +156,14 @@ def _as_rgb(values: np.ndarray) -> np.ndarray:
 
 
 def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, tracker: Tracker, atlases: AtlasWorker):
-    """Each lightmap surface's atlas at the texel size (a surface whose elements are the texels of its
+    """Each lightmap surface's atlas at its texel size (a surface whose elements are the texels of its
     atlas at that size keeps that atlas; None for lighting-only surfaces) and its texels' receivers."""
-    texel_size = settings.texel_size or settings.spacing
     parts, layouts = [], []
     for index, surface in enumerate(scene.surfaces):
         if not surface.lightmap:
             layouts.append(None)
             continue
+        texel_size = settings.texel_for(surface.lightmap_scale)
         if texel_size == settings.spacing and element_layouts[index] is not None:
             uv, size = element_layouts[index]
         else:
@@ -172,6 +172,31 @@ def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, 
         parts.append(texel_receivers(replace(surface, lightmap_uv=uv, lightmap_size=size), index))
         tracker.tell(0.5 + 0.5 * (index + 1) / len(scene.surfaces), "lightmap UVs")
     return layouts, Receivers.concatenate(parts) if parts else None
+
+
+# A surface whose lightmap holds more texels than this many times its area over the texel size
+# squared gets a note: its charts are small, and each carries a border of texels.
+PADDING_NOTE_ABOVE = 1.2
+
+
+def _atlas_accounts(surfaces: list[Surface], layouts: list, settings: BakeSettings, two_level: bool,
+                    texel_surface: np.ndarray) -> tuple[list[dict], list[str]]:
+    """Each baked surface's lightmap: its size, the texels lit and what its area alone would need
+    at its texel size; and a note for each whose texels exceed that by over PADDING_NOTE_ABOVE."""
+    lit = np.bincount(texel_surface, minlength=len(surfaces))
+    accounts, notes = [], []
+    for index, (surface, layout) in enumerate(zip(surfaces, layouts)):
+        if layout is None or not surface.lightmap:
+            continue
+        texel = settings.texel_for(surface.lightmap_scale) if two_level else settings.spacing
+        by_area = float(surface_area(surface).sum()) / texel**2
+        width, height = layout[1]
+        accounts.append({"object": surface.name, "width": int(width), "height": int(height), "texels": int(lit[index]),
+                         "texels_by_area": round(by_area, 1), "texel_size": texel})
+        if lit[index] > PADDING_NOTE_ABOVE * by_area and lit[index] > by_area + 64:
+            notes.append(f"object '{surface.name}': {int(lit[index]):,} lightmap texels where its area needs {by_area:,.0f} "
+                         f"at {texel:.3g} per texel; its lightmap is cut into small pieces, each with a border of texels")
+    return accounts, notes
 
 
 def _lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.ndarray, value: np.ndarray,
@@ -202,9 +227,10 @@ def _without_empty_surfaces(scene: Scene, settings: BakeSettings, report: BakeRe
     """The scene without surfaces that have no faces, no area, or only faces far smaller than a
     texel (each skipped with a report line, unless none is left: then the checks refuse the
     scene), and the indices of those kept."""
-    texel = min(settings.spacing, settings.texel_size or settings.spacing)
     kept = []
     for index, surface in enumerate(scene.surfaces):
+        scale = surface.lightmap_scale if np.isfinite(surface.lightmap_scale) and surface.lightmap_scale > 0 else 1.0
+        texel = min(settings.spacing, settings.texel_for(scale))  # a bad scale is refused by the checks
         finite = np.isfinite(surface.positions).all()
         area = surface_area(surface) if finite and surface.patch_count else np.zeros(0)
         if finite and not area.sum() > 0:
@@ -357,6 +383,12 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     full = Visibility(tris[shadowing], diagonal) if (scene.lamps or scene.sky.max() > 0) and shadowing.any() else None
     layouts, receivers = (_texel_layouts(scene, settings, uvs, tracker, atlases) if two_level else (uvs, None))
     atlases.close()
+    report.two_level = two_level
+    report.texel_size = settings.texel_for() if two_level else settings.spacing
+    report.atlases, padding_notes = _atlas_accounts(scene.surfaces[:baked_surfaces], layouts, settings, two_level,
+                                                    receivers.surface if receivers is not None else vpls.surface)
+    report.notes += padding_notes
+    report.texel_count = sum(account["texels"] for account in report.atlases)
     emitters = emitter_set(scene, settings.spacing) if two_level else None
     phase_done("effects")
 
@@ -389,7 +421,6 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
         direct = np.einsum("np,npc->nc", weights, direct_light(scene.lamps, scene.sky, emitters, flat, visibility, full)
                            .reshape(count, points.shape[1], 3))
         report.gathering_texels = int(len(np.unique(gathering.rows)))
-        report.texel_count = texels
         texel_albedo = np.minimum(receivers.reflectance, REFLECTANCE_CAP)
 
         def texel_value(incoming: np.ndarray) -> np.ndarray:

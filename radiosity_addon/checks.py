@@ -2,6 +2,8 @@
 object or setting at fault, and a bake that would not fit in memory is refused before it allocates."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import resources
@@ -39,7 +41,7 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
     settings.validate()
     if not scene.surfaces:
         raise BakeInputError("the scene has no visible mesh object with faces to bake")
-    total_area = 0.0
+    total_area = texel_area = 0.0
     patches = 0
     has_emitter = False
     for surface in scene.surfaces:
@@ -65,8 +67,12 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
             raise BakeInputError(f"object '{name}' has zero surface area")
         if surface.lightmap_uv is not None and (surface.lightmap_size is None or min(surface.lightmap_size) < 1):
             raise BakeInputError(f"object '{name}' has lightmap UVs but no lightmap size")
+        scale = surface.lightmap_scale
+        if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+            raise BakeInputError(f"object '{name}' has a lightmap scale of {scale!r}; it must be a positive number")
         has_emitter |= bool((surface.emission.max(axis=1) * area > 0).any())
         total_area += float(area.sum())
+        texel_area += float(area.sum()) / settings.texel_for(scale) ** 2
         patches += surface.patch_count
     for lamp in scene.lamps:
         _check_lamp(lamp)
@@ -76,7 +82,7 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
     if not has_light:
         raise BakeInputError("the scene has no light: no emitting material, no lamp and no world light")
     elements = ELEMENTS_PER_SPACING_SQUARED * total_area / settings.spacing**2
-    texels = ELEMENTS_PER_SPACING_SQUARED * total_area / (settings.texel_size or settings.spacing) ** 2
+    texels = ELEMENTS_PER_SPACING_SQUARED * texel_area
     need = elements * BYTES_PER_VPL + texels * BYTES_PER_TEXEL + patches * BYTES_PER_PATCH
     limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else memory_limit()
     if need > limit:

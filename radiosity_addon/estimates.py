@@ -24,13 +24,14 @@ STUDY_DIAGONAL = 12.0**0.5
 
 @dataclass(frozen=True)
 class QualityPreset:
-    """A spacing relative to the scene's size and a stopping threshold, with what they measured on
-    the study's Cornell box: texel relative RMSE against the Cycles reference, and the wall time of
-    the whole bake relative to Draft's."""
+    """A point spacing and a lightmap texel size relative to the scene's size, and a stopping
+    threshold, with what they measured on the study's Cornell box: texel relative RMSE against the
+    Cycles reference, and the wall time of the whole bake relative to Draft's."""
 
     key: str
     label: str
     texels_per_diagonal: float  # spacing = scene diagonal / this
+    lightmap_per_diagonal: float  # lightmap texel size = scene diagonal / this
     threshold: float
     measured_rmse: float
     measured_p95: float  # 95% of texels are within this relative error
@@ -39,17 +40,21 @@ class QualityPreset:
     def spacing(self, diagonal: float) -> float:
         return diagonal / self.texels_per_diagonal
 
+    def texel_size(self, diagonal: float) -> float:
+        return diagonal / self.lightmap_per_diagonal
+
     def description(self) -> str:
-        return (f"Spacing = scene diagonal / {self.texels_per_diagonal:.0f}, stop at residual {self.threshold:g}. "
-                f"Measured on a Cornell box against Cycles: {100 * self.measured_rmse:.1f}% texel RMSE, 95% of texels "
-                f"within {100 * self.measured_p95:.0f}%, {self.relative_cost:.1f}x Draft's time")
+        return (f"Lightmap texel = scene diagonal / {self.lightmap_per_diagonal:.0f}, point spacing = diagonal / "
+                f"{self.texels_per_diagonal:.0f}, stop at residual {self.threshold:g}. Measured on a Cornell box "
+                f"against Cycles: {100 * self.measured_rmse:.1f}% texel RMSE, 95% of texels within "
+                f"{100 * self.measured_p95:.0f}%, {self.relative_cost:.1f}x Draft's time")
 
 
 PRESETS = (
-    QualityPreset("DRAFT", "Draft", STUDY_DIAGONAL / 0.2, 1e-2, 0.018, 0.17, 1.0),
-    QualityPreset("MEDIUM", "Medium", STUDY_DIAGONAL / 0.14, 1e-3, 0.018, 0.11, 1.8),
-    QualityPreset("HIGH", "High", STUDY_DIAGONAL / 0.1, 1e-3, 0.012, 0.088, 3.2),
-    QualityPreset("REFERENCE", "Reference", STUDY_DIAGONAL / 0.07, 1e-4, 0.0076, 0.050, 9.1),
+    QualityPreset("DRAFT", "Draft", STUDY_DIAGONAL / 0.2, 200, 1e-2, 0.018, 0.17, 1.0),
+    QualityPreset("MEDIUM", "Medium", STUDY_DIAGONAL / 0.14, 400, 1e-3, 0.018, 0.11, 1.8),
+    QualityPreset("HIGH", "High", STUDY_DIAGONAL / 0.1, 700, 1e-3, 0.012, 0.088, 3.2),
+    QualityPreset("REFERENCE", "Reference", STUDY_DIAGONAL / 0.07, 1200, 1e-4, 0.0076, 0.050, 9.1),
 )
 
 def preset(key: str) -> QualityPreset:
@@ -66,30 +71,33 @@ def preset(key: str) -> QualityPreset:
 # CLUSTER_ABOVE_TRIANGLES_PER_TEXEL per texel of the spacing is solved on clustered elements and lit
 # through a texel atlas; the others' texels are their elements).
 # A detailed surface: its clustered elements per area / spacing^2 (elements.py: 0.5-0.8; the least
-# worst relative error over the bench's bakes of detailed meshes), and its atlas's texels per area /
-# spacing^2 and per patch (the charts, each at least a texel and a border, follow the patches).
+# worst relative error over the bench's bakes of detailed meshes), and its lightmap's texels beyond
+# its area over the texel size squared, per patch (its charts follow the patches; each holds at
+# least one texel however small: 0.13-0.15 on the decimated Sponza from 10 to 23 cm a texel).
 CLUSTERED_ELEMENTS = 0.68
-ATLAS_TEXELS = 0.52
-CHART_TEXELS = 0.09
-# A face's atlas texels are (sqrt(its area) / spacing + FACE_BORDER)^2: xatlas puts chart borders on
-# texel centres (+1) and a side rounds up to whole texels (+1/2 on average); fitted between the two on
-# the demo and Cornell boxes.
-FACE_BORDER = 1.25
+CHART_TEXELS = 0.14
+# A face's atlas texels are (sqrt(its area) / texel + FACE_BORDER)^2: xatlas puts chart borders on
+# texel centres (+1), and a side of over ten texels rounds up to whole texels (lightmap.unstretch
+# takes the rounding back from smaller ones); 0.9 to 1.24 on the Cornell box from 0.25 to 0.1 a texel.
+FACE_BORDER = 1.05
 
 
 @dataclass(frozen=True)
 class ObjectStats:
     """What the estimate needs of one visible mesh: its world-space area, the sum of the square roots
-    of its faces' areas, its faces, and its patches (a triangle or quad is one, an n-gon n - 2)."""
+    of its faces' areas, its faces, its patches (a triangle or quad is one, an n-gon n - 2) and its
+    lightmap scale (Surface.lightmap_scale)."""
 
     area: float
     root_area_sum: float
     faces: int
     patches: int
+    lightmap_scale: float = 1.0
 
     @staticmethod
-    def of(face_areas: np.ndarray, patches: int) -> "ObjectStats":
-        return ObjectStats(float(face_areas.sum()), float(np.sqrt(np.maximum(face_areas, 0.0)).sum()), len(face_areas), patches)
+    def of(face_areas: np.ndarray, patches: int, lightmap_scale: float = 1.0) -> "ObjectStats":
+        return ObjectStats(float(face_areas.sum()), float(np.sqrt(np.maximum(face_areas, 0.0)).sum()), len(face_areas), patches,
+                           lightmap_scale)
 
 
 @dataclass(frozen=True)
@@ -118,27 +126,35 @@ class Counts:
     rays_per_receiver: int
 
 
-def estimate_counts(stats: SceneStats, spacing: float) -> Counts:
-    """The points and texels a bake at `spacing` builds, by the engine's own rule for each object."""
+def estimate_counts(stats: SceneStats, spacing: float, texel_size: float | None = None) -> Counts:
+    """The points and texels a bake at `spacing` and `texel_size` (None: the spacing; each object's
+    divided by its lightmap scale) builds, by the engine's own rule for each object."""
     from .bake import CLUSTER_ABOVE_TRIANGLES_PER_TEXEL
 
     elements = texels = 0.0
-    clustered = False
+    two_level = False
     for obj in stats.objects:
         cells = obj.area / spacing**2
-        if not (math.isfinite(cells) and math.isfinite(obj.root_area_sum) and cells > 0):
+        texel = (texel_size or spacing) / obj.lightmap_scale if obj.lightmap_scale > 0 else spacing
+        if not (math.isfinite(cells) and math.isfinite(obj.root_area_sum) and math.isfinite(texel) and cells > 0):
             continue  # nothing to estimate (the bake's checks name an object with NaN or infinite vertices)
         if obj.patches / cells > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:
-            clustered = True
+            two_level = True
             elements += CLUSTERED_ELEMENTS * cells
-            texels += ATLAS_TEXELS * cells + CHART_TEXELS * obj.patches
-        else:  # the sum over faces of (sqrt(area) / spacing + FACE_BORDER)^2
-            atlas = cells + 2 * FACE_BORDER * obj.root_area_sum / spacing + FACE_BORDER**2 * obj.faces
-            elements += atlas
-            texels += atlas
-    if not clustered:
+            texels += obj.area / texel**2 + CHART_TEXELS * obj.patches
+        else:
+            elements += _face_atlas(obj, spacing)
+            texels += _face_atlas(obj, texel)
+            two_level |= texel < 0.99 * spacing
+    if not two_level:
         texels = 0.0  # one level: the texels are the elements
-    return Counts(max(round(elements), 1), round(texels), stats.patches, direct_rays(stats.lamps, stats.sky, clustered))
+    return Counts(max(round(elements), 1), round(texels), stats.patches, direct_rays(stats.lamps, stats.sky, two_level))
+
+
+def _face_atlas(obj: ObjectStats, texel: float) -> float:
+    """Texels of an atlas whose charts are the object's faces: the sum over faces of
+    (sqrt(area) / texel + FACE_BORDER)^2."""
+    return obj.area / texel**2 + 2 * FACE_BORDER * obj.root_area_sum / texel + FACE_BORDER**2 * obj.faces
 
 
 def direct_rays(lamps: int, sky: bool, two_level: bool) -> int:

@@ -26,7 +26,10 @@ class BakeReport:
     remaining unshot power x rho_max / (1 - rho_max) over the emitted power."""
 
     vpl_count: int = 0
-    texel_count: int = 0  # lightmap texels lit from the elements (0: every texel is a VPL)
+    texel_count: int = 0  # lightmap texels of the baked objects
+    two_level: bool = False  # texels lit from coarser solve elements (else every texel is an element, a VPL)
+    texel_size: float = 0.0  # the lightmap texel side in scene units (of a surface with lightmap scale 1)
+    atlases: list[dict] = field(default_factory=list)  # per baked object: width, height, texels, texels_by_area
     gathering_texels: int = 0  # of those, texels that gathered their bounced light by rays
     patch_count: int = 0
     shots: int = 0  # progressive shots (shooting solve)

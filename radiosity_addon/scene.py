@@ -40,6 +40,8 @@ class Surface:
                    Cycles' mesh emission does.
     lightmap:      False for a surface that lights and shadows the others but gets no lightmap
                    (its entry in the bake's lightmaps is None).
+    lightmap_scale: how many times the bake's lightmap density this surface gets (its texels are
+                   `texel_size / lightmap_scale` across): more for a hero prop, less for a far wall.
     """
 
     name: str
@@ -57,6 +59,7 @@ class Surface:
     corner_normals: np.ndarray | None = None
     emission_sides: int = 1
     lightmap: bool = True
+    lightmap_scale: float = 1.0
 
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)

@@ -28,8 +28,9 @@ class BakeSettings:
     dilation:      texels the lightmap is grown past chart borders so filtering never pulls in black.
     padding:       texels between charts in the atlas.
     max_memory_bytes: refuse settings whose estimated memory exceeds this (None: 3/4 of physical memory).
-    texel_size:    lightmap texel side in scene units (None: the spacing). Finer than the spacing, the
-                   light is solved at the spacing and each texel gathers its own direct light.
+    texel_size:    lightmap texel side in scene units (None: the spacing), divided by each surface's
+                   `lightmap_scale`. Finer than the spacing, the light is solved on elements at the
+                   spacing and each texel takes its own direct light (receivers.py, texel_light.py).
     two_level:     "on" solves the light on elements at the spacing and lights each lightmap texel
                    from them (direct light per texel, bounced light interpolated); "off" makes every
                    texel an element; "auto" chooses "on" when texels are finer than the spacing.
@@ -52,6 +53,10 @@ class BakeSettings:
     texel_size: float | None = None
     two_level: str = "auto"
     store: str = "radiosity"
+
+    def texel_for(self, lightmap_scale: float = 1.0) -> float:
+        """The lightmap texel side of a surface with this `Surface.lightmap_scale`, in scene units."""
+        return (self.texel_size or self.spacing) / lightmap_scale
 
     def validate(self) -> None:
         """Raise BakeInputError naming the first setting out of range."""

@@ -59,15 +59,19 @@ def test_the_point_estimate_follows_what_the_engine_places(spacing):
     counts = estimates.estimate_counts(_stats_of(scene), spacing)
     report = bake(scene, BakeSettings(spacing=spacing, threshold=0.5)).report
     assert counts.elements == pytest.approx(report.vpl_count, rel=0.1)
-    assert counts.texels == report.texel_count == 0
+    assert counts.texels == 0 and not report.two_level
     assert counts.patches == report.patch_count
 
 
-def test_detailed_meshes_are_estimated_as_clustered_elements_and_an_atlas():
-    """A finely cut sphere (many triangles per texel) is solved on clustered elements: fewer points
-    than its area over the spacing squared, and an atlas of texels lit from them."""
+@pytest.mark.parametrize("texel_size", [0.05, 0.1])
+def test_detailed_meshes_are_estimated_as_clustered_elements_and_an_atlas(texel_size):
+    """A finely cut sphere (many triangles per element) is solved on clustered elements: fewer points
+    than its area over the spacing squared, and a lightmap of texels lit from them. The estimate
+    meets what the engine builds within the 30% the sidebar promises."""
+    from radiosity_addon.bake import bake
     from radiosity_addon.checks import surface_area
-    from radiosity_addon.scene import Scene, Surface
+    from radiosity_addon.scene import Lamp, Scene, Surface
+    from radiosity_addon.settings import BakeSettings
 
     rings, sides = 24, 48
     theta, phi = np.meshgrid(np.linspace(0, np.pi, rings + 1), np.linspace(0, 2 * np.pi, sides, endpoint=False), indexing="ij")
@@ -77,10 +81,11 @@ def test_detailed_meshes_are_estimated_as_clustered_elements_and_an_atlas():
     sphere = Surface("Sphere", points, quads, reflectance=0.5, emission=0.0)
     stats = estimates.SceneStats((estimates.ObjectStats.of(surface_area(sphere), sphere.patch_count),), lamps=1)
     spacing = 0.4
-    cells = surface_area(sphere).sum() / spacing**2
-    counts = estimates.estimate_counts(stats, spacing)
-    assert counts.elements == round(estimates.CLUSTERED_ELEMENTS * cells)
-    assert counts.texels == round(estimates.ATLAS_TEXELS * cells + estimates.CHART_TEXELS * sphere.patch_count)
+    counts = estimates.estimate_counts(stats, spacing, texel_size)
+    sun = Lamp("sun", "sun", power=3.0)
+    report = bake(Scene([sphere], [sun]), BakeSettings(spacing=spacing, texel_size=texel_size, threshold=0.5)).report
+    assert report.two_level and counts.texels == pytest.approx(report.texel_count, rel=0.3)
+    assert counts.elements == pytest.approx(report.vpl_count, rel=0.3) and counts.elements < surface_area(sphere).sum() / spacing**2
     assert counts.rays_per_receiver == 64
     fine = estimates.estimate_counts(stats, 0.02)  # texels far smaller than its faces: each texel an element
     assert fine.texels == 0 and fine.elements > surface_area(sphere).sum() / 0.02**2
@@ -131,7 +136,6 @@ def test_the_costs_are_the_benchs_fit():
         assert estimates.SECONDS_PER_UNIT[name] == pytest.approx(value, rel=0.01, abs=1e-12), name
     fitted = data["clustered"]
     assert estimates.CLUSTERED_ELEMENTS == pytest.approx(fitted["clustered_elements"], abs=0.005)
-    assert estimates.ATLAS_TEXELS == pytest.approx(fitted["atlas_texels"], abs=0.005)
     assert estimates.CHART_TEXELS == pytest.approx(fitted["chart_texels"], abs=0.005)
     scenes = {row["scene"] for row in data["table"]}
     assert {"demo", "cornell"} <= scenes and len(scenes) >= 4

@@ -204,7 +204,7 @@ def test_slivers_furnace():
     floor = sliver_floor()
     assert surface_area(floor).sum() == pytest.approx(1.0, rel=1e-12)
     result = bake(furnace([], floor=floor), BakeSettings(spacing=1 / 8, threshold=1e-5))
-    assert result.report.texel_count == 0  # texel-exact: the floor's 21 patches fit its 64 texels
+    assert not result.report.two_level  # texel-exact: the floor's 21 patches fit its 64 texels
     assert_clean(result)
     assert np.abs(result.vpl_radiosity / FURNACE_B - 1.0).max() <= FURNACE_BOUND
 
