@@ -175,6 +175,7 @@ def _store_report(props, result, read: SceneRead, objects: list[dict]) -> None:
         if line not in report.notes:
             report.notes.append(line)
     props.last_vpls = int(report.vpl_count)
+    props.last_texels = int(report.texel_count)
     props.last_shots = int(report.shots)
     props.last_solve = report.solve_summary()
     props.last_residual = float(report.residual)
@@ -215,7 +216,8 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
     views.store_points(context.scene, job.result, job.read.scene)
     props.view = "BAKED"  # a new bake shows itself, whatever view was chosen before
     report = job.result.report
-    operator.report({"INFO"}, f"Radiosity baked {len(objects)} objects: {report.vpl_count} points, "
+    operator.report({"INFO"}, f"Radiosity baked {len(objects)} objects: {report.texel_count:,} texels, "
+                              f"{report.vpl_count:,} points, "
                               f"{report.solve_summary()}, residual {100 * report.residual:.2f}%, "
                               f"{report.total_seconds:.1f} s")
     return {"FINISHED"}
@@ -224,9 +226,8 @@ def _finish(context: bpy.types.Context, job: BakeJob, operator: bpy.types.Operat
 def _record_throughput(job: BakeJob) -> None:
     """Teach this machine's estimate how long this bake took, from the sidebar's click to the end."""
     report, scene = job.result.report, job.read.scene
-    two_level = report.texel_count > 0
-    rays = direct_rays(sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0), two_level)
-    counts = Counts(report.vpl_count, report.texel_count, report.patch_count, rays)
+    rays = direct_rays(sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0), report.two_level)
+    counts = Counts(report.vpl_count, report.texel_count if report.two_level else 0, report.patch_count, rays)
     throughput().record(counts, time.monotonic() - job.started)
 
 
@@ -376,7 +377,7 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
     def execute(self, context: bpy.types.Context) -> set[str]:
         touched = result_io.clear(context.scene)
         props = getattr(context.scene, names.SCENE_PROPERTY)
-        for name in ("last_vpls", "last_shots", "last_solve", "last_residual", "last_seconds", "last_stop_reason",
+        for name in ("last_vpls", "last_texels", "last_shots", "last_solve", "last_residual", "last_seconds", "last_stop_reason",
                      "last_effects", "last_skipped", "last_not_baked", "last_report_json", "view"):
             props.property_unset(name)
         views.store_points(context.scene, None)

@@ -29,6 +29,8 @@ TOGGLE_POINTS = "radiosity.toggle_points"
 
 # Scene property group: bpy.types.Scene.radiosity
 SCENE_PROPERTY = "radiosity"
+# Object property: how many times the scene's lightmap resolution an object gets
+OBJECT_LIGHTMAP_SCALE = "radiosity_lightmap_scale"
 
 # The ID property marking what a bake added or set, and its roles
 TAG = "radiosity_baker"

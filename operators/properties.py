@@ -7,8 +7,11 @@ import os
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
+from dataclasses import dataclass
+
 from ..radiosity_addon.estimates import PRESETS, SceneStats, Throughput, preset
 from ..radiosity_addon.settings import BakeInputError, BakeSettings
+from . import names
 from .scene_io import scene_extent
 
 _extents: dict[int, tuple] = {}  # view layer pointer -> scene_extent, until the next depsgraph update
@@ -43,19 +46,35 @@ def _forget_extents(*_args) -> None:
 
 def _preset_items() -> list[tuple[str, str, str]]:
     items = [(p.key, p.label, p.description()) for p in PRESETS]
-    return items + [("CUSTOM", "Custom", "Set the point spacing and error bound yourself")]
+    return items + [("CUSTOM", "Custom", "Set the lightmap resolution, the point spacing and the error bound yourself")]
+
+
+DEFAULT_PRESET = "MEDIUM"
+PRESET_LEFT = "preset_left"  # ID property: the last preset chosen, which Custom starts from
+
+
+@dataclass(frozen=True)
+class Resolved:
+    """What a bake would use now: the point spacing and the lightmap texel size (scene units) and
+    the error bound (0: automatic)."""
+
+    spacing: float
+    texel_size: float
+    threshold: float
 
 
 def _quality_update(self: "RadiositySettings", context: bpy.types.Context) -> None:
-    # Picking a preset shows its values in the (then editable) fields; the bake itself recomputes
-    # the spacing from the scene as it is then (`to_settings`).
+    # A preset's values follow the scene's size (`resolve`); Custom starts from those of the preset it
+    # leaves, written as ID properties (no update callback, so Custom stays chosen).
     if self.quality != "CUSTOM":
-        # Written as ID properties: no update callback, so the preset stays chosen.
-        self["spacing"], self["threshold"] = self.effective_spacing_and_threshold(context.view_layer, cached=True)
+        self[PRESET_LEFT] = self.quality
+        return
+    left = self.resolve(context.view_layer, cached=True, quality=self.get(PRESET_LEFT, DEFAULT_PRESET))
+    self["spacing"], self["threshold"], self["resolution"] = left.spacing, left.threshold, 1.0 / left.texel_size
 
 
 def _custom_update(self: "RadiositySettings", _context: bpy.types.Context) -> None:
-    # Editing spacing or threshold by hand leaves the preset (written as an ID property: no callback).
+    # Editing a value by hand leaves the preset (written as an ID property: no callback).
     self["quality"] = len(PRESETS)
 
 
@@ -69,12 +88,21 @@ class RadiositySettings(bpy.types.PropertyGroup):
     spacing: FloatProperty(
         name="Point Spacing", default=0.1, min=0.0, soft_min=0.005, soft_max=1.0, precision=3, unit="LENGTH",
         update=_custom_update,
-        description="Distance between the points that sample the light, one per lightmap texel (the VPL spacing). "
-                    "Smaller is finer and slower: half the spacing is four times the points",
+        description="Distance between the points that carry the bounced light (the VPL or solve element spacing). "
+                    "Bounced light is smooth, so this can be far coarser than the lightmap: half the spacing is "
+                    "four times the points, and the solve's time grows faster still",
+    )
+    resolution: FloatProperty(
+        name="Lightmap Resolution", default=50.0, min=0.0, soft_min=1.0, soft_max=1000.0, precision=1,
+        update=_custom_update,
+        description="Lightmap texels per scene unit (per metre in a metric scene), before each object's Lightmap "
+                    "Scale. Direct light and shadows are traced at every texel, so this sets how sharp shadows "
+                    "and contacts are: twice the resolution is four times the texels",
     )
     quality: EnumProperty(
-        name="Quality", items=_preset_items(), default="MEDIUM", update=_quality_update,
-        description="Sets the point spacing (relative to the size of the visible meshes) and the error bound together",
+        name="Quality", items=_preset_items(), default=DEFAULT_PRESET, update=_quality_update,
+        description="Sets the lightmap resolution and the point spacing (both relative to the size of the visible "
+                    "meshes) and the error bound together",
     )
     threshold: FloatProperty(
         name="Error Bound", default=0.01, min=0.0, max=0.99, precision=4, update=_custom_update,
@@ -165,6 +193,7 @@ class RadiositySettings(bpy.types.PropertyGroup):
     # A bake is running (the settings are greyed out), and the last bake's report (read-only in the UI)
     is_baking: BoolProperty(default=False, options={"SKIP_SAVE"})
     last_vpls: IntProperty(name="Points")
+    last_texels: IntProperty(name="Texels")
     last_shots: IntProperty(name="Shots")
     last_solve: StringProperty(name="Solve")  # shots, or gathers on the factor matrix or the cluster links
     last_residual: FloatProperty(name="Residual")
@@ -175,14 +204,20 @@ class RadiositySettings(bpy.types.PropertyGroup):
     last_not_baked: StringProperty(name="Not Baked")  # one line per renderable object without a lightmap
     last_report_json: StringProperty(name="Report JSON")
 
-    def effective_spacing_and_threshold(self, view_layer: bpy.types.ViewLayer, cached: bool = False) -> tuple[float, float]:
-        """What a bake uses: a preset's spacing follows the scene's size as it is now (`cached`: as
-        of the last depsgraph update, for drawing)."""
-        if self.quality == "CUSTOM":
-            return float(self.spacing), float(self.threshold)
-        chosen = preset(self.quality)
+    def resolve(self, view_layer: bpy.types.ViewLayer, cached: bool = False, quality: str | None = None) -> Resolved:
+        """What a bake uses: a preset's spacing and texel size follow the scene's size as it is now
+        (`cached`: as of the last depsgraph update, for drawing); `quality` another preset than the
+        chosen one."""
+        quality = quality or self.quality
+        resolution = float(self.resolution)
+        texel = 1.0 / resolution if resolution > 0 else math.inf
+        if quality == "CUSTOM":
+            return Resolved(float(self.spacing), texel, float(self.threshold))
+        chosen = preset(quality)
         diagonal = (extent(view_layer) if cached else scene_extent(view_layer))[1]
-        return (chosen.spacing(diagonal) if diagonal > 0 else float(self.spacing)), chosen.threshold
+        if not diagonal > 0:
+            return Resolved(float(self.spacing), texel, chosen.threshold)
+        return Resolved(chosen.spacing(diagonal), chosen.texel_size(diagonal), chosen.threshold)
 
     def label(self, name: str) -> str:
         """The sidebar's name of a setting, for messages."""
@@ -206,12 +241,16 @@ class RadiositySettings(bpy.types.PropertyGroup):
     def to_settings(self, view_layer: bpy.types.ViewLayer) -> BakeSettings:
         """The bake's settings, each checked as stored: the fields' limits bind only the sidebar, and a
         script or an ID property can hold anything (BakeInputError names the setting and the value)."""
-        spacing, threshold = self.effective_spacing_and_threshold(view_layer)
-        if not (math.isfinite(spacing) and spacing > 0):
+        resolved = self.resolve(view_layer)
+        spacing, threshold = resolved.spacing, resolved.threshold
+        if not (math.isfinite(spacing) and spacing > 0 and math.isfinite(resolved.texel_size)):
             if self.quality != "CUSTOM":
                 raise BakeInputError(f"setting '{self.label('quality')}' ({self.quality.title()}) cannot size the points: "
                                      "the visible meshes' size is not finite (an object has infinite or NaN vertices)")
-            raise BakeInputError(f"setting '{self.label('spacing')}' must be a finite distance above 0, got {spacing:g}")
+            if not (math.isfinite(spacing) and spacing > 0):
+                raise BakeInputError(f"setting '{self.label('spacing')}' must be a finite distance above 0, got {spacing:g}")
+            raise BakeInputError(f"setting '{self.label('resolution')}' must be a finite number of texels per unit "
+                                 f"above 0, got {self.resolution:g}")
         if not (math.isfinite(threshold) and 0 <= threshold < 1):
             raise BakeInputError(f"setting '{self.label('threshold')}' must be from 0 (automatic) to below 1, got {threshold:g}")
         time_limit = float(self.time_limit)
@@ -220,6 +259,7 @@ class RadiositySettings(bpy.types.PropertyGroup):
                                  f"(0: no limit), got {time_limit:g}")
         return BakeSettings(
             spacing=spacing,
+            texel_size=resolved.texel_size,
             threshold=threshold if threshold > 0 else None,
             visibility=self.visibility,
             colour=self.colour,
@@ -235,6 +275,10 @@ classes = (RadiositySettings,)
 
 def register() -> None:
     bpy.types.Scene.radiosity = bpy.props.PointerProperty(type=RadiositySettings)
+    setattr(bpy.types.Object, names.OBJECT_LIGHTMAP_SCALE, FloatProperty(
+        name="Lightmap Scale", default=1.0, min=0.001, soft_min=0.1, soft_max=10.0, precision=2,
+        description="How many times the scene's Lightmap Resolution this object gets: more for a hero prop seen up "
+                    "close, less for a far wall (its texels are the scene's texel size divided by this)"))
     bpy.app.handlers.depsgraph_update_post.append(_forget_extents)
     bpy.app.handlers.load_post.append(_forget_extents)
 
@@ -245,4 +289,5 @@ def unregister() -> None:
             handlers.remove(_forget_extents)
     _extents.clear()
     _throughput.clear()
+    delattr(bpy.types.Object, names.OBJECT_LIGHTMAP_SCALE)
     del bpy.types.Scene.radiosity

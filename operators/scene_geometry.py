@@ -117,7 +117,7 @@ def item_surface(item: Item, slot_reads: list[MaterialRead], images: dict[str, n
     emission = np.array([m.emission for m in flat], dtype=np.float64)[slot_of_patch]
     surface = Surface(name=item.name, positions=positions, patch_corners=corners, reflectance=reflectance,
                       emission=emission, patch_source=source, corner_normals=normals, emission_sides=2,
-                      lightmap=item.lightmap_reason is None, **fields)
+                      lightmap=item.lightmap_reason is None, lightmap_scale=item.lightmap_scale, **fields)
     return surface, loops
 
 

@@ -23,7 +23,7 @@ from ..radiosity_addon.scene import Scene, Surface
 from ..radiosity_addon.settings import BakeInputError, BakeSettings
 from . import names
 from .scene_geometry import item_surface, merge_surfaces
-from .scene_items import Account, Item, flatten
+from .scene_items import Account, Item, flatten, lightmap_scale
 from .scene_lights import lamp_from_light, lamp_skip_reason, read_world
 from .scene_materials import GREY, MaterialRead, read_material, resolve_textures
 
@@ -91,7 +91,8 @@ def scene_extent(view_layer: bpy.types.ViewLayer) -> tuple[float, float, SceneSt
         matrix = np.array(instance.matrix_world)
         scale = abs(float(np.linalg.det(matrix[:3, :3]))) ** (1.0 / 3.0)
         local = meshes[key]
-        objects.append(ObjectStats(local.area * scale**2, local.root_area_sum * scale, local.faces, local.patches))
+        objects.append(ObjectStats(local.area * scale**2, local.root_area_sum * scale, local.faces, local.patches,
+                                   lightmap_scale(evaluated.original)))
         area += objects[-1].area
         corners = np.array([list(c) for c in evaluated.bound_box]) @ matrix[:3, :3].T + matrix[:3, 3]
         low, high = np.minimum(low, corners.min(axis=0)), np.maximum(high, corners.max(axis=0))
@@ -177,13 +178,12 @@ def read_scene(context: bpy.types.Context, settings: BakeSettings | None = None)
 
     # Collection copies of one object share its lightmap layout (one set of coordinates per mesh):
     # lay it out once, on the object's own surface if it is lit, else on its first copy.
-    texel = settings.texel_size or settings.spacing
     layouts: dict[str, tuple[np.ndarray, tuple[int, int]]] = {}
     shared = {item.object_name for item, _, _ in lit_items if item.copy == "collection"}
     with AtlasWorker() as atlases:
         for item, surface, loops in sorted(lit_items, key=lambda t: t[0].copy != "own"):
             if item.object_name in shared and item.object_name not in layouts:
-                uv, size = parametrize(surface, texel, settings.padding, atlases)
+                uv, size = parametrize(surface, settings.texel_for(surface.lightmap_scale), settings.padding, atlases)
                 layouts[item.object_name] = (_loop_uv(uv, loops, item.mesh.loop_count, item.name), size)
 
     surfaces: list[Surface] = []

@@ -14,11 +14,13 @@ viewport are absent; objects disabled for renders are present and left out here,
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
 
+from ..radiosity_addon.settings import BakeInputError
 from . import names
 
 # Object types that render as surfaces, and the ones that take a Geometry Nodes modifier (and so can
@@ -66,6 +68,7 @@ class Item:
     mesh: MeshData
     materials: list[str | None]
     lightmap_reason: str | None = None
+    lightmap_scale: float = 1.0  # the object's Lightmap Scale (its own, for a copy of it too)
 
 
 @dataclass
@@ -211,6 +214,19 @@ def render_differences(obj: bpy.types.Object) -> list[str]:
     return found
 
 
+def lightmap_scale(obj: bpy.types.Object) -> float:
+    """An object's Lightmap Scale (1 where the extension's property is not there: a bare bpy)."""
+    return float(getattr(obj, names.OBJECT_LIGHTMAP_SCALE, 1.0))
+
+
+def checked_lightmap_scale(obj: bpy.types.Object) -> float:
+    """An object's Lightmap Scale, refused (BakeInputError) unless it is a number above 0."""
+    scale = lightmap_scale(obj)
+    if not (math.isfinite(scale) and scale > 0):
+        raise BakeInputError(f"object '{obj.name}': its Lightmap Scale must be above 0, got {scale:g}")
+    return scale
+
+
 def flatten(context: bpy.types.Context) -> Flattened:
     """Walk the evaluated depsgraph once into plain items (see the module's docstring)."""
     view_layer = context.view_layer
@@ -282,7 +298,8 @@ def flatten(context: bpy.types.Context) -> Flattened:
             reason = (f"a second copy of '{obj.name}' under '{owner.name}' (nested instancing): it shows the first "
                       "copy's light, one lightmap rectangle per instancer and object")
         out.items.append(Item(name, obj.name, owner.name if owner else None, kind,
-                              np.array(instance.matrix_world, dtype=np.float64), data, materials, reason))
+                              np.array(instance.matrix_world, dtype=np.float64), data, materials, reason,
+                              checked_lightmap_scale(obj)))
     for obj in view_layer.objects:
         if obj is None or obj.name in seen or obj.name in excluded:
             continue

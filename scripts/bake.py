@@ -24,8 +24,8 @@ render have succeeded; a replaced .blend keeps its old bytes as `.blend1`, as Bl
 does. Every output path is checked, and the panel's Save EXR folder beside `--output` made, before
 the bake starts.
 
-Estimate: before baking, a line `radiosity bake: estimate: about 1,700 points, about 4 s` on stdout
-gives the points and the time the sidebar would show (a range until this machine has baked a few
+Estimate: before baking, a line `radiosity bake: estimate: about 180,000 texels, 1,700 points, about 4 s` on stdout
+gives the texels, points and time the sidebar would show (a range until this machine has baked a few
 times); `--dry-run` prints it and stops.
 
 Cluster: `--cluster tcp://HOST:PORT` lights the lightmap's texels on the workers of a running Dask
@@ -113,7 +113,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("file", nargs="?", help=".blend to bake (default: the loaded file, else the demo scene)")
     parser.add_argument("--quality", choices=("draft", "medium", "high", "reference"),
                         help="a quality preset: spacing relative to the scene's size and a threshold (default: the file's setting)")
-    parser.add_argument("--spacing", type=_number, help="point spacing in scene units, > 0 (overrides --quality)")
+    parser.add_argument("--spacing", type=_number,
+                        help="point spacing (of the bounced light's solve) in scene units, > 0 (overrides --quality)")
+    parser.add_argument("--texel-size", type=_number,
+                        help="lightmap texel size in scene units, > 0 (overrides --quality; each object's Lightmap "
+                             "Scale divides it)")
     parser.add_argument("--threshold", type=_threshold,
                         help="stop at this residual, a fraction of the emitted light in (0, 1), or 'auto': "
                              "once the unshot light changes no texel by half an 8-bit step")
@@ -136,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--samples", type=_integer, default=16, help="Cycles samples for --render, >= 1 (default 16)")
     parser.add_argument("--verbose", action="store_true", help="show Blender's own messages, warnings and tracebacks")
     parser.add_argument("--dry-run", action="store_true",
-                        help="check the options and the file, print the estimated points and time (from this "
+                        help="check the options and the file, print the estimated texels, points and time (from this "
                              "machine's earlier bakes), and stop: nothing is baked or written")
     parser.add_argument("--quiet", action="store_true",
                         help=f"print no progress lines (otherwise a bake prints one on stderr every {PROGRESS_EVERY:g} s, "
@@ -144,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-NUMBER_OPTIONS = ("--spacing", "--threshold", "--time-limit", "--samples")
+NUMBER_OPTIONS = ("--spacing", "--texel-size", "--threshold", "--time-limit", "--samples")
 
 
 def _attach_negative_numbers(argv: list[str]) -> list[str]:
@@ -171,6 +175,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     args = build_parser().parse_args(_attach_negative_numbers(argv))
     if args.spacing is not None and not (math.isfinite(args.spacing) and args.spacing > 0):
         raise Refused(f"--spacing must be a finite number of scene units > 0, got {args.spacing:g}")
+    if args.texel_size is not None and not (math.isfinite(args.texel_size) and args.texel_size > 0):
+        raise Refused(f"--texel-size must be a finite number of scene units > 0, got {args.texel_size:g}")
     if args.threshold not in (None, "auto") and not (math.isfinite(args.threshold) and 0 < args.threshold < 1):
         raise Refused(f"--threshold must be between 0 and 1 (exclusive) or 'auto', got {args.threshold:g}")
     if args.time_limit is not None and not (math.isfinite(args.time_limit) and args.time_limit >= 0):

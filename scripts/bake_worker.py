@@ -58,12 +58,15 @@ def _set(props, name: str, value, option: str) -> None:
 def apply_options(props, args: argparse.Namespace, view_layer) -> None:
     if args.quality is not None:
         props.quality = args.quality.upper()
-    if args.spacing is not None or args.threshold is not None:
-        if props.quality != "CUSTOM":  # keep the preset's other value
-            props.spacing, props.threshold = props.effective_spacing_and_threshold(view_layer)
+    if args.spacing is not None or args.threshold is not None or args.texel_size is not None:
+        if props.quality != "CUSTOM":  # keep the preset's other values
+            resolved = props.resolve(view_layer)
+            props.spacing, props.threshold, props.resolution = resolved.spacing, resolved.threshold, 1.0 / resolved.texel_size
         props.quality = "CUSTOM"
     if args.spacing is not None:
         _set(props, "spacing", args.spacing, "--spacing")
+    if args.texel_size is not None:
+        _set(props, "resolution", 1.0 / args.texel_size, "--texel-size")
     if args.threshold is not None:
         _set(props, "threshold", 0.0 if args.threshold == "auto" else args.threshold, "--threshold")
     if args.time_limit is not None:
@@ -126,10 +129,12 @@ class ProgressWriter:
 def estimate(extension, scene, view_layer) -> str:
     """The sidebar's estimate of the bake as set: its points and time on this machine."""
     estimates = extension.radiosity_addon.estimates
-    spacing, _ = scene.radiosity.effective_spacing_and_threshold(view_layer)
-    counts = estimates.estimate_counts(extension.operators.scene_io.scene_extent(view_layer)[2], spacing)
+    resolved = scene.radiosity.resolve(view_layer)
+    counts = estimates.estimate_counts(extension.operators.scene_io.scene_extent(view_layer)[2], resolved.spacing,
+                                       resolved.texel_size)
     seconds = extension.operators.properties.throughput().seconds(counts)
-    return f"about {counts.elements:,} points, {estimates.duration_range(*seconds)}"
+    return (f"about {counts.texels or counts.elements:,} texels, {counts.elements:,} points, "
+            f"{estimates.duration_range(*seconds)}")
 
 
 def step(text: str) -> None:
@@ -200,7 +205,8 @@ def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
         with open(outputs.staged("--report"), "w", encoding="utf-8") as handle:
             json.dump(report, handle, indent=2)
     solve = f"{report.get('shots') or report.get('gathers')} {'shots' if report.get('shots') else 'gathers'}"
-    summary = (f"baked {len(report.get('objects', []))} objects: {report.get('vpl_count')} points, {solve}, "
+    summary = (f"baked {len(report.get('objects', []))} objects: {report.get('texel_count'):,} texels, "
+               f"{report.get('vpl_count'):,} points, {solve}, "
                f"residual {100 * report.get('residual', 0):.2f}%, {report.get('total_seconds', 0):.1f} s")
     time_limited = str(report.get("stop_reason", "")).startswith("stopped by the time limit")
     if time_limited:

@@ -14,6 +14,7 @@ import bpy
 from ..operators import names, views
 from ..operators.bake import BakeJob
 from ..operators.properties import extent, throughput
+from ..operators.scene_items import CARRIES_LIGHTMAP
 from ..radiosity_addon.estimates import duration_range, estimate_counts
 
 # Characters per wrapped line of free text in the default sidebar (at most the limit the panel
@@ -46,6 +47,16 @@ def _length(context: bpy.types.Context, value: float) -> str:
     if units.system == "NONE":
         return f"{value:.3g}"
     return bpy.utils.units.to_string(units.system, "LENGTH", value * units.scale_length, precision=3)
+
+
+def _density(context: bpy.types.Context, texels_per_unit: float) -> str:
+    """Texels per length, as an artist reads it: "40 per m" in a metric scene, else per unit."""
+    units = context.scene.unit_settings
+    if units.system == "METRIC":
+        return f"{texels_per_unit / units.scale_length:.3g} per m"
+    if units.system == "IMPERIAL":
+        return f"{texels_per_unit / units.scale_length * 0.3048:.3g} per ft"
+    return f"{texels_per_unit:.3g} per unit"
 
 
 def _share(fraction: float) -> str:
@@ -117,16 +128,21 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
         column = layout.column()
         column.enabled = not props.is_baking
         column.prop(props, "quality")
-        spacing, threshold = props.effective_spacing_and_threshold(context.view_layer, cached=True)
+        resolved = props.resolve(context.view_layer, cached=True)
         if props.quality == "CUSTOM":
+            column.prop(props, "resolution", text="Resolution")
             column.prop(props, "spacing")
             column.prop(props, "threshold")
-        else:  # a preset's spacing follows the scene's size: show what a bake would use now
+        else:  # a preset's values follow the scene's size: show what a bake would use now
             values = column.column(align=True)
             values.enabled = False
-            _pair(values, "Point Spacing", _length(context, spacing))
-            _pair(values, "Error Bound", _share(threshold) if threshold > 0 else "automatic")
+            _pair(values, "Resolution", _density(context, 1.0 / resolved.texel_size))
+            _pair(values, "Point Spacing", _length(context, resolved.spacing))
+            _pair(values, "Error Bound", _share(resolved.threshold) if resolved.threshold > 0 else "automatic")
         column.prop(props, "time_limit")
+        active = context.object
+        if active is not None and active.type in CARRIES_LIGHTMAP:
+            column.prop(active, names.OBJECT_LIGHTMAP_SCALE, text="Object Scale")
 
         job = BakeJob.current
         if job is not None:
@@ -137,8 +153,9 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
             return
         area, _, stats = extent(context.view_layer)
         if area > 0:
-            counts = estimate_counts(stats, spacing)
+            counts = estimate_counts(stats, resolved.spacing, resolved.texel_size)
             estimate = layout.column(align=True)
+            _pair(estimate, "Texels", f"about {counts.texels or counts.elements:,}")
             _pair(estimate, "Points", f"about {counts.elements:,}")
             _pair(estimate, "Time", duration_range(*throughput().seconds(counts)))
         else:
@@ -212,6 +229,7 @@ class RADIOSITY_PT_report(SidebarPanel, bpy.types.Panel):
             layout.label(text="No bake yet")
             return
         column = layout.column(align=True)
+        _pair(column, "Texels", f"{props.last_texels:,}")
         _pair(column, "Points", f"{props.last_vpls:,}")
         _pair(column, "Time", f"{props.last_seconds:.1f} s")
         # The residual is a bound: what the light still unshot can add, over all emitted light
@@ -251,4 +269,26 @@ class RADIOSITY_PT_report_details(SidebarPanel, bpy.types.Panel):
             _wrapped(layout, _artist_words(effect["reason"]))
 
 
-classes = (RADIOSITY_PT_bake, RADIOSITY_PT_options, RADIOSITY_PT_advanced, RADIOSITY_PT_view, RADIOSITY_PT_report, RADIOSITY_PT_report_details)
+class RADIOSITY_PT_object(bpy.types.Panel):
+    """Object properties: the object's Lightmap Scale."""
+
+    bl_label = "Radiosity Lightmap"
+    bl_idname = "RADIOSITY_PT_object"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "object"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return context.object is not None and context.object.type in CARRIES_LIGHTMAP
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.object, names.OBJECT_LIGHTMAP_SCALE)
+
+
+classes = (RADIOSITY_PT_bake, RADIOSITY_PT_options, RADIOSITY_PT_advanced, RADIOSITY_PT_view, RADIOSITY_PT_report, RADIOSITY_PT_report_details,
+           RADIOSITY_PT_object)

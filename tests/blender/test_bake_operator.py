@@ -62,6 +62,7 @@ def bake(spacing: float = 0.1, **kwargs) -> set[str]:
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
     props.spacing = spacing
+    props.resolution = 1 / props.spacing  # one lightmap texel per point
     props.threshold = 0.02
     props.store = "radiosity"
     return bpy.ops.radiosity.bake(**kwargs)
@@ -341,6 +342,7 @@ def test_quality_presets_follow_the_scene_size(extension):
     assert props.to_settings(view_layer).spacing == pytest.approx(10.0 * diagonal / draft.texels_per_diagonal, rel=1e-6)
     assert props.to_settings(view_layer).threshold == draft.threshold
     props.spacing = 0.3
+    props.resolution = 1 / props.spacing  # one lightmap texel per point
     assert props.quality == "CUSTOM" and props.to_settings(view_layer).spacing == pytest.approx(0.3)
 
 

@@ -40,6 +40,7 @@ class Modal:
         props = bpy.context.scene.radiosity
         props.quality = "CUSTOM"
         props.spacing = spacing
+        props.resolution = 1 / props.spacing  # one lightmap texel per point
         props.threshold = 0.001
         operator_class = bpy.types.RADIOSITY_OT_bake
         self.reports: list[tuple[set, str]] = []
@@ -238,7 +239,7 @@ def test_the_panels_point_estimate_is_within_30_percent_on_the_demo(extension, q
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
     placed = bpy.context.scene.radiosity.last_vpls
     assert counts.elements == pytest.approx(placed, rel=0.3), (counts, placed)
-    assert counts.texels == extension.operators.bake.last_report(bpy.context.scene)["texel_count"] == 0
+    assert counts.texels == 0 and not extension.operators.bake.last_report(bpy.context.scene)["two_level"]
 
 
 def test_without_an_interpreter_for_a_child_the_bake_runs_in_a_thread(monkeypatch):

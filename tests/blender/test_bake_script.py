@@ -19,7 +19,7 @@ def run(*args: str) -> subprocess.CompletedProcess:
 
 def test_demo_bake_writes_report_blend_and_render(tmp_path):
     report, output, render = tmp_path / "report.json", tmp_path / "demo.blend", tmp_path / "demo.png"
-    done = run("--spacing", "0.25", "--threshold", "0.05", "--visibility", "on", "--report", str(report),
+    done = run("--spacing", "0.25", "--texel-size", "0.25", "--threshold", "0.05", "--visibility", "on", "--report", str(report),
                "--output", str(output), "--render", str(render), "--samples", "2")
     assert done.returncode == 0, done.stderr
     data = json.loads(report.read_text())
@@ -68,7 +68,7 @@ PROGRESS_LINE = re.compile(r"radiosity bake: (Preparing|Direct light|Bounces|Wri
 def test_a_long_bake_prints_its_progress_on_stderr_unless_quiet(tmp_path):
     """A progress line every PROGRESS_EVERY (4) seconds, so never 5 s without one; a failure's line
     (here a Ctrl-C) comes last; --quiet prints none."""
-    process = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.05", "--threshold", "1e-4",
+    process = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.05", "--texel-size", "0.05", "--threshold", "1e-4",
                                 "--report", str(tmp_path / "r.json")], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                text=True)
     lines = []
@@ -94,7 +94,7 @@ def test_a_long_bake_prints_its_progress_on_stderr_unless_quiet(tmp_path):
     assert shares == sorted(shares), shares
     assert not (tmp_path / "r.json").exists()
 
-    quiet = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.05", "--threshold", "1e-4", "--quiet"],
+    quiet = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.05", "--texel-size", "0.05", "--threshold", "1e-4", "--quiet"],
                              stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         for line in quiet.stdout:  # the bake has begun: more than PROGRESS_EVERY of it, then Ctrl-C

@@ -288,6 +288,7 @@ def quick_bake(spacing: float = 0.2) -> set[str]:
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
     props.spacing = spacing
+    props.resolution = 1 / props.spacing  # one lightmap texel per point
     props.threshold = 0.01
     return bpy.ops.radiosity.bake()
 

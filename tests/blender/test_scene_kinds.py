@@ -29,6 +29,7 @@ def bake(store: str = "radiosity", spacing: float = SPACING, threshold: float = 
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
     props.spacing = spacing
+    props.resolution = 1 / props.spacing  # one lightmap texel per point
     props.threshold = threshold
     props.store = store
     assert bpy.ops.radiosity.bake() == {"FINISHED"}

@@ -16,7 +16,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO / "scripts" / "bake.py"
-FAST = ("--spacing", "0.25", "--threshold", "0.05")  # the demo box in about a second
+FAST = ("--spacing", "0.25", "--texel-size", "0.25", "--threshold", "0.05")  # the demo box in about a second
 
 
 @dataclass

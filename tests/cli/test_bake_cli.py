@@ -32,6 +32,9 @@ BAD_VALUES = [
     (("--threshold", "nan"), "--threshold", "nan"),
     (("--threshold", "-inf"), "--threshold", "-inf"),
     (("--spacing", "-1e-3"), "--spacing", "-0.001"),
+    (("--texel-size", "0"), "--texel-size", "0"),
+    (("--texel-size", "-0.5"), "--texel-size", "-0.5"),
+    (("--texel-size", "nan"), "--texel-size", "nan"),
     (("--time-limit", "-5"), "--time-limit", "-5"),
     (("--time-limit", "nan"), "--time-limit", "nan"),
     (("--time-limit", "inf"), "--time-limit", "inf"),
@@ -64,7 +67,7 @@ def test_threshold_blender_cannot_hold_is_refused(work, scenes):
     """0.995 is in (0, 1) but the Threshold setting holds at most 0.99: refused, not clamped."""
     source = work.copy(scenes, "box.blend")
     before = work.files()
-    done = work.run(source, "--spacing", "0.25", "--threshold", "0.995", "--report", work.root / "r.json")
+    done = work.run(source, "--spacing", "0.25", "--texel-size", "0.25", "--threshold", "0.995", "--report", work.root / "r.json")
     assert_refused(done, before, work, "--threshold", "0.995", "0.99")
 
 
@@ -202,7 +205,7 @@ def test_memory_error_is_one_line(work, scenes):
     source = work.copy(scenes, "box.blend")
     before = work.files()
     limit = "import resource, runpy, sys; resource.setrlimit(resource.RLIMIT_AS, (int(sys.argv.pop(1)), resource.RLIM_INFINITY)); sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')"
-    done = work.run(source, "--spacing", "0.012", "--report", work.root / "r.json",
+    done = work.run(source, "--spacing", "0.012", "--texel-size", "0.012", "--report", work.root / "r.json",
                     command=[sys.executable, "-c", limit, str(2 * 2**30), str(SCRIPT)])
     line = assert_refused(done, before, work)
     assert "memory" in line or "GiB" in line, line  # a MemoryError, or the memory check once it knows the limit
@@ -238,7 +241,7 @@ def test_relative_texture_and_library_paths_survive_output_elsewhere(work, scene
     before = source.read_bytes()
     output = work.root / "elsewhere" / "deeper" / "baked.blend"
     output.parent.mkdir(parents=True)
-    done = work.run(source, "--spacing", "0.2", "--output", output)
+    done = work.run(source, "--spacing", "0.2", "--texel-size", "0.2", "--output", output)
     assert done.returncode == 0, done.stderr
     assert stderr_lines(done) == []
     assert source.read_bytes() == before
@@ -336,7 +339,7 @@ def test_save_exr_writes_nothing_when_an_output_fails(work, scenes):
 def test_time_limit_stops_with_exit_3_and_writes_the_lighting_so_far(work, scenes):
     source = work.copy(scenes, "box.blend")
     report = work.root / "r.json"
-    done = work.run(source, "--spacing", "0.1", "--threshold", "1e-6", "--time-limit", "0.05", "--report", report, "--quiet")
+    done = work.run(source, "--spacing", "0.1", "--texel-size", "0.1", "--threshold", "1e-6", "--time-limit", "0.05", "--report", report, "--quiet")
     assert done.returncode == 3, done.stderr
     data = json.loads(report.read_text())
     assert data["stop_reason"].startswith("stopped by the time limit")
@@ -362,7 +365,7 @@ def test_signal_leaves_nothing(work, scenes, moment, signum):
     out = work.root / "out"
     out.mkdir()
     before = work.files()
-    process = work.start(source, "--spacing", spacing, "--threshold", "1e-4", *extra, "--output", out / "b.blend",
+    process = work.start(source, "--spacing", spacing, "--texel-size", spacing, "--threshold", "1e-4", *extra, "--output", out / "b.blend",
                          "--report", out / "r.json", "--render", out / "b.png")
     seen, _latency = signal_when(process, marker, delay, signum)
     if moment == "bake":
@@ -374,9 +377,9 @@ def test_signal_leaves_nothing(work, scenes, moment, signum):
 def test_time_limited_bake_keeps_at_least_the_direct_light(work, scenes):
     source = work.copy(scenes, "box.blend")
     direct, limited = work.root / "direct.blend", work.root / "limited.blend"
-    done = work.run(source, "--spacing", "0.1", "--interreflection", "off", "--output", direct)
+    done = work.run(source, "--spacing", "0.1", "--texel-size", "0.1", "--interreflection", "off", "--output", direct)
     assert done.returncode == 0, done.stderr
-    done = work.run(source, "--spacing", "0.1", "--threshold", "1e-6", "--time-limit", "0.05", "--output", limited)
+    done = work.run(source, "--spacing", "0.1", "--texel-size", "0.1", "--threshold", "1e-6", "--time-limit", "0.05", "--output", limited)
     assert done.returncode == 3, done.stderr
     reopen(direct, (
         "import numpy as np\n"
