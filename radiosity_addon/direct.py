@@ -26,8 +26,8 @@ ROUND_SHAPE_SIDES = 48  # disk and ellipse lamps as polygons for the exact facto
 @dataclass
 class ReceivingPoints:
     """Where direct light is evaluated: points (N, 3) and the unit normals (N, 3) that weigh the
-    light arriving there; shadow rays start from origins (N, S, 3) (a texel's jittered points, so
-    its shadows are averaged over its square; S = 1 for a VPL), lifted off the surface along
+    light arriving there; shadow rays start from origins (N, S, 3) (S = 1: the points themselves,
+    for texels and VPLs alike), lifted off the surface along
     `lift` (N, 3), the surface's own normal. Light sample k shoots its ray from origin k mod S, and
     a source of one sample (a point lamp, a sharp sun) shoots from every origin."""
 

@@ -1,14 +1,12 @@
 """Receivers: the points where a lightmap's texels take their light, when the light is solved on
 coarser elements (bake.py's two-level path).
 
-A texel receives at the centre of its square on the surface, weighing incoming light by the
-shading normal there (smooth or custom normals, as Cycles shades), and averages its shadows over
-SUBSAMPLES jittered points of its square, as Cycles' bake jitters within the texel. Points of the
-square that fall off the texel's patch are pulled back onto its triangle, so a texel on a chart
-border never takes light from beyond its own face; and a centre on a chart border (xatlas puts
-borders on texel centres) is moved a quarter texel into its own triangle, where the part of the
-texel on the surface lies: on the border line itself a floor texel would lie in the plane of the
-wall it meets and see none of it.
+A texel holds the light arriving at its centre, as Cycles' bake samples it: its shadow rays start
+there, and it weighs incoming light by the shading normal there (smooth or custom normals, as
+Cycles shades). A centre on a chart border (xatlas puts borders on texel centres) is moved a
+quarter texel into its own triangle, where the part of the texel on the surface lies: on the border
+line itself a floor texel would lie in the plane of the wall it meets and see none of it, or its
+rays would leave through that wall.
 """
 from __future__ import annotations
 
@@ -16,13 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lightmap import INSIDE_TOLERANCE, barycentric, cover_texels, uv_charts
+from .lightmap import cover_texels, uv_charts
 from .materials import vpl_colours
 from .scene import Surface
-
-SUBSAMPLE_SIDE = 2  # jittered points per texel side: 2 x 2 strata
-SUBSAMPLES = SUBSAMPLE_SIDE * SUBSAMPLE_SIDE
-
 
 @dataclass
 class Receivers:
@@ -30,8 +24,7 @@ class Receivers:
 
     position (R, 3) the texel centre on its triangle; normal (R, 3) that triangle's normal, which
     lifts rays off the surface; shading (R, 3) the shading normal that weighs incoming light;
-    sub_points (R, SUBSAMPLES, 3) jittered points of the texel's square on its patch, where shadow
-    rays start; surface, patch, texel (R,) which surface, patch and lightmap texel; reflectance and
+    surface, patch, texel (R,) which surface, patch and lightmap texel; reflectance and
     emission (R, 3) the material at the centre (textures looked up at full resolution); rotation
     (R, 2) the texel's own random offsets in [0, 1) for the rays it casts, so its light does not
     depend on which other texels it is computed with.
@@ -40,7 +33,6 @@ class Receivers:
     position: np.ndarray
     normal: np.ndarray
     shading: np.ndarray
-    sub_points: np.ndarray
     surface: np.ndarray
     patch: np.ndarray
     texel: np.ndarray
@@ -59,14 +51,9 @@ class Receivers:
         return Receivers(**{name: getattr(self, name)[rows] for name in Receivers.__dataclass_fields__})
 
 
-def _subsample_offsets(count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(count, SUBSAMPLES, 2) jittered offsets in texel units, one per cell of a 2 x 2 grid over
-    the texel square [-0.5, 0.5]^2, and (count, 2) rotations in [0, 1): different for every texel
-    and the same on every run."""
-    rng = np.random.default_rng(seed)
-    cells = np.stack(np.meshgrid(np.arange(SUBSAMPLE_SIDE), np.arange(SUBSAMPLE_SIDE), indexing="xy"), axis=-1).reshape(-1, 2)
-    offsets = (cells[None] + rng.random((count, SUBSAMPLES, 2))) / SUBSAMPLE_SIDE - 0.5
-    return offsets, rng.random((count, 2))
+def _rotations(count: int, seed: int) -> np.ndarray:
+    """(count, 2) random offsets in [0, 1): different for every texel and the same on every run."""
+    return np.random.default_rng(seed).random((count, 2))
 
 
 def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Receivers:
@@ -76,7 +63,8 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
     every chart gets light (the texels round it are filled from it by dilation)."""
     cover = cover_texels(surface)
     width, height = surface.lightmap_size
-    texel, owner, bary = cover.texel, cover.owner, _off_chart_borders(cover)
+    floor = _border_floors(cover)
+    texel, owner, bary = cover.texel, cover.owner, _off_chart_borders(cover, floor)
     chart = uv_charts(cover)
     lit_chart = np.zeros(len(cover.usable), dtype=bool)
     lit_chart[chart[owner]] = True
@@ -99,33 +87,7 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
     patch = cover.patch_of_tri[owner]
     count = len(owner)
 
-    # Jittered points: texel coordinates mapped through the owner triangle where they stay on it (or
-    # on the patch's other triangle, for a quad), else clamped back onto the owner triangle.
-    centre_st = np.stack([texel % width, texel // width], axis=1).astype(np.float64)
-    offsets, rotation = _subsample_offsets(count, seed + surface_index)
-    st = centre_st[:, None, :] + offsets  # (R, S, 2)
-    flat = st.reshape(-1, 2)
-    rep = np.repeat(np.arange(count), SUBSAMPLES)
-    tri_st = cover.corner_st[owner][rep]
-    sub_bary = barycentric(flat, tri_st[:, 0], tri_st[:, 1], tri_st[:, 2])
-    sub_corners = corners[rep]
-    outside = ~(sub_bary >= -INSIDE_TOLERANCE).all(axis=1)
-    if outside.any():
-        second = _second_triangle(surface)[owner[rep[outside]]]  # the patch's other triangle, or -1
-        rows = np.flatnonzero(outside)
-        has = second >= 0
-        if has.any():
-            other_st = cover.corner_st[second[has]]
-            other_bary = barycentric(flat[rows[has]], other_st[:, 0], other_st[:, 1], other_st[:, 2])
-            on_other = (other_bary >= -INSIDE_TOLERANCE).all(axis=1)
-            take = rows[has][on_other]
-            sub_bary[take] = other_bary[on_other]
-            sub_corners[take] = cover.corner_xyz[second[has][on_other]]
-            outside[take] = False
-        clamped = np.clip(sub_bary[outside], 0.0, None)
-        sub_bary[outside] = clamped / np.maximum(clamped.sum(axis=1, keepdims=True), 1e-300)
-    sub_points = np.einsum("mk,mkd->md", sub_bary, sub_corners).reshape(count, SUBSAMPLES, 3)
-
+    rotation = _rotations(count, seed + surface_index)
     shading = normal
     if surface.corner_normals is not None:
         slots = surface.triangle_corner_slots()[owner]  # (R, 3) corner slots of the owner triangle
@@ -140,7 +102,6 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
         position=position,
         normal=normal,
         shading=shading,
-        sub_points=sub_points,
         surface=np.full(count, surface_index, dtype=np.int64),
         patch=patch,
         texel=texel,
@@ -153,10 +114,10 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
 BORDER_INSET = 0.25  # texels a centre on a chart border moves into its triangle
 
 
-def _off_chart_borders(cover) -> np.ndarray:
-    """(R, 3) barycentric coordinates of the covered texels' centres, each at least BORDER_INSET
-    texels from its triangle's edges that are chart borders (edges no other triangle shares in the
-    atlas; an edge inside a chart keeps its centres where they are)."""
+def _border_floors(cover) -> np.ndarray:
+    """(T, 3) for each triangle, the least barycentric coordinate opposite each edge that keeps a
+    point BORDER_INSET texels off it if it is a chart border (an edge no other triangle shares in
+    the atlas), 0 for an edge inside a chart (at most a third: a triangle smaller than that)."""
     st = cover.corner_st  # (T, 3, 2); edge k is opposite corner k
     start, end = np.roll(st, -1, axis=1), np.roll(st, -2, axis=1)
     scale = 1e3  # texel coordinates to integers (float32 UVs of ~1e4 texels agree to ~1e-3)
@@ -169,10 +130,25 @@ def _off_chart_borders(cover) -> np.ndarray:
     length = np.linalg.norm(end - start, axis=2)
     twice_area = np.abs((st[:, 1, 0] - st[:, 0, 0]) * (st[:, 2, 1] - st[:, 0, 1]) - (st[:, 2, 0] - st[:, 0, 0]) * (st[:, 1, 1] - st[:, 0, 1]))
     height = twice_area[:, None] / np.where(length > 0, length, 1.0)  # texels from each edge to its corner
-    floor = np.where(border, np.minimum(BORDER_INSET / np.where(height > 0, height, np.inf), 1.0 / 3.0), 0.0)
-    bary = cover.bary
-    lift = np.clip(floor[cover.owner] - bary, 0.0, None)
-    bary = (bary + lift) / (1.0 + lift.sum(axis=1, keepdims=True))
+    return np.where(border, np.minimum(BORDER_INSET / np.where(height > 0, height, np.inf), 1.0 / 3.0), 0.0)
+
+
+def _inset(bary: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates (M, 3) raised to at least `floor` (M, 3) each, renormalised."""
+    lift = np.clip(floor - bary, 0.0, None)
+    return (bary + lift) / (1.0 + lift.sum(axis=1, keepdims=True))
+
+
+def _off_chart_borders(cover, floor: np.ndarray) -> np.ndarray:
+    """(R, 3) barycentric coordinates of the covered texels' centres, each at least BORDER_INSET
+    texels from its triangle's edges that are chart borders (`_border_floors`); an edge inside a
+    chart keeps its centres where they are."""
+    st = cover.corner_st
+    scale = 1e3
+    a = np.rint(np.roll(st, -1, axis=1) * scale).astype(np.int64)
+    b = np.rint(np.roll(st, -2, axis=1) * scale).astype(np.int64)
+    border = floor > 0
+    bary = _inset(cover.bary, floor[cover.owner])
     # A centre at a corner on the border (where no edge of its own triangle is one) moves a quarter
     # texel towards the triangle's middle, or to it in a triangle smaller than that.
     on_border = np.zeros((len(st), 3), dtype=bool)
@@ -192,14 +168,3 @@ def _off_chart_borders(cover) -> np.ndarray:
         step = np.where(away > 0, np.minimum(BORDER_INSET / np.where(away > 0, away, 1.0), 1.0), 0.0)[:, None]
         bary[near] = bary[near] + step * (1.0 / 3.0 - bary[near])
     return bary
-
-
-def _second_triangle(surface: Surface) -> np.ndarray:
-    """(T,) for each triangle of `Surface.triangles`, the other triangle of its quad patch, or -1."""
-    count = surface.patch_count
-    quads = np.flatnonzero(surface.is_quad)
-    other = np.full(count + len(quads), -1, dtype=np.int64)
-    second = count + np.arange(len(quads))
-    other[quads] = second
-    other[second] = quads
-    return other
