@@ -90,7 +90,9 @@ class Tracker:
         if residual is not None:
             self.residual = residual
         share = self.shares.get(self.phase, 0.0)
-        self.fraction = max(self.fraction, min(1.0, self.base + share * min(max(done, 0.0), 1.0)))
+        done = min(max(done, 0.0), 1.0)
+        end = self.phase == PHASES[-1] and done == 1.0  # the shares' sum may round below 1
+        self.fraction = 1.0 if end else max(self.fraction, min(1.0, self.base + share * done))
         if self.callback is not None:
             self.callback(Progress(self.phase, self.fraction, self.seconds_left(), self.residual, detail))
 
