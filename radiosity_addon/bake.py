@@ -175,8 +175,10 @@ def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, 
 
 
 # A surface whose lightmap holds more texels than this many times its area over the texel size
-# squared gets a note: its charts are small, and each carries a border of texels.
+# squared, and at least PADDING_NOTE_TEXELS more, gets a note: its charts are small for the texel
+# size, and each carries a border of texels.
 PADDING_NOTE_ABOVE = 1.2
+PADDING_NOTE_TEXELS = 1000
 
 
 def _atlas_accounts(surfaces: list[Surface], layouts: list, settings: BakeSettings, two_level: bool,
@@ -193,9 +195,10 @@ def _atlas_accounts(surfaces: list[Surface], layouts: list, settings: BakeSettin
         width, height = layout[1]
         accounts.append({"object": surface.name, "width": int(width), "height": int(height), "texels": int(lit[index]),
                          "texels_by_area": round(by_area, 1), "texel_size": texel})
-        if lit[index] > PADDING_NOTE_ABOVE * by_area and lit[index] > by_area + 64:
+        if lit[index] > PADDING_NOTE_ABOVE * by_area and lit[index] > by_area + PADDING_NOTE_TEXELS:
             notes.append(f"object '{surface.name}': {int(lit[index]):,} lightmap texels where its area needs {by_area:,.0f} "
-                         f"at {texel:.3g} per texel; its lightmap is cut into small pieces, each with a border of texels")
+                         f"at {texel:.3g} per texel: its lightmap's pieces are small for the texel size, and each "
+                         "has a border of texels")
     return accounts, notes
 
 

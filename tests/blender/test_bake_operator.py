@@ -62,7 +62,8 @@ def bake(spacing: float = 0.1, **kwargs) -> set[str]:
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
     props.spacing = spacing
-    props.resolution = 1 / props.spacing  # one lightmap texel per point
+    if props.spacing > 0:
+        props.resolution = 1 / props.spacing  # one lightmap texel per point
     props.threshold = 0.02
     props.store = "radiosity"
     return bpy.ops.radiosity.bake(**kwargs)
@@ -194,6 +195,21 @@ def test_cancel_leaves_the_file_as_it_was(after_checks, at, phase):
     np.testing.assert_array_equal(pixels, again)
 
 
+def test_an_xatlas_hang_is_survived_and_a_second_fails_leaving_the_file(monkeypatch):
+    """The operator, in this process as a script or a test calls it: an injected hang in the lightmap
+    UVs' child process (atlas_worker.py) is retried in a fresh child; two in a row fail with one
+    line naming the object, and the file keeps the previous bake untouched."""
+    lit_pair_scene()
+    monkeypatch.setenv("RADIOSITY_ATLAS_DEADLINE", "3")
+    monkeypatch.setenv("RADIOSITY_ATLAS_HANGS", "1")
+    assert bake() == {"FINISHED"}
+    before = snapshot()
+    monkeypatch.setenv("RADIOSITY_ATLAS_HANGS", "2")
+    with pytest.raises(RuntimeError, match="object '.*xatlas.*twice"):
+        bake(spacing=0.05)
+    assert snapshot() == before
+
+
 def test_demo_scene_bakes():
     build_demo_scene()
     assert bake(spacing=0.25) == {"FINISHED"}
@@ -323,8 +339,9 @@ def test_effect_overrides_reach_the_engine_and_the_report():
 
 
 def test_quality_presets_follow_the_scene_size(extension):
-    """A preset's spacing is a fraction of the visible meshes' diagonal: the same scene ten times
-    larger bakes at ten times the spacing; editing the spacing by hand switches to Custom."""
+    """A preset's spacing and lightmap texel size are fractions of the visible meshes' diagonal: the
+    same scene ten times larger bakes at ten times both; Custom starts from the preset it leaves,
+    and editing a value by hand switches to Custom."""
     lit_pair_scene()
     view_layer = bpy.context.view_layer
     view_layer.update()  # as after any edit in the UI: the layer lists the new objects
@@ -333,17 +350,27 @@ def test_quality_presets_follow_the_scene_size(extension):
     props.quality = "DRAFT"
     diagonal = extension.operators.scene_io.scene_extent(view_layer)[1]
     assert diagonal > 4.0  # the tiles span x = -0.5 .. 4.5
-    assert props.spacing == pytest.approx(diagonal / draft.texels_per_diagonal, rel=1e-6)
-    assert props.to_settings(view_layer).spacing == pytest.approx(props.spacing, rel=1e-6)
+    settings = props.to_settings(view_layer)
+    assert settings.spacing == pytest.approx(diagonal / draft.texels_per_diagonal, rel=1e-6)
+    assert settings.texel_size == pytest.approx(diagonal / draft.lightmap_per_diagonal, rel=1e-6)
     for obj in bpy.data.objects:
         obj.scale = (10.0, 10.0, 10.0)
         obj.location = 10.0 * obj.location
     view_layer.update()
-    assert props.to_settings(view_layer).spacing == pytest.approx(10.0 * diagonal / draft.texels_per_diagonal, rel=1e-6)
-    assert props.to_settings(view_layer).threshold == draft.threshold
+    settings = props.to_settings(view_layer)
+    assert settings.spacing == pytest.approx(10.0 * diagonal / draft.texels_per_diagonal, rel=1e-6)
+    assert settings.texel_size == pytest.approx(10.0 * diagonal / draft.lightmap_per_diagonal, rel=1e-6)
+    assert settings.threshold == draft.threshold
+    props.quality = "CUSTOM"  # starts from Draft, as it is for the scene now
+    custom = props.to_settings(view_layer)
+    assert (custom.spacing, custom.texel_size, custom.threshold) == pytest.approx((settings.spacing, settings.texel_size,
+                                                                                   settings.threshold), rel=1e-6)
+    props.quality = "DRAFT"
     props.spacing = 0.3
-    props.resolution = 1 / props.spacing  # one lightmap texel per point
     assert props.quality == "CUSTOM" and props.to_settings(view_layer).spacing == pytest.approx(0.3)
+    props.quality = "DRAFT"
+    props.resolution = 25.0
+    assert props.quality == "CUSTOM" and props.to_settings(view_layer).texel_size == pytest.approx(0.04)
 
 
 class _Layout:
@@ -369,13 +396,14 @@ def test_panels_draw_the_estimate_and_the_error_bound(extension):
     props.quality = "DRAFT"
     estimates = extension.radiosity_addon.estimates
     area, _, stats = extension.operators.scene_io.scene_extent(bpy.context.view_layer)
-    spacing, _ = props.effective_spacing_and_threshold(bpy.context.view_layer)
+    resolved = props.resolve(bpy.context.view_layer)
     panel = extension.ui.panel
     labels: list[str] = []
     fake = type("Panel", (), {"layout": _Layout(labels)})()
     panel.RADIOSITY_PT_bake.draw(fake, bpy.context)
     assert stats.area == pytest.approx(area) and stats.patches == 3 + 4 + 1 + 1  # the lamp and two tiles, a hexagon's fan, a quad, a triangle
-    counts = estimates.estimate_counts(stats, spacing)
+    counts = estimates.estimate_counts(stats, resolved.spacing, resolved.texel_size)
+    assert labels[labels.index("Texels") + 1] == f"about {counts.texels:,}", labels
     assert labels[labels.index("Points") + 1] == f"about {counts.elements:,}", labels
     throughput = extension.operators.properties.throughput()
     ratios = list(throughput.ratios)

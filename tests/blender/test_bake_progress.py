@@ -40,7 +40,8 @@ class Modal:
         props = bpy.context.scene.radiosity
         props.quality = "CUSTOM"
         props.spacing = spacing
-        props.resolution = 1 / props.spacing  # one lightmap texel per point
+        if props.spacing > 0:
+            props.resolution = 1 / props.spacing  # one lightmap texel per point
         props.threshold = 0.001
         operator_class = bpy.types.RADIOSITY_OT_bake
         self.reports: list[tuple[set, str]] = []
@@ -233,13 +234,14 @@ def test_the_panels_point_estimate_is_within_30_percent_on_the_demo(extension, q
     bpy.context.view_layer.update()
     props = bpy.context.scene.radiosity
     props.quality = quality
-    spacing, _ = props.effective_spacing_and_threshold(bpy.context.view_layer)
+    resolved = props.resolve(bpy.context.view_layer)
     stats = extension.operators.properties.extent(bpy.context.view_layer)[2]
-    counts = extension.radiosity_addon.estimates.estimate_counts(stats, spacing)
+    counts = extension.radiosity_addon.estimates.estimate_counts(stats, resolved.spacing, resolved.texel_size)
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
-    placed = bpy.context.scene.radiosity.last_vpls
+    placed, texels = bpy.context.scene.radiosity.last_vpls, bpy.context.scene.radiosity.last_texels
     assert counts.elements == pytest.approx(placed, rel=0.3), (counts, placed)
-    assert counts.texels == 0 and not extension.operators.bake.last_report(bpy.context.scene)["two_level"]
+    assert counts.texels == pytest.approx(texels, rel=0.3), (counts, texels)
+    assert extension.operators.bake.last_report(bpy.context.scene)["two_level"]
 
 
 def test_without_an_interpreter_for_a_child_the_bake_runs_in_a_thread(monkeypatch):

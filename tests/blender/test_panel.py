@@ -288,7 +288,8 @@ def quick_bake(spacing: float = 0.2) -> set[str]:
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
     props.spacing = spacing
-    props.resolution = 1 / props.spacing  # one lightmap texel per point
+    if props.spacing > 0:
+        props.resolution = 1 / props.spacing  # one lightmap texel per point
     props.threshold = 0.01
     return bpy.ops.radiosity.bake()
 
@@ -419,7 +420,8 @@ def test_last_bake_keeps_each_label_with_its_value(extension):
     assert quick_bake() == {"FINISHED"}
     props = bpy.context.scene.radiosity
     found = pairs(draw(extension, "RADIOSITY_PT_report"))
-    assert found[:4] == [
+    assert found[:5] == [
+        ("Texels", f"{props.last_texels:,}"),
         ("Points", f"{props.last_vpls:,}"),
         ("Time", f"{props.last_seconds:.1f} s"),
         ("Error Bound", f"{100 * props.last_residual:.3g}% of light"),

@@ -22,7 +22,8 @@ def test_bad_stored_setting_is_refused_naming_it(name, value):
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
     props.spacing = 0.25
-    props.resolution = 1 / props.spacing  # one lightmap texel per point
+    if props.spacing > 0:
+        props.resolution = 1 / props.spacing  # one lightmap texel per point
     props[name] = value  # as a script or an old file could store it, past the field's limits
     with pytest.raises(RuntimeError) as raised:
         bpy.ops.radiosity.bake()
@@ -38,7 +39,8 @@ def test_zero_threshold_and_time_limit_mean_automatic_and_no_limit():
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
     props.spacing = 0.25
-    props.resolution = 1 / props.spacing  # one lightmap texel per point
+    if props.spacing > 0:
+        props.resolution = 1 / props.spacing  # one lightmap texel per point
     props.threshold = 0.0
     props.time_limit = 0.0
     settings = props.to_settings(bpy.context.view_layer)
@@ -52,7 +54,8 @@ def test_a_bad_cluster_address_is_refused_naming_the_setting():
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
     props.spacing = 0.25
-    props.resolution = 1 / props.spacing  # one lightmap texel per point
+    if props.spacing > 0:
+        props.resolution = 1 / props.spacing  # one lightmap texel per point
     props.cluster = "foo"
     with pytest.raises(RuntimeError) as raised:
         bpy.ops.radiosity.bake()

@@ -29,7 +29,8 @@ def bake(store: str = "radiosity", spacing: float = SPACING, threshold: float = 
     props = bpy.context.scene.radiosity
     props.quality = "CUSTOM"
     props.spacing = spacing
-    props.resolution = 1 / props.spacing  # one lightmap texel per point
+    if props.spacing > 0:
+        props.resolution = 1 / props.spacing  # one lightmap texel per point
     props.threshold = threshold
     props.store = store
     assert bpy.ops.radiosity.bake() == {"FINISHED"}

@@ -49,13 +49,14 @@ class Workspace:
                 found[str(path.relative_to(self.root)) + "/"] = (0, "")
         return found
 
-    def env(self) -> dict[str, str]:
-        return dict(os.environ, TMPDIR=str(self.tmp))
+    def env(self, **extra: str) -> dict[str, str]:
+        return dict(os.environ, TMPDIR=str(self.tmp), **extra)
 
-    def run(self, *args: str, timeout: float = 240, command: list[str] | None = None) -> subprocess.CompletedProcess:
+    def run(self, *args: str, timeout: float = 240, command: list[str] | None = None,
+            env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
         command = command or [sys.executable, str(SCRIPT)]
         return subprocess.run([*command, *map(str, args)], capture_output=True, text=True, timeout=timeout,
-                              env=self.env(), cwd=self.root)
+                              env=self.env(**(env or {})), cwd=self.root)
 
     def start(self, *args: str) -> subprocess.Popen:
         return subprocess.Popen([sys.executable, str(SCRIPT), *map(str, args)], stdout=subprocess.PIPE,

@@ -236,6 +236,27 @@ def reopen(path, code: str) -> subprocess.CompletedProcess:
     return done
 
 
+HANG = {"RADIOSITY_ATLAS_DEADLINE": "3"}  # seconds an injected xatlas hang takes to be noticed
+
+
+def test_an_xatlas_hang_is_survived(work, scenes):
+    """One injected hang in the lightmap UVs' child process (radiosity_addon/atlas_worker.py): the
+    atlas is made again in a fresh child and the bake goes on to write everything."""
+    source = work.copy(scenes, "box.blend")
+    report = work.root / "r.json"
+    done = work.run(source, *FAST, "--report", report, "--quiet", env=dict(HANG, RADIOSITY_ATLAS_HANGS="1"))
+    assert done.returncode == 0, done.stderr
+    assert json.loads(report.read_text())["texel_count"] > 0
+
+
+def test_an_xatlas_hang_twice_fails_in_one_line_naming_the_object(work, scenes):
+    source = work.copy(scenes, "box.blend")
+    before = work.files()
+    done = work.run(source, *FAST, "--report", work.root / "r.json", "--output", work.root / "b.blend",
+                    env=dict(HANG, RADIOSITY_ATLAS_HANGS="2"))
+    assert_refused(done, before, work, "object '", "xatlas", "twice")
+
+
 def test_relative_texture_and_library_paths_survive_output_elsewhere(work, scenes):
     source = work.copy(scenes, "textured") / "scene.blend"
     before = source.read_bytes()
