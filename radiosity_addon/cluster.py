@@ -227,7 +227,7 @@ def _check_workers(client, address: str) -> None:
     for worker, seen in sorted(found.items()):
         if seen["missing"]:
             raise ClusterError(f"Dask worker {worker} lacks {', '.join(seen['missing'])}: "
-                               f"install requirements-test.txt's embreex and xatlas there")
+                               f"install requirements-engine.txt there")
         if seen["python"] != python:
             raise ClusterError(f"Dask worker {worker} runs Python {seen['python']}, this bake Python {python}: "
                                "workers need the same Python")

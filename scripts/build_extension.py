@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-PACKAGES = ("embreex==4.4.0.post1", "xatlas==0.0.11")
+BUNDLED = ("embreex", "xatlas")  # the engine's wheels the extension carries; numpy is Blender's
 # Blender platform -> pip --platform tags (pip also accepts older manylinux/macOS versions of these).
 PLATFORM_TAGS = {
     "linux-x64": ["manylinux_2_28_x86_64", "manylinux2014_x86_64"],
@@ -48,14 +48,28 @@ def blender_ext_tool() -> Path:
     return found[-1]
 
 
+def bundled_pins(requirements: Path = REPO / "requirements-engine.txt") -> list[str]:
+    """The `name==version` pins of the bundled packages, from the one file that pins them."""
+    pins = {}
+    for line in requirements.read_text(encoding="utf-8").splitlines():
+        requirement = line.split("#", 1)[0].strip()
+        if "==" in requirement:
+            pins[requirement.split("==", 1)[0].strip()] = requirement
+    missing = [name for name in BUNDLED if name not in pins]
+    if missing:
+        raise SystemExit(f"error: {requirements.name} pins no exact version of {', '.join(missing)}")
+    return [pins[name] for name in BUNDLED]
+
+
 def download_wheels(platforms: list[str], pythons: list[str], wheel_dir: Path) -> list[Path]:
     """pip download each package for each (platform, python); returns the wheel files."""
     wheel_dir.mkdir(parents=True, exist_ok=True)
     wheels: set[Path] = set()
+    packages = bundled_pins()
     for platform in platforms:
         for python in pythons:
             abi = "cp" + python.replace(".", "")
-            for package in PACKAGES:
+            for package in packages:
                 name = package.split("==")[0]
                 version = package.split("==")[1]
                 pattern = f"{name}-{version}-{abi}-{abi}-*"
