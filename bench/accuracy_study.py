@@ -1,9 +1,9 @@
 """What accuracy costs in time, ours next to Cycles. One command:
 
-    .venv/bin/python bench/accuracy_study.py            # full study, ~45 min on 2 cores; writes docs/
-    .venv/bin/python bench/accuracy_study.py --quick    # smoke run of every step, under a minute; writes out/accuracy-quick/
-    .venv/bin/python bench/accuracy_study.py --scenes doorway   # measure one reference scene again
-    .venv/bin/python bench/accuracy_study.py --replot   # tables, summary and plots again from docs/accuracy.json
+    .venv/bin/python -m bench.accuracy_study            # full study, ~45 min on 2 cores; writes docs/
+    .venv/bin/python -m bench.accuracy_study --quick    # smoke run of every step, under a minute; writes out/accuracy-quick/
+    .venv/bin/python -m bench.accuracy_study --scenes doorway   # measure one reference scene again
+    .venv/bin/python -m bench.accuracy_study --replot   # tables, summary and plots again from docs/accuracy.json
 
 A full run writes into --out (default docs/); a --quick run never writes docs/ (default
 out/accuracy-quick/, and --out docs is refused), so the committed results stay what the full study
@@ -49,21 +49,20 @@ import os
 import statistics
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
+from bench.truth import lambert_polygon, metrics, texel_average
+from radiosity_addon import solver
+from radiosity_addon.bake import bake
+from radiosity_addon.sampling import place_vpls
+from radiosity_addon.scene import Surface
+from radiosity_addon.scenes import cornell_box, doorway_rooms, furnace_cube, parallel_squares, perpendicular_squares
+from radiosity_addon.settings import BakeSettings
 
-from radiosity_addon import solver  # noqa: E402
-from radiosity_addon.bake import bake  # noqa: E402
-from radiosity_addon.sampling import place_vpls  # noqa: E402
-from radiosity_addon.scene import Surface  # noqa: E402
-from radiosity_addon.scenes import cornell_box, doorway_rooms, furnace_cube, parallel_squares, perpendicular_squares  # noqa: E402
-from radiosity_addon.settings import BakeSettings  # noqa: E402
-from truth import lambert_polygon, metrics, texel_average  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 DOCS = ROOT / "docs"
 QUICK_OUT = ROOT / "out" / "accuracy-quick"  # where --quick writes (out/ is git-ignored)
@@ -126,7 +125,7 @@ def study_pairs(cfg, rows: list) -> None:
         for spacing in cfg.pair_spacings:
             for visibility in ("off", "on"):
                 settings = BakeSettings(spacing=spacing, threshold=1e-3, visibility=visibility)
-                make = lambda: factory(spacing=spacing, emission=1.0, reflectance=0.5)  # noqa: E731
+                make = partial(factory, spacing=spacing, emission=1.0, reflectance=0.5)
                 result, wall, walls = run_ours(make, settings, cfg.runs)
                 scene = make()
                 t = texels_of(scene.surfaces[1], result.lightmaps[1], 1)
@@ -145,7 +144,7 @@ def study_furnace(cfg, rows: list) -> None:
             combos = [(th, "auto") for th in cfg.thresholds] + ([(1e-3, "on")] if exact_uv else [])
             for threshold, visibility in combos:
                 settings = BakeSettings(spacing=spacing, threshold=threshold, visibility=visibility)
-                make = lambda: furnace_cube(rho, emission, spacing, exact_uv=exact_uv)  # noqa: E731
+                make = partial(furnace_cube, rho, emission, spacing, exact_uv=exact_uv)
                 result, wall, walls = run_ours(make, settings, cfg.runs)
                 scene = make()
                 ours, area = [], []
@@ -183,7 +182,7 @@ def cycles_reference(baker, texels: list, ref_samples: int) -> dict:
     """Two Cycles bakes at `ref_samples` (plain and mirrored UV layout, different seeds), merged per
     texel, with the noise estimate of the docstring. Returns the scored texels' truth and area, the
     masks, the floors and the bake times."""
-    from cycles_ref import SENTINEL
+    from bench.cycles_ref import SENTINEL
 
     baker.bake(1, seed=0)  # warm-up: first bake compiles kernels and builds caches
     ref_a, sec_a = baker.bake(ref_samples, seed=1)
@@ -241,7 +240,7 @@ def reference_row(scene_name: str, spacing: float, ref: dict, ref_samples: int) 
 def study_reference(cfg, scene_name: str, factory, spacings: list, rows: list, ref_rows: list) -> None:
     """One scene whose truth is Cycles: per spacing, our bakes first (their UVs define the texels),
     then the reference into those UVs, then Cycles as a competitor at each sample count."""
-    from cycles_ref import CyclesBaker
+    from bench.cycles_ref import CyclesBaker
 
     for spacing in spacings:
         log(f"  {scene_name} spacing {spacing:g}")
@@ -624,7 +623,7 @@ def main(argv=None) -> int:
         cfg.reference_spacings = {name: spacings[:1] for name, spacings in cfg.reference_spacings.items()}
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    command = "python bench/accuracy_study.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = "python -m bench.accuracy_study " + " ".join(sys.argv[1:] if argv is None else argv)
     if args.scenes:
         again = [name.strip() for name in args.scenes.split(",")]
         unknown = sorted(set(again) - set(REFERENCE_SCENES))

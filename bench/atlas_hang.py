@@ -1,6 +1,6 @@
 """xatlas's hang at an atlas's destruction, and the engine's way round it (radiosity_addon/atlas_worker.py).
 
-    .venv/bin/python bench/atlas_hang.py [--rounds 200] [--out bench/results/atlas_hang.json]
+    .venv/bin/python -m bench.atlas_hang [--rounds 200] [--out bench/results/atlas_hang.json]
 
 Two arms over the demo scene's meshes (scripts/demo_scene.py, read through the bpy module), each
 `--rounds` times over every mesh:
@@ -18,12 +18,10 @@ import os
 import subprocess
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
 
 RAW_CHILD = r"""
 import pickle, sys, numpy as np, xatlas
@@ -43,8 +41,8 @@ def demo_surfaces():
     import bpy
     import numpy as np
 
-    import demo_scene
     from radiosity_addon.scene import NO_CORNER, Surface
+    from scripts import demo_scene
 
     demo_scene.build_demo_scene()
     surfaces = []
@@ -126,7 +124,7 @@ def main() -> None:
     raw = raw_arm(surfaces, args.rounds, args.stall, args.spacing)
     engine = engine_arm(surfaces, args.rounds, args.spacing)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    data = {"commit": commit, "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    data = {"commit": commit, "date": datetime.now(UTC).isoformat(timespec="seconds"),
             "command": " ".join(["bench/atlas_hang.py"] + sys.argv[1:]), "bpy": bpy.app.version_string,
             "numpy": numpy.__version__, "meshes": len(surfaces), "rounds": args.rounds, "raw": raw, "engine": engine}
     print(json.dumps(data, indent=1))

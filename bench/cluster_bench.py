@@ -1,8 +1,8 @@
 """What a Dask cluster buys: the texels' light (the bake's separable stage) on 1 to 4 workers.
 
-    .venv/bin/python bench/cluster_bench.py                        # the 1M-texel Cornell box of bench/production.py
-    .venv/bin/python bench/cluster_bench.py --texel-size 0.0101    # its 250k-texel size
-    .venv/bin/python bench/cluster_bench.py --quick                # 18k texels, into out/cluster_bench.json
+    .venv/bin/python -m bench.cluster_bench                        # the 1M-texel Cornell box of bench/production.py
+    .venv/bin/python -m bench.cluster_bench --texel-size 0.0101    # its 250k-texel size
+    .venv/bin/python -m bench.cluster_bench --quick                # 18k texels, into out/cluster_bench.json
 
 Writes docs/cluster_bench.json. For each worker count a `dask scheduler` and that many
 `dask worker ADDRESS --nthreads 1 --no-nanny` processes are started on this machine (stopped by PID
@@ -32,14 +32,13 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from radiosity_addon import cluster
+from radiosity_addon.bake import bake
+from radiosity_addon.scenes import cornell_box
+from radiosity_addon.settings import BakeSettings
+from radiosity_addon.texel_light import light_texels, local_texel_runner
 
-from radiosity_addon import cluster  # noqa: E402
-from radiosity_addon.bake import bake  # noqa: E402
-from radiosity_addon.scenes import cornell_box  # noqa: E402
-from radiosity_addon.settings import BakeSettings  # noqa: E402
-from radiosity_addon.texel_light import light_texels, local_texel_runner  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 DASK = str(Path(sys.executable).with_name("dask"))
 SPACING, THRESHOLD = 0.2, 1e-3  # bench/production.py's Cornell box at spacing 0.2

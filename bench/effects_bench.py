@@ -2,7 +2,7 @@
 bake with the effect forced on, in the same run, median of several runs, on a scene that lets auto
 skip the effect. Also shows the auto result's largest difference from forced-on.
 
-    .venv/bin/python bench/effects_bench.py [--runs 3] [--out docs/effects_bench.json]   # ~30 s
+    .venv/bin/python -m bench.effects_bench [--runs 3] [--out docs/effects_bench.json]   # ~30 s
 
 Prints a table and writes --out (default docs/effects_bench.json). Not a timed test.
 """
@@ -11,20 +11,17 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from radiosity_addon import scenes
+from radiosity_addon.bake import bake
+from radiosity_addon.scene import Scene
+from radiosity_addon.settings import BakeSettings
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from radiosity_addon import scenes  # noqa: E402
-from radiosity_addon.bake import bake  # noqa: E402
-from radiosity_addon.scene import Scene  # noqa: E402
-from radiosity_addon.settings import BakeSettings  # noqa: E402
-
 
 def unreachable_scene(spacing: float) -> Scene:
     """The parallel pair plus a large square under the emitter facing away from all light."""

@@ -2,9 +2,9 @@
 lever bought, the ray phase against raw Embree on the same rays, and how fast a cancel is honoured
 in each phase. Cornell box, threshold 1e-3, occlusion on.
 
-    .venv/bin/python bench/engine_bench.py [--runs 3] [--baseline 80d0671]   # ~14 min; writes docs/
-    .venv/bin/python bench/engine_bench.py --quick    # every step on small bakes, ~2 min; writes out/engine-bench-quick/
-    .venv/bin/python bench/engine_bench.py --replot   # derived figures and the plot again from docs/engine_bench.json
+    .venv/bin/python -m bench.engine_bench [--runs 3] [--baseline 80d0671]   # ~14 min; writes docs/
+    .venv/bin/python -m bench.engine_bench --quick    # every step on small bakes, ~2 min; writes out/engine-bench-quick/
+    .venv/bin/python -m bench.engine_bench --replot   # derived figures and the plot again from docs/engine_bench.json
 
 Prints the figures and writes docs/engine_bench.json and the plot docs/engine_scaling.png beside it
 (`--replot` recomputes the derived figures from the JSON's rows and redraws it). `--quick` never
@@ -58,8 +58,9 @@ LEVER_SPACING = 0.1
 
 
 def child(package_root: str, spacing: float, method: str, workers: int, save: str | None) -> dict:
-    """One bake in this process (run by `measure` in a fresh interpreter)."""
-    sys.path.insert(0, package_root)
+    """One bake in this process (run by `measure` in a fresh interpreter), by the engine under
+    `package_root`: this repository's, or the baseline's copy that `git archive` extracted."""
+    sys.path.insert(0, package_root)  # which engine is measured: the one path edit this bench makes
     import radiosity_addon.bake as bake_module
     from radiosity_addon import solver
     from radiosity_addon.scenes import cornell_box
@@ -95,8 +96,9 @@ def measure(package_root: Path, spacing: float, method: str = "default", workers
     """Median of `runs` bakes, each in a fresh process."""
     rows = []
     for k in range(runs):
-        command = [sys.executable, __file__, "--child", str(package_root), str(spacing), method, str(workers), save if k == 0 and save else ""]
-        done = subprocess.run(command, capture_output=True, text=True, check=True)
+        command = [sys.executable, "-m", __spec__.name, "--child", str(package_root), str(spacing), method, str(workers),
+                   save if k == 0 and save else ""]
+        done = subprocess.run(command, capture_output=True, text=True, check=True, cwd=ROOT)
         rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
     out = dict(rows[0])
     for key in ("wall_seconds", "solve_seconds", "peak_rss_mb"):
@@ -109,7 +111,6 @@ def measure(package_root: Path, spacing: float, method: str = "default", workers
 def auto_picks(method: str):
     """While inside, the solver's "auto" picks `method` ("accelerated": the dense matrix,
     "hierarchical": the cluster links, "auto": as usual) by moving solver.DENSE_UP_TO."""
-    sys.path.insert(0, str(ROOT))
     from radiosity_addon import solver
 
     kept = solver.DENSE_UP_TO
@@ -121,7 +122,6 @@ def auto_picks(method: str):
 
 
 def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated") -> dict:
-    sys.path.insert(0, str(ROOT))
     import radiosity_addon.bake as bake_module
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeSettings
@@ -151,9 +151,9 @@ def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated")
                 self.seconds.append(time.perf_counter() - t)
             return result
 
-    results = []
+    results, made = [], []
     for _ in range(runs):
-        made = []
+        made.clear()
         bake_module.Visibility = lambda *a, **k: made.append(Recording(*a, **k)) or made[-1]
         bake_module.ShotKernel = lambda *a, **k: ShotKernel(*a, **{**k, "workers": 1})
         try:
@@ -179,40 +179,40 @@ def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated")
 
 
 def cancel_latency(spacing: float, method: str = "auto") -> dict:
-    sys.path.insert(0, str(ROOT))
+    return {phase: cancel_latency_in(phase, spacing, method)
+            for phase in ("lightmap UVs", "effects", "form factors", "shooting")}
+
+
+def cancel_latency_in(phase: str, spacing: float, method: str) -> float | None:
+    """Seconds from the first progress of `phase` to the bake's BakeCancelled (None: the phase
+    never reported progress)."""
     from radiosity_addon.bake import bake
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeCancelled, BakeSettings
 
-    out = {}
-    for phase in ("lightmap UVs", "effects", "form factors", "shooting"):
-        flag = {"at": None}
+    flag = {"at": None}
 
-        def progress(p, phase=phase):
-            if p.phase == phase and flag["at"] is None:
-                flag["at"] = time.perf_counter()
+    def progress(p):
+        if p.phase == phase and flag["at"] is None:
+            flag["at"] = time.perf_counter()
 
-        def should_cancel():
-            return flag["at"] is not None
+    def should_cancel():
+        return flag["at"] is not None
 
-        outcome = {}
+    outcome = {}
 
-        def run():
-            try:
-                bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"), progress, should_cancel)
-                outcome["finished"] = time.perf_counter()
-            except BakeCancelled:
-                outcome["cancelled"] = time.perf_counter()
+    def run():
+        try:
+            bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"), progress, should_cancel)
+            outcome["finished"] = time.perf_counter()
+        except BakeCancelled:
+            outcome["cancelled"] = time.perf_counter()
 
-        with auto_picks(method):
-            worker = threading.Thread(target=run)
-            worker.start()
-            worker.join()
-        if "cancelled" in outcome:
-            out[phase] = outcome["cancelled"] - flag["at"]
-        else:
-            out[phase] = None  # the phase never reported progress
-    return out
+    with auto_picks(method):
+        worker = threading.Thread(target=run)
+        worker.start()
+        worker.join()
+    return outcome["cancelled"] - flag["at"] if "cancelled" in outcome else None
 
 
 def scaling_steps(rows: list) -> list[dict]:
@@ -413,7 +413,7 @@ def main(argv=None) -> int:
         "levers": levers,
         "ray_phase": rays,
         "cancel_latency_seconds": latency,
-        "command": "python bench/engine_bench.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python -m bench.engine_bench " + " ".join(argv if argv is not None else sys.argv[1:]),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2) + "\n")

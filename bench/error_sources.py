@@ -1,7 +1,7 @@
 """Where our texel error on the Cornell box comes from: one bake against a Cycles reference in its
 own lightmap texels, the squared error split by surface and by texels along the blocks' bases.
 
-    .venv/bin/python bench/error_sources.py [--spacing 0.1] [--samples 2048] [--out DIR]   # ~2 min
+    .venv/bin/python -m bench.error_sources [--spacing 0.1] [--samples 2048] [--out DIR]   # ~2 min
 
 Prints the split and writes DIR/error_sources.json (default docs/). The reference is the accuracy study's (two Cycles
 bakes, plain and mirrored layout; bench/accuracy_study.py `cycles_reference`), the error the study's
@@ -16,13 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
+from bench.accuracy_study import cycles_reference, our_values, run_ours, texels_of
+from radiosity_addon.scenes import CORNELL_BLOCKS, cornell_box
+from radiosity_addon.settings import BakeSettings
 
-from accuracy_study import cycles_reference, our_values, run_ours, texels_of  # noqa: E402
-from radiosity_addon.scenes import CORNELL_BLOCKS, cornell_box  # noqa: E402
-from radiosity_addon.settings import BakeSettings  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
@@ -58,7 +56,7 @@ def main(argv=None) -> int:
     parser.add_argument("--samples", type=int, default=2048, help="Cycles samples per reference bake")
     parser.add_argument("--out", type=Path, default=ROOT / "docs")
     args = parser.parse_args(argv)
-    from cycles_ref import CyclesBaker
+    from bench.cycles_ref import CyclesBaker
 
     # The accuracy study's bake at this spacing: threshold 1e-3, visibility on, the solve "auto" picks.
     result, _, _ = run_ours(cornell_box, BakeSettings(spacing=args.spacing, threshold=1e-3, visibility="on"), runs=1)
@@ -81,7 +79,7 @@ def main(argv=None) -> int:
         for name, mask in [(c, classes == c) for c in sorted(set(classes))] + [("within half a texel of a block's base", contact)]
     }
     data = {
-        "command": "python bench/error_sources.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": "python -m bench.error_sources " + " ".join(sys.argv[1:] if argv is None else argv),
         "spacing": args.spacing, "reference_samples": args.samples, "texels": int(len(error)),
         "rel_rmse": float(np.sqrt(np.mean(error**2))), "rel_rmse_without_block_bases": float(np.sqrt(np.mean(error[~contact] ** 2))),
         "reference_rel_floor": ref["floor"] / float(ref["truth"].mean()), "split": split,

@@ -1,6 +1,6 @@
 """The sidebar's estimates against what bakes really build and take, on this machine.
 
-    .venv/bin/python bench/estimates_bench.py [--quick] [--out docs/estimates.json]
+    .venv/bin/python -m bench.estimates_bench [--quick] [--out docs/estimates.json]
 
 Each case is baked in its own process (the bpy module, the extension loaded from this repository):
 the demo box and the Cornell box at every preset, and the public assets in /work/assets (imported
@@ -56,13 +56,12 @@ def build_scene(name: str) -> None:
     import bpy
 
     if name == "demo":
-        from demo_scene import build_demo_scene
+        from scripts.demo_scene import build_demo_scene
 
         build_demo_scene()
     elif name == "cornell":  # the engine's Cornell box (the accuracy study's), as Blender meshes
-        from demo_scene import emission_material, principled_material
-
         from radiosity_addon.scenes import cornell_box
+        from scripts.demo_scene import emission_material, principled_material
 
         materials = {}
         for surface in cornell_box().surfaces:
@@ -107,9 +106,9 @@ def build_scene(name: str) -> None:
 
 def bake_one(name: str, quality: str) -> dict:
     """In the child: the estimate, the bake, what it built."""
-    sys.path[:0] = [str(ROOT), str(ROOT / "scripts"), str(ROOT / "bench")]
     import bpy
-    from bake_worker import load_extension
+
+    from scripts.bake_worker import load_extension
 
     bpy.ops.wm.read_homefile(use_empty=True)
     extension = load_extension()
@@ -219,7 +218,6 @@ def main() -> None:
         print("ROW " + json.dumps(bake_one(*args.one)), flush=True)
         os._exit(0)  # the bpy module's own exit is slow and noisy
     out = Path(args.out or (Path(tempfile.gettempdir()) / "estimates_quick.json" if args.quick else ROOT / "docs" / "estimates.json"))
-    sys.path.insert(0, str(ROOT))
     from radiosity_addon import estimates
 
     if args.rows:
@@ -227,9 +225,9 @@ def main() -> None:
     else:
         rows = []
         for name, quality in cases(args.quick):
-            done = subprocess.run([sys.executable, __file__, "--one", name, quality], capture_output=True, text=True,
+            done = subprocess.run([sys.executable, "-m", __spec__.name, "--one", name, quality], capture_output=True, text=True, cwd=ROOT,
                                   env=dict(os.environ, BLENDER_USER_RESOURCES=tempfile.mkdtemp(prefix="estimates_")))
-            line = next((l for l in done.stdout.splitlines() if l.startswith("ROW ")), None)
+            line = next((text for text in done.stdout.splitlines() if text.startswith("ROW ")), None)
             if line is None:
                 raise SystemExit(f"{name} {quality} failed: {done.stderr[-2000:]}")
             rows.append(json.loads(line[4:]))

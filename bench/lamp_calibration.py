@@ -1,6 +1,6 @@
 """Blender light units against physical ones, measured with Cycles. One command:
 
-    .venv/bin/python bench/lamp_calibration.py [--samples 256] [--size 64] [--json docs/lamp_calibration.json]
+    .venv/bin/python -m bench.lamp_calibration [--samples 256] [--size 64] [--json docs/lamp_calibration.json]
 
 A white Diffuse BSDF plane (reflectance 1, 6 m x 6 m, z = 0) under one Blender light at a time, black
 world, is baked by Cycles (`bpy.ops.object.bake(type='DIFFUSE', pass_filter={'DIRECT', 'COLOR'})`)
@@ -24,14 +24,14 @@ import json
 import math
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "bench"))
+from bench.truth import lambert_polygon
 
-from truth import lambert_polygon  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 HALF = 3.0  # plane half-width (m)
 HEIGHT = 2.0  # lamp height (m)
@@ -261,7 +261,8 @@ def main() -> int:
         # bake than by our box average, which only shows within a texel of the edge)
         core = lit.copy()
         if kind == "SPOT":
-            core &= expected >= 0.999 * bench.texel_average(lambda b: physical_point(b, settings["energy"] * 2 ** settings.get("exposure", 0.0)))
+            power = settings["energy"] * 2 ** settings.get("exposure", 0.0)
+            core &= expected >= 0.999 * bench.texel_average(partial(physical_point, power=power))
         core_factor = float(measured[core].sum() / expected[core].sum())
         dark = ~lit & (expected == 0)
         row = dict(case=label, kind=kind, settings=settings, factor=factor, core_factor=core_factor,

@@ -1,6 +1,6 @@
 """What the live preview costs and how free the main thread stays, as the sidebar's bake runs it.
 
-    .venv/bin/python bench/preview_bench.py [--runs 3] [--spacing 0.1] [--out docs/preview_bench.json]
+    .venv/bin/python -m bench.preview_bench [--runs 3] [--spacing 0.1] [--out docs/preview_bench.json]
 
 On the demo box (scripts/demo_scene.py), the engine in a child process as the modal operator runs it
 (operators/bake.py BakeJob.start):
@@ -25,13 +25,12 @@ import threading
 import time
 from pathlib import Path
 
+import bpy
+
+from scripts.bake_worker import load_extension
+from scripts.demo_scene import build_demo_scene
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / "scripts")]
-
-import bpy  # noqa: E402
-
-from bake_worker import load_extension  # noqa: E402
-from demo_scene import build_demo_scene  # noqa: E402
 
 SLEEP = 0.01
 

@@ -1,12 +1,12 @@
 """Production-size lightmaps: how far the bake scales, how it compares with Cycles on the texels
 Cycles bakes itself, and how far it is from the raw speed of its ray work.
 
-    .venv/bin/python bench/production.py           # full run, 60 min here at load ~10 on 2 cores: scale 13,
+    .venv/bin/python -m bench.production           # full run, 60 min here at load ~10 on 2 cores: scale 13,
                                                    # Cycles at 10k 16, 250k 26, 1M 5, rays and profile 1
-    .venv/bin/python bench/production.py --quick   # small sizes and samples, ~1.5 min, into out/production-quick/
-    .venv/bin/python bench/production.py --replot  # tables and plots again from docs/production.json
-    .venv/bin/python bench/production.py --resume  # a run that stopped: keep the parts its checkpoint holds
-    .venv/bin/python bench/production.py --keep-winding --parts compare --sizes 10k   # diagnostic, into out/
+    .venv/bin/python -m bench.production --quick   # small sizes and samples, ~1.5 min, into out/production-quick/
+    .venv/bin/python -m bench.production --replot  # tables and plots again from docs/production.json
+    .venv/bin/python -m bench.production --resume  # a run that stopped: keep the parts its checkpoint holds
+    .venv/bin/python -m bench.production --keep-winding --parts compare --sizes 10k   # diagnostic, into out/
 
 Writes docs/production.json, docs/production_scaling.png, docs/production_vs_cycles.png. Every bake of
 ours runs in its own process (`--child`): its wall time is that of the `bake()` call, its peak memory the
@@ -57,14 +57,12 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.accuracy_study import pareto, time_to_reach
+from bench.truth import metrics, pair_noise
+
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 QUICK_OUT = ROOT / "out" / "production-quick"  # where --quick writes (out/ is git-ignored)
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-
-from accuracy_study import pareto, time_to_reach  # noqa: E402
-from truth import metrics, pair_noise  # noqa: E402
 
 FULL = {
     "runs": 3, "repeat_below_seconds": 60.0, "threshold": 1e-3,
@@ -188,6 +186,13 @@ def _random_rays(triangles: np.ndarray, offset: float, count: int, query: str, r
     return start.astype(np.float32), direction.astype(np.float32), np.full(count, 2.0, dtype=np.float32)
 
 
+def _cast(raw, origins, directions, dists, query: str, calls: list, share: int) -> None:
+    """`share` times, the pool's rays in `calls` chunks through raw EmbreeScene.run."""
+    for _ in range(share):
+        for s, e in calls:
+            raw.run(origins[s:e], directions[s:e], query=query, dists=dists[s:e].copy())
+
+
 def raw_bound(tally: RayTally, pool: int = 1 << 20, chunk: int = 1 << 17, most: int = 1 << 25) -> dict:
     """Seconds raw EmbreeScene.run takes for as many random rays of each kind, in the same scene, as
     the bake cast: one thread, and two threads each casting half (a pool of rays replayed; beyond
@@ -202,16 +207,12 @@ def raw_bound(tally: RayTally, pool: int = 1 << 20, chunk: int = 1 << 17, most: 
         origins, directions, dists = _random_rays(triangles, offset, pool, query, rng)
         calls = [(s, min(s + chunk, pool)) for s in range(0, pool, chunk)]
         needed = max(1, math.ceil(min(rays, most) / pool))
-
-        def cast(share: int):
-            for _ in range(share):
-                for s, e in calls:
-                    raw.run(origins[s:e], directions[s:e], query=query, dists=dists[s:e].copy())
-
+        rays_of_kind = (raw, origins, directions, dists, query, calls)
         times = {}
         for threads in (1, 2):
             start = time.perf_counter()
-            workers = [threading.Thread(target=cast, args=(math.ceil(needed / threads),)) for _ in range(threads)]
+            workers = [threading.Thread(target=_cast, args=(*rays_of_kind, math.ceil(needed / threads)))
+                       for _ in range(threads)]
             for w in workers:
                 w.start()
             for w in workers:
@@ -279,7 +280,8 @@ def child(spec: dict) -> dict:
 
 def run_child(spec: dict, timeout: float = 1800.0) -> dict:
     load = os.getloadavg()[0]
-    done = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)], capture_output=True, text=True, timeout=timeout)
+    done = subprocess.run([sys.executable, "-m", __spec__.name, "--child", json.dumps(spec)], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
     if done.returncode != 0:
         raise RuntimeError(f"bake {spec} failed: {done.stderr.strip().splitlines()[-1] if done.stderr.strip() else done.returncode}")
     return json.loads(done.stdout.strip().splitlines()[-1]) | {"load_before": load}
@@ -368,7 +370,7 @@ def _gather(images, sets, channels: int = 3) -> np.ndarray:
 
 def compare(cfg: dict, case: dict, bakes: Bakes) -> dict:
     """Ours (the sweep) and Cycles (sample counts, seeds) at one texel size, scored on the fair texels."""
-    from cycles_ref import SENTINEL, CyclesBaker
+    from bench.cycles_ref import SENTINEL, CyclesBaker
 
     log(f"compare at {case['name']} texels (texel size {case['texel_size']:g})")
     ours_rows = [bakes.get("cornell", case["texel_size"], s, t, save=True) for s, t in case["ours"]]
@@ -706,7 +708,7 @@ def main(argv=None) -> int:
             parser.error(f"unknown size(s) {', '.join(unknown)}; choose from {', '.join(c['name'] for c in cfg['compare'])}")
         cfg["compare"] = [c for c in cfg["compare"] if c["name"] in names]
     started = time.perf_counter()
-    data = {"command": "python bench/production.py " + " ".join(sys.argv[1:] if argv is None else argv), "config": cfg,
+    data = {"command": "python -m bench.production " + " ".join(sys.argv[1:] if argv is None else argv), "config": cfg,
             "engine_commit": _git_head(), "cpus": os.cpu_count(), "part_seconds": {}, "load": [],
             "scale": [], "compare": [], "rays": [], "profile": None, "our_bakes": []}
     partial = out / "production-partial.json"

@@ -1,8 +1,8 @@
 """Real assets: what a bake costs against the surface area over the spacing squared, and its light
 against Cycles, on meshes nobody here modelled. One command:
 
-    .venv/bin/python bench/real_assets.py ASSET...           # every asset, all four presets; ~40 min on 2 cores
-    .venv/bin/python bench/real_assets.py --quick [ASSET]    # one asset (default: the room), Draft, few
+    .venv/bin/python -m bench.real_assets ASSET...           # every asset, all four presets; ~40 min on 2 cores
+    .venv/bin/python -m bench.real_assets --quick [ASSET]    # one asset (default: the room), Draft, few
                                                              # samples; writes out/real-assets-quick/, never docs/
 
 ASSET is a glTF file imported with Blender's own importer (`bpy.ops.import_scene.gltf`). The public
@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import pickle
 import subprocess
@@ -57,8 +56,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
 
 DOCS = ROOT / "docs"
 QUICK_OUT = ROOT / "out" / "real-assets-quick"  # out/ is git-ignored
@@ -114,7 +111,7 @@ def flattened(scene):
     from radiosity_addon.materials import vpl_colours
 
     surfaces = []
-    for index, s in enumerate(scene.surfaces):
+    for s in scene.surfaces:
         if (s.reflectance_texture < 0).all() and (s.emission_texture < 0).all():
             surfaces.append(s)
             continue
@@ -166,11 +163,11 @@ def lightmap_charts(surface, uv: np.ndarray) -> int:
 
 
 def run_stage(args: list[str], log_path: Path) -> tuple[dict, float, float]:
-    """Run `real_assets.py --stage ...` in a child; returns its RESULT, wall seconds, peak RSS (bytes)."""
+    """Run `-m bench.real_assets --stage ...` in a child; returns its RESULT, wall seconds, peak RSS (bytes)."""
     start = time.perf_counter()
     with log_path.open("a") as handle:
-        child = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), *args], stdout=subprocess.PIPE,
-                                 stderr=handle, text=True)
+        child = subprocess.Popen([sys.executable, "-m", __spec__.name, *args], stdout=subprocess.PIPE,
+                                 stderr=handle, text=True, cwd=ROOT)
         out = child.stdout.read()
         _, status, usage = os.wait4(child.pid, 0)
         child.returncode = os.waitstatus_to_exitcode(status)
@@ -239,7 +236,7 @@ def main_stage(argv: list[str]) -> int:
     elif args.stage == "bake":
         result = stage_bake(args.work, args.preset, args.flat)
     else:
-        import real_assets_blender as blender_side
+        from bench import real_assets_blender as blender_side
 
         if args.stage == "setup":
             result = blender_side.stage_setup(args.asset, args.work)
@@ -309,7 +306,9 @@ def measure_asset(path: str, work: Path, cfg: argparse.Namespace, out: Path) -> 
 def verdicts(entry: dict) -> dict:
     """The issue's rules, each as measured: true or false, never left out."""
     rows = entry["presets"]
-    within2 = lambda x: 0.5 <= x <= 2.0  # noqa: E731
+    def within2(x: float) -> bool:
+        return 0.5 <= x <= 2.0
+
     out = {
         "elements_follow_area": all(within2(r["elements_per_area"]) for r in rows),
         "texels_follow_area": all(within2(r["texels_per_area"]) for r in rows),
@@ -391,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
         results.append(measure_asset(path, work_root / asset_key(path), cfg, args.out))
         results[-1]["verdicts"] = verdicts(results[-1])
     total = time.perf_counter() - started
-    data = {"command": "python bench/real_assets.py " + " ".join(argv), "engine_commit": _git_head(), "cpus": os.cpu_count(),
+    data = {"command": "python -m bench.real_assets " + " ".join(argv), "engine_commit": _git_head(), "cpus": os.cpu_count(),
             "total_seconds": total, "load_average_at_end": os.getloadavg(), "config": vars(cfg), "assets": results}
     (args.out / "real_assets.json").write_text(json.dumps(data, indent=1, default=float) + "\n")
     log(table(results))

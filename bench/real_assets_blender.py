@@ -3,38 +3,27 @@ setting an asset up and reading it with the extension, Cycles' comparison bake, 
 The furnished room the benchmark always measures is built here."""
 from __future__ import annotations
 
-import math
 import dataclasses
+import math
 import pickle
 import sys
 import time
 from pathlib import Path
 from types import SimpleNamespace
 
-import numpy as np
-
 import bpy
+import numpy as np
 from mathutils import Vector
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
+from bench.real_assets import BOUNCE_ONLY, LUMINANCE, SETUPS, asset_key, flattened, scene_from_plain, scene_to_plain
 
-from real_assets import BOUNCE_ONLY, LUMINANCE, SETUPS, asset_key, flattened, scene_from_plain, scene_to_plain  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 GREY = (0.8, 0.8, 0.8)  # Cycles' default surface colour, given to meshes without a material
 
 
-def _bake_script():
-    """The headless bake's Blender side (scripts/bake_worker.py; scripts/bake.py before it was split)."""
-    try:
-        import bake_worker as module
-    except ImportError:
-        import bake as module
-    return module
-
-
 def _extension():
-    load_extension = _bake_script().load_extension  # the repo's extension, registered
+    from scripts.bake_worker import load_extension  # the repo's extension, registered
 
     module = load_extension()
     return module, sys.modules[module.__name__ + ".operators.scene_io"], sys.modules[module.__name__ + ".operators.result_io"]
@@ -245,7 +234,7 @@ def _inside_charts(surface, uv: np.ndarray, width: int, height: int) -> np.ndarr
 
 
 def _scores(ours: np.ndarray, a: np.ndarray, b: np.ndarray) -> dict:
-    from truth import metrics
+    from bench.truth import metrics
 
     if not len(ours):
         return {"texels": 0, "mean_ratio": float("nan"), "rel_rmse": float("nan"), "rel_floor": float("nan")}
@@ -275,7 +264,7 @@ def stage_cycles(work: Path, key: str, flat: bool, samples: int) -> dict:
     """Cycles' Diffuse bake of the scene as the engine bakes it into our lightmap's texels, scored."""
     from dataclasses import replace
 
-    from cycles_ref import SENTINEL, CyclesBaker
+    from bench.cycles_ref import SENTINEL, CyclesBaker
     from radiosity_addon.prepare import prepare
     from radiosity_addon.receivers import texel_receivers
 
@@ -300,7 +289,7 @@ def stage_cycles(work: Path, key: str, flat: bool, samples: int) -> dict:
     _black_back_sides()
     one_sided, _ = baker.bake(max(samples // 4, 4), seed=4)
     rows = {"ours": [], "a": [], "b": [], "direct": [], "inner": [], "one_sided": []}
-    for (width, height, pixels, _), r, a, b, dl, whole, one in zip(ours, texel_sets, first, second, direct, inside, one_sided):
+    for (_, _, pixels, _), r, a, b, dl, whole, one in zip(ours, texel_sets, first, second, direct, inside, one_sided):
         # Texels Cycles baked itself in both bakes (and the direct one), not emitting.
         baked = ((a > SENTINEL / 2).all(axis=2) & (b > SENTINEL / 2).all(axis=2) & (dl > SENTINEL / 2).all(axis=2)
                  & (one > SENTINEL / 2).all(axis=2))
@@ -333,7 +322,9 @@ def _render(scene, path: Path, samples: int, exposure: float, baked: bool) -> No
     scene.view_settings.view_transform = "Standard"
     scene.view_settings.exposure = exposure
     if baked:
-        _bake_script().render(scene, str(path), samples)  # Cycles, emission-only view of the bake
+        from scripts.bake_worker import render
+
+        render(scene, str(path), samples)  # Cycles, emission-only view of the bake
         return
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"

@@ -5,7 +5,7 @@ A floor under a sun with N particle copies of a small cube (lighting only: each 
 into one surface) and N/10 collection instances of a bevelled box (each baked into its own
 rectangle). Medians of 3 reads; one engine bake per N (its time is the denominator).
 
-    .venv/bin/python bench/scene_read_bench.py [--counts 100 1000] [--spacing 0.3]
+    .venv/bin/python -m bench.scene_read_bench [--counts 100 1000] [--spacing 0.3]
 
 writes docs/scene_read_bench.json.
 """
@@ -14,18 +14,16 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(REPO), str(REPO / "scripts")]
 
 
 def build(count: int) -> None:
     import bpy
 
-    from demo_scene import clear_scene, principled_material, quad_object
+    from scripts.demo_scene import clear_scene, principled_material, quad_object
 
     clear_scene()
     white = principled_material("White", (0.8, 0.8, 0.8))
@@ -66,7 +64,7 @@ def main() -> None:
     args = parser.parse_args()
     import bpy
 
-    import bake_worker
+    from scripts import bake_worker
 
     bpy.ops.wm.read_homefile(use_empty=True)
     extension = bake_worker.load_extension()

@@ -13,15 +13,15 @@ import json
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict
-from typing import Callable
 
 import bpy
 from bpy.props import IntProperty, StringProperty
 
 from ..radiosity_addon import bake as engine
-from ..radiosity_addon.cluster import ClusterError, texel_runner
 from ..radiosity_addon.bake_process import BakeProcess, Canceller, Preview, python_executable
+from ..radiosity_addon.cluster import ClusterError, texel_runner
 from ..radiosity_addon.estimates import Counts, direct_rays, duration
 from ..radiosity_addon.settings import BakeCancelled, BakeInputError
 from . import names, preview, result_io, views
@@ -41,8 +41,8 @@ class BakeJob:
     """One engine run: `run` bakes in this process (background mode), `start` in a child process (the
     modal operator). Holds the inputs, the cancel, the latest progress and preview frame, the outcome."""
 
-    current: "BakeJob | None" = None  # the running modal bake, for the Cancel button
-    last: "BakeJob | None" = None  # the latest job, finished or not (tests read how it ended)
+    current: BakeJob | None = None  # the running modal bake, for the Cancel button
+    last: BakeJob | None = None  # the latest job, finished or not (tests read how it ended)
 
     def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1, cancel_at: str = "",
                  previews: bool = False, began: float | None = None, cluster: str = "") -> None:
@@ -102,7 +102,7 @@ class BakeJob:
             with texel_runner(self.cluster) as runner:
                 self.result = engine.bake(self.read.scene, self.settings, progress=self._progress,
                                           should_cancel=self.canceller, texel_runner=runner)
-        except BaseException as error:  # reported by _finish
+        except BaseException as error:  # noqa: BLE001 - reported by _finish
             self.error = error
 
     def start(self) -> None:
@@ -241,7 +241,7 @@ def _prepare(context: bpy.types.Context, operator: bpy.types.Operator, previews:
     except BakeInputError as error:
         operator.report({"ERROR"}, _error_text(error))
         return None
-    except Exception as error:  # noqa: BLE001 - a bug reading the scene: still one line in the report
+    except Exception as error:  # a bug reading the scene: still one line in the report
         log.exception("reading the scene failed")
         operator.report({"ERROR"}, f"reading the scene failed: {type(error).__name__}: {' '.join(str(error).split())}")
         return None

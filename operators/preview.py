@@ -48,7 +48,7 @@ class Surfaces:
     slots: list[np.ndarray]
 
     @staticmethod
-    def of(scene, store: str = "irradiance") -> "Surfaces":
+    def of(scene, store: str = "irradiance") -> Surfaces:
         """`store` as the bake's settings say: "irradiance" (the material multiplies by the albedo and
         adds the emission) or "radiosity" (the texel is the face's radiance already)."""
         corners, albedo, emission, patches, slots = [], [], [], [], []

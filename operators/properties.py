@@ -46,7 +46,7 @@ def _preset_items() -> list[tuple[str, str, str]]:
     return items + [("CUSTOM", "Custom", "Set the point spacing and error bound yourself")]
 
 
-def _quality_update(self: "RadiositySettings", context: bpy.types.Context) -> None:
+def _quality_update(self: RadiositySettings, context: bpy.types.Context) -> None:
     # Picking a preset shows its values in the (then editable) fields; the bake itself recomputes
     # the spacing from the scene as it is then (`to_settings`).
     if self.quality != "CUSTOM":
@@ -54,12 +54,12 @@ def _quality_update(self: "RadiositySettings", context: bpy.types.Context) -> No
         self["spacing"], self["threshold"] = self.effective_spacing_and_threshold(context.view_layer, cached=True)
 
 
-def _custom_update(self: "RadiositySettings", _context: bpy.types.Context) -> None:
+def _custom_update(self: RadiositySettings, _context: bpy.types.Context) -> None:
     # Editing spacing or threshold by hand leaves the preset (written as an ID property: no callback).
     self["quality"] = len(PRESETS)
 
 
-def _view_update(self: "RadiositySettings", context: bpy.types.Context) -> None:
+def _view_update(self: RadiositySettings, context: bpy.types.Context) -> None:
     from .result_io import apply_view
 
     apply_view(context.scene)

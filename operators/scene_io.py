@@ -199,7 +199,7 @@ def read_scene(context: bpy.types.Context, settings: BakeSettings | None = None)
         accounts.append(Account(item.name, "baked",
                                 "its own rectangle of the lightmap" if item.copy == "own"
                                 else f"a collection copy with its own rectangle (read through '{item.instancer}')"))
-    for (object_name, instancer, copy, reason), parts in lighting.items():
+    for (object_name, instancer, _, reason), parts in lighting.items():
         name = object_name if instancer is None else f"{instancer} / {object_name}"
         if len(parts) > 1:
             name += f" ({len(parts)} copies)"

@@ -18,9 +18,9 @@ from __future__ import annotations
 import os
 import queue
 import threading
-import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import BinaryIO, Callable
+from typing import BinaryIO
 
 import numpy as np
 
@@ -140,7 +140,7 @@ class AtlasWorker:
         self._held = 0  # atlases the current child holds
         self._local: list = []  # atlases made in this process, where no child can run
 
-    def __enter__(self) -> "AtlasWorker":
+    def __enter__(self) -> AtlasWorker:
         return self
 
     def __exit__(self, *_exc) -> None:

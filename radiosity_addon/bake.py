@@ -2,29 +2,47 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Callable
 
 import numpy as np
 
-from .effects import decide, decide_effects, reachable_patches
 from .atlas_worker import AtlasWorker
-from .lightmap import SMALLEST_TRIANGLE, parametrize
-from .report import BakeReport, EffectDecision
-from .sampling import VPLSet, place_vpls, share_coincident
-from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon, emitter_irradiance
-from .materials import vpl_colours
-from .scene import Scene, Surface
 from .checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
-from .settings import BakeSettings
-from .progress import SECONDS_PER_ENTRY, SECONDS_PER_LINK, SECONDS_PER_PAIR, SECONDS_PER_RAY, SECONDS_PER_TEXEL, Previewer, Progress, Tracker
-from .solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
-from .prepare import back_sheets, prepare
-from .receivers import Receivers, texel_receivers
-from .texel_light import TEXELS_PER_JOB, TexelJob, TexelRunner, direct_light, emitter_set, local_texel_runner, merged, share_tracers
+from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon, emitter_irradiance
+from .effects import decide, decide_effects, reachable_patches
 from .elements import cluster_elements, triangles_per_texel
 from .geometry import triangle_normals
+from .lightmap import SMALLEST_TRIANGLE, parametrize
+from .materials import vpl_colours
+from .prepare import back_sheets, prepare
+from .progress import (
+    SECONDS_PER_ENTRY,
+    SECONDS_PER_LINK,
+    SECONDS_PER_PAIR,
+    SECONDS_PER_RAY,
+    SECONDS_PER_TEXEL,
+    Previewer,
+    Progress,
+    Tracker,
+)
+from .receivers import Receivers, texel_receivers
+from .report import BakeReport, EffectDecision
+from .sampling import VPLSet, place_vpls, share_coincident
+from .scene import Scene, Surface
 from .seams import find_seams, stitch
+from .settings import BakeSettings
+from .solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
+from .texel_light import (
+    TEXELS_PER_JOB,
+    TexelJob,
+    TexelRunner,
+    direct_light,
+    emitter_set,
+    local_texel_runner,
+    merged,
+    share_tracers,
+)
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
 from .visibility import RAY_OFFSET, Visibility
 

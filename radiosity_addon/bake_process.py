@@ -15,11 +15,13 @@ import subprocess
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import BinaryIO, Callable
+from typing import BinaryIO
 
 from . import child_process
 from .child_process import python_executable, receive, send
+
 PROGRESS_EVERY = 0.05  # seconds between progress messages at most (a new phase is always sent)
 CANCEL_GRACE = 5.0  # seconds a cancelled child may take to stop before it is killed
 
@@ -152,7 +154,7 @@ class BakeProcess:
                     break
         except EOFError:
             pass
-        except BaseException as error:  # a broken pipe or an unreadable message: the bake failed,
+        except BaseException as error:  # noqa: BLE001 - a broken pipe or an unreadable message: the bake failed,
             if not (self._killed or self._cancel_at is not None):  # unless it was stopped on purpose
                 self.error = error
         finally:
@@ -232,7 +234,7 @@ def serve(inbox: BinaryIO, outbox: BinaryIO) -> None:
         flush()
         post("result", result, canceller.cancelled_in, spent[0])
         outbox.close()
-    except BaseException as error:  # every outcome goes to the parent
+    except BaseException as error:  # noqa: BLE001 - every outcome goes to the parent
         flush()
         if not isinstance(error, (BakeCancelled, ClusterError, MemoryError)) and type(error).__name__ != "BakeInputError":
             traceback.print_exc()

@@ -23,8 +23,8 @@ import sys
 import tempfile
 import time
 import zipfile
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
-from typing import Callable, Iterator
 
 from .settings import BakeCancelled
 
@@ -81,7 +81,7 @@ def environment() -> dict:
             importlib.import_module(name)
         except Exception as error:  # noqa: BLE001 - any failure to import is a lack
             missing.append(f"{name} ({type(error).__name__}: {error})" if str(error) else name)
-    return {"python": "%d.%d" % sys.version_info[:2], "missing": missing}
+    return {"python": "{}.{}".format(*sys.version_info[:2]), "missing": missing}
 
 
 def _engine_zip(package: str) -> tuple[str, bytes]:
@@ -223,7 +223,7 @@ def _check_workers(client, address: str) -> None:
     except Exception as error:  # noqa: BLE001 - the engine's code did not load on some worker
         raise ClusterError(f"a worker of the cluster at {address} cannot load the engine: "
                            f"{_one_line(error)}") from None
-    python = "%d.%d" % sys.version_info[:2]
+    python = "{}.{}".format(*sys.version_info[:2])
     for worker, seen in sorted(found.items()):
         if seen["missing"]:
             raise ClusterError(f"Dask worker {worker} lacks {', '.join(seen['missing'])}: "

@@ -37,10 +37,10 @@ class ReceivingPoints:
     lift: np.ndarray
 
     @staticmethod
-    def at(points: np.ndarray, normals: np.ndarray) -> "ReceivingPoints":
+    def at(points: np.ndarray, normals: np.ndarray) -> ReceivingPoints:
         return ReceivingPoints(points, normals, points[:, None, :], normals)
 
-    def select(self, rows: np.ndarray) -> "ReceivingPoints":
+    def select(self, rows: np.ndarray) -> ReceivingPoints:
         return ReceivingPoints(self.points[rows], self.normals[rows], self.origins[rows], self.lift[rows])
 
     def origin(self, sample: int) -> np.ndarray:
@@ -67,7 +67,7 @@ class EmitterSet:
         return len(self.counts)
 
     @staticmethod
-    def empty() -> "EmitterSet":
+    def empty() -> EmitterSet:
         return EmitterSet(np.zeros((0, 4, 3)), np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.int64))
 
 

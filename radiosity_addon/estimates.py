@@ -88,7 +88,7 @@ class ObjectStats:
     patches: int
 
     @staticmethod
-    def of(face_areas: np.ndarray, patches: int) -> "ObjectStats":
+    def of(face_areas: np.ndarray, patches: int) -> ObjectStats:
         return ObjectStats(float(face_areas.sum()), float(np.sqrt(np.maximum(face_areas, 0.0)).sum()), len(face_areas), patches)
 
 

@@ -20,8 +20,8 @@ median along its longest side. Every cluster is a contiguous range of one permut
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -482,7 +482,9 @@ def cluster_links(tree: ClusterTree, receiver_nodes: np.ndarray, mid_field_radii
         c = t.children[r[self_pair]]
         recv = np.concatenate([t.children[r[split_r]].ravel(), np.repeat(r[split_s], 2), np.repeat(c, 2, axis=1).ravel()])
         shoot = np.concatenate([np.repeat(k[split_r], 2), t.children[k[split_s]].ravel(), np.tile(c, (1, 2)).ravel()])
-    cat = lambda parts, dtype: np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype=dtype)
+    def cat(parts, dtype):
+        return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype=dtype)
+
     gradients = np.concatenate(links[3]) if links[3] else np.zeros((0, 3))
     return (cat(links[0], np.int64), cat(links[1], np.int64), cat(links[2], np.float64), gradients,
             cat(pairs_r, np.int64), cat(pairs_s, np.int64))

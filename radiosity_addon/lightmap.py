@@ -1,9 +1,9 @@
 """Lightmap UV parametrisation with xatlas, and its mapping back to a mesh's face corners."""
 from __future__ import annotations
 
-import numpy as np
-
 from dataclasses import dataclass
+
+import numpy as np
 
 from .atlas_worker import AtlasMesh, AtlasRequest, AtlasWorker
 from .geometry import polygon_area_2d, triangle_normals

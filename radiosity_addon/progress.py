@@ -11,8 +11,8 @@ plan was made over the share of the bar covered since, once enough of it is cove
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from .settings import BakeCancelled
 

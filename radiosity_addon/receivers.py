@@ -52,10 +52,10 @@ class Receivers:
         return len(self.texel)
 
     @staticmethod
-    def concatenate(parts: list["Receivers"]) -> "Receivers":
+    def concatenate(parts: list[Receivers]) -> Receivers:
         return Receivers(**{name: np.concatenate([getattr(p, name) for p in parts]) for name in Receivers.__dataclass_fields__})
 
-    def select(self, rows: np.ndarray | slice) -> "Receivers":
+    def select(self, rows: np.ndarray | slice) -> Receivers:
         return Receivers(**{name: getattr(self, name)[rows] for name in Receivers.__dataclass_fields__})
 
 

@@ -62,7 +62,7 @@ class VPLSet:
         return len(self.area)
 
     @staticmethod
-    def concatenate(parts: list["VPLSet"]) -> "VPLSet":
+    def concatenate(parts: list[VPLSet]) -> VPLSet:
         return VPLSet(**{name: np.concatenate([getattr(p, name) for p in parts]) for name in VPLSet.__dataclass_fields__})
 
 

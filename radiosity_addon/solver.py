@@ -14,12 +14,20 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
-from .form_factors import MID_FIELD_RADII, MID_ORDER, NEAR_FIELD_RADII, NEAR_ORDER, footprint_quadrature, point_disc, point_polygon_relative
+from .form_factors import (
+    MID_FIELD_RADII,
+    MID_ORDER,
+    NEAR_FIELD_RADII,
+    NEAR_ORDER,
+    footprint_quadrature,
+    point_disc,
+    point_polygon_relative,
+)
 from .geometry import polygon_area_3d
 from .hierarchy import ClusterFactors, build_clusters, cluster_links, node_table, receiver_subtrees
 from .sampling import VPLSet

@@ -13,15 +13,15 @@ texels follow the solve at the cost of two sparse products (the bake's previews 
 from __future__ import annotations
 
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 from .direct import EmitterSet, ReceivingPoints, emitter_irradiance, lamp_irradiance, sky_irradiance
 from .elements import normal_bin
-from .materials import vpl_colours
 from .geometry import tangent_frame
+from .materials import vpl_colours
 from .receivers import Receivers
 from .sampling import VPLSet
 from .scene import Lamp, Scene, Surface

@@ -56,9 +56,12 @@ import tempfile
 import time
 from pathlib import Path
 
+# Run as a file (by Python, or by Blender's --python, which puts no folder on sys.path at all), this
+# script finds its sibling modules (scripts.*) and the engine (radiosity_addon) from the repository's root.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from scripts.staged_outputs import OutputError, OutputSet
+
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO / "scripts"))
-from staged_outputs import OutputError, OutputSet  # noqa: E402
 
 EXIT_FAILED, EXIT_TIME_LIMIT = 1, 3
 WORKER = Path(__file__).resolve().parent / "bake_worker.py"
@@ -185,8 +188,6 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 def _cluster_address(text: str) -> str:
     """--cluster's address, checked for its form and for Dask being installed (nothing is reached yet:
     the bake connects to the scheduler, and checks its workers, before it starts)."""
-    if str(REPO) not in sys.path:
-        sys.path.append(str(REPO))
     from radiosity_addon.cluster import INSTALL_HINT, check_address, dask_missing
 
     try:
@@ -404,7 +405,7 @@ def supervise(argv: list[str]) -> int:
     except (Refused, OutputError, RuntimeError, OSError) as error:
         print(f"radiosity bake failed: {one_line(error)}", file=sys.stderr)
         return EXIT_FAILED
-    except Exception as error:  # a bug of this script: still one line, still nothing written
+    except Exception as error:  # noqa: BLE001 - a bug of this script: still one line, still nothing written
         print(f"radiosity bake failed: unexpected {type(error).__name__}: {one_line(error)}", file=sys.stderr)
         return EXIT_FAILED
     finally:

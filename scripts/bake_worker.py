@@ -21,9 +21,22 @@ import time
 import traceback
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bake import JOB, PROGRESS, REPO, STATUS, WORKER_OUTPUTS, Refused, _read_json, _write_json, one_line, parse_args  # noqa: E402
-from staged_outputs import OutputError, OutputSet  # noqa: E402
+# Run as a file (by Python, or by Blender's --python, which puts no folder on sys.path at all), this
+# script finds its sibling modules (scripts.*) and the engine from the repository's root.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from scripts.bake import (
+    JOB,
+    PROGRESS,
+    REPO,
+    STATUS,
+    WORKER_OUTPUTS,
+    Refused,
+    _read_json,
+    _write_json,
+    one_line,
+    parse_args,
+)
+from scripts.staged_outputs import OutputError, OutputSet
 
 EXTENSION_ID = "radiosity_baker"
 
@@ -77,7 +90,8 @@ def apply_options(props, args: argparse.Namespace, view_layer) -> None:
 
 def render(scene, path: str, samples: int) -> None:
     import bpy
-    from demo_scene import default_camera
+
+    from scripts.demo_scene import default_camera
 
     temporary = None
     if scene.camera is None:
@@ -149,7 +163,7 @@ def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
         bpy.ops.wm.read_homefile(use_empty=True)
     extension = load_extension()
     if not job["input"]:
-        from demo_scene import build_demo_scene
+        from scripts.demo_scene import build_demo_scene
 
         build_demo_scene()
     scene = bpy.context.scene
@@ -224,7 +238,7 @@ def work(job_dir: str) -> int:
     try:
         args = parse_args(job["argv"])
         status = bake(args, job, job_dir)
-    except BaseException as error:  # everything, MemoryError and KeyboardInterrupt included, is one line
+    except BaseException as error:  # noqa: BLE001 - everything, MemoryError and KeyboardInterrupt included, is one line
         traceback.print_exc()  # into the log the parent keeps
         status = {"error": _error_line(error)}
     _write_json(os.path.join(job_dir, STATUS), status)

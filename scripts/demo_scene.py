@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import math
 
-import bmesh
 import bpy
+import bmesh
 from mathutils import Euler, Vector
 
 

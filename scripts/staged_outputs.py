@@ -40,7 +40,7 @@ class OutputSet:
     missing_dirs: list[str] = field(default_factory=list)  # directories `reserve` creates, parents first
 
     @classmethod
-    def plan(cls, requested: list[tuple[str, str]], input_path: str | None = None) -> "OutputSet":
+    def plan(cls, requested: list[tuple[str, str]], input_path: str | None = None) -> OutputSet:
         """Check the requested (option, path) pairs and name their staged files; nothing is written.
         Refuses a directory as a target, two outputs on one path, and overwriting the input with
         anything but the .blend (`--output`)."""
@@ -77,7 +77,7 @@ class OutputSet:
                     missing.append(d)
         return cls(outputs, missing)
 
-    def extend(self, other: "OutputSet") -> None:
+    def extend(self, other: OutputSet) -> None:
         self.outputs += other.outputs
         self.missing_dirs += [d for d in other.missing_dirs if d not in self.missing_dirs]
 
@@ -175,7 +175,7 @@ class OutputSet:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "OutputSet":
+    def from_dict(cls, data: dict) -> OutputSet:
         return cls([Output(**o) for o in data["outputs"]], list(data["missing_dirs"]))
 
 

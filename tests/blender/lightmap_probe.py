@@ -134,6 +134,11 @@ def rendered_copies() -> list[dict]:
 ON_EDGE = 0.01  # texels: float32 UVs of a few hundred texels agree to ~1e-4 texel, and a tie moves a centre ~1e-3
 
 
+def _edge(o: np.ndarray, d: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Twice the signed area of (o, d, p) for each point p: which side of the line o -> d it lies."""
+    return (d[0] - o[0]) * (p[..., 1] - o[1]) - (d[1] - o[1]) * (p[..., 0] - o[0])
+
+
 def texel_mask(uv: np.ndarray, triangles: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """(h, w) texels whose centre lies strictly inside one of the (T, 3) corner triangles in atlas
     space, more than ON_EDGE texels from its edges. A centre on an edge is left out: on a chart's
@@ -150,12 +155,8 @@ def texel_mask(uv: np.ndarray, triangles: np.ndarray, size: tuple[int, int]) -> 
         if xs.size == 0:
             continue
         p = np.stack([xs, ys], -1)
-
-        def edge(o, d):
-            return (d[0] - o[0]) * (p[..., 1] - o[1]) - (d[1] - o[1]) * (p[..., 0] - o[0])
-
         # signed distances in texels from the three edges' lines
-        e0, e1, e2 = (edge(o, d) / max(float(np.hypot(*(d - o))), 1e-12) for o, d in ((a, b), (b, c), (c, a)))
+        e0, e1, e2 = (_edge(o, d, p) / max(float(np.hypot(*(d - o))), 1e-12) for o, d in ((a, b), (b, c), (c, a)))
         inside = ((e0 > ON_EDGE) & (e1 > ON_EDGE) & (e2 > ON_EDGE)) | ((e0 < -ON_EDGE) & (e1 < -ON_EDGE) & (e2 < -ON_EDGE))
         mask[ys[inside].astype(int), xs[inside].astype(int)] = True
     return mask

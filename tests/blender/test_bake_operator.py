@@ -9,8 +9,15 @@ import bpy
 import numpy as np
 import pytest
 
-from demo_scene import build_demo_scene, clear_scene, emission_material, mesh_object, principled_material, quad_object
 from lightmap_probe import atlas, attribute_name, object_texels, our_modifiers, our_nodes, shown_coordinates
+from scripts.demo_scene import (
+    build_demo_scene,
+    clear_scene,
+    emission_material,
+    mesh_object,
+    principled_material,
+    quad_object,
+)
 
 IMAGE = "Radiosity Lightmap"
 
@@ -22,8 +29,8 @@ def snapshot() -> dict:
         "materials": {
             m.name: (
                 sorted(n.name for n in m.node_tree.nodes),
-                sorted((l.from_node.name, l.from_socket.identifier, l.to_node.name, l.to_socket.identifier)
-                       for l in m.node_tree.links),
+                sorted((link.from_node.name, link.from_socket.identifier, link.to_node.name, link.to_socket.identifier)
+                       for link in m.node_tree.links),
                 sorted(m.keys()),
             )
             for m in bpy.data.materials if m.node_tree is not None

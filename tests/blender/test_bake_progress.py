@@ -15,7 +15,7 @@ import bpy
 import numpy as np
 import pytest
 
-from demo_scene import build_demo_scene
+from scripts.demo_scene import build_demo_scene
 from test_bake_operator import IMAGE, bake, snapshot
 
 MODULE = "bl_ext.radiosity_test.radiosity_baker"

@@ -11,12 +11,12 @@ import math
 import sys
 
 import bpy  # first: bmesh exists only once bpy is imported
-import bmesh  # noqa: I001
+import bmesh
 import numpy as np
 import pytest
 
-from demo_scene import clear_scene, mesh_object, principled_material, quad_object
 from lightmap_probe import attribute_name, object_texels, shown_coordinates
+from scripts.demo_scene import clear_scene, mesh_object, principled_material, quad_object
 from test_bake_operator import IMAGE, bake
 
 SENTINEL = -1.0
@@ -244,7 +244,7 @@ def test_lamp_units_and_frames():
     area = add_lamp("AREA", (0, 0, 2), (0, 0, math.radians(90)), energy=10.0, shape="RECTANGLE", size=2.0,
                     size_y=0.5, normalize=False, exposure=1.0)
     area.scale = (1.5, 2.0, 1.0)
-    sun = add_lamp("SUN", (0, 0, 5), (math.radians(90), 0, 0), energy=4.0, angle=math.radians(2.0))
+    add_lamp("SUN", (0, 0, 5), (math.radians(90), 0, 0), energy=4.0, angle=math.radians(2.0))
     read = scene_io().read_scene(bpy.context)
     lamps = {lamp.kind: lamp for lamp in read.scene.lamps}
     a, s = lamps["area"], lamps["sun"]
@@ -389,7 +389,7 @@ def test_uniform_sky_lights_an_open_plane():
     """Open scene, sky radiance L: an unoccluded upward plane receives E = pi L, radiance rho L."""
     clear_scene()
     set_world((0.25, 0.5, 1.0), strength=2.0)  # L = (0.5, 1, 2)
-    floor = quad_object("Floor", FLOOR, diffuse_material("White"))
+    quad_object("Floor", FLOOR, diffuse_material("White"))
     read = scene_io().read_scene(bpy.context)
     np.testing.assert_allclose(read.scene.sky, (0.5, 1.0, 2.0))
     assert not read.scene.lamps

@@ -26,13 +26,11 @@ import math
 import time
 
 import bpy
-import numpy as np
-import pytest
-
 import blf  # after bpy: the bpy module provides it
+import numpy as np
 
-from demo_scene import build_demo_scene, principled_material
 from lightmap_probe import our_nodes
+from scripts.demo_scene import build_demo_scene, principled_material
 
 SIDEBAR_PX = 250
 TAB_STRIP_PX = 20
@@ -67,7 +65,7 @@ def char_px() -> float:
 class Item:
     """One button of the recorded layout: the strings it shows and where they must fit."""
 
-    def __init__(self, kind: str, owner: "FakeLayout", **what) -> None:
+    def __init__(self, kind: str, owner: FakeLayout, **what) -> None:
         self.kind, self.owner, self.what = kind, owner, what
         self.slots: list[tuple[str, float]] = []  # (visible string, text width available in px)
 
@@ -81,7 +79,7 @@ class FakeLayout:
     tree; `resolve` then gives every string the width Blender would give it (module docstring).
     A method the panels call that is not here fails the test, so the stand-in cannot hide a call."""
 
-    def __init__(self, parent: "FakeLayout | None" = None, kind: str = "column", factor: float = 0.0,
+    def __init__(self, parent: FakeLayout | None = None, kind: str = "column", factor: float = 0.0,
                  columns: int = 0) -> None:
         self.parent, self.kind, self.factor, self.columns = parent, kind, factor, columns
         self.children: list[FakeLayout | Item] = []
@@ -93,27 +91,27 @@ class FakeLayout:
         self.use_property_decorate = parent.use_property_decorate if parent else True
         self.row_major = False
 
-    def _child(self, kind: str, **options) -> "FakeLayout":
+    def _child(self, kind: str, **options) -> FakeLayout:
         child = FakeLayout(self, kind, **options)
         self.children.append(child)
         return child
 
-    def row(self, align: bool = False, heading: str = "", **_) -> "FakeLayout":
+    def row(self, align: bool = False, heading: str = "", **_) -> FakeLayout:
         assert not heading, "headings are not modelled"
         return self._child("row")
 
-    def column(self, align: bool = False, heading: str = "", **_) -> "FakeLayout":
+    def column(self, align: bool = False, heading: str = "", **_) -> FakeLayout:
         assert not heading, "headings are not modelled"
         return self._child("column")
 
-    def box(self) -> "FakeLayout":
+    def box(self) -> FakeLayout:
         return self._child("box")
 
-    def split(self, factor: float = 0.0, align: bool = False) -> "FakeLayout":
+    def split(self, factor: float = 0.0, align: bool = False) -> FakeLayout:
         return self._child("split", factor=factor)
 
     def grid_flow(self, row_major: bool = False, columns: int = 0, even_columns: bool = False,
-                  even_rows: bool = False, align: bool = False) -> "FakeLayout":
+                  even_rows: bool = False, align: bool = False) -> FakeLayout:
         assert columns > 0, "a grid must say its columns to be measured"
         grid = self._child("grid", columns=columns)
         grid.row_major = row_major

@@ -7,7 +7,7 @@ import math
 import bpy
 import pytest
 
-from demo_scene import build_demo_scene
+from scripts.demo_scene import build_demo_scene
 
 IMAGE = "Radiosity Lightmap"
 

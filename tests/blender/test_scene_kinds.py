@@ -9,12 +9,12 @@ import math
 import sys
 
 import bpy  # first: bmesh exists only once bpy is imported
-import bmesh  # noqa: I001
+import bmesh
 import numpy as np
 import pytest
 
-from demo_scene import clear_scene, mesh_object, quad_object
-from lightmap_probe import atlas, cycles_diffuse, object_texels, pixels, rendered_copies, surface_mean, texel_mask
+from lightmap_probe import atlas, cycles_diffuse, pixels, rendered_copies, surface_mean, texel_mask
+from scripts.demo_scene import clear_scene, mesh_object, quad_object
 from test_lamps_textures_world import add_lamp, diffuse_material, set_world
 
 SPACING = 0.1

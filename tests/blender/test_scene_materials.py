@@ -7,13 +7,13 @@ import math
 import sys
 
 import bpy  # first: bmesh exists only once bpy is imported
-import bmesh  # noqa: I001
+import bmesh
 import numpy as np
 import pytest
 from mathutils import Matrix
 
-from demo_scene import clear_scene, mesh_object, principled_material, quad_object
 from lightmap_probe import atlas, our_nodes, pixels
+from scripts.demo_scene import clear_scene, mesh_object, principled_material, quad_object
 from test_lamps_textures_world import add_lamp, diffuse_material, set_uv, set_world, textured_material
 from test_scene_kinds import bake
 

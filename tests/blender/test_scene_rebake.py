@@ -5,8 +5,8 @@ import bpy
 import numpy as np
 import pytest
 
-from demo_scene import clear_scene, emission_material, quad_object
 from lightmap_probe import atlas, object_texels, our_modifiers, our_nodes, rendered_copies, tagged
+from scripts.demo_scene import clear_scene, emission_material, quad_object
 from test_lamps_textures_world import diffuse_material, set_world
 from test_scene_kinds import bake, cube
 

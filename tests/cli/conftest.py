@@ -15,7 +15,7 @@ from bakecli import REPO, Workspace
 def scenes(tmp_path_factory) -> Path:
     """The input files of tests/cli/scenes.py, built once."""
     folder = tmp_path_factory.mktemp("scenes")
-    subprocess.run([sys.executable, str(REPO / "tests" / "cli" / "scenes.py"), str(folder)], check=True,
+    subprocess.run([sys.executable, "-m", "tests.cli.scenes", str(folder)], check=True, cwd=REPO,
                    capture_output=True, timeout=300)
     return folder
 

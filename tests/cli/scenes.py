@@ -1,4 +1,4 @@
-"""Builds the fuzz suite's input files, in a process of its own: python tests/cli/scenes.py FOLDER
+"""Builds the fuzz suite's input files, in a process of its own: python -m tests.cli.scenes FOLDER
 
 box.blend          the demo box (8 objects, an emitter), saved uncompressed
 textured/          scene.blend: a floor whose material reads //wood.png (relative, not packed), lit by a
@@ -18,10 +18,8 @@ from pathlib import Path
 
 import bpy
 
-REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "scripts"))
-from bake_worker import load_extension, release_extension  # noqa: E402
-from demo_scene import build_demo_scene, clear_scene, mesh_object, principled_material, quad_object  # noqa: E402
+from scripts.bake_worker import load_extension, release_extension
+from scripts.demo_scene import build_demo_scene, clear_scene, mesh_object, principled_material, quad_object
 
 
 def save(path: Path) -> None:

@@ -396,7 +396,7 @@ def test_time_limited_bake_keeps_at_least_the_direct_light(work, scenes):
 # --- a Dask cluster -----------------------------------------------------------------------------------
 
 def test_cluster_without_dask_says_how_to_install_it(monkeypatch):
-    import bake as cli  # scripts/bake.py
+    from scripts import bake as cli
 
     monkeypatch.setitem(sys.modules, "distributed", None)  # as if not installed
     with pytest.raises(cli.Refused, match="--cluster needs Dask.*pip install -r requirements-cluster.txt"):

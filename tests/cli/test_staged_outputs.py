@@ -2,13 +2,11 @@
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
-from staged_outputs import OutputError, OutputSet  # noqa: E402
+from scripts.staged_outputs import OutputError, OutputSet
 
 
 def listing(folder: Path) -> dict[str, bytes]:

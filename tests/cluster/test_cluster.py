@@ -9,6 +9,7 @@ import sys
 import textwrap
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -138,8 +139,6 @@ def test_a_killed_bake_process_stops_the_remote_work(dask_cluster, tmp_path):
     dask_cluster.add_workers(1)
     marker = tmp_path / "lighting"
     script = textwrap.dedent(f"""
-        import sys
-        sys.path.insert(0, {str(bake_module.__file__.rsplit('/radiosity_addon/', 1)[0])!r})
         import radiosity_addon.bake as module
         from radiosity_addon import cluster
         from radiosity_addon.scenes import cornell_box
@@ -152,7 +151,7 @@ def test_a_killed_bake_process_stops_the_remote_work(dask_cluster, tmp_path):
             module.bake(cornell_box(), BakeSettings(spacing=0.2, two_level="on", texel_size=0.02),
                         texel_runner=runner, progress=progress)
     """)
-    process = subprocess.Popen([sys.executable, "-c", script])
+    process = subprocess.Popen([sys.executable, "-c", script], cwd=Path(bake_module.__file__).parents[1])
     try:
         deadline = time.monotonic() + 120
         while not marker.exists():

@@ -60,7 +60,7 @@ def test_a_bake_survives_an_injected_hang(monkeypatch):
 
 def test_the_engine_process_never_makes_an_atlas():
     """xatlas is never imported by a bake in this process (its atlases' destruction is what hangs)."""
-    code = ("import sys; sys.path.insert(0, '.');"
+    code = ("import sys;"
             "from radiosity_addon import scenes; from radiosity_addon.bake import bake;"
             "from radiosity_addon.settings import BakeSettings;"
             "bake(scenes.cornell_box(), BakeSettings(spacing=0.25, threshold=1e-3));"

@@ -4,18 +4,15 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from bench.accuracy_study import preset_fit
 from radiosity_addon import estimates
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "bench"))
-
-from accuracy_study import preset_fit  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +64,7 @@ def test_detailed_meshes_are_estimated_as_clustered_elements_and_an_atlas():
     """A finely cut sphere (many triangles per texel) is solved on clustered elements: fewer points
     than its area over the spacing squared, and an atlas of texels lit from them."""
     from radiosity_addon.checks import surface_area
-    from radiosity_addon.scene import Scene, Surface
+    from radiosity_addon.scene import Surface
 
     rings, sides = 24, 48
     theta, phi = np.meshgrid(np.linspace(0, np.pi, rings + 1), np.linspace(0, 2 * np.pi, sides, endpoint=False), indexing="ij")

@@ -13,20 +13,17 @@ import csv
 import json
 import math
 import re
-import sys
 from functools import cache
 from pathlib import Path
 
 import pytest
 
+from bench.accuracy_study import preset_fit
 from radiosity_addon import solver
 from radiosity_addon.estimates import PRESETS, STUDY_DIAGONAL
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
-sys.path.insert(0, str(ROOT / "bench"))
-
-from accuracy_study import preset_fit  # noqa: E402
 
 # A number in prose: digits with optional thousands commas, decimals and exponent, whatever follows
 # (3.7x, 16k); not the tail of a word (x64, cp311).

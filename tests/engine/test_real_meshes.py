@@ -61,8 +61,9 @@ def test_a_floor_of_100k_triangles_costs_its_area_and_takes_the_exact_light():
     lightmap = result.lightmaps[0]
     assert result.report.texel_count > 0.9 * float(surface_area(floor).sum()) / 0.25**2
     # Reconstruct each covered texel's centre on the floor from its lightmap UV.
-    from radiosity_addon.receivers import texel_receivers
     from dataclasses import replace
+
+    from radiosity_addon.receivers import texel_receivers
     receivers = texel_receivers(replace(floor, lightmap_uv=lightmap.uv, lightmap_size=(lightmap.width, lightmap.height)), 0)
     offset = lamp.position - receivers.position
     distance2 = np.einsum("nd,nd->n", offset, offset)

@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_real_meshes import smooth_sphere
 
 from radiosity_addon import bake as bake_module
 from radiosity_addon.bake import bake
 from radiosity_addon.scene import Lamp, Scene
 from radiosity_addon.seams import find_seams, seam_mismatch, stitch
 from radiosity_addon.settings import BakeSettings
-
-from test_real_meshes import smooth_sphere
 
 SUN = Lamp("sun", "sun", power=3.0, direction=np.array([-0.3, -0.2, -1.0]))
 
@@ -48,8 +47,13 @@ def test_smooth_split_edges_agree_on_both_sides(rows, columns, texel_size, monke
     assert edges > 20
     assert np.percentile(raw_gap, 95) > 0.05
     assert np.percentile(gap, 95) < 0.01 and gap.max() < 0.02, (np.percentile(gap, 95), gap.max())
-    mean = lambda r: r.lightmaps[0].pixels[r.lightmaps[0].pixels[..., 3] > 0][:, :3].mean()  # noqa: E731
-    assert mean(stitched) == pytest.approx(mean(raw), rel=0.005)
+    assert covered_mean(stitched) == pytest.approx(covered_mean(raw), rel=0.005)
+
+
+def covered_mean(result) -> float:
+    """The mean colour channel over the first lightmap's covered texels (alpha > 0)."""
+    pixels = result.lightmaps[0].pixels
+    return float(pixels[pixels[..., 3] > 0][:, :3].mean())
 
 
 def test_creases_are_not_stitched():
