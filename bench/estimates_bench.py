@@ -124,7 +124,7 @@ def bake_one(name: str, quality: str) -> dict:
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
     seconds = time.monotonic() - began
     report = extension.operators.bake.last_report(bpy.context.scene)
-    scene = extension.operators.bake.BakeJob.last.read.scene
+    scene = extension.operators.bake.bakes.last.read.scene
     actual = estimates.Counts(report["vpl_count"], report["texel_count"], report["patch_count"],
                               estimates.direct_rays(sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0),
                                                     report["texel_count"] > 0))

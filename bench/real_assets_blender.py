@@ -15,7 +15,15 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from bench.real_assets import BOUNCE_ONLY, LUMINANCE, SETUPS, asset_key, flattened, scene_from_plain, scene_to_plain
+from bench.real_assets_scenes import (
+    BOUNCE_ONLY,
+    LUMINANCE,
+    SETUPS,
+    asset_key,
+    flattened,
+    scene_from_plain,
+    scene_to_plain,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 

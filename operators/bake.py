@@ -32,17 +32,28 @@ log = logging.getLogger(__name__)
 
 TICK_SECONDS = 0.1  # how often the modal operator looks at the running bake
 ESTIMATING = "estimating"  # the time left before the bake can tell it
-# Called with each engine Progress of every bake, in whichever thread receives it (scripts/bake_worker.py
-# writes the headless progress from here).
-progress_listeners: list[Callable[[engine.Progress], None]] = []
+
+
+class Bakes:
+    """The extension's one registry of bakes. Blender makes a new operator instance for each call, and
+    the Cancel button, the panel, the file-load handler and unregister() run apart from the modal
+    operator that owns a running bake: they find it here. `running`: the modal bake under way;
+    `last`: the last bake asked for, finished or not (how it ended, for scripts and tests);
+    `progress_listeners`: called with each engine Progress of every bake, in whichever thread
+    receives it (scripts/bake_worker.py writes the headless progress from there)."""
+
+    def __init__(self) -> None:
+        self.running: BakeJob | None = None
+        self.last: BakeJob | None = None
+        self.progress_listeners: list[Callable[[engine.Progress], None]] = []
+
+
+bakes = Bakes()
 
 
 class BakeJob:
     """One engine run: `run` bakes in this process (background mode), `start` in a child process (the
     modal operator). Holds the inputs, the cancel, the latest progress and preview frame, the outcome."""
-
-    current: BakeJob | None = None  # the running modal bake, for the Cancel button
-    last: BakeJob | None = None  # the latest job, finished or not (tests read how it ended)
 
     def __init__(self, read: SceneRead, settings, cancel_after_checks: int = -1, cancel_at: str = "",
                  previews: bool = False, began: float | None = None, cluster: str = "") -> None:
@@ -60,12 +71,11 @@ class BakeJob:
         self.error: BaseException | None = None
         self.abandoned = False  # the file was closed under it: nothing is written
         self.started = time.monotonic() if began is None else began  # when the bake was asked for
-        BakeJob.last = self
 
     def _progress(self, progress: engine.Progress) -> None:
         self.latest = progress
         self.canceller.saw(progress)
-        for listener in progress_listeners:
+        for listener in bakes.progress_listeners:
             listener(progress)
 
     def _preview(self, shown: Preview) -> None:
@@ -245,8 +255,9 @@ def _prepare(context: bpy.types.Context, operator: bpy.types.Operator, previews:
         log.exception("reading the scene failed")
         operator.report({"ERROR"}, f"reading the scene failed: {type(error).__name__}: {' '.join(str(error).split())}")
         return None
-    return BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks, cancel_at=operator.cancel_at,
-                   previews=previews, began=began, cluster=cluster)
+    bakes.last = BakeJob(read, settings, cancel_after_checks=operator.cancel_after_checks,
+                         cancel_at=operator.cancel_at, previews=previews, began=began, cluster=cluster)
+    return bakes.last
 
 
 def _redraw(context: bpy.types.Context, region_type: str | None = None) -> None:
@@ -280,7 +291,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return context.scene is not None and BakeJob.current is None
+        return context.scene is not None and bakes.running is None
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         job = _prepare(context, self)
@@ -298,7 +309,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         getattr(context.scene, names.SCENE_PROPERTY).is_baking = True
         self._job = job
         self._shown = 0  # the preview frame on screen
-        BakeJob.current = job
+        bakes.running = job
         job.start()
         self._timer = context.window_manager.event_timer_add(TICK_SECONDS, window=context.window)
         context.window_manager.modal_handler_add(self)
@@ -341,8 +352,8 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             self._timer = None
         if context.workspace is not None:
             context.workspace.status_text_set(None)
-        if BakeJob.current is self._job:
-            BakeJob.current = None
+        if bakes.running is self._job:
+            bakes.running = None
         preview.clear()
 
 
@@ -354,11 +365,11 @@ class RADIOSITY_OT_cancel(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return BakeJob.current is not None
+        return bakes.running is not None
 
     def execute(self, context: bpy.types.Context) -> set[str]:
-        if BakeJob.current is not None:
-            BakeJob.current.cancel()
+        if bakes.running is not None:
+            bakes.running.cancel()
         return {"FINISHED"}
 
 
@@ -371,7 +382,7 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return BakeJob.current is None
+        return bakes.running is None
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         touched = result_io.clear(context.scene)
@@ -393,10 +404,10 @@ def last_report(scene: bpy.types.Scene) -> dict:
 @bpy.app.handlers.persistent
 def _abandon_on_load(*_args) -> None:
     """Another file is being opened (or a new one made): the running bake belongs to the old one."""
-    job = BakeJob.current
+    job = bakes.running
     if job is not None:
         job.abandon()
-        BakeJob.current = None
+        bakes.running = None
     preview.clear()
 
 
@@ -411,7 +422,7 @@ def register() -> None:
 def unregister() -> None:
     if _abandon_on_load in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(_abandon_on_load)
-    if BakeJob.current is not None:
-        BakeJob.current.abandon()
-        BakeJob.current = None
+    if bakes.running is not None:
+        bakes.running.abandon()
+        bakes.running = None
     preview.unregister()

@@ -153,11 +153,6 @@ def _atlas_image(width: int, height: int) -> bpy.types.Image:
     return image
 
 
-def atlas_image() -> bpy.types.Image | None:
-    found = wiring.tagged(bpy.data.images, names.ROLE_ATLAS)
-    return found[0] if found else None
-
-
 def apply_view(scene: bpy.types.Scene) -> None:
     """Set the shader group's view switches from the scene's view setting (one group serves every
     baked material)."""

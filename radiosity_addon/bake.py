@@ -41,7 +41,6 @@ from .texel_light import (
     emitter_set,
     local_texel_runner,
     merged,
-    share_tracers,
 )
 from .textures import Lightmap, dilate, splat_radiance, to_rgba
 from .visibility import RAY_OFFSET, Visibility
@@ -395,8 +394,7 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
         # Elements take their direct light from every source as the texels do (their mean over the
         # element: its footprint's Gauss points); the solve then carries only reflected light, B - E.
         job = TexelJob(scene.lamps, scene.sky, emitters, vpls, settings.spacing, tris[blockers] if visibility is not None else None,
-                       tris[shadowing] if full is not None else None, tris, diagonal)
-        share_tracers(job, visibility, full, tracer)
+                       tris[shadowing] if full is not None else None, tris, diagonal, built=(visibility, full, tracer))
         starts = list(range(0, texels, TEXELS_PER_JOB))
         chunks = [receivers.select(slice(start, start + TEXELS_PER_JOB)) for start in starts]
         runner = texel_runner or local_texel_runner

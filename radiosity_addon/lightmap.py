@@ -131,45 +131,6 @@ def _flat_quads(surface: Surface, quads: np.ndarray, keep: np.ndarray, unit: flo
     return positions, faces[kept], rows[kept]
 
 
-def polygon_loop_uvs(polygon_sizes: np.ndarray, patch_uv: np.ndarray, patch_source: np.ndarray) -> np.ndarray:
-    """One lightmap UV per face corner (loop), faces in order and corners in order.
-
-    Inverts `scene.triangulate_polygons`: triangles and quads map slot k to corner k; an n-gon's fan
-    patch (0, k, k + 1) gives corners 0, k and k + 1.
-    """
-    polygon_sizes = np.asarray(polygon_sizes, dtype=np.int64)
-    loop_start = np.concatenate([[0], np.cumsum(polygon_sizes)[:-1]])
-    uv = np.zeros((int(polygon_sizes.sum()), 2))
-    first_patch_of = np.full(len(polygon_sizes), -1)
-    order = np.arange(len(patch_source))
-    first_patch_of[patch_source[::-1]] = order[::-1]
-    for_small = polygon_sizes[patch_source] <= 4
-    # triangles and quads
-    small = np.flatnonzero(for_small)
-    for slot in range(4):
-        has = small[polygon_sizes[patch_source[small]] > slot]
-        loops = loop_start[patch_source[has]] + slot
-        uv[loops] = patch_uv[has, slot]
-    # n-gon fans: patch k of a face covers corners 0, k + 1, k + 2
-    fan = np.flatnonzero(~for_small)
-    if len(fan):
-        k = fan - first_patch_of[patch_source[fan]]
-        base = loop_start[patch_source[fan]]
-        first = first_patch_of[patch_source[fan]]
-        later = k > 0
-        # Fan patches of one face share corner 0 with the first patch and corner k + 1 with patch k - 1.
-        gap = np.maximum(
-            np.abs(patch_uv[fan, 0] - patch_uv[first, 0]).max(axis=1),
-            np.where(later, np.abs(patch_uv[fan, 1] - patch_uv[np.maximum(fan - 1, 0), 2]).max(axis=1), 0.0),
-        )
-        if (gap > 1e-6).any():
-            face = int(patch_source[fan[gap > 1e-6][0]])
-            raise BakeInputError(f"the lightmap atlas split n-gon face {face} across charts; triangulate it")
-        for slot, corner in ((0, np.zeros_like(k)), (1, k + 1), (2, k + 2)):
-            uv[base + corner] = patch_uv[fan, slot]
-    return uv
-
-
 def ragged_texels(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All integer (x, y) in each triangle's box [lo, hi]: returns owner triangle, x, y."""
     size = np.maximum(hi - lo + 1, 0)

@@ -109,10 +109,6 @@ class Tracker:
     def cancelled(self) -> bool:
         return self.should_cancel is not None and self.should_cancel()
 
-    def stop_asked(self) -> bool:
-        """For loops that can stop early: a cancel or the time limit."""
-        return self.cancelled() or self.out_of_time()
-
 
 class Previewer:
     """Calls `preview(lightmaps, phase)` with the bake so far, at most every PREVIEW_INTERVAL

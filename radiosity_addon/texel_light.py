@@ -12,6 +12,7 @@ texels follow the solve at the cost of two sparse products (the bake's previews 
 """
 from __future__ import annotations
 
+import threading
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -266,7 +267,9 @@ class TexelJob:
     the rays test. blockers: triangles that can block a segment between two surface points (None:
     occlusion is off); shadowing: those that can shadow lamps and the sky (None: none can); every
     triangle of the scene for the gathering rays; diagonal: the scene's size, which sets the rays'
-    offsets. Tracers are built from them once per process (`tracers`)."""
+    offsets. The tracers built from them (`tracers`) stay with this copy of the job: the bake hands
+    in its own, a cluster worker builds them once for every chunk it lights (Embree scenes never
+    pickle)."""
 
     lamps: list[Lamp]
     sky: np.ndarray
@@ -278,6 +281,23 @@ class TexelJob:
     triangles: np.ndarray
     diagonal: float
     token: str = field(default_factory=lambda: uuid.uuid4().hex)
+    built: tuple[Visibility | None, Visibility | None, Visibility] | None = field(default=None, repr=False,
+                                                                                  compare=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False, compare=False)
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "built": None, "_lock": None}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state, _lock=threading.Lock())
+
+    def tracers(self) -> tuple[Visibility | None, Visibility | None, Visibility]:
+        """The blockers', shadowing and every triangle's tracers, built on first use by this copy."""
+        with self._lock:
+            if self.built is None:
+                self.built = tuple(None if t is None or not len(t) else Visibility(t, self.diagonal)
+                                   for t in (self.blockers, self.shadowing)) + (Visibility(self.triangles, self.diagonal),)
+            return self.built
 
 
 @dataclass
@@ -288,25 +308,6 @@ class TexelLight:
     direct: np.ndarray
     stencil: Stencil
     gathering: Stencil
-
-
-_TRACERS: dict[str, tuple] = {}  # job token -> (blockers, shadowing, every triangle) tracers, per process
-
-
-def tracers(job: TexelJob) -> tuple[Visibility | None, Visibility | None, Visibility]:
-    """The job's three tracers, built on first use in this process and kept for its later chunks
-    (only the latest job's: a new bake frees the last one's)."""
-    if job.token not in _TRACERS:
-        _TRACERS.clear()
-        built = tuple(None if t is None or not len(t) else Visibility(t, job.diagonal) for t in (job.blockers, job.shadowing))
-        _TRACERS[job.token] = built + (Visibility(job.triangles, job.diagonal),)
-    return _TRACERS[job.token]
-
-
-def share_tracers(job: TexelJob, blockers: Visibility | None, shadowing: Visibility | None, everything: Visibility) -> None:
-    """Give this process's chunks of `job` tracers it already has (the bake's own)."""
-    _TRACERS.clear()
-    _TRACERS[job.token] = (blockers, shadowing, everything)
 
 
 def direct_light(lamps: list[Lamp], sky: np.ndarray, emitters: EmitterSet, at: ReceivingPoints,
@@ -327,7 +328,7 @@ def direct_light(lamps: list[Lamp], sky: np.ndarray, emitters: EmitterSet, at: R
 def light_texels(job: TexelJob, receivers: Receivers) -> TexelLight:
     """A chunk of texels' direct light and their stencils onto the elements. The same texel gets
     the same answer in whatever chunk and process it is computed."""
-    visibility, shadowing, tracer = tracers(job)
+    visibility, shadowing, tracer = job.tracers()
     at = ReceivingPoints(receivers.position, receivers.shading, receivers.sub_points, receivers.normal)
     direct = direct_light(job.lamps, job.sky, job.emitters, at, visibility, shadowing)
     stencil, weak = interpolation_stencil(receivers, job.elements, job.spacing, visibility)

@@ -71,10 +71,3 @@ def to_rgba(image: np.ndarray, covered: np.ndarray) -> np.ndarray:
     rgba[..., :3] = image
     rgba[..., 3] = covered
     return rgba
-
-
-def to_8bit(pixels: np.ndarray, exposure: float = 1.0) -> np.ndarray:
-    """Float values in [0, 1] (times exposure) to uint8 with clamping and round-to-nearest:
-    0.5/255 and above rounds up, NaN becomes 0. Applies no transfer curve: encode first if needed."""
-    scaled = np.nan_to_num(np.asarray(pixels, dtype=np.float64) * exposure, nan=0.0, posinf=1.0, neginf=0.0)
-    return np.floor(np.clip(scaled, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)

@@ -183,7 +183,7 @@ def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
         notes.append("Save EXR is on, but without --output no .blend is saved, so no EXR was written")
 
     props.save_exr = False  # the operator would write it beside the input; it goes beside the output
-    listeners = extension.operators.bake.progress_listeners
+    listeners = extension.operators.bake.bakes.progress_listeners
     writer = ProgressWriter(os.path.join(job_dir, PROGRESS), extension.radiosity_addon.estimates.duration)
     listeners.append(writer)
     try:

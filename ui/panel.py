@@ -12,7 +12,7 @@ import textwrap
 import bpy
 
 from ..operators import names, views
-from ..operators.bake import BakeJob
+from ..operators.bake import bakes
 from ..operators.properties import extent, throughput
 from ..radiosity_addon.estimates import duration_range, estimate_counts
 
@@ -128,7 +128,7 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
             _pair(values, "Error Bound", _share(threshold) if threshold > 0 else "automatic")
         column.prop(props, "time_limit")
 
-        job = BakeJob.current
+        job = bakes.running
         if job is not None:
             bar, left = job.words()
             layout.progress(factor=job.latest.fraction if job.latest is not None else 0.0, type="BAR", text=bar)

@@ -193,7 +193,7 @@ def test_cancel_leaves_the_file_as_it_was(after_checks, at, phase):
     pixels = np.empty(len(image.pixels), dtype=np.float32)
     image.pixels.foreach_get(pixels)
     assert bake(spacing=0.05, cancel_after_checks=after_checks, cancel_at=at) == {"CANCELLED"}
-    assert sys.modules["bl_ext.radiosity_test.radiosity_baker.operators.bake"].BakeJob.last.cancelled_in.startswith(phase)
+    assert sys.modules["bl_ext.radiosity_test.radiosity_baker.operators.bake"].bakes.last.cancelled_in.startswith(phase)
     assert snapshot() == before
     again = np.empty(len(image.pixels), dtype=np.float32)
     image.pixels.foreach_get(again)

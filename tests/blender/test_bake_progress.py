@@ -49,7 +49,7 @@ class Modal:
         self.job = ops().bake._prepare(bpy.context, self.operator, previews=True)
         self.operator._job = self.job
         props.is_baking = True
-        ops().bake.BakeJob.current = self.job
+        ops().bake.bakes.running = self.job
         self.modal = operator_class.modal
         self.job.start()
 
@@ -65,7 +65,7 @@ def watched_bake(extension):
     bpy.ops.wm.read_homefile(app_template="")
     build_demo_scene()
     received = []
-    ops().bake.progress_listeners.append(received.append)
+    ops().bake.bakes.progress_listeners.append(received.append)
     try:
         modal = Modal()
         frames, gaps, bars = [], [], []
@@ -86,7 +86,7 @@ def watched_bake(extension):
         return SimpleNamespace(outcome=outcome, frames=frames, gaps=np.array(gaps), bars=bars, received=received,
                                job=modal.job, reports=modal.reports, after=preview.current())
     finally:
-        ops().bake.progress_listeners.remove(received.append)
+        ops().bake.bakes.progress_listeners.remove(received.append)
 
 
 def test_previews_show_the_direct_light_first_then_the_bounces(watched_bake):
@@ -191,7 +191,7 @@ def test_esc_during_a_preview_leaves_the_file_as_it_was():
         outcome = modal.tick()
     assert outcome == {"CANCELLED"} and "cancelled" in modal.reports[-1][1]
     assert modal.job.process.process.returncode is not None  # the child is gone
-    assert preview.current() is None and ops().bake.BakeJob.current is None
+    assert preview.current() is None and ops().bake.bakes.running is None
     assert not bpy.context.scene.radiosity.is_baking
     assert snapshot() == before
     again = np.empty(len(image.pixels), dtype=np.float32)
@@ -204,7 +204,7 @@ def test_a_closed_file_stops_the_bake():
     modal = Modal()
     assert modal.tick() == {"RUNNING_MODAL"}
     bpy.ops.wm.read_homefile(app_template="")  # load_pre: the bake belonged to the old file
-    assert modal.job.abandoned and ops().bake.BakeJob.current is None
+    assert modal.job.abandoned and ops().bake.bakes.running is None
     assert modal.job.wait(timeout=30) and modal.job.result is None
     assert modal.tick() == {"CANCELLED"}
     assert IMAGE not in bpy.data.images

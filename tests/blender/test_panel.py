@@ -309,13 +309,13 @@ def test_every_string_fits_before_during_and_after_a_bake(extension):
         props.quality = quality
         assert_fits(draw_all(extension))
 
-    job_class = extension.operators.bake.BakeJob
+    bakes = extension.operators.bake.bakes
     progress = extension.radiosity_addon.progress.Progress("Writing textures", 1.0, 3599.0, 0.001, "textures")
-    job_class.current, props.is_baking = running_job(extension, progress), True  # what a running modal bake shows
+    bakes.running, props.is_baking = running_job(extension, progress), True  # what a running modal bake shows
     try:
         baking = draw_all(extension)
     finally:
-        job_class.current, props.is_baking = None, False
+        bakes.running, props.is_baking = None, False
     assert_fits(baking)
     assert any(item.kind == "operator" and item.what["operator"] == "radiosity.cancel"
                for item in baking["RADIOSITY_PT_bake"].items())
@@ -359,7 +359,7 @@ def test_the_progress_line_fits(extension):
             for fraction in (0.0, 0.5, 1.0):
                 for left in (None, 0.4, 59.4, 3599.0, 10 * 3600.0):
                     job = running_job(extension, Progress(phase, fraction, left, 1.0, "form factors 40%"))
-                    bake_module.BakeJob.current, props.is_baking = job, True
+                    bake_module.bakes.running, props.is_baking = job, True
                     layout = draw(extension, "RADIOSITY_PT_bake")
                     assert_fits({"RADIOSITY_PT_bake": layout})
                     bar = next(item for item in layout.items() if item.kind == "progress").what["text"]
@@ -371,7 +371,7 @@ def test_the_progress_line_fits(extension):
                     assert f"{bar}, {left} (" in job.status()
                     shown.append(words[1])
     finally:
-        bake_module.BakeJob.current, props.is_baking = None, False
+        bake_module.bakes.running, props.is_baking = None, False
     assert {"estimating", "about 1 s", "about 59 s", "about 60 min", "about 10.0 h"} <= set(shown)
 
 
@@ -478,7 +478,7 @@ def test_points_are_exposed_for_the_walls(extension):
     views = extension.operators.views
     assert views.has_points(bpy.context.scene)
     _, colours = views._points[bpy.context.scene.name]
-    job = extension.operators.bake.BakeJob.last
+    job = extension.operators.bake.bakes.last
     names = np.array([job.read.scene.surfaces[k].name for k in job.result.vpl_surface])
     display = colours[:, :3].max(axis=1)
     light = names == "Light"
