@@ -1,20 +1,20 @@
 """What accuracy costs in time, ours next to Cycles. One command:
 
-    .venv/bin/python -m bench.accuracy_study            # full study, ~45 min on 2 cores; writes docs/
+    .venv/bin/python -m bench.accuracy_study            # full study, ~45 min on 2 cores; writes bench/results/, docs/
     .venv/bin/python -m bench.accuracy_study --quick    # smoke run of every step, under a minute; writes out/accuracy-quick/
     .venv/bin/python -m bench.accuracy_study --scenes doorway   # measure one reference scene again
-    .venv/bin/python -m bench.accuracy_study --replot   # tables, summary and plots again from docs/accuracy.json
+    .venv/bin/python -m bench.accuracy_study --replot   # tables, summary and plots again from bench/results/accuracy.json
 
-A full run writes into --out (default docs/); a --quick run never writes docs/ (default
-out/accuracy-quick/, and --out docs is refused), so the committed results stay what the full study
-measured.
+A full run writes its results into bench/results/ and its summary and plots into docs/, or all of
+them into --out; a --quick run never writes either (default out/accuracy-quick/), so the committed
+results stay what the full study measured.
 
-Writes docs/accuracy.csv (one row per scene x method x setting), docs/accuracy_reference.csv (the
-Cycles references of each reference scene and spacing, and their noise), docs/accuracy_ratio.csv
-(per reference scene, time to reach each error level, ours vs Cycles), docs/accuracy.json (the same,
-with the run configuration), docs/accuracy_summary.md, and the plots docs/accuracy_rmse.png (relative
-RMSE of every scene) and docs/accuracy_cornell.png, docs/accuracy_doorway.png (every metric of one
-reference scene).
+Writes bench/results/accuracy.csv (one row per scene x method x setting), accuracy_reference.csv
+(the Cycles references of each reference scene and spacing, and their noise), accuracy_ratio.csv
+(per reference scene, time to reach each error level, ours vs Cycles), accuracy.json (the same, with
+the run configuration, stamped, naming the tables and plots), and docs/accuracy_summary.md and the
+plots docs/accuracy_rmse.png (relative RMSE of every scene), docs/accuracy_cornell.png and
+docs/accuracy_doorway.png (every metric of one reference scene).
 
 Scenes and truth:
 - parallel / perpendicular unit squares (radiosity_addon.scenes), E = 1, rho = 0.5: exact texel truth
@@ -54,6 +54,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import results
+from bench.results import DOCS, RESULTS, ROOT
 from bench.truth import lambert_polygon, metrics, texel_average
 from radiosity_addon import solver
 from radiosity_addon.bake import bake
@@ -62,9 +64,6 @@ from radiosity_addon.scene import Surface
 from radiosity_addon.scenes import cornell_box, doorway_rooms, furnace_cube, parallel_squares, perpendicular_squares
 from radiosity_addon.settings import BakeSettings
 
-ROOT = Path(__file__).resolve().parents[1]
-
-DOCS = ROOT / "docs"
 QUICK_OUT = ROOT / "out" / "accuracy-quick"  # where --quick writes (out/ is git-ignored)
 # Scenes whose truth is Cycles: name -> (factory, title).
 REFERENCE_SCENES = {"cornell": (cornell_box, "Cornell box"), "doorway": (doorway_rooms, "Two rooms lit through a doorway")}
@@ -339,9 +338,10 @@ def _log_axes(ax, ylabel: str) -> None:
     ax.legend(fontsize=7)
 
 
-def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
+def plots(rows: list, ref_rows: list, out_dir: Path) -> list[Path]:
     """accuracy_rmse.png: relative RMSE vs time for every scene, one panel each;
-    accuracy_<scene>.png per reference scene: the four metrics against its Cycles reference."""
+    accuracy_<scene>.png per reference scene: the four metrics against its Cycles reference.
+    Returns the pictures drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -378,7 +378,8 @@ def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
         _log_axes(ax, "relative RMSE over texels")
     fig.suptitle("Error vs time: radiosity baker (ours) and Cycles' Diffuse bake (log-log)")
     fig.tight_layout()
-    fig.savefig(out_dir / "accuracy_rmse.png", dpi=110)
+    drawn = [out_dir / "accuracy_rmse.png"]
+    fig.savefig(drawn[-1], dpi=110)
     plt.close(fig)
 
     for scene in reference_scenes:
@@ -390,14 +391,16 @@ def plots(rows: list, ref_rows: list, out_dir: Path) -> None:
         fig.suptitle(f"{REFERENCE_SCENES[scene][1]}, error vs wall time (log-log): ours, one line per threshold, points = spacings h;\n"
                      "Cycles Diffuse bake, one line per spacing, points = samples per texel")
         fig.tight_layout()
-        fig.savefig(out_dir / f"accuracy_{scene}.png", dpi=110)
+        drawn.append(out_dir / f"accuracy_{scene}.png")
+        fig.savefig(drawn[-1], dpi=110)
         plt.close(fig)
+    return drawn
 
 
 def _baseline_rows() -> list:
-    """The baseline engine's rows (docs/accuracy_baseline.json: plain progressive shooting with
-    per-shooter factors, same scenes and references), drawn for comparison."""
-    path = DOCS / "accuracy_baseline.json"
+    """The baseline engine's rows (bench/results/accuracy_baseline.json: plain progressive shooting
+    with per-shooter factors, same scenes and references), drawn for comparison."""
+    path = RESULTS / "accuracy_baseline.json"
     return json.loads(path.read_text())["rows"] if path.exists() else []
 
 
@@ -544,21 +547,23 @@ def _preset_lines(fit: dict) -> list[str]:
     return lines + [""]
 
 
-def publish(data: dict, out: Path) -> None:
-    """Ratio tables, CSVs, JSON, plots and a Markdown summary from the measured rows."""
+def publish(data: dict, out: Path, pictures: Path) -> None:
+    """Ratio tables, CSVs and the JSON (into `out`), plots and a Markdown summary (into `pictures`)
+    from the measured rows."""
     rows, ref_rows = data["rows"], data["reference"]
     scenes = [name for name in REFERENCE_SCENES if any(r["scene"] == name for r in ref_rows)]
     table = [entry for scene in scenes for metric, levels in ERROR_LEVELS.items() for entry in ratio_table(rows, scene, metric, levels)]
-    data = dict(data, ratio=table)
-    write_csv(out / "accuracy.csv", rows)
-    write_csv(out / "accuracy_reference.csv", ref_rows)
-    write_csv(out / "accuracy_ratio.csv", table)
-    (out / "accuracy.json").write_text(json.dumps(data, indent=1, default=str) + "\n")
-    plots(rows, ref_rows, out)
+    tables = [out / "accuracy.csv", out / "accuracy_reference.csv", out / "accuracy_ratio.csv"]
+    for path, table_rows in zip(tables, (rows, ref_rows, table)):
+        write_csv(path, table_rows)
+    pictures.mkdir(parents=True, exist_ok=True)
+    drawn = plots(rows, ref_rows, pictures)
+    data = results.write(out / "accuracy.json", dict(data, ratio=table), data["command"], pictures=drawn, tables=tables,
+                         default=str)
     lines = [
         "# Accuracy study summary (generated by bench/accuracy_study.py; do not edit)",
         "",
-        f"Command `{data.get('command', '?')}`, engine commit {data.get('engine_commit', '?')}, {data.get('cpus')} CPUs, "
+        f"Command `{data['command']}`, engine commit {data['engine_commit']}, {data.get('cpus')} CPUs, "
         f"study took {data.get('total_seconds', 0) / 60:.1f} min "
         f"(load average at the end {', '.join(f'{x:.1f}' for x in data.get('load_average_at_end', []))}).",
         "",
@@ -577,36 +582,32 @@ def publish(data: dict, out: Path) -> None:
     if ref_rows:
         lines += _reference_lines(ref_rows)
     lines += _settings_lines(rows)
-    (out / "accuracy_summary.md").write_text("\n".join(lines) + "\n")
-
-
-def _git_head() -> str:
-    import subprocess
-
-    try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    (pictures / "accuracy_summary.md").write_text("\n".join(lines) + "\n")
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="Accuracy vs time study, ours and Cycles (see module docstring)")
     parser.add_argument("--quick", action="store_true", help=f"small smoke run of every step, into {QUICK_OUT.relative_to(ROOT)}/ "
-                                                             "unless --out says otherwise (never docs/)")
+                                                             "unless --out says otherwise (never bench/results/ or docs/)")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--ref-samples", type=int, default=8192)
-    parser.add_argument("--out", type=Path, help="results folder (default docs/; with --quick out/accuracy-quick/)")
+    parser.add_argument("--out", type=Path, help="one folder for everything (default: bench/results/ and docs/; with "
+                                                   "--quick out/accuracy-quick/)")
     parser.add_argument("--skip-references", action="store_true", help="only the scenes with exact truth (no Cycles)")
     parser.add_argument("--replot", action="store_true", help="only redo tables, summary and plots from <out>/accuracy.json")
     parser.add_argument("--scenes", help="comma-separated reference scenes to measure again; their rows in <out>/accuracy.json "
                                          "are replaced, all other rows kept")
     args = parser.parse_args(argv)
+    pictures = args.out or (QUICK_OUT if args.quick else DOCS)
     if args.out is None:
-        args.out = QUICK_OUT if args.quick else DOCS
-    if args.quick and args.out.resolve() == DOCS.resolve():
-        parser.error("--quick does not write docs/: its rows would replace the full study's (give another --out)")
+        args.out = QUICK_OUT if args.quick else RESULTS
+    if args.quick and args.out.resolve() in (RESULTS.resolve(), DOCS.resolve()):
+        parser.error("--quick does not write bench/results/ or docs/: its rows would replace the full study's "
+                     "(give another --out)")
     if args.replot:
-        publish(json.loads((args.out / "accuracy.json").read_text()), args.out)
+        data = json.loads((args.out / "accuracy.json").read_text())
+        publish(dict(data, command=data["command"] + "; then " + results.command_line(__spec__.name, argv)),
+                args.out, pictures)
         return 0
     cfg = argparse.Namespace(
         runs=args.runs,
@@ -623,7 +624,7 @@ def main(argv=None) -> int:
         cfg.reference_spacings = {name: spacings[:1] for name, spacings in cfg.reference_spacings.items()}
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    command = "python -m bench.accuracy_study " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = results.command_line(__spec__.name, argv)
     if args.scenes:
         again = [name.strip() for name in args.scenes.split(",")]
         unknown = sorted(set(again) - set(REFERENCE_SCENES))
@@ -647,10 +648,11 @@ def main(argv=None) -> int:
     total = time.perf_counter() - started + previous.get("total_seconds", 0.0)
     data = {
         "command": command, "config": vars(cfg), "total_seconds": total, "cpus": os.cpu_count(),
-        "engine_commit": _git_head(), "load_average_at_end": os.getloadavg(), "rows": rows, "reference": ref_rows,
+        "engine_commit": results.commit(), "load_average_at_end": os.getloadavg(), "rows": rows, "reference": ref_rows,
     }
-    publish(data, args.out)
-    log(f"done in {total / 60:.1f} min; wrote {args.out}/accuracy*.csv, accuracy.json, accuracy_summary.md, accuracy_rmse.png, " + ", ".join(f"accuracy_{name}.png" for name in REFERENCE_SCENES))
+    publish(data, args.out, pictures)
+    log(f"done in {total / 60:.1f} min; wrote {args.out}/accuracy*.csv and accuracy.json, {pictures}/accuracy_summary.md, "
+        "accuracy_rmse.png, " + ", ".join(f"accuracy_{name}.png" for name in REFERENCE_SCENES))
     return 0
 
 

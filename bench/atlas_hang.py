@@ -18,10 +18,10 @@ import os
 import subprocess
 import sys
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from bench import results
+from bench.results import RESULTS
 
 RAW_CHILD = r"""
 import pickle, sys, numpy as np, xatlas
@@ -114,7 +114,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=200)
     parser.add_argument("--stall", type=float, default=20.0, help="seconds without an atlas that count as a hang (raw arm)")
     parser.add_argument("--spacing", type=float, default=0.05, help="texel size, as the demo's bake (scene units)")
-    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "atlas_hang.json")
+    parser.add_argument("--out", type=Path, default=RESULTS / "atlas_hang.json")
     args = parser.parse_args()
     import bpy
     import numpy
@@ -123,13 +123,9 @@ def main() -> None:
     print(f"bpy {bpy.app.version_string}, numpy {numpy.__version__}, {len(surfaces)} meshes, {args.rounds} rounds", flush=True)
     raw = raw_arm(surfaces, args.rounds, args.stall, args.spacing)
     engine = engine_arm(surfaces, args.rounds, args.spacing)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    data = {"commit": commit, "date": datetime.now(UTC).isoformat(timespec="seconds"),
-            "command": " ".join(["bench/atlas_hang.py"] + sys.argv[1:]), "bpy": bpy.app.version_string,
-            "numpy": numpy.__version__, "meshes": len(surfaces), "rounds": args.rounds, "raw": raw, "engine": engine}
-    print(json.dumps(data, indent=1))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(data, indent=1) + "\n")
+    data = {"bpy": bpy.app.version_string, "numpy": numpy.__version__, "meshes": len(surfaces), "rounds": args.rounds,
+            "raw": raw, "engine": engine}
+    print(json.dumps(results.write(args.out, data, results.command_line(__spec__.name)), indent=1))
 
 
 if __name__ == "__main__":

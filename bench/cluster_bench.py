@@ -4,7 +4,7 @@
     .venv/bin/python -m bench.cluster_bench --texel-size 0.0101    # its 250k-texel size
     .venv/bin/python -m bench.cluster_bench --quick                # 18k texels, into out/cluster_bench.json
 
-Writes docs/cluster_bench.json. For each worker count a `dask scheduler` and that many
+Writes bench/results/cluster_bench.json, stamped. For each worker count a `dask scheduler` and that many
 `dask worker ADDRESS --nthreads 1 --no-nanny` processes are started on this machine (stopped by PID
 after), and the same scene is baked with its texels lit there (radiosity_addon/cluster.py). Against:
 the same chunks lit one after the other in this process (serial: one core's time for the stage), and
@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import results
+from bench.results import RESULTS
 from radiosity_addon import cluster
 from radiosity_addon.bake import bake
 from radiosity_addon.scenes import cornell_box
@@ -128,7 +130,7 @@ def main() -> None:
     args = parser.parse_args()
     texel_size = QUICK_TEXEL_SIZE if args.quick else args.texel_size
     runs = 1 if args.quick else args.runs
-    out = ROOT / "out" / "cluster_bench.json" if args.quick else ROOT / "docs" / "cluster_bench.json"
+    out = ROOT / "out" / "cluster_bench.json" if args.quick else RESULTS / "cluster_bench.json"
     settings = BakeSettings(spacing=SPACING, threshold=THRESHOLD, two_level="on", texel_size=texel_size)
     scene = cornell_box()
     began = time.perf_counter()
@@ -193,7 +195,6 @@ def main() -> None:
                 f"most shipped to one worker {biggest / 1e6:.1f} MB, max rel diff {row['max_relative_difference']:.1e}")
 
     report = {
-        "command": "bench/cluster_bench.py " + " ".join(sys.argv[1:]),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "load_at_end": os.getloadavg()},
         "scene": {"name": "cornell", "spacing": SPACING, "threshold": THRESHOLD, "texel_size": texel_size,
                   "texels": texels, "chunks": len(serial.chunks)},
@@ -205,8 +206,7 @@ def main() -> None:
         "cluster": rows,
         "total_seconds": time.perf_counter() - began,
     }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2) + "\n")
+    results.write(out, report, results.command_line(__spec__.name), indent=2)
     log(f"wrote {out} ({report['total_seconds']:.0f} s)")
 
 

@@ -2,26 +2,26 @@
 bake with the effect forced on, in the same run, median of several runs, on a scene that lets auto
 skip the effect. Also shows the auto result's largest difference from forced-on.
 
-    .venv/bin/python -m bench.effects_bench [--runs 3] [--out docs/effects_bench.json]   # ~30 s
+    .venv/bin/python -m bench.effects_bench [--runs 3] [--out bench/results/effects_bench.json]   # ~30 s
 
-Prints a table and writes --out (default docs/effects_bench.json). Not a timed test.
+Prints a table and writes --out (default bench/results/effects_bench.json, stamped). Not a timed test.
 """
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
 
 import numpy as np
 
+from bench import results
+from bench.results import RESULTS
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
 from radiosity_addon.scene import Scene
 from radiosity_addon.settings import BakeSettings
 
-ROOT = Path(__file__).resolve().parents[1]
 
 def unreachable_scene(spacing: float) -> Scene:
     """The parallel pair plus a large square under the emitter facing away from all light."""
@@ -50,7 +50,7 @@ def timed(scene_maker, settings: BakeSettings):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--out", default=str(ROOT / "docs" / "effects_bench.json"))
+    parser.add_argument("--out", default=str(RESULTS / "effects_bench.json"))
     args = parser.parse_args()
     rows = []
     for label, setting, maker, base in CASES:
@@ -82,8 +82,7 @@ def main() -> None:
               f"x{row['speedup']:5.2f}  rays {row['auto_rays']:>9,} vs {row['forced_rays']:>9,}  "
               f"max diff {row['max_difference_relative_to_peak']:.1e}")
         print(f"    {row['auto_decision']}")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(dict(runs=args.runs, cases=rows), indent=2))
+    results.write(Path(args.out), dict(runs=args.runs, cases=rows), results.command_line(__spec__.name), indent=2)
     print(f"wrote {args.out}")
 
 

@@ -2,13 +2,13 @@
 lever bought, the ray phase against raw Embree on the same rays, and how fast a cancel is honoured
 in each phase. Cornell box, threshold 1e-3, occlusion on.
 
-    .venv/bin/python -m bench.engine_bench [--runs 3] [--baseline 80d0671]   # ~14 min; writes docs/
+    .venv/bin/python -m bench.engine_bench [--runs 3] [--baseline 80d0671]   # ~14 min; writes bench/results/, docs/
     .venv/bin/python -m bench.engine_bench --quick    # every step on small bakes, ~2 min; writes out/engine-bench-quick/
-    .venv/bin/python -m bench.engine_bench --replot   # derived figures and the plot again from docs/engine_bench.json
+    .venv/bin/python -m bench.engine_bench --replot   # derived figures and the plot again from bench/results/engine_bench.json
 
-Prints the figures and writes docs/engine_bench.json and the plot docs/engine_scaling.png beside it
-(`--replot` recomputes the derived figures from the JSON's rows and redraws it). `--quick` never
-writes docs/. Not a timed test: numbers depend on the machine
+Prints the figures and writes bench/results/engine_bench.json (stamped) and the plot
+docs/engine_scaling.png (`--replot` recomputes the derived figures from the JSON's rows and redraws
+it). `--quick`, or an `--out` of its own, writes both into that folder, never docs/. Not a timed test: numbers depend on the machine
 and on what else runs on it, so every comparison is a ratio within one run of this script, each bake
 in its own process (peak memory is that process's maximum resident set), medians over the runs.
 
@@ -47,11 +47,13 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench import results
+from bench.results import DOCS, RESULTS, ROOT
 
 SCALING_SPACINGS = (0.077, 0.055, 0.0385, 0.01925)  # about 5k, 10k, 19k, 77k VPLs on the Cornell box
 QUICK_SCALING_SPACINGS = (0.2, 0.1)  # about 0.9k and 3k VPLs: every step of the bench, in minutes
-DOCS_OUT = ROOT / "docs" / "engine_bench.json"
+RESULT = RESULTS / "engine_bench.json"
+PLOT = DOCS / "engine_scaling.png"
 QUICK_OUT = ROOT / "out" / "engine-bench-quick" / "engine_bench.json"  # out/ is git-ignored
 DENSE_LARGEST_SPACING = 0.03  # finer than this the dense matrix does not fit (77k VPLs: 24 GB)
 LEVER_SPACING = 0.1
@@ -255,7 +257,7 @@ def derived(data: dict) -> dict:
 def plot_scaling(data: dict, path: Path) -> None:
     """Whole-bake seconds against VPLs: the engine on the cluster links and on the dense matrix
     (this bench) beside the baseline engine, plain progressive shooting (the accuracy study's rows
-    kept in docs/accuracy_baseline.json; Cornell box, threshold 1e-3), with
+    kept in bench/results/accuracy_baseline.json; Cornell box, threshold 1e-3), with
     slopes N^1.5 (the sub-quadratic target, time(4N) <= 8 time(N)) and N^2 for reference,
     drawn from the hierarchical curve's first point."""
     import matplotlib
@@ -274,7 +276,7 @@ def plot_scaling(data: dict, path: Path) -> None:
     t = np.array([r["wall_seconds"] for r in rows])
     lever = data["levers"]
     shooting = next((v for k, v in lever.items() if k.startswith("baseline")), None)
-    baseline_path = ROOT / "docs" / "accuracy_baseline.json"
+    baseline_path = RESULTS / "accuracy_baseline.json"
     if baseline_path.exists():
         before = sorted((r["vpls"], r["seconds"]) for r in json.loads(baseline_path.read_text())["rows"] if r["scene"] == "cornell")
         ax.plot([b[0] for b in before], [b[1] for b in before], "s-", color="0.5", label="baseline: progressive shooting (accuracy_baseline.json)")
@@ -300,23 +302,24 @@ def main(argv=None) -> int:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--baseline", default="80d0671", help="commit of the baseline engine (progressive shooting)")
     parser.add_argument("--rays-calls", type=int, default=40, help="visible_lifted calls whose rays are recorded")
-    parser.add_argument("--out", type=Path, help="results JSON (default docs/engine_bench.json; with --quick "
-                                                   "out/engine-bench-quick/engine_bench.json); the plot goes beside it")
+    parser.add_argument("--out", type=Path, help="results JSON, the plot beside it (default bench/results/engine_bench.json "
+                                                   "and docs/engine_scaling.png; with --quick out/engine-bench-quick/)")
     parser.add_argument("--quick", action="store_true", help="every step on small bakes, one run each (never docs/)")
     parser.add_argument("--replot", action="store_true", help="only recompute the derived figures and redraw the plot from --out")
     args = parser.parse_args(argv)
     if args.out is None:
-        args.out = QUICK_OUT if args.quick else DOCS_OUT
-    if args.quick and args.out.resolve().parent == DOCS_OUT.parent.resolve():
-        parser.error("--quick does not write docs/: give another --out")
+        args.out = QUICK_OUT if args.quick else RESULT
+    if args.quick and args.out.resolve() == RESULT.resolve():
+        parser.error("--quick does not write bench/results/: give another --out")
     if args.quick:
         args.runs = 1
     spacings = QUICK_SCALING_SPACINGS if args.quick else SCALING_SPACINGS
-    plot_path = args.out.with_name("engine_scaling.png")
+    plot_path = PLOT if args.out.resolve() == RESULT.resolve() else args.out.with_name(PLOT.name)
+    command = results.command_line(__spec__.name, argv)
     if args.replot:  # the derived figures are recomputed from the rows, then drawn
         data = json.loads(args.out.read_text())
         data.update(derived(data))
-        args.out.write_text(json.dumps(data, indent=2) + "\n")
+        results.write(args.out, data, data["command"] + "; then " + command, pictures=[plot_path], indent=2)
         plot_scaling(data, plot_path)
         print(f"wrote {plot_path}")
         return 0
@@ -413,10 +416,8 @@ def main(argv=None) -> int:
         "levers": levers,
         "ray_phase": rays,
         "cancel_latency_seconds": latency,
-        "command": "python -m bench.engine_bench " + " ".join(argv if argv is not None else sys.argv[1:]),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    out = results.write(args.out, out, command, pictures=[plot_path], indent=2)
     plot_scaling(out, plot_path)
     print(f"wrote {args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out} and {plot_path.name}")
     return 0

@@ -3,24 +3,23 @@ own lightmap texels, the squared error split by surface and by texels along the 
 
     .venv/bin/python -m bench.error_sources [--spacing 0.1] [--samples 2048] [--out DIR]   # ~2 min
 
-Prints the split and writes DIR/error_sources.json (default docs/). The reference is the accuracy study's (two Cycles
+Prints the split and writes DIR/error_sources.json (default bench/results/, stamped). The reference is the accuracy study's (two Cycles
 bakes, plain and mirrored layout; bench/accuracy_study.py `cycles_reference`), the error the study's
 relative one: our luminance minus the reference's, over the mean reference luminance.
 """
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from bench import results
 from bench.accuracy_study import cycles_reference, our_values, run_ours, texels_of
+from bench.results import RESULTS
 from radiosity_addon.scenes import CORNELL_BLOCKS, cornell_box
 from radiosity_addon.settings import BakeSettings
-
-ROOT = Path(__file__).resolve().parents[1]
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
@@ -54,7 +53,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="Split our texel error on the Cornell box by where it is")
     parser.add_argument("--spacing", type=float, default=0.1)
     parser.add_argument("--samples", type=int, default=2048, help="Cycles samples per reference bake")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs")
+    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     from bench.cycles_ref import CyclesBaker
 
@@ -79,7 +78,6 @@ def main(argv=None) -> int:
         for name, mask in [(c, classes == c) for c in sorted(set(classes))] + [("within half a texel of a block's base", contact)]
     }
     data = {
-        "command": "python -m bench.error_sources " + " ".join(sys.argv[1:] if argv is None else argv),
         "spacing": args.spacing, "reference_samples": args.samples, "texels": int(len(error)),
         "rel_rmse": float(np.sqrt(np.mean(error**2))), "rel_rmse_without_block_bases": float(np.sqrt(np.mean(error[~contact] ** 2))),
         "reference_rel_floor": ref["floor"] / float(ref["truth"].mean()), "split": split,
@@ -90,8 +88,7 @@ def main(argv=None) -> int:
     for name, row in split.items():
         print(f"  {name:40s} {row['texels']:5d} texels  {row['share_of_squared_error']:5.0%} of the squared error  "
               f"RMSE {row['rel_rmse']:.2%}  mean {row['mean_rel']:+.2%}")
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "error_sources.json").write_text(json.dumps(data, indent=1) + "\n")
+    results.write(args.out / "error_sources.json", data, results.command_line(__spec__.name, argv))
     print(f"wrote {args.out / 'error_sources.json'}")
     return 0
 

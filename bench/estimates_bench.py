@@ -1,6 +1,6 @@
 """The sidebar's estimates against what bakes really build and take, on this machine.
 
-    .venv/bin/python -m bench.estimates_bench [--quick] [--out docs/estimates.json]
+    .venv/bin/python -m bench.estimates_bench [--quick] [--out bench/results/estimates.json]
 
 Each case is baked in its own process (the bpy module, the extension loaded from this repository):
 the demo box and the Cornell box at every preset, and the public assets in /work/assets (imported
@@ -35,7 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench import results
+from bench.results import RESULTS, ROOT
+
 ASSETS = Path(os.environ.get("RADIOSITY_ASSETS", "/work/assets"))
 GLTF = {"Suzanne": ASSETS / "Suzanne" / "Suzanne.gltf", "DamagedHelmet": ASSETS / "DamagedHelmet.glb",
         "Lantern": ASSETS / "Lantern" / "Lantern.gltf", "Sponza": ASSETS / "sponza_s_lod4.glb"}
@@ -217,7 +219,7 @@ def main() -> None:
     if args.one:
         print("ROW " + json.dumps(bake_one(*args.one)), flush=True)
         os._exit(0)  # the bpy module's own exit is slow and noisy
-    out = Path(args.out or (Path(tempfile.gettempdir()) / "estimates_quick.json" if args.quick else ROOT / "docs" / "estimates.json"))
+    out = Path(args.out or (Path(tempfile.gettempdir()) / "estimates_quick.json" if args.quick else RESULTS / "estimates.json"))
     from radiosity_addon import estimates
 
     if args.rows:
@@ -239,8 +241,9 @@ def main() -> None:
     estimates.ATLAS_TEXELS, estimates.CHART_TEXELS = round(clustered["atlas_texels"], 2), round(clustered["chart_texels"], 2)
     table = score(rows, estimates)
     within = sum(r["within"] for r in table)
-    out.write_text(json.dumps({"seconds_per_unit": costs, "clustered": clustered, "bakes": rows, "table": table,
-                               "time_within_30_percent": within, "bakes_scored": len(table)}, indent=2) + "\n")
+    results.write(out, {"seconds_per_unit": costs, "clustered": clustered, "bakes": rows, "table": table,
+                        "time_within_30_percent": within, "bakes_scored": len(table)}, results.command_line(__spec__.name),
+                  indent=2)
     print(f"fitted seconds per unit: {costs}")
     print(f"fitted on the clustered bakes: {clustered}")
     print("| scene | preset | points est / real | texels est / real | time est | real | |")

@@ -1,6 +1,6 @@
 """The table of hard cases: every case, its tolerance and its measured error. One command:
 
-    .venv/bin/python -m bench.hard_cases        # under a minute; writes docs/hard_cases.md and .json
+    .venv/bin/python -m bench.hard_cases        # under a minute; writes docs/hard_cases.md and bench/results/hard_cases.json
 
 The cases are the tests in tests/engine/test_hard_cases.py, run here by pytest: each records the
 error it measured and the bound it checks (pytest's record_property), so the table and the checks
@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import ast
-import json
 import re
 import subprocess
 import sys
@@ -19,9 +18,10 @@ import tempfile
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench import results
+from bench.results import DOCS, RESULTS, ROOT
+
 TESTS = ROOT / "tests" / "engine" / "test_hard_cases.py"
-DOCS = ROOT / "docs"
 
 # What some cases made us change in the engine (the rest passed on the engine as it was).
 ENGINE_CHANGES = [
@@ -108,17 +108,18 @@ def write_markdown(cases: list[dict], out: Path) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="Run the hard-case tests and tabulate their measured errors")
-    parser.add_argument("--out", type=Path, default=DOCS)
+    parser.add_argument("--out", type=Path, help="one folder for both (default: the table in docs/, the JSON in bench/results/)")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         junit = Path(tmp) / "cases.xml"
         code = run_cases(junit)
         cases = read_cases(junit)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "hard_cases.json").write_text(json.dumps({"command": ".venv/bin/python -m bench.hard_cases", "cases": cases}, indent=1))
-    write_markdown(cases, args.out / "hard_cases.md")
+    table, result = (args.out or DOCS) / "hard_cases.md", (args.out or RESULTS) / "hard_cases.json"
+    results.write(result, {"cases": cases}, results.command_line(__spec__.name, argv))
+    table.parent.mkdir(parents=True, exist_ok=True)
+    write_markdown(cases, table)
     failed = sum(c["outcome"] != "passed" for c in cases)
-    print(f"{len(cases)} cases, {failed} failed; wrote {args.out}/hard_cases.md and hard_cases.json")
+    print(f"{len(cases)} cases, {failed} failed; wrote {table} and {result}")
     return code
 
 

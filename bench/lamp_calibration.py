@@ -1,6 +1,6 @@
 """Blender light units against physical ones, measured with Cycles. One command:
 
-    .venv/bin/python -m bench.lamp_calibration [--samples 256] [--size 64] [--json docs/lamp_calibration.json]
+    .venv/bin/python -m bench.lamp_calibration [--samples 256] [--size 64] [--json bench/results/lamp_calibration.json]
 
 A white Diffuse BSDF plane (reflectance 1, 6 m x 6 m, z = 0) under one Blender light at a time, black
 world, is baked by Cycles (`bpy.ops.object.bake(type='DIFFUSE', pass_filter={'DIRECT', 'COLOR'})`)
@@ -20,7 +20,6 @@ shape (falloff, cosine, cone, form factor) matches Cycles, not only its scale.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -29,9 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import results
 from bench.truth import lambert_polygon
-
-ROOT = Path(__file__).resolve().parents[1]
 
 HALF = 3.0  # plane half-width (m)
 HEIGHT = 2.0  # lamp height (m)
@@ -275,7 +273,7 @@ def main() -> int:
               f"{row['texels']:6d} {seconds:5.1f}" + (f"  dark max {row['dark_max']:.3g}" if dark.any() else ""),
               flush=True)
     if args.json is not None:
-        args.json.write_text(json.dumps(rows, indent=1, default=float))
+        results.write(args.json, {"cases": rows}, results.command_line(__spec__.name), default=float)
     return 0
 
 

@@ -1,6 +1,6 @@
 """What the live preview costs and how free the main thread stays, as the sidebar's bake runs it.
 
-    .venv/bin/python -m bench.preview_bench [--runs 3] [--spacing 0.1] [--out docs/preview_bench.json]
+    .venv/bin/python -m bench.preview_bench [--runs 3] [--spacing 0.1] [--out bench/results/preview_bench.json]
 
 On the demo box (scripts/demo_scene.py), the engine in a child process as the modal operator runs it
 (operators/bake.py BakeJob.start):
@@ -17,7 +17,6 @@ Writes the numbers to `--out` (JSON) and prints them; about a minute.
 from __future__ import annotations
 
 import argparse
-import json
 import resource
 import statistics
 import sys
@@ -27,10 +26,10 @@ from pathlib import Path
 
 import bpy
 
+from bench import results
+from bench.results import RESULTS
 from scripts.bake_worker import load_extension
 from scripts.demo_scene import build_demo_scene
-
-ROOT = Path(__file__).resolve().parents[1]
 
 SLEEP = 0.01
 
@@ -79,7 +78,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--spacing", type=float, default=0.1)
-    parser.add_argument("--out", default=str(ROOT / "docs" / "preview_bench.json"))
+    parser.add_argument("--out", default=str(RESULTS / "preview_bench.json"))
     args = parser.parse_args()
     bpy.ops.wm.read_homefile(use_empty=True)
     extension = load_extension()
@@ -99,7 +98,7 @@ def main() -> None:
         return statistics.median(run[key] for run in runs[kind])
 
     with_previews, without = median("with previews", "seconds"), median("without", "seconds")
-    results = {
+    measured = {
         "scene": f"demo box, spacing {args.spacing}, threshold 0.001, {len(read.scene.surfaces)} objects",
         "runs": args.runs,
         "seconds_with_previews": with_previews,
@@ -120,8 +119,8 @@ def main() -> None:
         "mean_gap_thread": median("engine in a thread", "mean_gap"),
         "all_runs": runs,
     }
-    Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
-    for key, value in results.items():
+    results.write(Path(args.out), measured, results.command_line(__spec__.name), indent=2)
+    for key, value in measured.items():
         if key != "all_runs":
             print(f"{key}: {value}")
     extension.unregister()

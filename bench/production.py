@@ -4,11 +4,12 @@ Cycles bakes itself, and how far it is from the raw speed of its ray work.
     .venv/bin/python -m bench.production           # full run, 60 min here at load ~10 on 2 cores: scale 13,
                                                    # Cycles at 10k 16, 250k 26, 1M 5, rays and profile 1
     .venv/bin/python -m bench.production --quick   # small sizes and samples, ~1.5 min, into out/production-quick/
-    .venv/bin/python -m bench.production --replot  # tables and plots again from docs/production.json
+    .venv/bin/python -m bench.production --replot  # tables and plots again from bench/results/production.json
     .venv/bin/python -m bench.production --resume  # a run that stopped: keep the parts its checkpoint holds
     .venv/bin/python -m bench.production --keep-winding --parts compare --sizes 10k   # diagnostic, into out/
 
-Writes docs/production.json, docs/production_scaling.png, docs/production_vs_cycles.png. Every bake of
+Writes bench/results/production.json (stamped), docs/production_scaling.png and
+docs/production_vs_cycles.png (or all three into --out). Every bake of
 ours runs in its own process (`--child`): its wall time is that of the `bake()` call, its peak memory the
 child's maximum resident set (resource.getrusage); medians of 3 runs where a run takes under a minute.
 
@@ -57,11 +58,11 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import results
 from bench.accuracy_study import pareto, time_to_reach
+from bench.results import DOCS, RESULTS, ROOT
 from bench.truth import metrics, pair_noise
 
-ROOT = Path(__file__).resolve().parents[1]
-DOCS = ROOT / "docs"
 QUICK_OUT = ROOT / "out" / "production-quick"  # where --quick writes (out/ is git-ignored)
 
 FULL = {
@@ -597,19 +598,22 @@ def print_tables(data: dict) -> None:
             log(f"  {e['tottime']:7.2f} s own {e['cumtime']:7.2f} s cum {e['calls']:>9} calls  {e['function']}")
 
 
-def plots(data: dict, out: Path) -> None:
+def plots(data: dict, out: Path) -> list[Path]:
+    """The scaling and the against-Cycles plots (those the run has parts for); returns them."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    drawn = []
     if data["scale"]:
-        _plot_scaling(data, out, plt)
+        drawn.append(_plot_scaling(data, out, plt))
     if data["compare"]:
-        _plot_cycles(data, out, plt)
+        drawn.append(_plot_cycles(data, out, plt))
+    return drawn
 
 
-def _plot_scaling(data: dict, out: Path, plt) -> None:
+def _plot_scaling(data: dict, out: Path, plt) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(13, 5))
     for ax, key, scale, label in ((axes[0], "wall_seconds", 1.0, "whole bake, s"), (axes[1], "peak_rss_bytes", 1e-9, "peak memory, GB")):
         for scene, marker in (("cornell", "o"), ("office", "s")):
@@ -632,9 +636,10 @@ def _plot_scaling(data: dict, out: Path, plt) -> None:
     fig.tight_layout()
     fig.savefig(out / "production_scaling.png", dpi=110)
     plt.close(fig)
+    return out / "production_scaling.png"
 
 
-def _plot_cycles(data: dict, out: Path, plt) -> None:
+def _plot_cycles(data: dict, out: Path, plt) -> Path:
     comps = data["compare"]
     fig, axes = plt.subplots(1, len(comps), figsize=(6.5 * len(comps), 5.2), squeeze=False)
     for ax, comp in zip(axes[0], comps):
@@ -665,40 +670,43 @@ def _plot_cycles(data: dict, out: Path, plt) -> None:
     fig.tight_layout()
     fig.savefig(out / "production_vs_cycles.png", dpi=110)
     plt.close(fig)
+    return out / "production_vs_cycles.png"
 
 
-def publish(data: dict, out: Path) -> None:
+def publish(data: dict, out: Path, pictures: Path) -> None:
+    """production.json into `out`, stamped, and the plots into `pictures`."""
     data = derive(data)
-    (out / "production.json").write_text(json.dumps(data, indent=1, default=float) + "\n")
-    plots(data, out)
+    pictures.mkdir(parents=True, exist_ok=True)
+    drawn = plots(data, pictures)
+    results.write(out / "production.json", data, data["command"], pictures=drawn, default=float)
     print_tables(data)
-
-
-def _git_head() -> str:
-    done = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
-    return done.stdout.strip() or "unknown"
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="small sizes and samples, written to a scratch folder (never docs/)")
+    parser.add_argument("--quick", action="store_true", help="small sizes and samples, written to a scratch folder "
+                                                             "(never bench/results/ or docs/)")
     parser.add_argument("--replot", action="store_true", help="tables and plots again from <out>/production.json")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default docs/, or out/production-quick/ with --quick)")
+    parser.add_argument("--out", type=Path, default=None, help="one folder for the JSON and the plots (default "
+                                                                "bench/results/ and docs/, or out/production-quick/ with --quick)")
     parser.add_argument("--parts", default="scale,compare,rays", help="which parts to run (comma-separated: scale, compare, rays)")
-    parser.add_argument("--resume", action="store_true", help="keep the parts <out>/production-partial.json already holds "
+    parser.add_argument("--resume", action="store_true", help="keep the parts the checkpoint production-partial.json (in out/, or --out) holds "
                                                               "(written after each part) and run the rest")
     parser.add_argument("--sizes", help="comma-separated names of the Cycles comparisons to run (default all: "
                                         + ", ".join(c["name"] for c in FULL["compare"]) + ")")
     parser.add_argument("--keep-winding", action="store_true", help="diagnostic: our bakes turn no face before baking "
                                                                    "(prepare.orient stubbed out); never writes to docs/")
     args = parser.parse_args(argv)
-    out = args.out or (QUICK_OUT if args.quick else ROOT / "out" / "production-keep-winding" if args.keep_winding else DOCS)
-    if (args.quick or args.keep_winding) and out.resolve().is_relative_to(DOCS.resolve()):
-        parser.error("--quick and --keep-winding never write to docs/")
+    scratch = QUICK_OUT if args.quick else ROOT / "out" / "production-keep-winding" if args.keep_winding else None
+    out, pictures = args.out or scratch or RESULTS, args.out or scratch or DOCS
+    if scratch is not None and {out.resolve(), pictures.resolve()} & {RESULTS.resolve(), DOCS.resolve()}:
+        parser.error("--quick and --keep-winding never write to bench/results/ or docs/")
     parts = set(args.parts.split(","))
     out.mkdir(parents=True, exist_ok=True)
+    command = results.command_line(__spec__.name, argv)
     if args.replot:
-        publish(json.loads((out / "production.json").read_text()), out)
+        data = json.loads((out / "production.json").read_text())
+        publish(dict(data, command=data["command"] + "; then " + command), out, pictures)
         return 0
     cfg = dict(QUICK if args.quick else FULL, keep_winding=args.keep_winding)
     if args.sizes:
@@ -708,10 +716,11 @@ def main(argv=None) -> int:
             parser.error(f"unknown size(s) {', '.join(unknown)}; choose from {', '.join(c['name'] for c in cfg['compare'])}")
         cfg["compare"] = [c for c in cfg["compare"] if c["name"] in names]
     started = time.perf_counter()
-    data = {"command": "python -m bench.production " + " ".join(sys.argv[1:] if argv is None else argv), "config": cfg,
-            "engine_commit": _git_head(), "cpus": os.cpu_count(), "part_seconds": {}, "load": [],
+    data = {"command": command, "config": cfg, "engine_commit": results.commit(), "cpus": os.cpu_count(),
+            "part_seconds": {}, "load": [],
             "scale": [], "compare": [], "rays": [], "profile": None, "our_bakes": []}
-    partial = out / "production-partial.json"
+    partial = (ROOT / "out" if out == RESULTS else out) / "production-partial.json"  # a checkpoint, not a result
+    partial.parent.mkdir(parents=True, exist_ok=True)
     if args.resume and partial.exists():
         kept = json.loads(partial.read_text())
         data.update({k: kept[k] for k in ("scale", "compare", "rays", "profile", "our_bakes", "part_seconds", "load")})
@@ -771,7 +780,7 @@ def main(argv=None) -> int:
         checkpoint()
     loads.set()
     data["total_seconds"] = time.perf_counter() - started
-    publish(data, out)
+    publish(data, out, pictures)
     partial.unlink(missing_ok=True)  # the run is whole: production.json holds it
     log(f"\ndone in {data['total_seconds'] / 60:.1f} min ({', '.join(f'{k} {v / 60:.1f}' for k, v in data['part_seconds'].items())} min); "
         f"load average over the run: median {statistics.median(x[1] for x in data['load']) if data['load'] else float('nan'):.1f}, "

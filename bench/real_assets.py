@@ -6,7 +6,7 @@ against Cycles, on meshes nobody here modelled. One command:
                                                              # samples; writes out/real-assets-quick/, never docs/
 
 ASSET is a glTF file imported with Blender's own importer (`bpy.ops.import_scene.gltf`). The public
-assets stay out of git; the ones measured in docs/real_assets.json are
+assets stay out of git; the ones measured in bench/results/real_assets.json are
 - `sponza_s_lod4.glb`, a decimated Crytek Sponza (187k triangles, one mesh without material,
   inside-out), in the GitHub repository nakamura196/3d-progressive-loading-react;
 - `DamagedHelmet.glb` (15k triangles, textured metal), complete in the GitHub repository vilbeyli/VQModels;
@@ -39,7 +39,7 @@ engine Scene with the extension's own scene reader (operators/scene_io.read_scen
   that one-sided reflection keeps.
 - A picture: our bake rendered as scripts/bake.py renders it (Cycles, emission-only view of the bake)
   beside Cycles' path-traced render of the original scene, from the same camera.
-Writes docs/real_assets.json and docs/real_assets_<asset>.png and prints the table.
+Writes bench/results/real_assets.json (stamped) and docs/real_assets_<asset>.png and prints the table.
 """
 from __future__ import annotations
 
@@ -54,11 +54,10 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import results
 from bench.real_assets_scenes import LUMINANCE, SETUPS, asset_key, flattened, scene_from_plain
+from bench.results import DOCS, RESULTS, ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
-
-DOCS = ROOT / "docs"
 QUICK_OUT = ROOT / "out" / "real-assets-quick"  # out/ is git-ignored
 PRESET_KEYS = ("DRAFT", "MEDIUM", "HIGH", "REFERENCE")
 
@@ -195,7 +194,7 @@ def main_stage(argv: list[str]) -> int:
 # ---------------------------------------------------------------- the benchmark
 
 
-def measure_asset(path: str, work: Path, cfg: argparse.Namespace, out: Path) -> dict:
+def measure_asset(path: str, work: Path, cfg: argparse.Namespace, pictures: Path) -> dict:
     from radiosity_addon.estimates import ObjectStats, SceneStats, estimate_counts, model_seconds
 
     name = asset_key(path)
@@ -237,7 +236,7 @@ def measure_asset(path: str, work: Path, cfg: argparse.Namespace, out: Path) -> 
             f"{a['mean_ratio']:.3f}, RMSE {a['rel_rmse']:.1%} (Cycles' noise {a['rel_floor']:.1%}); bounce-only {b['texels']:,}: "
             f"{b['mean_ratio']:.3f}, {b['rel_rmse']:.1%} ({b['rel_floor']:.1%}); Cycles one-sided / two-sided "
             f"{cmp_['one_sided_over_two_sided']:.3f} (bounce-only {cmp_['one_sided_over_two_sided_bounce_only']:.3f})")
-    picture = out / f"real_assets_{name}.png"
+    picture = pictures / f"real_assets_{name}.png"
     shot, wall, _ = run_stage(["--stage", "picture", "--work", str(work), "--preset", cfg.picture_preset, "--out", str(picture),
                                "--picture-samples", str(cfg.picture_samples)], log_path)
     entry["picture"] = {"file": picture.name, "preset": cfg.picture_preset, **shot}
@@ -304,7 +303,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("assets", nargs="*", help="glTF files to measure (the built-in room is always measured too)")
     parser.add_argument("--quick", action="store_true", help="one asset (the first given, else the room), Draft, "
                                                              "few samples; writes out/real-assets-quick/, never docs/")
-    parser.add_argument("--out", type=Path, help="where the JSON and pictures go (default docs/)")
+    parser.add_argument("--out", type=Path, help="one folder for the JSON and the pictures (default bench/results/ "
+                                                   "and docs/)")
     parser.add_argument("--work", type=Path, help="scratch folder for scenes and bakes (default out/real-assets-work)")
     parser.add_argument("--samples", type=int, default=1024, help="Cycles samples per texel of each comparison bake")
     parser.add_argument("--picture-samples", type=int, default=32, help="Cycles samples of the original scene's picture")
@@ -314,40 +314,36 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"no such asset file: {path}")
     if args.quick:
         args.out = args.out or QUICK_OUT
-        if args.out.resolve() == DOCS.resolve():
-            parser.error("--quick does not write docs/: give another --out")
+        if args.out.resolve() in (RESULTS.resolve(), DOCS.resolve()):
+            parser.error("--quick does not write bench/results/ or docs/: give another --out")
+        pictures = args.out
         assets = (args.assets or ["room"])[:1]
         cfg = argparse.Namespace(presets=("DRAFT",), samples=min(args.samples, 16), picture_samples=min(args.picture_samples, 8),
                                  picture_preset="DRAFT", quick=True)
     else:
-        args.out = args.out or DOCS
+        pictures = args.out or DOCS
+        args.out = args.out or RESULTS
         assets = list(args.assets) + ["room"]
         cfg = argparse.Namespace(presets=PRESET_KEYS, samples=args.samples, picture_samples=args.picture_samples,
                                  picture_preset="MEDIUM", quick=False)
     work_root = args.work or (ROOT / "out" / ("real-assets-quick-work" if args.quick else "real-assets-work"))
-    args.out.mkdir(parents=True, exist_ok=True)
+    pictures.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    results = []
+    entries = []
     for path in assets:
-        results.append(measure_asset(path, work_root / asset_key(path), cfg, args.out))
-        results[-1]["verdicts"] = verdicts(results[-1])
+        entries.append(measure_asset(path, work_root / asset_key(path), cfg, pictures))
+        entries[-1]["verdicts"] = verdicts(entries[-1])
     total = time.perf_counter() - started
-    data = {"command": "python -m bench.real_assets " + " ".join(argv), "engine_commit": _git_head(), "cpus": os.cpu_count(),
-            "total_seconds": total, "load_average_at_end": os.getloadavg(), "config": vars(cfg), "assets": results}
-    (args.out / "real_assets.json").write_text(json.dumps(data, indent=1, default=float) + "\n")
-    log(table(results))
-    for e in results:
+    data = {"cpus": os.cpu_count(), "total_seconds": total, "load_average_at_end": os.getloadavg(), "config": vars(cfg),
+            "assets": entries}
+    results.write(args.out / "real_assets.json", data, results.command_line(__spec__.name, argv),
+                  pictures=[e["picture"]["file"] for e in entries], default=float)
+    log(table(entries))
+    for e in entries:
         failed = [k for k, v in e["verdicts"].items() if not v]
         log(f"{e['asset']}: {'all rules hold' if not failed else 'not met: ' + ', '.join(failed)}")
-    log(f"done in {total / 60:.1f} min; wrote {args.out / 'real_assets.json'} and the pictures beside it")
+    log(f"done in {total / 60:.1f} min; wrote {args.out / 'real_assets.json'} and the pictures into {pictures}")
     return 0
-
-
-def _git_head() -> str:
-    try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 if __name__ == "__main__":

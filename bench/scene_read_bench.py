@@ -7,7 +7,7 @@ rectangle). Medians of 3 reads; one engine bake per N (its time is the denominat
 
     .venv/bin/python -m bench.scene_read_bench [--counts 100 1000] [--spacing 0.3]
 
-writes docs/scene_read_bench.json.
+writes bench/results/scene_read_bench.json, stamped.
 """
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ import argparse
 import json
 import statistics
 import time
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from bench import results
+from bench.results import RESULTS
 
 
 def build(count: int) -> None:
@@ -89,8 +89,8 @@ def main() -> None:
                    vpls=result.report.vpl_count)
         print(json.dumps(row))
         rows.append(row)
-        out = REPO / "docs" / "scene_read_bench.json"  # after each row: a long run keeps what it measured
-        out.write_text(json.dumps({"spacing": args.spacing, "rows": rows}, indent=2) + "\n")
+        out = RESULTS / "scene_read_bench.json"  # after each row: a long run keeps what it measured
+        results.write(out, {"spacing": args.spacing, "rows": rows}, results.command_line(__spec__.name), indent=2)
     print(f"wrote {out}")
 
 

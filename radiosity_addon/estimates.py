@@ -1,9 +1,9 @@
 """What a bake will cost and how close it will come, before it runs.
 
-The quality presets carry what the accuracy study (bench/accuracy_study.py, docs/accuracy.csv)
+The quality presets carry what the accuracy study (bench/accuracy_study.py, bench/results/accuracy.csv)
 measured on the Cornell box against a Cycles reference. The points, texels and time a bake will take
 follow what the engine builds (`estimate_counts`) and a cost model fitted by bench/estimates_bench.py
-(docs/estimates.json), scaled by the machine's own measured throughput (`Throughput`: the ratio of
+(bench/results/estimates.json), scaled by the machine's own measured throughput (`Throughput`: the ratio of
 measured to modelled time of its latest bakes); until a machine has baked, or while its bakes
 disagree, the time is a range. tests/engine/test_estimates.py checks the constants against the
 committed results, so a new study or bench that moves them fails until they follow.
@@ -61,7 +61,7 @@ def preset(key: str) -> QualityPreset:
 
 # --- what a bake will build -------------------------------------------------------------------
 #
-# Measured by bench/estimates_bench.py (docs/estimates.json) on the demo box, the Cornell box and
+# Measured by bench/estimates_bench.py (bench/results/estimates.json) on the demo box, the Cornell box and
 # the public assets, against what the engine built (bake.py: a surface with more patches than
 # CLUSTER_ABOVE_TRIANGLES_PER_TEXEL per texel of the spacing is solved on clustered elements and lit
 # through a texel atlas; the others' texels are their elements).
@@ -153,7 +153,7 @@ def direct_rays(lamps: int, sky: bool, two_level: bool) -> int:
 # --- how long it will take -----------------------------------------------------------------------
 #
 # A bake's wall seconds as a sum of work units times seconds per unit (bench/estimates_bench.py fits
-# the seconds per unit on its bakes, docs/estimates.json): the patches (reading, orienting, the
+# the seconds per unit on its bakes, bench/results/estimates.json): the patches (reading, orienting, the
 # atlas), the pairwise reachability test over patches (effects.reachable_patches, skipped past its
 # patch limit), the direct light's rays, the factor pairs of the solve (past the dense matrix's
 # limit the cluster links, growing as N^LARGE_EXPONENT, the engine bench's measured exponent), and

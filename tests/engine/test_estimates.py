@@ -1,5 +1,5 @@
 """The quality presets and the time estimate hold what the committed accuracy study measured
-(docs/accuracy.csv, bench/accuracy_study.py), to the rounding they are written with."""
+(bench/results/accuracy.csv, bench/accuracy_study.py), to the rounding they are written with."""
 from __future__ import annotations
 
 import csv
@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="module")
 def fit() -> dict:
-    with open(ROOT / "docs" / "accuracy.csv", newline="") as handle:
+    with open(ROOT / "bench" / "results" / "accuracy.csv", newline="") as handle:
         return preset_fit(list(csv.DictReader(handle)))
 
 
@@ -121,9 +121,9 @@ def test_durations_read_as_an_artist_says_them():
 
 
 def test_the_costs_are_the_benchs_fit():
-    """estimates.SECONDS_PER_UNIT is what bench/estimates_bench.py fitted (docs/estimates.json), and
+    """estimates.SECONDS_PER_UNIT is what bench/estimates_bench.py fitted (bench/results/estimates.json), and
     there the estimate met the real time: within 30% when one number, inside the range otherwise."""
-    data = json.loads((ROOT / "docs" / "estimates.json").read_text())
+    data = json.loads((ROOT / "bench" / "results" / "estimates.json").read_text())
     for name, value in data["seconds_per_unit"].items():
         assert estimates.SECONDS_PER_UNIT[name] == pytest.approx(value, rel=0.01, abs=1e-12), name
     fitted = data["clustered"]
@@ -146,5 +146,5 @@ def test_time_estimate_past_the_dense_limit_follows_the_engine_bench():
     assert estimates.work_units(beyond)["factor pairs"] == pytest.approx(2**estimates.LARGE_EXPONENT * DENSE_UP_TO**2)
     assert estimates.work_units(estimates.Counts(DENSE_UP_TO + 1, 0, 10, 0))["factor pairs"] == pytest.approx(
         estimates.work_units(edge)["factor pairs"], rel=1e-3)
-    bench = json.loads((ROOT / "docs" / "engine_bench.json").read_text())
+    bench = json.loads((ROOT / "bench" / "results" / "engine_bench.json").read_text())
     assert estimates.LARGE_EXPONENT == pytest.approx(bench["scaling_exponent"], abs=0.05)

@@ -15,7 +15,7 @@ from radiosity_addon.sampling import VPLSet
 from radiosity_addon.settings import BakeCancelled, BakeSettings
 from radiosity_addon.solver import ShotKernel, StopRule, gather, solve
 
-DOCS = Path(__file__).resolve().parents[2] / "docs"
+RESULTS = Path(__file__).resolve().parents[2] / "bench" / "results"
 
 
 def cornell_kernel(monkeypatch, spacing: float, visibility: str = "on"):
@@ -134,10 +134,10 @@ def test_the_link_factors_keep_the_power_bound(monkeypatch):
 
 def _dense_rmse_against_cycles(spacing: float) -> float:
     """Our dense solve's relative RMSE against Cycles on the Cornell box, from the accuracy study."""
-    with open(DOCS / "accuracy.csv") as f:
+    with open(RESULTS / "accuracy.csv") as f:
         rows = [r for r in csv.DictReader(f) if r["scene"] == "cornell" and r["method"] == "ours"
                 and r["variant"] == "threshold 0.0001" and abs(float(r["spacing"]) - spacing) < 1e-9]
-    assert rows, "docs/accuracy.csv has no dense Cornell row at this spacing"
+    assert rows, "bench/results/accuracy.csv has no dense Cornell row at this spacing"
     return float(rows[0]["rel_rmse"])
 
 

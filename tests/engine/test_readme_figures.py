@@ -1,6 +1,6 @@
 """Every figure the README (and docs/accuracy.md) quotes is what the committed results hold.
 
-Each document has its claims: strings built here from the results files under docs/ (and, for the
+Each document has its claims: strings built here from the results files under bench/results/ (and, for the
 settings a figure belongs to, from the code that defines them), which must appear in the document
 word for word. Once they are taken out, no number may be left in the prose or the tables of a strict
 document (commands and code are not figures): a number the test cannot trace is a failure. For the
@@ -24,6 +24,7 @@ from radiosity_addon.estimates import PRESETS, STUDY_DIAGONAL
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
+RESULTS = ROOT / "bench" / "results"
 
 # A number in prose: digits with optional thousands commas, decimals and exponent, whatever follows
 # (3.7x, 16k); not the tail of a word (x64, cp311).
@@ -34,7 +35,7 @@ NUMBER = re.compile(r"(?<![\w.])[-+−]?\d+(?:,\d{3})*(?:\.\d+)?(?:e[-+−]?\d+)
 
 
 def _csv(name: str) -> list[dict]:
-    with open(DOCS / name, newline="") as handle:
+    with open(RESULTS / name, newline="") as handle:
         return list(csv.DictReader(handle))
 
 
@@ -55,17 +56,17 @@ def references() -> list[dict]:
 
 @cache
 def study_json() -> dict:
-    return json.loads((DOCS / "accuracy.json").read_text())
+    return json.loads((RESULTS / "accuracy.json").read_text())
 
 
 @cache
 def error_sources() -> dict:
-    return json.loads((DOCS / "error_sources.json").read_text())
+    return json.loads((RESULTS / "error_sources.json").read_text())
 
 
 @cache
 def engine_bench() -> dict:
-    return json.loads((DOCS / "engine_bench.json").read_text())
+    return json.loads((RESULTS / "engine_bench.json").read_text())
 
 
 def ratio(scene: str, metric: str, level: float) -> dict:
@@ -126,7 +127,7 @@ def percentile_of_the_p95_metric() -> int:
 
 @cache
 def production() -> dict:
-    return json.loads((DOCS / "production.json").read_text())
+    return json.loads((RESULTS / "production.json").read_text())
 
 
 README_LEVELS = (0.05, 0.02, 0.01)  # the error levels of the README's speed table
@@ -322,7 +323,7 @@ def benchmark_claims() -> list[str]:
     latency = [v for phases in bench["cancel_latency_seconds"].values() for v in phases.values() if v is not None]
     claims.append(f"within {1000 * max(latency):.0f} ms in every phase")
 
-    effects = json.loads((DOCS / "effects_bench.json").read_text())
+    effects = json.loads((RESULTS / "effects_bench.json").read_text())
     claims.append(f"median of {effects['runs']}")
     for case in effects["cases"]:
         auto_rays = f"{case['auto_rays']:,}" if case["auto_rays"] else "no"
@@ -331,10 +332,10 @@ def benchmark_claims() -> list[str]:
         claims.append(f"| {case['case']} | {sig(case['auto_seconds'])} | {sig(case['forced_on_seconds'])} | "
                       f"{sig(case['speedup'])}x{rays_note} | {f'{difference:.0e} of the peak' if difference >= 1e-12 else 'none'} |")
 
-    lamps = json.loads((DOCS / "lamp_calibration.json").read_text())
+    lamps = json.loads((RESULTS / "lamp_calibration.json").read_text())["cases"]
     plain = [r["factor"] for r in lamps if "diffuse_factor" not in r["case"]]
     claims.append(f"within {pct(max(abs(f - 1) for f in plain))} of 1")
-    cases = json.loads((DOCS / "hard_cases.json").read_text())["cases"]
+    cases = json.loads((RESULTS / "hard_cases.json").read_text())["cases"]
     claims.append(f"{len(cases)} cases")
     return claims
 
