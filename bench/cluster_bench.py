@@ -1,10 +1,10 @@
 """What a Dask cluster buys: the texels' light (the bake's separable stage) on 1 to 4 workers.
 
-    .venv/bin/python bench/cluster_bench.py                        # the 1M-texel Cornell box of bench/production.py
-    .venv/bin/python bench/cluster_bench.py --texel-size 0.0101    # its 250k-texel size
-    .venv/bin/python bench/cluster_bench.py --quick                # 18k texels, into out/cluster_bench.json
+    .venv/bin/python -m bench.cluster_bench                        # the 1M-texel Cornell box of bench/production.py
+    .venv/bin/python -m bench.cluster_bench --texel-size 0.0101    # its 250k-texel size
+    .venv/bin/python -m bench.cluster_bench --quick                # 18k texels, into out/cluster_bench.json
 
-Writes docs/cluster_bench.json. For each worker count a `dask scheduler` and that many
+Writes bench/results/cluster_bench.json, stamped. For each worker count a `dask scheduler` and that many
 `dask worker ADDRESS --nthreads 1 --no-nanny` processes are started on this machine (stopped by PID
 after), and the same scene is baked with its texels lit there (radiosity_addon/cluster.py). Against:
 the same chunks lit one after the other in this process (serial: one core's time for the stage), and
@@ -32,14 +32,15 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from bench import results
+from bench.results import RESULTS
+from radiosity_addon import cluster
+from radiosity_addon.bake import bake
+from radiosity_addon.scenes import cornell_box
+from radiosity_addon.settings import BakeSettings
+from radiosity_addon.texel_light import light_texels, local_texel_runner
 
-from radiosity_addon import cluster  # noqa: E402
-from radiosity_addon.bake import bake  # noqa: E402
-from radiosity_addon.scenes import cornell_box  # noqa: E402
-from radiosity_addon.settings import BakeSettings  # noqa: E402
-from radiosity_addon.texel_light import light_texels, local_texel_runner  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 DASK = str(Path(sys.executable).with_name("dask"))
 SPACING, THRESHOLD = 0.2, 1e-3  # bench/production.py's Cornell box at spacing 0.2
@@ -129,7 +130,7 @@ def main() -> None:
     args = parser.parse_args()
     texel_size = QUICK_TEXEL_SIZE if args.quick else args.texel_size
     runs = 1 if args.quick else args.runs
-    out = ROOT / "out" / "cluster_bench.json" if args.quick else ROOT / "docs" / "cluster_bench.json"
+    out = ROOT / "out" / "cluster_bench.json" if args.quick else RESULTS / "cluster_bench.json"
     settings = BakeSettings(spacing=SPACING, threshold=THRESHOLD, two_level="on", texel_size=texel_size)
     scene = cornell_box()
     began = time.perf_counter()
@@ -194,7 +195,6 @@ def main() -> None:
                 f"most shipped to one worker {biggest / 1e6:.1f} MB, max rel diff {row['max_relative_difference']:.1e}")
 
     report = {
-        "command": "bench/cluster_bench.py " + " ".join(sys.argv[1:]),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "load_at_end": os.getloadavg()},
         "scene": {"name": "cornell", "spacing": SPACING, "threshold": THRESHOLD, "texel_size": texel_size,
                   "texels": texels, "chunks": len(serial.chunks)},
@@ -206,8 +206,7 @@ def main() -> None:
         "cluster": rows,
         "total_seconds": time.perf_counter() - began,
     }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2) + "\n")
+    results.write(out, report, results.command_line(__spec__.name), indent=2)
     log(f"wrote {out} ({report['total_seconds']:.0f} s)")
 
 

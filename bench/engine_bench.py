@@ -2,13 +2,13 @@
 lever bought, the ray phase against raw Embree on the same rays, and how fast a cancel is honoured
 in each phase. Cornell box, threshold 1e-3, occlusion on.
 
-    .venv/bin/python bench/engine_bench.py [--runs 3] [--baseline 80d0671]   # ~14 min; writes docs/
-    .venv/bin/python bench/engine_bench.py --quick    # every step on small bakes, ~2 min; writes out/engine-bench-quick/
-    .venv/bin/python bench/engine_bench.py --replot   # derived figures and the plot again from docs/engine_bench.json
+    .venv/bin/python -m bench.engine_bench [--runs 3] [--baseline 80d0671]   # ~14 min; writes bench/results/, docs/
+    .venv/bin/python -m bench.engine_bench --quick    # every step on small bakes, ~2 min; writes out/engine-bench-quick/
+    .venv/bin/python -m bench.engine_bench --replot   # derived figures and the plot again from bench/results/engine_bench.json
 
-Prints the figures and writes docs/engine_bench.json and the plot docs/engine_scaling.png beside it
-(`--replot` recomputes the derived figures from the JSON's rows and redraws it). `--quick` never
-writes docs/. Not a timed test: numbers depend on the machine
+Prints the figures and writes bench/results/engine_bench.json (stamped) and the plot
+docs/engine_scaling.png (`--replot` recomputes the derived figures from the JSON's rows and redraws
+it). `--quick`, or an `--out` of its own, writes both into that folder, never docs/. Not a timed test: numbers depend on the machine
 and on what else runs on it, so every comparison is a ratio within one run of this script, each bake
 in its own process (peak memory is that process's maximum resident set), medians over the runs.
 
@@ -47,19 +47,22 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench import results
+from bench.results import DOCS, RESULTS, ROOT
 
 SCALING_SPACINGS = (0.077, 0.055, 0.0385, 0.01925)  # about 5k, 10k, 19k, 77k VPLs on the Cornell box
 QUICK_SCALING_SPACINGS = (0.2, 0.1)  # about 0.9k and 3k VPLs: every step of the bench, in minutes
-DOCS_OUT = ROOT / "docs" / "engine_bench.json"
+RESULT = RESULTS / "engine_bench.json"
+PLOT = DOCS / "engine_scaling.png"
 QUICK_OUT = ROOT / "out" / "engine-bench-quick" / "engine_bench.json"  # out/ is git-ignored
 DENSE_LARGEST_SPACING = 0.03  # finer than this the dense matrix does not fit (77k VPLs: 24 GB)
 LEVER_SPACING = 0.1
 
 
 def child(package_root: str, spacing: float, method: str, workers: int, save: str | None) -> dict:
-    """One bake in this process (run by `measure` in a fresh interpreter)."""
-    sys.path.insert(0, package_root)
+    """One bake in this process (run by `measure` in a fresh interpreter), by the engine under
+    `package_root`: this repository's, or the baseline's copy that `git archive` extracted."""
+    sys.path.insert(0, package_root)  # which engine is measured: the one path edit this bench makes
     import radiosity_addon.bake as bake_module
     from radiosity_addon import solver
     from radiosity_addon.scenes import cornell_box
@@ -95,8 +98,9 @@ def measure(package_root: Path, spacing: float, method: str = "default", workers
     """Median of `runs` bakes, each in a fresh process."""
     rows = []
     for k in range(runs):
-        command = [sys.executable, __file__, "--child", str(package_root), str(spacing), method, str(workers), save if k == 0 and save else ""]
-        done = subprocess.run(command, capture_output=True, text=True, check=True)
+        command = [sys.executable, "-m", __spec__.name, "--child", str(package_root), str(spacing), method, str(workers),
+                   save if k == 0 and save else ""]
+        done = subprocess.run(command, capture_output=True, text=True, check=True, cwd=ROOT)
         rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
     out = dict(rows[0])
     for key in ("wall_seconds", "solve_seconds", "peak_rss_mb"):
@@ -109,7 +113,6 @@ def measure(package_root: Path, spacing: float, method: str = "default", workers
 def auto_picks(method: str):
     """While inside, the solver's "auto" picks `method` ("accelerated": the dense matrix,
     "hierarchical": the cluster links, "auto": as usual) by moving solver.DENSE_UP_TO."""
-    sys.path.insert(0, str(ROOT))
     from radiosity_addon import solver
 
     kept = solver.DENSE_UP_TO
@@ -121,7 +124,6 @@ def auto_picks(method: str):
 
 
 def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated") -> dict:
-    sys.path.insert(0, str(ROOT))
     import radiosity_addon.bake as bake_module
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeSettings
@@ -151,9 +153,9 @@ def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated")
                 self.seconds.append(time.perf_counter() - t)
             return result
 
-    results = []
+    results, made = [], []
     for _ in range(runs):
-        made = []
+        made.clear()
         bake_module.Visibility = lambda *a, **k: made.append(Recording(*a, **k)) or made[-1]
         bake_module.ShotKernel = lambda *a, **k: ShotKernel(*a, **{**k, "workers": 1})
         try:
@@ -179,40 +181,40 @@ def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated")
 
 
 def cancel_latency(spacing: float, method: str = "auto") -> dict:
-    sys.path.insert(0, str(ROOT))
+    return {phase: cancel_latency_in(phase, spacing, method)
+            for phase in ("lightmap UVs", "effects", "form factors", "shooting")}
+
+
+def cancel_latency_in(phase: str, spacing: float, method: str) -> float | None:
+    """Seconds from the first progress of `phase` to the bake's BakeCancelled (None: the phase
+    never reported progress)."""
     from radiosity_addon.bake import bake
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeCancelled, BakeSettings
 
-    out = {}
-    for phase in ("lightmap UVs", "effects", "form factors", "shooting"):
-        flag = {"at": None}
+    flag = {"at": None}
 
-        def progress(p, phase=phase):
-            if p.phase == phase and flag["at"] is None:
-                flag["at"] = time.perf_counter()
+    def progress(p):
+        if p.phase == phase and flag["at"] is None:
+            flag["at"] = time.perf_counter()
 
-        def should_cancel():
-            return flag["at"] is not None
+    def should_cancel():
+        return flag["at"] is not None
 
-        outcome = {}
+    outcome = {}
 
-        def run():
-            try:
-                bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"), progress, should_cancel)
-                outcome["finished"] = time.perf_counter()
-            except BakeCancelled:
-                outcome["cancelled"] = time.perf_counter()
+    def run():
+        try:
+            bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"), progress, should_cancel)
+            outcome["finished"] = time.perf_counter()
+        except BakeCancelled:
+            outcome["cancelled"] = time.perf_counter()
 
-        with auto_picks(method):
-            worker = threading.Thread(target=run)
-            worker.start()
-            worker.join()
-        if "cancelled" in outcome:
-            out[phase] = outcome["cancelled"] - flag["at"]
-        else:
-            out[phase] = None  # the phase never reported progress
-    return out
+    with auto_picks(method):
+        worker = threading.Thread(target=run)
+        worker.start()
+        worker.join()
+    return outcome["cancelled"] - flag["at"] if "cancelled" in outcome else None
 
 
 def scaling_steps(rows: list) -> list[dict]:
@@ -255,7 +257,7 @@ def derived(data: dict) -> dict:
 def plot_scaling(data: dict, path: Path) -> None:
     """Whole-bake seconds against VPLs: the engine on the cluster links and on the dense matrix
     (this bench) beside the baseline engine, plain progressive shooting (the accuracy study's rows
-    kept in docs/accuracy_baseline.json; Cornell box, threshold 1e-3), with
+    kept in bench/results/accuracy_baseline.json; Cornell box, threshold 1e-3), with
     slopes N^1.5 (the sub-quadratic target, time(4N) <= 8 time(N)) and N^2 for reference,
     drawn from the hierarchical curve's first point."""
     import matplotlib
@@ -274,7 +276,7 @@ def plot_scaling(data: dict, path: Path) -> None:
     t = np.array([r["wall_seconds"] for r in rows])
     lever = data["levers"]
     shooting = next((v for k, v in lever.items() if k.startswith("baseline")), None)
-    baseline_path = ROOT / "docs" / "accuracy_baseline.json"
+    baseline_path = RESULTS / "accuracy_baseline.json"
     if baseline_path.exists():
         before = sorted((r["vpls"], r["seconds"]) for r in json.loads(baseline_path.read_text())["rows"] if r["scene"] == "cornell")
         ax.plot([b[0] for b in before], [b[1] for b in before], "s-", color="0.5", label="baseline: progressive shooting (accuracy_baseline.json)")
@@ -300,23 +302,24 @@ def main(argv=None) -> int:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--baseline", default="80d0671", help="commit of the baseline engine (progressive shooting)")
     parser.add_argument("--rays-calls", type=int, default=40, help="visible_lifted calls whose rays are recorded")
-    parser.add_argument("--out", type=Path, help="results JSON (default docs/engine_bench.json; with --quick "
-                                                   "out/engine-bench-quick/engine_bench.json); the plot goes beside it")
+    parser.add_argument("--out", type=Path, help="results JSON, the plot beside it (default bench/results/engine_bench.json "
+                                                   "and docs/engine_scaling.png; with --quick out/engine-bench-quick/)")
     parser.add_argument("--quick", action="store_true", help="every step on small bakes, one run each (never docs/)")
     parser.add_argument("--replot", action="store_true", help="only recompute the derived figures and redraw the plot from --out")
     args = parser.parse_args(argv)
     if args.out is None:
-        args.out = QUICK_OUT if args.quick else DOCS_OUT
-    if args.quick and args.out.resolve().parent == DOCS_OUT.parent.resolve():
-        parser.error("--quick does not write docs/: give another --out")
+        args.out = QUICK_OUT if args.quick else RESULT
+    if args.quick and args.out.resolve() == RESULT.resolve():
+        parser.error("--quick does not write bench/results/: give another --out")
     if args.quick:
         args.runs = 1
     spacings = QUICK_SCALING_SPACINGS if args.quick else SCALING_SPACINGS
-    plot_path = args.out.with_name("engine_scaling.png")
+    plot_path = PLOT if args.out.resolve() == RESULT.resolve() else args.out.with_name(PLOT.name)
+    command = results.command_line(__spec__.name, argv)
     if args.replot:  # the derived figures are recomputed from the rows, then drawn
         data = json.loads(args.out.read_text())
         data.update(derived(data))
-        args.out.write_text(json.dumps(data, indent=2) + "\n")
+        results.write(args.out, data, data["command"] + "; then " + command, pictures=[plot_path], indent=2)
         plot_scaling(data, plot_path)
         print(f"wrote {plot_path}")
         return 0
@@ -413,10 +416,8 @@ def main(argv=None) -> int:
         "levers": levers,
         "ray_phase": rays,
         "cancel_latency_seconds": latency,
-        "command": "python bench/engine_bench.py " + " ".join(argv if argv is not None else sys.argv[1:]),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    out = results.write(args.out, out, command, pictures=[plot_path], indent=2)
     plot_scaling(out, plot_path)
     print(f"wrote {args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out} and {plot_path.name}")
     return 0

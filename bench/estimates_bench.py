@@ -1,6 +1,6 @@
 """The sidebar's estimates against what bakes really build and take, on this machine.
 
-    .venv/bin/python bench/estimates_bench.py [--quick] [--out docs/estimates.json]
+    .venv/bin/python -m bench.estimates_bench [--quick] [--out bench/results/estimates.json]
 
 Each case is baked in its own process (the bpy module, the extension loaded from this repository):
 the demo box and the Cornell box at every preset, and the public assets in /work/assets (imported
@@ -35,7 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench import results
+from bench.results import RESULTS, ROOT
+
 ASSETS = Path(os.environ.get("RADIOSITY_ASSETS", "/work/assets"))
 GLTF = {"Suzanne": ASSETS / "Suzanne" / "Suzanne.gltf", "DamagedHelmet": ASSETS / "DamagedHelmet.glb",
         "Lantern": ASSETS / "Lantern" / "Lantern.gltf", "Sponza": ASSETS / "sponza_s_lod4.glb"}
@@ -56,13 +58,12 @@ def build_scene(name: str) -> None:
     import bpy
 
     if name == "demo":
-        from demo_scene import build_demo_scene
+        from scripts.demo_scene import build_demo_scene
 
         build_demo_scene()
     elif name == "cornell":  # the engine's Cornell box (the accuracy study's), as Blender meshes
-        from demo_scene import emission_material, principled_material
-
         from radiosity_addon.scenes import cornell_box
+        from scripts.demo_scene import emission_material, principled_material
 
         materials = {}
         for surface in cornell_box().surfaces:
@@ -107,9 +108,9 @@ def build_scene(name: str) -> None:
 
 def bake_one(name: str, quality: str) -> dict:
     """In the child: the estimate, the bake, what it built."""
-    sys.path[:0] = [str(ROOT), str(ROOT / "scripts"), str(ROOT / "bench")]
     import bpy
-    from bake_worker import load_extension
+
+    from scripts.bake_worker import load_extension
 
     bpy.ops.wm.read_homefile(use_empty=True)
     extension = load_extension()
@@ -125,7 +126,7 @@ def bake_one(name: str, quality: str) -> dict:
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
     seconds = time.monotonic() - began
     report = extension.operators.bake.last_report(bpy.context.scene)
-    scene = extension.operators.bake.BakeJob.last.read.scene
+    scene = extension.operators.bake.bakes.last.read.scene
     actual = estimates.Counts(report["vpl_count"], report["texel_count"] if report["two_level"] else 0,
                               report["patch_count"],
                               estimates.direct_rays(sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0),
@@ -222,8 +223,7 @@ def main() -> None:
     if args.one:
         print("ROW " + json.dumps(bake_one(*args.one)), flush=True)
         os._exit(0)  # the bpy module's own exit is slow and noisy
-    out = Path(args.out or (Path(tempfile.gettempdir()) / "estimates_quick.json" if args.quick else ROOT / "docs" / "estimates.json"))
-    sys.path.insert(0, str(ROOT))
+    out = Path(args.out or (Path(tempfile.gettempdir()) / "estimates_quick.json" if args.quick else RESULTS / "estimates.json"))
     from radiosity_addon import estimates
 
     if args.rows:
@@ -231,9 +231,9 @@ def main() -> None:
     else:
         rows = []
         for name, quality in cases(args.quick):
-            done = subprocess.run([sys.executable, __file__, "--one", name, quality], capture_output=True, text=True,
+            done = subprocess.run([sys.executable, "-m", __spec__.name, "--one", name, quality], capture_output=True, text=True, cwd=ROOT,
                                   env=dict(os.environ, BLENDER_USER_RESOURCES=tempfile.mkdtemp(prefix="estimates_")))
-            line = next((l for l in done.stdout.splitlines() if l.startswith("ROW ")), None)
+            line = next((text for text in done.stdout.splitlines() if text.startswith("ROW ")), None)
             if line is None:
                 raise SystemExit(f"{name} {quality} failed: {done.stderr[-2000:]}")
             rows.append(json.loads(line[4:]))
@@ -245,8 +245,9 @@ def main() -> None:
     estimates.CHART_TEXELS = round(clustered["chart_texels"], 2)
     table = score(rows, estimates)
     within = sum(r["within"] for r in table)
-    out.write_text(json.dumps({"seconds_per_unit": costs, "clustered": clustered, "bakes": rows, "table": table,
-                               "time_within_30_percent": within, "bakes_scored": len(table)}, indent=2) + "\n")
+    results.write(out, {"seconds_per_unit": costs, "clustered": clustered, "bakes": rows, "table": table,
+                        "time_within_30_percent": within, "bakes_scored": len(table)}, results.command_line(__spec__.name),
+                  indent=2)
     print(f"fitted seconds per unit: {costs}")
     print(f"fitted on the clustered bakes: {clustered}")
     print("| scene | preset | points est / real | texels est / real | time est | real | |")

@@ -1,12 +1,12 @@
 """Real assets: what a bake costs against the surface area over the spacing squared, and its light
 against Cycles, on meshes nobody here modelled. One command:
 
-    .venv/bin/python bench/real_assets.py ASSET...           # every asset, all four presets; ~40 min on 2 cores
-    .venv/bin/python bench/real_assets.py --quick [ASSET]    # one asset (default: the room), Draft, few
+    .venv/bin/python -m bench.real_assets ASSET...           # every asset, all four presets; ~40 min on 2 cores
+    .venv/bin/python -m bench.real_assets --quick [ASSET]    # one asset (default: the room), Draft, few
                                                              # samples; writes out/real-assets-quick/, never docs/
 
 ASSET is a glTF file imported with Blender's own importer (`bpy.ops.import_scene.gltf`). The public
-assets stay out of git; the ones measured in docs/real_assets.json are
+assets stay out of git; the ones measured in bench/results/real_assets.json are
 - `sponza_s_lod4.glb`, a decimated Crytek Sponza (187k triangles, one mesh without material,
   inside-out), in the GitHub repository nakamura196/3d-progressive-loading-react;
 - `DamagedHelmet.glb` (15k triangles, textured metal), complete in the GitHub repository vilbeyli/VQModels;
@@ -39,93 +39,31 @@ engine Scene with the extension's own scene reader (operators/scene_io.read_scen
   that one-sided reflection keeps.
 - A picture: our bake rendered as scripts/bake.py renders it (Cycles, emission-only view of the bake)
   beside Cycles' path-traced render of the original scene, from the same camera.
-Writes docs/real_assets.json and docs/real_assets_<asset>.png and prints the table.
+Writes bench/results/real_assets.json (stamped) and docs/real_assets_<asset>.png and prints the table.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import pickle
 import subprocess
 import sys
 import time
-from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
+from bench import results
+from bench.real_assets_scenes import LUMINANCE, SETUPS, asset_key, flattened, scene_from_plain
+from bench.results import DOCS, RESULTS, ROOT
 
-DOCS = ROOT / "docs"
 QUICK_OUT = ROOT / "out" / "real-assets-quick"  # out/ is git-ignored
 PRESET_KEYS = ("DRAFT", "MEDIUM", "HIGH", "REFERENCE")
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
-BOUNCE_ONLY = 0.01  # a texel whose direct light is under this share of its light is bounce-only
-
-# Per asset (matched on the file name): how it is lit, the camera (location, target, lens in mm),
-# the exposure of both pictures, and which presets get a Cycles comparison in a full run (Cycles'
-# cost follows the texel count; Sponza's is about 20 spp-seconds per thousand texels here).
-SETUPS = {
-    "sponza": dict(sun=(3.0, (0.35, -0.25, -0.90), 1.0), sky=(0.30, 0.38, 0.50), camera=((-10, -2, 1), (10, 1, 3), 18),
-                   exposure=1.5, compare=("DRAFT", "REFERENCE")),
-    "helmet": dict(sun=(3.0, (-0.4, 0.6, -0.7), 1.0), sky=(0.30, 0.38, 0.50), camera=((1.6, -3.4, 0.9), (0, 0, 0.1), 50),
-                   exposure=0.0, compare=("DRAFT", "MEDIUM")),
-    "lantern": dict(sun=(3.0, (-0.5, 0.5, -0.7), 1.0), sky=(0.30, 0.38, 0.50), camera=((12, -32, 17), (4, 0, 14), 40),
-                    exposure=0.0, compare=("DRAFT", "MEDIUM")),
-    "room": dict(sun=(4.0, (-0.35, -0.75, -0.55), 0.5), sky=(0.25, 0.32, 0.45), camera=((2.7, -2.2, 1.7), (-1.0, 1.0, 0.6), 20),
-                 exposure=1.0, compare=("DRAFT", "MEDIUM")),
-}
-
-
-def asset_key(path: str) -> str:
-    stem = Path(path).stem.lower()
-    return next((key for key in SETUPS if key in stem), stem)
 
 
 def log(message: str) -> None:
     print(message, flush=True)
-
-
-# ---------------------------------------------------------------- scenes as plain data between processes
-
-
-def scene_to_plain(scene) -> dict:
-    """An engine Scene (of any module path: the extension's copy inside Blender) as dicts of arrays."""
-    return {"surfaces": [{f.name: getattr(s, f.name) for f in fields(s)} for s in scene.surfaces],
-            "lamps": [{f.name: getattr(lamp, f.name) for f in fields(lamp)} for lamp in scene.lamps],
-            "sky": np.asarray(scene.sky)}
-
-
-def scene_from_plain(plain: dict):
-    from radiosity_addon.scene import Lamp, Scene, Surface
-
-    return Scene([Surface(**s) for s in plain["surfaces"]], [Lamp(**lamp) for lamp in plain["lamps"]], plain["sky"])
-
-
-def flattened(scene):
-    """The scene with every texture replaced by its value at each face's centroid (the albedos and
-    emission both bakes of the Cycles comparison use)."""
-    from dataclasses import replace
-
-    from radiosity_addon.materials import vpl_colours
-
-    surfaces = []
-    for index, s in enumerate(scene.surfaces):
-        if (s.reflectance_texture < 0).all() and (s.emission_texture < 0).all():
-            surfaces.append(s)
-            continue
-        corners = s.patch_corners
-        count = np.where(corners[:, 3] >= 0, 4, 3)
-        xyz = s.positions[np.where(corners < 0, corners[:, :1], corners)]
-        centroid = np.where((count == 4)[:, None], xyz.mean(axis=1), xyz[:, :3].mean(axis=1))
-        reflectance, emission = vpl_colours(s, np.arange(s.patch_count), centroid)
-        surfaces.append(replace(s, reflectance=np.clip(reflectance, 0, 1), emission=emission, textures=[], material_uv=None,
-                                reflectance_texture=None, emission_texture=None))
-    return type(scene)(surfaces, scene.lamps, scene.sky)
 
 
 def unlit_area(surface, lightmap) -> tuple[float, float]:
@@ -166,11 +104,11 @@ def lightmap_charts(surface, uv: np.ndarray) -> int:
 
 
 def run_stage(args: list[str], log_path: Path) -> tuple[dict, float, float]:
-    """Run `real_assets.py --stage ...` in a child; returns its RESULT, wall seconds, peak RSS (bytes)."""
+    """Run `-m bench.real_assets --stage ...` in a child; returns its RESULT, wall seconds, peak RSS (bytes)."""
     start = time.perf_counter()
     with log_path.open("a") as handle:
-        child = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), *args], stdout=subprocess.PIPE,
-                                 stderr=handle, text=True)
+        child = subprocess.Popen([sys.executable, "-m", __spec__.name, *args], stdout=subprocess.PIPE,
+                                 stderr=handle, text=True, cwd=ROOT)
         out = child.stdout.read()
         _, status, usage = os.wait4(child.pid, 0)
         child.returncode = os.waitstatus_to_exitcode(status)
@@ -239,7 +177,7 @@ def main_stage(argv: list[str]) -> int:
     elif args.stage == "bake":
         result = stage_bake(args.work, args.preset, args.flat)
     else:
-        import real_assets_blender as blender_side
+        from bench import real_assets_blender as blender_side
 
         if args.stage == "setup":
             result = blender_side.stage_setup(args.asset, args.work)
@@ -256,7 +194,7 @@ def main_stage(argv: list[str]) -> int:
 # ---------------------------------------------------------------- the benchmark
 
 
-def measure_asset(path: str, work: Path, cfg: argparse.Namespace, out: Path) -> dict:
+def measure_asset(path: str, work: Path, cfg: argparse.Namespace, pictures: Path) -> dict:
     from radiosity_addon.estimates import ObjectStats, SceneStats, estimate_counts, model_seconds
 
     name = asset_key(path)
@@ -298,7 +236,7 @@ def measure_asset(path: str, work: Path, cfg: argparse.Namespace, out: Path) -> 
             f"{a['mean_ratio']:.3f}, RMSE {a['rel_rmse']:.1%} (Cycles' noise {a['rel_floor']:.1%}); bounce-only {b['texels']:,}: "
             f"{b['mean_ratio']:.3f}, {b['rel_rmse']:.1%} ({b['rel_floor']:.1%}); Cycles one-sided / two-sided "
             f"{cmp_['one_sided_over_two_sided']:.3f} (bounce-only {cmp_['one_sided_over_two_sided_bounce_only']:.3f})")
-    picture = out / f"real_assets_{name}.png"
+    picture = pictures / f"real_assets_{name}.png"
     shot, wall, _ = run_stage(["--stage", "picture", "--work", str(work), "--preset", cfg.picture_preset, "--out", str(picture),
                                "--picture-samples", str(cfg.picture_samples)], log_path)
     entry["picture"] = {"file": picture.name, "preset": cfg.picture_preset, **shot}
@@ -309,7 +247,9 @@ def measure_asset(path: str, work: Path, cfg: argparse.Namespace, out: Path) -> 
 def verdicts(entry: dict) -> dict:
     """The issue's rules, each as measured: true or false, never left out."""
     rows = entry["presets"]
-    within2 = lambda x: 0.5 <= x <= 2.0  # noqa: E731
+    def within2(x: float) -> bool:
+        return 0.5 <= x <= 2.0
+
     out = {
         "elements_follow_area": all(within2(r["elements_per_area"]) for r in rows),
         "texels_follow_area": all(within2(r["texels_per_area"]) for r in rows),
@@ -363,7 +303,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("assets", nargs="*", help="glTF files to measure (the built-in room is always measured too)")
     parser.add_argument("--quick", action="store_true", help="one asset (the first given, else the room), Draft, "
                                                              "few samples; writes out/real-assets-quick/, never docs/")
-    parser.add_argument("--out", type=Path, help="where the JSON and pictures go (default docs/)")
+    parser.add_argument("--out", type=Path, help="one folder for the JSON and the pictures (default bench/results/ "
+                                                   "and docs/)")
     parser.add_argument("--work", type=Path, help="scratch folder for scenes and bakes (default out/real-assets-work)")
     parser.add_argument("--samples", type=int, default=1024, help="Cycles samples per texel of each comparison bake")
     parser.add_argument("--picture-samples", type=int, default=32, help="Cycles samples of the original scene's picture")
@@ -373,40 +314,36 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"no such asset file: {path}")
     if args.quick:
         args.out = args.out or QUICK_OUT
-        if args.out.resolve() == DOCS.resolve():
-            parser.error("--quick does not write docs/: give another --out")
+        if args.out.resolve() in (RESULTS.resolve(), DOCS.resolve()):
+            parser.error("--quick does not write bench/results/ or docs/: give another --out")
+        pictures = args.out
         assets = (args.assets or ["room"])[:1]
         cfg = argparse.Namespace(presets=("DRAFT",), samples=min(args.samples, 16), picture_samples=min(args.picture_samples, 8),
                                  picture_preset="DRAFT", quick=True)
     else:
-        args.out = args.out or DOCS
+        pictures = args.out or DOCS
+        args.out = args.out or RESULTS
         assets = list(args.assets) + ["room"]
         cfg = argparse.Namespace(presets=PRESET_KEYS, samples=args.samples, picture_samples=args.picture_samples,
                                  picture_preset="MEDIUM", quick=False)
     work_root = args.work or (ROOT / "out" / ("real-assets-quick-work" if args.quick else "real-assets-work"))
-    args.out.mkdir(parents=True, exist_ok=True)
+    pictures.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    results = []
+    entries = []
     for path in assets:
-        results.append(measure_asset(path, work_root / asset_key(path), cfg, args.out))
-        results[-1]["verdicts"] = verdicts(results[-1])
+        entries.append(measure_asset(path, work_root / asset_key(path), cfg, pictures))
+        entries[-1]["verdicts"] = verdicts(entries[-1])
     total = time.perf_counter() - started
-    data = {"command": "python bench/real_assets.py " + " ".join(argv), "engine_commit": _git_head(), "cpus": os.cpu_count(),
-            "total_seconds": total, "load_average_at_end": os.getloadavg(), "config": vars(cfg), "assets": results}
-    (args.out / "real_assets.json").write_text(json.dumps(data, indent=1, default=float) + "\n")
-    log(table(results))
-    for e in results:
+    data = {"cpus": os.cpu_count(), "total_seconds": total, "load_average_at_end": os.getloadavg(), "config": vars(cfg),
+            "assets": entries}
+    results.write(args.out / "real_assets.json", data, results.command_line(__spec__.name, argv),
+                  pictures=[e["picture"]["file"] for e in entries], default=float)
+    log(table(entries))
+    for e in entries:
         failed = [k for k, v in e["verdicts"].items() if not v]
         log(f"{e['asset']}: {'all rules hold' if not failed else 'not met: ' + ', '.join(failed)}")
-    log(f"done in {total / 60:.1f} min; wrote {args.out / 'real_assets.json'} and the pictures beside it")
+    log(f"done in {total / 60:.1f} min; wrote {args.out / 'real_assets.json'} and the pictures into {pictures}")
     return 0
-
-
-def _git_head() -> str:
-    try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 if __name__ == "__main__":

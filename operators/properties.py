@@ -63,7 +63,7 @@ class Resolved:
     threshold: float
 
 
-def _quality_update(self: "RadiositySettings", context: bpy.types.Context) -> None:
+def _quality_update(self: RadiositySettings, context: bpy.types.Context) -> None:
     # A preset's values follow the scene's size (`resolve`); Custom starts from those of the preset it
     # leaves, written as ID properties (no update callback, so Custom stays chosen).
     if self.quality != "CUSTOM":
@@ -73,12 +73,12 @@ def _quality_update(self: "RadiositySettings", context: bpy.types.Context) -> No
     self["spacing"], self["threshold"], self["resolution"] = left.spacing, left.threshold, 1.0 / left.texel_size
 
 
-def _custom_update(self: "RadiositySettings", _context: bpy.types.Context) -> None:
+def _custom_update(self: RadiositySettings, _context: bpy.types.Context) -> None:
     # Editing a value by hand leaves the preset (written as an ID property: no callback).
     self["quality"] = len(PRESETS)
 
 
-def _view_update(self: "RadiositySettings", context: bpy.types.Context) -> None:
+def _view_update(self: RadiositySettings, context: bpy.types.Context) -> None:
     from .result_io import apply_view
 
     apply_view(context.scene)

@@ -11,8 +11,8 @@ plan was made over the share of the bar covered since, once enough of it is cove
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from .settings import BakeCancelled
 
@@ -110,10 +110,6 @@ class Tracker:
 
     def cancelled(self) -> bool:
         return self.should_cancel is not None and self.should_cancel()
-
-    def stop_asked(self) -> bool:
-        """For loops that can stop early: a cancel or the time limit."""
-        return self.cancelled() or self.out_of_time()
 
 
 class Previewer:

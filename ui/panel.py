@@ -12,7 +12,7 @@ import textwrap
 import bpy
 
 from ..operators import names, views
-from ..operators.bake import BakeJob
+from ..operators.bake import bakes
 from ..operators.properties import extent, throughput
 from ..operators.scene_items import CARRIES_LIGHTMAP
 from ..radiosity_addon.estimates import duration_range, estimate_counts
@@ -144,7 +144,7 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
         if active is not None and active.type in CARRIES_LIGHTMAP:
             column.prop(active, names.OBJECT_LIGHTMAP_SCALE, text="Object Scale")
 
-        job = BakeJob.current
+        job = bakes.running
         if job is not None:
             bar, left = job.words()
             layout.progress(factor=job.latest.fraction if job.latest is not None else 0.0, type="BAR", text=bar)
