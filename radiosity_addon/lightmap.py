@@ -9,6 +9,7 @@ from .atlas_worker import AtlasMesh, AtlasRequest, AtlasWorker
 from .geometry import polygon_area_2d, triangle_normals
 from .scene import Surface
 from .settings import BakeInputError
+from .winding import wound_parts
 
 INSIDE_TOLERANCE = 1e-4  # texels; a centre on an edge counts as inside (xatlas puts chart borders on
 # texel centres, and its float32 UVs land within ~1e-6 texel of them)
@@ -73,8 +74,14 @@ def _atlas(surface: Surface, positions: np.ndarray, tris: np.ndarray, patch_of_t
     together = keep & ~apart[patch_of_tri]
     meshes, rows_of = [], []
     if together.any():
-        meshes.append(AtlasMesh(positions, tris[together].astype(np.uint32)))
-        rows_of.append(np.flatnonzero(together))
+        pieces = wound_parts(surface).pieces
+        if pieces is None:
+            meshes.append(AtlasMesh(positions, tris[together].astype(np.uint32)))
+            rows_of.append(np.flatnonzero(together))
+        else:  # a mesh of its own for each piece: xatlas welds by position, and would chart across the cut
+            for rows, mesh in _piece_meshes(positions, tris, np.flatnonzero(together), pieces[patch_of_tri]):
+                meshes.append(mesh)
+                rows_of.append(rows)
     flat = np.flatnonzero(apart)
     if len(flat):
         flat_positions, faces, rows = _flat_quads(surface, flat, keep, TEXEL_DENSITY / spacing)
@@ -95,6 +102,24 @@ def _atlas(surface: Surface, positions: np.ndarray, tris: np.ndarray, patch_of_t
         gap = np.abs(tri_uv[first][:, [0, 2]] - tri_uv[quad_tri][:, [0, 1]]).max(axis=(1, 2)) * max(atlas.width, atlas.height)
         split[first[keep[first] & (gap > 1e-3)]] = True
     return patch_uv, (int(atlas.width), int(atlas.height)), split
+
+
+def _piece_meshes(positions: np.ndarray, tris: np.ndarray, rows: np.ndarray, piece: np.ndarray) -> list[tuple[np.ndarray, AtlasMesh]]:
+    """The triangles `rows` of (T, 3) `tris` as one mesh per piece (`piece` (T,)), each with only its
+    own vertices: the rows of each, and its mesh."""
+    rows = rows[np.argsort(piece[rows], kind="stable")]
+    count = len(positions)
+    key = piece[rows][:, None] * count + tris[rows]  # a vertex of a piece, numbered across pieces
+    used, local = np.unique(key, return_inverse=True)
+    local = local.reshape(-1, 3)
+    bounds = np.flatnonzero(np.diff(piece[rows])) + 1
+    first_vertex = np.searchsorted(used, piece[rows][np.concatenate([[0], bounds])] * count)
+    out = []
+    for index, (block, start) in enumerate(zip(np.split(np.arange(len(rows)), bounds), first_vertex)):
+        stop = first_vertex[index + 1] if index + 1 < len(first_vertex) else len(used)
+        faces = (local[block] - start).astype(np.uint32)
+        out.append((rows[block], AtlasMesh(positions[used[start:stop] % count], faces)))
+    return out
 
 
 def _flat_quads(surface: Surface, quads: np.ndarray, keep: np.ndarray, unit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

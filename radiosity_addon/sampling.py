@@ -21,6 +21,7 @@ import numpy as np
 from .geometry import clip_polygons, polygon_area_2d, polygon_area_3d, polygon_centroid_3d
 from .lightmap import barycentric, cover_texels, ragged_texels
 from .scene import Surface
+from .winding import components
 
 EDGE_TOLERANCE = 1e-3  # texels; UV edge endpoints this close are one point (float32 UVs of ~1e4 texels)
 COPLANAR_COS = 0.999  # neighbours whose normals are within ~2.6 degrees lie in one plane for a footprint
@@ -303,7 +304,7 @@ def _internal_edges(material: np.ndarray, patch_st: np.ndarray, patch_normal: np
     An edge is internal when edges of other cells of the same material, in the same plane and on
     its other side, cover it in UV: either one edge with the same endpoints (a shared edge) or
     several collinear ones (a T-junction). Returns (C, 4) bool, edge k running from corner k to
-    k + 1, and (C,) region labels (cells joined through internal edges share the smallest index).
+    k + 1, and (C,) region labels (cells joined through internal edges share one).
     """
     count = len(patch_st)
     a = patch_st.reshape(-1, 2)
@@ -364,18 +365,8 @@ def _internal_edges(material: np.ndarray, patch_st: np.ndarray, patch_normal: np
             internal[e] = True
             overlapping = others[(t[:, 1] > EDGE_TOLERANCE) & (t[:, 0] < length[e] - EDGE_TOLERANCE)]
             joined.append(np.stack([np.full(len(overlapping), edge_patch[e]), edge_patch[overlapping]], axis=1))
-    # Regions: connected components of the joined patches (label propagation with pointer jumping).
-    region = np.arange(count)
-    links = np.concatenate(joined) if joined else np.zeros((0, 2), dtype=np.int64)
-    while len(links):
-        lowest = np.minimum(region[links[:, 0]], region[links[:, 1]])
-        updated = region.copy()
-        np.minimum.at(updated, links[:, 0], lowest)
-        np.minimum.at(updated, links[:, 1], lowest)
-        updated = updated[updated]
-        if np.array_equal(updated, region):
-            break
-        region = updated
+    # Regions: connected components of the joined patches.
+    region = components(count, np.concatenate(joined) if joined else np.zeros((0, 2), dtype=np.int64))
     return internal.reshape(count, 4), region
 
 
