@@ -53,7 +53,9 @@ class EmitterSet:
     repeating corner 0), (M,) counts, (M, 3) exitance (W/m^2 per channel), (M, 3) unit normals,
     (M,) areas, (M,) sides (1: only in front of the normal, 2: both sides) and (M,) group: polygons
     of one group (the many faces of an emissive sign, a piece of it each) shoot together,
-    `emitter_irradiance`; None: every polygon on its own."""
+    `emitter_irradiance`; None: every polygon on its own. flush: points closer than this to an
+    emitter's plane lie in it and get none of its light (the ray offset: layers that close are one
+    place, a panel laid on a ceiling lights no part of it)."""
 
     polygons: np.ndarray
     counts: np.ndarray
@@ -62,6 +64,7 @@ class EmitterSet:
     area: np.ndarray
     sides: np.ndarray
     group: np.ndarray | None = None
+    flush: float = 0.0
 
     def __len__(self) -> int:
         return len(self.counts)
@@ -256,7 +259,7 @@ def visible_fraction_of_polygon(samples: np.ndarray, normal: np.ndarray, sides: 
             if len(lit):
                 at_lit = rows[lit]
                 seen = visibility.visible(at.origins[at_lit, k % at.origins.shape[1]], at.lift[at_lit],
-                                          np.broadcast_to(samples[k], (len(lit), 3)), np.zeros((len(lit), 3)))
+                                          np.broadcast_to(samples[k], (len(lit), 3)), _source_lift(normal, towards[lit]))
                 seen_sum[at_lit] += weight[lit] * seen
                 seen_any[lit] |= seen
                 missed_any[lit] |= ~seen
@@ -275,6 +278,15 @@ def visible_fraction_of_polygon(samples: np.ndarray, normal: np.ndarray, sides: 
             rows = blind[reachable]
             fraction[rows] = visibility.visible(at.origin(0)[rows], at.lift[rows], target, np.zeros((len(rows), 3)))
     return fraction
+
+
+def _source_lift(normal: np.ndarray, towards: np.ndarray) -> np.ndarray:
+    """(N, 3) the normal a shadow ray's end on a flat source is lifted along: the source's unit
+    normal turned to the side of the receivers (`towards`: each receiver's unit direction to the
+    source). Both ends of the ray stand off their surfaces alike, so a source flush with a face (a
+    panel laid on the ceiling it lights the room from, within a ray offset) is not hidden by it."""
+    side = np.where(towards @ normal > 0.0, -1.0, 1.0)
+    return side[:, None] * normal[None, :]
 
 
 def _spread_subset(count: int, size: int = 8) -> np.ndarray:
@@ -335,9 +347,9 @@ GROUP_SAMPLES = 8
 
 def _in_front(emitters: EmitterSet, m: int, points: np.ndarray) -> np.ndarray:
     """Which points polygon m lights: in front of its plane (either side for a two-sided emitter),
-    off it (the emitter's own texels and coplanar neighbours see none of it)."""
+    off it (the emitter's own texels and coplanar neighbours, or those flush with it, see none of it)."""
     height = (points - emitters.polygons[m, 0]) @ emitters.normal[m]
-    off_plane = 1e-6 * np.sqrt(emitters.area[m])
+    off_plane = max(1e-6 * np.sqrt(emitters.area[m]), emitters.flush)
     return np.abs(height) > off_plane if emitters.sides[m] == 2 else height > off_plane
 
 
@@ -405,7 +417,7 @@ def _group_irradiance(emitters: EmitterSet, member: np.ndarray, at: ReceivingPoi
             if visibility is not None:
                 rows = far[lit]
                 seen = visibility.visible(at.origins[rows, k % at.origins.shape[1]], at.lift[rows],
-                                          np.broadcast_to(spots[k], (len(lit), 3)), np.zeros((len(lit), 3)))
+                                          np.broadcast_to(spots[k], (len(lit), 3)), _source_lift(emitters.normal[m], towards[lit]))
                 kernel[lit] *= seen
             total[far] += kernel[:, None] * emitters.exitance[m][None, :]
     # Near points: exact factors over every polygon of the group, times the visible share.

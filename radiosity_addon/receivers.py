@@ -4,8 +4,9 @@ coarser elements (bake.py's two-level path).
 A texel receives at the centre of its square on the surface, weighing incoming light by the
 shading normal there (smooth or custom normals, as Cycles shades), and averages its shadows over
 SUBSAMPLES jittered points of its square, as Cycles' bake jitters within the texel. Points of the
-square that fall off the texel's patch are pulled back onto its triangle, so a texel on a chart
-border never takes light from beyond its own face; and a centre on a chart border (xatlas puts
+square that fall off the texel's patch are pulled back inside its triangle (never onto its edge,
+where a wall meeting it would not block their rays), so a texel on a chart border never takes light
+from beyond its own face; and a centre on a chart border (xatlas puts
 borders on texel centres) is moved a quarter texel into its own triangle, where the part of the
 texel on the surface lies: on the border line itself a floor texel would lie in the plane of the
 wall it meets and see none of it.
@@ -119,8 +120,12 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
             sub_bary[take] = other_bary[on_other]
             sub_corners[take] = cover.corner_xyz[second[has][on_other]]
             outside[take] = False
+        # Clamped onto the triangle's edge, then halfway to the texel's centre (the middle of the
+        # stratum's part on the triangle, crudely): on the edge itself the point could lie in the
+        # plane of a wall standing there, whose rays would pass it.
         clamped = np.clip(sub_bary[outside], 0.0, None)
-        sub_bary[outside] = clamped / np.maximum(clamped.sum(axis=1, keepdims=True), 1e-300)
+        clamped /= np.maximum(clamped.sum(axis=1, keepdims=True), 1e-300)
+        sub_bary[outside] = 0.5 * (clamped + bary[rep[outside]])
     sub_points = np.einsum("mk,mkd->md", sub_bary, sub_corners).reshape(count, SUBSAMPLES, 3)
 
     shading = normal

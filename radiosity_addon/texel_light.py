@@ -26,7 +26,7 @@ from .receivers import Receivers
 from .sampling import VPLSet
 from .scene import Lamp, Scene, Surface
 from .solver import run_blocks
-from .visibility import Visibility
+from .visibility import RAY_OFFSET, Visibility
 
 # Elements within this many spacings of a texel may give it their bounced light.
 INTERPOLATION_RADIUS = 1.5
@@ -202,7 +202,8 @@ def emitter_set(scene: Scene, spacing: float) -> EmitterSet:
     """The scene's emitting faces as polygons for `direct.emitter_irradiance`, each with its mean
     exitance (an emission texture averaged over the face). Beyond MAX_EMITTER_PATCHES faces (an
     emissive sign of many triangles) they are grouped as solve elements are (a cell one spacing wide
-    and the way they face), and each group shoots as one source."""
+    and the way they face), and each group shoots as one source. Points within a ray offset of an
+    emitter's plane are flush with it and get none of its light (`EmitterSet.flush`)."""
     polygons, counts, exitance, sides, centres = [], [], [], [], []
     for surface in scene.surfaces:
         emits, xyz, is_tri, mean = emitting_faces(surface)
@@ -223,7 +224,9 @@ def emitter_set(scene: Scene, spacing: float) -> EmitterSet:
         cell = np.floor((centres[keep] - centres[keep].min(axis=0)) / spacing).astype(np.int64)
         _, group = np.unique(np.column_stack([cell, normal_bin(normal)]), axis=0, return_inverse=True)
         group = group.reshape(-1)
-    return EmitterSet(polygons[keep], counts[keep], exitance[keep], normal, area[keep], sides[keep], group)
+    positions = np.concatenate([s.positions for s in scene.surfaces])
+    flush = RAY_OFFSET * float(np.linalg.norm(positions.max(axis=0) - positions.min(axis=0)))
+    return EmitterSet(polygons[keep], counts[keep], exitance[keep], normal, area[keep], sides[keep], group, flush)
 
 
 def emitting_faces(surface: Surface) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
