@@ -233,7 +233,11 @@ def child(spec: dict) -> dict:
         from radiosity_addon import prepare
         from radiosity_addon.orientation import Orientation
 
-        prepare.orient = lambda scene, *a, **k: Orientation([np.zeros(s.patch_count, dtype=bool) for s in scene.surfaces], [0] * len(scene.surfaces), [])
+        def kept(scene, *args, **kwargs):
+            unturned = [np.zeros(s.patch_count, dtype=bool) for s in scene.surfaces]
+            return Orientation(unturned, unturned, unturned, [])
+
+        prepare.orient = kept
     settings = BakeSettings(spacing=spec["spacing"], texel_size=spec["texel_size"], threshold=spec["threshold"])
     tally = RayTally() if spec.get("rays") else None
     if tally is not None:

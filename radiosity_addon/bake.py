@@ -329,11 +329,13 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     tracker.tell(0.35, "effects")
 
     light_colours = np.array([lamp.colour for lamp in scene.lamps if lamp.power > 0] + [scene.sky]).reshape(-1, 3)
-    effects, blockers, shadowing = decide_effects(vpls, tris, settings.visibility, settings.colour, settings.interreflection, light_colours)
-    # A back sheet lies on its faces: it adds nothing to what blocks rays, and a ray must meet the face
-    # itself, whose side tells inside from outside (Visibility.enclosed).
+    # A back sheet lies on its faces: it adds nothing to what blocks rays (nor to what the scene calls
+    # for), and a ray must meet the face itself, whose side tells inside from outside (Visibility.enclosed).
     front = tri_patch < patch_base[baked_surfaces]
-    blockers, shadowing = blockers & front, shadowing & front
+    effects, front_blockers, front_shadowing = decide_effects(vpls, tris[front], settings.visibility, settings.colour,
+                                                              settings.interreflection, light_colours)
+    blockers, shadowing = np.zeros(len(tris), dtype=bool), np.zeros(len(tris), dtype=bool)
+    blockers[front], shadowing[front] = front_blockers, front_shadowing
     convergence = EffectDecision(
         "convergence",
         True,

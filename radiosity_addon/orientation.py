@@ -1,19 +1,34 @@
 """Which side of each face the scene is on, so that inside-out assets and faces with flipped normals
-bake as Cycles renders them: Cycles lights both sides of every face, a lightmap texel holds one.
+bake as Cycles renders them: Cycles lights both sides of every face, a lightmap texel holds one, and
+the renderer shows that one on both sides.
 
-Faces joined by shared edges into one consistently wound sheet are turned together, as Blender's
-Recalculate Normals would: the sheet's faces vote, by area, on which way it faces, so a sheet never
-comes out speckled. Each face looks out from both of its sides with a few probe rays and estimates
-the light arriving on each: lamps and emitting faces by a shadow ray, the sky by the probes that
-escape, one bounce at the probes' hit points. A back that sees clearly more of the scene (its rays
-meet geometry where the front's escape: the inside of an inside-out room, the top of a floor facing
-down) wins if more light arrives there; the underside of a floating plane lit from above sees more
-but gets less, and its front is meant. Where neither side sees more (a block inside a room,
-inside-out or not), a face wound against the faces around it (its front looks at their backs) is
-turned, and failing that a side in the dark loses to a lit one. The rest keep their front, so a
-correctly modelled scene is left as it is; faces lit well on both sides (a wall lit from both
-rooms) keep their front and are reported. Emitting faces that emit from their front only are never
-turned: their side is meant.
+The artist's winding is kept unless it is clearly wrong. Faces are decided by parts, never one by
+one: a part is a connected set of consistently wound faces (winding.py), as Blender's Recalculate
+Normals would turn them together. Each face looks out from both of its sides with a few probe rays
+and estimates the light arriving on each: lamps and emitting faces by a shadow ray, the sky by the
+probes that escape, one bounce at the probes' hit points. A side lying against another face (each
+half of a wall of two faces back to back, the back of an emitter laid on a ceiling: layers.py) is
+closed off by it: it gets no light and emits none.
+
+- A closed part (no open edge: a solid, or a room) keeps its winding, unless no light reaches its
+  front while light reaches the back of most of it (a room modelled as a cube wound outwards with
+  its lamp inside, a solid wound inwards in a lit room): then it is inside out beyond doubt.
+- An open part faces the way its faces vote, each vote weighing the face's area times the light
+  its choice is about (the difference between its two sides), so lit faces decide over faces
+  hidden in the dark (a box top under a plate); where no face's sides differ, by area. A face
+  prefers the side that sees clearly more of the scene (its rays meet geometry where the other's
+  escape: the inside of an inside-out room) if more light arrives there, and its front otherwise
+  (the underside of a floating plane lit from above); where neither side sees more, a side in
+  the dark loses to a lit one, and failing that a face wound against the faces around it (its
+  front looks at their backs) is turned.
+- A sheet lit on both sides (a wall between two lit rooms, a curtain) keeps its front unless its
+  back sees clearly more of the scene and gets more light: the side kept is the one a viewer most
+  likely faces, the artist's front or the inside of a room, and it is reported.
+- A part with a face that emits from its front only keeps its side: that side is meant.
+
+The sides not baked that still matter are marked for back sheets (prepare.back_sheets): a side
+that gets a share of the baked side's light and looks into the scene, and the other side of a
+face emitting from both that looks at something.
 """
 from __future__ import annotations
 
@@ -25,22 +40,25 @@ from .direct import EmitterSet, ReceivingPoints, emitter_irradiance, lamp_irradi
 from .geometry import tangent_frame
 from .scene import Scene, Surface
 from .texel_light import emitting_faces
+from .layers import lying_on
 from .visibility import Visibility
+from .winding import wound_parts
 
 PROBES_PER_SIDE = 12  # cosine-distributed rays from each side of each patch ...
 PROBE_BUDGET = 4_000_000  # ... fewer (down to MIN_PROBES) where patches x 2 sides x probes would pass this
 MIN_PROBES = 4
 SEES_MORE = 0.25  # a side whose rays meet geometry this much more often than the other's is the one
+DARKER = 0.1  # ... failing that, a side lit less than this share of the other loses to it
 AGAINST = 0.6  # ... failing that, a face whose front rays meet this share of backs, and back rays of fronts, is turned
-DARKER = 0.1  # ... failing that, a front side lit less than this share of its back side is turned
 SKY_PROBES = 4  # rays towards the sky from each point whose direct light is estimated
 DECISION_ROUNDS = 3
-WELD = 1e-7  # corners this close, relative to their surface's size, are one vertex for the sheets
+TURN_VOTE = 0.05  # an open part turns when its faces' votes for turning exceed this share of their weight
 EMITTER_WORK = 2e6  # points x emitting faces whose direct light is estimated, at most (the brightest first; ~1 s)
-UNLIT = 1e-3  # ... and one that gets less than this share of it loses to the other side
+UNLIT = 1e-3  # ... and one that gets less than this share of it loses to the other side (and, of the brightest, is dark)
 ENCLOSED = 0.5  # ... if that side's rays meet geometry at least this often
 BOTH_LIT = 0.2  # a face whose darker side still has this share of the other's light is lit on both
 BACK_REFLECTS = 0.05  # ... and from this share on, the side not baked still reflects light into the scene
+ROUNDING = 1e-6  # light estimated below this share of the brightest is rounding error: none
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
@@ -49,11 +67,14 @@ class Orientation:
     """flip: per surface, (P,) which patches to turn; back_lit: per surface, (P,) patches whose
     other side (the one not baked) gets at least BACK_REFLECTS of the baked side's light and looks
     into the scene (SEES_MORE of its rays meet geometry), so that its reflection matters (a sheet
-    open to the light on both sides: a curtain, a lamp shade; not a closed room's outside); notes:
-    one line per object with turned faces or faces lit on both sides."""
+    open to the light on both sides: a curtain, a lamp shade; not a closed room's outside);
+    back_emits: per surface, (P,) patches emitting from both sides whose other side looks at some
+    geometry (its light has somewhere to go); notes: one line per object and decision, naming the
+    faces."""
 
     flip: list[np.ndarray]
     back_lit: list[np.ndarray]
+    back_emits: list[np.ndarray]
     notes: list[str]
 
 
@@ -86,23 +107,25 @@ def _probe_directions(normals: np.ndarray, seed: int, probes: int = PROBES_PER_S
     return (r * np.cos(phi))[..., None] * u[:, None] + (r * np.sin(phi))[..., None] * v[:, None] + z[..., None] * normals[:, None]
 
 
-def _emitting_faces(scene: Scene, faces: list[tuple], points: int) -> EmitterSet:
-    """The scene's emitting patches (`faces`: texel_light.emitting_faces of each surface) as polygons
-    (luminance of their mean exitance, both sides where they emit so), the brightest first and at
-    most as many as keep points x emitters under EMITTER_WORK."""
+def _emitting_faces(faces: list[tuple], first: np.ndarray, sides_emitting: np.ndarray, points: int, flush: float) -> EmitterSet:
+    """The scene's emitting patches (`faces`: texel_light.emitting_faces of each surface, whose
+    patches are numbered from `first`) as polygons (luminance of their mean exitance, both sides
+    where `sides_emitting` says so; points within `flush` of one's plane get none of its light), the
+    brightest first and at most as many as keep points x emitters under EMITTER_WORK."""
     polygons, counts, exitance, sides = [], [], [], []
-    for surface, (emits, xyz, tri, mean) in zip(scene.surfaces, faces):
+    for start, (emits, xyz, tri, mean) in zip(first, faces):
         polygons.append(xyz)
         counts.append(np.where(tri, 3, 4))
         exitance.append(mean @ LUMINANCE)
-        sides.append(np.full(len(emits), surface.emission_sides))
+        sides.append(sides_emitting[start + emits])
     polygons, counts, exitance, sides = (np.concatenate(x) for x in (polygons, counts, exitance, sides))
     vector = 0.5 * np.cross(polygons[:, 2] - polygons[:, 0], polygons[:, 3] - polygons[:, 1])
     area = np.linalg.norm(vector, axis=1)
     keep = np.argsort(-exitance * area)[: max(1, int(EMITTER_WORK // max(points, 1)))]
     keep = keep[area[keep] > 0]
     normal = vector[keep] / area[keep, None]
-    return EmitterSet(polygons[keep], counts[keep], np.repeat(exitance[keep, None], 3, axis=1), normal, area[keep], sides[keep])
+    return EmitterSet(polygons[keep], counts[keep], np.repeat(exitance[keep, None], 3, axis=1), normal, area[keep], sides[keep],
+                      flush=flush)
 
 
 def _direct(lamps: list, sky: float, emitters: EmitterSet, at: ReceivingPoints, visibility: Visibility, seed: int) -> np.ndarray:
@@ -134,11 +157,19 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         exitance[start + emitting] = mean @ LUMINANCE
     sides_emitting = np.concatenate([np.full(s.patch_count, s.emission_sides) for s in scene.surfaces])
     live = area > 0
+    # A side lying against another face is closed off by it (layers.py): the back of each half of a
+    # wall of two faces back to back, the back of an emitter laid on a face turned its way (the
+    # emitter lies in front of it, as the bake shares their area), which emits nothing there.
+    tris, _, _ = scene.triangles()
+    under, same_way = lying_on(tris, patch_of_triangle, centre, normal, visibility.diagonal)
+    two_sided = (exitance > 0) & (sides_emitting == 2)
+    covered = (under >= 0) & (~same_way | (two_sided & (exitance[np.maximum(under, 0)] <= 0)))
+    sides_emitting = np.where(covered, 1, sides_emitting)
     rows = np.flatnonzero(live)
     sky = float(scene.sky @ LUMINANCE)
     lamps = [lamp for lamp in scene.lamps if lamp.power > 0]
     probes = int(np.clip(PROBE_BUDGET // max(2 * len(rows), 1), MIN_PROBES, PROBES_PER_SIDE))
-    emitters = _emitting_faces(scene, faces, (1 + probes) * 2 * len(rows))
+    emitters = _emitting_faces(faces, first, sides_emitting, (1 + probes) * 2 * len(rows), visibility.offset * visibility.diagonal)
     emits = np.stack([exitance, np.where(sides_emitting == 2, exitance, 0.0)])
     seen = np.zeros((2, count))  # share of each side's rays that meet geometry
     met = np.full((2, count, probes), -1, dtype=np.int64)  # the patch each ray meets
@@ -159,16 +190,39 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         target = patch_of_triangle[prim[which]]
         target_side = np.where(front[which], 0, 1)
         outward = np.where(front[which], 1.0, -1.0)[:, None] * normal[target]
-        points = origins[which] + distance[which, None] * directions[which]
+        # Each hit point taken a ray offset off its face, on the side the ray came from: a coplanar
+        # emitter lights neither side of the plane it lies in.
+        points = origins[which] + distance[which, None] * directions[which] + visibility.offset * visibility.diagonal * outward
         bounce = np.zeros(len(prim))
         bounce[which] = emits[target_side, target] + albedo[target] * _direct(lamps, sky, emitters, ReceivingPoints.at(points, outward), visibility, seed + 2)
         light[side, rows] = own + bounce.reshape(-1, probes).mean(axis=1)
+    # A covered back meets the face it lies on and gets no light; light below rounding is none.
+    seen[1, covered], light[1, covered], met[1, covered] = 1.0, 0.0, -1
+    light[light < ROUNDING * light.max(initial=0.0)] = 0.0
     front_light, back_light = light
     sees_back = seen[1] - seen[0] > SEES_MORE
     sees_front = seen[0] - seen[1] > SEES_MORE
     neither = ~sees_back & ~sees_front
-    fixed = (exitance > 0) & (sides_emitting == 1)
     hit = met >= 0
+    parts = [wound_parts(surface) for surface in scene.surfaces]
+    part_first = np.cumsum([0] + [len(p) for p in parts])
+    part = np.concatenate([start + p.part for start, p in zip(part_first, parts)])
+    closed = np.concatenate([p.closed for p in parts])
+    parts_count = len(closed)
+
+    def per_part(values: np.ndarray) -> np.ndarray:
+        return np.bincount(part, weights=values, minlength=parts_count)
+
+    part_area = per_part(np.where(live, area, 0.0))
+    # A part with a face that emits from its front only keeps its side: that side is meant.
+    kept = per_part(((exitance > 0) & (sides_emitting == 1)).astype(float)) > 0
+    # A closed part keeps its winding unless it is inside out beyond doubt: no light reaches its
+    # front while light reaches the back of most of it (a solid wound inwards standing in a lit
+    # room, a room modelled as a cube wound outwards with its lamp inside).
+    front_total, back_total = per_part(area * front_light), per_part(area * back_light)
+    back_reached = per_part(np.where(live & (back_light > 0), area, 0.0))
+    brightest = light.max(initial=0.0)
+    inside_out = closed & ~kept & (back_total > 0) & (front_total <= UNLIT * back_total) & (back_reached > 0.5 * part_area)
 
     def decide(turned: np.ndarray) -> np.ndarray:
         """Which patches to turn, given which the faces around them are turned (as the rays meet them)."""
@@ -176,28 +230,34 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         # inside-out room; not the underside of a floating plane lit from above, whose front is
         # meant). A front that sees more keeps its side unless next to no light (UNLIT) arrives there
         # while the back is lit and itself looks into the scene (ENCLOSED: an inside-out block in a
-        # lit room, not a closed room lit from the open outside). Where neither side sees more: a
-        # face whose front looks at the backs of the faces around it while its back looks at their
-        # fronts is wound against them (one flipped face of a box); failing that, a side in the dark
-        # loses to a lit one.
+        # lit room, not a closed room lit from the open outside). Where neither side sees more, a
+        # side in the dark (DARKER) loses to a lit one; failing that, a face whose front looks at
+        # the backs of the faces around it while its back looks at their fronts is wound against
+        # them (one flipped face of a box).
         front_now = met_front ^ turned[np.maximum(met, 0)]
         met_back = (hit & ~front_now).mean(axis=2)
         against = (met_back[0] > AGAINST) & (seen[1] - met_back[1] > AGAINST)
         along = (met_back[1] > AGAINST) & (seen[0] - met_back[0] > AGAINST)
         dark_front = front_light <= UNLIT * back_light
+        darker_front, darker_back = front_light < DARKER * back_light, back_light < DARKER * front_light
         prefer_back = ((sees_back & (back_light > front_light)) | (sees_front & dark_front & (back_light > 0) & (seen[1] > ENCLOSED))
-                       | (neither & against) | (neither & ~along & (front_light < DARKER * back_light)))
+                       | (neither & (darker_front | (~darker_back & against))))
         prefer_front = ((sees_front & ~(dark_front & (seen[1] > ENCLOSED)) & (front_light > 0)) | (sees_back & (front_light >= back_light) & (front_light > 0))
-                        | (neither & along) | (neither & ~against & (back_light < DARKER * front_light)))
-        vote = np.where(live, area * (prefer_back.astype(float) - prefer_front), 0.0)
-        flip = np.zeros(count, dtype=bool)
-        for index, surface in enumerate(scene.surfaces):
-            mine = slice(first[index], first[index + 1])
-            flip[mine] = _sheet_flips(surface, vote[mine], area[mine])
-        return flip & ~fixed
+                        | (neither & (darker_back | (~darker_front & along))))
+        # An open part faces the way its faces' votes say (by more than TURN_VOTE of their weight),
+        # each face's vote weighing its area times the light the choice is about (the difference
+        # between its sides): a face lit on its front outvotes faces hidden in the dark, which
+        # decide only where no face's sides differ by UNLIT of the brightest light (then by area).
+        wish = np.where(live, prefer_back.astype(float) - prefer_front, 0.0)
+        weight = area * np.abs(front_light - back_light)
+        lit_votes, lit_weight = per_part(weight * wish), per_part(weight)
+        by_light = lit_weight > UNLIT * brightest * part_area
+        votes = np.where(by_light, lit_votes, per_part(area * wish))
+        turn = np.where(closed, inside_out, (votes > TURN_VOTE * np.where(by_light, lit_weight, part_area)) & ~kept)
+        return turn[part]
 
-    # Which way the faces around a face are wound matters to it, so decide twice: the second time
-    # with the first decision's turns (an inside-out room is turned first, then what stands in it).
+    # Which way the faces around a face are wound matters to it, so decide again with the turns so
+    # far (an inside-out room is turned first, then what stands in it).
     flip = np.zeros(count, dtype=bool)
     for _ in range(DECISION_ROUNDS):
         flip = decide(flip)
@@ -206,77 +266,34 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     baked_side = np.where(flip, back_light, front_light)
     other_side = np.where(flip, front_light, back_light)
     other_seen = np.where(flip, seen[0], seen[1])
-    back_lit = live & (other_side >= BACK_REFLECTS * baked_side) & (other_side > 0) & (other_seen >= SEES_MORE)
-    flips, backs, notes = [], [], []
+    back_lit = (live & (other_side >= BACK_REFLECTS * baked_side) & (other_side > UNLIT * brightest)
+                & (other_seen >= SEES_MORE))
+    # A face emitting from both sides shoots from its other side too where that side looks at something.
+    back_emits = live & (exitance > 0) & (sides_emitting == 2) & (other_seen > 0)
+    flips, backs, emitting_backs, notes = [], [], [], []
     for index, surface in enumerate(scene.surfaces):
         mine = slice(first[index], first[index + 1])
         flips.append(flip[mine].copy())
         backs.append(back_lit[mine].copy())
-        turned, lit_both = int(flip[mine].sum()), int(both[mine].sum())
-        if turned:
-            notes.append(f"object '{surface.name}': {turned} of {surface.patch_count} faces face away from the scene; "
-                         "baked on the side the scene is on, as Cycles lights it")
-        if lit_both:
-            notes.append(f"object '{surface.name}': {lit_both} faces are lit on both sides; a lightmap holds one side, "
-                         "the one that sees the scene was baked (both sides reflect light)")
-    return Orientation(flips, backs, notes)
+        emitting_backs.append(back_emits[mine].copy())
+        turned_closed = flip[mine] & closed[part[mine]]
+        if turned_closed.any():
+            notes.append(f"object '{surface.name}': {_faces(surface, turned_closed)} turned: a closed part wound inside out "
+                         "(no light reaches its front, light reaches its back)")
+        if (flip[mine] & ~turned_closed).any():
+            notes.append(f"object '{surface.name}': {_faces(surface, flip[mine] & ~turned_closed)} turned: they face away "
+                         "from the scene; baked on the side the scene is on, as Cycles lights it")
+        if both[mine].any():
+            notes.append(f"object '{surface.name}': {_faces(surface, both[mine])} lit on both sides; the lightmap holds the "
+                         "side baked (the one that sees more of the scene, else the front), and both sides show it")
+    return Orientation(flips, backs, emitting_backs, notes)
 
 
-def _sheets(surface: Surface) -> tuple[np.ndarray, np.ndarray]:
-    """Consistently wound sheets: (P,) a sheet label per patch and (P,) whether the patch is wound
-    against its sheet's reference. Two patches sharing an edge (used by exactly those two; corners
-    within WELD of the surface's size are one) belong to one sheet, wound alike if they run along it in opposite directions. A sheet that cannot be
-    wound consistently (a Moebius strip) leaves each of its patches a sheet of its own."""
-    # Corners at one place are one vertex (imported meshes split vertices along UV seams and hard edges).
-    extent = float(np.ptp(surface.positions, axis=0).max()) if len(surface.positions) else 1.0
-    _, welded = np.unique(np.rint(surface.positions / (WELD * max(extent, 1e-300))), axis=0, return_inverse=True)
-    welded = welded.reshape(-1)
-    corners = np.where(surface.patch_corners >= 0, welded[np.maximum(surface.patch_corners, 0)], -1)
-    count = len(corners)
-    size = np.where(corners[:, 3] >= 0, 4, 3)
-    slot = np.arange(4)
-    start = corners
-    end = np.where(slot[None, :] + 1 < size[:, None], np.roll(corners, -1, axis=1), corners[:, :1])
-    live = slot[None, :] < size[:, None]
-    face = np.repeat(np.arange(count), 4).reshape(count, 4)[live]
-    a, b = start[live], end[live]
-    forward = a < b
-    key = np.where(forward, a, b) * (int(welded.max()) + 2) + np.where(forward, b, a)
-    order = np.argsort(key, kind="stable")
-    key, face, forward = key[order], face[order], forward[order]
-    _, first, uses = np.unique(key, return_index=True, return_counts=True)
-    pair = first[uses == 2]
-    f, g = face[pair], face[pair + 1]
-    alike = forward[pair] != forward[pair + 1]
-    # Nodes (patch, 0) and (patch, 1): a patch as wound, and turned.
-    link = np.concatenate([np.stack([2 * f, 2 * g + ~alike], axis=1), np.stack([2 * f + 1, 2 * g + alike], axis=1)])
-    label = np.arange(2 * count)
-    while len(link):
-        lowest = np.minimum(label[link[:, 0]], label[link[:, 1]])
-        updated = label.copy()
-        np.minimum.at(updated, link[:, 0], lowest)
-        np.minimum.at(updated, link[:, 1], lowest)
-        updated = updated[updated]
-        if np.array_equal(updated, label):
-            break
-        label = updated
-    as_wound, turned = label[0::2], label[1::2]
-    orientable = as_wound != turned
-    sheet = np.where(orientable, np.minimum(as_wound, turned), 2 * count + np.arange(count))
-    against = orientable & (turned < as_wound)
-    return sheet, against
-
-
-def _sheet_flips(surface: Surface, vote: np.ndarray, area: np.ndarray) -> np.ndarray:
-    """(P,) which patches to turn: each sheet (`_sheets`) faces the way its patches' area-weighted
-    votes (positive: turn this patch) say, or, when they are split within a twentieth of its area,
-    the way most of its area already faces."""
-    sheet, against = _sheets(surface)
-    _, sheet = np.unique(sheet, return_inverse=True)
-    sheet = sheet.reshape(-1)
-    sign = np.where(against, -1.0, 1.0)  # a vote for turning a patch wound against its sheet keeps the sheet
-    votes = np.bincount(sheet, weights=vote * sign)
-    total = np.bincount(sheet, weights=area)
-    wound_against = np.bincount(sheet, weights=area * against)
-    turn_sheet = np.where(np.abs(votes) > 0.05 * total, votes > 0, wound_against > 0.5 * total)
-    return turn_sheet[sheet] != against
+def _faces(surface: Surface, which: np.ndarray, shown: int = 8) -> str:
+    """The caller's faces of `which` patches, as 'faces 3-7, 12 (6 of 40)': the first `shown` runs."""
+    faces = np.unique(surface.patch_source[which])
+    total = len(np.unique(surface.patch_source))
+    runs = np.split(faces, np.flatnonzero(np.diff(faces) != 1) + 1)
+    text = ", ".join(f"{r[0]}" if len(r) == 1 else f"{r[0]}-{r[-1]}" for r in runs[:shown])
+    more = ", ..." if len(runs) > shown else ""
+    return f"{'face' if len(faces) == 1 else 'faces'} {text}{more} ({len(faces)} of {total})"

@@ -26,12 +26,14 @@ REVERSED = {4: np.array([0, 3, 2, 1]), 3: np.array([0, 2, 1, 3])}
 class Prepared:
     """The scene to bake; order[s] (P, 4): corner slot k of patch p of surface s is the caller's
     slot order[s][p, k]; centre: what was subtracted from every position; back_lit[s] (P,): patches
-    whose side not baked reflects light too (`back_sheets`)."""
+    whose side not baked reflects light too, back_emits[s] (P,): patches whose side not baked emits
+    towards something (`back_sheets`)."""
 
     scene: Scene
     order: list[np.ndarray]
     centre: np.ndarray
     back_lit: list[np.ndarray]
+    back_emits: list[np.ndarray]
 
     def caller_uv(self, index: int, uv: np.ndarray) -> np.ndarray:
         """(P, 4, 2) per-corner values of surface `index` back in the caller's corner order."""
@@ -116,17 +118,18 @@ def prepare(scene: Scene) -> tuple[Prepared, list[str], Visibility]:
     tracer = Visibility(tris, triangle_patch=tri_patch)
     orientation = orient(scene, tracer, tri_patch)
     scene, orders = turned(scene, orders, orientation.flip)
-    return Prepared(scene, orders, centre, orientation.back_lit), orientation.notes, tracer
+    return Prepared(scene, orders, centre, orientation.back_lit, orientation.back_emits), orientation.notes, tracer
 
 
 def back_sheets(prepared: Prepared, emit: bool) -> list[Surface]:
     """For each surface with back-lit patches, those patches turned over as a surface that lights
     and shadows the rest but gets no lightmap: Cycles reflects light off both sides of every face.
     When `emit` (a solve that shoots the emitters' light itself, rather than lighting texels
-    directly from both sides), a two-sided emitter's faces are all turned over too, and emit."""
+    directly from both sides), the faces of a two-sided emitter whose other side looks at something
+    are turned over too, and emit."""
     sheets = []
-    for surface, lit in zip(prepared.scene.surfaces, prepared.back_lit):
-        emits = (surface.emission.max(axis=1) > 0) & (surface.emission_sides == 2) & emit
+    for surface, lit, emitting in zip(prepared.scene.surfaces, prepared.back_lit, prepared.back_emits):
+        emits = emitting & emit
         which = lit | emits
         if not which.any():
             continue

@@ -257,9 +257,6 @@ def test_an_emission_map_black_on_most_faces_lights_only_where_it_glows():
     np.testing.assert_allclose(emitters.normal, [[0, 0, 1]], atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "orientation turns the five dark faces of a closed box inside out when one face glows (front only "
-    "or both sides); a box whose faces all glow, or none, keeps its windings"))
 def test_a_closed_box_with_one_glowing_face_keeps_its_windings():
     """The box is lit from outside by the lamp and its top glows upward: every face's outside is
     where the light is, so orientation turns nothing."""
