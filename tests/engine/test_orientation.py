@@ -246,19 +246,20 @@ def test_a_panel_within_a_ray_offset_of_the_ceiling_lights_as_a_flush_one(sign):
 
 
 def test_a_lit_face_outvotes_the_faces_of_its_part_hidden_under_a_plate():
-    """A pedestal (a box 0.4 x 0.4 x 0.2 on stilts) whose top (0.16 m^2) and front (0.08 m^2) are one
-    consistently wound part, facing up and out, its other faces another object; a plate lies 1 cm
-    above the top, facing up, so the top's front looks at the plate's back (as if wound against it)
-    and the top is dark on both sides; a lamp in front, above the plate. The front is lit where it
-    faces and dark behind: its light decides, the faces in the dark outvoted whatever their area, and
-    the part keeps its winding. (By area alone, the top's vote turned the part and the lit front baked
-    black, as a box in the Viking room did.)"""
+    """A low box (0.6 x 0.6 x 0.1) standing on a floor, without a bottom, whose top (0.36 m^2) and
+    front (0.06 m^2) are one consistently wound part, facing up and out, its other sides another
+    object; a plate lies 1 cm above the top, facing up, so the top's front looks at the plate's back
+    and its back at the floor's front (as if wound against them), and the top is dark on both sides;
+    a lamp in front, above the plate. The front is lit where it faces and dark behind: its light
+    decides, the faces in the dark outvoted whatever their area, and the part keeps its winding. (By
+    area alone, the top's vote turned the part and the lit front baked black, as a box in the Viking
+    room did.)"""
     floor = soup("floor", [[[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]]])
-    box = scenes.box_faces((-0.2, -0.2, 0.2), (0.2, 0.2, 0.4), inward=False)  # -x, +x, -y, +y, bottom, top
+    box = scenes.box_faces((-0.3, -0.3, 0.0), (0.3, 0.3, 0.1), inward=False)  # -x, +x, -y, +y, bottom, top
     pedestal = soup("pedestal", [box[5], box[1]])
-    body = soup("body", [box[0], box[2], box[3], box[4]])
-    plate = soup("plate", [[[-0.3, -0.3, 0.41], [0.3, -0.3, 0.41], [0.3, 0.3, 0.41], [-0.3, 0.3, 0.41]]])
-    scene = Scene([floor, pedestal, body, plate], [Lamp("bulb", "point", power=20.0, position=(1.5, 0.1, 0.8))])
+    sides = soup("sides", [box[0], box[2], box[3]])
+    plate = soup("plate", [[[-0.4, -0.4, 0.11], [0.4, -0.4, 0.11], [0.4, 0.4, 0.11], [-0.4, 0.4, 0.11]]])
+    scene = Scene([floor, pedestal, sides, plate], [Lamp("bulb", "point", power=20.0, position=(1.5, 0.1, 0.8))])
     assert len(wound_parts(pedestal)) == 1
     result = bake(scene, BakeSettings(spacing=0.05))
     assert not any("'pedestal'" in note and " turned" in note for note in result.report.notes), result.report.notes
