@@ -81,16 +81,22 @@ def polygon_centroid_3d(poly: np.ndarray) -> np.ndarray:
 
 
 def connected_components(count: int, links: np.ndarray) -> np.ndarray:
-    """(count,) a component label per node (the lowest node index in it) of the undirected graph
-    whose edges are the rows of `links` (E, 2): label propagation with pointer jumping."""
+    """(count,) the connected components of `count` nodes joined by (L, 2) links, numbered 0..K-1:
+    each node hooks onto the smallest label among its links, and the labels are then followed to
+    their roots (pointer jumping), until nothing changes."""
     label = np.arange(count)
+    links = np.asarray(links, dtype=np.int64).reshape(-1, 2)
     while len(links):
-        lowest = np.minimum(label[links[:, 0]], label[links[:, 1]])
-        updated = label.copy()
-        np.minimum.at(updated, links[:, 0], lowest)
-        np.minimum.at(updated, links[:, 1], lowest)
-        updated = updated[updated]
-        if np.array_equal(updated, label):
+        low, high = label[links[:, 0]], label[links[:, 1]]
+        differ = low != high
+        if not differ.any():
             break
-        label = updated
-    return label
+        links = links[differ]
+        low, high = np.minimum(low[differ], high[differ]), np.maximum(low[differ], high[differ])
+        np.minimum.at(label, high, low)  # roots hook onto smaller roots
+        while True:
+            jumped = label[label]
+            if np.array_equal(jumped, label):
+                break
+            label = jumped
+    return np.unique(label, return_inverse=True)[1].reshape(-1)

@@ -18,6 +18,7 @@ from .lightmap import cover_texels, uv_charts
 from .materials import vpl_colours
 from .scene import Surface
 
+
 @dataclass
 class Receivers:
     """Receiver points of the lightmap texels, float64, one row per texel.
