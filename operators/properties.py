@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
-
-from dataclasses import dataclass
 
 from ..radiosity_addon.estimates import PRESETS, SceneStats, Throughput, preset
 from ..radiosity_addon.settings import BakeInputError, BakeSettings
