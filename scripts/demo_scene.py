@@ -1,6 +1,8 @@
-"""The built-in demo scene (a Cornell-like box with two blocks) and small scene-building helpers.
+"""The built-in demo scene (a Cornell-like box with two blocks), the furniture blockout (a table and
+a chair under a low sun), and small scene-building helpers.
 
-Used by scripts/bake.py when no .blend is given, and by the Blender tests.
+The demo is what scripts/bake.py bakes when no .blend is given; both serve the Blender tests and the
+benchmarks.
 """
 from __future__ import annotations
 
@@ -113,6 +115,76 @@ def build_demo_scene(light_strength: float = 40.0) -> bpy.types.Scene:
     if background is not None:
         background.inputs["Strength"].default_value = 0.0
     scene.render.resolution_x = scene.render.resolution_y = 512
+    scene.render.resolution_percentage = 100
+    scene.view_settings.view_transform = "Standard"
+    return scene
+
+
+FURNITURE_WALL_Y = 3.5  # the wall's plane; the floor spans x in [-5, 5], y in [-3.5, 3.5]
+
+
+def _light_object(name: str, kind: str, location, direction, **settings) -> bpy.types.Object:
+    """A lamp pointing along `direction` (lights shine along their local -Z); `settings` that this
+    Blender's lights lack (4.2 has no Normalize) are left out."""
+    light = bpy.data.lights.new(name, kind)
+    for key, value in settings.items():
+        if hasattr(light, key):
+            setattr(light, key, value)
+    obj = bpy.data.objects.new(name, light)
+    obj.location = location
+    obj.rotation_euler = (-Vector(direction)).to_track_quat("Z", "Y").to_euler()
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def build_furniture_scene() -> bpy.types.Scene:
+    """A furniture blockout in metres: a 10 x 7 m floor by a 10 x 3 m wall, a table (1.6 x 0.9 m top
+    at 0.77 m on four 6 cm legs) and a chair (four 4 cm legs, a back) on the floor, about 104 m^2 of
+    surface. A low sun (20 degrees up, half a degree wide) casts the legs' long, sharp shadows across
+    the floor and up the wall; a 1.2 x 0.6 m softbox (an area lamp) hangs 1.2 m over the table; the
+    sky is dim. Every material is a Principled BSDF of roughness 1. The camera looks at the table
+    from the front, above; the frame holds only floor, wall and furniture."""
+    scene = bpy.context.scene
+    clear_scene(scene)
+    floor = principled_material("Floor", (0.45, 0.36, 0.27))
+    wall = principled_material("Wall", (0.75, 0.74, 0.7))
+    wood = principled_material("Table Wood", (0.55, 0.38, 0.22))
+    paint = principled_material("Chair Paint", (0.25, 0.35, 0.6))
+    y = FURNITURE_WALL_Y
+    quad_object("Floor", [(-5, -y, 0), (5, -y, 0), (5, y, 0), (-5, y, 0)], floor)
+    quad_object("Wall", [(-5, y, 0), (5, y, 0), (5, y, 3), (-5, y, 3)], wall)
+    cx, cy = 0.0, 1.0  # the table's centre on the floor
+    box_object("Table Top", (1.6, 0.9, 0.05), (cx, cy, 0.745), 0.0, wood)
+    for i, (dx, dy) in enumerate(((-0.72, -0.37), (0.72, -0.37), (-0.72, 0.37), (0.72, 0.37))):
+        box_object(f"Table Leg {i}", (0.06, 0.06, 0.72), (cx + dx, cy + dy, 0.36), 0.0, wood)
+    sx, sy, turn = 1.25, 0.2, -25.0  # the chair, pulled out from the table's right end and turned
+    rotation = Euler((0.0, 0.0, math.radians(turn))).to_matrix()
+    centre = Vector((sx, sy, 0.0))
+    box_object("Chair Seat", (0.42, 0.42, 0.04), centre + Vector((0, 0, 0.45)), turn, paint)
+    for i, (dx, dy) in enumerate(((-0.18, -0.18), (0.18, -0.18), (-0.18, 0.18), (0.18, 0.18))):
+        box_object(f"Chair Leg {i}", (0.04, 0.04, 0.43), centre + rotation @ Vector((dx, dy, 0.215)), turn, paint)
+    box_object("Chair Back", (0.42, 0.04, 0.45), centre + rotation @ Vector((0, 0.19, 0.695)), turn, paint)
+
+    sun_direction = Vector((0.45, 0.75, -math.tan(math.radians(20.0)) * math.hypot(0.45, 0.75)))
+    _light_object("Low Sun", "SUN", (0, 0, 5), sun_direction, energy=5.0, angle=math.radians(0.5))
+    _light_object("Softbox", "AREA", (cx, cy, 2.0), (0, 0, -1), energy=12.0, shape="RECTANGLE",
+                  size=1.2, size_y=0.6)
+
+    world = scene.world or bpy.data.worlds.new("World")
+    scene.world = world
+    if world.node_tree is None:  # Blender < 5.0
+        world.use_nodes = True
+    background = world.node_tree.nodes.get("Background")
+    background.inputs["Color"].default_value = (0.05, 0.06, 0.08, 1.0)
+    background.inputs["Strength"].default_value = 1.0
+
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    camera.data.lens = 32.0
+    camera.location = (0.6, -3.0, 2.1)
+    camera.rotation_euler = (Vector((0.2, 1.4, 0.35)) - camera.location).to_track_quat("-Z", "Y").to_euler()
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    scene.render.resolution_x, scene.render.resolution_y = 480, 300
     scene.render.resolution_percentage = 100
     scene.view_settings.view_transform = "Standard"
     return scene
