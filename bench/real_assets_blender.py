@@ -196,9 +196,9 @@ def _light(scene, setting: dict) -> None:
     scene.world = world
 
 
-def stage_setup(path: str, work: Path) -> dict:
-    """Import (or build), light, frame, save work/asset.blend, read it with the extension, and pickle
-    the engine Scene with what the panel computes (its area and diagonal)."""
+def set_up(path: str) -> dict:
+    """A new file holding the asset (imported, or the room built), a grey diffuse material on meshes
+    without one, its sun, sky and camera; returns its setting (SETUPS)."""
     name = asset_key(path)
     setting = SETUPS.get(name, SETUPS["helmet"])
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -214,6 +214,13 @@ def stage_setup(path: str, work: Path) -> dict:
             obj.data.materials.append(grey)
     _light(scene, setting)
     _camera(scene, *setting["camera"])
+    return setting
+
+
+def stage_setup(path: str, work: Path) -> dict:
+    """Set the asset up, save work/asset.blend, read it with the extension, and pickle the engine
+    Scene with what the panel computes (its area and diagonal)."""
+    set_up(path)
     _, scene_io, _ = _extension()
     start = time.perf_counter()
     read = scene_io.read_scene(bpy.context)

@@ -1,0 +1,230 @@
+"""Real assets rendered through their lightmaps against Cycles path tracing, per pixel: the figure an
+artist sees. One command:
+
+    .venv/bin/python bench/real_assets_render.py [ASSET...] [--texel-size S] [--samples N] [--size WxH]
+
+ASSET is a glTF file (imported with Blender's own importer), `room` (the furnished room of
+bench/real_assets_blender.py) or `furniture` (the furniture blockout of scripts/demo_scene.py);
+without any, the two built here. The public assets stay out of git (under /work/assets/ here):
+`sponza_s_lod4.glb` from nakamura196/3d-progressive-loading-react and
+`DamagedHelmet/glTF-Binary/DamagedHelmet.glb` from vilbeyli/VQModels. Each glTF asset gets the sun,
+sky and camera of bench/real_assets.py's SETUPS; meshes without a material get a grey one.
+
+Each asset runs in its own process: set up, baked by the sidebar's operator at the default preset
+(Draft for Sponza, whose Medium bake takes minutes), or, with --texel-size, through the engine with
+BakeSettings(texel_size=S) and the preset's spacing and threshold (the setting is the engine's; no
+preset sets it yet). Then bench/render_compare.py renders it through its lightmaps and Cycles
+renders the scene from the same camera (two seeds, bounce limits and clamps lifted):
+- diffuse only (both with every Principled BSDF made diffuse by the bake's albedo rule): the pixel
+  RMSE over the reference mean, the mean ratio, the share of pixels more than 25% off and the RMSE
+  over the shadow-edge and contact pixels, with Cycles' own noise on the same figures;
+- whole materials (the bake's materials as a user gets them, specular response included, against
+  the scene as shaded): the same figures, for how a metal asset looks after a bake.
+A side-by-side picture with the error map per asset and mode goes to docs/real_assets_render_<asset>.png
+(`_whole` for whole materials); the figures to bench/results/real_assets_render.json (stamped with the
+commit, the date and the command). With --texel-size or --out the pictures and JSON go to --out
+(default out/real-assets-render/), never docs/.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+for path in (ROOT, ROOT / "bench", ROOT / "scripts"):
+    if str(path) not in sys.path:
+        sys.path.insert(0, str(path))
+
+from real_assets import asset_key  # noqa: E402
+
+DOCS = ROOT / "docs"
+RESULTS = ROOT / "bench" / "results"
+SCRATCH = ROOT / "out" / "real-assets-render"  # out/ is git-ignored
+BUILT = ("room", "furniture")
+PRESET = {"sponza": "DRAFT"}  # every other asset: the sidebar's default preset
+
+
+def log(message: str) -> None:
+    print(message, flush=True)
+
+
+# ---------------------------------------------------------------- one asset, in its own process
+
+
+def _bake(preset: str, texel_size: float | None) -> dict:
+    import bpy
+
+    import bake_worker
+
+    extension = bake_worker.load_extension()
+    scene, view_layer = bpy.context.scene, bpy.context.view_layer
+    props = scene.radiosity
+    props.quality = preset
+    view_layer.update()
+    start = time.perf_counter()
+    if texel_size is None:
+        assert bpy.ops.radiosity.bake() == {"FINISHED"}
+        report = extension.operators.bake.last_report(scene)
+    else:
+        from dataclasses import replace
+
+        read = extension.operators.scene_io.read_scene(bpy.context)
+        settings = replace(props.to_settings(view_layer), texel_size=texel_size)
+        result = extension.radiosity_addon.bake.bake(read.scene, settings)
+        extension.operators.result_io.write_result(scene, read, result, store=settings.store)
+        report = result.report.to_dict()
+    seconds = time.perf_counter() - start
+    spacing, threshold = props.effective_spacing_and_threshold(view_layer)
+    return {"preset": preset, "spacing": spacing, "threshold": threshold, "texel_size": texel_size,
+            "elements": report.get("vpl_count"), "texels": report.get("texel_count") or report.get("vpl_count"),
+            "bake_seconds": seconds}
+
+
+def measure(asset: str, cfg: argparse.Namespace, out: Path) -> dict:
+    import bpy
+
+    from render_compare import compare_renders, side_by_side
+
+    key = asset_key(asset)
+    if key == "furniture":
+        from demo_scene import build_furniture_scene
+
+        bpy.ops.wm.read_homefile(use_empty=True)
+        build_furniture_scene()
+    else:
+        from real_assets_blender import set_up
+
+        set_up(asset)
+    bake = _bake(PRESET.get(key, cfg.preset), cfg.texel_size)
+    log(f"  {key}: baked at {bake['preset'].title()} in {bake['bake_seconds']:.1f} s, {bake['texels']:,} texels")
+    entry = {"asset": key, "path": asset if key not in BUILT else None, **bake, "modes": {}}
+    what = f"{bake['preset'].title()}" + (f", texels {cfg.texel_size:g}" if cfg.texel_size else "")
+    for whole in (False, True):
+        mode = "whole_materials" if whole else "diffuse_only"
+        result = compare_renders(bpy.context.scene, cfg.samples, ours_samples=cfg.ours_samples, size=cfg.size,
+                                 whole_materials=whole)
+        picture = out / f"real_assets_render_{key}{'_whole' if whole else ''}.png"
+        kind = "whole materials" if whole else "diffuse only (albedo rule)"
+        side_by_side(result, str(picture), title=f"{key}: {what}; {kind}")
+        entry["modes"][mode] = dict(result.figures, picture=str(picture.relative_to(ROOT)) if picture.is_relative_to(ROOT)
+                                    else str(picture))
+        f = result.figures
+        log(f"  {key} {mode}: RMSE {f['rmse']:.1%}, mean {f['mean_ratio']:.3f}, {f['off_share']:.1%} > 25% off, "
+            f"edges {f['edge_rmse']:.1%} ({f['edge_share']:.1%} of pixels); Cycles' noise {f['noise']['rmse']:.1%}, "
+            f"edges {f['noise']['edge_rmse']:.1%}; renders {f['seconds']['cycles']:.0f} s a seed")
+    return entry
+
+
+def main_one(args: argparse.Namespace) -> int:
+    try:
+        entry = measure(args.one, args, args.out)
+    finally:
+        import bake_worker
+
+        for module in bake_worker._registered:
+            module.unregister()
+    print("RESULT " + json.dumps(entry, default=float), flush=True)
+    return 0
+
+
+# ---------------------------------------------------------------- the benchmark
+
+
+def _git(*args: str) -> str:
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def run_one(asset: str, argv: list[str], log_path: Path) -> dict:
+    """The asset measured in a child process (a fresh Blender each)."""
+    with log_path.open("a") as handle:
+        child = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--one", asset, *argv],
+                               stdout=subprocess.PIPE, stderr=handle, text=True)
+        handle.write(child.stdout)
+    lines = [line for line in child.stdout.splitlines() if line.startswith("RESULT ")]
+    for line in child.stdout.splitlines():
+        if line.startswith("  "):
+            log(line)
+    if child.returncode != 0 or not lines:
+        raise RuntimeError(f"{asset}: failed (exit {child.returncode}); see {log_path}")
+    return json.loads(lines[-1][len("RESULT "):])
+
+
+def table(results: list[dict]) -> str:
+    lines = ["| asset | preset | texels | bake s | materials | pixel RMSE | mean ratio | > 25% off | edge RMSE (share) | "
+             "Cycles noise: RMSE, edges |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for e in results:
+        for mode, f in e["modes"].items():
+            lines.append(f"| {e['asset']} | {e['preset'].lower()}{' texel ' + format(e['texel_size'], 'g') if e['texel_size'] else ''} | "
+                         f"{e['texels']:,} | {e['bake_seconds']:.1f} | {mode.replace('_', ' ')} | {f['rmse']:.1%} | "
+                         f"{f['mean_ratio']:.3f} | {f['off_share']:.1%} | {f['edge_rmse']:.1%} ({f['edge_share']:.1%}) | "
+                         f"{f['noise']['rmse']:.1%}, {f['noise']['edge_rmse']:.1%} |")
+    return "\n".join(lines)
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description="Real assets rendered through their lightmaps against Cycles "
+                                                 "(see the module docstring for where to get the assets)")
+    parser.add_argument("assets", nargs="*", help="glTF files, 'room' or 'furniture' (default: room furniture)")
+    parser.add_argument("--preset", default="MEDIUM", choices=("DRAFT", "MEDIUM", "HIGH", "REFERENCE"),
+                        help="the preset of every asset but Sponza (Draft); default the sidebar's, Medium")
+    parser.add_argument("--texel-size", type=float, help="bake through the engine with this lightmap texel size")
+    parser.add_argument("--samples", type=int, default=256, help="Cycles' samples per pixel of each reference seed")
+    parser.add_argument("--ours-samples", type=int, default=16, help="samples per pixel of the baked view's renders")
+    parser.add_argument("--size", default="480x300", help="render size WxH")
+    parser.add_argument("--out", type=Path, help="pictures and JSON here instead of docs/ and bench/results/")
+    parser.add_argument("--one", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    args.size = tuple(int(v) for v in args.size.lower().split("x"))
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse(argv)
+    if args.one:
+        args.out = args.out or DOCS
+        return main_one(args)
+    assets = args.assets or list(BUILT)
+    for asset in assets:
+        if asset not in BUILT and not Path(asset).is_file():
+            raise SystemExit(f"no such asset file: {asset}")
+    scratch = args.out is not None or args.texel_size is not None
+    pictures, results_dir = (args.out or SCRATCH, args.out or SCRATCH) if scratch else (DOCS, RESULTS)
+    pictures.mkdir(parents=True, exist_ok=True)
+    results_dir.mkdir(parents=True, exist_ok=True)
+    SCRATCH.mkdir(parents=True, exist_ok=True)
+    log_path = SCRATCH / "children.log"
+    child_argv = ["--preset", args.preset, "--samples", str(args.samples), "--ours-samples", str(args.ours_samples),
+                  "--size", "x".join(map(str, args.size)), "--out", str(pictures)]
+    if args.texel_size is not None:
+        child_argv += ["--texel-size", repr(args.texel_size)]
+    started = time.perf_counter()
+    results = []
+    for asset in assets:
+        log(f"{asset_key(asset)}: {asset}")
+        results.append(run_one(asset, child_argv, log_path))
+    data = {"commit": _git("rev-parse", "--short", "HEAD"),
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "command": "python bench/real_assets_render.py " + " ".join(argv), "cpus": os.cpu_count(),
+            "load_average_at_end": os.getloadavg(), "total_seconds": time.perf_counter() - started,
+            "config": {"samples": args.samples, "ours_samples": args.ours_samples, "size": list(args.size),
+                       "preset": args.preset, "texel_size": args.texel_size},
+            "pictures": [m["picture"] for e in results for m in e["modes"].values()], "assets": results}
+    path = results_dir / "real_assets_render.json"
+    path.write_text(json.dumps(data, indent=1, default=float) + "\n")
+    log(table(results))
+    log(f"wrote {path} and {len(data['pictures'])} pictures in {data['total_seconds'] / 60:.1f} min")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
