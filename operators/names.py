@@ -6,10 +6,10 @@ attributes and UV layers are never touched, whatever they are called:
 - Datablocks (images, node groups, carrier objects and meshes) carry the ID property TAG, whose value
   says what the datablock is (one of the ROLE_* strings). Their names are only for people; Blender may
   suffix them (".001") when the user already has one of that name.
-- Material nodes: a material gets exactly one node from a bake, a Group node whose node tree is the
-  tagged ROLE_SHADER group: the node is ours exactly when its node tree is that group. (Nodes do take
-  custom properties in 4.2 and 5.0, checked, but a group reference needs no second bookkeeping and
-  keeps everything the bake adds to a material in one node.)
+- Material nodes: a material gets one Group node from a bake, whose node tree is the tagged
+  ROLE_SHADER group: the node is ours exactly when its node tree is that group. Beside it, the copy
+  of the material's specular response (specular.py): nodes carrying the TAG property with the value
+  ROLE_SPECULAR (nodes take custom properties in 4.2 and 5.0, checked).
   A Material Output the bake had to add is named in the material's own TAG property (a dict), with
   whether the bake turned `use_nodes` on, so Clear removes exactly that.
 - Modifiers: the bake's Geometry Nodes modifier is recognised by its node group (tagged ROLE_WRITER).
@@ -35,6 +35,7 @@ TAG = "radiosity_baker"
 ROLE_ATLAS = "atlas"  # the float image holding every baked surface's lightmap
 ROLE_SHADER = "shader"  # shader node group: lightmap lookup, store mode and the view switch
 ROLE_WRITER = "writer"  # geometry node group: copies lightmap coordinates from a carrier by corner index
+ROLE_SPECULAR = "specular"  # material node: part of the copy of the material's shading, its diffuse taken out
 ROLE_CARRIER = "carrier"  # object and mesh holding one baked object's lightmap coordinates as vertices
 ROLE_OBJECT = "object"  # a user object whose OBJECT_ID / COPY properties the bake set
 

@@ -322,7 +322,9 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
     used = {name for lit in baked for name in lit.materials if name is not None}
     for name in sorted(used):
         material_read, mean = read.materials[name]
-        wiring.wire_material(bpy.data.materials[name], group, material_read, mean)
+        if wiring.wire_material(bpy.data.materials[name], group, material_read, mean):
+            read.notes.append(f"material '{name}': shading inside a node group keeps no specular response after the "
+                              "bake (only its baked diffuse light shows)")
     for material in bpy.data.materials:
         if material.name not in used and names.TAG in material:
             wiring.unwire_material(material)

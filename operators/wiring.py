@@ -18,7 +18,9 @@ Two groups per file, found by their tag (names.py):
     or "every object I instance"); particle and geometry-nodes copies, objects baked no more and
     objects that were never baked fail the test and keep their own shading.
     store irradiance: lightmap x albedo (the Base Color feed x (1 - metallic) x (1 - transmission))
-    + the material's emission; store radiosity: the lightmap as is.
+    + the material's emission; store radiosity: the lightmap as is. Either way, plus the material's
+    own shading with its diffuse lobe taken out (specular.py), fed to the group's Specular input:
+    the lightmap replaces the diffuse lighting only.
 """
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ import secrets
 import bpy
 import numpy as np
 
-from . import names
+from . import names, specular
 from .scene_materials import MaterialRead, material_tree, output_node
 
 # --- finding what is ours -----------------------------------------------------------------------
@@ -133,13 +135,43 @@ def writer_inputs(tree: bpy.types.NodeTree) -> dict[str, str]:
 # --- the shader group -----------------------------------------------------------------------------
 
 
+SHADER_INPUTS = ("Shader", "Albedo", "Metallic", "Transmission", "Emission", "Emission Strength", "Diffuse", "Specular")
+
+
 def shader_group(image: bpy.types.Image, attribute: str) -> bpy.types.NodeTree:
     tree = our_group(names.ROLE_SHADER)
     if tree is None:
         tree = _build_shader_group()
+    elif [item.name for item in tree.interface.items_tree if getattr(item, "in_out", "") == "INPUT"] != list(SHADER_INPUTS):
+        tree = _upgrade(tree)
     tree.nodes[names.IMAGE_NODE].image = image
     tree.nodes["Lightmap Coordinates"].attribute_name = attribute
     return tree
+
+
+def _upgrade(old: bpy.types.NodeTree) -> bpy.types.NodeTree:
+    """A group an earlier version of the extension made (other inputs): a new one takes its place in
+    every material, each link kept by its socket's name."""
+    new = _build_shader_group()
+    for material in bpy.data.materials:
+        tree = material.node_tree
+        for node in [n for n in tree.nodes if n.type == "GROUP" and n.node_tree == old] if tree is not None else []:
+            ins = [(link.from_socket, link.to_socket.name) for link in tree.links if link.to_node == node]
+            outs = [(link.from_socket.name, link.to_socket) for link in tree.links if link.from_node == node]
+            values = {s.name: s.default_value for s in node.inputs if hasattr(s, "default_value") and not s.is_linked}
+            node.node_tree = new
+            for name, value in values.items():
+                if name in node.inputs:
+                    node.inputs[name].default_value = value
+            for source, name in ins:
+                if name in node.inputs:
+                    tree.links.new(source, node.inputs[name])
+            for name, target in outs:
+                tree.links.new(node.outputs[name], target)
+    for name in (names.VALUE_SHOW_BAKE, names.VALUE_SHOW_DIFFUSE, names.VALUE_STORE):
+        new.nodes[name].outputs[0].default_value = old.nodes[name].outputs[0].default_value
+    bpy.data.node_groups.remove(old)
+    return new
 
 
 def _build_shader_group() -> bpy.types.NodeTree:
@@ -148,7 +180,7 @@ def _build_shader_group() -> bpy.types.NodeTree:
     for name, kind, default in (("Shader", "NodeSocketShader", None), ("Albedo", "NodeSocketColor", (0.8, 0.8, 0.8, 1)),
                                 ("Metallic", "NodeSocketFloat", 0.0), ("Transmission", "NodeSocketFloat", 0.0),
                                 ("Emission", "NodeSocketColor", (0, 0, 0, 1)), ("Emission Strength", "NodeSocketFloat", 1.0),
-                                ("Diffuse", "NodeSocketColor", (0.8, 0.8, 0.8, 1))):
+                                ("Diffuse", "NodeSocketColor", (0.8, 0.8, 0.8, 1)), ("Specular", "NodeSocketShader", None)):
         socket = _socket(tree, name, "INPUT", kind)
         if default is not None:
             socket.default_value = default
@@ -220,12 +252,15 @@ def _build_shader_group() -> bpy.types.NodeTree:
     baked_emission = n.new("ShaderNodeEmission")
     link(texel, baked_emission.inputs["Color"])
     baked_emission.inputs["Strength"].default_value = 1.0
+    baked = n.new("ShaderNodeAddShader")  # the lightmap's light and the material's own specular response
+    link(baked_emission.outputs[0], baked.inputs[0])
+    link(group_in.outputs["Specular"], baked.inputs[1])
     flat = n.new("ShaderNodeEmission")
     link(group_in.outputs["Diffuse"], flat.inputs["Color"])
     flat.inputs["Strength"].default_value = 1.0
     view = n.new("ShaderNodeMixShader")
     link(value(names.VALUE_SHOW_DIFFUSE, 0.0), view.inputs[0])
-    link(baked_emission.outputs[0], view.inputs[1])
+    link(baked.outputs[0], view.inputs[1])
     link(flat.outputs[0], view.inputs[2])
     switch = n.new("ShaderNodeMixShader")
     link(math("MULTIPLY", value(names.VALUE_SHOW_BAKE, 1.0), shown), switch.inputs[0])
@@ -264,8 +299,10 @@ def _feed(tree, source: bpy.types.Node | None, socket_names: tuple[str, ...], ta
 
 
 def wire_material(material: bpy.types.Material, group: bpy.types.NodeTree, read: MaterialRead,
-                  mean_reflectance: tuple[float, float, float]) -> None:
-    """Put (or update) the bake's Group node between the material's shading and its output."""
+                  mean_reflectance: tuple[float, float, float]) -> bool:
+    """Put (or update) the bake's Group node between the material's shading and its output, and the
+    copy of the shading's specular response beside it. Returns whether some of the shading sits in
+    a node group the copy leaves out."""
     record = material[names.TAG].to_dict() if hasattr(material.get(names.TAG), "to_dict") else {}
     record.setdefault("output", "")
     record.setdefault("use_nodes", True)
@@ -303,7 +340,39 @@ def wire_material(material: bpy.types.Material, group: bpy.types.NodeTree, read:
           np.asarray(read.emission) / np.pi if emitter is None else (0, 0, 0))
     _feed(tree, emitter, ("Emission Strength", "Strength"), node.inputs["Emission Strength"], 1.0)
     node.inputs["Diffuse"].default_value = (*mean_reflectance, 1.0)
+    kept, in_group = specular.build(tree, node.inputs["Shader"], node.location)
+    for link in list(node.inputs["Specular"].links):
+        tree.links.remove(link)
+    if kept is not None:
+        tree.links.new(kept, node.inputs["Specular"])
+    if not _emits(tree, read):
+        # The lightmap's light is an Emission shader, which Cycles would sample as a light from every
+        # baked surface, at the expense of the lamps and the world: the specular copies' noise was
+        # 4.5x Cycles' own on a metal sphere. This material's own shading emits nothing, so no
+        # sampling of its emission is lost in the Original view; Clear puts the setting back.
+        if "emission_sampling" not in record:
+            # before 5.0, reading material.cycles stores Cycles' settings in the material's custom
+            # properties: Clear takes that group out again if the bake made it
+            record["cycles_group"] = "cycles" in material.keys()
+            record["emission_sampling"] = material.cycles.emission_sampling
+        material.cycles.emission_sampling = "NONE"
     material[names.TAG] = record
+    return in_group
+
+
+def _emits(tree: bpy.types.NodeTree, read: MaterialRead) -> bool:
+    """The material's own shading may emit light: the bake read some, or an Emission shader or a
+    Principled BSDF with an emission strength is in its tree (the bake may not have understood it)."""
+    if any(c > 0 for c in read.emission) or read.emission_texture is not None:
+        return True
+    for candidate in tree.nodes:
+        if specular.ours(candidate):
+            continue
+        strength = candidate.inputs.get("Emission Strength") if candidate.bl_idname == specular.PRINCIPLED else \
+            candidate.inputs.get("Strength") if candidate.type == "EMISSION" else None
+        if strength is not None and (strength.is_linked or strength.default_value > 0):
+            return True
+    return False
 
 
 def _unwire_node(tree: bpy.types.NodeTree, node: bpy.types.Node) -> None:
@@ -323,12 +392,17 @@ def unwire_material(material: bpy.types.Material) -> None:
     if tree is not None:
         for node in our_nodes(tree):
             _unwire_node(tree, node)
+        specular.remove(tree)
     value = material.get(names.TAG)
     record = value.to_dict() if hasattr(value, "to_dict") else {}
     if tree is not None and record.get("output"):
         added = tree.nodes.get(record["output"])
         if added is not None and added.type == "OUTPUT_MATERIAL" and not added.inputs["Surface"].is_linked:
             tree.nodes.remove(added)
+    if "emission_sampling" in record:
+        material.cycles.emission_sampling = record["emission_sampling"]
+        if not record.get("cycles_group", True) and "cycles" in material.keys():
+            del material["cycles"]
     if record.get("use_nodes") is False:
         material.use_nodes = False
     if names.TAG in material:

@@ -89,7 +89,6 @@ def render(scene, path: str, samples: int) -> None:
     if scene.cycles.samples != samples:
         raise Refused(f"--samples {samples} is more than this Cycles takes ({scene.cycles.samples} at most)")
     scene.cycles.use_denoising = False
-    scene.cycles.max_bounces = 1  # the baked view is pure emission
     scene.render.image_settings.file_format = "PNG"
     scene.render.use_file_extension = False
     scene.render.filepath = path
