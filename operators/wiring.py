@@ -170,7 +170,9 @@ def _upgrade(old: bpy.types.NodeTree) -> bpy.types.NodeTree:
                 tree.links.new(node.outputs[name], target)
     for name in (names.VALUE_SHOW_BAKE, names.VALUE_SHOW_DIFFUSE, names.VALUE_STORE):
         new.nodes[name].outputs[0].default_value = old.nodes[name].outputs[0].default_value
+    name = old.name
     bpy.data.node_groups.remove(old)
+    new.name = name
     return new
 
 

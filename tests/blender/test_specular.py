@@ -198,3 +198,28 @@ def test_furniture_with_a_metal_table_keeps_its_mean_with_whole_materials():
     ratio = luminance(whole.ours)[steel_pixels].mean() / luminance(whole.reference)[steel_pixels].mean()
     print("the steel:", int(steel_pixels.sum()), "pixels, ours / Cycles", ratio)
     assert abs(ratio - 1) <= 0.15 + noise
+
+
+def test_a_group_from_an_earlier_version_is_replaced_in_place():
+    """A file baked before the group had its Specular input: a re-bake puts the new group in every
+    material, keeps each link by its socket's name and the view, and leaves one group."""
+    clear_scene()
+    set_world((0.2, 0.2, 0.2))
+    add_lamp("SUN", (0, 0, 3), energy=2.0)
+    plastic = principled_material("Plastic", (0.2, 0.5, 0.8))
+    quad_object("Floor", [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], plastic)
+    bake_default()
+    node = our_nodes(plastic)[0]
+    old = node.node_tree
+    for link in list(node.inputs["Specular"].links):
+        plastic.node_tree.links.remove(link)
+    old.interface.remove(next(i for i in old.interface.items_tree if i.name == "Specular"))
+    bpy.context.scene.radiosity.view = "ORIGINAL"
+    bake_default()
+    groups = [g for g in bpy.data.node_groups if g.get(TAG) == "shader"]
+    assert len(groups) == 1 and "Specular" in groups[0].interface.items_tree and groups[0].name == "Radiosity Bake"
+    node = our_nodes(plastic)[0]
+    assert node.node_tree == groups[0] and node.inputs["Specular"].is_linked
+    assert node.inputs["Shader"].links[0].from_node.name == "Principled BSDF"
+    assert plastic.node_tree.get_output_node("CYCLES").inputs["Surface"].links[0].from_node == node
+    assert groups[0].nodes["Show Bake"].outputs[0].default_value == 1.0  # a new bake shows itself
