@@ -19,7 +19,8 @@ renders the scene from the same camera (two seeds, bounce limits and clamps lift
   RMSE over the reference mean, the mean ratio, the share of pixels more than 25% off and the RMSE
   over the shadow-edge and contact pixels, with Cycles' own noise on the same figures;
 - whole materials (the bake's materials as a user gets them, specular response included, against
-  the scene as shaded): the same figures, for how a metal asset looks after a bake.
+  the scene as shaded): the same figures, for how a metal asset looks after a bake; only for an
+  asset with a Principled BSDF (with Diffuse BSDFs alone both modes render the same).
 A side-by-side picture with the error map per asset and mode goes to docs/real_assets_render_<asset>.png
 (`_whole` for whole materials); the figures to bench/results/real_assets_render.json (stamped with the
 commit, the date and the command). With --texel-size or --out the pictures and JSON go to --out
@@ -105,7 +106,9 @@ def measure(asset: str, cfg: argparse.Namespace, out: Path) -> dict:
     log(f"  {key}: baked at {bake['preset'].title()} in {bake['bake_seconds']:.1f} s, {bake['texels']:,} texels")
     entry = {"asset": key, "path": asset if key not in BUILT else None, **bake, "modes": {}}
     what = f"{bake['preset'].title()}" + (f", texels {cfg.texel_size:g}" if cfg.texel_size else "")
-    for whole in (False, True):
+    principled = any(n.bl_idname == "ShaderNodeBsdfPrincipled" for m in bpy.data.materials if m.node_tree is not None
+                     for n in m.node_tree.nodes)
+    for whole in (False, True) if principled else (False,):  # without one, both modes render the same
         mode = "whole_materials" if whole else "diffuse_only"
         result = compare_renders(bpy.context.scene, cfg.samples, ours_samples=cfg.ours_samples, size=cfg.size,
                                  whole_materials=whole)
@@ -144,15 +147,18 @@ def _git(*args: str) -> str:
 
 
 def run_one(asset: str, argv: list[str], log_path: Path) -> dict:
-    """The asset measured in a child process (a fresh Blender each)."""
+    """The asset measured in a child process (a fresh Blender each); its figures are printed as they come."""
+    lines = []
     with log_path.open("a") as handle:
-        child = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--one", asset, *argv],
-                               stdout=subprocess.PIPE, stderr=handle, text=True)
-        handle.write(child.stdout)
-    lines = [line for line in child.stdout.splitlines() if line.startswith("RESULT ")]
-    for line in child.stdout.splitlines():
-        if line.startswith("  "):
-            log(line)
+        child = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--one", asset, *argv],
+                                 stdout=subprocess.PIPE, stderr=handle, text=True)
+        for line in child.stdout:
+            handle.write(line)
+            if line.startswith("  "):
+                log(line.rstrip())
+            elif line.startswith("RESULT "):
+                lines.append(line)
+        child.wait()
     if child.returncode != 0 or not lines:
         raise RuntimeError(f"{asset}: failed (exit {child.returncode}); see {log_path}")
     return json.loads(lines[-1][len("RESULT "):])
@@ -179,7 +185,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--texel-size", type=float, help="bake through the engine with this lightmap texel size")
     parser.add_argument("--samples", type=int, default=256, help="Cycles' samples per pixel of each reference seed")
     parser.add_argument("--ours-samples", type=int, default=16, help="samples per pixel of the baked view's renders")
-    parser.add_argument("--size", default="480x300", help="render size WxH")
+    parser.add_argument("--size", default="400x250", help="render size WxH")
     parser.add_argument("--out", type=Path, help="pictures and JSON here instead of docs/ and bench/results/")
     parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
