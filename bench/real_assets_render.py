@@ -1,7 +1,7 @@
 """Real assets rendered through their lightmaps against Cycles path tracing, per pixel: the figure an
 artist sees. One command:
 
-    .venv/bin/python bench/real_assets_render.py [ASSET...] [--texel-size S] [--samples N] [--size WxH]
+    python -m bench.real_assets_render [ASSET...] [--texel-size S] [--samples N] [--size WxH]
 
 ASSET is a glTF file (imported with Blender's own importer), `room` (the furnished room of
 bench/real_assets_blender.py) or `furniture` (the furniture blockout of scripts/demo_scene.py);
@@ -11,9 +11,8 @@ without any, the two built here. The public assets stay out of git (under /work/
 sky and camera of bench/real_assets.py's SETUPS; meshes without a material get a grey one.
 
 Each asset runs in its own process: set up, baked by the sidebar's operator at the default preset
-(Draft for Sponza, whose Medium bake takes minutes), or, with --texel-size, through the engine with
-BakeSettings(texel_size=S) and the preset's spacing and threshold (the setting is the engine's; no
-preset sets it yet). Then bench/render_compare.py renders it through its lightmaps and Cycles
+(Draft for Sponza, whose Medium bake takes minutes), with the preset's lightmap resolution, or, with
+--texel-size, at Custom from the preset with the Lightmap Resolution set to one texel per S. Then bench/render_compare.py renders it through its lightmaps and Cycles
 renders the scene from the same camera (two seeds, bounce limits and clamps lifted):
 - diffuse only (both with every Principled BSDF made diffuse by the bake's albedo rule): the pixel
   RMSE over the reference mean, the mean ratio, the share of pixels more than 25% off and the RMSE
@@ -29,7 +28,6 @@ commit, the date and the command). With --texel-size or --out the pictures and J
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
 import subprocess
@@ -37,15 +35,10 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-for path in (ROOT, ROOT / "bench", ROOT / "scripts"):
-    if str(path) not in sys.path:
-        sys.path.insert(0, str(path))
+from bench import results as stamped_results
+from bench.real_assets_scenes import asset_key
+from bench.results import DOCS, RESULTS, ROOT
 
-from real_assets import asset_key  # noqa: E402
-
-DOCS = ROOT / "docs"
-RESULTS = ROOT / "bench" / "results"
 SCRATCH = ROOT / "out" / "real-assets-render"  # out/ is git-ignored
 BUILT = ("room", "furniture")
 PRESET = {"sponza": "DRAFT"}  # every other asset: the sidebar's default preset
@@ -59,47 +52,42 @@ def log(message: str) -> None:
 
 
 def _bake(preset: str, texel_size: float | None) -> dict:
+    """The open scene baked by the sidebar's operator at `preset`, or, with `texel_size`, at Custom
+    from that preset with the Lightmap Resolution set to one texel per `texel_size`."""
     import bpy
 
-    import bake_worker
+    from scripts import bake_worker
 
     extension = bake_worker.load_extension()
     scene, view_layer = bpy.context.scene, bpy.context.view_layer
     props = scene.radiosity
     props.quality = preset
     view_layer.update()
+    if texel_size is not None:
+        props.quality = "CUSTOM"  # starts from the preset's values
+        props.resolution = 1.0 / texel_size
     start = time.perf_counter()
-    if texel_size is None:
-        assert bpy.ops.radiosity.bake() == {"FINISHED"}
-        report = extension.operators.bake.last_report(scene)
-    else:
-        from dataclasses import replace
-
-        read = extension.operators.scene_io.read_scene(bpy.context)
-        settings = replace(props.to_settings(view_layer), texel_size=texel_size)
-        result = extension.radiosity_addon.bake.bake(read.scene, settings)
-        extension.operators.result_io.write_result(scene, read, result, store=settings.store)
-        report = result.report.to_dict()
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
     seconds = time.perf_counter() - start
-    spacing, threshold = props.effective_spacing_and_threshold(view_layer)
-    return {"preset": preset, "spacing": spacing, "threshold": threshold, "texel_size": texel_size,
-            "elements": report.get("vpl_count"), "texels": report.get("texel_count") or report.get("vpl_count"),
-            "bake_seconds": seconds}
+    report = extension.operators.bake.last_report(scene)
+    return {"preset": preset, "spacing": report.get("spacing"), "threshold": report.get("threshold"),
+            "texel_size": report.get("texel_size"), "custom_texel_size": texel_size,
+            "elements": report.get("vpl_count"), "texels": report.get("texel_count"), "bake_seconds": seconds}
 
 
 def measure(asset: str, cfg: argparse.Namespace, out: Path) -> dict:
     import bpy
 
-    from render_compare import compare_renders, side_by_side
+    from bench.render_compare import compare_renders, side_by_side
 
     key = asset_key(asset)
     if key == "furniture":
-        from demo_scene import build_furniture_scene
+        from scripts.demo_scene import build_furniture_scene
 
         bpy.ops.wm.read_homefile(use_empty=True)
         build_furniture_scene()
     else:
-        from real_assets_blender import set_up
+        from bench.real_assets_blender import set_up
 
         set_up(asset)
     bake = _bake(PRESET.get(key, cfg.preset), cfg.texel_size)
@@ -128,7 +116,7 @@ def main_one(args: argparse.Namespace) -> int:
     try:
         entry = measure(args.one, args, args.out)
     finally:
-        import bake_worker
+        from scripts import bake_worker
 
         for module in bake_worker._registered:
             module.unregister()
@@ -139,18 +127,11 @@ def main_one(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- the benchmark
 
 
-def _git(*args: str) -> str:
-    try:
-        return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def run_one(asset: str, argv: list[str], log_path: Path) -> dict:
     """The asset measured in a child process (a fresh Blender each); its figures are printed as they come."""
     lines = []
     with log_path.open("a") as handle:
-        child = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--one", asset, *argv],
+        child = subprocess.Popen([sys.executable, "-m", __spec__.name, "--one", asset, *argv], cwd=ROOT,
                                  stdout=subprocess.PIPE, stderr=handle, text=True)
         for line in child.stdout:
             handle.write(line)
@@ -169,7 +150,7 @@ def table(results: list[dict]) -> str:
              "Cycles noise: RMSE, edges |", "|---|---|---|---|---|---|---|---|---|---|"]
     for e in results:
         for mode, f in e["modes"].items():
-            lines.append(f"| {e['asset']} | {e['preset'].lower()}{' texel ' + format(e['texel_size'], 'g') if e['texel_size'] else ''} | "
+            lines.append(f"| {e['asset']} | {e['preset'].lower()}{' texel ' + format(e['custom_texel_size'], 'g') if e.get('custom_texel_size') else ''} | "
                          f"{e['texels']:,} | {e['bake_seconds']:.1f} | {mode.replace('_', ' ')} | {f['rmse']:.1%} | "
                          f"{f['mean_ratio']:.3f} | {f['off_share']:.1%} | {f['edge_rmse']:.1%} ({f['edge_share']:.1%}) | "
                          f"{f['noise']['rmse']:.1%}, {f['noise']['edge_rmse']:.1%} |")
@@ -218,17 +199,16 @@ def main(argv: list[str] | None = None) -> int:
     for asset in assets:
         log(f"{asset_key(asset)}: {asset}")
         results.append(run_one(asset, child_argv, log_path))
-    data = {"commit": _git("rev-parse", "--short", "HEAD"),
-            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "command": "python bench/real_assets_render.py " + " ".join(argv), "cpus": os.cpu_count(),
+    data = {"cpus": os.cpu_count(),
             "load_average_at_end": os.getloadavg(), "total_seconds": time.perf_counter() - started,
             "config": {"samples": args.samples, "ours_samples": args.ours_samples, "size": list(args.size),
                        "preset": args.preset, "texel_size": args.texel_size},
-            "pictures": [m["picture"] for e in results for m in e["modes"].values()], "assets": results}
+            "assets": results}
+    pictures = [m["picture"] for e in results for m in e["modes"].values()]
     path = results_dir / "real_assets_render.json"
-    path.write_text(json.dumps(data, indent=1, default=float) + "\n")
+    stamped_results.write(path, data, stamped_results.command_line(__spec__.name, argv), pictures=pictures, default=float)
     log(table(results))
-    log(f"wrote {path} and {len(data['pictures'])} pictures in {data['total_seconds'] / 60:.1f} min")
+    log(f"wrote {path} and {len(pictures)} pictures in {data['total_seconds'] / 60:.1f} min")
     return 0
 
 

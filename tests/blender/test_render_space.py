@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bench.render_compare import compare, diffuse_only, edge_pixels, figures, render
-from demo_scene import build_furniture_scene, clear_scene, principled_material, quad_object
+from scripts.demo_scene import build_furniture_scene, clear_scene, principled_material, quad_object
 from test_bake_operator import snapshot
 from test_lamps_textures_world import add_lamp, set_world
 

@@ -6,12 +6,12 @@ from __future__ import annotations
 import math
 
 import bpy  # first: bmesh exists only once bpy is imported
-import bmesh  # noqa: I001
+import bmesh
 import pytest
 
 from bench.render_compare import compare_renders, luminance, render
-from demo_scene import build_furniture_scene, clear_scene, principled_material, quad_object
 from lightmap_probe import our_nodes
+from scripts.demo_scene import build_furniture_scene, clear_scene, principled_material, quad_object
 from test_bake_operator import snapshot
 from test_lamps_textures_world import add_lamp, diffuse_material, set_world
 
