@@ -60,27 +60,11 @@ def build_scene(name: str) -> None:
 
         build_demo_scene()
     elif name == "cornell":  # the engine's Cornell box (the accuracy study's), as Blender meshes
-        from demo_scene import emission_material, principled_material
+        from demo_scene import engine_scene_objects
 
         from radiosity_addon.scenes import cornell_box
 
-        materials = {}
-        for surface in cornell_box().surfaces:
-            mesh = bpy.data.meshes.new(surface.name)
-            faces = [tuple(int(v) for v in corners if v >= 0) for corners in surface.patch_corners]
-            mesh.from_pydata([tuple(map(float, p)) for p in surface.positions], [], faces)
-            for patch in range(surface.patch_count):
-                key = tuple(surface.reflectance[patch]) + tuple(surface.emission[patch])
-                if key not in materials:
-                    emission = np.asarray(key[3:])
-                    materials[key] = (emission_material(f"m{len(materials)}", tuple(emission / emission.max()),
-                                                        float(emission.max() / np.pi)) if emission.max() > 0
-                                      else principled_material(f"m{len(materials)}", key[:3]))
-                if materials[key].name not in mesh.materials:
-                    mesh.materials.append(materials[key])
-                mesh.polygons[patch].material_index = list(mesh.materials).index(materials[key])
-            obj = bpy.data.objects.new(surface.name, mesh)
-            bpy.context.scene.collection.objects.link(obj)
+        engine_scene_objects(cornell_box())
     else:
         bpy.ops.import_scene.gltf(filepath=str(GLTF[name]))
         grey = bpy.data.materials.new("Grey")

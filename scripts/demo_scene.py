@@ -72,6 +72,34 @@ def box_object(name: str, size: tuple[float, float, float], location, rotation_z
     return obj
 
 
+def engine_scene_objects(scene, collection: bpy.types.Collection | None = None) -> list[bpy.types.Object]:
+    """An engine Scene (radiosity_addon.scene: surfaces of polygon patches) as Blender meshes, one
+    object per surface: a Principled material per distinct reflectance, an Emission material (its
+    strength the radiance, exitance / pi) per distinct emission; lamps and sky are not made."""
+    materials = {}
+    objects = []
+    for surface in scene.surfaces:
+        mesh = bpy.data.meshes.new(surface.name)
+        faces = [tuple(int(v) for v in corners if v >= 0) for corners in surface.patch_corners]
+        mesh.from_pydata([tuple(map(float, p)) for p in surface.positions], [], faces)
+        indices = []
+        for patch in range(surface.patch_count):
+            key = tuple(map(float, surface.reflectance[patch])) + tuple(map(float, surface.emission[patch]))
+            if key not in materials:
+                emission = max(key[3:])
+                materials[key] = (emission_material(f"m{len(materials)}", tuple(e / emission for e in key[3:]), emission / math.pi)
+                                  if emission > 0 else principled_material(f"m{len(materials)}", key[:3]))
+            if materials[key].name not in mesh.materials:
+                mesh.materials.append(materials[key])
+            indices.append(list(mesh.materials).index(materials[key]))
+        mesh.polygons.foreach_set("material_index", indices)
+        mesh.update()
+        obj = bpy.data.objects.new(surface.name, mesh)
+        (collection or bpy.context.scene.collection).objects.link(obj)
+        objects.append(obj)
+    return objects
+
+
 def clear_scene(scene: bpy.types.Scene | None = None) -> None:
     scene = scene or bpy.context.scene
     for obj in list(scene.objects):

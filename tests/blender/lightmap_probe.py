@@ -179,9 +179,12 @@ def cycles_diffuse(copies: list[dict], samples: int, seed: int) -> np.ndarray:
             layer.data.foreach_set("uv", copy["uv"].astype(np.float32).ravel())
             mesh.uv_layers.active = layer
             layer.active_render = True
-            mesh.materials.clear()
+            faces = np.empty(len(mesh.polygons), dtype=np.int32)
+            mesh.polygons.foreach_get("material_index", faces)
+            mesh.materials.clear()  # which zeroes every face's material index
             for material in copy["materials"]:
                 mesh.materials.append(material)
+            mesh.polygons.foreach_set("material_index", faces)
             realized = bpy.data.objects.new("ref " + copy["name"], mesh)
             realized.matrix_world = Matrix(copy["matrix"].tolist())
             scene.collection.objects.link(realized)
