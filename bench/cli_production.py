@@ -453,6 +453,49 @@ def print_tables(data: dict) -> None:
         log(f"  load average (1 min) over the run: median {data['load_median']:.1f}, max {data['load_max']:.1f} on {data['cpus']} CPUs")
 
 
+def plot(data: dict, path: Path) -> None:
+    """Texel error against the whole command's time, ours and Cycles', one panel per lightmap size."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    comps = data["compare"]
+    fig, axes = plt.subplots(1, len(comps), figsize=(6 * len(comps), 5), squeeze=False)
+    for ax, comp in zip(axes[0], comps):
+        ours = sorted(comp["ours"], key=lambda o: o["seconds"])
+        ax.plot([o["seconds"] for o in ours], [o["rel_rmse"] for o in ours], "s-", color="tab:red", label="scripts/bake.py (spacing / error bound)")
+        for o in ours:
+            ax.annotate(f"{o['spacing']:g} / {o['threshold']:g}", (o["seconds"], o["rel_rmse"]), textcoords="offset points", xytext=(4, 4), fontsize=7)
+        cycles = sorted(comp["cycles"], key=lambda c: c["seconds"])
+        ax.plot([c["seconds"] for c in cycles], [c["rel_rmse"] for c in cycles], "^--", color="tab:blue", label="Cycles Diffuse bake (samples)")
+        for c in cycles:
+            ax.annotate(str(c["samples"]), (c["seconds"], c["rel_rmse"]), textcoords="offset points", xytext=(4, -10), fontsize=7, color="tab:blue")
+        extrapolated = [o for o in ours if o["cycles"] == "extrapolated"]
+        ax.plot([o["cycles_seconds"] for o in extrapolated], [o["rel_rmse"] for o in extrapolated], "^", mfc="none", color="tab:blue",
+                label="Cycles at our error, extrapolated")
+        ax.axhline(comp["ref_rel_floor"], color="0.5", lw=0.8, ls="-.", label="reference noise (taken out)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("wall time, s")
+        ax.set_ylabel("texel RMSE / mean (texels Cycles bakes itself)")
+        ax.set_title(f"Cornell box, {comp['texels']:,} lightmap texels")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def publish(data: dict, result: Path, picture: Path) -> None:
+    data = derive(data)
+    if data["compare"]:
+        plot(data, picture)
+        data["pictures"] = [str(picture.relative_to(ROOT))]
+    result.write_text(json.dumps(data, indent=1) + "\n")
+    print_tables(data)
+
+
 def _stamp(argv: list[str]) -> dict:
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     return {"commit": commit or "unknown", "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -473,10 +516,9 @@ def main(argv: list[str]) -> int:
     out = QUICK_OUT if args.quick else RESULTS
     work = ROOT / "out" / ("cli-production-quick-work" if args.quick else "cli-production-work")
     result, partial = out / "cli_production.json", work / "partial.json"
+    picture = (QUICK_OUT if args.quick else ROOT / "docs") / "cli_production_vs_cycles.png"
     if args.replot:
-        data = derive(json.loads(result.read_text()))
-        result.write_text(json.dumps(data, indent=1) + "\n")
-        print_tables(data)
+        publish(json.loads(result.read_text()), result, picture)
         return 0
     cfg = QUICK if args.quick else FULL
     parts = set(args.parts.split(","))
@@ -515,9 +557,7 @@ def main(argv: list[str]) -> int:
                 checkpoint()
     loads.set()
     data["total_seconds"] = time.perf_counter() - started
-    data = derive(data)
-    result.write_text(json.dumps(data, indent=1) + "\n")
-    print_tables(data)
+    publish(data, result, picture)
     partial.unlink(missing_ok=True)
     log(f"\ndone in {data['total_seconds'] / 60:.1f} min; wrote {result}")
     return 0
