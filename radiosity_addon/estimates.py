@@ -74,7 +74,7 @@ def preset(key: str) -> QualityPreset:
 # worst relative error over the bench's bakes of detailed meshes), and its lightmap's texels beyond
 # its area over the texel size squared, per patch (its charts follow the patches; each holds at
 # least one texel however small: 0.13-0.15 on the decimated Sponza from 10 to 23 cm a texel).
-CLUSTERED_ELEMENTS = 0.68
+CLUSTERED_ELEMENTS = 0.76
 CHART_TEXELS = 0.14
 # A face's atlas texels are (sqrt(its area) / texel + FACE_BORDER)^2: xatlas puts chart borders on
 # texel centres (+1), and a side of over ten texels rounds up to whole texels (lightmap.unstretch
@@ -175,7 +175,7 @@ def direct_rays(lamps: int, sky: bool, two_level: bool) -> int:
 # limit the cluster links, growing as N^LARGE_EXPONENT, the engine bench's measured exponent), and
 # the texels written. A machine's own bakes then scale the sum (Throughput).
 WORK = ("patches", "patch pairs", "rays", "factor pairs", "texels")
-SECONDS_PER_UNIT = {"start": 2.36, "patches": 0.0008, "patch pairs": 7.16e-07, "rays": 0.0, "factor pairs": 7.68e-07, "texels": 0.0}
+SECONDS_PER_UNIT = {"start": 0.826, "patches": 0.000354, "patch pairs": 8.09e-08, "rays": 1.92e-07, "factor pairs": 0.0, "texels": 0.0}
 LARGE_EXPONENT = 1.45
 
 
