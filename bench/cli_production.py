@@ -9,10 +9,12 @@
 Writes bench/results/cli_production.json (stamped with commit, date and command) and prints the tables,
 each row with its command.
 
-The scenes are the engine's Cornell box (radiosity_addon.scenes.cornell_box, 25 m^2 of surface) and
-open-plan office (scenes.office: 200 furniture boxes and 12 ceiling panels, 1,305 m^2), written as
-.blend files by the bpy module (scripts/demo_scene.py engine_scene_objects: Principled materials,
-Emission for the light panels). Each bake runs
+The scenes are the engine's Cornell box (radiosity_addon.scenes.cornell_box, 25 m^2 of surface), the
+furniture blockout (scripts/demo_scene.py build_furniture_scene: a table and a chair by a wall under a
+low sun, a softbox and a dim sky, 104 m^2) and the open-plan office (scenes.office: 200 furniture boxes
+and 12 ceiling panels, 1,305 m^2), written as .blend files by the bpy module (the engine's scenes
+through scripts/demo_scene.py engine_scene_objects: Principled materials, Emission for the light
+panels). Each bake runs
 
     python scripts/bake.py SCENE.blend --texel-size T --spacing S --threshold R --store radiosity
                            --report REPORT.json --output BAKED.blend --quiet
@@ -63,6 +65,7 @@ import numpy as np
 
 from bench import results
 from bench.accuracy_study import pareto, time_to_reach
+from bench.production import error_against_time
 from bench.results import RESULTS, ROOT
 from bench.truth import metrics, pair_noise
 
@@ -72,7 +75,8 @@ BAKE = ROOT / "scripts" / "bake.py"
 FULL = {
     "runs": 3,
     # scene, texel size, spacing, threshold: about 1M texels each
-    "scale": [["cornell", 0.005, 0.1, 1e-3], ["office", 0.036, 0.73, 1e-3], ["office", 0.036, 0.5, 1e-3]],
+    "scale": [["cornell", 0.005, 0.1, 1e-3], ["furniture", 0.0102, 0.1, 1e-3], ["office", 0.036, 0.73, 1e-3],
+              ["office", 0.036, 0.5, 1e-3]],
     # texel size, our (spacing, threshold) sweep (the presets' on the Cornell box: Draft, Medium, High,
     # Reference), reference samples (two seeds), Cycles' own sample counts (two seeds each)
     "compare": [
@@ -91,7 +95,7 @@ QUICK = {
 }
 TARGETS = {"seconds": 90.0, "peak_bytes": 3e9, "texels_over_area": 0.2, "ratio_250k": 0.3, "product_ratio": 0.1}
 MILLION = 0.9e6  # a scale bake of at least this many texels is held to the 1M targets
-SCENE_FILES = {"cornell": "cornell.blend", "office": "office.blend"}
+SCENE_FILES = {"cornell": "cornell.blend", "furniture": "furniture.blend", "office": "office.blend"}
 
 
 def log(message: str) -> None:
@@ -104,30 +108,35 @@ def engine_scene(name: str):
     return {"cornell": cornell_box, "office": office}[name]()
 
 
-def surface_area(scene) -> float:
-    """The scene's total face area (each polygon fanned into triangles)."""
-    total = 0.0
-    for surface in scene.surfaces:
-        for corners in surface.patch_corners:
-            p = surface.positions[corners[corners >= 0]]
-            total += 0.5 * float(np.linalg.norm(np.cross(p[1:-1] - p[0], p[2:] - p[0]).sum(axis=0)))
-    return total
-
-
 # ---------------------------------------------------------------- in child processes (bpy)
 
 
 def write_scenes(folder: Path) -> None:
-    """The bench's scenes as .blend files, as a user would have them."""
+    """The bench's scenes as .blend files, as a user would have them, and their surface areas (m^2,
+    every mesh's faces in world space) in areas.json."""
     import bpy
+    import bmesh
 
-    from scripts.demo_scene import engine_scene_objects
+    from scripts.demo_scene import build_furniture_scene, engine_scene_objects
 
     folder.mkdir(parents=True, exist_ok=True)
+    areas = {}
     for name, file in SCENE_FILES.items():
         bpy.ops.wm.read_homefile(use_empty=True)
-        engine_scene_objects(engine_scene(name))
+        if name == "furniture":
+            build_furniture_scene()
+        else:
+            engine_scene_objects(engine_scene(name))
+        areas[name] = 0.0
+        for obj in bpy.context.scene.objects:
+            if obj.type == "MESH":
+                mesh = bmesh.new()
+                mesh.from_mesh(obj.data)
+                mesh.transform(obj.matrix_world)
+                areas[name] += sum(face.calc_area() for face in mesh.faces)
+                mesh.free()
         bpy.ops.wm.save_as_mainfile(filepath=str(folder / file))
+    (folder / "areas.json").write_text(json.dumps(areas) + "\n")
 
 
 def _diffuse_by_the_albedo_rule(materials) -> None:
@@ -476,13 +485,7 @@ def plot(data: dict, path: Path) -> None:
         ax.plot([o["cycles_seconds"] for o in extrapolated], [o["rel_rmse"] for o in extrapolated], "^", mfc="none", color="tab:blue",
                 label="Cycles at our error, extrapolated")
         ax.axhline(comp["ref_rel_floor"], color="0.5", lw=0.8, ls="-.", label="reference noise (taken out)")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("wall time, s")
-        ax.set_ylabel("texel RMSE / mean (texels Cycles bakes itself)")
-        ax.set_title(f"Cornell box, {comp['texels']:,} lightmap texels")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        error_against_time(ax, "texel RMSE / mean (texels Cycles bakes itself)", f"Cornell box, {comp['texels']:,} lightmap texels")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -509,6 +512,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--replot", action="store_true", help="tables and targets again from the results file")
     parser.add_argument("--scenes", type=Path, metavar="DIR", help="only write the scenes' .blend files into DIR")
     parser.add_argument("--parts", default="scale,compare", help="which parts to run (comma-separated: scale, compare)")
+    parser.add_argument("--sizes", help="which lightmap sizes the comparison runs (comma-separated names, as 10k,250k; "
+                                        "default all)")
     args = parser.parse_args(argv)
     if args.scenes:
         write_scenes(args.scenes)
@@ -545,14 +550,16 @@ def main(argv: list[str]) -> int:
                           capture_output=True, text=True)
     if done.returncode != 0:
         raise RuntimeError(f"writing the scenes failed: {done.stderr.strip()[-1500:]}")
-    data["scenes"] = {name: {"file": file, "area": surface_area(engine_scene(name))} for name, file in SCENE_FILES.items()}
+    areas = json.loads((work / "scenes" / "areas.json").read_text())
+    data["scenes"] = {name: {"file": file, "area": areas[name]} for name, file in SCENE_FILES.items()}
     bakes = Bakes(cfg, work, data["scenes"], data["bakes"], checkpoint)
     if "scale" in parts:
         log("1. about 1M texels")
         data["scale"] = [bakes.get(*case) for case in cfg["scale"]]
     if "compare" in parts:
         log("2. against Cycles")
-        for case in cfg["compare"]:
+        sizes = set(args.sizes.split(",")) if args.sizes else {case["name"] for case in cfg["compare"]}
+        for case in (case for case in cfg["compare"] if case["name"] in sizes):
             if not any(c["name"] == case["name"] for c in data["compare"]):
                 data["compare"].append(compare(case, bakes, work))
                 checkpoint()

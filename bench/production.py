@@ -643,6 +643,17 @@ def _plot_scaling(data: dict, out: Path, plt) -> Path:
     return out / "production_scaling.png"
 
 
+def error_against_time(ax, ylabel: str, title: str) -> None:
+    """A panel of texel error against wall time, both logarithmic, with its labels and legend."""
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("wall time, s")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+
+
 def _plot_cycles(data: dict, out: Path, plt) -> Path:
     comps = data["compare"]
     fig, axes = plt.subplots(1, len(comps), figsize=(6.5 * len(comps), 5.2), squeeze=False)
@@ -664,13 +675,8 @@ def _plot_cycles(data: dict, out: Path, plt) -> Path:
             ax.plot(model["a_seconds"] + model["b_seconds_per_texel_sample"] * comp["texels_ours"] * spp, c_noise / np.sqrt(spp), ":",
                     color="tab:blue", lw=0.8, label="Cycles by the time model and noise law")
         ax.axhline(comp["ref_rel_floor"], color="0.5", lw=0.8, ls="-.", label="reference noise (subtracted)")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("wall time, s")
-        ax.set_ylabel("texel RMSE / mean, fair texels, reference noise removed")
-        ax.set_title(f"Cornell box, {comp['texels_ours']:,} texels")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        error_against_time(ax, "texel RMSE / mean, fair texels, reference noise removed",
+                           f"Cornell box, {comp['texels_ours']:,} texels")
     fig.tight_layout()
     fig.savefig(out / "production_vs_cycles.png", dpi=110)
     plt.close(fig)
