@@ -88,9 +88,6 @@ def test_diffuse_only_follows_the_albedo_rule_and_restores_the_file():
     assert (image[..., 3] == 1.0).all()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "one lightmap texel per solve element at the default preset: the legs' shadows are blurred away "
-    "(whole image about 5% off Cycles, the shadow-edge and contact pixels about 14%)"))
 def test_furniture_blockout_renders_as_cycles_at_the_default_preset():
     """The furniture blockout (scripts/demo_scene.py: a table and a chair under a low sun, a softbox,
     a dim sky), baked by the operator at the default preset and rendered through its lightmaps, is
@@ -110,7 +107,7 @@ def test_furniture_blockout_renders_as_cycles_at_the_default_preset():
     bpy.context.view_layer.update()
     props = bpy.context.scene.radiosity
     assert props.quality == "MEDIUM"  # the default preset
-    _, threshold = props.effective_spacing_and_threshold(bpy.context.view_layer)
+    threshold = props.resolve(bpy.context.view_layer).threshold
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
     from bench.render_compare import compare_renders
 
