@@ -217,12 +217,15 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     # A part with a face that emits from its front only keeps its side: that side is meant.
     kept = per_part(((exitance > 0) & (sides_emitting == 1)).astype(float)) > 0
     # A closed part keeps its winding unless it is inside out beyond doubt: no light reaches its
-    # front while light reaches the back of most of it (a solid wound inwards standing in a lit
-    # room, a room modelled as a cube wound outwards with its lamp inside).
+    # front while light reaches the back of most of it, and that back looks into the scene (ENCLOSED:
+    # a solid wound inwards standing in a lit room, a room modelled as a cube wound outwards with its
+    # lamp inside; not a closed room wound inwards under an open sky, dark inside as it should be).
     front_total, back_total = per_part(area * front_light), per_part(area * back_light)
     back_reached = per_part(np.where(live & (back_light > 0), area, 0.0))
+    back_encloses = per_part(np.where(live, area * seen[1], 0.0)) > ENCLOSED * part_area
     brightest = light.max(initial=0.0)
-    inside_out = closed & ~kept & (back_total > 0) & (front_total <= UNLIT * back_total) & (back_reached > 0.5 * part_area)
+    inside_out = (closed & ~kept & (back_total > 0) & (front_total <= UNLIT * back_total) & (back_reached > 0.5 * part_area)
+                  & back_encloses)
 
     def decide(turned: np.ndarray) -> np.ndarray:
         """Which patches to turn, given which the faces around them are turned (as the rays meet them)."""

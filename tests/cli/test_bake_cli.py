@@ -252,7 +252,8 @@ def test_an_xatlas_hang_is_survived(work, scenes):
 def test_an_xatlas_hang_twice_fails_in_one_line_naming_the_object(work, scenes):
     source = work.copy(scenes, "box.blend")
     before = work.files()
-    done = work.run(source, *FAST, "--report", work.root / "r.json", "--output", work.root / "b.blend",
+    # --quiet: the two waits outlast the first progress line, and the error is then the only line
+    done = work.run(source, *FAST, "--quiet", "--report", work.root / "r.json", "--output", work.root / "b.blend",
                     env=dict(HANG, RADIOSITY_ATLAS_HANGS="2"))
     assert_refused(done, before, work, "object '", "xatlas", "twice")
 
