@@ -26,25 +26,19 @@ ROUND_SHAPE_SIDES = 48  # disk and ellipse lamps as polygons for the exact facto
 @dataclass
 class ReceivingPoints:
     """Where direct light is evaluated: points (N, 3) and the unit normals (N, 3) that weigh the
-    light arriving there; shadow rays start from origins (N, S, 3) (S = 1: the points themselves,
-    for texels and VPLs alike), lifted off the surface along
-    `lift` (N, 3), the surface's own normal. Light sample k shoots its ray from origin k mod S, and
-    a source of one sample (a point lamp, a sharp sun) shoots from every origin."""
+    light arriving there (a texel's shading normal); shadow rays start from the points, lifted off
+    the surface along `lift` (N, 3), the surface's own normal."""
 
     points: np.ndarray
     normals: np.ndarray
-    origins: np.ndarray
     lift: np.ndarray
 
     @staticmethod
     def at(points: np.ndarray, normals: np.ndarray) -> ReceivingPoints:
-        return ReceivingPoints(points, normals, points[:, None, :], normals)
+        return ReceivingPoints(points, normals, normals)
 
     def select(self, rows: np.ndarray) -> ReceivingPoints:
-        return ReceivingPoints(self.points[rows], self.normals[rows], self.origins[rows], self.lift[rows])
-
-    def origin(self, sample: int) -> np.ndarray:
-        return self.origins[:, sample % self.origins.shape[1]]
+        return ReceivingPoints(self.points[rows], self.normals[rows], self.lift[rows])
 
 
 @dataclass
@@ -148,10 +142,9 @@ def lamp_irradiance(lamp: Lamp, at: ReceivingPoints, visibility: Visibility | No
             phi = 2.0 * np.pi * square[:, 1]
             directions = (cos_t[:, None] * -lamp.direction + sin_t[:, None] * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v))
         reach = visibility.diagonal * 4.0 if visibility is not None else 1.0
-        single = len(directions) == 1
-        for k, direction in enumerate(directions):
+        for direction in directions:
             value = lamp.power * np.clip(normals @ direction, 0.0, None)
-            share = _visible_share(value > 0, at, visibility, offset=direction * reach, sample=None if single else k)
+            share = _visible_share(value > 0, at, visibility, offset=direction * reach)
             total += value * share / len(directions)
     elif lamp.kind == "area":
         polygon = area_lamp_polygon(lamp)
@@ -169,21 +162,16 @@ def lamp_irradiance(lamp: Lamp, at: ReceivingPoints, visibility: Visibility | No
 
 
 def _visible_share(lit: np.ndarray, at: ReceivingPoints, visibility: Visibility | None, target: np.ndarray | None = None,
-                   offset: np.ndarray | None = None, sample: int | None = None) -> np.ndarray:
-    """(N,) share of each lit point's shadow rays that reach their source: the point `target`, or
-    origin + `offset` (a sun far away). With `sample` None every origin casts one ray; otherwise
-    only origin `sample` mod S does (one sample of a spread source). 1 where not lit."""
+                   offset: np.ndarray | None = None) -> np.ndarray:
+    """(N,) 1 where a lit point's shadow ray reaches its source (the point `target`, or the point +
+    `offset`: a sun far away), else 0; 1 where not lit."""
     share = np.ones(len(lit))
     index = np.flatnonzero(lit)
     if visibility is None or not len(index):
         return share
-    rays = range(at.origins.shape[1]) if sample is None else [sample]
-    seen = np.zeros(len(index))
-    for k in rays:
-        origin = at.origin(k)[index]
-        end = origin + offset if target is None else np.broadcast_to(target, origin.shape)
-        seen += visibility.visible(origin, at.lift[index], end, np.zeros((len(index), 3)))
-    share[index] = seen / len(rays)
+    origin = at.points[index]
+    end = origin + offset if target is None else np.broadcast_to(target, origin.shape)
+    share[index] = visibility.visible(origin, at.lift[index], end, np.zeros((len(index), 3)))
     return share
 
 
@@ -202,9 +190,9 @@ def _visible_fraction_of_sphere(lamp: Lamp, at: ReceivingPoints, towards: np.nda
     angle = 2 * np.pi * square[:, 1]
     seen = np.zeros(len(index))
     inner = at.select(index)
-    for k, (r, a) in enumerate(zip(radius, angle)):
+    for r, a in zip(radius, angle):
         sample = lamp.position + r * (np.cos(a) * u + np.sin(a) * v)
-        seen += visibility.visible(inner.origin(k), inner.lift, sample, np.zeros((len(index), 3)))
+        seen += visibility.visible(inner.points, inner.lift, sample, np.zeros((len(index), 3)))
     fraction[index] = seen / len(radius)
     return fraction
 
@@ -258,7 +246,7 @@ def visible_fraction_of_polygon(samples: np.ndarray, normal: np.ndarray, sides: 
             lit = np.flatnonzero(weight > 0)
             if len(lit):
                 at_lit = rows[lit]
-                seen = visibility.visible(at.origins[at_lit, k % at.origins.shape[1]], at.lift[at_lit],
+                seen = visibility.visible(at.points[at_lit], at.lift[at_lit],
                                           np.broadcast_to(samples[k], (len(lit), 3)), _source_lift(normal, towards[lit]))
                 seen_sum[at_lit] += weight[lit] * seen
                 seen_any[lit] |= seen
@@ -276,7 +264,7 @@ def visible_fraction_of_polygon(samples: np.ndarray, normal: np.ndarray, sides: 
         if reachable.any():
             target = polygon_centroid_3d(front[reachable])
             rows = blind[reachable]
-            fraction[rows] = visibility.visible(at.origin(0)[rows], at.lift[rows], target, np.zeros((len(rows), 3)))
+            fraction[rows] = visibility.visible(at.points[rows], at.lift[rows], target, np.zeros((len(rows), 3)))
     return fraction
 
 
@@ -416,7 +404,7 @@ def _group_irradiance(emitters: EmitterSet, member: np.ndarray, at: ReceivingPoi
                 continue
             if visibility is not None:
                 rows = far[lit]
-                seen = visibility.visible(at.origins[rows, k % at.origins.shape[1]], at.lift[rows],
+                seen = visibility.visible(at.points[rows], at.lift[rows],
                                           np.broadcast_to(spots[k], (len(lit), 3)), _source_lift(emitters.normal[m], towards[lit]))
                 kernel[lit] *= seen
             total[far] += kernel[:, None] * emitters.exitance[m][None, :]
@@ -457,10 +445,9 @@ def sky_irradiance(sky: np.ndarray, at: ReceivingPoints, visibility: Visibility 
     tangent, bitangent = tangent_frame(normals)
     reach = visibility.diagonal * 4.0
     escaped = np.zeros(len(points))
-    for k, (x, y, z) in enumerate(local):
+    for x, y, z in local:
         direction = x * tangent + y * bitangent + z * normals
         # A direction below the surface itself (a shading normal tilted off it) is blocked by it.
         above = np.einsum("nd,nd->n", direction, at.lift) > 0
-        origin = at.origin(k)
-        escaped += above & visibility.visible(origin, at.lift, origin + reach * direction, np.zeros_like(points))
+        escaped += above & visibility.visible(at.points, at.lift, at.points + reach * direction, np.zeros_like(points))
     return np.pi * (escaped / len(local))[:, None] * sky[None, :]

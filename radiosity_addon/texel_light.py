@@ -332,7 +332,7 @@ def light_texels(job: TexelJob, receivers: Receivers) -> TexelLight:
     """A chunk of texels' direct light and their stencils onto the elements. The same texel gets
     the same answer in whatever chunk and process it is computed."""
     visibility, shadowing, tracer = job.tracers()
-    at = ReceivingPoints(receivers.position, receivers.shading, receivers.position[:, None, :], receivers.normal)
+    at = ReceivingPoints(receivers.position, receivers.shading, receivers.normal)
     direct = direct_light(job.lamps, job.sky, job.emitters, at, visibility, shadowing)
     stencil, weak = interpolation_stencil(receivers, job.elements, job.spacing, visibility)
     return TexelLight(direct, stencil, gather_stencil(receivers, weak, job.elements, job.spacing, tracer))
