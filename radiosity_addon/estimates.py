@@ -45,8 +45,8 @@ class QualityPreset:
 
     def description(self) -> str:
         return (f"Lightmap texel = scene diagonal / {self.lightmap_per_diagonal:.0f}, point spacing = diagonal / "
-                f"{self.texels_per_diagonal:.0f}, stop at residual {self.threshold:g}. Measured on a Cornell box "
-                f"against Cycles: {100 * self.measured_rmse:.1f}% texel RMSE, 95% of texels within "
+                f"{self.texels_per_diagonal:.0f}, stop at residual {self.threshold:g}. Its points alone (a texel each) "
+                f"measured on a Cornell box against Cycles: {100 * self.measured_rmse:.1f}% texel RMSE, 95% of texels within "
                 f"{100 * self.measured_p95:.0f}%, {self.relative_cost:.1f}x Draft's time")
 
 

@@ -163,7 +163,10 @@ def readme_claims() -> list[str]:
 
 def preset_claims() -> list[str]:
     """The quality presets' table and the study's Cycles comparison (docs/accuracy.md)."""
-    claims = [f"| {percentile_of_the_p95_metric()}% of texels within |"]
+    claims = [f"| {percentile_of_the_p95_metric()}% of texels within |",
+              "Each preset also sets the lightmap's texel size: scene diagonal / "
+              + ", ".join(f"{p.lightmap_per_diagonal:.0f} ({p.label})" for p in PRESETS[:-1])
+              + f" and {PRESETS[-1].lightmap_per_diagonal:.0f} ({PRESETS[-1].label})"]
     fit = preset_fit(study())
     for p in PRESETS:
         measured = fit["presets"][p.key]
