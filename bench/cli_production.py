@@ -127,6 +127,7 @@ def write_scenes(folder: Path) -> None:
             build_furniture_scene()
         else:
             engine_scene_objects(engine_scene(name))
+        bpy.context.view_layer.update()  # the objects' world matrices follow their transforms
         areas[name] = 0.0
         for obj in bpy.context.scene.objects:
             if obj.type == "MESH":
@@ -320,8 +321,7 @@ class Bakes:
         for name in row["runs"][0]:
             row[name] = statistics.median(r[name] for r in row["runs"])
         row["phases"] = {p: statistics.median(r["phases"].get(p, 0.0) for r in runs) for p in runs[0]["phases"]}
-        area = self.scenes[scene]["area"]
-        row["texels_by_area"] = area / texel_size**2
+        row["texels_by_area"] = self.scenes[scene]["area"] / texel_size**2
         row["texels_over_area"] = row["texels"] / row["texels_by_area"]
         row["sees_the_worker"] = min(r["maxrss_bytes"] / r["largest_process_peak_bytes"] for r in row["runs"])
         self.rows[key] = row
@@ -401,6 +401,9 @@ def cycles_at(comp: dict, level: float) -> tuple[float, str]:
 
 
 def derive(data: dict) -> dict:
+    for row in data["scale"]:
+        row["texels_by_area"] = data["scenes"][row["scene"]]["area"] / row["texel_size"] ** 2
+        row["texels_over_area"] = row["texels"] / row["texels_by_area"]
     for comp in data["compare"]:
         front = pareto([(o["seconds"], o["rel_rmse"]) for o in comp["ours"]])
         for o in comp["ours"]:

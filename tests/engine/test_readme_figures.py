@@ -125,40 +125,57 @@ def percentile_of_the_p95_metric() -> int:
 
 
 
+CLI_PRODUCTION = RESULTS / "cli_production.json"
+
+
 @cache
-def production() -> dict:
-    return json.loads((RESULTS / "production.json").read_text())
+def cli_production() -> dict:
+    return json.loads(CLI_PRODUCTION.read_text())
 
 
-README_LEVELS = (0.05, 0.02, 0.01)  # the error levels of the README's speed table
+def flags(row: dict) -> str:
+    """The settings of a bench bake as the README's command column writes them."""
+    return f"`--texel-size {row['texel_size']:g} --spacing {row['spacing']:g} --threshold {row['threshold']:g}`"
 
 
-def production_rows() -> list[str]:
-    """The README's speed table: per lightmap size of the production bench, ours and Cycles at each
-    README level our bake reaches (bench/production.py `level_ratios`)."""
+def speed_rows() -> list[str]:
+    """The README's speed table: each lightmap size of bench/cli_production.py, each of our bakes on
+    its Pareto front (error against the whole command's time) beside Cycles' time to that error."""
     rows = []
-    for comp in production()["compare"]:
-        for r in comp["ratios"]:
-            if not any(math.isclose(r["level"], wanted) for wanted in README_LEVELS):
-                continue
-            bound = "≤ " if r["ours_bound"] else ""
-            cycles_cell = secs(r["cycles_seconds"]) + (" (extrapolated)" if r["cycles"] == "model" else "")
-            rows.append(f"| {comp['texels_ours']:,} | {level(r['level'])} | {bound}{secs(r['ours_seconds'])} | {cycles_cell} | "
-                        f"{bound}{sig(r['ratio'])} |")
+    for comp in cli_production()["compare"]:
+        for o in sorted((o for o in comp["ours"] if o["on_front"]), key=lambda o: o["seconds"]):
+            cycles_cell = secs(o["cycles_seconds"]) + (" (extrapolated)" if o["cycles"] == "extrapolated" else "")
+            rows.append(f"| {comp['texels']:,} | {flags(dict(o, texel_size=comp['texel_size']))} | {pct(o['rel_rmse'])} | "
+                        f"{secs(o['seconds'])} | {cycles_cell} | {sig(o['ratio'])} |")
     return rows
 
 
-PRODUCTION_HEADER = "| Lightmap texels | texel error | this bake | Cycles | this bake / Cycles |\n|---|---|---|---|---|"
+SPEED_HEADER = ("| Lightmap texels | `scripts/bake.py cornell.blend` | texel error | this bake | Cycles | this bake / Cycles |\n"
+                "|---|---|---|---|---|---|")
+
+
+def scale_claims() -> list[str]:
+    """The README's sentence on bakes of about a million texels, one per scene of the bench."""
+    data = cli_production()
+    claims = []
+    for row in data["scale"]:
+        if row["scene"] == "office" and row["spacing"] != min(r["spacing"] for r in data["scale"] if r["scene"] == "office"):
+            continue
+        area = data["scenes"][row["scene"]]["area"]
+        claims.append(f"{area:,.0f} m², {row['texels']:,} texels: {secs(row['wall_seconds'])}, "
+                      f"{row['tree_peak_bytes'] / 1e9:.1f} GB")
+    return claims
 
 
 def readme_claims() -> list[str]:
     manifest = (ROOT / "blender_manifest.toml").read_text()
     major, minor, _ = re.search(r'blender_version_min = "(\d+)\.(\d+)\.(\d+)"', manifest).groups()
     python = re.search(r"python(\d+\.\d+)", (ROOT / ".ci" / "run").read_text()).group(1)
-    rows = production_rows()
-    assert len(rows) >= 6  # three sizes, each at the README's levels it reaches
+    rows = speed_rows()
+    assert len(rows) >= 2  # two sizes, at least one bake on each front
     return [f"For Blender {major}.{minor} or newer", f"You need Python {python} with pip",
-            f"on a {production()['cpus']}-core machine", PRODUCTION_HEADER + "\n" + "\n".join(rows)]
+            f"on a {cli_production()['cpus']}-core machine", f"median of {cli_production()['config']['runs']} runs",
+            *scale_claims(), SPEED_HEADER + "\n" + "\n".join(rows)]
 
 
 def preset_claims() -> list[str]:
