@@ -50,9 +50,12 @@ class QualityPreset:
                 f"{100 * self.measured_p95:.0f}%, {self.relative_cost:.1f}x Draft's time")
 
 
+# The lightmap densities: rendered through its lightmaps against Cycles (bench/real_assets_render.py),
+# the furniture blockout's shadow-edge and contact pixels (a low sun behind 6 cm table legs) were 6.1%
+# off at the scene diagonal / 400 and 5.6% at / 500, the default preset's; its whole image 1.6% and 1.5%.
 PRESETS = (
     QualityPreset("DRAFT", "Draft", STUDY_DIAGONAL / 0.2, 200, 1e-2, 0.018, 0.17, 1.0),
-    QualityPreset("MEDIUM", "Medium", STUDY_DIAGONAL / 0.14, 400, 1e-3, 0.018, 0.11, 1.8),
+    QualityPreset("MEDIUM", "Medium", STUDY_DIAGONAL / 0.14, 500, 1e-3, 0.018, 0.11, 1.8),
     QualityPreset("HIGH", "High", STUDY_DIAGONAL / 0.1, 700, 1e-3, 0.012, 0.088, 3.2),
     QualityPreset("REFERENCE", "Reference", STUDY_DIAGONAL / 0.07, 1200, 1e-4, 0.0076, 0.050, 9.1),
 )
