@@ -22,7 +22,8 @@ renders the scene from the same camera (two seeds, bounce limits and clamps lift
   asset with a Principled BSDF (with Diffuse BSDFs alone both modes render the same).
 A side-by-side picture with the error map per asset and mode goes to docs/real_assets_render_<asset>.png
 (`_whole` for whole materials); the figures to bench/results/real_assets_render.json (stamped with the
-commit, the date and the command). With --texel-size or --out the pictures and JSON go to --out
+commit, the date and the command, and so is each asset's entry: a run of some assets replaces their
+entries and keeps the others'). With --texel-size or --out the pictures and JSON go to --out
 (default out/real-assets-render/), never docs/.
 """
 from __future__ import annotations
@@ -195,18 +196,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.texel_size is not None:
         child_argv += ["--texel-size", repr(args.texel_size)]
     started = time.perf_counter()
+    command = stamped_results.command_line(__spec__.name, argv)
     results = []
     for asset in assets:
         log(f"{asset_key(asset)}: {asset}")
-        results.append(run_one(asset, child_argv, log_path))
-    data = {"cpus": os.cpu_count(),
-            "load_average_at_end": os.getloadavg(), "total_seconds": time.perf_counter() - started,
-            "config": {"samples": args.samples, "ours_samples": args.ours_samples, "size": list(args.size),
-                       "preset": args.preset, "texel_size": args.texel_size},
-            "assets": results}
-    pictures = [m["picture"] for e in results for m in e["modes"].values()]
+        # each asset's entry says which run measured it: a run of some assets keeps the others' entries
+        results.append(dict(stamped_results.stamped({}, command), **run_one(asset, child_argv, log_path),
+                            load_average_at_end=os.getloadavg(), config={
+                                "samples": args.samples, "ours_samples": args.ours_samples, "size": list(args.size),
+                                "preset": args.preset, "texel_size": args.texel_size}))
     path = results_dir / "real_assets_render.json"
-    stamped_results.write(path, data, stamped_results.command_line(__spec__.name, argv), pictures=pictures, default=float)
+    kept = json.loads(path.read_text())["assets"] if path.exists() else []
+    ran = {e["asset"] for e in results}
+    results = [e for e in kept if e["asset"] not in ran] + results
+    data = {"cpus": os.cpu_count(), "total_seconds": time.perf_counter() - started, "assets": results}
+    pictures = [m["picture"] for e in results for m in e["modes"].values()]
+    stamped_results.write(path, data, command, pictures=pictures, default=float)
     log(table(results))
     log(f"wrote {path} and {len(pictures)} pictures in {data['total_seconds'] / 60:.1f} min")
     return 0
