@@ -25,3 +25,22 @@ def _solve_on_cluster_links_when_asked(monkeypatch):
         from radiosity_addon import solver
 
         monkeypatch.setattr(solver, "DENSE_UP_TO", 0)
+
+
+_EXIT_STATUS = pytest.StashKey[int]()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    session.config.stash[_EXIT_STATUS] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """With bpy loaded, the process ends here with pytest's own exit status, once pytest has said
+    everything: the bpy 4.2 module can crash while Python tears it down after every test has passed
+    (a segmentation fault in its exit, seen in CI after 395 passed), which would fail the run for no
+    test's sake. The benches' child processes end the same way (os._exit)."""
+    if "bpy" in sys.modules and _EXIT_STATUS in config.stash:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(config.stash[_EXIT_STATUS])
