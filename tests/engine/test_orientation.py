@@ -264,3 +264,23 @@ def test_a_lit_face_outvotes_the_faces_of_its_part_hidden_under_a_plate():
     result = bake(scene, BakeSettings(spacing=0.05))
     assert not any("'pedestal'" in note and " turned" in note for note in result.report.notes), result.report.notes
     assert (lit(result.lightmaps[1]) @ LUMINANCE).max() > 0.1 * (lit(result.lightmaps[0]) @ LUMINANCE).max()
+
+
+def test_a_floor_wound_downwards_under_a_room_bakes_its_top():
+    """A 4 x 4 m floor wound downwards (its front looks into the void below), under an open-bottom
+    room of walls and a ceiling facing in, a 10 W lamp in the room, and a uniform sky of radiance 1.
+    The sky lights the floor's underside from the whole lower hemisphere: ρ x 1 = 0.7 exactly, more
+    than anything reaches its top (the lamp's irradiance there is at most 10 / (4π 1.5²) = 0.35, its
+    bounces in a room of 48 m² at ρ 0.7 about 10 x 0.7 / (48 x 0.3) = 0.49, so the top's radiance is
+    about ρ (0.35 + 0.49) / π = 0.19 at most). Nobody sees the side that looks into the void: the
+    top, which sees the room, is baked (turned, and said), and the floor's texels hold its light,
+    under half the underside's 0.7. (A rule that baked the brighter side showed the sky's light from
+    below on top of the floor: Sponza's courtyard in full sun.)"""
+    room = scenes.box_faces((-2, -2, 0), (2, 2, 2), inward=True)  # -x, +x, -y, +y, floor, ceiling
+    floor = soup("floor", [scenes.box_faces((-2, -2, 0), (2, 2, 2), inward=False)[4]])
+    walls = soup("walls", [room[0], room[1], room[2], room[3], room[5]])
+    scene = Scene([floor, walls], [Lamp("bulb", "point", power=10.0, position=(0.0, 0.0, 1.5))], sky=(1.0, 1.0, 1.0))
+    result = bake(scene, BakeSettings(spacing=0.25))
+    assert any("'floor'" in note and " turned" in note for note in result.report.notes), result.report.notes
+    top = lit(result.lightmaps[0]) @ LUMINANCE
+    assert top.mean() < 0.5 * GREY[0], top.mean()
