@@ -232,8 +232,9 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         """Which patches to turn, given which the faces around them are turned (as the rays meet them)."""
         # A back that sees more of the scene wins if more light arrives there (the inside of an
         # inside-out room; not the underside of a floating plane lit from above, whose front is
-        # meant), or whatever light arrives if the front looks into the void (VOID: a floor wound
-        # downwards under a building, whose underside the world lights from below and nobody sees). A front that sees more keeps its side unless next to no light (UNLIT) arrives there
+        # meant), or, if any light arrives there, however much, when the front looks into the void
+        # (VOID: a floor wound downwards under a building, whose underside the world lights from
+        # below and nobody sees). A front that sees more keeps its side unless next to no light (UNLIT) arrives there
         # while the back is lit and itself looks into the scene (ENCLOSED: an inside-out block in a
         # lit room, not a closed room lit from the open outside). Where neither side sees more, a
         # side in the dark (DARKER) loses to a lit one; failing that, a face whose front looks at
@@ -245,7 +246,7 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         along = (met_back[1] > AGAINST) & (seen[0] - met_back[0] > AGAINST)
         dark_front = front_light <= UNLIT * back_light
         darker_front, darker_back = front_light < DARKER * back_light, back_light < DARKER * front_light
-        void_front = seen[0] < VOID
+        void_front = (seen[0] < VOID) & (back_light > 0)
         prefer_back = ((sees_back & ((back_light > front_light) | void_front)) | (sees_front & dark_front & (back_light > 0) & (seen[1] > ENCLOSED))
                        | (neither & (darker_front | (~darker_back & against))))
         prefer_front = ((sees_front & ~(dark_front & (seen[1] > ENCLOSED)) & (front_light > 0)) | (sees_back & (front_light >= back_light) & (front_light > 0) & ~void_front)
