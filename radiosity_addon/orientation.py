@@ -56,7 +56,8 @@ TURN_VOTE = 0.05  # an open part turns when its faces' votes for turning exceed 
 EMITTER_WORK = 2e6  # points x emitting faces whose direct light is estimated, at most (the brightest first; ~1 s)
 UNLIT = 1e-3  # ... and one that gets less than this share of it loses to the other side (and, of the brightest, is dark)
 ENCLOSED = 0.5  # ... if that side's rays meet geometry at least this often
-VOID = 0.1  # a side whose rays meet geometry less often than this looks into the void (under a floor)
+VOID = 0.1  # a side facing down (its normal's z below -DOWNWARD, Blender's up being +z) whose rays
+DOWNWARD = 0.5  # meet geometry less often than this looks into the void under the scene (a floor's underside)
 BOTH_LIT = 0.2  # a face whose darker side still has this share of the other's light is lit on both
 BACK_REFLECTS = 0.05  # ... and from this share on, the side not baked still reflects light into the scene
 ROUNDING = 1e-6  # light estimated below this share of the brightest is rounding error: none
@@ -234,7 +235,7 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         # inside-out room; not the underside of a floating plane lit from above, whose front is
         # meant), or, if any light arrives there, however much, when the front looks into the void
         # (VOID: a floor wound downwards under a building, whose underside the world lights from
-        # below and nobody sees). A front that sees more keeps its side unless next to no light (UNLIT) arrives there
+        # below and nobody sees; not a plane facing up into an open sky, whose sky is the light). A front that sees more keeps its side unless next to no light (UNLIT) arrives there
         # while the back is lit and itself looks into the scene (ENCLOSED: an inside-out block in a
         # lit room, not a closed room lit from the open outside). Where neither side sees more, a
         # side in the dark (DARKER) loses to a lit one; failing that, a face whose front looks at
@@ -246,7 +247,7 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         along = (met_back[1] > AGAINST) & (seen[0] - met_back[0] > AGAINST)
         dark_front = front_light <= UNLIT * back_light
         darker_front, darker_back = front_light < DARKER * back_light, back_light < DARKER * front_light
-        void_front = (seen[0] < VOID) & (back_light > 0)
+        void_front = (seen[0] < VOID) & (back_light > 0) & (normal[:, 2] < -DOWNWARD)
         prefer_back = ((sees_back & ((back_light > front_light) | void_front)) | (sees_front & dark_front & (back_light > 0) & (seen[1] > ENCLOSED))
                        | (neither & (darker_front | (~darker_back & against))))
         prefer_front = ((sees_front & ~(dark_front & (seen[1] > ENCLOSED)) & (front_light > 0)) | (sees_back & (front_light >= back_light) & (front_light > 0) & ~void_front)
