@@ -229,6 +229,9 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     inside_out = (closed & ~kept & (back_total > 0) & (front_total <= UNLIT * back_total) & (back_reached > 0.5 * part_area)
                   & back_encloses)
 
+    # A front facing down into the void under the scene, with some light on its back (fixed for every round).
+    void_front = (seen[0] < VOID) & (back_light > 0) & (normal[:, 2] < -DOWNWARD)
+
     def decide(turned: np.ndarray) -> np.ndarray:
         """Which patches to turn, given which the faces around them are turned (as the rays meet them)."""
         # A back that sees more of the scene wins if more light arrives there (the inside of an
@@ -247,7 +250,6 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         along = (met_back[1] > AGAINST) & (seen[0] - met_back[0] > AGAINST)
         dark_front = front_light <= UNLIT * back_light
         darker_front, darker_back = front_light < DARKER * back_light, back_light < DARKER * front_light
-        void_front = (seen[0] < VOID) & (back_light > 0) & (normal[:, 2] < -DOWNWARD)
         prefer_back = ((sees_back & ((back_light > front_light) | void_front)) | (sees_front & dark_front & (back_light > 0) & (seen[1] > ENCLOSED))
                        | (neither & (darker_front | (~darker_back & against))))
         prefer_front = ((sees_front & ~(dark_front & (seen[1] > ENCLOSED)) & (front_light > 0)) | (sees_back & (front_light >= back_light) & (front_light > 0) & ~void_front)

@@ -4,8 +4,9 @@ coarser elements (bake.py's two-level path).
 A texel holds the light arriving at its centre, the value a renderer's bilinear lookup expects at
 it: its shadow rays start there, and it weighs incoming light by the shading normal there (smooth
 or custom normals, as Cycles shades). (Cycles' own bake jitters its samples over the texel's square
-instead, a box filter: across a sharp shadow edge the two differ by what that filter blurs.) A centre on a chart border (xatlas puts borders on texel centres) is moved a
-quarter texel into its own triangle, where the part of the texel on the surface lies: on the border
+instead, a box filter: across a sharp shadow edge the two differ by what that filter blurs.) A
+centre on a chart border (xatlas puts borders on texel centres) is moved a quarter texel into its
+own triangle, where the part of the texel on the surface lies: on the border
 line itself a floor texel would lie in the plane of the wall it meets and see none of it, or its
 rays would leave through that wall.
 """
