@@ -57,12 +57,12 @@ import numpy as np
 from bench import results
 from bench.results import DOCS, RESULTS, ROOT
 from bench.truth import lambert_polygon, metrics, texel_average
-from radiosity_addon import solver
 from radiosity_addon.bake import bake
-from radiosity_addon.sampling import place_vpls
+from radiosity_addon.elements.sampling import place_vpls
 from radiosity_addon.scene import Surface
 from radiosity_addon.scenes import cornell_box, doorway_rooms, furnace_cube, parallel_squares, perpendicular_squares
 from radiosity_addon.settings import BakeSettings
+from radiosity_addon.solvers import solver
 
 QUICK_OUT = ROOT / "out" / "accuracy-quick"  # where --quick writes (out/ is git-ignored)
 # Scenes whose truth is Cycles: name -> (factory, title).

@@ -1,4 +1,4 @@
-"""xatlas's hang at an atlas's destruction, and the engine's way round it (radiosity_addon/atlas_worker.py).
+"""xatlas's hang at an atlas's destruction, and the engine's way round it (radiosity_addon/lightmaps/atlas_worker.py).
 
     .venv/bin/python -m bench.atlas_hang [--rounds 200] [--out bench/results/atlas_hang.json]
 
@@ -7,7 +7,7 @@ Two arms over the demo scene's meshes (scripts/demo_scene.py, read through the b
 - raw: xatlas as a plain caller uses it, each atlas made and destroyed in one process (a child of
   this one, so a hang can be seen and ended: no atlas for `--stall` seconds counts as one hang, and
   the child is replaced);
-- engine: `lightmap.parametrize`, one AtlasWorker per round (as one per bake).
+- engine: `atlas.parametrize`, one AtlasWorker per round (as one per bake).
 It prints each arm's calls, hangs, retries and seconds, and writes them as JSON.
 """
 from __future__ import annotations
@@ -95,8 +95,8 @@ def raw_arm(surfaces, rounds: int, stall: float, spacing: float) -> dict:
 
 
 def engine_arm(surfaces, rounds: int, spacing: float) -> dict:
-    from radiosity_addon.atlas_worker import AtlasWorker
-    from radiosity_addon.lightmap import parametrize
+    from radiosity_addon.lightmaps.atlas import parametrize
+    from radiosity_addon.lightmaps.atlas_worker import AtlasWorker
 
     retries, began = 0, time.perf_counter()
     for number in range(rounds):

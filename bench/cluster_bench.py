@@ -36,9 +36,9 @@ from bench import results
 from bench.results import RESULTS
 from radiosity_addon import cluster
 from radiosity_addon.bake import bake
+from radiosity_addon.lightmaps.texel_light import light_texels, local_texel_runner
 from radiosity_addon.scenes import cornell_box
 from radiosity_addon.settings import BakeSettings
-from radiosity_addon.texel_light import light_texels, local_texel_runner
 
 ROOT = Path(__file__).resolve().parents[1]
 

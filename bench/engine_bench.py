@@ -64,9 +64,9 @@ def child(package_root: str, spacing: float, method: str, workers: int, save: st
     `package_root`: this repository's, or the baseline's copy that `git archive` extracted."""
     sys.path.insert(0, package_root)  # which engine is measured: the one path edit this bench makes
     import radiosity_addon.bake as bake_module
-    from radiosity_addon import solver
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeSettings
+    from radiosity_addon.solvers import solver
 
     if method != "default" or workers:
         solve, kernel = solver.solve, bake_module.ShotKernel
@@ -113,7 +113,7 @@ def measure(package_root: Path, spacing: float, method: str = "default", workers
 def auto_picks(method: str):
     """While inside, the solver's "auto" picks `method` ("accelerated": the dense matrix,
     "hierarchical": the cluster links, "auto": as usual) by moving solver.DENSE_UP_TO."""
-    from radiosity_addon import solver
+    from radiosity_addon.solvers import solver
 
     kept = solver.DENSE_UP_TO
     solver.DENSE_UP_TO = {"auto": kept, "accelerated": 10**9, "hierarchical": 0}[method]
@@ -127,8 +127,8 @@ def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated")
     import radiosity_addon.bake as bake_module
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeSettings
-    from radiosity_addon.solver import ShotKernel
-    from radiosity_addon.visibility import Visibility
+    from radiosity_addon.solvers.solver import ShotKernel
+    from radiosity_addon.transport.visibility import Visibility
 
     class Recording(Visibility):
         def __init__(self, *a, **k):

@@ -118,7 +118,8 @@ class RayTally:
         self.phase, self.lock, self.counts, self.scenes = "other", threading.Lock(), {}, []
 
     def install(self, bake_module) -> None:
-        from radiosity_addon import texel_light, visibility
+        from radiosity_addon.lightmaps import texel_light
+        from radiosity_addon.transport import visibility
 
         tally, original = self, visibility.Visibility.__init__
 
@@ -232,8 +233,8 @@ def child(spec: dict) -> dict:
 
     scene = scene_of(spec["scene"])
     if spec.get("keep_winding"):  # diagnostic: no face is turned before the bake
-        from radiosity_addon import prepare
-        from radiosity_addon.orientation import Orientation
+        from radiosity_addon.preparation import prepare
+        from radiosity_addon.preparation.orientation import Orientation
 
         def kept(scene, *args, **kwargs):
             unturned = [np.zeros(s.patch_count, dtype=bool) for s in scene.surfaces]
@@ -348,7 +349,7 @@ def scaling_steps(rows: list[dict]) -> list[dict]:
 
 
 def _lightmaps_from(path: str, scene):
-    from radiosity_addon.textures import Lightmap
+    from radiosity_addon.lightmaps.textures import Lightmap
 
     data = np.load(path)
     out = []
@@ -360,7 +361,7 @@ def _lightmaps_from(path: str, scene):
 
 def _texel_sets(scene, lightmaps) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per surface: the texels our receivers use (centres on a triangle) and their emitted radiance."""
-    from radiosity_addon.receivers import texel_receivers
+    from radiosity_addon.lightmaps.receivers import texel_receivers
 
     sets = []
     for k, (surface, lm) in enumerate(zip(scene.surfaces, lightmaps)):

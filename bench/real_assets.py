@@ -30,7 +30,7 @@ engine Scene with the extension's own scene reader (operators/scene_io.read_scen
 - Light: Cycles' Diffuse bake (bench/cycles_ref.py: the same albedos, every texture flattened to its
   value at each face's centroid in both bakes; our lightmap UVs; bounce and clamp limits lifted;
   margin 0 and a sentinel prefill, so only texels Cycles bakes itself count) of the scene as the engine
-  bakes it (radiosity_addon.prepare: recentred, faces turned to the side the scene is on), twice (two
+  bakes it (radiosity_addon.preparation.prepare: recentred, faces turned to the side the scene is on), twice (two
   seeds, same layout: its own noise), plus a direct-light-only bake. Scored over texels Cycles bakes
   itself whose eight neighbours it bakes too (chart borders excluded): ratio of mean luminance and
   texel relative RMSE (bench/truth.metrics), over all those texels and over the bounce-only ones
@@ -130,8 +130,8 @@ def stage_load(work: Path) -> dict:
 
 def stage_bake(work: Path, key: str, flat: bool) -> dict:
     from radiosity_addon.bake import bake
-    from radiosity_addon.checks import BYTES_PER_TEXEL, BYTES_PER_VPL, surface_area
     from radiosity_addon.estimates import preset
+    from radiosity_addon.preparation.checks import BYTES_PER_TEXEL, BYTES_PER_VPL, surface_area
     from radiosity_addon.settings import BakeSettings
 
     saved = pickle.loads((work / "scene.pkl").read_bytes())

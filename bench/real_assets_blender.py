@@ -239,7 +239,7 @@ def _inside_charts(surface, uv: np.ndarray, width: int, height: int) -> np.ndarr
     corners fall on a triangle (the corners are the texel centres of a grid shifted by half a texel)."""
     from dataclasses import replace
 
-    from radiosity_addon.lightmap import cover_texels
+    from radiosity_addon.lightmaps.atlas import cover_texels
 
     shifted = (uv * [width, height] + 0.5) / [width + 1, height + 1]
     corners = np.zeros((height + 1) * (width + 1), dtype=bool)
@@ -280,8 +280,8 @@ def stage_cycles(work: Path, key: str, flat: bool, samples: int) -> dict:
     from dataclasses import replace
 
     from bench.cycles_ref import SENTINEL, CyclesBaker
-    from radiosity_addon.prepare import prepare
-    from radiosity_addon.receivers import texel_receivers
+    from radiosity_addon.lightmaps.receivers import texel_receivers
+    from radiosity_addon.preparation.prepare import prepare
 
     saved = pickle.loads((work / "scene.pkl").read_bytes())
     scene = scene_from_plain(saved["scene"])

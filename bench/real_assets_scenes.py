@@ -52,7 +52,7 @@ def flattened(scene):
     emission both bakes of the Cycles comparison use)."""
     from dataclasses import replace
 
-    from radiosity_addon.materials import vpl_colours
+    from radiosity_addon.preparation.materials import vpl_colours
 
     surfaces = []
     for s in scene.surfaces:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..radiosity_addon.textures import dilate
+from ..radiosity_addon.lightmaps.textures import dilate
 
 GROW_TEXELS = 2  # preview texels grown past chart borders
 # Drawn this share of the way towards the eye (perspective) or this share of the clip range nearer

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..radiosity_addon.atlas_worker import AtlasWorker
 from ..radiosity_addon.estimates import ObjectStats, SceneStats
-from ..radiosity_addon.lightmap import parametrize
+from ..radiosity_addon.lightmaps.atlas import parametrize
+from ..radiosity_addon.lightmaps.atlas_worker import AtlasWorker
 from ..radiosity_addon.scene import Scene, Surface
 from ..radiosity_addon.settings import BakeInputError, BakeSettings
 from . import names

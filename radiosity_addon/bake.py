@@ -7,15 +7,25 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .atlas_worker import AtlasWorker
-from .checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
-from .direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, area_lamp_polygon, emitter_irradiance
-from .effects import decide, decide_effects, reachable_patches
-from .elements import cluster_elements, triangles_per_texel
+from .elements.merging import cluster_elements, triangles_per_texel
+from .elements.sampling import VPLSet, place_vpls, share_coincident
 from .geometry import triangle_normals
-from .lightmap import SMALLEST_TRIANGLE, parametrize
-from .materials import vpl_colours
-from .prepare import back_sheets, prepare
+from .lightmaps.atlas import SMALLEST_TRIANGLE, parametrize
+from .lightmaps.atlas_worker import AtlasWorker
+from .lightmaps.receivers import Receivers, texel_receivers
+from .lightmaps.seams import find_seams, stitch
+from .lightmaps.texel_light import (
+    TEXELS_PER_JOB,
+    TexelJob,
+    TexelRunner,
+    direct_light,
+    local_texel_runner,
+    merged,
+)
+from .lightmaps.textures import Lightmap, dilate, splat_radiance, to_rgba
+from .preparation.checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
+from .preparation.materials import vpl_colours
+from .preparation.prepare import back_sheets, prepare
 from .progress import (
     SECONDS_PER_ENTRY,
     SECONDS_PER_LINK,
@@ -26,24 +36,21 @@ from .progress import (
     Progress,
     Tracker,
 )
-from .receivers import Receivers, texel_receivers
 from .report import BakeReport, EffectDecision
-from .sampling import VPLSet, place_vpls, share_coincident
 from .scene import Scene, Surface
-from .seams import find_seams, stitch
 from .settings import BakeSettings
-from .solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
-from .texel_light import (
-    TEXELS_PER_JOB,
-    TexelJob,
-    TexelRunner,
-    direct_light,
-    emitter_set,
-    local_texel_runner,
-    merged,
+from .solvers.solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
+from .transport.direct import (
+    SKY_SAMPLES,
+    SOFT_SAMPLES,
+    EmitterSet,
+    ReceivingPoints,
+    area_lamp_polygon,
+    emitter_irradiance,
 )
-from .textures import Lightmap, dilate, splat_radiance, to_rgba
-from .visibility import RAY_OFFSET, Visibility
+from .transport.effects import decide, decide_effects, reachable_patches
+from .transport.emitters import emitter_set
+from .transport.visibility import RAY_OFFSET, Visibility
 
 # Reflectance above this is clamped to it: a closed scene of perfect
 # reflectors has no finite solution, and Blender's "white" base colour is exactly 1.0.
@@ -119,7 +126,7 @@ def _lit_by_lamps_or_sky(scene: Scene, corners: np.ndarray, normals: np.ndarray)
 
 
 # A surface with more patches than this per texel of the spacing is solved on clustered elements
-# (elements.py): its lightmap atlas at the spacing would hold far more texels than its area needs.
+# (merging.py): its lightmap atlas at the spacing would hold far more texels than its area needs.
 CLUSTER_ABOVE_TRIANGLES_PER_TEXEL = 0.5
 # ... and so is one whose atlas at the spacing still holds more VPLs than this many times its area
 # over the spacing squared (a coarse mesh cut into many small charts), plus a few per chart.
@@ -128,7 +135,7 @@ FRAGMENTED_ATLAS = 3.0
 
 def _surface_elements(surface: Surface, index: int, settings: BakeSettings, origin: np.ndarray, atlases: AtlasWorker):
     """A surface's solve elements and, when they are the texels of its lightmap atlas at the
-    spacing, that atlas's UVs and size (else None: clustered elements, elements.py)."""
+    spacing, that atlas's UVs and size (else None: clustered elements, merging.py)."""
     spacing = settings.spacing
     may_cluster = surface.lightmap_uv is None and settings.two_level != "off"  # "off": every texel an element
     if may_cluster and triangles_per_texel(surface, spacing) > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:

@@ -88,8 +88,13 @@ def _engine_zip(package: str) -> tuple[str, bytes]:
     """The engine's modules as a zip for the workers, with a boot module that makes them importable
     under `package` (this process's name for them), and the zip's name (from its content)."""
     folder = os.path.dirname(os.path.abspath(__file__))
-    sources = {name: open(os.path.join(folder, name), "rb").read()
-               for name in sorted(os.listdir(folder)) if name.endswith(".py")}
+    sources = {}
+    for parent, folders, names in os.walk(folder):
+        folders[:] = sorted(name for name in folders if name != "__pycache__")
+        for name in sorted(names):
+            if name.endswith(".py"):
+                path = os.path.join(parent, name)
+                sources[os.path.relpath(path, folder).replace(os.sep, "/")] = open(path, "rb").read()
     digest = hashlib.sha1(package.encode() + b"".join(n.encode() + s for n, s in sources.items())).hexdigest()[:12]
     boot = BOOT.format(package=package, tag=digest)
     buffer = io.BytesIO()
@@ -146,7 +151,7 @@ class DaskTexelRunner:
 
         from distributed import as_completed
 
-        from .texel_light import light_texels
+        from .lightmaps.texel_light import light_texels
 
         client = self.client
         shipped = self._ship(job)

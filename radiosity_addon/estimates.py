@@ -73,14 +73,14 @@ def preset(key: str) -> QualityPreset:
 # the public assets, against what the engine built (bake.py: a surface with more patches than
 # CLUSTER_ABOVE_TRIANGLES_PER_TEXEL per texel of the spacing is solved on clustered elements and lit
 # through a texel atlas; the others' texels are their elements).
-# A detailed surface: its clustered elements per area / spacing^2 (elements.py: 0.5-0.8; the least
+# A detailed surface: its clustered elements per area / spacing^2 (merging.py: 0.5-0.8; the least
 # worst relative error over the bench's bakes of detailed meshes), and its lightmap's texels beyond
 # its area over the texel size squared, per patch (its charts follow the patches; each holds at
 # least one texel however small: 0.13-0.15 on the decimated Sponza from 10 to 23 cm a texel).
 CLUSTERED_ELEMENTS = 0.76
 CHART_TEXELS = 0.14
 # A face's atlas texels are (sqrt(its area) / texel + FACE_BORDER)^2: xatlas puts chart borders on
-# texel centres (+1), and a side of over ten texels rounds up to whole texels (lightmap.unstretch
+# texel centres (+1), and a side of over ten texels rounds up to whole texels (atlas.unstretch
 # takes the rounding back from smaller ones); 0.9 to 1.24 on the Cornell box from 0.25 to 0.1 a texel.
 FACE_BORDER = 1.05
 
@@ -163,7 +163,7 @@ def _face_atlas(obj: ObjectStats, texel: float) -> float:
 def direct_rays(lamps: int, sky: bool, two_level: bool) -> int:
     """Shadow rays per receiver of the direct light (direct.py): per lamp and for the sky; with
     neither, a two-level bake's texels take the emitting surfaces' light by rays."""
-    from .direct import SKY_SAMPLES, SOFT_SAMPLES
+    from .transport.direct import SKY_SAMPLES, SOFT_SAMPLES
 
     rays = SOFT_SAMPLES * lamps + (SKY_SAMPLES if sky else 0)
     return rays or (64 if two_level else 0)
@@ -183,8 +183,8 @@ LARGE_EXPONENT = 1.45
 
 
 def work_units(counts: Counts) -> dict[str, float]:
-    from .effects import REACHABILITY_PATCH_LIMIT
-    from .solver import DENSE_UP_TO
+    from .solvers.solver import DENSE_UP_TO
+    from .transport.effects import REACHABILITY_PATCH_LIMIT
 
     n = float(counts.elements)
     pairs = n * n if n <= DENSE_UP_TO else DENSE_UP_TO**2 * (n / DENSE_UP_TO) ** LARGE_EXPONENT

@@ -24,7 +24,7 @@ class Surface:
     reflectance:   (P, 3) float64 diffuse reflectance per patch, RGB in [0, 1].
     emission:      (P, 3) float64 emitted exitance per patch (W/m^2 per channel, i.e. pi x radiance).
     lightmap_uv:   (P, 4, 2) float64 lightmap UV of each patch corner in [0, 1] (unused slots 0), or None
-                   to have `lightmap.parametrize` make them with xatlas.
+                   to have `atlas.parametrize` make them with xatlas.
     lightmap_size: (width, height) of the lightmap in texels, or None with lightmap_uv None.
     patch_source:  (P,) int, index of the input face each patch came from (n-gons give several patches).
     textures:      list of (h, w, 3) float arrays, scene-linear colour images (row 0 at the bottom,

@@ -22,7 +22,7 @@ def _solve_on_cluster_links_when_asked(monkeypatch):
     assemble the dense matrix (solver.DENSE_UP_TO = 0): the hierarchy checked on every scene the
     tests use. Tests that assert which method ran fail by design under it."""
     if os.environ.get("RADIOSITY_SOLVE") == "hierarchical":
-        from radiosity_addon import solver
+        from radiosity_addon.solvers import solver
 
         monkeypatch.setattr(solver, "DENSE_UP_TO", 0)
 

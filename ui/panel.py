@@ -23,7 +23,7 @@ LINE_CHARS = 32
 # The left share of a label / value row, as Blender's own property split draws it.
 SPLIT_FACTOR = 0.4
 
-# Effect names of the report (radiosity_addon.effects) in the panel's words.
+# Effect names of the report (radiosity_addon.transport.effects) in the panel's words.
 EFFECT_LABELS = {
     "occlusion": "Shadows",
     "colour": "Colour",

@@ -240,7 +240,7 @@ HANG = {"RADIOSITY_ATLAS_DEADLINE": "3"}  # seconds an injected xatlas hang take
 
 
 def test_an_xatlas_hang_is_survived(work, scenes):
-    """One injected hang in the lightmap UVs' child process (radiosity_addon/atlas_worker.py): the
+    """One injected hang in the lightmap UVs' child process (radiosity_addon/lightmaps/atlas_worker.py): the
     atlas is made again in a fresh child and the bake goes on to write everything."""
     source = work.copy(scenes, "box.blend")
     report = work.root / "r.json"

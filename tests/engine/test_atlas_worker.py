@@ -1,4 +1,4 @@
-"""xatlas runs in a child process under a deadline (radiosity_addon/atlas_worker.py): a hang there,
+"""xatlas runs in a child process under a deadline (radiosity_addon/lightmaps/atlas_worker.py): a hang there,
 injected, costs one deadline and a retry in a fresh child; two in a row fail with one line naming
 the object. The bake's own process never makes an atlas."""
 from __future__ import annotations
@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from radiosity_addon import scenes
-from radiosity_addon.atlas_worker import AtlasFailed, AtlasWorker
 from radiosity_addon.bake import bake
-from radiosity_addon.lightmap import parametrize
+from radiosity_addon.lightmaps.atlas import parametrize
+from radiosity_addon.lightmaps.atlas_worker import AtlasFailed, AtlasWorker
 from radiosity_addon.settings import BakeSettings
 
 DEADLINE = 3.0  # seconds; the child starts and charts a box's wall well within it

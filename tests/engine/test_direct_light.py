@@ -6,10 +6,10 @@ import pytest
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.direct import area_lamp_polygon
-from radiosity_addon.form_factors import point_polygon
 from radiosity_addon.scene import Lamp, Scene
 from radiosity_addon.settings import BakeInputError, BakeSettings
+from radiosity_addon.transport.direct import area_lamp_polygon
+from radiosity_addon.transport.form_factors import point_polygon
 
 RHO = 0.5
 SPACING = 1 / 16

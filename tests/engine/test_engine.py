@@ -9,9 +9,9 @@ import pytest
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.form_factors import point_polygon
 from radiosity_addon.scene import Scene
 from radiosity_addon.settings import BakeSettings
+from radiosity_addon.transport.form_factors import point_polygon
 
 # Area-averaged factors from ../shared/reference/form_factors.md (Howell's catalogue).
 F_PARALLEL_UNIT = 0.199825
@@ -99,7 +99,7 @@ def test_power_balance_in_a_closed_scene():
     residual bound of 1e-5. Every surface reflects, so B records what each one absorbs."""
     spacing = 1 / 16
     result = bake(closed_coloured_box(spacing), BakeSettings(spacing=spacing, threshold=1e-5))
-    from radiosity_addon.sampling import VPLSet, place_vpls
+    from radiosity_addon.elements.sampling import VPLSet, place_vpls
 
     # The same VPLs, in the engine's order, for their areas and materials.
     vpls = VPLSet.concatenate([place_vpls(s, k) for k, s in enumerate(closed_coloured_box(spacing).surfaces)])
@@ -112,8 +112,8 @@ def test_power_balance_in_a_closed_scene():
 
 
 def test_no_shot_delivers_more_than_rho_max_times_what_it_sent():
-    from radiosity_addon.sampling import VPLSet, place_vpls
-    from radiosity_addon.solver import ShotKernel
+    from radiosity_addon.elements.sampling import VPLSet, place_vpls
+    from radiosity_addon.solvers.solver import ShotKernel
 
     spacing = 1 / 8
     scene = closed_coloured_box(spacing)

@@ -38,7 +38,7 @@ def test_presets_get_finer_and_dearer_in_order():
 
 def _stats_of(scene) -> estimates.SceneStats:
     """What the panel reads of a scene (scene_io.scene_extent), from the engine's own surfaces."""
-    from radiosity_addon.checks import surface_area
+    from radiosity_addon.preparation.checks import surface_area
 
     objects = tuple(estimates.ObjectStats.of(surface_area(s), s.patch_count) for s in scene.surfaces)
     return estimates.SceneStats(objects, sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0))
@@ -66,7 +66,7 @@ def test_detailed_meshes_are_estimated_as_clustered_elements_and_an_atlas(texel_
     than its area over the spacing squared, and a lightmap of texels lit from them. The estimate
     meets what the engine builds within the 30% the sidebar promises."""
     from radiosity_addon.bake import bake
-    from radiosity_addon.checks import surface_area
+    from radiosity_addon.preparation.checks import surface_area
     from radiosity_addon.scene import Lamp, Scene, Surface
     from radiosity_addon.settings import BakeSettings
 
@@ -143,7 +143,7 @@ def test_the_costs_are_the_benchs_fit():
 def test_time_estimate_past_the_dense_limit_follows_the_engine_bench():
     """Past the dense matrix's limit the solve's work grows as N^LARGE_EXPONENT, the hierarchical
     solve's largest exponent in the committed engine bench (to the 0.05 it is rounded to), without a jump."""
-    from radiosity_addon.solver import DENSE_UP_TO
+    from radiosity_addon.solvers.solver import DENSE_UP_TO
 
     edge = estimates.Counts(DENSE_UP_TO, 0, 10, 0)
     beyond = estimates.Counts(2 * DENSE_UP_TO, 0, 10, 0)

@@ -16,12 +16,12 @@ from numpy.polynomial.legendre import leggauss
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.form_factors import point_polygon
-from radiosity_addon.sampling import VPLSet, place_vpls
+from radiosity_addon.elements.sampling import VPLSet, place_vpls
 from radiosity_addon.scene import Scene, Surface, triangulate_polygons
 from radiosity_addon.settings import BakeInputError, BakeSettings
-from radiosity_addon.solver import ShotKernel, StopRule, solve
-from radiosity_addon.visibility import Visibility
+from radiosity_addon.solvers.solver import ShotKernel, StopRule, solve
+from radiosity_addon.transport.form_factors import point_polygon
+from radiosity_addon.transport.visibility import Visibility
 
 # ----------------------------------------------------------------------------------------------
 # Helpers

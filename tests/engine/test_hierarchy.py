@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 
 from radiosity_addon import bake as bake_module
-from radiosity_addon import hierarchy, scenes, solver
+from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.sampling import VPLSet
+from radiosity_addon.elements.sampling import VPLSet
 from radiosity_addon.settings import BakeCancelled, BakeSettings
-from radiosity_addon.solver import ShotKernel, StopRule, gather, solve
+from radiosity_addon.solvers import solver
+from radiosity_addon.solvers.solver import ShotKernel, StopRule, gather, solve
+from radiosity_addon.transport import hierarchy
 
 RESULTS = Path(__file__).resolve().parents[2] / "bench" / "results"
 

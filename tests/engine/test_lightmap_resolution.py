@@ -9,9 +9,9 @@ import pytest
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.checks import surface_area
-from radiosity_addon.lightmap import parametrize
-from radiosity_addon.receivers import texel_receivers
+from radiosity_addon.lightmaps.atlas import parametrize
+from radiosity_addon.lightmaps.receivers import texel_receivers
+from radiosity_addon.preparation.checks import surface_area
 from radiosity_addon.scene import NO_CORNER, Lamp, Scene, Surface
 from radiosity_addon.settings import BakeInputError, BakeSettings
 

@@ -8,12 +8,12 @@ import pytest
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.prepare import REVERSED
-from radiosity_addon.receivers import texel_receivers
+from radiosity_addon.lightmaps.receivers import texel_receivers
+from radiosity_addon.preparation.prepare import REVERSED
+from radiosity_addon.preparation.winding import wound_parts
 from radiosity_addon.scene import Lamp, Scene, Surface
 from radiosity_addon.settings import BakeSettings
-from radiosity_addon.visibility import RAY_OFFSET
-from radiosity_addon.winding import wound_parts
+from radiosity_addon.transport.visibility import RAY_OFFSET
 
 GREY = (0.7, 0.7, 0.7)
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])

@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 
 from bench.accuracy_study import preset_fit
-from radiosity_addon import solver
 from radiosity_addon.estimates import PRESETS, STUDY_DIAGONAL
+from radiosity_addon.solvers import solver
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"

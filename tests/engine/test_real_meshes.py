@@ -8,8 +8,8 @@ import pytest
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.checks import surface_area
-from radiosity_addon.prepare import REVERSED
+from radiosity_addon.preparation.checks import surface_area
+from radiosity_addon.preparation.prepare import REVERSED
 from radiosity_addon.scene import Lamp, Scene, Surface
 
 RHO, EMISSION = 0.5, 1.0
@@ -63,7 +63,7 @@ def test_a_floor_of_100k_triangles_costs_its_area_and_takes_the_exact_light():
     # Reconstruct each covered texel's centre on the floor from its lightmap UV.
     from dataclasses import replace
 
-    from radiosity_addon.receivers import texel_receivers
+    from radiosity_addon.lightmaps.receivers import texel_receivers
     receivers = texel_receivers(replace(floor, lightmap_uv=lightmap.uv, lightmap_size=(lightmap.width, lightmap.height)), 0)
     offset = lamp.position - receivers.position
     distance2 = np.einsum("nd,nd->n", offset, offset)
@@ -120,8 +120,8 @@ def test_a_smooth_sphere_takes_light_by_its_shading_normals():
     flat, and differs from the smooth one by more than 1% on most of those texels."""
     from dataclasses import replace
 
-    from radiosity_addon.receivers import texel_receivers
-    from radiosity_addon.seams import find_seams, seam_texels
+    from radiosity_addon.lightmaps.receivers import texel_receivers
+    from radiosity_addon.lightmaps.seams import find_seams, seam_texels
     from radiosity_addon.settings import BakeSettings
     sphere = smooth_sphere()
     sun = Lamp("sun", "sun", power=3.0, direction=np.array([-0.3, -0.2, -1.0]))
@@ -218,7 +218,7 @@ def test_solve_elements_of_a_curved_mesh_stand_on_its_surface_not_inside_it():
     stand on or outside the faceted surface: no nearer the centre than the nearest face plane
     (r cos of half a face's angle, 0.9997), and no farther out than a piece's own sagitta-sized
     lift above the sphere (a 0.25 m element over a unit sphere: under 2%)."""
-    from radiosity_addon.elements import cluster_elements
+    from radiosity_addon.elements.merging import cluster_elements
 
     sphere = smooth_sphere(rows=96, columns=192)
     elements = cluster_elements(sphere, 0, 0.25, np.zeros(3))
@@ -246,11 +246,11 @@ def box_with_one_glowing_face(sides: int) -> Scene:
 
 
 def test_an_emission_map_black_on_most_faces_lights_only_where_it_glows():
-    """Only the face whose texture glows emits (texel_light.emitting_faces), at its texture's mean
+    """Only the face whose texture glows emits (emitters.emitting_faces), at its texture's mean
     times the factor: a face whose map is black over it is no emitter (DamagedHelmet's 15,452 faces
     all had the factor; counting each as a light made its bake 14x slower and, in orientation,
     every face glow)."""
-    from radiosity_addon.texel_light import emitter_set
+    from radiosity_addon.transport.emitters import emitter_set
 
     emitters = emitter_set(box_with_one_glowing_face(sides=2), 0.25)
     assert len(emitters) == 1
@@ -261,8 +261,8 @@ def test_an_emission_map_black_on_most_faces_lights_only_where_it_glows():
 def test_a_closed_box_with_one_glowing_face_keeps_its_windings():
     """The box is lit from outside by the lamp and its top glows upward: every face's outside is
     where the light is, so orientation turns nothing."""
-    from radiosity_addon.orientation import orient
-    from radiosity_addon.visibility import Visibility
+    from radiosity_addon.preparation.orientation import orient
+    from radiosity_addon.transport.visibility import Visibility
 
     scene = box_with_one_glowing_face(sides=1)
     tris, tri_patch, _ = scene.triangles()

@@ -15,16 +15,16 @@ import pytest
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.checks import surface_area
-from radiosity_addon.form_factors import point_polygon
+from radiosity_addon.elements.sampling import VPLSet, place_vpls
 from radiosity_addon.geometry import clip_polygons, triangle_normals
-from radiosity_addon.lightmap import cover_texels, parametrize
-from radiosity_addon.prepare import prepare
-from radiosity_addon.sampling import VPLSet, place_vpls
+from radiosity_addon.lightmaps.atlas import cover_texels, parametrize
+from radiosity_addon.preparation.checks import surface_area
+from radiosity_addon.preparation.prepare import prepare
 from radiosity_addon.scene import Scene, Surface
 from radiosity_addon.settings import BakeSettings
-from radiosity_addon.solver import ShotKernel, StopRule, solve
-from radiosity_addon.visibility import Visibility
+from radiosity_addon.solvers.solver import ShotKernel, StopRule, solve
+from radiosity_addon.transport.form_factors import point_polygon
+from radiosity_addon.transport.visibility import Visibility
 
 RHO, E = 0.5, 1.0
 FURNACE_B = E / (1.0 - RHO)

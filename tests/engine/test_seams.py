@@ -9,8 +9,8 @@ from test_real_meshes import smooth_sphere
 
 from radiosity_addon import bake as bake_module
 from radiosity_addon.bake import bake
+from radiosity_addon.lightmaps.seams import find_seams, seam_mismatch, stitch
 from radiosity_addon.scene import Lamp, Scene
-from radiosity_addon.seams import find_seams, seam_mismatch, stitch
 from radiosity_addon.settings import BakeSettings
 
 SUN = Lamp("sun", "sun", power=3.0, direction=np.array([-0.3, -0.2, -1.0]))

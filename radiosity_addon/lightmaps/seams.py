@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import triangle_normals
-from .scene import Surface
+from ..geometry import triangle_normals
+from ..scene import Surface
 
 SMOOTH_DEGREES = 5.0  # faces meeting within this angle are stitched
 SAMPLES_PER_TEXEL = 2.0  # sample points per texel of a split edge's length (at least 2 per edge)

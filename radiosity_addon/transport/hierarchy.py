@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .settings import BakeCancelled
+from ..settings import BakeCancelled
 
 # Two clusters are linked as a whole at this many times the sum of their radii or more. The error
 # falls as (radii / distance)^3 or faster (ClusterFactors); measured against the dense matrix on

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import clip_polygons, connected_components, polygon_area_2d, polygon_area_3d, polygon_centroid_3d
-from .lightmap import barycentric, cover_texels, ragged_texels
-from .scene import Surface
+from ..geometry import clip_polygons, connected_components, polygon_area_2d, polygon_area_3d, polygon_centroid_3d
+from ..lightmaps.atlas import barycentric, cover_texels, ragged_texels
+from ..scene import Surface
 
 EDGE_TOLERANCE = 1e-3  # texels; UV edge endpoints this close are one point (float32 UVs of ~1e4 texels)
 COPLANAR_COS = 0.999  # neighbours whose normals are within ~2.6 degrees lie in one plane for a footprint
@@ -44,7 +44,7 @@ class VPLSet:
     texel (N,) flat texel index y * width + x in its surface's lightmap, -1 if it owns none;
     footprint (N, 8, 3) world-space polygon it stands for (unused corners repeat corner 0);
     exact_footprint (N,) whether that polygon is the surface itself (a texel's or a patch's) rather
-    than a square standing in for a clustered element's area (elements.py).
+    than a square standing in for a clustered element's area (merging.py).
     """
 
     position: np.ndarray

@@ -15,9 +15,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..scene import Scene, Surface
+from ..transport.visibility import Visibility
 from .orientation import orient
-from .scene import Scene, Surface
-from .visibility import Visibility
 
 REVERSED = {4: np.array([0, 3, 2, 1]), 3: np.array([0, 2, 1, 3])}
 

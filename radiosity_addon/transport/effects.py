@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .report import EffectDecision
-from .sampling import VPLSet
+from ..elements.sampling import VPLSet
+from ..report import EffectDecision
 
 # Largest triangles x vertices product the convexity test will look at (about a second of numpy).
 CONVEXITY_WORK_LIMIT = 2e8

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import clip_polygons
+from ..geometry import clip_polygons
 
 # A receiver closer than this many footprint radii to the shooter gets the exact polygon factor.
 # Measured on the closed unit cube at 8 texels a side: form-factor row sums are >= 0.991 with 4

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import connected_components, tangent_frame
-from .scene import Surface
+from ..geometry import connected_components, tangent_frame
+from ..scene import Surface
 
 WELD = 1e-7  # corners this close, relative to their surface's size, are one vertex
 SAME_ANGLE = 1e-9  # radians: patches leaving an edge this close in angle leave it together
@@ -34,7 +34,7 @@ class Parts:
     pieces: (P,) where some edge is shared by more than two patches, the pieces the surface falls
     into when it is cut there (patches joined by edges of two, wound either way, and around those
     edges as the parts are), else None: a lightmap chart must not run across such an edge, where a
-    wall stands on a floor or two rooms meet (lightmap.py)."""
+    wall stands on a floor or two rooms meet (atlas.py)."""
 
     part: np.ndarray
     closed: np.ndarray

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import clip_polygons, polygon_centroid_3d, tangent_frame
+from ..scene import Lamp
 from .form_factors import point_polygon
-from .geometry import clip_polygons, polygon_centroid_3d, tangent_frame
-from .scene import Lamp
 from .visibility import Visibility
 
 SOFT_SAMPLES = 64  # shadow samples over a lamp with a radius, a sun with an angle, or an area lamp

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import tangent_frame, triangle_normals
-from .materials import vpl_colours
+from ..geometry import tangent_frame, triangle_normals
+from ..preparation.materials import vpl_colours
+from ..scene import Surface
 from .sampling import FOOTPRINT_CORNERS, VPLSet
-from .scene import Surface
 
 NORMAL_BINS_PER_SIDE = 3  # bins across each face of the cube the normals are projected onto
 # An element smaller than this share of a spacing squared joins the element of its cell, or failing

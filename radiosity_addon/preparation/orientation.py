@@ -36,12 +36,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .direct import EmitterSet, ReceivingPoints, emitter_irradiance, lamp_irradiance
-from .geometry import tangent_frame
-from .layers import lying_on
-from .scene import Scene, Surface
-from .texel_light import emitting_faces
-from .visibility import Visibility
+from ..geometry import tangent_frame
+from ..scene import Scene, Surface
+from ..transport.direct import EmitterSet, ReceivingPoints, emitter_irradiance, lamp_irradiance
+from ..transport.emitters import emitting_faces
+from ..transport.layers import lying_on
+from ..transport.visibility import Visibility
 from .winding import wound_parts
 
 PROBES_PER_SIDE = 12  # cosine-distributed rays from each side of each patch ...
@@ -110,7 +110,7 @@ def _probe_directions(normals: np.ndarray, seed: int, probes: int = PROBES_PER_S
 
 
 def _emitting_faces(faces: list[tuple], first: np.ndarray, sides_emitting: np.ndarray, points: int, flush: float) -> EmitterSet:
-    """The scene's emitting patches (`faces`: texel_light.emitting_faces of each surface, whose
+    """The scene's emitting patches (`faces`: emitters.emitting_faces of each surface, whose
     patches are numbered from `first`) as polygons (luminance of their mean exitance, both sides
     where `sides_emitting` says so; points within `flush` of one's plane get none of its light), the
     brightest first and at most as many as keep points x emitters under EMITTER_WORK."""

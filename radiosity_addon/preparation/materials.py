@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .scene import Surface
+from ..scene import Surface
 
 
 def sample_texture(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import tangent_frame
+from ..geometry import tangent_frame
 
 # Offset of ray ends along their surface normals, as a fraction of the scene's bounding-box diagonal.
 # float32 resolves about 6e-8 of the (recentred) coordinates, so this is ~1000x above round-off and

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lightmap import cover_texels, uv_charts
-from .materials import vpl_colours
-from .scene import Surface
+from ..preparation.materials import vpl_colours
+from ..scene import Surface
+from .atlas import cover_texels, uv_charts
 
 
 @dataclass

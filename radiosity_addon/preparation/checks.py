@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from . import resources
-from .scene import AREA_SHAPES, LAMP_KINDS, Lamp, Scene, Surface
-from .settings import BakeInputError, BakeSettings
+from .. import resources
+from ..scene import AREA_SHAPES, LAMP_KINDS, Lamp, Scene, Surface
+from ..settings import BakeInputError, BakeSettings
 
 # VPL arrays, footprints, and the cluster and pair links of the hierarchical solve with its walk's
 # temporaries: tracemalloc's peak over a bake was 34 KB per VPL at 3k VPLs and 43 KB at 9.4k; the
@@ -22,7 +22,7 @@ BYTES_PER_TEXEL = 1536
 # A patch: its triangles, Embree's copy and BVH, and the orientation probes from both sides.
 BYTES_PER_PATCH = 2048
 # Solve elements per area over the spacing squared, at most: clustered elements measured 0.5-0.8
-# (elements.py), texels of an atlas at the spacing 1.0-1.3 (padding and partly covered texels).
+# (merging.py), texels of an atlas at the spacing 1.0-1.3 (padding and partly covered texels).
 ELEMENTS_PER_SPACING_SQUARED = 1.3
 
 

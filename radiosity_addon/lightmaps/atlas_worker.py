@@ -24,8 +24,8 @@ from typing import BinaryIO
 
 import numpy as np
 
-from . import child_process
-from .settings import BakeInputError
+from .. import child_process
+from ..settings import BakeInputError
 
 # A request's deadline: a fixed allowance (the child's start, importing numpy and xatlas, on a busy
 # machine) plus a time per triangle far above xatlas's own (it charts and packs about 20,000
@@ -188,7 +188,7 @@ class AtlasWorker:
         if self._process is not None and (self._held + 1) * threads > THREADS_PER_CHILD:
             self.close()
         if self._process is None:
-            self._process = child_process.start("atlas_worker", self.python)
+            self._process = child_process.start("lightmaps.atlas_worker", self.python)
             self._held = 0
             self._answers = queue.Queue()
             threading.Thread(target=_read, args=(self._process.stdout, self._answers), name="radiosity-atlas-pipe",

@@ -5,11 +5,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import connected_components, polygon_area_2d, triangle_normals
+from ..preparation.winding import wound_parts
+from ..scene import Surface
+from ..settings import BakeInputError
 from .atlas_worker import AtlasMesh, AtlasRequest, AtlasWorker
-from .geometry import connected_components, polygon_area_2d, triangle_normals
-from .scene import Surface
-from .settings import BakeInputError
-from .winding import wound_parts
 
 INSIDE_TOLERANCE = 1e-4  # texels; a centre on an edge counts as inside (xatlas puts chart borders on
 # texel centres, and its float32 UVs land within ~1e-6 texel of them)

@@ -19,7 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .form_factors import (
+from ..elements.sampling import VPLSet
+from ..geometry import polygon_area_3d
+from ..settings import BakeCancelled
+from ..transport.form_factors import (
     MID_FIELD_RADII,
     MID_ORDER,
     NEAR_FIELD_RADII,
@@ -28,11 +31,8 @@ from .form_factors import (
     point_disc,
     point_polygon_relative,
 )
-from .geometry import polygon_area_3d
-from .hierarchy import ClusterFactors, build_clusters, cluster_links, node_table, receiver_subtrees
-from .sampling import VPLSet
-from .settings import BakeCancelled
-from .visibility import Visibility
+from ..transport.hierarchy import ClusterFactors, build_clusters, cluster_links, node_table, receiver_subtrees
+from ..transport.visibility import Visibility
 
 # sRGB's slope at black is 12.92, so half an 8-bit display step is at most this much linear radiance
 # relative to the value that displays as white.
