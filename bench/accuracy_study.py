@@ -33,7 +33,7 @@ Scenes and truth:
   bakes at each threshold, once with visibility off, and once on the cluster links (solver's
   "hierarchical" method forced, variant "..., cluster links"), so its curve sits beside the dense one.
 
-Texels scored: those our VPLs own (VPL texel >= 0, recomputed with sampling.place_vpls from the
+Texels scored: those our VPLs own (VPL texel >= 0, recomputed with sampling.place_elements from the
 lightmap's UVs, which is exactly what the bake did), never the dilated ones; on the reference scenes,
 also covered by the reference. Metrics: see bench/truth.py (rmse, rel_rmse = rmse / mean truth, p95_rel,
 mean_rel = error of the area-weighted mean luminance). Wall time = median of --runs runs of the whole
@@ -58,7 +58,7 @@ from bench import results
 from bench.results import DOCS, RESULTS, ROOT
 from bench.truth import lambert_polygon, metrics, texel_average
 from radiosity_addon.bake import bake
-from radiosity_addon.elements.sampling import place_vpls
+from radiosity_addon.elements.sampling import place_elements
 from radiosity_addon.scene import Surface
 from radiosity_addon.scenes import cornell_box, doorway_rooms, furnace_cube, parallel_squares, perpendicular_squares
 from radiosity_addon.settings import BakeSettings
@@ -78,9 +78,9 @@ def texels_of(surface: Surface, lightmap, index: int):
     """The VPLs the bake placed on this surface (same UVs, same code), restricted to texel owners."""
     sampled = Surface(surface.name, surface.positions, surface.patch_corners, np.minimum(surface.reflectance, 0.999),
                       surface.emission, lightmap.uv, (lightmap.width, lightmap.height))
-    vpls = place_vpls(sampled, index)
-    keep = vpls.texel >= 0
-    return {name: getattr(vpls, name)[keep] for name in ("texel", "area", "emission", "footprint", "normal", "position")}
+    elements = place_elements(sampled, index)
+    keep = elements.texel >= 0
+    return {name: getattr(elements, name)[keep] for name in ("texel", "area", "emission", "footprint", "normal", "position")}
 
 
 def our_values(lightmap, texel: np.ndarray) -> np.ndarray:
@@ -521,9 +521,9 @@ def preset_fit(rows: list) -> dict:
 
     cornell = [r for r in rows if r["scene"] == "cornell" and r["method"] == "ours" and r["visibility"] != "off"
                and "cluster links" not in r["variant"]]
-    vpls = np.array([float(r["vpls"]) for r in cornell])
+    elements = np.array([float(r["vpls"]) for r in cornell])
     seconds = np.array([float(r["seconds"]) for r in cornell])
-    slope, intercept = np.polyfit(np.log(vpls / 1000.0), np.log(seconds), 1)
+    slope, intercept = np.polyfit(np.log(elements / 1000.0), np.log(seconds), 1)
     measured = {}
     for p in PRESETS:
         spacing = STUDY_DIAGONAL / p.texels_per_diagonal
@@ -532,7 +532,7 @@ def preset_fit(rows: list) -> dict:
             measured[p.key] = (float(row["rel_rmse"]), float(row["p95_rel"]), float(row["seconds"]))
     draft = measured["DRAFT"][2] if "DRAFT" in measured else float("nan")
     return {
-        "seconds_at_1000": float(math.exp(intercept)), "seconds_exponent": float(slope), "largest_vpls": int(vpls.max()),
+        "seconds_at_1000": float(math.exp(intercept)), "seconds_exponent": float(slope), "largest_vpls": int(elements.max()),
         "presets": {key: {"measured_rmse": rmse, "measured_p95": p95, "relative_cost": t / draft, "seconds": t}
                     for key, (rmse, p95, t) in measured.items()},
     }

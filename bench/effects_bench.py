@@ -61,10 +61,10 @@ def main() -> None:
             seconds, forced = timed(maker, BakeSettings(**base, **{setting: "on"}))
             forced_times.append(seconds)
         decision = next(e for e in auto.report.effects if e.name == setting.replace("visibility", "occlusion").replace("unreachable", "unreachable surfaces"))
-        common = min(len(auto.vpl_radiosity), len(forced.vpl_radiosity))
-        keep = forced.vpl_surface < 2 if setting == "unreachable" else np.ones(len(forced.vpl_radiosity), bool)
-        difference = float(np.abs(auto.vpl_radiosity[: int(keep.sum())] - forced.vpl_radiosity[keep]).max()) if common else 0.0
-        peak = float(forced.vpl_radiosity.max())
+        common = min(len(auto.element_radiosity), len(forced.element_radiosity))
+        keep = forced.element_surface < 2 if setting == "unreachable" else np.ones(len(forced.element_radiosity), bool)
+        difference = float(np.abs(auto.element_radiosity[: int(keep.sum())] - forced.element_radiosity[keep]).max()) if common else 0.0
+        peak = float(forced.element_radiosity.max())
         row = dict(
             case=label,
             auto_decision=decision.describe(),
@@ -73,8 +73,8 @@ def main() -> None:
             speedup=statistics.median(forced_times) / statistics.median(auto_times),
             auto_rays=auto.report.rays_cast,
             forced_rays=forced.report.rays_cast,
-            auto_vpls=auto.report.vpl_count,
-            forced_vpls=forced.report.vpl_count,
+            auto_elements=auto.report.vpl_count,
+            forced_elements=forced.report.vpl_count,
             max_difference_relative_to_peak=difference / peak if peak > 0 else 0.0,
         )
         rows.append(row)

@@ -14,7 +14,7 @@ in its own process (peak memory is that process's maximum resident set), medians
 
 - Scaling: spacings giving about 5k, 10k, 19k and 77k VPLs, each solved on the cluster links
   (method "hierarchical") and, where the dense matrix fits, on it (method "accelerated"): where they
-  cross (`crossover_vpls`, interpolated in log-log) sets solver.DENSE_UP_TO. time(4N) / time(N) from the hierarchical rows about 4x apart; the
+  cross (`crossover_elements`, interpolated in log-log) sets solver.DENSE_UP_TO. time(4N) / time(N) from the hierarchical rows about 4x apart; the
   two methods' radiosities are compared wherever both ran (RMSE over the mean, reflectors).
 - Levers, at spacing 0.1 (2,977 VPLs): the baseline engine as of `--baseline` (plain progressive
   shooting with per-shooter factors, extracted with `git archive` into a temporary directory), today's kernel solved by shooting
@@ -77,7 +77,7 @@ def child(package_root: str, spacing: float, method: str, workers: int, save: st
     result = bake_module.bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"))
     wall = time.perf_counter() - start
     if save:
-        np.save(save, result.vpl_radiosity)
+        np.save(save, result.element_radiosity)
     report = result.report
     return {
         "wall_seconds": wall,
@@ -232,7 +232,7 @@ def scaling_steps(rows: list) -> list[dict]:
     return steps
 
 
-def crossover_vpls(rows: list) -> float | None:
+def crossover_elements(rows: list) -> float | None:
     """VPL count where the dense matrix stops being faster than the cluster links: the ratio of their
     wall times at each spacing both ran, interpolated linearly in log(VPLs)-log(ratio) between the
     last spacing where dense wins and the first where it loses; None if it never loses."""
@@ -251,7 +251,7 @@ def derived(data: dict) -> dict:
     steps = scaling_steps([r for r in data["scaling"] if r.get("method") == "hierarchical"])
     exponent = max(step["exponent"] for step in steps)
     return {"scaling_steps": steps, "scaling_exponent": exponent, "time_4n_over_n": 4 ** exponent,
-            "crossover_vpls": crossover_vpls(data["scaling"])}
+            "crossover_vpls": crossover_elements(data["scaling"])}
 
 
 def plot_scaling(data: dict, path: Path) -> None:

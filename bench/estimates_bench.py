@@ -11,7 +11,7 @@ built and the wall seconds of the operator (reading the scene, the engine, writi
 
 Then:
 - the clustered elements per area and their lightmap's texels beyond its area per patch
-  (estimates.CLUSTERED_ELEMENTS, CHART_TEXELS) are fitted to the bakes of detailed meshes, and the seconds per unit
+  (estimates.MERGED_ELEMENTS, CHART_TEXELS) are fitted to the bakes of detailed meshes, and the seconds per unit
   of work (estimates.SECONDS_PER_UNIT) to all the bakes by
   non-negative least squares on the relative error (the bakes keep the panel's scene statistics,
   so --rows FILE re-scores an edited estimate without baking again);
@@ -127,13 +127,13 @@ def fit_clustered(rows: list[dict], estimates) -> dict[str, float]:
     spacing squared with the least worst relative error (the harmonic mean of the extremes), and
     the lightmap's texels beyond its area over the texel size squared, per patch, by relative least
     squares."""
-    from radiosity_addon.bake import CLUSTER_ABOVE_TRIANGLES_PER_TEXEL
+    from radiosity_addon.bake import MERGE_ABOVE_TRIANGLES_PER_TEXEL
 
     points, design, target = [], [], []
     for row in rows:
         objects, spacing = row["stats"]["objects"], row["spacing"]
         cells = [o["area"] / spacing**2 for o in objects]
-        if not all(c > 0 and o["patches"] / c > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL for o, c in zip(objects, cells)):
+        if not all(c > 0 and o["patches"] / c > MERGE_ABOVE_TRIANGLES_PER_TEXEL for o, c in zip(objects, cells)):
             continue
         texels = row["actual"]["texels"]
         by_area = sum(o["area"] / (row["texel_size"] / o.get("lightmap_scale", 1.0)) ** 2 for o in objects)
@@ -225,7 +225,7 @@ def main() -> None:
     costs, clustered = fit_costs(rows, estimates), fit_clustered(rows, estimates)
     # the table scores the fitted model (estimates.py carries it, to its rounding)
     estimates.SECONDS_PER_UNIT.update(costs)
-    estimates.CLUSTERED_ELEMENTS = round(clustered["clustered_elements"], 2)
+    estimates.MERGED_ELEMENTS = round(clustered["clustered_elements"], 2)
     estimates.CHART_TEXELS = round(clustered["chart_texels"], 2)
     table = score(rows, estimates)
     within = sum(r["within"] for r in table)

@@ -131,7 +131,7 @@ def stage_load(work: Path) -> dict:
 def stage_bake(work: Path, key: str, flat: bool) -> dict:
     from radiosity_addon.bake import bake
     from radiosity_addon.estimates import preset
-    from radiosity_addon.preparation.checks import BYTES_PER_TEXEL, BYTES_PER_VPL, surface_area
+    from radiosity_addon.preparation.checks import BYTES_PER_ELEMENT, BYTES_PER_TEXEL, surface_area
     from radiosity_addon.settings import BakeSettings
 
     saved = pickle.loads((work / "scene.pkl").read_bytes())
@@ -148,7 +148,7 @@ def stage_bake(work: Path, key: str, flat: bool) -> dict:
     areas = [float(surface_area(s).sum()) for s in scene.surfaces]
     # The memory check's need (checks.check_scene): elements and an atlas of padded charts.
     atlas = sum(int(4 * a / spacing**2 + 64) for a in areas)
-    need = sum(areas) / spacing**2 * BYTES_PER_VPL + atlas * BYTES_PER_TEXEL
+    need = sum(areas) / spacing**2 * BYTES_PER_ELEMENT + atlas * BYTES_PER_TEXEL
     lightmaps = [(lm.width, lm.height, lm.pixels, lm.uv) if lm is not None else None for lm in result.lightmaps]
     (work / f"bake_{key.lower()}{'_flat' if flat else ''}.pkl").write_bytes(pickle.dumps({"lightmaps": lightmaps}))
     charts = sum(lightmap_charts(s, lm.uv) for s, lm in zip(scene.surfaces, result.lightmaps) if lm is not None)

@@ -52,7 +52,7 @@ def flattened(scene):
     emission both bakes of the Cycles comparison use)."""
     from dataclasses import replace
 
-    from radiosity_addon.preparation.materials import vpl_colours
+    from radiosity_addon.preparation.materials import element_colours
 
     surfaces = []
     for s in scene.surfaces:
@@ -63,7 +63,7 @@ def flattened(scene):
         count = np.where(corners[:, 3] >= 0, 4, 3)
         xyz = s.positions[np.where(corners < 0, corners[:, :1], corners)]
         centroid = np.where((count == 4)[:, None], xyz.mean(axis=1), xyz[:, :3].mean(axis=1))
-        reflectance, emission = vpl_colours(s, np.arange(s.patch_count), centroid)
+        reflectance, emission = element_colours(s, np.arange(s.patch_count), centroid)
         surfaces.append(replace(s, reflectance=np.clip(reflectance, 0, 1), emission=emission, textures=[], material_uv=None,
                                 reflectance_texture=None, emission_texture=None))
     return type(scene)(surfaces, scene.lamps, scene.sky)

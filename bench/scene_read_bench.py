@@ -86,7 +86,7 @@ def main() -> None:
         row = dict(particle_copies=count, collection_copies=len(read.lit) - 3, surfaces=len(read.scene.surfaces),
                    read_seconds=statistics.median(times), engine_seconds=engine,
                    read_share=statistics.median(times) / (statistics.median(times) + engine),
-                   vpls=result.report.vpl_count)
+                   elements=result.report.vpl_count)
         print(json.dumps(row))
         rows.append(row)
         out = RESULTS / "scene_read_bench.json"  # after each row: a long run keeps what it measured

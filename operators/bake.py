@@ -184,7 +184,7 @@ def _store_report(props, result, read: SceneRead, objects: list[dict]) -> None:
     for line in read.notes:
         if line not in report.notes:
             report.notes.append(line)
-    props.last_vpls = int(report.vpl_count)
+    props.last_elements = int(report.vpl_count)
     props.last_texels = int(report.texel_count)
     props.last_shots = int(report.shots)
     props.last_solve = report.solve_summary()

@@ -191,10 +191,10 @@ class RadiositySettings(bpy.types.PropertyGroup):
 
     # A bake is running (the settings are greyed out), and the last bake's report (read-only in the UI)
     is_baking: BoolProperty(default=False, options={"SKIP_SAVE"})
-    last_vpls: IntProperty(name="Points")
+    last_elements: IntProperty(name="Points")
     last_texels: IntProperty(name="Texels")
     last_shots: IntProperty(name="Shots")
-    last_solve: StringProperty(name="Solve")  # shots, or gathers on the factor matrix or the cluster links
+    last_solve: StringProperty(name="Solve")  # shots, or gathers on the factor matrix or the node links
     last_residual: FloatProperty(name="Residual")
     last_seconds: FloatProperty(name="Seconds")
     last_stop_reason: StringProperty(name="Stopped")

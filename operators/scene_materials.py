@@ -51,7 +51,7 @@ GREY = MaterialRead(DEFAULT_REFLECTANCE, (0.0, 0.0, 0.0))
 
 # --- images ----------------------------------------------------------------------------------
 
-MAX_TEXTURE_SIDE = 1024  # larger images are box-filtered down (the VPL spacing is far coarser)
+MAX_TEXTURE_SIDE = 1024  # larger images are box-filtered down (the element spacing is far coarser)
 LINEAR_SPACES = ("Linear Rec.709", "scene_linear", "Non-Color", "Linear CIE-XYZ E", "Linear CIE-XYZ D65")
 
 

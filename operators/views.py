@@ -1,7 +1,7 @@
 """The seed's three views: flat diffuse colour, radiosity points, baked textures.
 
 Diffuse / baked / original shading is a switch in each baked material (see result_io.apply_view). The
-points are drawn by a viewport draw handler (never in background mode) from the last bake's VPLs,
+points are drawn by a viewport draw handler (never in background mode) from the last bake's elements,
 kept in memory per scene.
 """
 from __future__ import annotations
@@ -57,18 +57,18 @@ def point_colours(radiosity: np.ndarray, reflecting: np.ndarray) -> np.ndarray:
 
 
 def store_points(scene: bpy.types.Scene, result, model=None) -> None:
-    """Keep the VPLs of a bake (or forget them with result None) for the point view. `model` is the
+    """Keep the elements of a bake (or forget them with result None) for the point view. `model` is the
     engine scene that was baked: points of surfaces that emit on every patch (light panels) do not
     set the exposure."""
     _batch_cache.pop(scene.name, None)
-    if result is None or result.vpl_positions is None or len(result.vpl_positions) == 0:
+    if result is None or result.element_positions is None or len(result.element_positions) == 0:
         _points.pop(scene.name, None)
         return
-    surface = np.asarray(result.vpl_surface)
+    surface = np.asarray(result.element_surface)
     emitting = np.array([bool(np.all(np.any(s.emission > 0, axis=1))) for s in model.surfaces] if model else [], dtype=bool)
     reflecting = ~emitting[surface] if len(emitting) else np.ones(len(surface), dtype=bool)
-    colours = point_colours(result.vpl_radiosity, reflecting)
-    _points[scene.name] = (np.asarray(result.vpl_positions, dtype=np.float32).reshape(-1, 3), colours)
+    colours = point_colours(result.element_radiosity, reflecting)
+    _points[scene.name] = (np.asarray(result.element_positions, dtype=np.float32).reshape(-1, 3), colours)
 
 
 def _point_shader(kind: str):
@@ -129,7 +129,7 @@ class RADIOSITY_OT_set_view(bpy.types.Operator):
 
 
 class RADIOSITY_OT_toggle_points(bpy.types.Operator):
-    """Draw the points that sampled the light (VPLs, one per lightmap texel) in the viewport, coloured by their brightness"""
+    """Draw the points that sampled the light (elements, one per lightmap texel) in the viewport, coloured by their brightness"""
 
     bl_idname = names.TOGGLE_POINTS
     bl_label = "Show Radiosity Points"

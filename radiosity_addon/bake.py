@@ -1,4 +1,4 @@
-"""The bake pipeline: checks -> lightmap UVs -> VPLs -> effect decisions -> shooting -> lightmaps."""
+"""The bake pipeline: checks -> lightmap UVs -> elements -> effect decisions -> shooting -> lightmaps."""
 from __future__ import annotations
 
 import time
@@ -7,8 +7,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .elements.merging import cluster_elements, triangles_per_texel
-from .elements.sampling import VPLSet, place_vpls, share_coincident
+from .elements.merging import merge_elements, triangles_per_texel
+from .elements.sampling import ElementSet, place_elements, share_coincident
 from .geometry import triangle_normals
 from .lightmaps.atlas import SMALLEST_TRIANGLE, parametrize
 from .lightmaps.atlas_worker import AtlasWorker
@@ -23,8 +23,8 @@ from .lightmaps.texel_light import (
     merged,
 )
 from .lightmaps.textures import Lightmap, dilate, splat_radiance, to_rgba
-from .preparation.checks import BYTES_PER_VPL, check_scene, memory_limit, surface_area
-from .preparation.materials import vpl_colours
+from .preparation.checks import BYTES_PER_ELEMENT, check_scene, memory_limit, surface_area
+from .preparation.materials import element_colours
 from .preparation.prepare import back_sheets, prepare
 from .progress import (
     SECONDS_PER_ENTRY,
@@ -61,17 +61,17 @@ LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709, for solving coloured
 @dataclass
 class BakeResult:
     """lightmaps: one per scene surface, same order (None for a surface with lightmap=False).
-    vpl_*: the VPLs, for the point view."""
+    vpl_*: the elements, for the point view."""
 
     lightmaps: list[Lightmap | None]
     report: BakeReport
-    vpl_positions: np.ndarray
-    vpl_radiosity: np.ndarray
-    vpl_surface: np.ndarray
+    element_positions: np.ndarray
+    element_radiosity: np.ndarray
+    element_surface: np.ndarray
 
 
-def _drop_unreachable(scene: Scene, vpls: VPLSet, setting: str) -> tuple[VPLSet, EffectDecision]:
-    """Leave out the VPLs of non-emitting patches that no light can reach: they would stay black,
+def _drop_unreachable(scene: Scene, elements: ElementSet, setting: str) -> tuple[ElementSet, EffectDecision]:
+    """Leave out the elements of non-emitting patches that no light can reach: they would stay black,
     shoot nothing and only cost time. Their texels stay empty (black, transparent)."""
     corners, normals, sources, offsets = [], [], [], [0]
     for surface in scene.surfaces:
@@ -86,8 +86,8 @@ def _drop_unreachable(scene: Scene, vpls: VPLSet, setting: str) -> tuple[VPLSet,
         offsets.append(offsets[-1] + surface.patch_count)
     corners, normals = np.concatenate(corners), np.concatenate(normals)
     reachable = reachable_patches(corners, normals, np.concatenate(sources)) | _lit_by_lamps_or_sky(scene, corners, normals)
-    patch = np.asarray(offsets[:-1])[vpls.surface] + vpls.patch
-    useless = ~reachable[patch] & (vpls.emission.max(axis=1) <= 0)
+    patch = np.asarray(offsets[:-1])[elements.surface] + elements.patch
+    useless = ~reachable[patch] & (elements.emission.max(axis=1) <= 0)
     needed = not useless.any()
     count = int(np.unique(patch[useless]).size)
     decision = decide(
@@ -97,9 +97,9 @@ def _drop_unreachable(scene: Scene, vpls: VPLSet, setting: str) -> tuple[VPLSet,
         "every surface can receive light" if needed else f"{count} patches face away from all light, left unsampled ({int(useless.sum())} VPLs)",
     )
     if decision.enabled:
-        return vpls, decision
+        return elements, decision
     keep = ~useless
-    return VPLSet(**{name: getattr(vpls, name)[keep] for name in VPLSet.__dataclass_fields__}), decision
+    return ElementSet(**{name: getattr(elements, name)[keep] for name in ElementSet.__dataclass_fields__}), decision
 
 
 def _lit_by_lamps_or_sky(scene: Scene, corners: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -125,31 +125,31 @@ def _lit_by_lamps_or_sky(scene: Scene, corners: np.ndarray, normals: np.ndarray)
     return lit
 
 
-# A surface with more patches than this per texel of the spacing is solved on clustered elements
+# A surface with more patches than this per texel of the spacing is solved on merged elements
 # (merging.py): its lightmap atlas at the spacing would hold far more texels than its area needs.
-CLUSTER_ABOVE_TRIANGLES_PER_TEXEL = 0.5
-# ... and so is one whose atlas at the spacing still holds more VPLs than this many times its area
+MERGE_ABOVE_TRIANGLES_PER_TEXEL = 0.5
+# ... and so is one whose atlas at the spacing still holds more elements than this many times its area
 # over the spacing squared (a coarse mesh cut into many small charts), plus a few per chart.
 FRAGMENTED_ATLAS = 3.0
 
 
 def _surface_elements(surface: Surface, index: int, settings: BakeSettings, origin: np.ndarray, atlases: AtlasWorker):
     """A surface's solve elements and, when they are the texels of its lightmap atlas at the
-    spacing, that atlas's UVs and size (else None: clustered elements, merging.py)."""
+    spacing, that atlas's UVs and size (else None: merged elements, merging.py)."""
     spacing = settings.spacing
-    may_cluster = surface.lightmap_uv is None and settings.two_level != "off"  # "off": every texel an element
-    if may_cluster and triangles_per_texel(surface, spacing) > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:
-        return cluster_elements(surface, index, spacing, origin), None
+    may_merge = surface.lightmap_uv is None and settings.two_level != "off"  # "off": every texel an element
+    if may_merge and triangles_per_texel(surface, spacing) > MERGE_ABOVE_TRIANGLES_PER_TEXEL:
+        return merge_elements(surface, index, spacing, origin), None
     if surface.lightmap_uv is None:
         layout = parametrize(surface, spacing, settings.padding, atlases)
     else:
         layout = (surface.lightmap_uv, tuple(surface.lightmap_size))
     sampled = replace(surface, lightmap_uv=layout[0], lightmap_size=layout[1])
-    part = place_vpls(sampled, index)
-    if may_cluster and len(part) > FRAGMENTED_ATLAS * surface_area(surface).sum() / spacing**2 + 64:
-        return cluster_elements(surface, index, spacing, origin), None
+    part = place_elements(sampled, index)
+    if may_merge and len(part) > FRAGMENTED_ATLAS * surface_area(surface).sum() / spacing**2 + 64:
+        return merge_elements(surface, index, spacing, origin), None
     if (sampled.reflectance_texture >= 0).any() or (sampled.emission_texture >= 0).any():
-        part.reflectance, part.emission = vpl_colours(sampled, part.patch, part.position)
+        part.reflectance, part.emission = element_colours(sampled, part.patch, part.position)
     return part, layout
 
 
@@ -164,14 +164,14 @@ def _smooth_shaded(surface: Surface) -> bool:
     return bool((np.einsum("tkd,td->tk", shading, normal) < 0.9994).any())
 
 
-def _two_level(settings: BakeSettings, scene: Scene, clustered: bool) -> bool:
+def _two_level(settings: BakeSettings, scene: Scene, merged: bool) -> bool:
     """Whether the light is solved on elements at the spacing and each texel lit from them: when
     asked, or when the lightmap has a texel size of its own (every bake from Blender), some surface
-    is solved on clustered elements, or some surface is smooth-shaded (texels then weigh light by
+    is solved on merged elements, or some surface is smooth-shaded (texels then weigh light by
     their own shading normals). Otherwise every texel is an element (the analytic checks)."""
     if settings.two_level != "auto":
         return settings.two_level == "on"
-    return settings.texel_size is not None or clustered or any(_smooth_shaded(s) for s in scene.surfaces)
+    return settings.texel_size is not None or merged or any(_smooth_shaded(s) for s in scene.surfaces)
 
 
 def _as_rgb(values: np.ndarray) -> np.ndarray:
@@ -361,21 +361,21 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     # Coincident layers (duplicated faces, an emitter laid on its ceiling) shoot as one surface; planes
     # closer than the visibility ray offset are one plane, since rays cannot tell them apart.
     diagonal = float(np.linalg.norm(corners.max(axis=0) - low)) or 1.0
-    vpls = VPLSet.concatenate(parts)
+    elements = ElementSet.concatenate(parts)
     if sheets:
         # A back sheet lying on another face turned its way (the other half of a wall of two faces back
         # to back) is that face already: those of its points go.
-        shared = share_coincident(vpls, RAY_OFFSET * diagonal)
-        lies_on = (vpls.surface >= baked_surfaces) & (shared.area < vpls.area * (1.0 - 1e-9))
-        vpls = VPLSet(**{name: getattr(vpls, name)[~lies_on] for name in VPLSet.__dataclass_fields__})
-        back = vpls.surface >= baked_surfaces
-        faces = len(np.unique(np.stack([vpls.surface[back], vpls.patch[back]], axis=1), axis=0)) if back.any() else 0
+        shared = share_coincident(elements, RAY_OFFSET * diagonal)
+        lies_on = (elements.surface >= baked_surfaces) & (shared.area < elements.area * (1.0 - 1e-9))
+        elements = ElementSet(**{name: getattr(elements, name)[~lies_on] for name in ElementSet.__dataclass_fields__})
+        back = elements.surface >= baked_surfaces
+        faces = len(np.unique(np.stack([elements.surface[back], elements.patch[back]], axis=1), axis=0)) if back.any() else 0
         if faces:
             report.notes.append("1 face also reflects (or emits) light from its other side, as in Cycles" if faces == 1 else
                                 f"{faces} faces also reflect (or emit) light from their other side, as in Cycles")
-    vpls = share_coincident(vpls, RAY_OFFSET * diagonal)
-    vpls, unreachable = _drop_unreachable(scene, vpls, settings.unreachable)
-    report.vpl_count = len(vpls)
+    elements = share_coincident(elements, RAY_OFFSET * diagonal)
+    elements, unreachable = _drop_unreachable(scene, elements, settings.unreachable)
+    report.vpl_count = len(elements)
     report.patch_count = sum(s.patch_count for s in scene.surfaces)
     tris, tri_patch, patch_base = scene.triangles()
     phase_done("sampling")
@@ -385,7 +385,7 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     # A back sheet lies on its faces: it adds nothing to what blocks rays (nor to what the scene calls
     # for), and a ray must meet the face itself, whose side tells inside from outside (Visibility.enclosed).
     front = tri_patch < patch_base[baked_surfaces]
-    effects, front_blockers, front_shadowing = decide_effects(vpls, tris[front], settings.visibility, settings.colour,
+    effects, front_blockers, front_shadowing = decide_effects(elements, tris[front], settings.visibility, settings.colour,
                                                               settings.interreflection, light_colours)
     blockers, shadowing = np.zeros(len(tris), dtype=bool), np.zeros(len(tris), dtype=bool)
     blockers[front], shadowing[front] = front_blockers, front_shadowing
@@ -400,12 +400,12 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     report.effects = [unreachable, *effects.values(), convergence]
     colour = effects["colour"].enabled
     visibility = Visibility(tris[blockers], diagonal, tri_patch[blockers]) if effects["occlusion"].enabled and blockers.any() else None
-    # The dense factor matrix may take half of what the memory check allows less what the VPLs
+    # The dense factor matrix may take half of what the memory check allows less what the elements
     # already hold, at most its own cap; otherwise the solve shoots (memory O(N)).
     limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else memory_limit()
-    kernel = ShotKernel(vpls, visibility, matrix_bytes=int(min(FACTOR_MATRIX_BYTES, 0.5 * limit - BYTES_PER_VPL * len(vpls))),
-                        patch_ids=patch_base[vpls.surface] + vpls.patch, should_cancel=should_cancel, probed=vpls.exact_footprint)
-    vpls = kernel.vpls  # footprints partly inside closed objects moved to their open part
+    kernel = ShotKernel(elements, visibility, matrix_bytes=int(min(FACTOR_MATRIX_BYTES, 0.5 * limit - BYTES_PER_ELEMENT * len(elements))),
+                        patch_ids=patch_base[elements.surface] + elements.patch, should_cancel=should_cancel, probed=elements.exact_footprint)
+    elements = kernel.elements  # footprints partly inside closed objects moved to their open part
     report.effects += _light_decisions(scene, textured=any((s.reflectance_texture >= 0).any() or (s.emission_texture >= 0).any() for s in scene.surfaces))
     # Lamps and the sky may lie outside every convex region: their rays see every triangle that
     # lies in front of some surface, even in a convex enclosure.
@@ -415,13 +415,13 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     report.two_level = two_level
     report.texel_size = settings.texel_for() if two_level else settings.spacing
     report.atlases, padding_notes = _atlas_accounts(scene.surfaces[:baked_surfaces], layouts, settings, two_level,
-                                                    receivers.surface if receivers is not None else vpls.surface)
+                                                    receivers.surface if receivers is not None else elements.surface)
     report.notes += padding_notes
     report.texel_count = sum(account["texels"] for account in report.atlases)
     emitters = emitter_set(scene, settings.spacing) if two_level else None
     phase_done("effects")
 
-    count = len(vpls)
+    count = len(elements)
     texels = len(receivers) if receivers is not None else 0
     rays = SOFT_SAMPLES * sum(lamp.power > 0 for lamp in scene.lamps) + (SKY_SAMPLES if scene.sky.max() > 0 else 0)
     rays += 64 if emitters is not None and len(emitters) else 0
@@ -437,7 +437,7 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     if two_level:
         # Elements take their direct light from every source as the texels do (their mean over the
         # element: its footprint's Gauss points); the solve then carries only reflected light, B - E.
-        job = TexelJob(scene.lamps, scene.sky, emitters, vpls, settings.spacing, tris[blockers] if visibility is not None else None,
+        job = TexelJob(scene.lamps, scene.sky, emitters, elements, settings.spacing, tris[blockers] if visibility is not None else None,
                        tris[shadowing] if full is not None else None, tris, diagonal, built=(visibility, full, tracer))
         starts = list(range(0, texels, TEXELS_PER_JOB))
         chunks = [receivers.select(slice(start, start + TEXELS_PER_JOB)) for start in starts]
@@ -445,7 +445,7 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
         texel = merged(runner(job, chunks, lambda done: tracker.tell(0.9 * done, "direct light"), tracker.should_cancel), starts, texels)
         texel_direct, stencil, gathering = texel.direct, texel.stencil, texel.gathering
         points, weights = kernel.area_points()
-        flat = ReceivingPoints.at(points.reshape(-1, 3), np.repeat(vpls.normal, points.shape[1], axis=0))
+        flat = ReceivingPoints.at(points.reshape(-1, 3), np.repeat(elements.normal, points.shape[1], axis=0))
         direct = np.einsum("np,npc->nc", weights, direct_light(scene.lamps, scene.sky, emitters, flat, visibility, full)
                            .reshape(count, points.shape[1], 3))
         report.gathering_texels = int(len(np.unique(gathering.rows)))
@@ -465,7 +465,7 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
 
         previews.show(lambda: texel_preview(None, None), "Direct light", force=True)
     else:
-        element_points = ReceivingPoints.at(vpls.position, vpls.normal)
+        element_points = ReceivingPoints.at(elements.position, elements.normal)
         direct = direct_light(scene.lamps, scene.sky, EmitterSet.empty(), element_points, visibility, full)
         tracker.tell(1.0, "direct light")
 
@@ -474,18 +474,18 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
             # are built; the preview computes their light ahead (the bake itself does not use it).
             own_surfaces = Scene(scene.surfaces[:baked_surfaces], scene.lamps, scene.sky)  # back sheets' emission is two-sidedness
             incoming = direct + emitter_irradiance(emitter_set(own_surfaces, settings.spacing), element_points, visibility)
-            value = incoming if settings.store == "irradiance" else vpls.emission + vpls.reflectance * incoming
-            return _lightmaps(scene, layouts, vpls.surface, vpls.texel, value * kernel.open_share[:, None], 0)
+            value = incoming if settings.store == "irradiance" else elements.emission + elements.reflectance * incoming
+            return _lightmaps(scene, layouts, elements.surface, elements.texel, value * kernel.open_share[:, None], 0)
 
         previews.show(direct_preview, "Direct light", force=True)
     report.rays_cast += full.rays_cast if full is not None else 0
-    report.direct_power = float(vpls.area @ (vpls.reflectance * direct).sum(axis=1))
+    report.direct_power = float(elements.area @ (elements.reflectance * direct).sum(axis=1))
     phase_done("direct")
 
     tracker.begin("Bounces")
-    reflectance = vpls.reflectance if colour else (vpls.reflectance @ LUMINANCE)[:, None]
-    emission = (vpls.emission if colour else (vpls.emission @ LUMINANCE)[:, None]) * (0.0 if two_level else 1.0)
-    reflected_direct = vpls.reflectance * direct if colour else (vpls.reflectance * direct) @ LUMINANCE[:, None]
+    reflectance = elements.reflectance if colour else (elements.reflectance @ LUMINANCE)[:, None]
+    emission = (elements.emission if colour else (elements.emission @ LUMINANCE)[:, None]) * (0.0 if two_level else 1.0)
+    reflected_direct = elements.reflectance * direct if colour else (elements.reflectance * direct) @ LUMINANCE[:, None]
     open_share = kernel.open_share[:, None]
 
     def on_iterate(x: np.ndarray, gathered: np.ndarray) -> None:
@@ -493,7 +493,7 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
             previews.show(lambda: texel_preview(x, gathered), "Bounces")
         else:
             value = _as_rgb(x) if settings.store == "radiosity" else direct + _as_rgb(gathered)
-            previews.show(lambda: _lightmaps(scene, layouts, vpls.surface, vpls.texel, value * open_share, 0), "Bounces")
+            previews.show(lambda: _lightmaps(scene, layouts, elements.surface, elements.texel, value * open_share, 0), "Bounces")
 
     rule = StopRule(settings.threshold, settings.max_shots, tracker.deadline, settings.time_limit)
     threshold = settings.threshold or 4e-3
@@ -525,8 +525,8 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     report.stop_reason = result.stop_reason
     report.converged = result.converged
     report.stopped_by_time_limit = "time limit" in result.stop_reason
-    report.emitted_power = float(vpls.area @ vpls.emission.sum(axis=1))
-    radiosity = _as_rgb(result.radiosity) + (vpls.emission if two_level else 0.0)
+    report.emitted_power = float(elements.area @ elements.emission.sum(axis=1))
+    radiosity = _as_rgb(result.radiosity) + (elements.emission if two_level else 0.0)
     phase_done("solve")
 
     tracker.begin("Writing textures")
@@ -538,10 +538,10 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
         if settings.store == "irradiance":
             gathered = _as_rgb(result.product(result.radiosity)) if result.product is not None else np.zeros((count, 3))
             store = direct + gathered
-        lightmaps = _lightmaps(scene, layouts, vpls.surface, vpls.texel, store * open_share, settings.dilation, vpls.patch)
+        lightmaps = _lightmaps(scene, layouts, elements.surface, elements.texel, store * open_share, settings.dilation, elements.patch)
     report.previews = previews.count
     tracker.tell(1.0, "done")
     phase_done("textures")
-    own = vpls.surface < baked_surfaces  # the points of the caller's surfaces, not of the back sheets
-    return BakeResult(as_result(lightmaps), report, vpls.position[own] + prepared.centre, radiosity[own],
-                      np.asarray(baked)[vpls.surface[own]])
+    own = elements.surface < baked_surfaces  # the points of the caller's surfaces, not of the back sheets
+    return BakeResult(as_result(lightmaps), report, elements.position[own] + prepared.centre, radiosity[own],
+                      np.asarray(baked)[elements.surface[own]])

@@ -71,13 +71,13 @@ def preset(key: str) -> QualityPreset:
 #
 # Measured by bench/estimates_bench.py (bench/results/estimates.json) on the demo box, the Cornell box and
 # the public assets, against what the engine built (bake.py: a surface with more patches than
-# CLUSTER_ABOVE_TRIANGLES_PER_TEXEL per texel of the spacing is solved on clustered elements and lit
+# MERGE_ABOVE_TRIANGLES_PER_TEXEL per texel of the spacing is solved on merged elements and lit
 # through a texel atlas; the others' texels are their elements).
-# A detailed surface: its clustered elements per area / spacing^2 (merging.py: 0.5-0.8; the least
+# A detailed surface: its merged elements per area / spacing^2 (merging.py: 0.5-0.8; the least
 # worst relative error over the bench's bakes of detailed meshes), and its lightmap's texels beyond
 # its area over the texel size squared, per patch (its charts follow the patches; each holds at
 # least one texel however small: 0.13-0.15 on the decimated Sponza from 10 to 23 cm a texel).
-CLUSTERED_ELEMENTS = 0.76
+MERGED_ELEMENTS = 0.76
 CHART_TEXELS = 0.14
 # A face's atlas texels are (sqrt(its area) / texel + FACE_BORDER)^2: xatlas puts chart borders on
 # texel centres (+1), and a side of over ten texels rounds up to whole texels (atlas.unstretch
@@ -132,7 +132,7 @@ class Counts:
 def estimate_counts(stats: SceneStats, spacing: float, texel_size: float | None = None) -> Counts:
     """The points and texels a bake at `spacing` and `texel_size` (None: the spacing; each object's
     divided by its lightmap scale) builds, by the engine's own rule for each object."""
-    from .bake import CLUSTER_ABOVE_TRIANGLES_PER_TEXEL
+    from .bake import MERGE_ABOVE_TRIANGLES_PER_TEXEL
 
     elements = texels = 0.0
     two_level = False
@@ -141,9 +141,9 @@ def estimate_counts(stats: SceneStats, spacing: float, texel_size: float | None 
         texel = (texel_size or spacing) / obj.lightmap_scale if obj.lightmap_scale > 0 else spacing
         if not (math.isfinite(cells) and math.isfinite(obj.root_area_sum) and math.isfinite(texel) and cells > 0):
             continue  # nothing to estimate (the bake's checks name an object with NaN or infinite vertices)
-        if obj.patches / cells > CLUSTER_ABOVE_TRIANGLES_PER_TEXEL:
+        if obj.patches / cells > MERGE_ABOVE_TRIANGLES_PER_TEXEL:
             two_level = True
-            elements += CLUSTERED_ELEMENTS * cells
+            elements += MERGED_ELEMENTS * cells
             texels += obj.area / texel**2 + CHART_TEXELS * obj.patches
         else:
             elements += _face_atlas(obj, spacing)
@@ -175,7 +175,7 @@ def direct_rays(lamps: int, sky: bool, two_level: bool) -> int:
 # the seconds per unit on its bakes, bench/results/estimates.json): the patches (reading, orienting, the
 # atlas), the pairwise reachability test over patches (effects.reachable_patches, skipped past its
 # patch limit), the direct light's rays, the factor pairs of the solve (past the dense matrix's
-# limit the cluster links, growing as N^LARGE_EXPONENT, the engine bench's measured exponent), and
+# limit the node links, growing as N^LARGE_EXPONENT, the engine bench's measured exponent), and
 # the texels written. A machine's own bakes then scale the sum (Throughput).
 WORK = ("patches", "patch pairs", "rays", "factor pairs", "texels")
 SECONDS_PER_UNIT = {"start": 0.826, "patches": 0.000354, "patch pairs": 8.09e-08, "rays": 1.92e-07, "factor pairs": 0.0, "texels": 0.0}

@@ -21,7 +21,7 @@ PHASES = ("Preparing", "Direct light", "Bounces", "Writing textures")
 # ratios matter (they share out the bar between phases).
 SECONDS_PER_RAY = 1.5e-7
 SECONDS_PER_PAIR = 4e-7  # one factor pair of the dense matrix (kernel, visibility ray, both ways)
-SECONDS_PER_LINK = 2e-6  # one cluster link (walk, sigma points, probe rays)
+SECONDS_PER_LINK = 2e-6  # one node link (walk, sigma points, probe rays)
 SECONDS_PER_ENTRY = 1.5e-9  # one matrix entry or link of a gather
 SECONDS_PER_TEXEL = 4e-6  # interpolating and writing one texel
 PREPARING_SHARE = 0.05  # of the bar, before the plan is known

@@ -27,16 +27,16 @@ class BakeReport:
 
     vpl_count: int = 0
     texel_count: int = 0  # lightmap texels of the baked objects
-    two_level: bool = False  # texels lit from coarser solve elements (else every texel is an element, a VPL)
+    two_level: bool = False  # texels lit from coarser solve elements (else every texel is an element, an element)
     texel_size: float = 0.0  # the lightmap texel side in scene units (of a surface with lightmap scale 1)
     atlases: list[dict] = field(default_factory=list)  # per baked object: width, height, texels, texels_by_area
     gathering_texels: int = 0  # of those, texels that gathered their bounced light by rays
     patch_count: int = 0
     shots: int = 0  # progressive shots (shooting solve)
-    gathers: int = 0  # products with the factor matrix or the cluster links (gathering solves)
+    gathers: int = 0  # products with the factor matrix or the node links (gathering solves)
     solve_method: str = ""  # "southwell" (shooting), "accelerated" (GMRES on the dense factor
-    # matrix) or "hierarchical" (GMRES on cluster links)
-    links: int = 0  # cluster and pair links (hierarchical solve)
+    # matrix) or "hierarchical" (GMRES on node links)
+    links: int = 0  # node and pair links (hierarchical solve)
     rays_cast: int = 0
     rays_skipped: int = 0  # pairs too close to need a ray (coincident ray ends)
     residual: float = 0.0
@@ -53,11 +53,11 @@ class BakeReport:
     notes: list[str] = field(default_factory=list)
 
     def solve_summary(self) -> str:
-        """The solver's work in words: shots, or gathers on the factor matrix or the cluster links."""
+        """The solver's work in words: shots, or gathers on the factor matrix or the node links."""
         if self.solve_method == "accelerated":
             return f"{self.gathers} gathers on the factor matrix"
         if self.solve_method == "hierarchical":
-            return f"{self.gathers} gathers on {self.links / 1e6:.1f} M cluster links"
+            return f"{self.gathers} gathers on {self.links / 1e6:.1f} M hierarchy links"
         return f"{self.shots} shots"
 
     @property

@@ -2,7 +2,7 @@
 
 A *patch* is one face of the input mesh: a triangle or a quad (possibly non-planar).
 Quads are rendered, traced and sampled as the two triangles (0,1,2) and (0,2,3), which is
-what Blender's renderer and Embree see too, so a VPL always lies on the traced surface.
+what Blender's renderer and Embree see too, so an element always lies on the traced surface.
 N-gons are split into triangle patches by the caller (`triangulate_polygons` fans them; the Blender
 reader takes Blender's own render triangles, which follow concave outlines).
 """
@@ -31,7 +31,7 @@ class Surface:
                    Blender's order), sampled bilinearly with repeat through `material_uv`.
     material_uv:   (P, 4, 2) the material's own UVs per patch corner (for textures), or None.
     reflectance_texture, emission_texture: (P,) index into `textures` or -1; a textured patch's
-                   reflectance (emission) is its flat value times the texture's colour at each VPL.
+                   reflectance (emission) is its flat value times the texture's colour at each element.
     corner_normals: (P, 4, 3) unit shading normals at each patch corner (smooth or custom split
                    normals, as Cycles shades), or None for the faces' own normals. Receivers weigh
                    incoming light by the interpolated shading normal; light is still exchanged
@@ -137,7 +137,7 @@ AREA_SHAPES = ("square", "rectangle", "disk", "ellipse")
 
 @dataclass
 class Lamp:
-    """A light that is not a surface: it shoots before any VPL and receives nothing. Physical units:
+    """A light that is not a surface: it shoots before any element and receives nothing. Physical units:
 
     point, spot: `power` watts radiated (intensity power / 4 pi W/sr, a spot masks the same intensity
                  to its cone); `radius` > 0 spreads the source over a sphere for soft shadows.
@@ -184,7 +184,7 @@ class Scene:
     """Everything the engine bakes: surfaces (one lightmap each), lamps, and a uniform sky.
 
     sky: (3,) radiance of a uniform environment at infinity (Blender's world colour x strength);
-    rays from a VPL that escape the scene receive it. Zero means no sky.
+    rays from an element that escape the scene receive it. Zero means no sky.
     """
 
     surfaces: list[Surface] = field(default_factory=list)

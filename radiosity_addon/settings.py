@@ -19,7 +19,7 @@ class BakeCancelled(RuntimeError):
 class BakeSettings:
     """How to bake.
 
-    spacing:       lightmap texel size in scene units (one VPL per texel).
+    spacing:       lightmap texel size in scene units (one element per texel).
     threshold:     stop when the bound on what the unshot power can still add, relative to the
                    emitted power, falls below this; None picks it from the 8-bit display step.
     visibility, colour, interreflection: "auto" lets the engine decide from the scene, "on"/"off" force.

@@ -18,7 +18,7 @@ if "bpy" not in sys.modules:
 
 @pytest.fixture(autouse=True)
 def _solve_on_cluster_links_when_asked(monkeypatch):
-    """RADIOSITY_SOLVE=hierarchical runs every test with the cluster links wherever "auto" would
+    """RADIOSITY_SOLVE=hierarchical runs every test with the node links wherever "auto" would
     assemble the dense matrix (solver.DENSE_UP_TO = 0): the hierarchy checked on every scene the
     tests use. Tests that assert which method ran fail by design under it."""
     if os.environ.get("RADIOSITY_SOLVE") == "hierarchical":

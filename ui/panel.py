@@ -35,7 +35,7 @@ EFFECT_LABELS = {
     "textures": "Textures",
 }
 # How the solve ran (BakeReport.solve_method), in the panel's words.
-SOLVER_LABELS = {"accelerated": "full matrix", "hierarchical": "clustered", "southwell": "shooting"}
+SOLVER_LABELS = {"accelerated": "full matrix", "hierarchical": "hierarchical", "southwell": "shooting"}
 # Terms of art in the report's free text (effect reasons, notes) and the panel's words for them.
 ARTIST_WORDS = (("VPLs", "points"), ("VPL", "point"), ("unshot light", "light not yet bounced"), ("residual", "error bound"),
                 ("diffuse albedo", "diffuse colour"), ("patches", "faces"), ("patch", "face"))
@@ -230,7 +230,7 @@ class RADIOSITY_PT_report(SidebarPanel, bpy.types.Panel):
             return
         column = layout.column(align=True)
         _pair(column, "Texels", f"{props.last_texels:,}")
-        _pair(column, "Points", f"{props.last_vpls:,}")
+        _pair(column, "Points", f"{props.last_elements:,}")
         _pair(column, "Time", f"{props.last_seconds:.1f} s")
         # The residual is a bound: what the light still unshot can add, over all emitted light
         # (U rho_max / (1 - rho_max) / E), so the baked light is short of the converged one by at most this.

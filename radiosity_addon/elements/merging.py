@@ -15,9 +15,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import tangent_frame, triangle_normals
-from ..preparation.materials import vpl_colours
+from ..preparation.materials import element_colours
 from ..scene import Surface
-from .sampling import FOOTPRINT_CORNERS, VPLSet
+from .sampling import FOOTPRINT_CORNERS, ElementSet
 
 NORMAL_BINS_PER_SIDE = 3  # bins across each face of the cube the normals are projected onto
 # An element smaller than this share of a spacing squared joins the element of its cell, or failing
@@ -70,8 +70,8 @@ def normal_bin(normal: np.ndarray) -> np.ndarray:
     return (face * NORMAL_BINS_PER_SIDE + cell[:, 0]) * NORMAL_BINS_PER_SIDE + cell[:, 1]
 
 
-def cluster_elements(surface: Surface, surface_index: int, spacing: float, origin: np.ndarray) -> VPLSet:
-    """The surface's solve elements (see the module's docstring), as VPLs that own no texel.
+def merge_elements(surface: Surface, surface_index: int, spacing: float, origin: np.ndarray) -> ElementSet:
+    """The surface's solve elements (see the module's docstring), as elements that own no texel.
     `origin` anchors the grid of cells (the same for every surface of a scene)."""
     tris, patch_of_tri = surface.triangles()
     corners = surface.positions[tris]
@@ -118,7 +118,7 @@ def cluster_elements(surface: Surface, surface_index: int, spacing: float, origi
     # (CHAIN_COS) would otherwise float up to a spacing off the surface, into light it cannot see.
     position = position + np.minimum(lift, MAX_LIFT * spacing)[:, None] * element_normal
     patch = patch_of_tri[owner]
-    reflectance, emission = vpl_colours(surface, patch, centroid)
+    reflectance, emission = element_colours(surface, patch, centroid)
 
     def mean(values: np.ndarray) -> np.ndarray:
         return np.stack([np.bincount(element, weights=weight * values[:, k], minlength=count) for k in range(3)], axis=1)
@@ -134,7 +134,7 @@ def cluster_elements(surface: Surface, surface_index: int, spacing: float, origi
     square = np.stack([position - half * u - half * v, position + half * u - half * v,
                        position + half * u + half * v, position - half * u + half * v], axis=1)
     footprint = np.concatenate([square, np.repeat(square[:, :1], FOOTPRINT_CORNERS - 4, axis=1)], axis=1)
-    return VPLSet(
+    return ElementSet(
         position=position,
         normal=element_normal,
         area=element_area,

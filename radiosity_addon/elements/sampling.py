@@ -1,8 +1,8 @@
-"""VPL placement through the lightmap parametrisation: one VPL per covered texel.
+"""element placement through the lightmap parametrisation: one element per covered texel.
 
-Each VPL stands for its texel's footprint on the surface: the texel square, clipped to the patch
-in UV space and mapped to world space through the triangle it falls in; the VPL sits at the
-footprint's centroid. The footprint gives the VPL's area and is the polygon the near-field form
+Each element stands for its texel's footprint on the surface: the texel square, clipped to the patch
+in UV space and mapped to world space through the triangle it falls in; the element sits at the
+footprint's centroid. The footprint gives the element's area and is the polygon the near-field form
 factor integrates over.
 
 A patch edge inside a chart (shared with, or covered by, edges of neighbours of the same material
@@ -10,7 +10,7 @@ lying in the same plane: quads of one mesh, n-gon fans, T-junctions) does not cl
 straddling it stands for its whole square, since no other texel covers the part across the edge.
 Clipping there would leave a strip up to half a texel wide unsampled along every such edge, a hole
 the near field sees (a wall texel next to one lost 20% of a floor's factor). Areas are rescaled so
-the VPLs of each region of patches joined by such edges add up to the region's area exactly.
+the elements of each region of patches joined by such edges add up to the region's area exactly.
 """
 from __future__ import annotations
 
@@ -29,22 +29,22 @@ FOOTPRINT_CORNERS = 8
 # A quad folded along its diagonal by more than ~30 degrees (a twisted strip's; xatlas cuts such
 # quads apart) has its footprints clipped to each triangle: lying flat on one triangle, a footprint
 # hangs off the fold, inside the object under a convex fold (a twisted bar's quads folded 46 and 69
-# degrees: furnace VPLs 50% off -> 6% and 11%). Below, a flat footprint's overhang costs less than
+# degrees: furnace elements 50% off -> 6% and 11%). Below, a flat footprint's overhang costs less than
 # the strip along the diagonal that clipping leaves unsampled (a 22-degree fold: walls 1.8% off flat,
 # 4.2% clipped).
 FOLDED_COS = 0.866
 
 
 @dataclass
-class VPLSet:
-    """All VPLs of a scene, float64 arrays, one row per VPL.
+class ElementSet:
+    """All elements of a scene, float64 arrays, one row per element.
 
     position, normal (N, 3); area (N,); reflectance, emission (N, 3);
     surface (N,) index into scene.surfaces; patch (N,) patch index within its surface;
     texel (N,) flat texel index y * width + x in its surface's lightmap, -1 if it owns none;
     footprint (N, 8, 3) world-space polygon it stands for (unused corners repeat corner 0);
     exact_footprint (N,) whether that polygon is the surface itself (a texel's or a patch's) rather
-    than a square standing in for a clustered element's area (merging.py).
+    than a square standing in for a merged element's area (merging.py).
     """
 
     position: np.ndarray
@@ -62,12 +62,12 @@ class VPLSet:
         return len(self.area)
 
     @staticmethod
-    def concatenate(parts: list[VPLSet]) -> VPLSet:
-        return VPLSet(**{name: np.concatenate([getattr(p, name) for p in parts]) for name in VPLSet.__dataclass_fields__})
+    def concatenate(parts: list[ElementSet]) -> ElementSet:
+        return ElementSet(**{name: np.concatenate([getattr(p, name) for p in parts]) for name in ElementSet.__dataclass_fields__})
 
 
-def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
-    """One VPL per lightmap texel whose centre falls on a patch of the surface, plus one at the
+def place_elements(surface: Surface, surface_index: int) -> ElementSet:
+    """One element per lightmap texel whose centre falls on a patch of the surface, plus one at the
     centroid of every non-degenerate patch of a region (patches joined inside a chart) too small to
     contain a texel centre."""
     width, height = surface.lightmap_size
@@ -90,18 +90,18 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
     internal, region = _internal_edges(_materials(surface)[cell_patch], cell_st, cell_normal)
     cell = cell_of_tri[owner]
     footprint, fp_area = _footprints(centre_st, owner, cell, texel, (width, height), cell_st, internal, region, corner_st, corner_xyz)
-    # A VPL sits at the centroid of what it stands for: the texel centre inside a chart, pulled in
+    # An element sits at the centroid of what it stands for: the texel centre inside a chart, pulled in
     # from a chart border (xatlas puts borders on texel centres). Shooting from the border itself
-    # would misplace a quarter-texel footprint by a quarter texel, and a VPL on a concave edge would
+    # would misplace a quarter-texel footprint by a quarter texel, and an element on a concave edge would
     # lie on the other wall's plane.
     position = polygon_centroid_3d(footprint)
 
-    # Patches with no texel centre on them still get one VPL at their centroid, unless their region
+    # Patches with no texel centre on them still get one element at their centroid, unless their region
     # has texels: those stand for the whole region, and their footprints reach across the edges
     # into such a patch (a needle between two texel centres would otherwise count twice).
-    has_vpl = np.zeros(len(cell_st), dtype=bool)
-    has_vpl[region[cell]] = True
-    tiny_tri = np.flatnonzero(usable & ~has_vpl[region[cell_of_tri]])
+    has_element = np.zeros(len(cell_st), dtype=bool)
+    has_element[region[cell]] = True
+    tiny_tri = np.flatnonzero(usable & ~has_element[region[cell_of_tri]])
     tiny_patch, first_tri = np.unique(patch_of_tri[tiny_tri], return_index=True)
     if len(tiny_patch):
         tri_of_tiny = tiny_tri[first_tri]
@@ -119,21 +119,21 @@ def place_vpls(surface: Surface, surface_index: int) -> VPLSet:
         footprint = np.concatenate([footprint, tiny_footprint])
         fp_area = np.concatenate([fp_area, tiny_area])
 
-    # Rescale so the VPLs of each region stand for exactly its area (energy is conserved per region
+    # Rescale so the elements of each region stand for exactly its area (energy is conserved per region
     # of one material, so per emitter).
     regions = len(cell_st)
     region_area = np.zeros(regions)
     np.add.at(region_area, region[cell_of_tri[usable]], area3d[usable])
-    vpl_region = region[cell]
+    element_region = region[cell]
     weight = np.where(fp_area > 0, fp_area, 0.0)
     total_weight = np.zeros(regions)
-    np.add.at(total_weight, vpl_region, weight)
-    even_split = region_area[vpl_region] / np.bincount(vpl_region, minlength=regions)[vpl_region]
-    has_weight = total_weight[vpl_region] > 0
-    area = np.where(has_weight, weight * region_area[vpl_region] / np.where(has_weight, total_weight[vpl_region], 1.0), even_split)
+    np.add.at(total_weight, element_region, weight)
+    even_split = region_area[element_region] / np.bincount(element_region, minlength=regions)[element_region]
+    has_weight = total_weight[element_region] > 0
+    area = np.where(has_weight, weight * region_area[element_region] / np.where(has_weight, total_weight[element_region], 1.0), even_split)
 
     count = len(area)
-    return VPLSet(
+    return ElementSet(
         position=position,
         normal=normal[owner],
         area=area,
@@ -200,7 +200,7 @@ def _clip_to_patches(poly: np.ndarray, vertex_count: np.ndarray, patch_st: np.nd
 
 
 def _footprints(centre_st, owner, patch, texel, size, patch_st, internal, region, corner_st, corner_xyz) -> tuple[np.ndarray, np.ndarray]:
-    """Each VPL's texel square in UV, clipped to its patch, mapped to world space through the VPL's
+    """Each element's texel square in UV, clipped to its patch, mapped to world space through the element's
     triangle. Returns (N, 8, 3) polygons and their (N,) areas.
 
     Across its patch's internal edges the square is clipped instead to the boundary edges of every
@@ -219,7 +219,7 @@ def _footprints(centre_st, owner, patch, texel, size, patch_st, internal, region
     poly = own
     crossing = internal[patch].any(axis=1)
     if crossing.any():
-        # Patches of the same region whose UV box reaches into the square of a crossing VPL.
+        # Patches of the same region whose UV box reaches into the square of a crossing element.
         # Clipped to the atlas, so a box reaching past its edge never names a texel of the next row.
         width, height = size
         lo = np.clip(np.ceil(patch_st.min(axis=1) - 0.5).astype(np.int64), 0, [width - 1, height - 1])
@@ -228,24 +228,24 @@ def _footprints(centre_st, owner, patch, texel, size, patch_st, internal, region
         key = y * width + x
         sorted_texel = np.argsort(texel)
         at = np.clip(np.searchsorted(texel[sorted_texel], key), 0, count - 1)
-        vpl = sorted_texel[at]
-        hit = (texel[vpl] == key) & crossing[vpl] & (region[toucher] == region[patch[vpl]]) & (toucher != patch[vpl])
-        vpl, toucher = vpl[hit], toucher[hit]
+        element = sorted_texel[at]
+        hit = (texel[element] == key) & crossing[element] & (region[toucher] == region[patch[element]]) & (toucher != patch[element])
+        element, toucher = element[hit], toucher[hit]
         # What the region covers of each square: its own piece plus every touching patch's piece.
-        pieces, _ = _clip_to_patches(start[vpl], four[vpl], patch_st[toucher], none_open[vpl])
-        covered = np.abs(polygon_area_2d(own)) + np.bincount(vpl, weights=np.abs(polygon_area_2d(pieces)), minlength=count)
+        pieces, _ = _clip_to_patches(start[element], four[element], patch_st[toucher], none_open[element])
+        covered = np.abs(polygon_area_2d(own)) + np.bincount(element, weights=np.abs(polygon_area_2d(pieces)), minlength=count)
         merged, merged_count = _clip_to_patches(start, four, patch_st[patch], internal[patch])
-        order = np.argsort(vpl, kind="stable")
-        vpl, toucher = vpl[order], toucher[order]
-        rank = np.arange(len(vpl)) - np.searchsorted(vpl, vpl)
+        order = np.argsort(element, kind="stable")
+        element, toucher = element[order], toucher[order]
+        rank = np.arange(len(element)) - np.searchsorted(element, element)
         for r in range(int(rank.max()) + 1 if len(rank) else 0):
             take = rank == r
-            rows, q = vpl[take], toucher[take]
+            rows, q = element[take], toucher[take]
             merged[rows], merged_count[rows] = _clip_to_patches(merged[rows], merged_count[rows], patch_st[q], internal[q])
         exact = crossing & (np.abs(np.abs(polygon_area_2d(merged)) - covered) < SPILL_TOLERANCE)
         poly = np.where(exact[:, None, None], merged, own)
     poly = _drop_redundant_corners(poly)
-    # Map UV polygon corners to world space through the affine map of the VPL's triangle.
+    # Map UV polygon corners to world space through the affine map of the element's triangle.
     tri_st = corner_st[owner]
     flat = poly.reshape(-1, 2)
     rep = np.repeat(np.arange(count), FOOTPRINT_CORNERS)
@@ -382,45 +382,45 @@ def _patch_polygons(surface: Surface, patches: np.ndarray) -> tuple[np.ndarray, 
     return centroid, poly, area
 
 
-def share_coincident(vpls: VPLSet, tolerance: float) -> VPLSet:
+def share_coincident(elements: ElementSet, tolerance: float) -> ElementSet:
     """Coincident layers count once: where patches of the same orientation overlap in one plane
     (a duplicated face, an emitter quad laid on the ceiling it is cut into), the overlap is one
-    physical surface, but each layer's VPLs would receive its whole irradiance and shoot it back.
+    physical surface, but each layer's elements would receive its whole irradiance and shoot it back.
 
     Planes closer than `tolerance` (the visibility ray offset: closer layers cannot hide each other
-    from rays) are one plane. A VPL whose centre lies inside footprints of other patches in its plane
+    from rays) are one plane. An element whose centre lies inside footprints of other patches in its plane
     and facing its way shares its shooting area with them: with emitters among the layers, the
     emitters share it and the others are hidden behind them (area 0), as if the emitter lay just in
     front; otherwise all layers share it equally. Every layer still receives its full irradiance, so
-    each shows the radiosity of the single surface. Returns the VPLs with shared areas (a copy).
+    each shows the radiosity of the single surface. Returns the elements with shared areas (a copy).
     """
-    n = len(vpls)
+    n = len(elements)
     if n < 2:
-        return vpls
-    normal_key = np.round(vpls.normal * 1e6).astype(np.int64)
+        return elements
+    normal_key = np.round(elements.normal * 1e6).astype(np.int64)
     _, normal_group = np.unique(normal_key, axis=0, return_inverse=True)
     normal_group = normal_group.reshape(-1)
-    offset = np.einsum("nd,nd->n", vpls.position, vpls.normal)
+    offset = np.einsum("nd,nd->n", elements.position, elements.normal)
     # Planes: sort by (normal group, offset) and cut where the offset jumps by more than the tolerance.
     order = np.lexsort((offset, normal_group))
     jump = (np.diff(normal_group[order]) != 0) | (np.diff(offset[order]) > tolerance)
     plane = np.empty(n, dtype=np.int64)
     plane[order] = np.concatenate([[0], np.cumsum(jump)])
-    layer = vpls.surface.astype(np.int64) * (int(vpls.patch.max()) + 1) + vpls.patch
+    layer = elements.surface.astype(np.int64) * (int(elements.patch.max()) + 1) + elements.patch
     # Only planes holding several patches can overlap.
     pairs = np.unique(np.stack([plane, layer], axis=1), axis=0)
     layers_per_plane = np.bincount(pairs[:, 0], minlength=int(plane.max()) + 1)
     candidate = np.flatnonzero(layers_per_plane[plane] > 1)
     if not len(candidate):
-        return vpls
-    # 2D coordinates in each VPL's plane (the basis depends only on the normal group's normal).
-    nrm = vpls.normal[candidate]
+        return elements
+    # 2D coordinates in each element's plane (the basis depends only on the normal group's normal).
+    nrm = elements.normal[candidate]
     helper = np.where(np.abs(nrm[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     e1 = np.cross(nrm, helper)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
     e2 = np.cross(nrm, e1)
-    uv = np.stack([np.einsum("nd,nd->n", vpls.position[candidate], e1), np.einsum("nd,nd->n", vpls.position[candidate], e2)], axis=1)
-    fp = vpls.footprint[candidate]
+    uv = np.stack([np.einsum("nd,nd->n", elements.position[candidate], e1), np.einsum("nd,nd->n", elements.position[candidate], e2)], axis=1)
+    fp = elements.footprint[candidate]
     fp_uv = np.stack([np.einsum("nkd,nd->nk", fp, e1), np.einsum("nkd,nd->nk", fp, e2)], axis=2)  # (M, K, 2)
     extent = float((fp_uv.max(axis=1) - fp_uv.min(axis=1)).max())
     cell_size = max(extent, tolerance, 1e-300)
@@ -441,8 +441,8 @@ def share_coincident(vpls: VPLSet, tolerance: float) -> VPLSet:
             receiver_parts.append(np.repeat(np.arange(len(candidate)), count))
             first = np.repeat(start - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
             owner_parts.append(by_key[first + np.arange(int(count.sum()))])
-    j = np.concatenate(receiver_parts)  # VPL whose centre is tested
-    i = np.concatenate(owner_parts)  # VPL whose footprint may hold it
+    j = np.concatenate(receiver_parts)  # element whose centre is tested
+    i = np.concatenate(owner_parts)  # element whose footprint may hold it
     other = layer[candidate[i]] != layer[candidate[j]]
     j, i = j[other], i[other]
     # Centre of j inside or on footprint i (footprints are convex, padding edges have length 0): a
@@ -458,13 +458,13 @@ def share_coincident(vpls: VPLSet, tolerance: float) -> VPLSet:
     inside = (np.where(live, cross >= -margin, True).all(axis=1)) | (np.where(live, cross <= margin, True).all(axis=1))
     inside &= live.sum(axis=1) >= 3
     j, i = j[inside], i[inside]
-    emits = vpls.emission.max(axis=1) > 0
+    emits = elements.emission.max(axis=1) > 0
     covering = np.unique(np.stack([j, layer[candidate[i]], emits[candidate[i]]], axis=1), axis=0)
     layers = 1 + np.bincount(covering[:, 0], minlength=len(candidate))
     emitters = emits[candidate].astype(np.int64) + np.bincount(covering[:, 0], weights=covering[:, 2], minlength=len(candidate)).astype(np.int64)
     share = np.where(emitters > 0, np.where(emits[candidate], 1.0 / np.maximum(emitters, 1), 0.0), 1.0 / layers)
-    area = vpls.area.copy()
+    area = elements.area.copy()
     area[candidate] *= share
-    fields = {name: getattr(vpls, name) for name in VPLSet.__dataclass_fields__}
+    fields = {name: getattr(elements, name) for name in ElementSet.__dataclass_fields__}
     fields["area"] = area
-    return VPLSet(**fields)
+    return ElementSet(**fields)

@@ -33,7 +33,7 @@ def parametrize(surface: Surface, spacing: float, padding: int,
     child process (atlas_worker.py; a worker of its own for this call if None).
 
     Returns (P, 4, 2) UVs per patch corner and the atlas (width, height). Degenerate triangles (under
-    SMALLEST_TRIANGLE texels of area) are left out of the atlas and get UV (0, 0); they carry no VPLs.
+    SMALLEST_TRIANGLE texels of area) are left out of the atlas and get UV (0, 0); they carry no elements.
 
     A quad holds one UV per corner, so its two triangles must lie in one chart. xatlas may cut a
     non-planar quad's two triangles apart (a twisted strip folds 30 degrees or more across each

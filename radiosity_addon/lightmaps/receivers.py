@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..preparation.materials import vpl_colours
+from ..preparation.materials import element_colours
 from ..scene import Surface
 from .atlas import cover_texels, uv_charts
 
@@ -100,7 +100,7 @@ def texel_receivers(surface: Surface, surface_index: int, seed: int = 0) -> Rece
         interpolated += np.clip(0.05 - np.einsum("rd,rd->r", interpolated, normal), 0.0, None)[:, None] * normal
         length = np.linalg.norm(interpolated, axis=1)
         shading = np.where((length > 1e-12)[:, None], interpolated / np.where(length > 1e-12, length, 1.0)[:, None], normal)
-    reflectance, emission = vpl_colours(surface, patch, position)
+    reflectance, emission = element_colours(surface, patch, position)
     return Receivers(
         position=position,
         normal=normal,

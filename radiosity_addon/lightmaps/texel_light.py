@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..elements.sampling import VPLSet
+from ..elements.sampling import ElementSet
 from ..geometry import tangent_frame
 from ..scene import Lamp
 from ..solvers.solver import run_blocks
@@ -82,7 +82,7 @@ def _candidates(positions: np.ndarray, sorted_keys: np.ndarray, order: np.ndarra
     return np.concatenate(rows), np.concatenate(cols)
 
 
-def _element_grid(elements: VPLSet, cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _element_grid(elements: ElementSet, cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sorted cell keys, the element order they sort, and the grid's origin, for `_candidates`."""
     origin = elements.position.min(axis=0) - cell
     keys = _cell_keys(np.floor((elements.position - origin) / cell).astype(np.int64))
@@ -90,7 +90,7 @@ def _element_grid(elements: VPLSet, cell: float) -> tuple[np.ndarray, np.ndarray
     return keys[order], order, origin
 
 
-def interpolation_stencil(receivers: Receivers, elements: VPLSet, spacing: float, visibility: Visibility | None,
+def interpolation_stencil(receivers: Receivers, elements: ElementSet, spacing: float, visibility: Visibility | None,
                           support: float = SUPPORT) -> tuple[Stencil, np.ndarray]:
     """Weights that carry element values to the receivers: elements within INTERPOLATION_RADIUS
     spacings, facing within ~45 degrees of the receiver, off its tangent plane by at most half their
@@ -143,7 +143,7 @@ def interpolation_stencil(receivers: Receivers, elements: VPLSet, spacing: float
     return stencil, np.concatenate(weak) if weak else np.zeros(0, dtype=np.int64)
 
 
-def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: VPLSet, spacing: float, tracer: Visibility) -> Stencil:
+def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: ElementSet, spacing: float, tracer: Visibility) -> Stencil:
     """Weights by which each receiver in `rows` gathers the elements' reflected radiosity: GATHER_RAYS
     cosine rays about its shading normal (stratified, rotated by the receiver's own offsets), each giving 1 /
     GATHER_RAYS of the value of the element nearest to where it lands among those within an
@@ -172,7 +172,7 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: VPLSet, spa
     return Stencil(rows[hit[ray] // GATHER_RAYS], cols, np.full(len(cols), 1.0 / GATHER_RAYS), len(receivers))
 
 
-def _landing_elements(points: np.ndarray, directions: np.ndarray, elements: VPLSet, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def _landing_elements(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """For rays landing at `points` along `directions`: (ray, element) pairs of the nearest element
     within `radius` (27 grid cells of that size around the point) facing back along each ray, in
     chunks of at most CANDIDATES_PER_CHUNK candidate pairs."""
@@ -210,7 +210,7 @@ class TexelJob:
     lamps: list[Lamp]
     sky: np.ndarray
     emitters: EmitterSet
-    elements: VPLSet
+    elements: ElementSet
     spacing: float
     blockers: np.ndarray | None
     shadowing: np.ndarray | None

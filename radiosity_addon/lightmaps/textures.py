@@ -1,4 +1,4 @@
-"""Lightmap images: VPL radiosity splatted into texels, grown past chart borders, and 8-bit export."""
+"""Lightmap images: element radiosity splatted into texels, grown past chart borders, and 8-bit export."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,9 +26,9 @@ class Lightmap:
 
 
 def splat_radiance(width: int, height: int, texel: np.ndarray, radiosity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Write each VPL's radiosity (W/m^2) into its texel as radiance (/pi).
+    """Write each element's radiosity (W/m^2) into its texel as radiance (/pi).
 
-    texel: (N,) flat texel index y * width + x, or -1 for VPLs that own no texel.
+    texel: (N,) flat texel index y * width + x, or -1 for elements that own no texel.
     Returns (height, width, 3) float32 radiance and the (height, width) coverage mask.
     """
     image = np.zeros((height * width, 3), dtype=np.float64)

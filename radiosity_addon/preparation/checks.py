@@ -10,18 +10,18 @@ from .. import resources
 from ..scene import AREA_SHAPES, LAMP_KINDS, Lamp, Scene, Surface
 from ..settings import BakeInputError, BakeSettings
 
-# VPL arrays, footprints, and the cluster and pair links of the hierarchical solve with its walk's
-# temporaries: tracemalloc's peak over a bake was 34 KB per VPL at 3k VPLs and 43 KB at 9.4k; the
-# process's peak resident set (Embree's BVH and the interpreter included) was 82-90 KB per VPL at
-# 70.7k over two runs (links per VPL grow slowly with N).
-BYTES_PER_VPL = 96 * 1024
+# element arrays, footprints, and the node and pair links of the hierarchical solve with its walk's
+# temporaries: tracemalloc's peak over a bake was 34 KB per element at 3k elements and 43 KB at 9.4k; the
+# process's peak resident set (Embree's BVH and the interpreter included) was 82-90 KB per element at
+# 70.7k over two runs (links per element grow slowly with N).
+BYTES_PER_ELEMENT = 96 * 1024
 # A texel lit from the elements: its receiver (centre, normals, jittered points, material), its
 # direct light, its interpolation weights and the lightmap's float RGBA; the Cornell box at 1.0M
 # texels peaked at 1.25 GB (all of the process).
 BYTES_PER_TEXEL = 1536
 # A patch: its triangles, Embree's copy and BVH, and the orientation probes from both sides.
 BYTES_PER_PATCH = 2048
-# Solve elements per area over the spacing squared, at most: clustered elements measured 0.5-0.8
+# Solve elements per area over the spacing squared, at most: merged elements measured 0.5-0.8
 # (merging.py), texels of an atlas at the spacing 1.0-1.3 (padding and partly covered texels).
 ELEMENTS_PER_SPACING_SQUARED = 1.3
 
@@ -37,7 +37,7 @@ def surface_area(surface: Surface) -> np.ndarray:
 
 def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
     """Raise BakeInputError naming the object or setting at fault, before any heavy work.
-    Reflectance in (REFLECTANCE_CAP, 1] will be clamped to the cap (noted when the VPLs are placed)."""
+    Reflectance in (REFLECTANCE_CAP, 1] will be clamped to the cap (noted when the elements are placed)."""
     settings.validate()
     if not scene.surfaces:
         raise BakeInputError("the scene has no visible mesh object with faces to bake")
@@ -83,10 +83,10 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
         raise BakeInputError("the scene has no light: no emitting material, no lamp and no world light")
     elements = ELEMENTS_PER_SPACING_SQUARED * total_area / settings.spacing**2
     texels = ELEMENTS_PER_SPACING_SQUARED * texel_area
-    need = elements * BYTES_PER_VPL + texels * BYTES_PER_TEXEL + patches * BYTES_PER_PATCH
+    need = elements * BYTES_PER_ELEMENT + texels * BYTES_PER_TEXEL + patches * BYTES_PER_PATCH
     limit = settings.max_memory_bytes if settings.max_memory_bytes is not None else memory_limit()
     if need > limit:
-        setting = "spacing" if elements * BYTES_PER_VPL >= texels * BYTES_PER_TEXEL else "texel_size"
+        setting = "spacing" if elements * BYTES_PER_ELEMENT >= texels * BYTES_PER_TEXEL else "texel_size"
         value = settings.spacing if setting == "spacing" else (settings.texel_size or settings.spacing)
         raise BakeInputError(
             f"setting '{setting}' = {value:g} needs about {elements:,.0f} points, {texels:,.0f} texels and "

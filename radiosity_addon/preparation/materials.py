@@ -1,4 +1,4 @@
-"""Per-VPL material colours: flat per patch, or looked up in a texture through the material's UVs."""
+"""Per-element material colours: flat per patch, or looked up in a texture through the material's UVs."""
 from __future__ import annotations
 
 import numpy as np
@@ -62,8 +62,8 @@ def material_uv_at(surface: Surface, patch: np.ndarray, position: np.ndarray) ->
     return best_uv
 
 
-def vpl_colours(surface: Surface, patch: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 3) reflectance and emission at VPLs of one surface: the patch's flat values, times the
+def element_colours(surface: Surface, patch: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) reflectance and emission at elements of one surface: the patch's flat values, times the
     texture colour where the patch has a texture."""
     reflectance = surface.reflectance[patch].copy()
     emission = surface.emission[patch].copy()

@@ -1,11 +1,11 @@
-"""The radiosity solve over VPLs: B = E + diag(rho) F B, F the form factors between VPLs.
+"""The radiosity solve over elements: B = E + diag(rho) F B, F the form factors between elements.
 
-Three ways to one answer. Up to DENSE_UP_TO VPLs, while it fits in memory, the dense factor matrix
+Three ways to one answer. Up to DENSE_UP_TO elements, while it fits in memory, the dense factor matrix
 is assembled once (every pair evaluated and traced once for both directions) and the system solved
-by GMRES on it. Beyond, F is the cluster links of hierarchy.py (the far field between
-clusters) and GMRES runs on them. Where only emitters shoot or shots are capped, progressive
-shooting (Southwell iteration): each step the VPL with the most unshot power (unshot
-radiosity x area) shoots it to every VPL in front of it, dB_j = rho_j * B_unshot_i * F(j <- i), then
+by GMRES on it. Beyond, F is the node links of hierarchy.py (the far field between
+nodes of a tree over the elements) and GMRES runs on them. Where only emitters shoot or shots are capped, progressive
+shooting (Southwell iteration): each step the element with the most unshot power (unshot
+radiosity x area) shoots it to every element in front of it, dB_j = rho_j * B_unshot_i * F(j <- i), then
 its unshot radiosity is zeroed. All state is float64. The residual reported is an honest bound on
 what is still missing: unshot power U can add at most U rho_max / (1 - rho_max) to the scene's
 radiosity power (for the matrix solve, the same bound on its residual, `_accelerate`).
@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..elements.sampling import VPLSet
+from ..elements.sampling import ElementSet
 from ..geometry import polygon_area_3d
 from ..settings import BakeCancelled
 from ..transport.form_factors import (
@@ -31,7 +31,7 @@ from ..transport.form_factors import (
     point_disc,
     point_polygon_relative,
 )
-from ..transport.hierarchy import ClusterFactors, build_clusters, cluster_links, node_table, receiver_subtrees
+from ..transport.hierarchy import LinkFactors, build_tree, node_links, node_table, receiver_subtrees
 from ..transport.visibility import Visibility
 
 # sRGB's slope at black is 12.92, so half an 8-bit display step is at most this much linear radiance
@@ -44,7 +44,7 @@ class StopRule:
     """When to stop shooting.
 
     power_threshold: stop when unshot power x rho_max / (1 - rho_max) / emitted power falls below it.
-    display_rule:    stop when no VPL's radiosity can still change by half an 8-bit display step of
+    display_rule:    stop when no element's radiosity can still change by half an 8-bit display step of
                      the brightest reflector (used when power_threshold is None).
     deadline:        time.perf_counter() time to stop at with the light so far (the bake's time
                      limit, `time_limit` seconds from its start, which the stop reason quotes).
@@ -73,36 +73,36 @@ class SolveResult:
     stop_reason: str
     converged: bool
     history: list[tuple[int, float]] = field(default_factory=list)  # (shots, residual)
-    sweeps: int = 0  # gathers over all VPLs (matrix-vector products) in a gathering solve
-    links: int = 0  # cluster and pair links of the hierarchical solve
-    method: str = "southwell"  # "southwell", "accelerated" (dense matrix) or "hierarchical" (cluster links)
-    # The factor operator the solve used, x (N, C) -> F x: what each VPL gathers from values x over
+    sweeps: int = 0  # gathers over all elements (matrix-vector products) in a gathering solve
+    links: int = 0  # node and pair links of the hierarchical solve
+    method: str = "southwell"  # "southwell", "accelerated" (dense matrix) or "hierarchical" (node links)
+    # The factor operator the solve used, x (N, C) -> F x: what each element gathers from values x over
     # the others (the irradiance F B from radiosity B). None when nothing shot.
     product: Callable[[np.ndarray], np.ndarray] | None = None
 
 
-# Memory for remembering each shooter's receivers and form factors, visibility included, so a VPL
+# Memory for remembering each shooter's receivers and form factors, visibility included, so an element
 # that shoots again (on average several times to converge) casts no ray and evaluates no kernel.
 GATHER_CACHE_BYTES = 1 << 30
-# Largest VPL count for which "auto" assembles the dense matrix rather than the cluster links. On
+# Largest element count for which "auto" assembles the dense matrix rather than the node links. On
 # the Cornell box (bench/engine_bench.py) the dense bake took 0.53x the hierarchical one's time at
-# 9.4k VPLs and 1.08x at 18.3k: they cross near 17k.
+# 9.4k elements and 1.08x at 18.3k: they cross near 17k.
 DENSE_UP_TO = 16000
-# Memory for the dense factor matrix (float32, 4 N^2 bytes): 2 GiB holds 23,170 VPLs.
+# Memory for the dense factor matrix (float32, 4 N^2 bytes): 2 GiB holds 23,170 elements.
 FACTOR_MATRIX_BYTES = 2 << 30
 # Matrix entries widened to float64 at a time by a gather (32 MB of temporaries).
 GATHER_BLOCK = 1 << 22
 # Largest error of B in a closed scene that the far-field kernel's bias may cause (see ShotKernel.prepare).
 KERNEL_TOLERANCE = 0.01
-# VPL pairs per block of the matrix assembly: big enough that numpy and Embree calls are long
+# element pairs per block of the matrix assembly: big enough that numpy and Embree calls are long
 # (their per-call set-up is then small), small enough that a block takes well under the half second
 # a cancel may wait, and that its temporaries stay near 100 MB.
 PAIRS_PER_BLOCK = 1 << 17
 # Footprint points probed per call of Visibility.enclosed (5 rays each; about 0.1 s, so a cancel
 # waits no longer than that).
 PROBES_PER_CALL = 1 << 15
-# Most receivers per block of the cluster-tree walk (one subtree; about 0.1 s of work at 10k VPLs,
-# so a cancel waits little): receiver clusters hold at most this many VPLs.
+# Most receivers per block of the tree walk (one subtree; about 0.1 s of work at 10k elements,
+# so a cancel waits little): receiver nodes hold at most this many elements.
 RECEIVERS_PER_BLOCK = 256
 # Kernel evaluations per numpy call of the near and mid-field quadratures (bounds their temporaries).
 EVALUATIONS_PER_CALL = 1 << 15
@@ -110,7 +110,7 @@ EVALUATIONS_PER_CALL = 1 << 15
 
 @dataclass
 class ShotKernel:
-    """Form factors between VPLs, precomputed footprint data, the gather cache and the dense matrix.
+    """Form factors between elements, precomputed footprint data, the gather cache and the dense matrix.
 
     Every factor comes from `pair_factors`, which evaluates a pair once for both directions: near
     and mid-field factors are footprint-to-footprint integrals, so one gives the other direction by
@@ -119,15 +119,15 @@ class ShotKernel:
     the whole matrix at once (`factor_matrix`), which halves the rays and the exact kernels.
     """
 
-    vpls: VPLSet
+    elements: ElementSet
     visibility: Visibility | None
     cache_bytes: int = GATHER_CACHE_BYTES
     matrix_bytes: int = FACTOR_MATRIX_BYTES
     workers: int = 0  # threads for the matrix assembly; 0: one per CPU
-    patch_ids: np.ndarray | None = None  # (N,) each VPL's patch in the numbering of Visibility's triangle_patch
+    patch_ids: np.ndarray | None = None  # (N,) each element's patch in the numbering of Visibility's triangle_patch
     should_cancel: Callable[[], bool] | None = None  # polled while footprints are probed
-    # (N,) which VPLs' footprints are the surface itself (texels), so may be probed for parts inside
-    # closed objects; None: all. Clustered elements' square footprints only stand in for their area.
+    # (N,) which elements' footprints are the surface itself (texels), so may be probed for parts inside
+    # closed objects; None: all. Merged elements' square footprints only stand in for their area.
     probed: np.ndarray | None = None
     # Pairs within this many radii get footprint-integrated factors, not the point-disc kernel
     # (MID_FIELD_RADII unless widened by `prepare` for a highly reflective scene); None: not chosen yet.
@@ -137,39 +137,39 @@ class ShotKernel:
     _cached_bytes: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
-        self.footprint_area = polygon_area_3d(self.vpls.footprint)
+        self.footprint_area = polygon_area_3d(self.elements.footprint)
         fp = self.footprint_area
-        # A VPL's area is its share of the shooting (smaller on coincident layers,
+        # An element's area is its share of the shooting (smaller on coincident layers,
         # sampling.share_coincident), its footprint its size: factors from a footprint scale by this.
-        self._shooting_scale = np.where(fp > 0, self.vpls.area / np.where(fp > 0, fp, 1.0), 1.0)
-        self._near_points, self._near_weights = footprint_quadrature(self.vpls.footprint, NEAR_ORDER)
-        self._mid_points, self._mid_weights = footprint_quadrature(self.vpls.footprint, MID_ORDER)
+        self._shooting_scale = np.where(fp > 0, self.elements.area / np.where(fp > 0, fp, 1.0), 1.0)
+        self._near_points, self._near_weights = footprint_quadrature(self.elements.footprint, NEAR_ORDER)
+        self._mid_points, self._mid_weights = footprint_quadrature(self.elements.footprint, MID_ORDER)
         self.open_share = np.ones(len(fp))
         if self.visibility is not None:
             self._leave_out_enclosed_parts()
         # Live corners of each footprint (the rest repeat corner 0): Lambert's sum skips the padding.
-        footprint = self.vpls.footprint
+        footprint = self.elements.footprint
         padding = np.all(footprint == footprint[:, :1], axis=2)
         padding[:, :3] = False
         live = ~padding
         self._corner_count = np.where(live.all(axis=1), footprint.shape[1], np.argmax(~live, axis=1))
-        # A pair is evaluated the same way whichever of its VPLs comes first in the arrays, so the
+        # A pair is evaluated the same way whichever of its elements comes first in the arrays, so the
         # answer depends neither on their order nor on the scene's scale or position: the visibility
-        # ray starts at the VPL of lower rank (by position), and footprints of equal area (to
+        # ray starts at the element of lower rank (by position), and footprints of equal area (to
         # rounding) are integrated over that one.
-        p = self.vpls.position
-        self._ray_ends = self.visibility.lift(p, self.vpls.normal) if self.visibility is not None else None
+        p = self.elements.position
+        self._ray_ends = self.visibility.lift(p, self.elements.normal) if self.visibility is not None else None
         self._rank = np.empty(len(fp), dtype=np.int64)
         self._rank[np.lexsort((p[:, 2], p[:, 1], p[:, 0]))] = np.arange(len(fp))
 
     def _leave_out_enclosed_parts(self) -> None:
         """Footprints partly inside a closed object (a floor texel half under a block) keep only
         their open part: quadrature points inside (`Visibility.enclosed`) get no weight, the open
-        share (by the near quadrature) scales the VPL's area and footprint area, and the VPL moves to
+        share (by the near quadrature) scales the element's area and footprint area, and the element moves to
         the open part's centroid, off the contact line. B is then the open part's radiosity; a texel
         holds the mean over its area, open_share x B (the buried part is black), as Cycles bakes it.
         Footprints wholly inside keep their position and get no area: they shoot nothing."""
-        v = self.vpls
+        v = self.elements
         near_in = self._inside(self._near_points)
         if self.probed is not None:
             near_in &= self.probed[:, None]
@@ -186,20 +186,20 @@ class ShotKernel:
         position[partial] = np.einsum("np,npd->nd", open_near[partial], self._near_points[partial]) / share[partial, None]
         self._near_weights = _renormalised(open_near, touched)
         self._mid_weights = _renormalised(np.where(mid_in, 0.0, self._mid_weights), touched)
-        fields = {name: getattr(v, name) for name in VPLSet.__dataclass_fields__}
+        fields = {name: getattr(v, name) for name in ElementSet.__dataclass_fields__}
         fields.update(position=position, area=v.area * share)
-        self.vpls = VPLSet(**fields)
+        self.elements = ElementSet(**fields)
         self.footprint_area = self.footprint_area * share
         self.open_share = share
 
     def area_points(self) -> tuple[np.ndarray, np.ndarray]:
-        """(N, P, 3) points and (N, P) weights averaging a function over each VPL's open footprint
-        (the mid-field Gauss points); a VPL whose footprint only stands in for its area (a clustered
+        """(N, P, 3) points and (N, P) weights averaging a function over each element's open footprint
+        (the mid-field Gauss points); an element whose footprint only stands in for its area (a merged
         element) gets its own position, weight 1."""
         points, weights = self._mid_points.copy(), self._mid_weights.copy()
         if self.probed is not None:
             stand_in = ~self.probed
-            points[stand_in] = self.vpls.position[stand_in, None, :]
+            points[stand_in] = self.elements.position[stand_in, None, :]
             weights[stand_in] = 0.0
             weights[stand_in, 0] = 1.0
         return points, weights
@@ -208,9 +208,9 @@ class ShotKernel:
         """(N, P) which quadrature points of each footprint lie inside a closed object, probed in
         chunks of PROBES_PER_CALL points with a cancel check between them."""
         count = points.shape[1]
-        rows = np.arange(len(self.vpls)) if self.probed is None else np.flatnonzero(self.probed)
+        rows = np.arange(len(self.elements)) if self.probed is None else np.flatnonzero(self.probed)
         flat = points[rows].reshape(-1, 3)
-        normals = np.repeat(self.vpls.normal[rows], count, axis=0)
+        normals = np.repeat(self.elements.normal[rows], count, axis=0)
         patches = None if self.patch_ids is None else np.repeat(self.patch_ids[rows], count)
         inside = np.empty(len(flat), dtype=bool)
         for s in range(0, len(flat), PROBES_PER_CALL):
@@ -218,12 +218,12 @@ class ShotKernel:
                 raise BakeCancelled("bake cancelled")
             part = slice(s, s + PROBES_PER_CALL)
             inside[part] = self.visibility.enclosed(flat[part], normals[part], None if patches is None else patches[part])
-        result = np.zeros((len(self.vpls), count), dtype=bool)
+        result = np.zeros((len(self.elements), count), dtype=bool)
         result[rows] = inside.reshape(len(rows), count)
         return result
 
     def shot(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
-        """Receivers and float32 form factors of a shot, from the cache when this VPL shot before.
+        """Receivers and float32 form factors of a shot, from the cache when this element shot before.
         Visibility and geometry are static, so the answer never changes between shots."""
         hit = self._cache.get(shooter)
         if hit is not None:
@@ -250,7 +250,7 @@ class ShotKernel:
 
     def matrix_fits(self) -> bool:
         """Whether the dense factor matrix (float32) fits in `matrix_bytes`."""
-        return 4.0 * len(self.vpls) ** 2 <= self.matrix_bytes
+        return 4.0 * len(self.elements) ** 2 <= self.matrix_bytes
 
     def _within(self, i: np.ndarray, j: np.ndarray, distance2: np.ndarray, radii: float) -> np.ndarray:
         """Which pairs lie closer than `radii` radii of their larger footprint (the unit of the near
@@ -262,7 +262,7 @@ class ShotKernel:
         """F(small -> big) between footprints: Lambert's exact factor from quadrature points of each
         `small` footprint to the `big` footprint polygon (clipped to the point's tangent plane),
         averaged; points behind the big footprint's plane see none of it."""
-        v = self.vpls
+        v = self.elements
         out = np.empty(len(small))
         count = points.shape[1]
         corners = int(self._corner_count[big].max()) if len(big) else 3
@@ -285,7 +285,7 @@ class ShotKernel:
         points, weights = self._mid_points, self._mid_weights
         count = points.shape[1]
         step = max(1, EVALUATIONS_PER_CALL // (count * count))
-        v = self.vpls
+        v = self.elements
         for s in range(0, len(a), step):
             x, y = a[s : s + step], b[s : s + step]
             diff = points[y][:, None, :, :] - points[x][:, :, None, :]  # (m, P, P, 3)
@@ -297,7 +297,7 @@ class ShotKernel:
         return out
 
     def pair_factors(self, i: np.ndarray, j: np.ndarray, backward: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Form factors F(j <- i) and F(i <- j) of VPL pairs (i[p], j[p]), visibility included.
+        """Form factors F(j <- i) and F(i <- j) of element pairs (i[p], j[p]), visibility included.
 
         A direction counts only if the receiver's centre lies in front of the shooter's plane.
         Pairs closer than NEAR_FIELD_RADII radii of the larger footprint get the exact
@@ -306,7 +306,7 @@ class ShotKernel:
         the rest the point-disc kernel.
         backward=False skips the second direction (zeros), and its rays.
         """
-        v = self.vpls
+        v = self.elements
         forward = np.zeros(len(i))
         reverse = np.zeros(len(i))
         offset = v.position[j] - v.position[i]
@@ -321,7 +321,7 @@ class ShotKernel:
                         backward: bool) -> tuple[np.ndarray, np.ndarray]:
         """`pair_factors` of pairs where at least one centre is in front of the other's plane, given
         offset = position[j] - position[i] and each centre's height over the other's plane."""
-        v = self.vpls
+        v = self.elements
         forward_ok = along_i > 0.0
         backward_ok = (along_j > 0.0) & backward
         distance2 = np.einsum("nd,nd->n", offset, offset)
@@ -369,7 +369,7 @@ class ShotKernel:
     def gather_factors(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
         """Receivers of one shot and their form factors F(j <- shooter) (`pair_factors`), scaled
         down if together they would deliver more power than the shooter sends (sum_j A_j F_j <= A_i)."""
-        v = self.vpls
+        v = self.elements
         front = np.flatnonzero((v.position - v.position[shooter]) @ v.normal[shooter] > 0.0)
         factor, _ = self.pair_factors(np.full(len(front), shooter), front, backward=False)
         lit = factor > 0.0
@@ -389,12 +389,12 @@ class ShotKernel:
         Unordered pairs i < j are evaluated once (`_facing_factors`) in blocks of rows holding about
         PAIRS_PER_BLOCK pairs, in `workers` threads (`run_blocks`); blocks write disjoint cells.
         """
-        n = len(self.vpls)
+        n = len(self.elements)
         matrix = np.zeros((n, n), dtype=np.float32)
         later = n - 1 - np.arange(n)  # pairs (i, j > i) per row
         bounds = np.searchsorted(np.cumsum(later), np.arange(PAIRS_PER_BLOCK, int(later.sum()), PAIRS_PER_BLOCK))
         edges = np.unique(np.concatenate([[0], bounds + 1, [n]]))
-        v = self.vpls
+        v = self.elements
 
         def assemble(a: int, b: int) -> None:
             """Pairs (i, j), a <= i < b, j > i: the facing test on the dense block of rows [a, b)
@@ -416,34 +416,34 @@ class ShotKernel:
 
         run_blocks([lambda a=int(a), b=int(b): assemble(a, b) for a, b in zip(edges[:-1], edges[1:])],
                    self.workers, progress, should_cancel)
-        area = self.vpls.area
+        area = self.elements.area
         delivered = gather(matrix, area, transpose=True)
         over = np.flatnonzero(delivered > area)
         matrix[:, over] *= (area[over] / delivered[over]).astype(np.float32)
         return matrix
 
 
-    def cluster_factors(self, progress: Callable[[float], None] | None = None,
-                        should_cancel: Callable[[], bool] | None = None, source: np.ndarray | None = None) -> ClusterFactors:
-        """The factor operator through a cluster tree (hierarchy.py): the walk of node pairs from
-        each subtree of at most RECEIVERS_PER_BLOCK VPLs (one neighbourhood) against the root, in
+    def hierarchy_factors(self, progress: Callable[[float], None] | None = None,
+                        should_cancel: Callable[[], bool] | None = None, source: np.ndarray | None = None) -> LinkFactors:
+        """The factor operator through the element tree (hierarchy.py): the walk of node pairs from
+        each subtree of at most RECEIVERS_PER_BLOCK elements (one neighbourhood) against the root, in
         `workers` threads (`run_blocks`). Pairs the walk leaves to single evaluation go through
-        `pair_factors`: near and mid-field pairs reach single evaluation from both of their VPLs'
-        walks (no cluster is linked within a member's mid field, and both walks drop the same
+        `pair_factors`: near and mid-field pairs reach single evaluation from both of their elements'
+        walks (no node is linked within a member's mid field, and both walks drop the same
         pairs), so the walk of the lower index evaluates them once for both directions; farther
-        pairs are evaluated one way. `source` marks the emitters (clustered apart)."""
-        v = self.vpls
+        pairs are evaluated one way. `source` marks the emitters (in nodes of their own)."""
+        v = self.elements
         if self.mid_field_radii is None:
             self.mid_field_radii = MID_FIELD_RADII
         fp = self.footprint_area
         reach = np.sqrt(fp / np.pi)
-        tree = build_clusters(v.position, v.normal, v.area, reach, source, self._rank)
+        tree = build_tree(v.position, v.normal, v.area, reach, source, self._rank)
         visible = self.visibility.visible_lifted if self.visibility is not None else None
         table = node_table(tree)
         parts: dict[int, tuple[np.ndarray, ...]] = {}  # by block, so the link order is fixed
 
         def assemble(block: int, receivers: np.ndarray) -> None:
-            link_r, link_n, link_f, link_g, pair_r, pair_s = cluster_links(
+            link_r, link_n, link_f, link_g, pair_r, pair_s = node_links(
                 tree, receivers, self.mid_field_radii, self._ray_ends, visible, table, should_cancel)
             offset = v.position[pair_s] - v.position[pair_r]
             close = self._within(pair_r, pair_s, np.einsum("nd,nd->n", offset, offset), self.mid_field_radii)
@@ -460,7 +460,7 @@ class ShotKernel:
 
         blocks = [np.array([node]) for node in receiver_subtrees(tree, RECEIVERS_PER_BLOCK)]
         run_blocks([lambda b=b, r=r: assemble(b, r) for b, r in enumerate(blocks)], self.workers, progress, should_cancel)
-        return ClusterFactors(tree, v.area, v.position, *(np.concatenate([parts[b][k] for b in range(len(blocks))]) for k in range(7)),
+        return LinkFactors(tree, v.area, v.position, *(np.concatenate([parts[b][k] for b in range(len(blocks))]) for k in range(7)),
                               workers=self.workers, should_cancel=should_cancel)
 
 
@@ -534,13 +534,13 @@ def solve(
     """Solve B = E + diag(rho) F B until the stop rule holds. reflectance, emission: (N, C).
 
     direct: (N, C) radiosity already reflected from lamps and the sky (rho x their irradiance). It
-    starts as radiosity and, when interreflection is on, as unshot radiosity; the VPLs holding it are
+    starts as radiosity and, when interreflection is on, as unshot radiosity; the elements holding it are
     reflectors, not emitters, for the display rule.
 
     method: "southwell" shoots, computing each shooter's factors when it first shoots (memory O(N));
     "accelerated" assembles the dense factor matrix (`ShotKernel.factor_matrix`, each pair once)
-    and solves on it by GMRES (`_accelerate`); "hierarchical" solves the same way on the cluster
-    links (`ShotKernel.cluster_factors`, measured N^1.25-1.5 in time); "auto" chooses (`_iterative_method`).
+    and solves on it by GMRES (`_accelerate`); "hierarchical" solves the same way on the node
+    links (`ShotKernel.hierarchy_factors`, measured N^1.25-1.5 in time); "auto" chooses (`_iterative_method`).
     assembly_progress(share done) is called while the matrix or the links are assembled.
     on_iterate(B, F B) is called with each improved radiosity of a gathering solve (after each of
     its first bounces, then after each GMRES cycle). If the rule's deadline passes while the
@@ -548,7 +548,7 @@ def solve(
     """
     if method not in ("auto", "southwell", "accelerated", "hierarchical"):
         raise ValueError(f"unknown solve method {method!r}")
-    area = kernel.vpls.area
+    area = kernel.elements.area
     is_reflector = (reflectance.max(axis=1) > 0) & (emission.max(axis=1) <= 0)
     source = emission.astype(np.float64) + (0.0 if direct is None else direct)
     radiosity = source.copy()
@@ -579,8 +579,8 @@ def solve(
                 matrix = kernel.factor_matrix(assembly_progress, stop)
                 product, described = (lambda x: gather(matrix, x)), "GMRES on the dense factor matrix"
             else:
-                links = kernel.cluster_factors(assembly_progress, stop, source=emission.max(axis=1) > 0)
-                product, described, link_count = links.product, f"GMRES on {links.links:,} cluster and pair links", links.links
+                links = kernel.hierarchy_factors(assembly_progress, stop, source=emission.max(axis=1) > 0)
+                product, described, link_count = links.product, f"GMRES on {links.links:,} node and pair links", links.links
         except BakeCancelled:
             if not rule.out_of_time() or (should_cancel is not None and should_cancel()):
                 raise
@@ -654,7 +654,7 @@ def solve(
     history.append((shots, residual_now()))
 
     def shot_product(x: np.ndarray) -> np.ndarray:
-        """F x from every VPL's shot factors (cached for those that shot)."""
+        """F x from every element's shot factors (cached for those that shot)."""
         out = np.zeros((len(x),) + x.shape[1:])
         for shooter in np.flatnonzero(np.abs(x).reshape(len(x), -1).max(axis=1) > 0):
             receivers, factor = kernel.shot(int(shooter))
@@ -677,13 +677,13 @@ def solve(
 
 def _iterative_method(kernel: ShotKernel, rule: StopRule, iterative: bool) -> str:
     """The method "auto" runs. Shooting evaluates N factors per first-time shooter and shoots about
-    3.3 N / (1 - rho) times to 1e-3, so once light bounces (most VPLs shoot) a gathering solve on
-    all factors at once wins: the dense matrix (N^2 / 2 pair evaluations) up to DENSE_UP_TO VPLs
-    and while it fits in memory, the cluster links (time measured to grow as N^1.25-1.5) beyond. Shooting stays when only
+    3.3 N / (1 - rho) times to 1e-3, so once light bounces (most elements shoot) a gathering solve on
+    all factors at once wins: the dense matrix (N^2 / 2 pair evaluations) up to DENSE_UP_TO elements
+    and while it fits in memory, the node links (time measured to grow as N^1.25-1.5) beyond. Shooting stays when only
     emitters shoot (no interreflection) and when a shot cap is set (it counts shots)."""
     if not iterative or rule.max_shots is not None:
         return "southwell"
-    if len(kernel.vpls) <= DENSE_UP_TO and kernel.matrix_fits():
+    if len(kernel.elements) <= DENSE_UP_TO and kernel.matrix_fits():
         return "accelerated"
     return "hierarchical"
 
@@ -697,7 +697,7 @@ FIRST_BOUNCES = 2
 def _accelerate(product, described, reflectance, emission, rule, emitted, rho_max, area, is_reflector,
                 started, history, progress, should_cancel, on_iterate=None):
     """Solve (I - M) B = E, M = diag(rho) F, by restarted GMRES (product(x) = F x: the dense matrix
-    or the cluster links, `described` in the stop reason), each cycle safeguarded, then one Jacobi
+    or the node links, `described` in the stop reason), each cycle safeguarded, then one Jacobi
     sweep; the colour channels run in lockstep, so each step's gather is one product F X for all
     of them.
 
@@ -720,7 +720,7 @@ def _accelerate(product, described, reflectance, emission, rule, emitted, rho_ma
     gathered = product(x)
     residual = emission + reflectance * gathered - x
     amplification = 1.0 / (1.0 - rho_max)
-    # Per-VPL bound for the display rule: ||(I - M)^-1 r||_inf <= ||r||_inf / (1 - q), q = max row sum of M.
+    # Per-element bound for the display rule: ||(I - M)^-1 r||_inf <= ||r||_inf / (1 - q), q = max row sum of M.
     q = float((reflectance.max(axis=1) * product(np.ones((n, 1)))[:, 0]).max()) if n else 0.0
 
     def norm1(r: np.ndarray) -> np.ndarray:

@@ -1,8 +1,8 @@
 """Direct light from lamps, a uniform sky and emitting surfaces, as irradiance at receiving points.
 
-Lamps and the sky are not surfaces: they shoot once, before any VPL, with visibility at full
+Lamps and the sky are not surfaces: they shoot once, before any element, with visibility at full
 receiver resolution (one ray per receiver and lamp sample), and receive nothing. What they deliver,
-times each VPL's reflectance, becomes that VPL's initial unshot radiosity, so the progressive solve
+times each element's reflectance, becomes that element's initial unshot radiosity, so the progressive solve
 carries it on. Emitting surfaces light lightmap texels the same way when the light is solved on
 coarser elements: Lambert's exact factor to each emitting polygon, times the share of it a texel
 sees. Sampling is stratified and seeded: the same scene always gives the same answer.
@@ -19,7 +19,7 @@ from .form_factors import point_polygon
 from .visibility import Visibility
 
 SOFT_SAMPLES = 64  # shadow samples over a lamp with a radius, a sun with an angle, or an area lamp
-SKY_SAMPLES = 64  # cosine-weighted directions per VPL for the sky
+SKY_SAMPLES = 64  # cosine-weighted directions per element for the sky
 ROUND_SHAPE_SIDES = 48  # disk and ellipse lamps as polygons for the exact factor
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..elements.sampling import VPLSet
+from ..elements.sampling import ElementSet
 from ..report import EffectDecision
 
 # Largest triangles x vertices product the convexity test will look at (about a second of numpy).
@@ -98,7 +98,7 @@ def reachable_patches(corners: np.ndarray, normals: np.ndarray, sources: np.ndar
 
 
 def decide_effects(
-    vpls: VPLSet,
+    elements: ElementSet,
     triangles: np.ndarray,
     visibility: str,
     colour: str,
@@ -122,14 +122,14 @@ def decide_effects(
         return bool(np.all(values.max(axis=1) - values.min(axis=1) <= 1e-12 * max(float(values.max()), 1e-300)))
 
     lights = np.zeros((0, 3)) if light_colours is None else light_colours
-    is_grey = grey(vpls.reflectance) and grey(vpls.emission) and grey(lights)
+    is_grey = grey(elements.reflectance) and grey(elements.emission) and grey(lights)
     decisions["colour"] = decide(
         "colour",
         colour,
         not is_grey,
         "every reflectance, emission and light is grey, one channel solved" if is_grey else "coloured materials, three channels solved",
     )
-    reflects = bool((vpls.reflectance > 0).any())
+    reflects = bool((elements.reflectance > 0).any())
     faces_another = bool(shadowing.any())
     decisions["interreflection"] = decide(
         "interreflection",

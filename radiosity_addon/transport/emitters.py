@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..elements.merging import normal_bin
-from ..preparation.materials import vpl_colours
+from ..preparation.materials import element_colours
 from ..scene import Scene, Surface
 from .direct import EmitterSet
 from .visibility import RAY_OFFSET
@@ -72,5 +72,5 @@ def _mean_over_faces(surface, patches: np.ndarray, corners: np.ndarray, is_tri: 
     a, b = np.where(fold, 1 - v, u), np.where(fold, 1 - u, v)
     tri_points = corners[:, None, 0] + a[None, :, None] * (corners[:, None, 1] - corners[:, None, 0]) + b[None, :, None] * (corners[:, None, 2] - corners[:, None, 0])
     points = np.where(is_tri[:, None, None], tri_points, quad_points)
-    _, emission = vpl_colours(surface, np.repeat(patches, 16), points.reshape(-1, 3))
+    _, emission = element_colours(surface, np.repeat(patches, 16), points.reshape(-1, 3))
     return emission.reshape(len(patches), 16, 3).mean(axis=1)

@@ -1,4 +1,4 @@
-"""Form factors between VPLs: the kernels and quadratures (ShotKernel.pair_factors chooses).
+"""Form factors between elements: the kernels and quadratures (ShotKernel.pair_factors chooses).
 
 Far pairs use the point-disc kernel of Wallace, Elmquist & Haines (1989),
     F(j <- i) = A_i cos_i cos_j / (pi d^2 + A_i),

@@ -1,21 +1,21 @@
-"""A cluster hierarchy over the VPLs: the far field in links between clusters instead of N^2 / 2 pairs.
+"""A hierarchy over the elements: the far field in links between tree nodes instead of N^2 / 2 pairs.
 
-Hierarchical radiosity with clusters (Hanrahan, Salzman & Aupperle 1991; Smits, Arvo & Greenberg
-1994) on one binary tree over the VPLs, walked as node pairs (receiver cluster, shooter cluster),
+Hierarchical radiosity with clustering (Hanrahan, Salzman & Aupperle 1991; Smits, Arvo & Greenberg
+1994; its clusters are the nodes here) on one binary tree over the elements, walked as node pairs (receiver node, shooter node),
 as a dual-tree fast multipole method walks its interaction lists. A pair is linked as a whole when
 it lies beyond the mid field of every member pair, is small against its distance, each side lies
 wholly in front of the other and rays between the two sides' probes agree on whether they see each
-other (`cluster_links`); otherwise the larger side is split. What is left at single VPL pairs (the
+other (`node_links`); otherwise the larger side is split. What is left at single element pairs (the
 near and mid field, shadow boundaries, horizons) is evaluated exactly as the dense matrix does
 (ShotKernel.pair_factors).
 
 A link's transfer is exact to first order on both sides for any radiosity over the shooter (an
 emitter beside a dark ceiling, a bright spot), and its factor is averaged over sigma points of both
-sides, which removes the second-order error of a point-to-point stand-in (`ClusterFactors`).
+sides, which removes the second-order error of a point-to-point stand-in (`LinkFactors`).
 
-The tree splits emitters from the rest first, then a cluster by normal while its members' normals
+The tree splits emitters from the rest first, then a node by normal while its members' normals
 spread over more than CONE_DEGREES (a room's corner separates into its walls), otherwise at the
-median along its longest side. Every cluster is a contiguous range of one permutation of the VPLs.
+median along its longest side. Every node is a contiguous range of one permutation of the elements.
 """
 from __future__ import annotations
 
@@ -27,29 +27,29 @@ import numpy as np
 
 from ..settings import BakeCancelled
 
-# Two clusters are linked as a whole at this many times the sum of their radii or more. The error
-# falls as (radii / distance)^3 or faster (ClusterFactors); measured against the dense matrix on
+# Two nodes are linked as a whole at this many times the sum of their radii or more. The error
+# falls as (radii / distance)^3 or faster (LinkFactors); measured against the dense matrix on
 # the Cornell box at spacing 0.1: RMSE / mean 0.16% at 6 (0.05% at 8), below a seventh of the dense
 # solve's 1.16% against Cycles (bench/engine_bench.py, tests/engine/test_hierarchy.py).
-CLUSTER_RADII = 6.0
-# Emitter clusters shoot as a whole only at this many radii: the direct light's shadows are the
-# sharpest the scene has, and a cluster's probe rays decide its visibility too coarsely for them
-# (at 6, with emitters as any cluster, the light reaching a texel had 3.3% RMS error against the
+NODE_RADII = 6.0
+# Emitter nodes shoot as a whole only at this many radii: the direct light's shadows are the
+# sharpest the scene has, and a node's probe rays decide its visibility too coarsely for them
+# (at 6, with emitters as any node, the light reaching a texel had 3.3% RMS error against the
 # dense matrix, with outliers at shadow edges; from reflectors, 0.2%).
-SOURCE_CLUSTER_RADII = 32.0
-# Clusters whose members' normals spread wider than this are split by normal, not by position.
+SOURCE_NODE_RADII = 32.0
+# Nodes whose members' normals spread wider than this are split by normal, not by position.
 CONE_DEGREES = 30.0
-# A cluster counts as wholly behind a plane when no member rises above it by more than this share
-# of its distance (coplanar VPLs, which see nothing of each other, to rounding).
+# A node counts as wholly behind a plane when no member rises above it by more than this share
+# of its distance (coplanar elements, which see nothing of each other, to rounding).
 PLANE_TOLERANCE = 1e-9
-# Rays between the probes (ClusterTree.probes: four members at the rim) of a receiver and a shooter
-# cluster that must agree before the pair is taken as wholly seen or wholly hidden: every receiver
-# probe to every shooter probe. Measured on the Cornell box at 9.4k VPLs against the dense bake
+# Rays between the probes (ElementTree.probes: four members at the rim) of a receiver and a shooter
+# node that must agree before the pair is taken as wholly seen or wholly hidden: every receiver
+# probe to every shooter probe. Measured on the Cornell box at 9.4k elements against the dense bake
 # (RMSE / mean): 0.45% with rays to the members nearest the four quarters' centres (eight pairs),
 # 0.26% with the rim members (eight pairs), 0.17% with all sixteen, at the same bake time.
 PROBE_PAIRS = np.array([[0, 0], [1, 1], [2, 2], [3, 3]] + [[a, b] for a in range(4) for b in range(4) if a != b])
-# Receiver clusters must be planar (normals within this many radians): a receiver's factor is
-# evaluated with the cluster's normal.
+# Receiver nodes must be planar (normals within this many radians): a receiver's factor is
+# evaluated with the node's normal.
 PLANAR_CONE = 1e-3
 # Links widened to float64 at a time by a gather (small: the temporaries stay in cache; measured
 # 1.6x faster than 2M at a time, with two threads).
@@ -57,10 +57,10 @@ LINKS_PER_GATHER = 1 << 16
 
 
 @dataclass
-class ClusterTree:
-    """Binary tree over VPLs. Node k holds the VPLs order[start[k]:end[k]]; node 0 is the root.
+class ElementTree:
+    """Binary tree over elements. Node k holds the elements order[start[k]:end[k]]; node 0 is the root.
 
-    children (K, 2), -1 at leaves (one VPL each); leaf (N,) each VPL's leaf node.
+    children (K, 2), -1 at leaves (one element each); leaf (N,) each element's leaf node.
     area (K,) sum of member areas; centroid (K, 3) area-weighted; vector_area (K, 3) sum of
     area x normal; normal (K, 3) its direction; cone (K,) largest angle (radians) between a member's
     normal and `normal`; radius (K,) largest distance from the centroid to a member;
@@ -69,8 +69,8 @@ class ClusterTree:
     probes (K, 4) the members farthest out both ways along the two main axes of the members' spread
     (ray targets at the rim); sigma (K, 6, 3) points c +- sqrt(3 lambda) e along the principal axes
     of the members' second moments, where the far kernel is evaluated (weights 1/6 each: the rule
-    integrates every polynomial of degree 3 over a centrally symmetric cluster and matches the
-    second moments of any, so the error of a cluster's factor falls as (radius / distance)^3 or faster).
+    integrates every polynomial of degree 3 over a centrally symmetric node and matches the
+    second moments of any, so the error of a node's factor falls as (radius / distance)^3 or faster).
     """
 
     order: np.ndarray
@@ -96,7 +96,7 @@ class ClusterTree:
         return len(self.start)
 
     def sum_up(self, at_leaves: np.ndarray) -> np.ndarray:
-        """(K, ...) each node's sum of per-VPL values (N, ...), children into parents a level at a
+        """(K, ...) each node's sum of per-element values (N, ...), children into parents a level at a
         time: only additions of the members' own values, so a node's sum carries no rounding from
         outside it (a dark corner's sum is not a difference of two large prefix sums)."""
         out = np.zeros((len(self),) + at_leaves.shape[1:])
@@ -108,7 +108,7 @@ class ClusterTree:
         return out
 
     def sum_down(self, at_nodes: np.ndarray) -> np.ndarray:
-        """(N, ...) each VPL's sum of per-node values (K, ...) over the nodes holding it."""
+        """(N, ...) each element's sum of per-node values (K, ...) over the nodes holding it."""
         total = at_nodes.copy()
         for level in range(len(self.levels) - 1):
             ids = np.arange(self.levels[level], self.levels[level + 1])
@@ -120,11 +120,11 @@ class ClusterTree:
 
 def _segment_stats(members: np.ndarray, offsets: np.ndarray, owner: np.ndarray, position: np.ndarray,
                    normal: np.ndarray, area: np.ndarray, reach: np.ndarray, source: np.ndarray, rank: np.ndarray) -> dict:
-    """Cluster data of segments of `members` (VPL indices) starting at `offsets`; owner: segment of each member."""
+    """Node data of segments of `members` (element indices) starting at `offsets`; owner: segment of each member."""
     count = len(offsets)
     w = area[members]
     total = np.bincount(owner, weights=w, minlength=count)
-    # Area-weighted centroid; plain mean for clusters without area (wholly enclosed texels).
+    # Area-weighted centroid; plain mean for nodes without area (wholly enclosed texels).
     weight = np.where(total[owner] > 0, w, 1.0)
     norm = np.bincount(owner, weights=weight, minlength=count)
     p = position[members]
@@ -139,8 +139,8 @@ def _segment_stats(members: np.ndarray, offsets: np.ndarray, owner: np.ndarray, 
     cone = np.maximum.reduceat(np.arccos(cos_dev), offsets)
     offset = p - centroid[owner]
     gap = np.sqrt(np.einsum("md,md->m", offset, offset))
-    # Far pairs are evaluated at the VPLs' centres (the point-disc kernel), so the bounds that decide
-    # whether a cluster's kernel is smooth and wholly facing are about the centres only.
+    # Far pairs are evaluated at the elements' centres (the point-disc kernel), so the bounds that decide
+    # whether a node's kernel is smooth and wholly facing are about the centres only.
     radius = np.maximum.reduceat(gap, offsets)
     height = np.einsum("md,md->m", offset, unit[owner])
     slab = np.stack([np.minimum.reduceat(height, offsets), np.maximum.reduceat(height, offsets)], axis=1)
@@ -155,8 +155,8 @@ def _segment_stats(members: np.ndarray, offsets: np.ndarray, owner: np.ndarray, 
     spread, axes = np.linalg.eigh(second)
     step = axes * np.sqrt(3.0 * np.clip(spread, 0.0, None))[:, None, :]  # (K, 3, 3): columns c + step
     sigma = centroid[:, None, :] + np.concatenate([step, -step], axis=2).transpose(0, 2, 1)  # (K, 6, 3)
-    # The members farthest out along the two main axes of the cluster's spread, both ways: ray
-    # targets at its rim, where a shadow edge crossing the cluster separates them.
+    # The members farthest out along the two main axes of the node's spread, both ways: ray
+    # targets at its rim, where a shadow edge crossing the node separates them.
     sources = np.bincount(owner, weights=source[members], minlength=count).astype(np.int64)
     probes = []
     for axis in (2, 1):
@@ -168,16 +168,16 @@ def _segment_stats(members: np.ndarray, offsets: np.ndarray, owner: np.ndarray, 
                 source=sources > 0, mixed=(sources > 0) & (sources < np.bincount(owner, minlength=count)), sources=sources)
 
 
-def build_clusters(position: np.ndarray, normal: np.ndarray, area: np.ndarray, reach: np.ndarray,
-                   source: np.ndarray | None = None, rank: np.ndarray | None = None) -> ClusterTree:
-    """The cluster tree of VPLs at `position` with unit `normal`, `area` and footprint radius
+def build_tree(position: np.ndarray, normal: np.ndarray, area: np.ndarray, reach: np.ndarray,
+                   source: np.ndarray | None = None, rank: np.ndarray | None = None) -> ElementTree:
+    """The tree of elements at `position` with unit `normal`, `area` and footprint radius
     `reach` (sqrt(footprint area / pi)); `source` marks emitters, which are split from the other
-    VPLs before anything else. Built a level at a time: every cluster of a level is split by one
+    elements before anything else. Built a level at a time: every node of a level is split by one
     lexsort. `rank` (N,) breaks ties between equal keys
-    (ShotKernel's rank by position makes the tree independent of the VPLs' order); default: index."""
+    (ShotKernel's rank by position makes the tree independent of the elements' order); default: index."""
     n = len(position)
     if n == 0:
-        raise ValueError("no VPLs to cluster")
+        raise ValueError("no elements to build the tree over")
     source = np.zeros(n, dtype=bool) if source is None else np.asarray(source, dtype=bool)
     rank = np.arange(n) if rank is None else np.asarray(rank)
     order = np.arange(n)
@@ -198,7 +198,7 @@ def build_clusters(position: np.ndarray, normal: np.ndarray, area: np.ndarray, r
         if not len(split):
             break
         mixed = level["mixed"]
-        # The key each cluster is split on: a normal component while the normals spread wide, else
+        # The key each node is split on: a normal component while the normals spread wide, else
         # the position along the longest side of its box.
         p = position[members]
         nm = normal[members]
@@ -213,7 +213,7 @@ def build_clusters(position: np.ndarray, normal: np.ndarray, area: np.ndarray, r
         ranked = np.lexsort((rank[members], key, owner))
         order[positions] = members[ranked]
         s, e = level_start[split], level_end[split]
-        # Halves, except that a cluster of emitters and others splits between the two.
+        # Halves, except that a node of emitters and others splits between the two.
         middle = np.where(mixed[split], e - level["sources"][split], s + (e - s) // 2)
         ids = first_id + split
         parents.append(np.repeat(ids, 2))
@@ -235,32 +235,32 @@ def build_clusters(position: np.ndarray, normal: np.ndarray, area: np.ndarray, r
     is_leaf = children[:, 0] < 0
     leaf[order[start[is_leaf]]] = np.flatnonzero(is_leaf)
     levels = np.concatenate([[0], np.cumsum([len(level["area"]) for level in stats])])
-    return ClusterTree(order=order, start=start, end=end, children=children, leaf=leaf, levels=levels, **merged)
+    return ElementTree(order=order, start=start, end=end, children=children, leaf=leaf, levels=levels, **merged)
 
 
 @dataclass
-class ClusterFactors:
+class LinkFactors:
     """The factor operator F as links.
 
-    A cluster link (receiver node R, shooter node S) gives each receiver i in R
+    A node link (receiver node R, shooter node S) gives each receiver i in R
         f mean_S + g . D_S - (g . (x_i - c_R)) A_S mean_S,
     mean_S the area-mean radiosity of S, D_S = sum_j A_j B_j (y_j - c_S) its dipole, f its vector
     area times the point kernel averaged over sigma points of both sides, g the kernel's gradient
     over the shooter's position (the receiver's is -g) per unit area. This is exact to first order
     in the offsets on both sides for any radiosity over S (an emitter beside dark ceiling, a bright
-    spot), not only for uniform radiosity. A pair link is one VPL pair's factor. Each VPL's
-    outgoing factors are scaled by `scale` so that no VPL delivers more power than it sends
+    spot), not only for uniform radiosity. A pair link is one element pair's factor. Each element's
+    outgoing factors are scaled by `scale` so that no element delivers more power than it sends
     (sum_i A_i F_ij <= A_j), as the dense matrix's columns are.
     """
 
-    tree: ClusterTree
+    tree: ElementTree
     area: np.ndarray
     position: np.ndarray
-    receiver: np.ndarray  # (L,) int32 receiver nodes of the cluster links
+    receiver: np.ndarray  # (L,) int32 receiver nodes of the node links
     node: np.ndarray  # (L,) int32 shooter nodes
     factor: np.ndarray  # (L,) float32
     gradient: np.ndarray  # (L, 3) float32
-    pair_receiver: np.ndarray  # (P,) int32 VPLs of the pair links
+    pair_receiver: np.ndarray  # (P,) int32 elements of the pair links
     pair_shooter: np.ndarray  # (P,) int32
     pair_factor: np.ndarray  # (P,) float32
     scale: np.ndarray = None  # (N,)
@@ -296,12 +296,12 @@ class ClusterFactors:
         return mean, dipole
 
     def _push_down(self, constant: np.ndarray, slope: np.ndarray) -> np.ndarray:
-        """(N, C): each VPL's sum over the nodes R holding it of constant_R + slope_R . (x - c_R),
+        """(N, C): each element's sum over the nodes R holding it of constant_R + slope_R . (x - c_R),
         constant (K, C), slope (K, C, 3)."""
         t = self.tree
         n, channels = len(self.area), constant.shape[1]
-        at_vpl = t.sum_down(np.concatenate([constant - np.einsum("kcd,kd->kc", slope, t.centroid), slope.reshape(len(t), -1)], axis=1))
-        return at_vpl[:, :channels] + np.einsum("ncd,nd->nc", at_vpl[:, channels:].reshape(n, channels, 3), self.position)
+        at_element = t.sum_down(np.concatenate([constant - np.einsum("kcd,kd->kc", slope, t.centroid), slope.reshape(len(t), -1)], axis=1))
+        return at_element[:, :channels] + np.einsum("ncd,nd->nc", at_element[:, channels:].reshape(n, channels, 3), self.position)
 
     def product(self, x: np.ndarray) -> np.ndarray:
         """F x for x (N,) or (N, C), accumulated in float64. The links are cut into runs of
@@ -319,7 +319,7 @@ class ClusterFactors:
         slope = np.zeros((count, channels * 3))
         gathered = np.zeros((len(self.area), channels))
 
-        def clusters(part: slice) -> None:
+        def node_pairs(part: slice) -> None:
             k = self.node[part]
             g = self.gradient[part].astype(np.float64)
             m = mean[k]
@@ -331,10 +331,10 @@ class ClusterFactors:
         def pairs(part: slice) -> None:
             _add_runs(gathered, self.pair_receiver[part], self.pair_factor[part].astype(np.float64)[:, None] * x[self.pair_shooter[part]])
 
-        tasks = [(clusters, part) for part in _runs(self.receiver)] + [(pairs, part) for part in _runs(self.pair_receiver)]
+        tasks = [(node_pairs, part) for part in _runs(self.receiver)] + [(pairs, part) for part in _runs(self.pair_receiver)]
         workers = self.workers or min(os.cpu_count() or 1, 8)
         # A wave of one run per thread at a time, with a cancel check between waves (a product at
-        # 80k VPLs takes seconds; a wave, milliseconds).
+        # 80k elements takes seconds; a wave, milliseconds).
         with ThreadPoolExecutor(max_workers=workers) as pool:
             for s in range(0, len(tasks), workers):
                 if self.should_cancel is not None and self.should_cancel():
@@ -345,8 +345,8 @@ class ClusterFactors:
         return out[:, 0] if flat else out
 
     def delivered(self) -> np.ndarray:
-        """(N,) sum_i A_i F_ij: the power each VPL delivers per unit radiosity (F^T A), scaled.
-        Through a cluster link, member j of S delivers A_j A_R (f / A_S + g . (y_j - c_S)) (the
+        """(N,) sum_i A_i F_ij: the power each element delivers per unit radiosity (F^T A), scaled.
+        Through a node link, member j of S delivers A_j A_R (f / A_S + g . (y_j - c_S)) (the
         receiver offsets cancel: c_R is R's area-weighted centroid)."""
         t = self.tree
         n = len(self.area)
@@ -380,9 +380,9 @@ def _add_runs(out: np.ndarray, rows: np.ndarray, values: np.ndarray) -> None:
     out[rows[first]] += np.add.reduceat(values, first, axis=0)
 
 
-def receiver_subtrees(tree: ClusterTree, largest: int) -> np.ndarray:
-    """The largest nodes holding at most `largest` VPLs (the root, if it does): they partition the
-    VPLs, and each one's walk (`cluster_links`) is independent of the others'."""
+def receiver_subtrees(tree: ElementTree, largest: int) -> np.ndarray:
+    """The largest nodes holding at most `largest` elements (the root, if it does): they partition the
+    elements, and each one's walk (`node_links`) is independent of the others'."""
     size = tree.end - tree.start
     parent_size = np.full(len(tree), np.iinfo(np.int64).max)
     inner = np.flatnonzero(tree.children[:, 0] >= 0)
@@ -390,35 +390,35 @@ def receiver_subtrees(tree: ClusterTree, largest: int) -> np.ndarray:
     return np.flatnonzero((size <= largest) & (parent_size > largest))
 
 
-# Columns of ClusterTree.table, one gather per side of a node pair.
+# Columns of ElementTree.table, one gather per side of a node pair.
 _CX, _NX, _RADIUS, _SLAB_LO, _SLAB_HI, _CHORD, _CONE, _REACH, _LEAF, _RADII = 0, 3, 6, 7, 8, 9, 10, 11, 12, 13
 
 
-def node_table(t: ClusterTree) -> np.ndarray:
+def node_table(t: ElementTree) -> np.ndarray:
     """(K, 14) what the walk reads of each node (gathered by rows, then transposed so that each
     quantity is contiguous): centroid, normal, radius, slab, the chord 2 sin(cone / 2), cone, reach,
     whether it is a leaf and the distance in radii at which it may shoot as a whole."""
     return np.ascontiguousarray(np.column_stack([t.centroid, t.normal, t.radius, t.slab, 2.0 * np.sin(0.5 * t.cone), t.cone, t.reach,
-                            t.children[:, 0] < 0, np.where(t.source, SOURCE_CLUSTER_RADII, CLUSTER_RADII)]))
+                            t.children[:, 0] < 0, np.where(t.source, SOURCE_NODE_RADII, NODE_RADII)]))
 
 
-def cluster_links(tree: ClusterTree, receiver_nodes: np.ndarray, mid_field_radii: float, ray_ends: np.ndarray | None,
+def node_links(tree: ElementTree, receiver_nodes: np.ndarray, mid_field_radii: float, ray_ends: np.ndarray | None,
                   visible: Callable[[np.ndarray, np.ndarray], np.ndarray] | None,
                   table: np.ndarray | None = None, should_cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, ...]:
-    """Walk node pairs (receiver cluster, shooter cluster), starting from each of `receiver_nodes`
+    """Walk node pairs (receiver node, shooter node), starting from each of `receiver_nodes`
     against the root, until every receiver in them is linked to every shooter (or the pair is known
-    to exchange nothing). Returns the accepted cluster links (receiver node, shooter node, factor,
-    gradient: see ClusterFactors) and the VPL pairs left to single evaluation (receiver, shooter).
+    to exchange nothing). Returns the accepted node links (receiver node, shooter node, factor,
+    gradient: see LinkFactors) and the element pairs left to single evaluation (receiver, shooter).
     visible(start, end) tests lifted ray ends (Visibility.visible_lifted); None: nothing occludes.
     table: `node_table(tree)`, if the caller walks many times. should_cancel is polled at every
     level of the walk (BakeCancelled).
 
     A pair is accepted when it lies beyond every member pair's mid field, is small against its
-    distance (CLUSTER_RADII, or SOURCE_CLUSTER_RADII for emitters, sums of radii), each side lies
+    distance (NODE_RADII, or SOURCE_NODE_RADII for emitters, sums of radii), each side lies
     wholly in front of the other, the receivers are coplanar and rays between the two sides' probes
     agree. A pair where neither side rises in front of the other is dropped, and beyond the mid
     field also one where either side does not. Otherwise the larger side is split (both, for a
-    cluster against itself)."""
+    node against itself)."""
     t = tree
     table = node_table(t) if table is None else table
     is_leaf = t.children[:, 0] < 0
@@ -472,7 +472,7 @@ def cluster_links(tree: ClusterTree, receiver_nodes: np.ndarray, mid_field_radii
             decided[candidate] = _link(t, recv[candidate], shoot[candidate], u[:, candidate].T, d2[candidate],
                                        n_r[:, candidate].T, n_s[:, candidate].T, gr[_LEAF, candidate] > 0,
                                        gs[_LEAF, candidate] > 0, ray_ends, visible, links)
-        # Split the larger side (the one that is not a leaf), both for a cluster against itself.
+        # Split the larger side (the one that is not a leaf), both for a node against itself.
         left = ~decided
         r, k = recv[left], shoot[left]
         leaf_r, leaf_s = gr[_LEAF, left] > 0, gs[_LEAF, left] > 0
@@ -496,12 +496,12 @@ def _point_kernel(w: np.ndarray, n_r: np.ndarray, n_s: np.ndarray) -> np.ndarray
     return np.einsum("mpd,md->mp", w, n_r) * -np.einsum("mpd,md->mp", w, n_s) / (np.pi * w2 * w2)
 
 
-def _link(t: ClusterTree, recv: np.ndarray, shoot: np.ndarray, u: np.ndarray, d2: np.ndarray, n_r: np.ndarray,
+def _link(t: ElementTree, recv: np.ndarray, shoot: np.ndarray, u: np.ndarray, d2: np.ndarray, n_r: np.ndarray,
           n_s: np.ndarray, leaf_r: np.ndarray, leaf_s: np.ndarray, ray_ends: np.ndarray | None, visible,
           links: list) -> np.ndarray:
     """Node pairs that pass every geometric test: which are settled by their probe rays (linked,
     appended to `links`, or dropped as wholly hidden) rather than split."""
-    # Four rays where one side is a single VPL (its four probes coincide), all PROBE_PAIRS otherwise.
+    # Four rays where one side is a single element (its four probes coincide), all PROBE_PAIRS otherwise.
     single = leaf_r | leaf_s
     seen_all = np.ones(len(recv), dtype=bool)
     seen_none = np.zeros(len(recv), dtype=bool)
@@ -522,7 +522,7 @@ def _link(t: ClusterTree, recv: np.ndarray, shoot: np.ndarray, u: np.ndarray, d2
         # the shooter's, less the centroid pair counted twice (the two sides' offsets are
         # independent, so the mixed second-order term averages to zero). The members' own point-disc
         # terms A_j / (pi d^2 + A_j) sum to the point kernel's A / (pi d^2) (to their tiny
-        # A_j / (pi d^2)), not to a cluster disc's A / (pi d^2 + A).
+        # A_j / (pi d^2)), not to a node disc's A / (pi d^2 + A).
         kernel = (_point_kernel(t.sigma[k] - t.centroid[r][:, None, :], nr, ns).mean(axis=1)
                   + _point_kernel(t.centroid[k][:, None, :] - t.sigma[r], nr, ns).mean(axis=1)
                   - _point_kernel(uu[:, None, :], nr, ns)[:, 0])

@@ -106,7 +106,7 @@ def test_bake_writes_image_coordinates_and_nodes():
     assert "linear" in image.colorspace_settings.name.lower()
     assert image.size[0] > 0 and image.size[1] > 0
     report = bpy.context.scene.radiosity
-    assert report.last_vpls > 0 and report.last_seconds > 0
+    assert report.last_elements > 0 and report.last_seconds > 0
     assert report.last_solve.split()[0].isdigit() and int(report.last_solve.split()[0]) > 0
 
     depsgraph = bpy.context.evaluated_depsgraph_get()

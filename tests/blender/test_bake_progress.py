@@ -240,7 +240,7 @@ def test_the_panels_point_estimate_is_within_30_percent_on_the_demo(extension, q
     stats = extension.operators.properties.extent(bpy.context.view_layer)[2]
     counts = extension.radiosity_addon.estimates.estimate_counts(stats, resolved.spacing, resolved.texel_size)
     assert bpy.ops.radiosity.bake() == {"FINISHED"}
-    placed, texels = bpy.context.scene.radiosity.last_vpls, bpy.context.scene.radiosity.last_texels
+    placed, texels = bpy.context.scene.radiosity.last_elements, bpy.context.scene.radiosity.last_texels
     assert counts.elements == pytest.approx(placed, rel=0.3), (counts, placed)
     assert counts.texels == pytest.approx(texels, rel=0.3), (counts, texels)
     assert extension.operators.bake.last_report(bpy.context.scene)["two_level"]

@@ -410,7 +410,7 @@ def test_labels_use_the_artists_words_and_tooltips_the_terms(extension):
         assert term in rna[identifier].description, identifier
     assert "VPL" in bpy.ops.radiosity.toggle_points.get_rna_type().description
     details = extension.ui.panel.RADIOSITY_PT_report_details.bl_description
-    assert "GMRES" in details and "factor matrix" in details and "cluster links" in details
+    assert "GMRES" in details and "factor matrix" in details and "hierarchy links" in details
 
 
 def test_last_bake_keeps_each_label_with_its_value(extension):
@@ -420,7 +420,7 @@ def test_last_bake_keeps_each_label_with_its_value(extension):
     found = pairs(draw(extension, "RADIOSITY_PT_report"))
     assert found[:5] == [
         ("Texels", f"{props.last_texels:,}"),
-        ("Points", f"{props.last_vpls:,}"),
+        ("Points", f"{props.last_elements:,}"),
         ("Time", f"{props.last_seconds:.1f} s"),
         ("Error Bound", f"{100 * props.last_residual:.3g}% of light"),
         ("Stopped", "converged"),
@@ -482,7 +482,7 @@ def test_points_are_exposed_for_the_walls(extension):
     assert views.has_points(bpy.context.scene)
     _, colours = views._points[bpy.context.scene.name]
     job = extension.operators.bake.bakes.last
-    names = np.array([job.read.scene.surfaces[k].name for k in job.result.vpl_surface])
+    names = np.array([job.read.scene.surfaces[k].name for k in job.result.element_surface])
     display = colours[:, :3].max(axis=1)
     light = names == "Light"
     assert light.any() and np.all(display[light] > 0.999)
@@ -491,7 +491,7 @@ def test_points_are_exposed_for_the_walls(extension):
     for wall in ("Left Wall", "Right Wall", "Back Wall", "Floor", "Ceiling"):
         assert np.median(display[names == wall]) > BACKGROUND_DISPLAY, wall
     # the colours keep the points' order of brightness (below white)
-    brightness = job.result.vpl_radiosity.max(axis=1)
+    brightness = job.result.element_radiosity.max(axis=1)
     order = np.argsort(brightness[~light])
     below = reflecting[order] < 0.999
     assert np.all(np.diff(reflecting[order][below]) >= -1e-6)

@@ -22,8 +22,8 @@ def floor(size: float = 2.0, rho=RHO, **kwargs):
 
 def lit_floor(*lamps: Lamp, sky=(0, 0, 0), extra=()) -> tuple:
     result = bake(Scene([floor(), *extra], list(lamps), np.asarray(sky, float)), BakeSettings(spacing=SPACING))
-    mine = result.vpl_surface == 0
-    return result, result.vpl_positions[mine], result.vpl_radiosity[mine]
+    mine = result.element_surface == 0
+    return result, result.element_positions[mine], result.element_radiosity[mine]
 
 
 def test_point_lamp_gives_intensity_cos_over_d2():
@@ -117,11 +117,11 @@ def test_closed_room_is_unaffected_by_the_sky():
     dark_sky = bake(room, BakeSettings(spacing=1 / 4, visibility="on", threshold=1e-4))
     bright = Scene(room.surfaces, [], np.array([5.0, 5.0, 5.0]))
     with_sky = bake(bright, BakeSettings(spacing=1 / 4, visibility="on", threshold=1e-4))
-    np.testing.assert_array_equal(with_sky.vpl_radiosity, dark_sky.vpl_radiosity)
+    np.testing.assert_array_equal(with_sky.element_radiosity, dark_sky.element_radiosity)
     # The automatic decision skips rays between walls of this convex room, but not the sky's.
     auto = bake(bright, BakeSettings(spacing=1 / 4, threshold=1e-4))
     assert not next(e for e in auto.report.effects if e.name == "occlusion").enabled
-    np.testing.assert_allclose(auto.vpl_radiosity, dark_sky.vpl_radiosity, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(auto.element_radiosity, dark_sky.element_radiosity, rtol=1e-9, atol=1e-12)
 
 
 def test_lamp_outside_a_closed_room_does_not_light_it():
@@ -130,7 +130,7 @@ def test_lamp_outside_a_closed_room_does_not_light_it():
              Lamp("sun", "sun", power=5.0, direction=(0.3, 0.2, -1.0)),
              Lamp("panel", "area", power=1e3, position=(0.5, 0.5, 1.5), direction=(0, 0, -1))]
     result = bake(Scene(room.surfaces, lamps), BakeSettings(spacing=1 / 4))
-    assert result.vpl_radiosity.max() == 0.0
+    assert result.element_radiosity.max() == 0.0
 
 
 def test_textured_reflectance_shows_its_pattern_under_a_sun():
@@ -142,8 +142,8 @@ def test_textured_reflectance_shows_its_pattern_under_a_sun():
     surface.material_uv = np.array([[[0, 0], [1, 0], [1, 1], [0, 1]]], float)
     surface.reflectance_texture = np.array([0])
     result = bake(Scene([surface], [Lamp("sun", "sun", power=2.0, direction=(0, 0, -1))]), BakeSettings(spacing=SPACING))
-    x = result.vpl_positions[:, 0]
-    left, right = result.vpl_radiosity[x < -0.1], result.vpl_radiosity[x > 0.1]
+    x = result.element_positions[:, 0]
+    left, right = result.element_radiosity[x < -0.1], result.element_radiosity[x > 0.1]
     np.testing.assert_allclose(left, np.array([[1.6, 0.2, 0.2]]).repeat(len(left), 0), rtol=1e-9)
     np.testing.assert_allclose(right, np.array([[0.2, 0.2, 1.6]]).repeat(len(right), 0), rtol=1e-9)
     assert next(e for e in result.report.effects if e.name == "textures").enabled

@@ -24,7 +24,7 @@ def test_occlusion_off_in_a_convex_room_and_equal_to_tracing():
     assert not decision(auto, "occlusion").enabled and "convex" in decision(auto, "occlusion").reason
     assert auto.report.rays_cast == 0 and traced.report.rays_cast > 0
     # Inside a convex room every ray is unblocked, so tracing changes nothing.
-    np.testing.assert_array_equal(auto.vpl_radiosity, traced.vpl_radiosity)
+    np.testing.assert_array_equal(auto.element_radiosity, traced.element_radiosity)
 
 
 def test_occlusion_on_with_blocks_traces_only_what_can_block():
@@ -38,12 +38,12 @@ def test_occlusion_on_with_blocks_traces_only_what_can_block():
     assert auto.report.rays_cast == traced.report.rays_cast > 0
     # Same answer: walls that cannot block only differ through float32 grazing hits along them,
     # bounded here by 0.1% of the brightest reflector.
-    peak = traced.vpl_radiosity[scenes_reflectors(traced)].max()
-    assert np.abs(auto.vpl_radiosity - traced.vpl_radiosity).max() < 1e-3 * peak
+    peak = traced.element_radiosity[scenes_reflectors(traced)].max()
+    assert np.abs(auto.element_radiosity - traced.element_radiosity).max() < 1e-3 * peak
 
 
 def scenes_reflectors(result) -> np.ndarray:
-    return result.vpl_radiosity.max(axis=1) < result.vpl_radiosity.max()  # everything but the light
+    return result.element_radiosity.max(axis=1) < result.element_radiosity.max()  # everything but the light
 
 
 def test_colour_grey_scene_solves_one_channel_with_the_same_answer():
@@ -52,7 +52,7 @@ def test_colour_grey_scene_solves_one_channel_with_the_same_answer():
     grey = bake(scene, BakeSettings(spacing=spacing, threshold=1e-3))
     rgb = bake(scene, BakeSettings(spacing=spacing, threshold=1e-3, colour="on"))
     assert not decision(grey, "colour").enabled
-    np.testing.assert_allclose(grey.vpl_radiosity, rgb.vpl_radiosity, rtol=1e-12)
+    np.testing.assert_allclose(grey.element_radiosity, rgb.element_radiosity, rtol=1e-12)
     coloured = bake(scenes.cornell_box(), BakeSettings(spacing=0.3, max_shots=10))
     assert decision(coloured, "colour").enabled
 
@@ -64,7 +64,7 @@ def test_interreflection_off_when_nothing_reflects():
     forced = bake(black, BakeSettings(spacing=spacing, interreflection="on"))
     assert not decision(auto, "interreflection").enabled
     assert auto.report.shots == 0  # black receivers gain nothing, so even the emitter need not shoot
-    np.testing.assert_array_equal(auto.vpl_radiosity, forced.vpl_radiosity)
+    np.testing.assert_array_equal(auto.element_radiosity, forced.element_radiosity)
     lit = bake(scenes.parallel_squares(spacing=spacing), BakeSettings(spacing=spacing))
     assert decision(lit, "interreflection").enabled
 
@@ -78,7 +78,7 @@ def test_interreflection_off_when_no_surface_faces_another():
     forced = bake(scene, BakeSettings(spacing=spacing, interreflection="on"))
     assert not decision(auto, "interreflection").enabled and "faces another" in decision(auto, "interreflection").reason
     assert auto.report.shots == 0 and auto.report.rays_cast == 0
-    np.testing.assert_array_equal(auto.vpl_radiosity, forced.vpl_radiosity)
+    np.testing.assert_array_equal(auto.element_radiosity, forced.element_radiosity)
 
 
 def test_surfaces_no_light_can_reach_are_not_sampled():
@@ -91,9 +91,9 @@ def test_surfaces_no_light_can_reach_are_not_sampled():
     full = bake(scene, BakeSettings(spacing=spacing, unreachable="on"))
     assert not decision(auto, "unreachable surfaces").enabled
     assert auto.report.vpl_count == full.report.vpl_count - 16 * 16
-    assert np.all(full.vpl_radiosity[full.vpl_surface == 2] == 0.0)
+    assert np.all(full.element_radiosity[full.element_surface == 2] == 0.0)
     for index in (0, 1):
-        np.testing.assert_array_equal(auto.vpl_radiosity[auto.vpl_surface == index], full.vpl_radiosity[full.vpl_surface == index])
+        np.testing.assert_array_equal(auto.element_radiosity[auto.element_surface == index], full.element_radiosity[full.element_surface == index])
     assert decision(bake(base, BakeSettings(spacing=spacing)), "unreachable surfaces").enabled
 
 
@@ -115,6 +115,6 @@ def test_automatic_convergence_changes_no_texel_by_half_a_display_step(make):
     assert auto.report.converged and "8-bit" in auto.report.stop_reason
     assert auto.report.solve_method == tight.report.solve_method
     assert auto.report.shots + auto.report.gathers < tight.report.shots + tight.report.gathers
-    reflector = scenes_reflectors(tight) if make is scenes.cornell_box else np.ones(len(tight.vpl_radiosity), bool)
-    peak = tight.vpl_radiosity[reflector].max()
-    assert np.abs(tight.vpl_radiosity - auto.vpl_radiosity).max() <= HALF_DISPLAY_STEP * peak
+    reflector = scenes_reflectors(tight) if make is scenes.cornell_box else np.ones(len(tight.element_radiosity), bool)
+    peak = tight.element_radiosity[reflector].max()
+    assert np.abs(tight.element_radiosity - auto.element_radiosity).max() <= HALF_DISPLAY_STEP * peak

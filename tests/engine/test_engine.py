@@ -21,8 +21,8 @@ RHO, EMISSION = 0.5, 1.0
 
 def receiver_mean(result, index: int = 1) -> float:
     """Area-weighted mean radiosity of one surface, from its VPLs (not its dilated pixels)."""
-    mine = result.vpl_surface == index
-    return float(result.vpl_radiosity[mine, 0].mean())
+    mine = result.element_surface == index
+    return float(result.element_radiosity[mine, 0].mean())
 
 
 @pytest.mark.parametrize(
@@ -48,11 +48,11 @@ def test_first_shot_matches_lamberts_exact_factor_at_every_far_receiver():
     spacing = 1 / 32
     scene = scenes.parallel_squares(spacing=spacing, emission=EMISSION, reflectance=RHO)
     result = bake(scene, BakeSettings(spacing=spacing, interreflection="off"))
-    mine = result.vpl_surface == 1
-    points = result.vpl_positions[mine]
+    mine = result.element_surface == 1
+    points = result.element_positions[mine]
     normals = np.tile([0.0, 0.0, -1.0], (len(points), 1))
     exact = point_polygon(points, normals, scene.surfaces[0].positions)
-    got = result.vpl_radiosity[mine, 0]
+    got = result.element_radiosity[mine, 0]
     np.testing.assert_allclose(got, RHO * EMISSION * exact, rtol=2e-3)
 
 
@@ -61,12 +61,12 @@ def test_first_shot_perpendicular_away_from_shared_edge():
     spacing = 1 / 32
     scene = scenes.perpendicular_squares(spacing=spacing, emission=EMISSION, reflectance=RHO)
     result = bake(scene, BakeSettings(spacing=spacing, interreflection="off"))
-    mine = result.vpl_surface == 1
-    points = result.vpl_positions[mine]
+    mine = result.element_surface == 1
+    points = result.element_positions[mine]
     far = points[:, 2] >= 0.25
     normals = np.tile([1.0, 0.0, 0.0], (int(far.sum()), 1))
     exact = point_polygon(points[far], normals, scene.surfaces[0].positions)
-    np.testing.assert_allclose(result.vpl_radiosity[mine][far, 0], RHO * EMISSION * exact, rtol=3e-3)
+    np.testing.assert_allclose(result.element_radiosity[mine][far, 0], RHO * EMISSION * exact, rtol=3e-3)
 
 
 @pytest.mark.parametrize("exact_uv", [True, False], ids=["texel-aligned UVs", "xatlas UVs"])
@@ -78,7 +78,7 @@ def test_furnace_every_vpl_within_one_percent(exact_uv):
     result = bake(scene, BakeSettings(spacing=spacing, threshold=1e-4))
     assert result.report.converged
     expected = EMISSION / (1 - RHO)
-    np.testing.assert_allclose(result.vpl_radiosity, expected, rtol=0.01)
+    np.testing.assert_allclose(result.element_radiosity, expected, rtol=0.01)
 
 
 def closed_coloured_box(spacing: float) -> Scene:
@@ -99,31 +99,31 @@ def test_power_balance_in_a_closed_scene():
     residual bound of 1e-5. Every surface reflects, so B records what each one absorbs."""
     spacing = 1 / 16
     result = bake(closed_coloured_box(spacing), BakeSettings(spacing=spacing, threshold=1e-5))
-    from radiosity_addon.elements.sampling import VPLSet, place_vpls
+    from radiosity_addon.elements.sampling import ElementSet, place_elements
 
     # The same VPLs, in the engine's order, for their areas and materials.
-    vpls = VPLSet.concatenate([place_vpls(s, k) for k, s in enumerate(closed_coloured_box(spacing).surfaces)])
-    b = result.vpl_radiosity
-    rho = vpls.reflectance
-    absorbed = float((vpls.area[:, None] * (1 - rho) * (b - vpls.emission) / rho).sum())
-    emitted = float((vpls.area[:, None] * vpls.emission).sum())
+    elements = ElementSet.concatenate([place_elements(s, k) for k, s in enumerate(closed_coloured_box(spacing).surfaces)])
+    b = result.element_radiosity
+    rho = elements.reflectance
+    absorbed = float((elements.area[:, None] * (1 - rho) * (b - elements.emission) / rho).sum())
+    emitted = float((elements.area[:, None] * elements.emission).sum())
     assert result.report.converged
     assert absorbed == pytest.approx(emitted, rel=0.005)
 
 
 def test_no_shot_delivers_more_than_rho_max_times_what_it_sent():
-    from radiosity_addon.elements.sampling import VPLSet, place_vpls
+    from radiosity_addon.elements.sampling import ElementSet, place_elements
     from radiosity_addon.solvers.solver import ShotKernel
 
     spacing = 1 / 8
     scene = closed_coloured_box(spacing)
-    vpls = VPLSet.concatenate([place_vpls(s, k) for k, s in enumerate(scene.surfaces)])
-    kernel = ShotKernel(vpls, None)
-    rho_max = float(vpls.reflectance.max())
-    for shooter in range(len(vpls)):
+    elements = ElementSet.concatenate([place_elements(s, k) for k, s in enumerate(scene.surfaces)])
+    kernel = ShotKernel(elements, None)
+    rho_max = float(elements.reflectance.max())
+    for shooter in range(len(elements)):
         receivers, factor = kernel.shot(shooter)
-        delivered = vpls.reflectance[receivers] * (vpls.area[receivers] * factor)[:, None]
-        assert (delivered.sum(axis=0) <= rho_max * vpls.area[shooter] * (1 + 1e-6)).all()
+        delivered = elements.reflectance[receivers] * (elements.area[receivers] * factor)[:, None]
+        assert (delivered.sum(axis=0) <= rho_max * elements.area[shooter] * (1 + 1e-6)).all()
 
 
 def shadow_scene(spacing: float) -> Scene:
@@ -141,10 +141,10 @@ def test_occluder_casts_the_shadow_it_should():
     shadowed = bake(shadow_scene(spacing), BakeSettings(visibility="auto", **settings))
     open_sky = bake(shadow_scene(spacing), BakeSettings(visibility="off", **settings))
     assert next(e for e in shadowed.report.effects if e.name == "occlusion").enabled  # auto saw the plate
-    mine = shadowed.vpl_surface == 1
-    x = shadowed.vpl_positions[mine, 0]
-    lit = shadowed.vpl_radiosity[mine, 0]
-    unblocked = open_sky.vpl_radiosity[mine, 0]
+    mine = shadowed.element_surface == 1
+    x = shadowed.element_positions[mine, 0]
+    lit = shadowed.element_radiosity[mine, 0]
+    unblocked = open_sky.element_radiosity[mine, 0]
     assert (unblocked > 0).all()
     assert np.all(lit[x < 0.38] == 0.0)
     np.testing.assert_allclose(lit[x > 0.62], unblocked[x > 0.62], rtol=1e-12)
@@ -164,7 +164,7 @@ def test_report_says_what_happened_and_is_json():
     result = bake(scenes.cornell_box(), BakeSettings(spacing=0.25, max_shots=50))
     report = result.report
     assert report.shots == 50 and not report.converged and "shot cap" in report.stop_reason
-    assert report.vpl_count == len(result.vpl_positions) and report.rays_cast > 0
+    assert report.vpl_count == len(result.element_positions) and report.rays_cast > 0
     assert 0 < report.residual and set(report.seconds) >= {"lightmap", "sampling", "solve", "textures"}
     data = json.loads(report.to_json())
     assert data["shots"] == 50 and {e["name"] for e in data["effects"]} >= {"occlusion", "colour", "interreflection"}
@@ -178,11 +178,11 @@ def test_lightmaps_are_finite_radiance_with_dilated_borders():
         assert np.isfinite(pixels).all() and (pixels >= 0).all()
     # Radiance = radiosity / pi at each VPL's own texel.
     room = result.lightmaps[0]
-    mine = result.vpl_surface == 0
+    mine = result.element_surface == 0
     flat = room.pixels.reshape(-1, 4)
     # Texels written by VPLs and the ring grown around them are opaque; the rest stays transparent.
     assert 0 < flat[:, 3].sum() < len(flat)
-    assert np.isclose(flat[:, :3].max(), result.vpl_radiosity[mine].max() / np.pi, rtol=1e-6)
+    assert np.isclose(flat[:, :3].max(), result.element_radiosity[mine].max() / np.pi, rtol=1e-6)
 
 
 def test_matrix_and_shooting_bake_the_same_light():
@@ -197,7 +197,7 @@ def test_matrix_and_shooting_bake_the_same_light():
     assert matrix.report.solve_method == "accelerated" and matrix.report.gathers > 0 and matrix.report.shots == 0
     assert shooting.report.solve_method == "southwell" and shooting.report.shots > 0 and shooting.report.gathers == 0
     assert matrix.report.converged and shooting.report.converged
-    difference = np.abs(matrix.vpl_radiosity - shooting.vpl_radiosity).sum(axis=1)
+    difference = np.abs(matrix.element_radiosity - shooting.element_radiosity).sum(axis=1)
     # Texel areas are spacing^2 except clipped border texels (smaller), so spacing^2 bounds each area.
     power_difference = spacing**2 * float(difference.sum())
     assert power_difference <= (2 * t + 1e-6) * matrix.report.emitted_power

@@ -61,8 +61,8 @@ def test_the_point_estimate_follows_what_the_engine_places(spacing):
 
 
 @pytest.mark.parametrize("texel_size", [0.05, 0.1])
-def test_detailed_meshes_are_estimated_as_clustered_elements_and_an_atlas(texel_size):
-    """A finely cut sphere (many triangles per element) is solved on clustered elements: fewer points
+def test_detailed_meshes_are_estimated_as_merged_elements_and_an_atlas(texel_size):
+    """A finely cut sphere (many triangles per element) is solved on merged elements: fewer points
     than its area over the spacing squared, and a lightmap of texels lit from them. The estimate
     meets what the engine builds within the 30% the sidebar promises."""
     from radiosity_addon.bake import bake
@@ -132,7 +132,7 @@ def test_the_costs_are_the_benchs_fit():
     for name, value in data["seconds_per_unit"].items():
         assert estimates.SECONDS_PER_UNIT[name] == pytest.approx(value, rel=0.01, abs=1e-12), name
     fitted = data["clustered"]
-    assert estimates.CLUSTERED_ELEMENTS == pytest.approx(fitted["clustered_elements"], abs=0.005)
+    assert estimates.MERGED_ELEMENTS == pytest.approx(fitted["clustered_elements"], abs=0.005)
     assert estimates.CHART_TEXELS == pytest.approx(fitted["chart_texels"], abs=0.005)
     scenes = {row["scene"] for row in data["table"]}
     assert {"demo", "cornell"} <= scenes and len(scenes) >= 4

@@ -16,7 +16,7 @@ from numpy.polynomial.legendre import leggauss
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.elements.sampling import VPLSet, place_vpls
+from radiosity_addon.elements.sampling import ElementSet, place_elements
 from radiosity_addon.scene import Scene, Surface, triangulate_polygons
 from radiosity_addon.settings import BakeInputError, BakeSettings
 from radiosity_addon.solvers.solver import ShotKernel, StopRule, solve
@@ -27,28 +27,28 @@ from radiosity_addon.transport.visibility import Visibility
 # Helpers
 
 
-def vpls_of(scene: Scene) -> VPLSet:
-    return VPLSet.concatenate([place_vpls(s, k) for k, s in enumerate(scene.surfaces)])
+def elements_of(scene: Scene) -> ElementSet:
+    return ElementSet.concatenate([place_elements(s, k) for k, s in enumerate(scene.surfaces)])
 
 
 def triangles_of(scene: Scene) -> np.ndarray:
     return scene.triangles()[0]
 
 
-def kernel_of(scene: Scene, visibility: bool = True) -> tuple[VPLSet, ShotKernel]:
+def kernel_of(scene: Scene, visibility: bool = True) -> tuple[ElementSet, ShotKernel]:
     """VPLs and kernel as bake() makes them (every triangle an occluder when visibility is on)."""
-    vpls = vpls_of(scene)
+    elements = elements_of(scene)
     if not visibility:
-        return vpls, ShotKernel(vpls, None)
+        return elements, ShotKernel(elements, None)
     tris, patch, first = scene.triangles()
-    kernel = ShotKernel(vpls, Visibility(tris, None, patch), patch_ids=first[vpls.surface] + vpls.patch)
-    return kernel.vpls, kernel  # footprints partly inside closed objects keep their open part
+    kernel = ShotKernel(elements, Visibility(tris, None, patch), patch_ids=first[elements.surface] + elements.patch)
+    return kernel.elements, kernel  # footprints partly inside closed objects keep their open part
 
 
 def solve_scene(scene: Scene, threshold: float = 1e-6, visibility: bool = True, **kw):
-    vpls, kernel = kernel_of(scene, visibility)
-    result = solve(kernel, vpls.reflectance, vpls.emission, StopRule(power_threshold=threshold), **kw)
-    return vpls, kernel, result
+    elements, kernel = kernel_of(scene, visibility)
+    result = solve(kernel, elements.reflectance, elements.emission, StopRule(power_threshold=threshold), **kw)
+    return elements, kernel, result
 
 
 def gathered(kernel: ShotKernel, shooters: np.ndarray, count: int) -> np.ndarray:
@@ -60,7 +60,7 @@ def gathered(kernel: ShotKernel, shooters: np.ndarray, count: int) -> np.ndarray
     return total
 
 
-def footprint_lambert(vpls: VPLSet, receivers: np.ndarray, polygon: np.ndarray, order: int = 8) -> np.ndarray:
+def footprint_lambert(elements: ElementSet, receivers: np.ndarray, polygon: np.ndarray, order: int = 8) -> np.ndarray:
     """Truth for a VPL receiving from a whole face: Lambert's exact point-to-polygon factor averaged
     over the receiver's footprint (what the VPL stands for), by order x order Gauss-Legendre points of
     the footprint's bilinear map. Converged: order 8 and 12 agree to < 1e-6 on these cases."""
@@ -68,26 +68,26 @@ def footprint_lambert(vpls: VPLSet, receivers: np.ndarray, polygon: np.ndarray, 
     x, w = 0.5 * (x + 1.0), 0.5 * w
     u, v = (a.ravel() for a in np.meshgrid(x, x))
     weight = np.outer(w, w).ravel()
-    c = vpls.footprint[receivers, :4]
+    c = elements.footprint[receivers, :4]
     points = (
         ((1 - u) * (1 - v))[None, :, None] * c[:, None, 0]
         + (u * (1 - v))[None, :, None] * c[:, None, 1]
         + (u * v)[None, :, None] * c[:, None, 2]
         + ((1 - u) * v)[None, :, None] * c[:, None, 3]
     )
-    normals = np.repeat(vpls.normal[receivers], len(u), axis=0)
+    normals = np.repeat(elements.normal[receivers], len(u), axis=0)
     values = point_polygon(points.reshape(-1, 3), normals, np.asarray(polygon, dtype=np.float64))
     return values.reshape(len(receivers), -1) @ weight
 
 
-def power_absorbed(vpls: VPLSet, radiosity: np.ndarray, reflectance: np.ndarray | None = None) -> float:
+def power_absorbed(elements: ElementSet, radiosity: np.ndarray, reflectance: np.ndarray | None = None) -> float:
     """sum (1 - rho)(B - E) A / rho over reflecting VPLs: what a closed scene absorbs."""
-    rho = vpls.reflectance if reflectance is None else reflectance
-    e = vpls.emission[:, : radiosity.shape[1]]
+    rho = elements.reflectance if reflectance is None else reflectance
+    e = elements.emission[:, : radiosity.shape[1]]
     rho = rho[:, : radiosity.shape[1]]
     live = rho > 0
     ratio = np.where(live, (1 - rho) * (radiosity - e) / np.where(live, rho, 1.0), 0.0)
-    return float((vpls.area[:, None] * ratio).sum())
+    return float((elements.area[:, None] * ratio).sum())
 
 
 def check_close(record_property, got, truth, rtol: float, atol: float = 0.0) -> None:
@@ -109,15 +109,15 @@ def record_bound(record_property, measured: float, tolerance: float) -> None:
     assert measured <= tolerance, (measured, tolerance)
 
 
-def assert_stable(result, vpls: VPLSet | None = None, closed: bool = False, rel: float = 5e-3) -> None:
+def assert_stable(result, elements: ElementSet | None = None, closed: bool = False, rel: float = 5e-3) -> None:
     """Residual history non-increasing, finite non-negative radiosity, energy conserved."""
     residuals = [r for _, r in result.history]
     assert all(b <= a * (1 + 1e-12) for a, b in zip(residuals, residuals[1:])), residuals
     assert np.isfinite(result.radiosity).all() and (result.radiosity >= 0).all()
     assert np.isfinite(result.residual) and result.residual >= 0
-    if vpls is not None:
-        emitted = float((vpls.area[:, None] * vpls.emission[:, : result.radiosity.shape[1]]).sum())
-        absorbed = power_absorbed(vpls, result.radiosity)
+    if elements is not None:
+        emitted = float((elements.area[:, None] * elements.emission[:, : result.radiosity.shape[1]]).sum())
+        absorbed = power_absorbed(elements, result.radiosity)
         if closed:
             assert absorbed == pytest.approx(emitted, rel=rel)
         else:
@@ -145,10 +145,10 @@ def test_floor_point_one_percent_of_the_wall_width_from_the_wall(y, record_prope
     strip = [[0.01 - h, y - h, 0], [0.01 + h, y - h, 0], [0.01 + h, y + h, 0], [0.01 - h, y + h, 0]]
     floor = scenes.quad_surface("floor", strip, 0.5, 0.0, spacing=2 * h)
     scene = Scene([wall, floor])
-    vpls, kernel = kernel_of(scene)
-    target = np.flatnonzero(vpls.surface == 1)
-    got = gathered(kernel, np.flatnonzero(vpls.surface == 0), len(vpls))[target]
-    truth = footprint_lambert(vpls, target, WALL)
+    elements, kernel = kernel_of(scene)
+    target = np.flatnonzero(elements.surface == 1)
+    got = gathered(kernel, np.flatnonzero(elements.surface == 0), len(elements))[target]
+    truth = footprint_lambert(elements, target, WALL)
     check_close(record_property, got, truth, rtol=0.02)
 
 
@@ -165,13 +165,13 @@ def test_box_resting_on_a_floor_contact_line(record_property):
     """Every floor VPL in front of the box's +x face receives from it its footprint-averaged
     Lambert factor, including the row touching the contact line (1/16 from the face)."""
     scene = box_on_floor()
-    vpls, kernel = kernel_of(scene)
+    elements, kernel = kernel_of(scene)
     face = scene.surfaces[2]  # box_faces order: -x, +x, ...; surface 2 is +x
     assert np.allclose(face.positions[:, 0], 0.25)
-    shooters = np.flatnonzero(vpls.surface == 2)
-    floor = np.flatnonzero((vpls.surface == 0) & (vpls.position[:, 0] > 0.25) & (np.abs(vpls.position[:, 1]) < 0.25))
-    got = gathered(kernel, shooters, len(vpls))[floor]
-    truth = footprint_lambert(vpls, floor, face.positions)
+    shooters = np.flatnonzero(elements.surface == 2)
+    floor = np.flatnonzero((elements.surface == 0) & (elements.position[:, 0] > 0.25) & (np.abs(elements.position[:, 1]) < 0.25))
+    got = gathered(kernel, shooters, len(elements))[floor]
+    truth = footprint_lambert(elements, floor, face.positions)
     check_close(record_property, got, truth, rtol=0.02)
 
 
@@ -190,7 +190,7 @@ def test_texels_half_under_a_block_hold_their_area_mean(record_property):
     scene = Scene(scenes.furnace_cube(0.5, 1.0, spacing=spacing).surfaces + block)
     result = bake(scene, BakeSettings(spacing=spacing, threshold=1e-5, visibility="on"))
     floor_index = 4
-    floor = place_vpls(scene.surfaces[floor_index], floor_index)
+    floor = place_elements(scene.surfaces[floor_index], floor_index)
     corners = floor.footprint[:, :4, :2]
     lo, hi = corners.min(axis=1), corners.max(axis=1)
     overlap = np.prod(np.clip(np.minimum(hi, high[:2]) - np.maximum(lo, low[:2]), 0.0, None), axis=1)
@@ -208,10 +208,10 @@ def test_room_corners_and_edges_every_vpl_against_each_wall(record_property):
     face its footprint-averaged Lambert factor within 2%, and its row sum is 1 within 0.5% (the
     five faces tile its hemisphere; the near-field point-disc kernel alone leaves 0.96)."""
     scene = scenes.furnace_cube(0.5, 1.0, spacing=1 / 8)
-    vpls, kernel = kernel_of(scene, visibility=False)  # convex room: nothing occludes
-    floor = np.flatnonzero(vpls.surface == 4)
-    got = np.stack([gathered(kernel, np.flatnonzero(vpls.surface == k), len(vpls))[floor] for k in (0, 1, 2, 3, 5)])
-    truth = np.stack([footprint_lambert(vpls, floor, scene.surfaces[k].positions) for k in (0, 1, 2, 3, 5)])
+    elements, kernel = kernel_of(scene, visibility=False)  # convex room: nothing occludes
+    floor = np.flatnonzero(elements.surface == 4)
+    got = np.stack([gathered(kernel, np.flatnonzero(elements.surface == k), len(elements))[floor] for k in (0, 1, 2, 3, 5)])
+    truth = np.stack([footprint_lambert(elements, floor, scene.surfaces[k].positions) for k in (0, 1, 2, 3, 5)])
     check_close(record_property, got, truth, rtol=0.02)
     np.testing.assert_allclose(got.sum(axis=0), 1.0, rtol=5e-3)
 
@@ -233,16 +233,16 @@ def test_furnace_high_reflectance(rho, tolerance, method, record_property):
     bound (here its widened mid field leaves every pair to single evaluation: its pair links, run
     through the tree's push-down and scaling, must reproduce the matrix's answer)."""
     scene = scenes.furnace_cube(rho, 1.0, spacing=1 / 8)
-    vpls, kernel = kernel_of(scene, visibility=False)
-    result = solve(kernel, vpls.reflectance[:, :1], vpls.emission[:, :1], StopRule(power_threshold=1e-3),
+    elements, kernel = kernel_of(scene, visibility=False)
+    result = solve(kernel, elements.reflectance[:, :1], elements.emission[:, :1], StopRule(power_threshold=1e-3),
                    method="auto" if method == "accelerated" else method)
     assert result.converged, result.stop_reason
     assert result.method == method
-    assert ("dense factor matrix" if method == "accelerated" else "cluster and pair links") in result.stop_reason
+    assert ("dense factor matrix" if method == "accelerated" else "node and pair links") in result.stop_reason
     # The accelerated work does not grow like 1 / (1 - rho): the factor matrix, then a few dozen
     # gathers at most (measured 4 / 6 / 9 at rho 0.9 / 0.99 / 0.999).
     assert result.shots == 0 and result.sweeps <= 60
-    assert_stable(result, vpls, closed=True, rel=tolerance)
+    assert_stable(result, elements, closed=True, rel=tolerance)
     check_close(record_property, result.radiosity, np.full(result.radiosity.shape, 1.0 / (1.0 - rho)), rtol=tolerance)
 
 
@@ -253,13 +253,13 @@ def test_southwell_shot_count_grows_as_one_over_one_minus_rho(record_property):
     per_n = []
     for rho in (0.5, 0.8, 0.9):
         scene = scenes.furnace_cube(rho, 1.0, spacing=1 / 8)
-        vpls, kernel = kernel_of(scene, visibility=False)
-        result = solve(kernel, vpls.reflectance[:, :1], vpls.emission[:, :1], StopRule(power_threshold=1e-3), method="southwell")
+        elements, kernel = kernel_of(scene, visibility=False)
+        result = solve(kernel, elements.reflectance[:, :1], elements.emission[:, :1], StopRule(power_threshold=1e-3), method="southwell")
         assert result.method == "southwell" and result.converged
-        per = result.shots * (1 - rho) / len(vpls)
+        per = result.shots * (1 - rho) / len(elements)
         per_n.append(f"{per:.1f}")
         assert 2.0 <= per <= 6.0, (rho, per)
-        assert_stable(result, vpls, closed=True, rel=0.01)
+        assert_stable(result, elements, closed=True, rel=0.01)
         np.testing.assert_allclose(result.radiosity, 1.0 / (1.0 - rho), rtol=0.01)
     record_property("measured", "shots = " + " / ".join(per_n) + " N / (1 - rho) at rho = 0.5 / 0.8 / 0.9")
     record_property("tolerance", "2 to 6 N / (1 - rho)")
@@ -274,13 +274,13 @@ def test_accelerated_and_plain_shooting_agree_in_an_occluded_coloured_scene(reco
     surfaces = scene.surfaces
     for k, surface in enumerate(surfaces[:6]):
         surface.reflectance[:] = [(0.7, 0.2, 0.2), (0.2, 0.7, 0.2), (0.6, 0.6, 0.6), (0.5, 0.5, 0.8), (0.8, 0.8, 0.8), (0.4, 0.4, 0.4)][k]
-    vpls, kernel = kernel_of(scene)
+    elements, kernel = kernel_of(scene)
     rule = StopRule(power_threshold=1e-6)
-    plain = solve(kernel, vpls.reflectance, vpls.emission, rule, method="southwell")
-    fast = solve(kernel, vpls.reflectance, vpls.emission, rule, method="accelerated")
+    plain = solve(kernel, elements.reflectance, elements.emission, rule, method="southwell")
+    fast = solve(kernel, elements.reflectance, elements.emission, rule, method="accelerated")
     assert fast.method == "accelerated" and fast.converged and plain.converged
-    assert_stable(fast, vpls)
-    assert_stable(plain, vpls)
+    assert_stable(fast, elements)
+    assert_stable(plain, elements)
     peak = float(plain.radiosity.max())
     record_bound(record_property, np.abs(fast.radiosity - plain.radiosity).max() / peak, 1e-5)
 
@@ -344,25 +344,25 @@ def test_mixed_sizes_no_receiver_gains_more_than_was_shot_and_reciprocity_in_the
     the power the tiny patch sends the floor equals what the floor sends it, A_t F_tf = sum A_f F_ft,
     within 2% (the receiver quadrature over the larger footprint is the error)."""
     scene = tiny_and_huge()
-    vpls, kernel = kernel_of(scene, visibility=False)
-    tiny = np.flatnonzero(vpls.surface == 0)
-    floor = np.flatnonzero(vpls.surface == 1)
-    for shooter in range(len(vpls)):
+    elements, kernel = kernel_of(scene, visibility=False)
+    tiny = np.flatnonzero(elements.surface == 0)
+    floor = np.flatnonzero(elements.surface == 1)
+    for shooter in range(len(elements)):
         receivers, factor = kernel.shot(shooter)
-        delivered = vpls.area[receivers] * factor
-        assert delivered.max(initial=0) <= vpls.area[shooter] * (1 + 1e-6)
-        assert delivered.sum() <= vpls.area[shooter] * (1 + 1e-6)
+        delivered = elements.area[receivers] * factor
+        assert delivered.max(initial=0) <= elements.area[shooter] * (1 + 1e-6)
+        assert delivered.sum() <= elements.area[shooter] * (1 + 1e-6)
     to_floor = 0.0  # sum over tiny shooters i and floor receivers j of A_j F(j <- i)
     for shooter in tiny:
         r, f = kernel.gather_factors(int(shooter))
         mine = np.isin(r, floor)
-        to_floor += float(vpls.area[r[mine]] @ f[mine])
+        to_floor += float(elements.area[r[mine]] @ f[mine])
     back = 0.0  # sum over floor shooters j and tiny receivers i of A_i F(i <- j)
     for shooter in floor:
         r, f = kernel.gather_factors(int(shooter))
         mine = np.isin(r, tiny)
-        back += float(vpls.area[r[mine]] @ f[mine])
-    truth = float(vpls.area[tiny].sum()) * float(footprint_lambert(vpls, tiny, scene.surfaces[1].positions).mean())
+        back += float(elements.area[r[mine]] @ f[mine])
+    truth = float(elements.area[tiny].sum()) * float(footprint_lambert(elements, tiny, scene.surfaces[1].positions).mean())
     # to_floor: sum_j A_j F(j <- tiny) = power fraction landing on the floor x A_tiny
     check_close(record_property, [to_floor, back], [truth, truth], rtol=0.02)
 
@@ -394,7 +394,7 @@ def test_zero_area_faces_and_slivers_bake_cleanly(record_property):
     result = bake(closed_room([odd]), BakeSettings(spacing=1 / 8, threshold=1e-4))
     for lm in result.lightmaps:
         assert np.isfinite(lm.pixels).all() and (lm.pixels >= 0).all()
-    assert np.isfinite(result.vpl_radiosity).all() and (result.vpl_radiosity >= 0).all()
+    assert np.isfinite(result.element_radiosity).all() and (result.element_radiosity >= 0).all()
     assert result.report.converged
     record_property("measured", "finite, non-negative, converged")
     record_property("tolerance", "exact")
@@ -412,13 +412,13 @@ def test_zero_thickness_wall_does_not_leak(record_property):
     light = [[0.125, 0.375, 0.99], [0.125, 0.625, 0.99], [0.375, 0.625, 0.99], [0.375, 0.375, 0.99]]
     lamp = scenes.quad_surface("lamp", light, 0.0, 10.0, spacing / 2)
     scene = Scene(walls + split + [lamp])
-    vpls, kernel, result = solve_scene(scene, threshold=1e-5)
-    assert_stable(result, vpls)
-    right = (vpls.position[:, 0] > 0.5) | (vpls.surface == 7)
-    right &= vpls.surface != 6
+    elements, kernel, result = solve_scene(scene, threshold=1e-5)
+    assert_stable(result, elements)
+    right = (elements.position[:, 0] > 0.5) | (elements.surface == 7)
+    right &= elements.surface != 6
     assert right.sum() > 50
     record_bound(record_property, float(result.radiosity[right].max()), 0.0)
-    assert result.radiosity[~right & (vpls.emission.max(axis=1) == 0)].min() > 0.0
+    assert result.radiosity[~right & (elements.emission.max(axis=1) == 0)].min() > 0.0
 
 
 # ----------------------------------------------------------------------------------------------
@@ -458,7 +458,7 @@ def test_reflectance_between_cap_and_one_is_clamped_with_a_note(record_property)
     assert notes
     record_property("measured", f"note: {notes[0]}")
     record_property("tolerance", "a documented clamp, reported")
-    assert np.isfinite(result.vpl_radiosity).all()
+    assert np.isfinite(result.element_radiosity).all()
 
 
 def test_emission_1e6_scales_linearly(record_property):
@@ -476,8 +476,8 @@ def test_emission_1e6_scales_linearly(record_property):
 # Precision
 
 
-def permuted(vpls: VPLSet, order: np.ndarray) -> VPLSet:
-    return VPLSet(**{name: getattr(vpls, name)[order] for name in VPLSet.__dataclass_fields__})
+def permuted(elements: ElementSet, order: np.ndarray) -> ElementSet:
+    return ElementSet(**{name: getattr(elements, name)[order] for name in ElementSet.__dataclass_fields__})
 
 
 def test_result_does_not_depend_on_the_order_of_shots(record_property):
@@ -485,15 +485,15 @@ def test_result_does_not_depend_on_the_order_of_shots(record_property):
     go elsewhere); converged to a residual bound of 1e-9 the radiosities agree to 1e-7 relative:
     the bound on what is missing, plus float32 factor rounding that is identical in both."""
     scene = lit_room()
-    vpls = vpls_of(scene)
+    elements = elements_of(scene)
     tris = triangles_of(scene)
     rule = StopRule(power_threshold=1e-9)
-    base = solve(ShotKernel(vpls, Visibility(tris)), vpls.reflectance, vpls.emission, rule)
+    base = solve(ShotKernel(elements, Visibility(tris)), elements.reflectance, elements.emission, rule)
     assert base.radiosity.dtype == np.float64
     rng = np.random.default_rng(5)
     agreed = []
-    for order in (np.arange(len(vpls))[::-1], rng.permutation(len(vpls))):
-        other = permuted(vpls, order)
+    for order in (np.arange(len(elements))[::-1], rng.permutation(len(elements))):
+        other = permuted(elements, order)
         result = solve(ShotKernel(other, Visibility(tris)), other.reflectance, other.emission, rule)
         back = np.empty_like(result.radiosity)
         back[order] = result.radiosity
@@ -512,10 +512,10 @@ def test_residual_never_grows_and_error_falls_as_the_threshold_tightens(method, 
     exact = solve_scene(scene, threshold=1e-12, visibility=False, method=method)[2].radiosity[:, 0]
     errors = []
     for threshold in (1e-1, 1e-3, 1e-5):
-        vpls, kernel, result = solve_scene(scene, threshold=threshold, visibility=False, method=method)
+        elements, kernel, result = solve_scene(scene, threshold=threshold, visibility=False, method=method)
         assert_stable(result)
-        missing = float(vpls.area @ np.abs(result.radiosity[:, 0] - exact))
-        emitted = float(vpls.area @ vpls.emission[:, 0])
+        missing = float(elements.area @ np.abs(result.radiosity[:, 0] - exact))
+        emitted = float(elements.area @ elements.emission[:, 0])
         assert missing <= (threshold + 1e-12) * emitted
         errors.append(float((np.abs(result.radiosity[:, 0] - exact) / exact).max()))
     if method == "southwell":
@@ -572,11 +572,11 @@ def test_non_planar_quads_furnace_stays_exact(record_property):
     off by at most |dn| of its value; a row-sum error d becomes d rho / (1 - rho) in B (= d here)."""
     rho = 0.5
     scene = bent_room(BEND, rho)
-    vpls, kernel, result = solve_scene(scene, threshold=1e-6, visibility=False)  # convex: nothing occludes
+    elements, kernel, result = solve_scene(scene, threshold=1e-6, visibility=False)  # convex: nothing occludes
     tolerance = (5e-3 + bend_tilt(BEND)) * rho / (1 - rho)
     # Power a shot sends past its receivers (row sum short of 1) is lost: the balance is off by the
     # same row-sum error, amplified by the same rho / (1 - rho) (power shot = emitted / (1 - rho)).
-    assert_stable(result, vpls, closed=True, rel=tolerance)
+    assert_stable(result, elements, closed=True, rel=tolerance)
     check_close(record_property, result.radiosity, np.full(result.radiosity.shape, 1.0 / (1.0 - rho)), rtol=tolerance)
 
 
@@ -632,7 +632,7 @@ def test_meshes_of_several_patches_furnace_stays_exact(kind, record_property):
     cube = scenes.furnace_cube(0.5, 1.0, spacing=1 / 8)
     scene = Scene(cube.surfaces[:4] + [floor_mesh(kind)] + cube.surfaces[5:])
     result = bake(scene, BakeSettings(spacing=1 / 8, threshold=1e-5, visibility="on"))
-    error = float(np.abs(result.vpl_radiosity / 2.0 - 1.0).max())
+    error = float(np.abs(result.element_radiosity / 2.0 - 1.0).max())
     assert result.report.converged
     record_bound(record_property, error, 0.01)
 
@@ -645,7 +645,7 @@ def test_duplicate_faces_count_once(record_property):
     cube = scenes.furnace_cube(0.5, 1.0, spacing=1 / 8)
     copy = scenes.quad_surface("floor copy", scenes.box_faces((0, 0, 0), (1, 1, 1))[4], 0.5, 1.0, 1 / 8)
     result = bake(Scene(cube.surfaces + [copy]), BakeSettings(spacing=1 / 8, threshold=1e-5, visibility="on"))
-    error = float(np.abs(result.vpl_radiosity / 2.0 - 1.0).max())
+    error = float(np.abs(result.element_radiosity / 2.0 - 1.0).max())
     record_bound(record_property, error, 0.01)
 
 
@@ -665,7 +665,7 @@ def test_emitter_laid_on_the_ceiling_it_is_cut_into(record_property):
     laid = Scene(walls + [scenes.quad_surface("ceiling", faces[5], 0.5, 0.0, spacing), light])
     settings = BakeSettings(spacing=spacing, threshold=1e-6)
     reference, result = bake(cut, settings), bake(laid, settings)
-    on_walls = result.vpl_surface < 5
-    assert (reference.vpl_surface < 5).sum() == on_walls.sum()
-    error = float(np.abs(result.vpl_radiosity[on_walls] / reference.vpl_radiosity[reference.vpl_surface < 5] - 1.0).max())
+    on_walls = result.element_surface < 5
+    assert (reference.element_surface < 5).sum() == on_walls.sum()
+    error = float(np.abs(result.element_radiosity[on_walls] / reference.element_radiosity[reference.element_surface < 5] - 1.0).max())
     record_bound(record_property, error, 1e-3)

@@ -11,7 +11,7 @@ import pytest
 from radiosity_addon import bake as bake_module
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.elements.sampling import VPLSet
+from radiosity_addon.elements.sampling import ElementSet
 from radiosity_addon.settings import BakeCancelled, BakeSettings
 from radiosity_addon.solvers import solver
 from radiosity_addon.solvers.solver import ShotKernel, StopRule, gather, solve
@@ -37,19 +37,19 @@ def cornell_kernel(monkeypatch, spacing: float, visibility: str = "on"):
     return kernel, caught["reflectance"], caught["emission"]
 
 
-def tree_of(kernel: ShotKernel, emission: np.ndarray) -> hierarchy.ClusterTree:
-    v = kernel.vpls
-    return hierarchy.build_clusters(v.position, v.normal, v.area, np.sqrt(kernel.footprint_area / np.pi),
+def tree_of(kernel: ShotKernel, emission: np.ndarray) -> hierarchy.ElementTree:
+    v = kernel.elements
+    return hierarchy.build_tree(v.position, v.normal, v.area, np.sqrt(kernel.footprint_area / np.pi),
                                     emission.max(axis=1) > 0)
 
 
 def test_every_cluster_bound_holds_for_every_member(monkeypatch):
     """What the walk relies on, checked member by member on the Cornell box: ranges nest, each
     VPL has its leaf, the centroid is area-weighted, no member lies beyond the radius or outside the
-    slab or the normal cone, emitters are never clustered with other VPLs, and the level-wise sums
+    slab or the normal cone, emitters are never grouped with other VPLs, and the level-wise sums
     (sum_up, sum_down) equal sums over the members."""
     kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
-    v = kernel.vpls
+    v = kernel.elements
     t = tree_of(kernel, emission)
     source = emission.max(axis=1) > 0
     inner = np.flatnonzero(t.children[:, 0] >= 0)
@@ -88,31 +88,31 @@ def test_with_no_cluster_linked_the_links_are_the_dense_matrix(monkeypatch):
     kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
     monkeypatch.setattr(hierarchy, "CLUSTER_RADII", np.inf)
     monkeypatch.setattr(hierarchy, "SOURCE_CLUSTER_RADII", np.inf)
-    links = kernel.cluster_factors(source=emission.max(axis=1) > 0)
+    links = kernel.hierarchy_factors(source=emission.max(axis=1) > 0)
     assert len(links.factor) == 0 and len(links.pair_factor) > 0
     matrix = kernel.factor_matrix()
-    x = np.random.default_rng(2).random((len(kernel.vpls), 3))
+    x = np.random.default_rng(2).random((len(kernel.elements), 3))
     np.testing.assert_allclose(links.product(x), gather(matrix, x), rtol=2e-6)
 
 
 def test_linked_clusters_converge_at_second_order(monkeypatch):
     """Each link's transfer is exact to first order and its factor second-order accurate, so the
     error of F x against the dense matrix (no occlusion: only the cluster approximation differs)
-    is a (1 / CLUSTER_RADII)^2 + b. The part that shrinks must shrink 4x per doubling of the radii
+    is a (1 / NODE_RADII)^2 + b. The part that shrinks must shrink 4x per doubling of the radii
     (checked on differences, so b cancels: e(6) - e(12) >= 3 (e(12) - e(24)), 3 for some third-order
     slack). b is the dense far field's own kernel difference: the point-disc kernel
     A cos cos / (pi d^2 + A) sits below the point kernel the clusters integrate by A / (pi d^2) of
     a factor, at most 1 / MID_FIELD_RADII^2 beyond the mid field, which bounds what is left at 24.
     x is the emission plus a linear ramp, so the emitter's edge and the gradients both count."""
     kernel, _, emission = cornell_kernel(monkeypatch, 0.1, visibility="off")
-    v = kernel.vpls
+    v = kernel.elements
     x = emission[:, :1] + (1.0 + v.position[:, :1] + 0.5 * v.position[:, 2:3])
     exact = gather(kernel.factor_matrix(), x)[:, 0]
     errors = []
     for radii in (6.0, 12.0, 24.0):
         monkeypatch.setattr(hierarchy, "CLUSTER_RADII", radii)
         monkeypatch.setattr(hierarchy, "SOURCE_CLUSTER_RADII", max(radii, 32.0))
-        links = kernel.cluster_factors(source=emission.max(axis=1) > 0)
+        links = kernel.hierarchy_factors(source=emission.max(axis=1) > 0)
         assert len(links.factor) > 0
         errors.append(np.sqrt(np.mean((links.product(x)[:, 0] - exact) ** 2)) / exact.mean())
     assert errors[0] - errors[1] >= 3.0 * (errors[1] - errors[2]) > 0.0, errors
@@ -124,12 +124,12 @@ def test_the_link_factors_keep_the_power_bound(monkeypatch):
     materialised column by column on a small Cornell box (with clusters linked) and checked entry by
     entry; `delivered` must equal its area-weighted column sums."""
     kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
-    links = kernel.cluster_factors(source=emission.max(axis=1) > 0)
+    links = kernel.hierarchy_factors(source=emission.max(axis=1) > 0)
     assert len(links.factor) > 0
-    n = len(kernel.vpls)
+    n = len(kernel.elements)
     full = np.concatenate([links.product(np.eye(n)[:, s : s + 128]) for s in range(0, n, 128)], axis=1)
     assert full.min() >= 0.0
-    area = kernel.vpls.area
+    area = kernel.elements.area
     np.testing.assert_allclose(area @ full, links.delivered(), rtol=1e-9, atol=1e-15)
     assert np.all(area @ full <= area * (1 + 1e-9))
 
@@ -144,27 +144,27 @@ def _dense_rmse_against_cycles(spacing: float) -> float:
 
 
 def test_hierarchical_bake_matches_the_dense_bake(monkeypatch):
-    """The whole bake with cluster links against the same bake on the dense matrix (occlusion on,
+    """The whole bake with node links against the same bake on the dense matrix (occlusion on,
     Cornell box at spacing 0.1, both to a residual of 1e-4): their texel RMSE over the mean must
     stay under a quarter of the dense solve's own measured RMSE against Cycles (accuracy study), so
     that the hierarchy adds at most 3% to it (added in quadrature: sqrt(1 + 1/16))."""
     settings = BakeSettings(spacing=0.1, threshold=1e-4)
     dense = bake(scenes.cornell_box(), settings)
     monkeypatch.setattr(solver, "DENSE_UP_TO", 0)
-    clustered = bake(scenes.cornell_box(), settings)
-    assert dense.report.solve_method == "accelerated" and clustered.report.solve_method == "hierarchical"
-    assert clustered.report.converged and clustered.report.links > 0
-    assert "cluster links" in clustered.report.solve_summary()
-    a, b = dense.vpl_radiosity, clustered.vpl_radiosity
+    linked = bake(scenes.cornell_box(), settings)
+    assert dense.report.solve_method == "accelerated" and linked.report.solve_method == "hierarchical"
+    assert linked.report.converged and linked.report.links > 0
+    assert "hierarchy links" in linked.report.solve_summary()
+    a, b = dense.element_radiosity, linked.element_radiosity
     reflector = a.max(axis=1) < 0.5 * a.max()  # the light's own texels hold their emission
     rmse = np.sqrt(np.mean((b - a)[reflector] ** 2)) / a[reflector].mean()
     assert rmse <= _dense_rmse_against_cycles(0.1) / 4.0, rmse
 
 
 def test_memory_picks_the_hierarchy_when_the_matrix_does_not_fit():
-    """624 VPLs: the memory check needs about 60 MB (checks.BYTES_PER_VPL) of 90 MB; the dense matrix
+    """624 VPLs: the memory check needs about 60 MB (checks.BYTES_PER_ELEMENT) of 90 MB; the dense matrix
     (4 x 624^2 = 1.6 MB) may take half of 90 MB less what the VPLs hold, which is nothing, so "auto"
-    solves on the cluster links, and still converges."""
+    solves on the node links, and still converges."""
     result = bake(scenes.cornell_box(), BakeSettings(spacing=0.25, threshold=1e-4, max_memory_bytes=90_000_000))
     assert result.report.solve_method == "hierarchical" and result.report.converged and result.report.gathers > 0
 
@@ -173,12 +173,12 @@ def test_hierarchical_answer_does_not_depend_on_vpl_order(monkeypatch):
     """The tree breaks ties by position rank, not by index: the same VPLs in reversed order give
     the same radiosity (to summation-order rounding)."""
     kernel, reflectance, emission = cornell_kernel(monkeypatch, 0.2, visibility="off")
-    v = kernel.vpls
+    v = kernel.elements
     flip = np.arange(len(v))[::-1]
-    reversed_vpls = VPLSet(**{name: getattr(v, name)[flip] for name in VPLSet.__dataclass_fields__})
+    reversed_elements = ElementSet(**{name: getattr(v, name)[flip] for name in ElementSet.__dataclass_fields__})
     rule = StopRule(power_threshold=1e-8)
     one = solve(ShotKernel(v, None), reflectance, emission, rule, method="hierarchical")
-    two = solve(ShotKernel(reversed_vpls, None), reflectance[flip], emission[flip], rule, method="hierarchical")
+    two = solve(ShotKernel(reversed_elements, None), reflectance[flip], emission[flip], rule, method="hierarchical")
     np.testing.assert_allclose(two.radiosity, one.radiosity[flip], rtol=1e-9, atol=1e-12)
 
 
@@ -187,8 +187,8 @@ def test_cancel_stops_the_link_assembly_and_the_gathers(monkeypatch):
     80k VPLs), surfaces as BakeCancelled."""
     kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
     with pytest.raises(BakeCancelled):
-        kernel.cluster_factors(should_cancel=lambda: True, source=emission.max(axis=1) > 0)
-    links = kernel.cluster_factors(source=emission.max(axis=1) > 0)
+        kernel.hierarchy_factors(should_cancel=lambda: True, source=emission.max(axis=1) > 0)
+    links = kernel.hierarchy_factors(source=emission.max(axis=1) > 0)
     links.should_cancel = lambda: True
     with pytest.raises(BakeCancelled):
         links.product(emission)

@@ -260,7 +260,7 @@ def accuracy_claims() -> list[str]:
     claims += [
         f"spacing {spacing:g} ({int(dense['vpls']):,} points)",
         f"Our bake reaches {pct(float(dense['rel_rmse']))} in {sig(float(dense['seconds']))} s "
-        f"({pct(float(links['rel_rmse']))} on the cluster links, in {secs(float(links['seconds']))})",
+        f"({pct(float(links['rel_rmse']))} on the hierarchy links, in {secs(float(links['seconds']))})",
         f"Cycles at {top} samples reaches {pct(float(cyc['rel_rmse']), 3)} in {secs(float(cyc['seconds']))}, and "
         f"{pct(float(cyc['inner_rel_rmse']))} over the texels it bakes itself",
     ]

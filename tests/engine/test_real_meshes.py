@@ -76,7 +76,7 @@ def test_a_furnace_of_irregular_triangles_stays_exact():
     """A closed unit cube whose faces are each 24 x 24 cells of jittered triangles (6,912 in all),
     every face emitting E and reflecting rho = 0.5: B = E / (1 - rho) = 2 at every texel. The texels'
     direct light is exact (Lambert over the emitting elements' footprints, which tile each face to
-    their area), the bounce comes from clustered elements whose square footprints stand in for their
+    their area), the bounce comes from merged elements whose square footprints stand in for their
     pieces of face, so the elements' factor row sums err by up to a few tenths of a percent near the
     cube's edges (the texel-aligned furnace measures 0.04%); amplified by rho / (1 - rho) = 1 and
     interpolated, 2% at every texel bounds it with margin."""
@@ -199,15 +199,15 @@ def test_a_mirrored_room_gets_the_light_of_its_twin():
     settings = BakeSettings(spacing=0.1)
     expected, got = bake(right, settings), bake(mirrored, settings)
     assert sum("face away" in note for note in got.report.notes) == 3
-    twin = expected.vpl_positions * [-1, 1, 1]
+    twin = expected.element_positions * [-1, 1, 1]
     for index in range(len(right.surfaces)):
-        mine, theirs = np.flatnonzero(got.vpl_surface == index), np.flatnonzero(expected.vpl_surface == index)
+        mine, theirs = np.flatnonzero(got.element_surface == index), np.flatnonzero(expected.element_surface == index)
         assert len(mine) == len(theirs)
-        gap = np.linalg.norm(got.vpl_positions[mine][:, None] - twin[theirs][None], axis=2)
+        gap = np.linalg.norm(got.element_positions[mine][:, None] - twin[theirs][None], axis=2)
         nearest = theirs[np.argmin(gap, axis=1)]
         assert gap.min(axis=1).max() < 1e-5  # the same point, to xatlas's float32 UVs
-        peak = expected.vpl_radiosity.max()
-        np.testing.assert_allclose(got.vpl_radiosity[mine], expected.vpl_radiosity[nearest], atol=2 / 255 / 12.92 * peak)
+        peak = expected.element_radiosity.max()
+        np.testing.assert_allclose(got.element_radiosity[mine], expected.element_radiosity[nearest], atol=2 / 255 / 12.92 * peak)
 
 
 def test_solve_elements_of_a_curved_mesh_stand_on_its_surface_not_inside_it():
@@ -218,10 +218,10 @@ def test_solve_elements_of_a_curved_mesh_stand_on_its_surface_not_inside_it():
     stand on or outside the faceted surface: no nearer the centre than the nearest face plane
     (r cos of half a face's angle, 0.9997), and no farther out than a piece's own sagitta-sized
     lift above the sphere (a 0.25 m element over a unit sphere: under 2%)."""
-    from radiosity_addon.elements.merging import cluster_elements
+    from radiosity_addon.elements.merging import merge_elements
 
     sphere = smooth_sphere(rows=96, columns=192)
-    elements = cluster_elements(sphere, 0, 0.25, np.zeros(3))
+    elements = merge_elements(sphere, 0, 0.25, np.zeros(3))
     tris, _ = sphere.triangles()
     corners = sphere.positions[tris]
     normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])

@@ -15,7 +15,7 @@ import pytest
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.elements.sampling import VPLSet, place_vpls
+from radiosity_addon.elements.sampling import ElementSet, place_elements
 from radiosity_addon.geometry import clip_polygons, triangle_normals
 from radiosity_addon.lightmaps.atlas import cover_texels, parametrize
 from radiosity_addon.preparation.checks import surface_area
@@ -39,7 +39,7 @@ def assert_clean(result) -> None:
     for lightmap in result.lightmaps:
         if lightmap is not None:
             assert np.isfinite(lightmap.pixels).all() and (lightmap.pixels >= 0).all(), lightmap.name
-    assert np.isfinite(result.vpl_radiosity).all() and (result.vpl_radiosity >= 0).all()
+    assert np.isfinite(result.element_radiosity).all() and (result.element_radiosity >= 0).all()
 
 
 def moved(scene: Scene, scale: float = 1.0, offset=(0.0, 0.0, 0.0)) -> Scene:
@@ -65,12 +65,12 @@ def texel_exact_solve(scene: Scene, spacing: float, threshold: float = 1e-5):
         if surface.lightmap_uv is None:
             uv, size = parametrize(surface, spacing, 2)
             surface = replace(surface, lightmap_uv=uv, lightmap_size=size)
-        parts.append(place_vpls(surface, index))
-    vpls = VPLSet.concatenate(parts)
+        parts.append(place_elements(surface, index))
+    elements = ElementSet.concatenate(parts)
     tris, patch, first = scene.triangles()
-    kernel = ShotKernel(vpls, Visibility(tris, None, patch), patch_ids=first[vpls.surface] + vpls.patch)
-    result = solve(kernel, kernel.vpls.reflectance, kernel.vpls.emission, StopRule(power_threshold=threshold))
-    return kernel.vpls, kernel, result
+    kernel = ShotKernel(elements, Visibility(tris, None, patch), patch_ids=first[elements.surface] + elements.patch)
+    result = solve(kernel, kernel.elements.reflectance, kernel.elements.emission, StopRule(power_threshold=threshold))
+    return kernel.elements, kernel, result
 
 
 def torus(major: float, minor: float, centre, u, v, segments: int = 12, sides: int = 6) -> tuple[np.ndarray, np.ndarray]:
@@ -148,10 +148,10 @@ def test_chain_of_links_smaller_than_a_texel_places_one_vpl_per_face():
     uv, size = parametrize(links, 1 / 8, 2)
     sampled = replace(links, lightmap_uv=uv, lightmap_size=size)
     assert len(cover_texels(sampled).texel) == 0
-    vpls = place_vpls(sampled, 0)
-    assert len(vpls) == links.patch_count
-    assert np.isfinite(vpls.position).all() and np.isfinite(vpls.footprint).all()
-    assert vpls.area.sum() == pytest.approx(surface_area(links).sum(), rel=1e-12)
+    elements = place_elements(sampled, 0)
+    assert len(elements) == links.patch_count
+    assert np.isfinite(elements.position).all() and np.isfinite(elements.footprint).all()
+    assert elements.area.sum() == pytest.approx(surface_area(links).sum(), rel=1e-12)
 
 
 def test_chain_in_a_furnace():
@@ -159,12 +159,12 @@ def test_chain_in_a_furnace():
     per link face: the closed scene absorbs what it emits, and every VPL of the cube holds
     E / (1 - rho), within the furnace bound. (The links' own VPLs stand for whole curved faces of
     tori 5 cm across, 4-8% off: the sampling's resolution, not a robustness matter.)"""
-    vpls, _, result = texel_exact_solve(furnace([chain(3)], spacing=1 / 8), 1 / 8)
+    elements, _, result = texel_exact_solve(furnace([chain(3)], spacing=1 / 8), 1 / 8)
     assert np.isfinite(result.radiosity).all() and (result.radiosity >= 0).all()
     error = np.abs(result.radiosity[:, 0] / FURNACE_B - 1.0)
-    assert error[vpls.surface < 6].max() <= FURNACE_BOUND
-    absorbed = float(vpls.area @ ((1.0 - RHO) * result.radiosity[:, 0]))
-    assert absorbed == pytest.approx(float(vpls.area @ vpls.emission[:, 0]), rel=FURNACE_BOUND)
+    assert error[elements.surface < 6].max() <= FURNACE_BOUND
+    absorbed = float(elements.area @ ((1.0 - RHO) * result.radiosity[:, 0]))
+    assert absorbed == pytest.approx(float(elements.area @ elements.emission[:, 0]), rel=FURNACE_BOUND)
 
 
 def test_chain_hanging_in_the_cornell_box_bakes_cleanly():
@@ -206,7 +206,7 @@ def test_slivers_furnace():
     result = bake(furnace([], floor=floor), BakeSettings(spacing=1 / 8, threshold=1e-5))
     assert not result.report.two_level  # texel-exact: the floor's 21 patches fit its 64 texels
     assert_clean(result)
-    assert np.abs(result.vpl_radiosity / FURNACE_B - 1.0).max() <= FURNACE_BOUND
+    assert np.abs(result.element_radiosity / FURNACE_B - 1.0).max() <= FURNACE_BOUND
 
 
 def test_an_object_under_a_millionth_of_a_texel_names_itself():
@@ -307,7 +307,7 @@ def test_furnace_same_texels_at_any_size_and_position(two_level):
         assert_clean(result)
         assert largest_texel_change(reference_scene.surfaces, reference.lightmaps, result.lightmaps) <= 1e-3
         if two_level == "off":
-            assert np.abs(result.vpl_radiosity / FURNACE_B - 1.0).max() <= FURNACE_BOUND
+            assert np.abs(result.element_radiosity / FURNACE_B - 1.0).max() <= FURNACE_BOUND
 
 
 # ----------------------------------------------------------------------------------------------
@@ -340,13 +340,13 @@ def test_back_to_back_faces_exchange_nothing(occlusion):
     parts = []
     for index, surface in enumerate(scene.surfaces):
         uv, size = parametrize(surface, 1 / 8, 2)
-        parts.append(place_vpls(replace(surface, lightmap_uv=uv, lightmap_size=size), index))
-    vpls = VPLSet.concatenate(parts)
+        parts.append(place_elements(replace(surface, lightmap_uv=uv, lightmap_size=size), index))
+    elements = ElementSet.concatenate(parts)
     tris, patch, first = scene.triangles()
     visibility = Visibility(tris, None, patch) if occlusion else None
-    kernel = ShotKernel(vpls, visibility, patch_ids=first[vpls.surface] + vpls.patch)
+    kernel = ShotKernel(elements, visibility, patch_ids=first[elements.surface] + elements.patch)
     matrix = kernel.factor_matrix()
-    v = kernel.vpls
+    v = kernel.elements
     wall = np.flatnonzero(v.surface == 6)
     lit, dark = wall[v.normal[wall, 0] < 0], wall[v.normal[wall, 0] > 0]
     assert len(lit) and len(dark)
@@ -410,12 +410,12 @@ def test_concave_quads_furnace(concave_corner):
     floor = dart_floor(concave_corner)
     prepared = prepare(Scene([floor]))[0].scene.surfaces[0]
     uv, size = parametrize(prepared, 1 / 8, 2)
-    vpls = place_vpls(replace(prepared, lightmap_uv=uv, lightmap_size=size), 0)
-    footprint_area = 0.5 * np.linalg.norm(np.cross(vpls.footprint, np.roll(vpls.footprint, -1, axis=1)).sum(axis=1), axis=1)
+    elements = place_elements(replace(prepared, lightmap_uv=uv, lightmap_size=size), 0)
+    footprint_area = 0.5 * np.linalg.norm(np.cross(elements.footprint, np.roll(elements.footprint, -1, axis=1)).sum(axis=1), axis=1)
     assert footprint_area.sum() == pytest.approx(1.0, abs=1e-6)
     result = bake(furnace([], floor=floor), BakeSettings(spacing=1 / 8, threshold=1e-5))
     assert_clean(result)
-    assert np.abs(result.vpl_radiosity / FURNACE_B - 1.0).max() <= FURNACE_BOUND
+    assert np.abs(result.element_radiosity / FURNACE_B - 1.0).max() <= FURNACE_BOUND
 
 
 def twisted_strip(turns: float, along: int = 12, across: int = 3, length: float = 2.0, width: float = 0.5) -> Surface:
@@ -459,7 +459,7 @@ def test_twisted_bar_furnace_balances(turns):
     inside the bar: VPLs there received nothing (B = E, 50% off) and the room lost 2% of its power."""
     bar = twisted_bar(turns)
     assert fold_degrees(bar) > 40
-    vpls, _, result = texel_exact_solve(furnace([bar]), 1 / 8)
+    elements, _, result = texel_exact_solve(furnace([bar]), 1 / 8)
     assert np.isfinite(result.radiosity).all() and (result.radiosity >= 0).all()
-    absorbed = float(vpls.area @ ((1.0 - RHO) * result.radiosity[:, 0]))
-    assert absorbed == pytest.approx(float(vpls.area @ vpls.emission[:, 0]), rel=FURNACE_BOUND)
+    absorbed = float(elements.area @ ((1.0 - RHO) * result.radiosity[:, 0]))
+    assert absorbed == pytest.approx(float(elements.area @ elements.emission[:, 0]), rel=FURNACE_BOUND)
