@@ -66,13 +66,14 @@ def child(package_root: str, spacing: float, method: str, workers: int, save: st
     import radiosity_addon.bake as bake_module
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeSettings
-    from radiosity_addon.solvers import solver
 
-    if method != "default" or workers:
-        solve, kernel = solver.solve, bake_module.ShotKernel
-        bake_module.solve = lambda *a, **k: solve(*a, **({**k, "method": method} if method != "default" else k))
+    if method != "default" or workers:  # this repository's engine only: the stages are where the bake calls them
+        from radiosity_addon.stages import lighting, transport
+
+        solve, kernel = lighting.solve, transport.ShotKernel
+        lighting.solve = lambda *a, **k: solve(*a, **({**k, "method": method} if method != "default" else k))
         if workers:
-            bake_module.ShotKernel = lambda *a, **k: kernel(*a, **{**k, "workers": workers})
+            transport.ShotKernel = lambda *a, **k: kernel(*a, **{**k, "workers": workers})
     start = time.perf_counter()
     result = bake_module.bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"))
     wall = time.perf_counter() - start
@@ -128,6 +129,7 @@ def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated")
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeSettings
     from radiosity_addon.solvers.solver import ShotKernel
+    from radiosity_addon.stages import transport as stage  # where the bake makes its tracers and kernel
     from radiosity_addon.transport.visibility import Visibility
 
     class Recording(Visibility):
@@ -156,13 +158,13 @@ def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated")
     results, made = [], []
     for _ in range(runs):
         made.clear()
-        bake_module.Visibility = lambda *a, **k: made.append(Recording(*a, **k)) or made[-1]
-        bake_module.ShotKernel = lambda *a, **k: ShotKernel(*a, **{**k, "workers": 1})
+        stage.Visibility = lambda *a, **k: made.append(Recording(*a, **k)) or made[-1]
+        stage.ShotKernel = lambda *a, **k: ShotKernel(*a, **{**k, "workers": 1})
         try:
             with auto_picks(method):
                 bake_module.bake(cornell_box(), BakeSettings(spacing=spacing, threshold=1e-3, visibility="on"))
         finally:
-            bake_module.Visibility, bake_module.ShotKernel = Visibility, ShotKernel
+            stage.Visibility, stage.ShotKernel = Visibility, ShotKernel
         vis = made[0]
         n = len(vis.seconds)
         calls = vis.calls[:n]

@@ -127,7 +127,7 @@ def fit_clustered(rows: list[dict], estimates) -> dict[str, float]:
     spacing squared with the least worst relative error (the harmonic mean of the extremes), and
     the lightmap's texels beyond its area over the texel size squared, per patch, by relative least
     squares."""
-    from radiosity_addon.bake import MERGE_ABOVE_TRIANGLES_PER_TEXEL
+    from radiosity_addon.stages.elements import MERGE_ABOVE_TRIANGLES_PER_TEXEL
 
     points, design, target = [], [], []
     for row in rows:

@@ -132,7 +132,7 @@ class Counts:
 def estimate_counts(stats: SceneStats, spacing: float, texel_size: float | None = None) -> Counts:
     """The points and texels a bake at `spacing` and `texel_size` (None: the spacing; each object's
     divided by its lightmap scale) builds, by the engine's own rule for each object."""
-    from .bake import MERGE_ABOVE_TRIANGLES_PER_TEXEL
+    from .stages.elements import MERGE_ABOVE_TRIANGLES_PER_TEXEL
 
     elements = texels = 0.0
     two_level = False

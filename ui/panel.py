@@ -246,8 +246,8 @@ class RADIOSITY_PT_report_details(SidebarPanel, bpy.types.Panel):
     bl_idname = "RADIOSITY_PT_report_details"
     bl_parent_id = "RADIOSITY_PT_report"
     bl_options = {"DEFAULT_CLOSED"}
-    bl_description = ("How the last bake solved (full matrix: GMRES on the dense factor matrix; clustered: GMRES on "
-                      "cluster links; shooting: progressive shooting; a pass is one gather over every point) and what "
+    bl_description = ("How the last bake solved (full matrix: GMRES on the dense factor matrix; hierarchical: GMRES "
+                      "on hierarchy links; shooting: progressive shooting; a pass is one gather over every point) and what "
                       "it simulated, with why")
 
     @classmethod

@@ -1,2 +1,2 @@
-"""Elements, the solve's unit (the elements users read of): placement through the lightmap UVs, merging, coincident layers.
-May import the scene model, settings, geometry and lightmaps' atlas; not transport or solvers."""
+"""Elements, the solve's unit (the report's VPLs): placed through the lightmap UVs, merged, coincident layers shared.
+May import the scene model, geometry, preparation's materials and lightmaps' atlas (elements sit on its texels)."""

@@ -1,2 +1,2 @@
 """Lightmaps: the atlas (xatlas in its own process), texels and their light, seams, the float images.
-May import every stage before it; the bake (bake.py) is the only module above it."""
+May import the scene model, settings, geometry, child_process, elements, preparation, transport and solvers' block runner."""

@@ -5,6 +5,11 @@ import numpy as np
 
 from ..scene import Surface
 
+# Reflectance above this is clamped to it: a closed scene of perfect
+# reflectors has no finite solution, and Blender's "white" base colour is exactly 1.0.
+REFLECTANCE_CAP = 0.999
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709, for solving coloured scenes in grey
+
 
 def sample_texture(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear lookup with repeat, Blender's default: (M, 2) UVs -> (M, 3) colours.

@@ -1,2 +1,2 @@
-"""Light transport between elements: form factors, visibility, direct light, the hierarchy's links, effect decisions.
-May import the scene model, settings, geometry and elements; not solvers or lightmaps."""
+"""Light transport: form factors, visibility, direct light, emitters, the hierarchy's links, effect decisions.
+May import the scene model, settings, geometry, the report's decisions, elements and preparation's materials."""

@@ -21,6 +21,7 @@ from radiosity_addon import cluster
 from radiosity_addon.bake import bake
 from radiosity_addon.scenes import cornell_box
 from radiosity_addon.settings import BakeCancelled, BakeSettings
+from radiosity_addon.stages import lighting
 
 # The Cornell box solved at 0.2 and lit per texel at 0.04 (about 18,000 texels): a few seconds.
 SETTINGS = BakeSettings(spacing=0.2, threshold=1e-3, two_level="on", texel_size=0.04)
@@ -29,7 +30,7 @@ CHUNK = 1024  # texels per task: enough tasks for every worker to get several
 
 @pytest.fixture
 def small_chunks(monkeypatch):
-    monkeypatch.setattr(bake_module, "TEXELS_PER_JOB", CHUNK)
+    monkeypatch.setattr(lighting, "TEXELS_PER_JOB", CHUNK)
 
 
 def assert_same_lightmaps(one, other, rel: float = 1e-6) -> None:
@@ -46,8 +47,7 @@ def assert_same_lightmaps(one, other, rel: float = 1e-6) -> None:
 
 @pytest.fixture(scope="module")
 def single_process():
-    import radiosity_addon.bake as module
-
+    module = lighting
     saved, module.TEXELS_PER_JOB = module.TEXELS_PER_JOB, CHUNK
     try:
         return bake(cornell_box(), SETTINGS)
@@ -139,7 +139,7 @@ def test_a_killed_bake_process_stops_the_remote_work(dask_cluster, tmp_path):
     dask_cluster.add_workers(1)
     marker = tmp_path / "lighting"
     script = textwrap.dedent(f"""
-        import radiosity_addon.bake as module
+        import radiosity_addon.stages.lighting as module
         from radiosity_addon import cluster
         from radiosity_addon.scenes import cornell_box
         from radiosity_addon.settings import BakeSettings

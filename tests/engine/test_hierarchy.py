@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from radiosity_addon import bake as bake_module
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
 from radiosity_addon.elements.sampling import ElementSet
 from radiosity_addon.settings import BakeCancelled, BakeSettings
 from radiosity_addon.solvers import solver
 from radiosity_addon.solvers.solver import ShotKernel, StopRule, gather, solve
+from radiosity_addon.stages import lighting
 from radiosity_addon.transport import hierarchy
 
 RESULTS = Path(__file__).resolve().parents[2] / "bench" / "results"
@@ -29,7 +29,7 @@ def cornell_kernel(monkeypatch, spacing: float, visibility: str = "on"):
         raise KeyboardInterrupt
 
     with monkeypatch.context() as patch:
-        patch.setattr(bake_module, "solve", stop)
+        patch.setattr(lighting, "solve", stop)
         with pytest.raises(KeyboardInterrupt):
             bake(scenes.cornell_box(), BakeSettings(spacing=spacing, visibility=visibility))
     kernel = caught["kernel"]

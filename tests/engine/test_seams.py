@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from test_real_meshes import smooth_sphere
 
-from radiosity_addon import bake as bake_module
 from radiosity_addon.bake import bake
 from radiosity_addon.lightmaps.seams import find_seams, seam_mismatch, stitch
 from radiosity_addon.scene import Lamp, Scene
 from radiosity_addon.settings import BakeSettings
+from radiosity_addon.stages import texels
 
 SUN = Lamp("sun", "sun", power=3.0, direction=np.array([-0.3, -0.2, -1.0]))
 
@@ -41,7 +41,7 @@ def test_smooth_split_edges_agree_on_both_sides(rows, columns, texel_size, monke
     settings = BakeSettings(spacing=0.2, texel_size=texel_size, interreflection="off")
     stitched = bake(scene, settings)
     gap, edges = mismatch(stitched, scene)
-    monkeypatch.setattr(bake_module, "stitch", lambda image, *rest: image)
+    monkeypatch.setattr(texels, "stitch", lambda image, *rest: image)
     raw = bake(scene, settings)
     raw_gap, _ = mismatch(raw, scene)
     assert edges > 20
