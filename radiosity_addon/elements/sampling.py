@@ -20,6 +20,7 @@ import numpy as np
 
 from ..geometry import clip_polygons, connected_components, polygon_area_2d, polygon_area_3d, polygon_centroid_3d
 from ..lightmaps.atlas import barycentric, cover_texels, ragged_texels
+from ..rows import Rows
 from ..scene import Surface
 
 EDGE_TOLERANCE = 1e-3  # texels; UV edge endpoints this close are one point (float32 UVs of ~1e4 texels)
@@ -36,7 +37,7 @@ FOLDED_COS = 0.866
 
 
 @dataclass
-class ElementSet:
+class ElementSet(Rows):
     """All elements of a scene, float64 arrays, one row per element.
 
     position, normal (N, 3); area (N,); reflectance, emission (N, 3);
@@ -57,13 +58,6 @@ class ElementSet:
     texel: np.ndarray
     footprint: np.ndarray
     exact_footprint: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.area)
-
-    @staticmethod
-    def concatenate(parts: list[ElementSet]) -> ElementSet:
-        return ElementSet(**{name: np.concatenate([getattr(p, name) for p in parts]) for name in ElementSet.__dataclass_fields__})
 
 
 def place_elements(surface: Surface, surface_index: int) -> ElementSet:

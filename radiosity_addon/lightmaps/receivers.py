@@ -17,12 +17,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..preparation.materials import element_colours
+from ..rows import Rows
 from ..scene import Surface
 from .atlas import cover_texels, uv_charts
 
 
 @dataclass
-class Receivers:
+class Receivers(Rows):
     """Receiver points of the lightmap texels, float64, one row per texel.
 
     position (R, 3) the texel centre on its triangle; normal (R, 3) that triangle's normal, which
@@ -42,16 +43,6 @@ class Receivers:
     reflectance: np.ndarray
     emission: np.ndarray
     rotation: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.texel)
-
-    @staticmethod
-    def concatenate(parts: list[Receivers]) -> Receivers:
-        return Receivers(**{name: np.concatenate([getattr(p, name) for p in parts]) for name in Receivers.__dataclass_fields__})
-
-    def select(self, rows: np.ndarray | slice) -> Receivers:
-        return Receivers(**{name: getattr(self, name)[rows] for name in Receivers.__dataclass_fields__})
 
 
 def _rotations(count: int, seed: int) -> np.ndarray:

@@ -106,7 +106,7 @@ def _without_sheets_on_faces(elements: ElementSet, laid: ElementLayouts, report:
     to back) is that face already: those of its elements go. The report counts the faces left lit from both sides."""
     shared = share_coincident(elements, RAY_OFFSET * laid.diagonal)
     lies_on = (elements.surface >= laid.baked) & (shared.area < elements.area * (1.0 - 1e-9))
-    elements = ElementSet(**{name: getattr(elements, name)[~lies_on] for name in ElementSet.__dataclass_fields__})
+    elements = elements.select(~lies_on)
     back = elements.surface >= laid.baked
     faces = len(np.unique(np.stack([elements.surface[back], elements.patch[back]], axis=1), axis=0)) if back.any() else 0
     if faces:
@@ -185,7 +185,7 @@ def _drop_unreachable(scene: Scene, elements: ElementSet, setting: str) -> tuple
     if decision.enabled:
         return elements, decision
     keep = ~useless
-    return ElementSet(**{name: getattr(elements, name)[keep] for name in ElementSet.__dataclass_fields__}), decision
+    return elements.select(keep), decision
 
 
 def _lit_by_lamps_or_sky(scene: Scene, corners: np.ndarray, normals: np.ndarray) -> np.ndarray:

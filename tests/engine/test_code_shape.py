@@ -9,11 +9,11 @@ ENGINE = Path(__file__).resolve().parents[2] / "radiosity_addon"
 LONGEST = 80
 # What each package may import besides itself, as its __init__ says ("top:" a module beside bake.py).
 ALLOWED = {
-    "preparation": {"top:scene", "top:settings", "top:geometry", "top:resources", "transport"},
-    "elements": {"top:scene", "top:geometry", "preparation", "lightmaps"},
-    "transport": {"top:scene", "top:settings", "top:geometry", "top:report", "elements", "preparation"},
-    "solvers": {"top:settings", "top:geometry", "elements", "transport"},
-    "lightmaps": {"top:scene", "top:settings", "top:geometry", "top:child_process", "elements", "preparation",
+    "preparation": {"top:scene", "top:settings", "top:geometry", "top:rows", "top:resources", "transport"},
+    "elements": {"top:scene", "top:geometry", "top:rows", "preparation", "lightmaps"},
+    "transport": {"top:scene", "top:settings", "top:geometry", "top:rows", "top:report", "elements", "preparation"},
+    "solvers": {"top:settings", "top:geometry", "top:rows", "elements", "transport"},
+    "lightmaps": {"top:scene", "top:settings", "top:geometry", "top:rows", "top:child_process", "elements", "preparation",
                   "transport", "solvers"},
 }
 

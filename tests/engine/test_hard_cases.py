@@ -477,7 +477,7 @@ def test_emission_1e6_scales_linearly(record_property):
 
 
 def permuted(elements: ElementSet, order: np.ndarray) -> ElementSet:
-    return ElementSet(**{name: getattr(elements, name)[order] for name in ElementSet.__dataclass_fields__})
+    return elements.select(order)
 
 
 def test_result_does_not_depend_on_the_order_of_shots(record_property):

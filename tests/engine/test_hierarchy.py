@@ -10,7 +10,6 @@ import pytest
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
-from radiosity_addon.elements.sampling import ElementSet
 from radiosity_addon.settings import BakeCancelled, BakeSettings
 from radiosity_addon.solvers import solver
 from radiosity_addon.solvers.solver import ShotKernel, StopRule, gather, solve
@@ -175,7 +174,7 @@ def test_hierarchical_answer_does_not_depend_on_vpl_order(monkeypatch):
     kernel, reflectance, emission = cornell_kernel(monkeypatch, 0.2, visibility="off")
     v = kernel.elements
     flip = np.arange(len(v))[::-1]
-    reversed_elements = ElementSet(**{name: getattr(v, name)[flip] for name in ElementSet.__dataclass_fields__})
+    reversed_elements = v.select(flip)
     rule = StopRule(power_threshold=1e-8)
     one = solve(ShotKernel(v, None), reflectance, emission, rule, method="hierarchical")
     two = solve(ShotKernel(reversed_elements, None), reflectance[flip], emission[flip], rule, method="hierarchical")
