@@ -40,12 +40,15 @@ class Bakes:
     operator that owns a running bake: they find it here. `running`: the modal bake under way;
     `last`: the last bake asked for, finished or not (how it ended, for scripts and tests);
     `progress_listeners`: called with each engine Progress of every bake, in whichever thread
-    receives it (scripts/bake_worker.py writes the headless progress from there)."""
+    receives it (scripts/bake_worker.py writes the headless progress from there);
+    `preview_listeners`: called with each preview (the lightmaps so far, one per surface read, and
+    the phase) of a bake run in this process (background mode: scripts/bake.py --preview-dir)."""
 
     def __init__(self) -> None:
         self.running: BakeJob | None = None
         self.last: BakeJob | None = None
         self.progress_listeners: list[Callable[[engine.Progress], None]] = []
+        self.preview_listeners: list[Callable[[list, str], None]] = []
 
 
 bakes = Bakes()
@@ -86,6 +89,10 @@ class BakeJob:
         self.frame = preview.make_frame(self._surfaces, shown.lightmaps, shown.phase, shown.number, self.frame)
         self.preview_seconds += time.perf_counter() - began
 
+    def _tell_preview(self, lightmaps: list, phase: str) -> None:
+        for listener in bakes.preview_listeners:
+            listener(lightmaps, phase)
+
     @property
     def cancelled(self) -> bool:
         return self.canceller.asked
@@ -111,7 +118,8 @@ class BakeJob:
         try:
             with texel_runner(self.cluster) as runner:
                 self.result = engine.bake(self.read.scene, self.settings, progress=self._progress,
-                                          should_cancel=self.canceller, texel_runner=runner)
+                                          should_cancel=self.canceller, texel_runner=runner,
+                                          preview=self._tell_preview if bakes.preview_listeners else None)
         except BaseException as error:  # noqa: BLE001 - reported by _finish
             self.error = error
 

@@ -105,7 +105,7 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     tracker.begin("Writing textures")
     elements = transport.elements
     lightmaps = finished(light.painter, result, len(elements), settings.dilation)
-    report.previews = previews.count
+    report.previews, report.preview_seconds = previews.count, previews.seconds
     tracker.tell(1.0, "done")
     clock.done("textures")
 

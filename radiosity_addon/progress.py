@@ -122,6 +122,7 @@ class Previewer:
         self.last = -float("inf")
         self.spent = 0.0
         self.count = 0
+        self.seconds: list[float] = []  # when each preview was ready, in seconds from the bake's start
 
     def due(self) -> bool:
         if self.preview is None:
@@ -134,7 +135,9 @@ class Previewer:
         if self.preview is None or not (force or self.due()):
             return
         began = time.perf_counter()
-        self.preview(make(), phase)
+        lightmaps = make()
+        self.seconds.append(round(time.perf_counter() - self.started, 3))
+        self.preview(lightmaps, phase)
         self.last = time.perf_counter()
         self.spent += self.last - began
         self.count += 1

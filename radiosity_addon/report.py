@@ -45,6 +45,7 @@ class BakeReport:
     converged: bool = False
     stopped_by_time_limit: bool = False  # the time limit ended the bake: the light is what it had then
     previews: int = 0  # previews sent while baking
+    preview_seconds: list[float] = field(default_factory=list)  # when each was ready, seconds from the bake's start
     emitted_power: float = 0.0
     direct_power: float = 0.0  # power lamps and sky deliver (reflected share), before bounces
     seconds: dict[str, float] = field(default_factory=dict)

@@ -138,6 +138,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "processes of this computer with local:N (needs Dask: pip install -r requirements-cluster.txt); "
                              "'' for this computer (default: the file's Cluster setting)")
     parser.add_argument("--report", help="write the bake report as JSON here")
+    parser.add_argument("--preview-dir", metavar="DIR",
+                        help="write each preview of the bake (the lightmaps so far, one float EXR per object) into "
+                             "DIR/NNNN/ as it is ready, and list them in DIR/previews.json; DIR must be new or "
+                             "empty, and a failed or cancelled bake removes what it wrote there")
     parser.add_argument("--output", help="save the baked .blend here (the input itself: its old bytes become .blend1)")
     parser.add_argument("--render", help="render the baked result with Cycles to this PNG")
     parser.add_argument("--samples", type=_integer, default=16, help="Cycles samples for --render, >= 1 (default 16)")
@@ -384,6 +388,7 @@ def supervise(argv: list[str]) -> int:
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     job_dir = tempfile.mkdtemp(prefix="radiosity_bake_")
     outputs = OutputSet()
+    previews = PreviewDir(None)
     committed = False
     try:
         args = parse_args(argv)
@@ -391,8 +396,10 @@ def supervise(argv: list[str]) -> int:
         requested = [(option, getattr(args, option[2:])) for option in ("--output", "--render", "--report")]
         outputs = OutputSet.plan([(o, p) for o, p in requested if p], input_path)
         outputs.reserve()
+        previews = PreviewDir(args.preview_dir)
         _check_cancel()
-        _write_json(os.path.join(job_dir, JOB), {"argv": argv, "input": input_path, "outputs": outputs.to_dict()})
+        _write_json(os.path.join(job_dir, JOB), {"argv": argv, "input": input_path, "outputs": outputs.to_dict(),
+                                                 "preview_dir": previews.folder})
         status = _run_worker(job_dir, args.verbose, args.quiet)
         _adopt_worker_outputs(outputs, job_dir)
         if "error" in status:
@@ -418,9 +425,44 @@ def supervise(argv: list[str]) -> int:
         if not committed:
             _adopt_worker_outputs(outputs, job_dir)
             outputs.discard()
+            previews.discard()
         shutil.rmtree(job_dir, ignore_errors=True)
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+
+
+class PreviewDir:
+    """--preview-dir's folder, absolute: made now if new; refused (one line) if it holds anything or
+    cannot be made, so a bake never writes among the user's files. `discard` removes what a failed or
+    cancelled bake wrote there, and the folder too if the bake made it."""
+
+    def __init__(self, path: str | None) -> None:
+        self.folder, self.made = None, False
+        if not path:
+            return
+        folder = os.path.abspath(path)
+        if os.path.exists(folder) and not os.path.isdir(folder):
+            raise Refused(f"--preview-dir {path}: not a folder")
+        if os.path.isdir(folder) and os.listdir(folder):
+            raise Refused(f"--preview-dir {path}: the folder is not empty (previews go into a new or empty folder)")
+        self.made = not os.path.isdir(folder)
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as error:
+            raise Refused(f"--preview-dir {path}: cannot make the folder ({error.strerror})") from None
+        self.folder = folder
+
+    def discard(self) -> None:
+        if self.folder is None or not os.path.isdir(self.folder):
+            return
+        for name in os.listdir(self.folder):
+            target = os.path.join(self.folder, name)
+            if os.path.isdir(target):
+                shutil.rmtree(target, ignore_errors=True)
+            else:
+                os.unlink(target)
+        if self.made:
+            os.rmdir(self.folder)
 
 
 def _adopt_worker_outputs(outputs: OutputSet, job_dir: str) -> None:

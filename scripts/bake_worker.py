@@ -139,6 +139,40 @@ class ProgressWriter:
                                 "line": f"{progress.phase} {100 * progress.fraction:.0f}%{left}"})
 
 
+class PreviewWriter:
+    """Writes each preview of the bake (--preview-dir) as DIR/NNNN/OBJECT.exr, one float image per
+    lightmap, the folder renamed into place once whole; DIR/previews.json lists them (number, phase,
+    seconds since the bake began, its scene read included, folder, files) and is replaced whole each time."""
+
+    def __init__(self, folder: str) -> None:
+        self.folder, self.started, self.listed = folder, time.perf_counter(), []
+
+    def __call__(self, lightmaps: list, phase: str) -> None:
+        import bpy
+
+        number = len(self.listed) + 1
+        name = f"{number:04d}"
+        part = os.path.join(self.folder, f".{name}.part")
+        os.makedirs(part)
+        files = []
+        for lightmap in (m for m in lightmaps if m is not None):
+            file = "".join(c if c.isalnum() or c in "-_." else "_" for c in lightmap.name) + ".exr"
+            image = bpy.data.images.new(f"radiosity preview {name}", lightmap.width, lightmap.height, alpha=True,
+                                        float_buffer=True)
+            try:
+                image.pixels.foreach_set(lightmap.pixels.astype("float32").ravel())
+                image.filepath_raw = os.path.join(part, file)
+                image.file_format = "OPEN_EXR"
+                image.save()
+            finally:
+                bpy.data.images.remove(image)
+            files.append(file)
+        os.rename(part, os.path.join(self.folder, name))
+        self.listed.append({"number": number, "phase": phase, "seconds": round(time.perf_counter() - self.started, 3),
+                            "folder": name, "files": files})
+        _write_json(os.path.join(self.folder, "previews.json"), {"previews": self.listed})
+
+
 def estimate(extension, scene, view_layer) -> str:
     """The sidebar's estimate of the bake as set: its points and time on this machine."""
     estimates = extension.radiosity_addon.estimates
@@ -187,9 +221,12 @@ def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
         notes.append("Save EXR is on, but without --output no .blend is saved, so no EXR was written")
 
     props.save_exr = False  # the operator would write it beside the input; it goes beside the output
-    listeners = extension.operators.bake.bakes.progress_listeners
+    bakes = extension.operators.bake.bakes
     writer = ProgressWriter(os.path.join(job_dir, PROGRESS), extension.radiosity_addon.estimates.duration)
-    listeners.append(writer)
+    bakes.progress_listeners.append(writer)
+    previews = PreviewWriter(job["preview_dir"]) if job.get("preview_dir") else None
+    if previews is not None:
+        bakes.preview_listeners.append(previews)
     try:
         step("baking")
         outcome = bpy.ops.radiosity.bake()
@@ -197,7 +234,9 @@ def bake(args: argparse.Namespace, job: dict, job_dir: str) -> dict:
         raise RuntimeError(one_line(error)) from None
     finally:
         props.save_exr = save_exr
-        listeners.remove(writer)
+        bakes.progress_listeners.remove(writer)
+        if previews is not None:
+            bakes.preview_listeners.remove(previews)
     if "FINISHED" not in outcome:
         raise RuntimeError("the bake did not finish")
     report = extension.operators.bake.last_report(scene)
