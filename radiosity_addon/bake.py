@@ -20,7 +20,7 @@ from .scene import Scene
 from .settings import BakeSettings
 from .stages.elements import lay_out_elements, sample_elements
 from .stages.inputs import read_input
-from .stages.lighting import light_directly, plan, solve_bounces
+from .stages.lighting import light_elements, light_texels, plan, solve_bounces
 from .stages.texels import as_rgb, finished, lay_out_texels
 from .stages.transport import decide_transport
 
@@ -89,13 +89,15 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     tracker.tell(0.35, "effects")
 
     transport = decide_transport(laid, sampled, settings, report, should_cancel)
+    clock.done("effects")
+
+    element_light = light_elements(laid, transport, settings, previews)
     texels = lay_out_texels(laid, transport.elements, settings, atlases, tracker, report)
     atlases.close()
-    clock.done("effects")
-    plan(tracker, laid.scene, len(transport.elements), texels)
-
+    plan(tracker, laid.scene, len(transport.elements), texels, element_light.emitters)
     tracker.begin("Direct light")
-    light = light_directly(laid, sampled, transport, texels, given.tracer, settings, tracker, previews, report, texel_runner)
+    light = light_texels(laid, sampled, transport, texels, element_light, given.tracer, settings, tracker, previews,
+                         report, texel_runner)
     clock.done("direct")
 
     tracker.begin("Bounces")

@@ -2,14 +2,25 @@
 element), then the bounces the solve adds, each previewed as it comes."""
 from __future__ import annotations
 
+import os
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..lightmaps.texel_light import TEXELS_PER_JOB, TexelJob, TexelRunner, direct_light, local_texel_runner, merged
+from ..lightmaps.texel_light import (
+    TEXELS_PER_JOB,
+    TexelJob,
+    TexelLight,
+    TexelRunner,
+    direct_light,
+    local_texel_runner,
+    merged,
+)
 from ..preparation.materials import LUMINANCE, REFLECTANCE_CAP
 from ..progress import (
+    PREVIEW_INTERVAL,
     SECONDS_PER_ENTRY,
     SECONDS_PER_LINK,
     SECONDS_PER_PAIR,
@@ -31,6 +42,16 @@ from .transport import Transport
 
 
 @dataclass
+class ElementLight:
+    """The elements' direct irradiance (N, 3) from lamps, sky and (two-level) the emitting faces
+    (`emitters`), and the painter of lightmaps at the elements' own resolution."""
+
+    irradiance: np.ndarray
+    emitters: EmitterSet | None
+    painter: Painter
+
+
+@dataclass
 class Direct:
     """The elements' direct irradiance (N, 3), and the painter of lightmaps holding the texels' own."""
 
@@ -38,12 +59,12 @@ class Direct:
     painter: Painter
 
 
-def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels) -> None:
+def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, emitters: EmitterSet | None) -> None:
     """The time each phase should take, from the cost model's unit costs (progress.py)."""
     count = element_count
     texel_count = len(texels.receivers) if texels.receivers is not None else 0
     rays = SOFT_SAMPLES * sum(lamp.power > 0 for lamp in scene.lamps) + (SKY_SAMPLES if scene.sky.max() > 0 else 0)
-    rays += 64 if texels.emitters is not None and len(texels.emitters) else 0
+    rays += 64 if emitters is not None and len(emitters) else 0
     dense = count <= DENSE_UP_TO
     tracker.plan(direct=rays * (texel_count or count) * SECONDS_PER_RAY,
                  assembly=0.5 * count * count * SECONDS_PER_PAIR if dense else 1000 * count * SECONDS_PER_LINK,
@@ -51,65 +72,97 @@ def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels) -> 
                  write=(texel_count or count) * SECONDS_PER_TEXEL)
 
 
-def light_directly(laid: ElementLayouts, sampled: Elements, transport: Transport, texels: Texels, tracer: Visibility,
-                   settings: BakeSettings, tracker: Tracker, previews: Previewer, report: BakeReport,
-                   texel_runner: TexelRunner | None) -> Direct:
-    """Direct light at the texels (two-level: each texel's own, by chunks on `texel_runner`) and over
-    the elements; the first preview shows it."""
-    if texel_runner is not None and not laid.two_level:
-        report.notes.append("the texel runner (a cluster) had nothing to do: every texel is a solve element in this bake")
-    light = (_texel_direct if laid.two_level else _element_direct)(laid, sampled, transport, texels, tracer, settings,
-                                                                   tracker, previews, texel_runner)
-    report.gathering_texels = int(len(np.unique(light.painter.gathering.rows))) if laid.two_level else 0
+def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSettings, previews: Previewer) -> ElementLight:
+    """Direct light over the elements, before any texel is laid out, and the first preview: the
+    elements' light at their own resolution (the lightmap at the spacing), in the first seconds."""
+    scene, elements, visibility, full = laid.scene, transport.elements, transport.visibility, transport.full
+    open_share = transport.kernel.open_share[:, None]
+    element_points = ReceivingPoints.at(elements.position, elements.normal)
+    if laid.two_level:
+        # The elements take their direct light from every source as the texels will (their mean over the
+        # element: its footprint's Gauss points); the solve then carries only reflected light, B - E.
+        emitters = emitter_set(scene, settings.spacing)
+        points, weights = transport.kernel.area_points()
+        flat = ReceivingPoints.at(points.reshape(-1, 3), np.repeat(elements.normal, points.shape[1], axis=0))
+        direct = np.einsum("np,npc->nc", weights, direct_light(scene.lamps, scene.sky, emitters, flat, visibility, full)
+                           .reshape(len(elements), points.shape[1], 3))
+    else:
+        emitters = None
+        direct = direct_light(scene.lamps, scene.sky, EmitterSet.empty(), element_points, visibility, full)
+    painter = Painter(scene, laid.layouts, settings.store, elements, direct, open_share=open_share)
+
+    def first_preview() -> list:
+        shown = direct
+        if not laid.two_level:
+            # Emitting surfaces light the elements in the solve's first sweep, after the factors are built;
+            # the preview computes their light ahead (the bake itself does not use it).
+            own = Scene(scene.surfaces[:laid.baked], scene.lamps, scene.sky)  # back sheets' emission is two-sidedness
+            shown = direct + emitter_irradiance(emitter_set(own, settings.spacing), element_points, visibility)
+        value = shown if settings.store == "irradiance" else elements.emission + elements.reflectance * shown
+        return replace(painter, store="radiosity").paint(value, None)
+
+    previews.show(first_preview, "Direct light", force=True)
+    return ElementLight(direct, emitters, painter)
+
+
+def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, texels: Texels, light: ElementLight,
+                 tracer: Visibility, settings: BakeSettings, tracker: Tracker, previews: Previewer, report: BakeReport,
+                 texel_runner: TexelRunner | None) -> Direct:
+    """Direct light at every texel (two-level: by chunks on `texel_runner`, a preview about once a
+    second of the texels lit so far); every texel an element, the elements' light is theirs."""
+    if not laid.two_level:
+        if texel_runner is not None:
+            report.notes.append("the texel runner (a cluster) had nothing to do: every texel is a solve element in this bake")
+        tracker.tell(1.0, "direct light")
+        direct = Direct(light.irradiance, light.painter)
+    else:
+        scene, tris, visibility, full = laid.scene, sampled.triangles, transport.visibility, transport.full
+        job = TexelJob(scene.lamps, scene.sky, light.emitters, transport.elements, settings.spacing,
+                       tris[transport.blockers] if visibility is not None else None,
+                       tris[transport.shadowing] if full is not None else None, tris, laid.diagonal,
+                       built=(visibility, full, tracer))
+        painter = Painter(scene, texels.layouts, settings.store, transport.elements, np.zeros((0, 3)), texels.receivers,
+                          albedo=np.minimum(texels.receivers.reflectance, REFLECTANCE_CAP))
+        texel = _lit_by_chunks(job, texels.receivers, texel_runner or local_texel_runner, tracker, previews, painter)
+        painter = replace(painter, direct=texel.direct, stencil=texel.stencil, gathering=texel.gathering)
+        report.gathering_texels = int(len(np.unique(texel.gathering.rows)))
+        direct = Direct(light.irradiance, painter)
     report.rays_cast += transport.full.rays_cast if transport.full is not None else 0
     elements = transport.elements
-    report.direct_power = float(elements.area @ (elements.reflectance * light.irradiance).sum(axis=1))
-    return light
+    report.direct_power = float(elements.area @ (elements.reflectance * direct.irradiance).sum(axis=1))
+    return direct
 
 
-def _texel_direct(laid, sampled, transport, texels, tracer, settings, tracker, previews, texel_runner) -> Direct:
-    """Two-level: the texels light themselves; the elements take their direct light from every source
-    as the texels do (their mean over the element: its footprint's Gauss points); the solve then
-    carries only reflected light, B - E."""
-    scene, elements, receivers, tris = laid.scene, transport.elements, texels.receivers, sampled.triangles
-    visibility, full = transport.visibility, transport.full
-    job = TexelJob(scene.lamps, scene.sky, texels.emitters, elements, settings.spacing,
-                   tris[transport.blockers] if visibility is not None else None,
-                   tris[transport.shadowing] if full is not None else None, tris, laid.diagonal, built=(visibility, full, tracer))
+def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Tracker, previews: Previewer,
+                   painter: Painter) -> TexelLight:
+    """The texels' light, chunk by chunk. With no one watching, every chunk goes to the runner at once;
+    otherwise in batches of about PREVIEW_INTERVAL of work, each followed by a preview of the texels
+    lit so far (a chunk's light does not depend on the others', so the result is the same)."""
     count = len(receivers)
     starts = list(range(0, count, TEXELS_PER_JOB))
     chunks = [receivers.select(slice(start, start + TEXELS_PER_JOB)) for start in starts]
-    runner = texel_runner or local_texel_runner
-    texel = merged(runner(job, chunks, lambda done: tracker.tell(0.9 * done, "direct light"), tracker.should_cancel), starts, count)
-    points, weights = transport.kernel.area_points()
-    flat = ReceivingPoints.at(points.reshape(-1, 3), np.repeat(elements.normal, points.shape[1], axis=0))
-    direct = np.einsum("np,npc->nc", weights, direct_light(scene.lamps, scene.sky, texels.emitters, flat, visibility, full)
-                       .reshape(len(elements), points.shape[1], 3))
-    painter = Painter(scene, texels.layouts, settings.store, elements, texel.direct, receivers, texel.stencil, texel.gathering,
-                      albedo=np.minimum(receivers.reflectance, REFLECTANCE_CAP))
-    previews.show(lambda: painter.paint(None, None), "Direct light", force=True)
-    return Direct(direct, painter)
+    if previews.preview is None:
+        return merged(runner(job, chunks, lambda done: tracker.tell(0.9 * done, "direct light"), tracker.should_cancel),
+                      starts, count)
+    parts: list[TexelLight] = []
+    batch = os.cpu_count() or 1
+    while len(parts) < len(chunks):
+        taken = chunks[len(parts):len(parts) + batch]
+        began = time.perf_counter()
+        parts += runner(job, taken, _share_of(tracker, len(parts) / len(chunks), len(taken) / len(chunks)),
+                        tracker.should_cancel)
+        took = time.perf_counter() - began
+        batch = max(1, int(len(taken) * 0.8 * PREVIEW_INTERVAL / max(took, 1e-3)))
+        if len(parts) < len(chunks):
+            lit = starts[len(parts)]
+            so_far = merged(parts, starts[:len(parts)], lit)
+            previews.show(lambda so_far=so_far, lit=lit: painter.paint_lit(so_far.direct, lit), "Direct light")
+    return merged(parts, starts, count)
 
 
-def _element_direct(laid, sampled, transport, texels, tracer, settings, tracker, previews, texel_runner) -> Direct:
-    """Every texel an element: lamps and the sky at the elements (emitting surfaces shoot in the solve)."""
-    scene, elements, visibility = laid.scene, transport.elements, transport.visibility
-    element_points = ReceivingPoints.at(elements.position, elements.normal)
-    direct = direct_light(scene.lamps, scene.sky, EmitterSet.empty(), element_points, visibility, transport.full)
-    tracker.tell(1.0, "direct light")
-    open_share = transport.kernel.open_share[:, None]
-    painter = Painter(scene, texels.layouts, settings.store, elements, direct, open_share=open_share)
-
-    def direct_preview() -> list:
-        # Emitting surfaces light the elements only in the solve's first sweep, after the factors
-        # are built; the preview computes their light ahead (the bake itself does not use it).
-        own_surfaces = Scene(scene.surfaces[:laid.baked], scene.lamps, scene.sky)  # back sheets' emission is two-sidedness
-        incoming = direct + emitter_irradiance(emitter_set(own_surfaces, settings.spacing), element_points, visibility)
-        value = incoming if settings.store == "irradiance" else elements.emission + elements.reflectance * incoming
-        return replace(painter, store="radiosity").paint(value, None)
-
-    previews.show(direct_preview, "Direct light", force=True)
-    return Direct(direct, painter)
+def _share_of(tracker: Tracker, base: float, share: float) -> Callable[[float], None]:
+    """The progress of a batch of texels that starts `base` of the way through and is `share` of them."""
+    return lambda done: tracker.tell(0.9 * (base + done * share), "direct light")
 
 
 def solve_bounces(laid: ElementLayouts, transport: Transport, light: Direct, settings: BakeSettings, tracker: Tracker,

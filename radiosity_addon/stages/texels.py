@@ -17,8 +17,6 @@ from ..progress import Tracker
 from ..report import BakeReport
 from ..scene import Scene, Surface
 from ..settings import BakeSettings
-from ..transport.direct import EmitterSet
-from ..transport.emitters import emitter_set
 from .elements import ElementLayouts
 
 # A surface whose lightmap holds more texels than this many times its area over the texel size
@@ -31,12 +29,10 @@ PADDING_NOTE_TEXELS = 1000
 @dataclass
 class Texels:
     """Each surface's lightmap layout (UVs and size, None for a lighting-only surface); in a
-    two-level bake its texels as receivers and the emitting faces that light them, else None
-    (the elements are the texels)."""
+    two-level bake its texels as receivers, else None (the elements are the texels)."""
 
     layouts: list
     receivers: Receivers | None
-    emitters: EmitterSet | None
 
 
 def lay_out_texels(laid: ElementLayouts, elements: ElementSet, settings: BakeSettings, atlases: AtlasWorker,
@@ -51,8 +47,7 @@ def lay_out_texels(laid: ElementLayouts, elements: ElementSet, settings: BakeSet
                                                     receivers.surface if receivers is not None else elements.surface)
     report.notes += padding_notes
     report.texel_count = sum(account["texels"] for account in report.atlases)
-    emitters = emitter_set(scene, settings.spacing) if two_level else None
-    return Texels(layouts, receivers, emitters)
+    return Texels(layouts, receivers)
 
 
 def _texel_layouts(scene: Scene, settings: BakeSettings, element_layouts: list, tracker: Tracker, atlases: AtlasWorker):
@@ -135,6 +130,12 @@ class Painter:
         value = incoming if self.store == "irradiance" else self.receivers.emission + self.albedo * incoming
         return lightmaps(self.scene, self.layouts, self.receivers.surface, self.receivers.texel, value, dilation,
                          self.receivers.patch if final else None)
+
+    def paint_lit(self, direct: np.ndarray, lit: int) -> list[Lightmap | None]:
+        """Two-level, while the texels take their direct light: the first `lit` texels, lit by
+        `direct` (lit, 3); the others stay empty."""
+        value = direct if self.store == "irradiance" else self.receivers.emission[:lit] + self.albedo[:lit] * direct
+        return lightmaps(self.scene, self.layouts, self.receivers.surface[:lit], self.receivers.texel[:lit], value, 0)
 
 
 def lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.ndarray, value: np.ndarray,
