@@ -127,7 +127,7 @@ def ray_phase(spacing: float, keep: int, runs: int, method: str = "accelerated")
     import radiosity_addon.bake as bake_module
     from radiosity_addon.scenes import cornell_box
     from radiosity_addon.settings import BakeSettings
-    from radiosity_addon.solvers.solver import ShotKernel
+    from radiosity_addon.solvers.kernel import ShotKernel
     from radiosity_addon.transport.visibility import Visibility
 
     class Recording(Visibility):

@@ -39,7 +39,9 @@ from .progress import (
 from .report import BakeReport, EffectDecision
 from .scene import Scene, Surface
 from .settings import BakeSettings
-from .solvers.solver import DENSE_UP_TO, FACTOR_MATRIX_BYTES, ShotKernel, StopRule, solve
+from .solvers.kernel import FACTOR_MATRIX_BYTES, ShotKernel
+from .solvers.solver import DENSE_UP_TO, solve
+from .solvers.stop import StopRule
 from .transport.direct import (
     SKY_SAMPLES,
     SOFT_SAMPLES,

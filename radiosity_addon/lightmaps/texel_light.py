@@ -22,7 +22,7 @@ import numpy as np
 from ..elements.sampling import ElementSet
 from ..geometry import tangent_frame
 from ..scene import Lamp
-from ..solvers.solver import run_blocks
+from ..solvers.blocks import run_blocks
 from ..transport.direct import EmitterSet, ReceivingPoints, emitter_irradiance, lamp_irradiance, sky_irradiance
 from ..transport.visibility import Visibility
 from .receivers import Receivers

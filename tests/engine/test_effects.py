@@ -9,7 +9,7 @@ from radiosity_addon import scenes
 from radiosity_addon.bake import bake
 from radiosity_addon.scene import Lamp, Scene
 from radiosity_addon.settings import BakeSettings
-from radiosity_addon.solvers.solver import HALF_DISPLAY_STEP
+from radiosity_addon.solvers.stop import HALF_DISPLAY_STEP
 
 
 def decision(result, name: str):

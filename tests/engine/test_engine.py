@@ -113,7 +113,7 @@ def test_power_balance_in_a_closed_scene():
 
 def test_no_shot_delivers_more_than_rho_max_times_what_it_sent():
     from radiosity_addon.elements.sampling import ElementSet, place_elements
-    from radiosity_addon.solvers.solver import ShotKernel
+    from radiosity_addon.solvers.kernel import ShotKernel
 
     spacing = 1 / 8
     scene = closed_coloured_box(spacing)

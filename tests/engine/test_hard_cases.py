@@ -19,7 +19,9 @@ from radiosity_addon.bake import bake
 from radiosity_addon.elements.sampling import ElementSet, place_elements
 from radiosity_addon.scene import Scene, Surface, triangulate_polygons
 from radiosity_addon.settings import BakeInputError, BakeSettings
-from radiosity_addon.solvers.solver import ShotKernel, StopRule, solve
+from radiosity_addon.solvers.kernel import ShotKernel
+from radiosity_addon.solvers.solver import solve
+from radiosity_addon.solvers.stop import StopRule
 from radiosity_addon.transport.form_factors import point_polygon
 from radiosity_addon.transport.visibility import Visibility
 

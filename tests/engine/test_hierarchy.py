@@ -14,7 +14,10 @@ from radiosity_addon.bake import bake
 from radiosity_addon.elements.sampling import ElementSet
 from radiosity_addon.settings import BakeCancelled, BakeSettings
 from radiosity_addon.solvers import solver
-from radiosity_addon.solvers.solver import ShotKernel, StopRule, gather, solve
+from radiosity_addon.solvers.assembly import factor_matrix, gather, hierarchy_factors
+from radiosity_addon.solvers.kernel import ShotKernel
+from radiosity_addon.solvers.solver import solve
+from radiosity_addon.solvers.stop import StopRule
 from radiosity_addon.transport import hierarchy
 
 RESULTS = Path(__file__).resolve().parents[2] / "bench" / "results"
@@ -88,9 +91,9 @@ def test_with_no_cluster_linked_the_links_are_the_dense_matrix(monkeypatch):
     kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
     monkeypatch.setattr(hierarchy, "CLUSTER_RADII", np.inf)
     monkeypatch.setattr(hierarchy, "SOURCE_CLUSTER_RADII", np.inf)
-    links = kernel.hierarchy_factors(source=emission.max(axis=1) > 0)
+    links = hierarchy_factors(kernel, source=emission.max(axis=1) > 0)
     assert len(links.factor) == 0 and len(links.pair_factor) > 0
-    matrix = kernel.factor_matrix()
+    matrix = factor_matrix(kernel)
     x = np.random.default_rng(2).random((len(kernel.elements), 3))
     np.testing.assert_allclose(links.product(x), gather(matrix, x), rtol=2e-6)
 
@@ -107,12 +110,12 @@ def test_linked_clusters_converge_at_second_order(monkeypatch):
     kernel, _, emission = cornell_kernel(monkeypatch, 0.1, visibility="off")
     v = kernel.elements
     x = emission[:, :1] + (1.0 + v.position[:, :1] + 0.5 * v.position[:, 2:3])
-    exact = gather(kernel.factor_matrix(), x)[:, 0]
+    exact = gather(factor_matrix(kernel), x)[:, 0]
     errors = []
     for radii in (6.0, 12.0, 24.0):
         monkeypatch.setattr(hierarchy, "CLUSTER_RADII", radii)
         monkeypatch.setattr(hierarchy, "SOURCE_CLUSTER_RADII", max(radii, 32.0))
-        links = kernel.hierarchy_factors(source=emission.max(axis=1) > 0)
+        links = hierarchy_factors(kernel, source=emission.max(axis=1) > 0)
         assert len(links.factor) > 0
         errors.append(np.sqrt(np.mean((links.product(x)[:, 0] - exact) ** 2)) / exact.mean())
     assert errors[0] - errors[1] >= 3.0 * (errors[1] - errors[2]) > 0.0, errors
@@ -124,7 +127,7 @@ def test_the_link_factors_keep_the_power_bound(monkeypatch):
     materialised column by column on a small Cornell box (with clusters linked) and checked entry by
     entry; `delivered` must equal its area-weighted column sums."""
     kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
-    links = kernel.hierarchy_factors(source=emission.max(axis=1) > 0)
+    links = hierarchy_factors(kernel, source=emission.max(axis=1) > 0)
     assert len(links.factor) > 0
     n = len(kernel.elements)
     full = np.concatenate([links.product(np.eye(n)[:, s : s + 128]) for s in range(0, n, 128)], axis=1)
@@ -187,8 +190,8 @@ def test_cancel_stops_the_link_assembly_and_the_gathers(monkeypatch):
     80k VPLs), surfaces as BakeCancelled."""
     kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
     with pytest.raises(BakeCancelled):
-        kernel.hierarchy_factors(should_cancel=lambda: True, source=emission.max(axis=1) > 0)
-    links = kernel.hierarchy_factors(source=emission.max(axis=1) > 0)
+        hierarchy_factors(kernel, should_cancel=lambda: True, source=emission.max(axis=1) > 0)
+    links = hierarchy_factors(kernel, source=emission.max(axis=1) > 0)
     links.should_cancel = lambda: True
     with pytest.raises(BakeCancelled):
         links.product(emission)

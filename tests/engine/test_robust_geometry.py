@@ -22,7 +22,10 @@ from radiosity_addon.preparation.checks import surface_area
 from radiosity_addon.preparation.prepare import prepare
 from radiosity_addon.scene import Scene, Surface
 from radiosity_addon.settings import BakeSettings
-from radiosity_addon.solvers.solver import ShotKernel, StopRule, solve
+from radiosity_addon.solvers.assembly import factor_matrix
+from radiosity_addon.solvers.kernel import ShotKernel
+from radiosity_addon.solvers.solver import solve
+from radiosity_addon.solvers.stop import StopRule
 from radiosity_addon.transport.form_factors import point_polygon
 from radiosity_addon.transport.visibility import Visibility
 
@@ -345,7 +348,7 @@ def test_back_to_back_faces_exchange_nothing(occlusion):
     tris, patch, first = scene.triangles()
     visibility = Visibility(tris, None, patch) if occlusion else None
     kernel = ShotKernel(elements, visibility, patch_ids=first[elements.surface] + elements.patch)
-    matrix = kernel.factor_matrix()
+    matrix = factor_matrix(kernel)
     v = kernel.elements
     wall = np.flatnonzero(v.surface == 6)
     lit, dark = wall[v.normal[wall, 0] < 0], wall[v.normal[wall, 0] > 0]
