@@ -41,7 +41,7 @@ from .scene import Scene, Surface
 from .settings import BakeSettings
 from .solvers.kernel import FACTOR_MATRIX_BYTES, ShotKernel
 from .solvers.solver import DENSE_UP_TO, solve
-from .solvers.stop import StopRule
+from .solvers.stop import StopReason, StopRule
 from .transport.direct import (
     SKY_SAMPLES,
     SOFT_SAMPLES,
@@ -512,10 +512,10 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
         assembly_progress=lambda done: tracker.tell(tracker.assembly_share * done, f"form factors {100 * done:.0f}%"),
         on_iterate=on_iterate,
     )
-    if not two_level and "before the first bounce" in result.stop_reason:
+    if not two_level and result.stop is StopReason.TIME_LIMIT_BEFORE_FIRST_BOUNCE:
         # Out of time before any bounce: the emitters still shoot once, so texels get their direct light.
         first = solve(kernel, reflectance, emission, StopRule(), interreflection=False, should_cancel=should_cancel, direct=reflected_direct)
-        result = replace(first, stop_reason=result.stop_reason, converged=False, residual=result.residual)
+        result = replace(first, stop=result.stop, stop_reason=result.stop_reason, converged=False, residual=result.residual)
     report.shots = result.shots
     report.gathers = result.sweeps
     report.solve_method = result.method
@@ -526,7 +526,7 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     report.unshot_fraction = result.unshot_fraction
     report.stop_reason = result.stop_reason
     report.converged = result.converged
-    report.stopped_by_time_limit = "time limit" in result.stop_reason
+    report.stopped_by_time_limit = result.stop in (StopReason.TIME_LIMIT, StopReason.TIME_LIMIT_BEFORE_FIRST_BOUNCE)
     report.emitted_power = float(elements.area @ elements.emission.sum(axis=1))
     radiosity = _as_rgb(result.radiosity) + (elements.emission if two_level else 0.0)
     phase_done("solve")
