@@ -28,12 +28,12 @@ ENGINE_CHANGES = [
     ("Near field and contact", "the point-disc kernel gave -98% for a floor point 1% of a wall's width from it and "
      "corner row sums of 0.96; near pairs now get Lambert's exact factor of the larger footprint integrated over "
      "the smaller by 4 x 4 Gauss points, mid-range pairs the point-to-point kernel over both footprints by 2 x 2 "
-     "points each (form_factors, solver.ShotKernel). A floor texel half under a block held its lit half's light "
+     "points each (form_factors, kernel.ShotKernel). A floor texel half under a block held its lit half's light "
      "(+44% to +90% in a furnace, where the mean over the texel is half): footprints now keep only their part "
-     "outside closed objects (Visibility.enclosed, ShotKernel._leave_out_enclosed_parts)."),
+     "outside closed objects (Visibility.enclosed, footprints.Footprints._leave_out_enclosed_parts)."),
     ("High reflectance", "plain shooting needs ~3.3 N / (1 - rho) shots (1.3 M at rho = 0.999); the solver now "
      "assembles the factor matrix once and solves it by GMRES, with a residual that never grows in the reported "
-     "power norm, in a few dozen matrix products at any rho (solver._accelerate)."),
+     "power norm, in a few dozen matrix products at any rho (gathering.Gathering)."),
     ("Degenerate geometry", "coincident layers (duplicate faces, an emitter laid on its ceiling) each reshot the whole "
      "irradiance (+15% in a furnace): they now share their shooting area (sampling.share_coincident); texels straddling "
      "a patch edge inside a chart stood for their own patch's part only, leaving strips the near field saw (-4.8% by a "
