@@ -46,7 +46,7 @@ def tree_of(kernel: ShotKernel, emission: np.ndarray) -> hierarchy.ElementTree:
                                     emission.max(axis=1) > 0)
 
 
-def test_every_cluster_bound_holds_for_every_member(monkeypatch):
+def test_every_node_bound_holds_for_every_member(monkeypatch):
     """What the walk relies on, checked member by member on the Cornell box: ranges nest, each
     VPL has its leaf, the centroid is area-weighted, no member lies beyond the radius or outside the
     slab or the normal cone, emitters are never grouped with other VPLs, and the level-wise sums
@@ -84,13 +84,13 @@ def test_every_cluster_bound_holds_for_every_member(monkeypatch):
     np.testing.assert_allclose(down, expected_down, rtol=1e-12)
 
 
-def test_with_no_cluster_linked_the_links_are_the_dense_matrix(monkeypatch):
+def test_with_no_node_linked_the_links_are_the_dense_matrix(monkeypatch):
     """With clusters never linked as a whole, the walk must hand every pair to single evaluation
     exactly once per direction: the operator then equals the dense matrix (both store float32
     factors computed in float64, so to float32 rounding), its per-VPL scaling included."""
     kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
-    monkeypatch.setattr(hierarchy, "CLUSTER_RADII", np.inf)
-    monkeypatch.setattr(hierarchy, "SOURCE_CLUSTER_RADII", np.inf)
+    monkeypatch.setattr(hierarchy, "NODE_RADII", np.inf)
+    monkeypatch.setattr(hierarchy, "SOURCE_NODE_RADII", np.inf)
     links = hierarchy_factors(kernel, source=emission.max(axis=1) > 0)
     assert len(links.factor) == 0 and len(links.pair_factor) > 0
     matrix = factor_matrix(kernel)
@@ -98,7 +98,7 @@ def test_with_no_cluster_linked_the_links_are_the_dense_matrix(monkeypatch):
     np.testing.assert_allclose(links.product(x), gather(matrix, x), rtol=2e-6)
 
 
-def test_linked_clusters_converge_at_second_order(monkeypatch):
+def test_linked_nodes_converge_at_second_order(monkeypatch):
     """Each link's transfer is exact to first order and its factor second-order accurate, so the
     error of F x against the dense matrix (no occlusion: only the cluster approximation differs)
     is a (1 / NODE_RADII)^2 + b. The part that shrinks must shrink 4x per doubling of the radii
@@ -113,8 +113,8 @@ def test_linked_clusters_converge_at_second_order(monkeypatch):
     exact = gather(factor_matrix(kernel), x)[:, 0]
     errors = []
     for radii in (6.0, 12.0, 24.0):
-        monkeypatch.setattr(hierarchy, "CLUSTER_RADII", radii)
-        monkeypatch.setattr(hierarchy, "SOURCE_CLUSTER_RADII", max(radii, 32.0))
+        monkeypatch.setattr(hierarchy, "NODE_RADII", radii)
+        monkeypatch.setattr(hierarchy, "SOURCE_NODE_RADII", max(radii, 32.0))
         links = hierarchy_factors(kernel, source=emission.max(axis=1) > 0)
         assert len(links.factor) > 0
         errors.append(np.sqrt(np.mean((links.product(x)[:, 0] - exact) ** 2)) / exact.mean())
