@@ -32,7 +32,8 @@ from ..progress import (
 from ..report import BakeReport
 from ..scene import Scene
 from ..settings import BakeSettings
-from ..solvers.solver import DENSE_UP_TO, StopRule, solve
+from ..solvers.solver import DENSE_UP_TO, solve
+from ..solvers.stop import StopReason, StopRule
 from ..transport.direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, emitter_irradiance
 from ..transport.emitters import emitter_set
 from ..transport.visibility import Visibility
@@ -192,10 +193,10 @@ def solve_bounces(laid: ElementLayouts, transport: Transport, light: Direct, set
         assembly_progress=lambda done: tracker.tell(tracker.assembly_share * done, f"form factors {100 * done:.0f}%"),
         on_iterate=on_iterate,
     )
-    if not two_level and "before the first bounce" in result.stop_reason:
+    if not two_level and result.stop is StopReason.TIME_LIMIT_BEFORE_FIRST_BOUNCE:
         # Out of time before any bounce: the emitters still shoot once, so texels get their direct light.
         first = solve(kernel, reflectance, emission, StopRule(), interreflection=False, should_cancel=should_cancel, direct=reflected_direct)
-        result = replace(first, stop_reason=result.stop_reason, converged=False, residual=result.residual)
+        result = replace(first, stop=result.stop, stop_reason=result.stop_reason, converged=False, residual=result.residual)
     _account(report, result, transport)
     return result
 
@@ -212,5 +213,5 @@ def _account(report: BakeReport, result, transport: Transport) -> None:
     report.unshot_fraction = result.unshot_fraction
     report.stop_reason = result.stop_reason
     report.converged = result.converged
-    report.stopped_by_time_limit = "time limit" in result.stop_reason
+    report.stopped_by_time_limit = result.stop in (StopReason.TIME_LIMIT, StopReason.TIME_LIMIT_BEFORE_FIRST_BOUNCE)
     report.emitted_power = float(transport.elements.area @ transport.elements.emission.sum(axis=1))

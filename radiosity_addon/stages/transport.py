@@ -12,7 +12,7 @@ from ..preparation.checks import BYTES_PER_ELEMENT, memory_limit
 from ..report import BakeReport, EffectDecision
 from ..scene import Scene
 from ..settings import BakeSettings
-from ..solvers.solver import FACTOR_MATRIX_BYTES, ShotKernel
+from ..solvers.kernel import FACTOR_MATRIX_BYTES, ShotKernel
 from ..transport.effects import decide_effects
 from ..transport.visibility import Visibility
 from .elements import ElementLayouts, Elements
