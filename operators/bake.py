@@ -396,7 +396,7 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
     def execute(self, context: bpy.types.Context) -> set[str]:
         touched = result_io.clear(context.scene)
         props = getattr(context.scene, names.SCENE_PROPERTY)
-        for name in ("last_vpls", "last_texels", "last_shots", "last_solve", "last_residual", "last_seconds", "last_stop_reason",
+        for name in ("last_elements", "last_texels", "last_shots", "last_solve", "last_residual", "last_seconds", "last_stop_reason",
                      "last_effects", "last_skipped", "last_not_baked", "last_report_json", "view"):
             props.property_unset(name)
         views.store_points(context.scene, None)

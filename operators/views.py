@@ -129,7 +129,7 @@ class RADIOSITY_OT_set_view(bpy.types.Operator):
 
 
 class RADIOSITY_OT_toggle_points(bpy.types.Operator):
-    """Draw the points that sampled the light (elements, one per lightmap texel) in the viewport, coloured by their brightness"""
+    """Draw the points that sampled the light (VPLs, the solve elements) in the viewport, coloured by their brightness"""
 
     bl_idname = names.TOGGLE_POINTS
     bl_label = "Show Radiosity Points"
