@@ -33,6 +33,7 @@ face emitting from both that looks at something.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -145,16 +146,32 @@ def _direct(lamps: list, sky: float, emitters: EmitterSet, at: ReceivingPoints, 
     return total
 
 
-def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, seed: int = 0) -> Orientation:
-    """Decide the side to bake of every patch (module docstring). `visibility` traces all of the
-    scene's triangles, `patch_of_triangle` gives each triangle's patch in the numbering across
-    surfaces (`Scene.triangles`)."""
+@dataclass
+class _Patches:
+    """Every patch, numbered across surfaces (`first`: each surface's first patch): centroid, unit
+    normal and area (`live`: some area), the luminance of its albedo and of its mean exitance, the
+    sides it emits from (one where its back is covered) and whether its back is covered by a face it
+    lies on; `faces` holds emitters.emitting_faces of each surface."""
+
+    centre: np.ndarray
+    normal: np.ndarray
+    area: np.ndarray
+    live: np.ndarray
+    albedo: np.ndarray
+    exitance: np.ndarray
+    sides_emitting: np.ndarray
+    covered: np.ndarray
+    first: np.ndarray
+    faces: list[tuple]
+
+
+def _patches(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray) -> _Patches:
+    """What orientation reads of every patch (see _Patches)."""
     centre, normal, area = _patch_frames(scene)
-    count = len(centre)
     first = np.cumsum([0] + [s.patch_count for s in scene.surfaces])
     albedo = np.concatenate([s.reflectance @ LUMINANCE for s in scene.surfaces])
     faces = [emitting_faces(surface) for surface in scene.surfaces]
-    exitance = np.zeros(count)  # each face's mean exitance, its emission texture averaged over it
+    exitance = np.zeros(len(centre))  # each face's mean exitance, its emission texture averaged over it
     for start, (emitting, _, _, mean) in zip(first, faces):
         exitance[start + emitting] = mean @ LUMINANCE
     sides_emitting = np.concatenate([np.full(s.patch_count, s.emission_sides) for s in scene.surfaces])
@@ -167,11 +184,61 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     two_sided = (exitance > 0) & (sides_emitting == 2)
     covered = (under >= 0) & (~same_way | (two_sided & (exitance[np.maximum(under, 0)] <= 0)))
     sides_emitting = np.where(covered, 1, sides_emitting)
-    rows = np.flatnonzero(live)
+    return _Patches(centre, normal, area, live, albedo, exitance, sides_emitting, covered, first, faces)
+
+
+@dataclass
+class _Sight:
+    """What each side of each patch (0 its front, 1 its back) finds along its probe rays: `seen`,
+    (2, P) the share of its rays that meet geometry; `met`, (2, P, probes) the patch each ray meets
+    (-1: none), `met_front` whether it meets it on the side its winding faces; `light`, (2, P) the
+    light arriving on it, direct and one bounce along the rays (none below rounding)."""
+
+    seen: np.ndarray
+    met: np.ndarray
+    met_front: np.ndarray
+    light: np.ndarray
+
+    @property
+    def front_light(self) -> np.ndarray:
+        return self.light[0]
+
+    @property
+    def back_light(self) -> np.ndarray:
+        return self.light[1]
+
+    @cached_property
+    def hit(self) -> np.ndarray:
+        return self.met >= 0
+
+    @cached_property
+    def brightest(self) -> float:
+        return self.light.max(initial=0.0)
+
+    @cached_property
+    def sees_back(self) -> np.ndarray:
+        """Patches whose back sees clearly more of the scene than their front (SEES_MORE)."""
+        return self.seen[1] - self.seen[0] > SEES_MORE
+
+    @cached_property
+    def sees_front(self) -> np.ndarray:
+        return self.seen[0] - self.seen[1] > SEES_MORE
+
+    @cached_property
+    def neither(self) -> np.ndarray:
+        return ~self.sees_back & ~self.sees_front
+
+
+def _look_out(scene: Scene, patches: _Patches, visibility: Visibility, patch_of_triangle: np.ndarray, seed: int) -> _Sight:
+    """Probe rays from both sides of every live patch, and the light arriving on each side."""
+    count = len(patches.centre)
+    centre, normal, exitance, sides_emitting = patches.centre, patches.normal, patches.exitance, patches.sides_emitting
+    rows = np.flatnonzero(patches.live)
     sky = float(scene.sky @ LUMINANCE)
     lamps = [lamp for lamp in scene.lamps if lamp.power > 0]
     probes = int(np.clip(PROBE_BUDGET // max(2 * len(rows), 1), MIN_PROBES, PROBES_PER_SIDE))
-    emitters = _emitting_faces(faces, first, sides_emitting, (1 + probes) * 2 * len(rows), visibility.offset * visibility.diagonal)
+    emitters = _emitting_faces(patches.faces, patches.first, sides_emitting, (1 + probes) * 2 * len(rows),
+                               visibility.offset * visibility.diagonal)
     emits = np.stack([exitance, np.where(sides_emitting == 2, exitance, 0.0)])
     seen = np.zeros((2, count))  # share of each side's rays that meet geometry
     met = np.full((2, count, probes), -1, dtype=np.int64)  # the patch each ray meets
@@ -196,81 +263,129 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         # emitter lights neither side of the plane it lies in.
         points = origins[which] + distance[which, None] * directions[which] + visibility.offset * visibility.diagonal * outward
         bounce = np.zeros(len(prim))
-        bounce[which] = emits[target_side, target] + albedo[target] * _direct(lamps, sky, emitters, ReceivingPoints.at(points, outward), visibility, seed + 2)
+        bounce[which] = (emits[target_side, target]
+                         + patches.albedo[target] * _direct(lamps, sky, emitters, ReceivingPoints.at(points, outward), visibility, seed + 2))
         light[side, rows] = own + bounce.reshape(-1, probes).mean(axis=1)
     # A covered back meets the face it lies on and gets no light; light below rounding is none.
+    covered = patches.covered
     seen[1, covered], light[1, covered], met[1, covered] = 1.0, 0.0, -1
     light[light < ROUNDING * light.max(initial=0.0)] = 0.0
-    front_light, back_light = light
-    sees_back = seen[1] - seen[0] > SEES_MORE
-    sees_front = seen[0] - seen[1] > SEES_MORE
-    neither = ~sees_back & ~sees_front
-    hit = met >= 0
-    parts = [wound_parts(surface) for surface in scene.surfaces]
-    part_first = np.cumsum([0] + [len(p) for p in parts])
-    part = np.concatenate([start + p.part for start, p in zip(part_first, parts)])
-    closed = np.concatenate([p.closed for p in parts])
-    parts_count = len(closed)
+    return _Sight(seen, met, met_front, light)
 
-    def per_part(values: np.ndarray) -> np.ndarray:
-        return np.bincount(part, weights=values, minlength=parts_count)
 
-    part_area = per_part(np.where(live, area, 0.0))
+@dataclass
+class _Parts:
+    """The winding parts (winding.py) of every surface, numbered across surfaces: `part`, (P,) each
+    patch's; `closed`, per part, whether it has no open edge."""
+
+    part: np.ndarray
+    closed: np.ndarray
+
+    @classmethod
+    def of(cls, scene: Scene) -> _Parts:
+        parts = [wound_parts(surface) for surface in scene.surfaces]
+        part_first = np.cumsum([0] + [len(p) for p in parts])
+        part = np.concatenate([start + p.part for start, p in zip(part_first, parts)])
+        return cls(part, np.concatenate([p.closed for p in parts]))
+
+    def total(self, values: np.ndarray) -> np.ndarray:
+        """Per part, the sum of `values` (P,) over its patches."""
+        return np.bincount(self.part, weights=values, minlength=len(self.closed))
+
+
+@dataclass
+class _Standing:
+    """What holds in every decision round: per part, its live area, whether it keeps its side
+    (`kept`) and whether it is a closed part inside out beyond doubt; per patch, whether its front
+    faces down into the void under the scene (`void_front`)."""
+
+    part_area: np.ndarray
+    kept: np.ndarray
+    inside_out: np.ndarray
+    void_front: np.ndarray
+
+
+def _standing(patches: _Patches, sight: _Sight, parts: _Parts) -> _Standing:
+    """The decisions that do not depend on how the faces around a face are turned (see _Standing)."""
+    live, area, exitance = patches.live, patches.area, patches.exitance
+    front_light, back_light = sight.light
+    part_area = parts.total(np.where(live, area, 0.0))
     # A part with a face that emits from its front only keeps its side: that side is meant.
-    kept = per_part(((exitance > 0) & (sides_emitting == 1)).astype(float)) > 0
+    kept = parts.total(((exitance > 0) & (patches.sides_emitting == 1)).astype(float)) > 0
     # A closed part keeps its winding unless it is inside out beyond doubt: no light reaches its
     # front while light reaches the back of most of it, and that back looks into the scene (ENCLOSED:
     # a solid wound inwards standing in a lit room, a room modelled as a cube wound outwards with its
     # lamp inside; not a closed room wound inwards under an open sky, dark inside as it should be).
-    front_total, back_total = per_part(area * front_light), per_part(area * back_light)
-    back_reached = per_part(np.where(live & (back_light > 0), area, 0.0))
-    back_encloses = per_part(np.where(live, area * seen[1], 0.0)) > ENCLOSED * part_area
-    brightest = light.max(initial=0.0)
-    inside_out = (closed & ~kept & (back_total > 0) & (front_total <= UNLIT * back_total) & (back_reached > 0.5 * part_area)
+    front_total, back_total = parts.total(area * front_light), parts.total(area * back_light)
+    back_reached = parts.total(np.where(live & (back_light > 0), area, 0.0))
+    back_encloses = parts.total(np.where(live, area * sight.seen[1], 0.0)) > ENCLOSED * part_area
+    inside_out = (parts.closed & ~kept & (back_total > 0) & (front_total <= UNLIT * back_total) & (back_reached > 0.5 * part_area)
                   & back_encloses)
 
     # A front facing down into the void under the scene, with some light on its back (fixed for every round).
-    void_front = (seen[0] < VOID) & (back_light > 0) & (normal[:, 2] < -DOWNWARD)
+    void_front = (sight.seen[0] < VOID) & (back_light > 0) & (patches.normal[:, 2] < -DOWNWARD)
+    return _Standing(part_area, kept, inside_out, void_front)
 
-    def decide(turned: np.ndarray) -> np.ndarray:
-        """Which patches to turn, given which the faces around them are turned (as the rays meet them)."""
-        # A back that sees more of the scene wins if more light arrives there (the inside of an
-        # inside-out room; not the underside of a floating plane lit from above, whose front is
-        # meant), or, if any light arrives there, however much, when the front looks into the void
-        # (VOID: a floor wound downwards under a building, whose underside the world lights from
-        # below and nobody sees; not a plane facing up into an open sky, whose sky is the light). A front that sees more keeps its side unless next to no light (UNLIT) arrives there
-        # while the back is lit and itself looks into the scene (ENCLOSED: an inside-out block in a
-        # lit room, not a closed room lit from the open outside). Where neither side sees more, a
-        # side in the dark (DARKER) loses to a lit one; failing that, a face whose front looks at
-        # the backs of the faces around it while its back looks at their fronts is wound against
-        # them (one flipped face of a box).
-        front_now = met_front ^ turned[np.maximum(met, 0)]
-        met_back = (hit & ~front_now).mean(axis=2)
-        against = (met_back[0] > AGAINST) & (seen[1] - met_back[1] > AGAINST)
-        along = (met_back[1] > AGAINST) & (seen[0] - met_back[0] > AGAINST)
-        dark_front = front_light <= UNLIT * back_light
-        darker_front, darker_back = front_light < DARKER * back_light, back_light < DARKER * front_light
-        prefer_back = ((sees_back & ((back_light > front_light) | void_front)) | (sees_front & dark_front & (back_light > 0) & (seen[1] > ENCLOSED))
-                       | (neither & (darker_front | (~darker_back & against))))
-        prefer_front = ((sees_front & ~(dark_front & (seen[1] > ENCLOSED)) & (front_light > 0)) | (sees_back & (front_light >= back_light) & (front_light > 0) & ~void_front)
-                        | (neither & (darker_back | (~darker_front & along))))
-        # An open part faces the way its faces' votes say (by more than TURN_VOTE of their weight),
-        # each face's vote weighing its area times the light the choice is about (the difference
-        # between its sides): a face lit on its front outvotes faces hidden in the dark, which
-        # decide only where no face's sides differ by UNLIT of the brightest light (then by area).
-        wish = np.where(live, prefer_back.astype(float) - prefer_front, 0.0)
-        weight = area * np.abs(front_light - back_light)
-        lit_votes, lit_weight = per_part(weight * wish), per_part(weight)
-        by_light = lit_weight > UNLIT * brightest * part_area
-        votes = np.where(by_light, lit_votes, per_part(area * wish))
-        turn = np.where(closed, inside_out, (votes > TURN_VOTE * np.where(by_light, lit_weight, part_area)) & ~kept)
-        return turn[part]
 
+def _decide(turned: np.ndarray, patches: _Patches, sight: _Sight, parts: _Parts, standing: _Standing) -> np.ndarray:
+    """Which patches to turn, given which the faces around them are turned (as the rays meet them)."""
+    # A back that sees more of the scene wins if more light arrives there (the inside of an
+    # inside-out room; not the underside of a floating plane lit from above, whose front is
+    # meant), or, if any light arrives there, however much, when the front looks into the void
+    # (VOID: a floor wound downwards under a building, whose underside the world lights from
+    # below and nobody sees; not a plane facing up into an open sky, whose sky is the light). A front that sees more keeps its side unless next to no light (UNLIT) arrives there
+    # while the back is lit and itself looks into the scene (ENCLOSED: an inside-out block in a
+    # lit room, not a closed room lit from the open outside). Where neither side sees more, a
+    # side in the dark (DARKER) loses to a lit one; failing that, a face whose front looks at
+    # the backs of the faces around it while its back looks at their fronts is wound against
+    # them (one flipped face of a box).
+    seen, front_light, back_light = sight.seen, sight.front_light, sight.back_light
+    sees_back, sees_front, neither, void_front = sight.sees_back, sight.sees_front, sight.neither, standing.void_front
+    front_now = sight.met_front ^ turned[np.maximum(sight.met, 0)]
+    met_back = (sight.hit & ~front_now).mean(axis=2)
+    against = (met_back[0] > AGAINST) & (seen[1] - met_back[1] > AGAINST)
+    along = (met_back[1] > AGAINST) & (seen[0] - met_back[0] > AGAINST)
+    dark_front = front_light <= UNLIT * back_light
+    darker_front, darker_back = front_light < DARKER * back_light, back_light < DARKER * front_light
+    prefer_back = ((sees_back & ((back_light > front_light) | void_front)) | (sees_front & dark_front & (back_light > 0) & (seen[1] > ENCLOSED))
+                   | (neither & (darker_front | (~darker_back & against))))
+    prefer_front = ((sees_front & ~(dark_front & (seen[1] > ENCLOSED)) & (front_light > 0)) | (sees_back & (front_light >= back_light) & (front_light > 0) & ~void_front)
+                    | (neither & (darker_back | (~darker_front & along))))
+    # An open part faces the way its faces' votes say (by more than TURN_VOTE of their weight),
+    # each face's vote weighing its area times the light the choice is about (the difference
+    # between its sides): a face lit on its front outvotes faces hidden in the dark, which
+    # decide only where no face's sides differ by UNLIT of the brightest light (then by area).
+    area, part_area = patches.area, standing.part_area
+    wish = np.where(patches.live, prefer_back.astype(float) - prefer_front, 0.0)
+    weight = area * np.abs(front_light - back_light)
+    lit_votes, lit_weight = parts.total(weight * wish), parts.total(weight)
+    by_light = lit_weight > UNLIT * sight.brightest * part_area
+    votes = np.where(by_light, lit_votes, parts.total(area * wish))
+    turn = np.where(parts.closed, standing.inside_out, (votes > TURN_VOTE * np.where(by_light, lit_weight, part_area)) & ~standing.kept)
+    return turn[parts.part]
+
+
+def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, seed: int = 0) -> Orientation:
+    """Decide the side to bake of every patch (module docstring). `visibility` traces all of the
+    scene's triangles, `patch_of_triangle` gives each triangle's patch in the numbering across
+    surfaces (`Scene.triangles`)."""
+    patches = _patches(scene, visibility, patch_of_triangle)
+    sight = _look_out(scene, patches, visibility, patch_of_triangle, seed)
+    parts = _Parts.of(scene)
+    standing = _standing(patches, sight, parts)
     # Which way the faces around a face are wound matters to it, so decide again with the turns so
     # far (an inside-out room is turned first, then what stands in it).
-    flip = np.zeros(count, dtype=bool)
+    flip = np.zeros(len(patches.centre), dtype=bool)
     for _ in range(DECISION_ROUNDS):
-        flip = decide(flip)
+        flip = _decide(flip, patches, sight, parts, standing)
+    return _orientation(scene, patches, sight, parts, flip)
+
+
+def _orientation(scene: Scene, patches: _Patches, sight: _Sight, parts: _Parts, flip: np.ndarray) -> Orientation:
+    """The decided turns `flip` per surface, with the other sides that still matter and the notes."""
+    live, exitance = patches.live, patches.exitance
+    front_light, back_light = sight.light
+    seen, brightest = sight.seen, sight.brightest
     brighter = np.maximum(front_light, back_light)
     both = live & (np.minimum(front_light, back_light) >= BOTH_LIT * brighter) & (brighter > 0)
     baked_side = np.where(flip, back_light, front_light)
@@ -279,24 +394,32 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     back_lit = (live & (other_side >= BACK_REFLECTS * baked_side) & (other_side > UNLIT * brightest)
                 & (other_seen >= SEES_MORE))
     # A face emitting from both sides shoots from its other side too where that side looks at something.
-    back_emits = live & (exitance > 0) & (sides_emitting == 2) & (other_seen > 0)
+    back_emits = live & (exitance > 0) & (patches.sides_emitting == 2) & (other_seen > 0)
     flips, backs, emitting_backs, notes = [], [], [], []
+    first = patches.first
     for index, surface in enumerate(scene.surfaces):
         mine = slice(first[index], first[index + 1])
         flips.append(flip[mine].copy())
         backs.append(back_lit[mine].copy())
         emitting_backs.append(back_emits[mine].copy())
-        turned_closed = flip[mine] & closed[part[mine]]
-        if turned_closed.any():
-            notes.append(f"object '{surface.name}': {_faces(surface, turned_closed)} turned: a closed part wound inside out "
-                         "(no light reaches its front, light reaches its back)")
-        if (flip[mine] & ~turned_closed).any():
-            notes.append(f"object '{surface.name}': {_faces(surface, flip[mine] & ~turned_closed)} turned: they face away "
-                         "from the scene; baked on the side the scene is on, as Cycles lights it")
-        if both[mine].any():
-            notes.append(f"object '{surface.name}': {_faces(surface, both[mine])} lit on both sides; the lightmap holds the "
-                         "side baked (the one that sees more of the scene, else the front), and both sides show it")
+        notes += _notes(surface, flip[mine], flip[mine] & parts.closed[parts.part[mine]], both[mine])
     return Orientation(flips, backs, emitting_backs, notes)
+
+
+def _notes(surface: Surface, flip: np.ndarray, turned_closed: np.ndarray, both: np.ndarray) -> list[str]:
+    """One line per decision taken on the surface's patches: `flip` turned, `turned_closed` of them
+    as parts of a closed part, `both` lit on both sides."""
+    notes = []
+    if turned_closed.any():
+        notes.append(f"object '{surface.name}': {_faces(surface, turned_closed)} turned: a closed part wound inside out "
+                     "(no light reaches its front, light reaches its back)")
+    if (flip & ~turned_closed).any():
+        notes.append(f"object '{surface.name}': {_faces(surface, flip & ~turned_closed)} turned: they face away "
+                     "from the scene; baked on the side the scene is on, as Cycles lights it")
+    if both.any():
+        notes.append(f"object '{surface.name}': {_faces(surface, both)} lit on both sides; the lightmap holds the "
+                     "side baked (the one that sees more of the scene, else the front), and both sides show it")
+    return notes
 
 
 def _faces(surface: Surface, which: np.ndarray, shown: int = 8) -> str:
