@@ -438,50 +438,97 @@ def node_links(tree: ElementTree, receiver_nodes: np.ndarray, mid_field_radii: f
             recv, shoot = recv[~both], shoot[~both]
         if not len(recv):
             break
+        level = _NodePairs.of(table, recv, shoot)
+        decided, candidate = _settled(level, mid_field_radii)
+        if len(candidate):
+            gr, gs = level.receiver, level.shooter
+            decided[candidate] = _link(t, recv[candidate], shoot[candidate], level.u[:, candidate].T, level.d2[candidate],
+                                       level.n_r[:, candidate].T, level.n_s[:, candidate].T, gr[_LEAF, candidate] > 0,
+                                       gs[_LEAF, candidate] > 0, ray_ends, visible, links)
+        recv, shoot = _split(t, level, ~decided)
+    return _walked(links, pairs_r, pairs_s)
+
+
+@dataclass
+class _NodePairs:
+    """One level of the walk: the node pairs (`recv`, `shoot`: (m,) node ids), each side's rows of
+    the node table transposed (`receiver`, `shooter`: (14, m)), the offset `u` (3, m) from the
+    receiver's centroid to the shooter's and its squared length `d2`."""
+
+    recv: np.ndarray
+    shoot: np.ndarray
+    receiver: np.ndarray
+    shooter: np.ndarray
+    u: np.ndarray
+    d2: np.ndarray
+
+    @classmethod
+    def of(cls, table: np.ndarray, recv: np.ndarray, shoot: np.ndarray) -> _NodePairs:
         gr, gs = table[recv].T.copy(), table[shoot].T.copy()
         u = gs[_CX:_CX + 3] - gr[_CX:_CX + 3]  # (3, m)
         d2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
-        d = np.sqrt(d2)
-        span = gr[_RADIUS] + gs[_RADIUS]
-        n_r, n_s = gr[_NX:_NX + 3], gs[_NX:_NX + 3]
-        # Bounds on how far any shooter centre rises above any receiver's plane, and any receiver
-        # above any shooter's plane: each side's slab along its normal, plus what the difference of
-        # the two normals and each side's cone can add over the distances involved.
-        dn = n_r - n_s
-        skew = np.sqrt(dn[0] * dn[0] + dn[1] * dn[1] + dn[2] * dn[2])
-        h_r = u[0] * n_r[0] + u[1] * n_r[1] + u[2] * n_r[2]
-        h_s = -(u[0] * n_s[0] + u[1] * n_s[1] + u[2] * n_s[2])
-        rise = h_r + gs[_SLAB_HI] + skew * gs[_RADIUS] - gr[_SLAB_LO] + gr[_CHORD] * (d + span)
-        above = h_s + gr[_SLAB_HI] + skew * gr[_RADIUS] - gs[_SLAB_LO] + gs[_CHORD] * (d + span)
-        tol = PLANE_TOLERANCE * d
-        # Beyond every member pair's mid field (no pair needs footprint integration).
-        distinct = recv != shoot
-        outside = distinct & (d - span >= mid_field_radii * np.maximum(gr[_REACH], gs[_REACH]))
-        # Closer pairs where neither side is in front of the other exchange nothing either way (a
-        # floor's texels among themselves), so both walks drop them and no near pair is half lost;
-        # far pairs (the point-disc kernel) need both in front.
-        low_r, low_s = rise <= tol, above <= tol
-        decided = distinct & np.where(outside, low_r | low_s, low_r & low_s)
-        safe_d = np.where(d > 0, d, 1.0)
-        beta = np.arcsin(np.clip(span / safe_d, 0.0, 1.0))
-        candidate = np.flatnonzero(
-            outside & ~decided & (d >= gs[_RADII] * span) & (gr[_CONE] <= PLANAR_CONE)
-            & (h_r / safe_d > np.sin(np.minimum(beta + gr[_CONE], np.pi / 2)))
-            & (h_s / safe_d > np.sin(np.minimum(beta + gs[_CONE], np.pi / 2))))
-        if len(candidate):
-            decided[candidate] = _link(t, recv[candidate], shoot[candidate], u[:, candidate].T, d2[candidate],
-                                       n_r[:, candidate].T, n_s[:, candidate].T, gr[_LEAF, candidate] > 0,
-                                       gs[_LEAF, candidate] > 0, ray_ends, visible, links)
-        # Split the larger side (the one that is not a leaf), both for a node against itself.
-        left = ~decided
-        r, k = recv[left], shoot[left]
-        leaf_r, leaf_s = gr[_LEAF, left] > 0, gs[_LEAF, left] > 0
-        self_pair = r == k
-        split_r = ~self_pair & ~leaf_r & (leaf_s | (gr[_RADIUS, left] >= gs[_RADIUS, left]))
-        split_s = ~self_pair & ~split_r
-        c = t.children[r[self_pair]]
-        recv = np.concatenate([t.children[r[split_r]].ravel(), np.repeat(r[split_s], 2), np.repeat(c, 2, axis=1).ravel()])
-        shoot = np.concatenate([np.repeat(k[split_r], 2), t.children[k[split_s]].ravel(), np.tile(c, (1, 2)).ravel()])
+        return cls(recv, shoot, gr, gs, u, d2)
+
+    @property
+    def n_r(self) -> np.ndarray:
+        return self.receiver[_NX:_NX + 3]
+
+    @property
+    def n_s(self) -> np.ndarray:
+        return self.shooter[_NX:_NX + 3]
+
+
+def _settled(level: _NodePairs, mid_field_radii: float) -> tuple[np.ndarray, np.ndarray]:
+    """(m,) the pairs known to exchange nothing, and the indices of those that pass every geometric
+    test for a link as a whole (their probe rays decide: `_link`)."""
+    gr, gs, u = level.receiver, level.shooter, level.u
+    d = np.sqrt(level.d2)
+    span = gr[_RADIUS] + gs[_RADIUS]
+    n_r, n_s = level.n_r, level.n_s
+    # Bounds on how far any shooter centre rises above any receiver's plane, and any receiver
+    # above any shooter's plane: each side's slab along its normal, plus what the difference of
+    # the two normals and each side's cone can add over the distances involved.
+    dn = n_r - n_s
+    skew = np.sqrt(dn[0] * dn[0] + dn[1] * dn[1] + dn[2] * dn[2])
+    h_r = u[0] * n_r[0] + u[1] * n_r[1] + u[2] * n_r[2]
+    h_s = -(u[0] * n_s[0] + u[1] * n_s[1] + u[2] * n_s[2])
+    rise = h_r + gs[_SLAB_HI] + skew * gs[_RADIUS] - gr[_SLAB_LO] + gr[_CHORD] * (d + span)
+    above = h_s + gr[_SLAB_HI] + skew * gr[_RADIUS] - gs[_SLAB_LO] + gs[_CHORD] * (d + span)
+    tol = PLANE_TOLERANCE * d
+    # Beyond every member pair's mid field (no pair needs footprint integration).
+    distinct = level.recv != level.shoot
+    outside = distinct & (d - span >= mid_field_radii * np.maximum(gr[_REACH], gs[_REACH]))
+    # Closer pairs where neither side is in front of the other exchange nothing either way (a
+    # floor's texels among themselves), so both walks drop them and no near pair is half lost;
+    # far pairs (the point-disc kernel) need both in front.
+    low_r, low_s = rise <= tol, above <= tol
+    decided = distinct & np.where(outside, low_r | low_s, low_r & low_s)
+    safe_d = np.where(d > 0, d, 1.0)
+    beta = np.arcsin(np.clip(span / safe_d, 0.0, 1.0))
+    candidate = np.flatnonzero(
+        outside & ~decided & (d >= gs[_RADII] * span) & (gr[_CONE] <= PLANAR_CONE)
+        & (h_r / safe_d > np.sin(np.minimum(beta + gr[_CONE], np.pi / 2)))
+        & (h_s / safe_d > np.sin(np.minimum(beta + gs[_CONE], np.pi / 2))))
+    return decided, candidate
+
+
+def _split(t: ElementTree, level: _NodePairs, left: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The next level's pairs (receiver nodes, shooter nodes) from the pairs `left` undecided."""
+    gr, gs = level.receiver, level.shooter
+    # Split the larger side (the one that is not a leaf), both for a node against itself.
+    r, k = level.recv[left], level.shoot[left]
+    leaf_r, leaf_s = gr[_LEAF, left] > 0, gs[_LEAF, left] > 0
+    self_pair = r == k
+    split_r = ~self_pair & ~leaf_r & (leaf_s | (gr[_RADIUS, left] >= gs[_RADIUS, left]))
+    split_s = ~self_pair & ~split_r
+    c = t.children[r[self_pair]]
+    recv = np.concatenate([t.children[r[split_r]].ravel(), np.repeat(r[split_s], 2), np.repeat(c, 2, axis=1).ravel()])
+    shoot = np.concatenate([np.repeat(k[split_r], 2), t.children[k[split_s]].ravel(), np.tile(c, (1, 2)).ravel()])
+    return recv, shoot
+
+
+def _walked(links: list[list[np.ndarray]], pairs_r: list[np.ndarray], pairs_s: list[np.ndarray]) -> tuple[np.ndarray, ...]:
+    """node_links' result from the pieces gathered level by level."""
     def cat(parts, dtype):
         return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype=dtype)
 
