@@ -45,34 +45,10 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
     patches = 0
     has_emitter = False
     for surface in scene.surfaces:
-        name = surface.name
-        if surface.patch_count == 0:
-            raise BakeInputError(f"object '{name}' has no faces")
-        if not np.isfinite(surface.positions).all():
-            raise BakeInputError(f"object '{name}' has NaN or infinite vertex positions")
-        corners = surface.patch_corners
-        used = np.where(corners < 0, 0, corners)
-        if corners.min(initial=0) < -1 or used.max(initial=0) >= len(surface.positions):
-            raise BakeInputError(f"object '{name}' has faces that index missing vertices")
-        for label, values in (("reflectance", surface.reflectance), ("emission", surface.emission)):
-            if not np.isfinite(values).all():
-                raise BakeInputError(f"object '{name}' has a NaN or infinite {label}")
-            if (values < 0).any():
-                raise BakeInputError(f"object '{name}' has a negative {label}")
-        if (surface.reflectance > 1.0).any():
-            raise BakeInputError(f"object '{name}' has a reflectance above 1, which would create energy")
-        _check_textures(surface)
-        area = surface_area(surface)
-        if not area.sum() > 0:
-            raise BakeInputError(f"object '{name}' has zero surface area")
-        if surface.lightmap_uv is not None and (surface.lightmap_size is None or min(surface.lightmap_size) < 1):
-            raise BakeInputError(f"object '{name}' has lightmap UVs but no lightmap size")
-        scale = surface.lightmap_scale
-        if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
-            raise BakeInputError(f"object '{name}' has a lightmap scale of {scale!r}; it must be a positive number")
+        area = _check_surface(surface)
         has_emitter |= bool((surface.emission.max(axis=1) * area > 0).any())
         total_area += float(area.sum())
-        texel_area += float(area.sum()) / settings.texel_for(scale) ** 2
+        texel_area += float(area.sum()) / settings.texel_for(surface.lightmap_scale) ** 2
         patches += surface.patch_count
     for lamp in scene.lamps:
         _check_lamp(lamp)
@@ -81,6 +57,42 @@ def check_scene(scene: Scene, settings: BakeSettings, notes: list[str]) -> None:
     has_light = has_emitter or any(lamp.power > 0 and lamp.colour.max() > 0 for lamp in scene.lamps) or scene.sky.max() > 0
     if not has_light:
         raise BakeInputError("the scene has no light: no emitting material, no lamp and no world light")
+    _check_memory(settings, total_area, texel_area, patches)
+
+
+def _check_surface(surface: Surface) -> np.ndarray:
+    """Raise BakeInputError if the engine cannot bake the surface; returns its area per patch."""
+    name = surface.name
+    if surface.patch_count == 0:
+        raise BakeInputError(f"object '{name}' has no faces")
+    if not np.isfinite(surface.positions).all():
+        raise BakeInputError(f"object '{name}' has NaN or infinite vertex positions")
+    corners = surface.patch_corners
+    used = np.where(corners < 0, 0, corners)
+    if corners.min(initial=0) < -1 or used.max(initial=0) >= len(surface.positions):
+        raise BakeInputError(f"object '{name}' has faces that index missing vertices")
+    for label, values in (("reflectance", surface.reflectance), ("emission", surface.emission)):
+        if not np.isfinite(values).all():
+            raise BakeInputError(f"object '{name}' has a NaN or infinite {label}")
+        if (values < 0).any():
+            raise BakeInputError(f"object '{name}' has a negative {label}")
+    if (surface.reflectance > 1.0).any():
+        raise BakeInputError(f"object '{name}' has a reflectance above 1, which would create energy")
+    _check_textures(surface)
+    area = surface_area(surface)
+    if not area.sum() > 0:
+        raise BakeInputError(f"object '{name}' has zero surface area")
+    if surface.lightmap_uv is not None and (surface.lightmap_size is None or min(surface.lightmap_size) < 1):
+        raise BakeInputError(f"object '{name}' has lightmap UVs but no lightmap size")
+    scale = surface.lightmap_scale
+    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+        raise BakeInputError(f"object '{name}' has a lightmap scale of {scale!r}; it must be a positive number")
+    return area
+
+
+def _check_memory(settings: BakeSettings, total_area: float, texel_area: float, patches: int) -> None:
+    """Refuse a bake that would not fit in memory, naming the setting to make larger: its elements
+    over `total_area`, its texels over `texel_area` (the surfaces' area in texels) and its `patches`."""
     elements = ELEMENTS_PER_SPACING_SQUARED * total_area / settings.spacing**2
     texels = ELEMENTS_PER_SPACING_SQUARED * texel_area
     need = elements * BYTES_PER_ELEMENT + texels * BYTES_PER_TEXEL + patches * BYTES_PER_PATCH
