@@ -138,19 +138,7 @@ class BakeProcess:
                 self._sent = True
             while True:
                 kind, *body = receive(process.stdout)
-                if kind == "progress":
-                    self.progress = body[0]
-                    for listener in self.progress_listeners:
-                        listener(body[0])
-                elif kind == "preview":
-                    self.preview = Preview(body[0], body[1], self.preview.number + 1 if self.preview is not None else 1)
-                    for listener in self.preview_listeners:
-                        listener(self.preview)
-                elif kind == "result":
-                    self.result, self.cancelled_in, self.preview_seconds = body
-                    break
-                elif kind == "error":
-                    self.error, self.cancelled_in, self.preview_seconds = body
+                if self._take(kind, body):
                     break
         except EOFError:
             pass
@@ -158,29 +146,53 @@ class BakeProcess:
             if not (self._killed or self._cancel_at is not None):  # unless it was stopped on purpose
                 self.error = error
         finally:
-            try:
-                process.wait(timeout=CANCEL_GRACE)  # it exits right after its outcome
-            except subprocess.TimeoutExpired:
-                self.kill()
-                process.wait()
-            if self.result is None and self.error is None:
-                from .settings import BakeCancelled
+            self._end(process)
 
-                code = process.returncode
-                if self._killed or self._cancel_at is not None:
-                    self.error = BakeCancelled("bake cancelled")
-                elif code == -9:  # SIGKILL from outside: the system's out-of-memory killer, most likely
-                    self.error = MemoryError("the bake's process was killed, probably for lack of memory")
-                elif code < 0:
-                    self.error = RuntimeError(f"the bake's process was ended by signal {-code}")
-                else:
-                    self.error = RuntimeError(f"the bake's process ended unexpectedly (exit code {code})")
-            for stream in (process.stdin, process.stdout):
-                try:
-                    stream.close()
-                except OSError:
-                    pass
-            self._finished.set()
+    def _take(self, kind: str, body: list) -> bool:
+        """Take one message from the child; whether it was the bake's outcome."""
+        if kind == "progress":
+            self.progress = body[0]
+            for listener in self.progress_listeners:
+                listener(body[0])
+        elif kind == "preview":
+            self.preview = Preview(body[0], body[1], self.preview.number + 1 if self.preview is not None else 1)
+            for listener in self.preview_listeners:
+                listener(self.preview)
+        elif kind == "result":
+            self.result, self.cancelled_in, self.preview_seconds = body
+            return True
+        elif kind == "error":
+            self.error, self.cancelled_in, self.preview_seconds = body
+            return True
+        return False
+
+    def _end(self, process: subprocess.Popen) -> None:
+        """Wait for the child to exit, name why if it sent no outcome, and mark the bake done."""
+        try:
+            process.wait(timeout=CANCEL_GRACE)  # it exits right after its outcome
+        except subprocess.TimeoutExpired:
+            self.kill()
+            process.wait()
+        if self.result is None and self.error is None:
+            self.error = self._no_outcome(process.returncode)
+        for stream in (process.stdin, process.stdout):
+            try:
+                stream.close()
+            except OSError:
+                pass
+        self._finished.set()
+
+    def _no_outcome(self, code: int) -> BaseException:
+        """The error of a child that ended, with exit `code`, before sending an outcome."""
+        from .settings import BakeCancelled
+
+        if self._killed or self._cancel_at is not None:
+            return BakeCancelled("bake cancelled")
+        if code == -9:  # SIGKILL from outside: the system's out-of-memory killer, most likely
+            return MemoryError("the bake's process was killed, probably for lack of memory")
+        if code < 0:
+            return RuntimeError(f"the bake's process was ended by signal {-code}")
+        return RuntimeError(f"the bake's process ended unexpectedly (exit code {code})")
 
 
 def serve(inbox: BinaryIO, outbox: BinaryIO) -> None:
