@@ -297,7 +297,7 @@ def plot_scaling(data: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> int:
+def _arguments(argv) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--baseline", default="80d0671", help="commit of the baseline engine (progressive shooting)")
@@ -313,6 +313,11 @@ def main(argv=None) -> int:
         parser.error("--quick does not write bench/results/: give another --out")
     if args.quick:
         args.runs = 1
+    return args
+
+
+def main(argv=None) -> int:
+    args = _arguments(argv)
     spacings = QUICK_SCALING_SPACINGS if args.quick else SCALING_SPACINGS
     plot_path = PLOT if args.out.resolve() == RESULT.resolve() else args.out.with_name(PLOT.name)
     command = results.command_line(__spec__.name, argv)
@@ -324,73 +329,9 @@ def main(argv=None) -> int:
         print(f"wrote {plot_path}")
         return 0
 
-    print("scaling: Cornell box, threshold 1e-3, median of runs (one run past 10k VPLs), each bake in its own process")
-    print(f"  {'method':>12} {'spacing':>8} {'VPLs':>7} {'gathers':>7} {'links':>12} {'rays':>13} {'wall s':>8} {'solve s':>8} {'peak MB':>8}")
-    scaling = []
-    with tempfile.TemporaryDirectory() as scratch:
-        saved = {}
-        for spacing in spacings:
-            for method in ("hierarchical", "accelerated"):
-                if method == "accelerated" and spacing < DENSE_LARGEST_SPACING:
-                    continue
-                save = str(Path(scratch) / f"{method}-{spacing}.npy")
-                row = measure(ROOT, spacing, method, runs=args.runs if spacing > 0.05 else 1, save=save)
-                saved[(method, spacing)] = save
-                scaling.append(row | {"spacing": spacing, "method": method})
-                print(f"  {method:>12} {spacing:>8g} {row['vpls']:>7} {row['gathers']:>7} {row['links']:>12,} {row['rays']:>13,} "
-                      f"{row['wall_seconds']:>8.2f} {row['solve_seconds']:>8.2f} {row['peak_rss_mb']:>8.0f}")
-        agreement = {}
-        for spacing in spacings:
-            if ("accelerated", spacing) in saved:
-                a, b = np.load(saved[("accelerated", spacing)]), np.load(saved[("hierarchical", spacing)])
-                reflector = a.max(axis=1) < 0.5 * a.max()
-                agreement[str(spacing)] = {
-                    "rmse_over_mean": float(np.sqrt(np.mean((b - a)[reflector] ** 2)) / a[reflector].mean()),
-                    "max_difference_of_peak": float(np.abs(b - a).max() / a.max())}
-    for spacing, agree in agreement.items():
-        print(f"  spacing {spacing}: cluster links against the dense matrix: RMSE / mean {agree['rmse_over_mean']:.2e}, "
-              f"largest difference {agree['max_difference_of_peak']:.1e} of the peak")
-    hier = [r for r in scaling if r["method"] == "hierarchical"]
-    dense = {r["spacing"]: r for r in scaling if r["method"] == "accelerated"}
-    for r in hier:
-        if r["spacing"] in dense:
-            print(f"  {r['vpls']:>6} VPLs: dense / hierarchical time = {dense[r['spacing']]['wall_seconds'] / r['wall_seconds']:.2f}")
-    figures = derived({"scaling": scaling})
-    steps = figures["scaling_steps"]
-    for step in steps:
-        print(f"  hierarchical time({step['to']}) / time({step['from']}) = {step['time_ratio']:.1f} for {step['to'] / step['from']:.2f}x the VPLs: "
-              f"exponent {step['exponent']:.2f}, time(4N) / time(N) = {step['time_4n_over_n']:.1f} (target <= 8); memory x{step['memory_ratio']:.1f}")
-    if figures["crossover_vpls"] is not None:
-        print(f"  the dense matrix stops being faster near {figures['crossover_vpls']:,.0f} VPLs")
-
-    print(f"levers: Cornell box at spacing {LEVER_SPACING}, median of {args.runs} runs")
-    levers = {}
-    with tempfile.TemporaryDirectory() as scratch:
-        baseline_root = Path(scratch) / "baseline"
-        baseline_root.mkdir()
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.baseline, "radiosity_addon"], capture_output=True, check=True)
-        subprocess.run(["tar", "-x", "-C", str(baseline_root)], input=archive.stdout, check=True)
-        cases = [
-            ("baseline engine (" + args.baseline + ", shooting)", baseline_root, "default", 0),
-            ("today's kernel, shooting", ROOT, "southwell", 0),
-            ("factor matrix, 1 thread", ROOT, "accelerated", 1),
-            ("factor matrix, one thread per CPU", ROOT, "accelerated", 0),
-            ("cluster links (hierarchical), one thread per CPU", ROOT, "hierarchical", 0),
-        ]
-        reference = str(Path(scratch) / "reference.npy")
-        for label, package, method, workers in [cases[3]] + [c for c in cases if c is not cases[3]]:  # the dense bake is the reference
-            save = reference if not levers else str(Path(scratch) / "other.npy")
-            row = measure(package, LEVER_SPACING, method, workers, runs=args.runs, save=save)
-            if levers:
-                a, b = np.load(reference), np.load(save)
-                row["max_difference_of_peak"] = float(np.abs(a - b).max() / a.max())
-            levers[label] = row
-    base = levers[cases[0][0]]["wall_seconds"]
-    for label, *_ in cases:
-        row = levers[label]
-        diff = row.get("max_difference_of_peak")
-        print(f"  {label:<42} {row['wall_seconds']:>7.2f} s  {base / row['wall_seconds']:>5.1f}x  rays {row['rays']:>10,}"
-              + (f"  differs by {diff:.1e} of the peak" if diff is not None else "  (reference)"))
+    scaling, agreement = _scaling(spacings, args.runs)
+    figures = _print_scaling(scaling, agreement)
+    levers = _levers(args.runs, args.baseline)
 
     rays = {}
     for method, calls in (("accelerated", args.rays_calls), ("hierarchical", 10 * args.rays_calls)):
@@ -421,6 +362,89 @@ def main(argv=None) -> int:
     plot_scaling(out, plot_path)
     print(f"wrote {args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out} and {plot_path.name}")
     return 0
+
+
+def _scaling(spacings, runs: int) -> tuple[list[dict], dict]:
+    """Bake time against VPLs: a row per spacing and method, and where both methods baked, how far
+    the cluster links are from the dense matrix."""
+    print("scaling: Cornell box, threshold 1e-3, median of runs (one run past 10k VPLs), each bake in its own process")
+    print(f"  {'method':>12} {'spacing':>8} {'VPLs':>7} {'gathers':>7} {'links':>12} {'rays':>13} {'wall s':>8} {'solve s':>8} {'peak MB':>8}")
+    scaling = []
+    with tempfile.TemporaryDirectory() as scratch:
+        saved = {}
+        for spacing in spacings:
+            for method in ("hierarchical", "accelerated"):
+                if method == "accelerated" and spacing < DENSE_LARGEST_SPACING:
+                    continue
+                save = str(Path(scratch) / f"{method}-{spacing}.npy")
+                row = measure(ROOT, spacing, method, runs=runs if spacing > 0.05 else 1, save=save)
+                saved[(method, spacing)] = save
+                scaling.append(row | {"spacing": spacing, "method": method})
+                print(f"  {method:>12} {spacing:>8g} {row['vpls']:>7} {row['gathers']:>7} {row['links']:>12,} {row['rays']:>13,} "
+                      f"{row['wall_seconds']:>8.2f} {row['solve_seconds']:>8.2f} {row['peak_rss_mb']:>8.0f}")
+        agreement = {}
+        for spacing in spacings:
+            if ("accelerated", spacing) in saved:
+                a, b = np.load(saved[("accelerated", spacing)]), np.load(saved[("hierarchical", spacing)])
+                reflector = a.max(axis=1) < 0.5 * a.max()
+                agreement[str(spacing)] = {
+                    "rmse_over_mean": float(np.sqrt(np.mean((b - a)[reflector] ** 2)) / a[reflector].mean()),
+                    "max_difference_of_peak": float(np.abs(b - a).max() / a.max())}
+    return scaling, agreement
+
+
+def _print_scaling(scaling: list[dict], agreement: dict) -> dict:
+    """Print what the scaling rows show; returns the figures derived from them."""
+    for spacing, agree in agreement.items():
+        print(f"  spacing {spacing}: cluster links against the dense matrix: RMSE / mean {agree['rmse_over_mean']:.2e}, "
+              f"largest difference {agree['max_difference_of_peak']:.1e} of the peak")
+    hier = [r for r in scaling if r["method"] == "hierarchical"]
+    dense = {r["spacing"]: r for r in scaling if r["method"] == "accelerated"}
+    for r in hier:
+        if r["spacing"] in dense:
+            print(f"  {r['vpls']:>6} VPLs: dense / hierarchical time = {dense[r['spacing']]['wall_seconds'] / r['wall_seconds']:.2f}")
+    figures = derived({"scaling": scaling})
+    steps = figures["scaling_steps"]
+    for step in steps:
+        print(f"  hierarchical time({step['to']}) / time({step['from']}) = {step['time_ratio']:.1f} for {step['to'] / step['from']:.2f}x the VPLs: "
+              f"exponent {step['exponent']:.2f}, time(4N) / time(N) = {step['time_4n_over_n']:.1f} (target <= 8); memory x{step['memory_ratio']:.1f}")
+    if figures["crossover_vpls"] is not None:
+        print(f"  the dense matrix stops being faster near {figures['crossover_vpls']:,.0f} VPLs")
+    return figures
+
+
+def _levers(runs: int, baseline: str) -> dict:
+    """The Cornell box at LEVER_SPACING baked by the baseline engine and by each of today's methods,
+    each compared with the dense bake."""
+    print(f"levers: Cornell box at spacing {LEVER_SPACING}, median of {runs} runs")
+    levers = {}
+    with tempfile.TemporaryDirectory() as scratch:
+        baseline_root = Path(scratch) / "baseline"
+        baseline_root.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", baseline, "radiosity_addon"], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(baseline_root)], input=archive.stdout, check=True)
+        cases = [
+            ("baseline engine (" + baseline + ", shooting)", baseline_root, "default", 0),
+            ("today's kernel, shooting", ROOT, "southwell", 0),
+            ("factor matrix, 1 thread", ROOT, "accelerated", 1),
+            ("factor matrix, one thread per CPU", ROOT, "accelerated", 0),
+            ("cluster links (hierarchical), one thread per CPU", ROOT, "hierarchical", 0),
+        ]
+        reference = str(Path(scratch) / "reference.npy")
+        for label, package, method, workers in [cases[3]] + [c for c in cases if c is not cases[3]]:  # the dense bake is the reference
+            save = reference if not levers else str(Path(scratch) / "other.npy")
+            row = measure(package, LEVER_SPACING, method, workers, runs=runs, save=save)
+            if levers:
+                a, b = np.load(reference), np.load(save)
+                row["max_difference_of_peak"] = float(np.abs(a - b).max() / a.max())
+            levers[label] = row
+    base = levers[cases[0][0]]["wall_seconds"]
+    for label, *_ in cases:
+        row = levers[label]
+        diff = row.get("max_difference_of_peak")
+        print(f"  {label:<42} {row['wall_seconds']:>7.2f} s  {base / row['wall_seconds']:>5.1f}x  rays {row['rays']:>10,}"
+              + (f"  differs by {diff:.1e} of the peak" if diff is not None else "  (reference)"))
+    return levers
 
 
 if __name__ == "__main__":
