@@ -53,6 +53,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -693,7 +694,7 @@ def publish(data: dict, out: Path, pictures: Path) -> None:
     print_tables(data)
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes and samples, written to a scratch folder "
                                                              "(never bench/results/ or docs/)")
@@ -707,6 +708,23 @@ def main(argv=None) -> int:
                                         + ", ".join(c["name"] for c in FULL["compare"]) + ")")
     parser.add_argument("--keep-winding", action="store_true", help="diagnostic: our bakes turn no face before baking "
                                                                    "(prepare.orient stubbed out); never writes to docs/")
+    return parser
+
+
+def _config(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict:
+    """The configuration to run: QUICK or FULL, with only the Cycles comparisons --sizes names."""
+    cfg = dict(QUICK if args.quick else FULL, keep_winding=args.keep_winding)
+    if args.sizes:
+        names = args.sizes.split(",")
+        unknown = sorted(set(names) - {c["name"] for c in cfg["compare"]})
+        if unknown:
+            parser.error(f"unknown size(s) {', '.join(unknown)}; choose from {', '.join(c['name'] for c in cfg['compare'])}")
+        cfg["compare"] = [c for c in cfg["compare"] if c["name"] in names]
+    return cfg
+
+
+def main(argv=None) -> int:
+    parser = _parser()
     args = parser.parse_args(argv)
     scratch = QUICK_OUT if args.quick else ROOT / "out" / "production-keep-winding" if args.keep_winding else None
     out, pictures = args.out or scratch or RESULTS, args.out or scratch or DOCS
@@ -719,13 +737,7 @@ def main(argv=None) -> int:
         data = json.loads((out / "production.json").read_text())
         publish(dict(data, command=data["command"] + "; then " + command), out, pictures)
         return 0
-    cfg = dict(QUICK if args.quick else FULL, keep_winding=args.keep_winding)
-    if args.sizes:
-        names = args.sizes.split(",")
-        unknown = sorted(set(names) - {c["name"] for c in cfg["compare"]})
-        if unknown:
-            parser.error(f"unknown size(s) {', '.join(unknown)}; choose from {', '.join(c['name'] for c in cfg['compare'])}")
-        cfg["compare"] = [c for c in cfg["compare"] if c["name"] in names]
+    cfg = _config(args, parser)
     started = time.perf_counter()
     data = {"command": command, "config": cfg, "engine_commit": results.commit(), "cpus": os.cpu_count(),
             "part_seconds": {}, "load": [],
@@ -753,42 +765,11 @@ def main(argv=None) -> int:
         for row in data["our_bakes"]:  # resumed: measured already (their lightmaps are gone)
             bakes.rows[f"{row['scene']}|{row['texel_size']:g}|{row['spacing']:g}|{row['threshold']:g}"] = dict(row, lightmaps=None)
         if "scale" in parts and not data["scale"]:
-            log("1. scale")
-            t = time.perf_counter()
-            compared = [c["texel_size"] for c in cfg["compare"]] if "compare" in parts else []
-            for spacing in cfg["cornell_spacings"]:
-                for texel_size in cfg["cornell_texel_sizes"]:
-                    bakes.get("cornell", texel_size, spacing, cfg["threshold"], save=texel_size in compared)
-            for spacing in cfg["office_spacings"]:
-                bakes.get("office", cfg["office_texel_size"], spacing, cfg["threshold"])
-            data["scale"] = [r for r in bakes.rows.values() if r["threshold"] == cfg["threshold"]]
-            data["part_seconds"]["scale"] = time.perf_counter() - t
-            data["our_bakes"] = list(bakes.rows.values())
-            checkpoint()
+            _scale_part(cfg, parts, data, bakes, checkpoint)
         if "compare" in parts:
-            log("2. against Cycles")
-            for case in cfg["compare"]:
-                if any(c["name"] == case["name"] for c in data["compare"]):
-                    continue
-                t = time.perf_counter()
-                data["compare"].append(compare(cfg, case, bakes))
-                data["part_seconds"][f"compare {case['name']}"] = time.perf_counter() - t
-                data["our_bakes"] = list(bakes.rows.values())
-                checkpoint()
+            _compare_part(cfg, data, bakes, checkpoint)
     if "rays" in parts and not data["rays"]:
-        log("3. raw Embree bound and profile")
-        t = time.perf_counter()
-        common = {"threshold": cfg["threshold"], "keep_winding": cfg["keep_winding"]}
-        for scene, texel_size, spacing in cfg["ray_cases"]:
-            row = bakes.rows.get(f"{scene}|{texel_size:g}|{spacing:g}|{cfg['threshold']:g}")  # part 1 counted its rays
-            if row is None or "rays" not in row:  # not baked by part 1
-                row = run_child({"scene": scene, "texel_size": texel_size, "spacing": spacing, "rays": True, **common})
-            data["rays"].append({k: v for k, v in row.items() if k != "profile"} | {"scene": scene, "texel_size": texel_size, "spacing": spacing})
-        scene, texel_size, spacing = cfg["profile_case"]
-        profiled = run_child({"scene": scene, "texel_size": texel_size, "spacing": spacing, "profile": True, **common})
-        data["profile"] = profiled["profile"] | {"scene": scene, "texel_size": texel_size, "spacing": spacing, "wall_seconds": profiled["wall_seconds"]}
-        data["part_seconds"]["rays_and_profile"] = time.perf_counter() - t
-        checkpoint()
+        _rays_part(cfg, data, bakes, checkpoint)
     loads.set()
     data["total_seconds"] = time.perf_counter() - started
     publish(data, out, pictures)
@@ -797,6 +778,53 @@ def main(argv=None) -> int:
         f"load average over the run: median {statistics.median(x[1] for x in data['load']) if data['load'] else float('nan'):.1f}, "
         f"max {max((x[1] for x in data['load']), default=float('nan')):.1f}; wrote {out}/production.json and the plots")
     return 0
+
+
+def _scale_part(cfg: dict, parts: set[str], data: dict, bakes: Bakes, checkpoint: Callable[[], None]) -> None:
+    """Part 1: our bakes of the Cornell box and the office at every size (saving the lightmaps the
+    Cycles comparisons will read)."""
+    log("1. scale")
+    t = time.perf_counter()
+    compared = [c["texel_size"] for c in cfg["compare"]] if "compare" in parts else []
+    for spacing in cfg["cornell_spacings"]:
+        for texel_size in cfg["cornell_texel_sizes"]:
+            bakes.get("cornell", texel_size, spacing, cfg["threshold"], save=texel_size in compared)
+    for spacing in cfg["office_spacings"]:
+        bakes.get("office", cfg["office_texel_size"], spacing, cfg["threshold"])
+    data["scale"] = [r for r in bakes.rows.values() if r["threshold"] == cfg["threshold"]]
+    data["part_seconds"]["scale"] = time.perf_counter() - t
+    data["our_bakes"] = list(bakes.rows.values())
+    checkpoint()
+
+
+def _compare_part(cfg: dict, data: dict, bakes: Bakes, checkpoint: Callable[[], None]) -> None:
+    """Part 2: each Cycles comparison not done yet, checkpointed one by one."""
+    log("2. against Cycles")
+    for case in cfg["compare"]:
+        if any(c["name"] == case["name"] for c in data["compare"]):
+            continue
+        t = time.perf_counter()
+        data["compare"].append(compare(cfg, case, bakes))
+        data["part_seconds"][f"compare {case['name']}"] = time.perf_counter() - t
+        data["our_bakes"] = list(bakes.rows.values())
+        checkpoint()
+
+
+def _rays_part(cfg: dict, data: dict, bakes: Bakes, checkpoint: Callable[[], None]) -> None:
+    """Part 3: the ray phase against the raw Embree bound, and a profiled bake."""
+    log("3. raw Embree bound and profile")
+    t = time.perf_counter()
+    common = {"threshold": cfg["threshold"], "keep_winding": cfg["keep_winding"]}
+    for scene, texel_size, spacing in cfg["ray_cases"]:
+        row = bakes.rows.get(f"{scene}|{texel_size:g}|{spacing:g}|{cfg['threshold']:g}")  # part 1 counted its rays
+        if row is None or "rays" not in row:  # not baked by part 1
+            row = run_child({"scene": scene, "texel_size": texel_size, "spacing": spacing, "rays": True, **common})
+        data["rays"].append({k: v for k, v in row.items() if k != "profile"} | {"scene": scene, "texel_size": texel_size, "spacing": spacing})
+    scene, texel_size, spacing = cfg["profile_case"]
+    profiled = run_child({"scene": scene, "texel_size": texel_size, "spacing": spacing, "profile": True, **common})
+    data["profile"] = profiled["profile"] | {"scene": scene, "texel_size": texel_size, "spacing": spacing, "wall_seconds": profiled["wall_seconds"]}
+    data["part_seconds"]["rays_and_profile"] = time.perf_counter() - t
+    checkpoint()
 
 
 if __name__ == "__main__":
