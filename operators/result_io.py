@@ -253,22 +253,9 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
     sizes = {lit.surface_index: (lightmaps[lit.surface_index].width, lightmaps[lit.surface_index].height)
              for lit in baked}
     places = layout(baked, sizes)
-    width, height = places.size
-    atlas = np.zeros((height, width, 4), dtype=np.float32)
-    for lit in baked:
-        lm = lightmaps[lit.surface_index]
-        x, y = places.surface_origin[lit.surface_index]
-        atlas[y:y + lm.height, x:x + lm.width] = lm.pixels
-    templates: dict[str, np.ndarray] = {}  # object -> (L, 2) atlas coordinates of its corners
-    for lit in sorted(baked, key=lambda s: (s.instancer is not None, s.surface_index)):
-        if lit.object_name in templates:
-            continue
-        lm = lightmaps[lit.surface_index]
-        x, y = places.template_origin[lit.object_name]
-        loop_uv = loop_lightmap_uv(lm.uv, lit)  # raises before any write if an n-gon was split
-        templates[lit.object_name] = (loop_uv * [lm.width, lm.height] + [x, y]) / [width, height]
-
-    image = _atlas_image(width, height)
+    atlas = _atlas_pixels(baked, lightmaps, places)
+    templates = _templates(baked, lightmaps, places)
+    image = _atlas_image(*places.size)
     image.pixels.foreach_set(atlas.ravel())
     image.update()
     if save_exr and bpy.data.filepath:
@@ -278,10 +265,49 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
     image.pack()
 
     writer = wiring.writer_group()
-    inputs = wiring.writer_inputs(writer)
     group = wiring.shader_group(image, writer[names.ATTRIBUTE_KEY])
     group.nodes[names.VALUE_STORE].outputs[0].default_value = 1.0 if store == "irradiance" else 0.0
+    _wire_objects(templates, places, writer)
+    _wire_materials(read, baked, group)
+    for obj in templates:
+        bpy.data.objects[obj].update_tag()
+    apply_view(scene)
+    surfaces = read.scene.surfaces
+    return [{"name": surfaces[lit.surface_index].name, "object": lit.object_name, "instancer": lit.instancer,
+             "image": image.name} for lit in baked]
 
+
+def _atlas_pixels(baked: list[LitSurface], lightmaps: list, places: Layout) -> np.ndarray:
+    """(height, width, 4) the atlas: every baked surface's lightmap at its place."""
+    width, height = places.size
+    atlas = np.zeros((height, width, 4), dtype=np.float32)
+    for lit in baked:
+        lm = lightmaps[lit.surface_index]
+        x, y = places.surface_origin[lit.surface_index]
+        atlas[y:y + lm.height, x:x + lm.width] = lm.pixels
+    return atlas
+
+
+def _templates(baked: list[LitSurface], lightmaps: list, places: Layout) -> dict[str, np.ndarray]:
+    """Each baked object's (L, 2) atlas coordinates of its corners, from its template surface (its
+    own, else its first copy's)."""
+    width, height = places.size
+    templates: dict[str, np.ndarray] = {}  # object -> (L, 2) atlas coordinates of its corners
+    for lit in sorted(baked, key=lambda s: (s.instancer is not None, s.surface_index)):
+        if lit.object_name in templates:
+            continue
+        lm = lightmaps[lit.surface_index]
+        x, y = places.template_origin[lit.object_name]
+        loop_uv = loop_lightmap_uv(lm.uv, lit)  # raises before any write if an n-gon was split
+        templates[lit.object_name] = (loop_uv * [lm.width, lm.height] + [x, y]) / [width, height]
+    return templates
+
+
+def _wire_objects(templates: dict[str, np.ndarray], places: Layout, writer: bpy.types.NodeTree) -> None:
+    """Give each baked object the writer modifier and its carrier, each collection instancer its
+    copy's offset and every other instancer none; objects baked before and not now lose their wiring."""
+    width, height = places.size
+    inputs = wiring.writer_inputs(writer)
     touched: set[str] = set()
     carriers: set[str] = set()
     for number, object_name in enumerate(sorted(templates), start=1):
@@ -314,6 +340,9 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
             _remove_wiring(obj)
     _remove_unused_carriers(carriers)
 
+
+def _wire_materials(read: SceneRead, baked: list[LitSurface], group: bpy.types.NodeTree) -> None:
+    """Wire the baked surfaces' materials to the shader group; unwire materials baked before and not now."""
     used = {name for lit in baked for name in lit.materials if name is not None}
     for name in sorted(used):
         material_read, mean = read.materials[name]
@@ -323,12 +352,6 @@ def write_result(scene: bpy.types.Scene, read: SceneRead, result, save_exr: bool
     for material in bpy.data.materials:
         if material.name not in used and names.TAG in material:
             wiring.unwire_material(material)
-    for obj in templates:
-        bpy.data.objects[obj].update_tag()
-    apply_view(scene)
-    surfaces = read.scene.surfaces
-    return [{"name": surfaces[lit.surface_index].name, "object": lit.object_name, "instancer": lit.instancer,
-             "image": image.name} for lit in baked]
 
 
 def clear(scene: bpy.types.Scene) -> int:
