@@ -19,11 +19,11 @@ import numpy as np
 from ..radiosity_addon.estimates import ObjectStats, SceneStats
 from ..radiosity_addon.lightmaps.atlas import parametrize
 from ..radiosity_addon.lightmaps.atlas_worker import AtlasWorker
-from ..radiosity_addon.scene import Scene, Surface
+from ..radiosity_addon.scene import Lamp, Scene, Surface
 from ..radiosity_addon.settings import BakeInputError, BakeSettings
 from . import names
 from .scene_geometry import item_surface, merge_surfaces
-from .scene_items import Account, Item, flatten, lightmap_scale
+from .scene_items import Account, Flattened, Item, flatten, lightmap_scale
 from .scene_lights import lamp_from_light, lamp_skip_reason, read_world
 from .scene_materials import GREY, MaterialRead, read_material, resolve_textures
 
@@ -176,6 +176,27 @@ def read_scene(context: bpy.types.Context, settings: BakeSettings | None = None)
             raise BakeInputError(f"nothing in view layer '{view_layer.name}' can carry a lightmap ({what})")
         raise BakeInputError(f"no visible surface to bake in view layer '{view_layer.name}' ({what})")
 
+    surfaces, lit = _lit_surfaces(lit_items, _shared_layouts(lit_items, settings), accounts)
+    for (object_name, instancer, _, reason), parts in lighting.items():
+        name = object_name if instancer is None else f"{instancer} / {object_name}"
+        if len(parts) > 1:
+            name += f" ({len(parts)} copies)"
+        surfaces.append(merge_surfaces(name, parts))
+        accounts.append(Account(name, "lighting only", reason))
+
+    lamps = _lamps(flat, notes)
+    sky = read_world(context.scene, notes)
+    instancers = sorted({item.instancer for item in flat.items if item.instancer is not None})
+    for line in (a.line() for a in accounts if a.status != "baked"):
+        log.info("%s", line)
+    return SceneRead(scene=Scene(surfaces=surfaces, lamps=lamps, sky=sky), lit=lit, materials=material_cache,
+                     accounts=accounts, notes=notes, instancers=instancers)
+
+
+def _shared_layouts(lit_items: list[tuple[Item, Surface, np.ndarray]],
+                    settings: BakeSettings) -> dict[str, tuple[np.ndarray, tuple[int, int]]]:
+    """Object -> (per corner lightmap coordinates, lightmap size) of each object whose collection
+    copies share one layout."""
     # Collection copies of one object share its lightmap layout (one set of coordinates per mesh):
     # lay it out once, on the object's own surface if it is lit, else on its first copy.
     layouts: dict[str, tuple[np.ndarray, tuple[int, int]]] = {}
@@ -185,7 +206,13 @@ def read_scene(context: bpy.types.Context, settings: BakeSettings | None = None)
             if item.object_name in shared and item.object_name not in layouts:
                 uv, size = parametrize(surface, settings.texel_for(surface.lightmap_scale), settings.padding, atlases)
                 layouts[item.object_name] = (_loop_uv(uv, loops, item.mesh.loop_count, item.name), size)
+    return layouts
 
+
+def _lit_surfaces(lit_items: list[tuple[Item, Surface, np.ndarray]], layouts: dict[str, tuple[np.ndarray, tuple[int, int]]],
+                  accounts: list[Account]) -> tuple[list[Surface], list[LitSurface]]:
+    """The surfaces that get a lightmap (a shared layout's coordinates set on each copy) and where
+    their coordinates go back; each is accounted for as baked."""
     surfaces: list[Surface] = []
     lit: list[LitSurface] = []
     for item, surface, loops in lit_items:
@@ -199,13 +226,11 @@ def read_scene(context: bpy.types.Context, settings: BakeSettings | None = None)
         accounts.append(Account(item.name, "baked",
                                 "its own rectangle of the lightmap" if item.copy == "own"
                                 else f"a collection copy with its own rectangle (read through '{item.instancer}')"))
-    for (object_name, instancer, _, reason), parts in lighting.items():
-        name = object_name if instancer is None else f"{instancer} / {object_name}"
-        if len(parts) > 1:
-            name += f" ({len(parts)} copies)"
-        surfaces.append(merge_surfaces(name, parts))
-        accounts.append(Account(name, "lighting only", reason))
+    return surfaces, lit
 
+
+def _lamps(flat: Flattened, notes: list[str]) -> list[Lamp]:
+    """The engine lamps of the lights flattened, noting each one not baked and why."""
     lamps = []
     for light in flat.lights:
         reason = lamp_skip_reason(light.light.original)
@@ -217,9 +242,4 @@ def read_scene(context: bpy.types.Context, settings: BakeSettings | None = None)
             lamps.append(lamp)
     for name, reason in flat.skipped_lights:
         notes.append(f"lamp '{name}': {reason}, not baked")
-    sky = read_world(context.scene, notes)
-    instancers = sorted({item.instancer for item in flat.items if item.instancer is not None})
-    for line in (a.line() for a in accounts if a.status != "baked"):
-        log.info("%s", line)
-    return SceneRead(scene=Scene(surfaces=surfaces, lamps=lamps, sky=sky), lit=lit, materials=material_cache,
-                     accounts=accounts, notes=notes, instancers=instancers)
+    return lamps
