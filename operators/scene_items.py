@@ -231,86 +231,133 @@ def flatten(context: bpy.types.Context) -> Flattened:
     """Walk the evaluated depsgraph once into plain items (see the module's docstring)."""
     view_layer = context.view_layer
     depsgraph = context.evaluated_depsgraph_get()
-    indirect = _indirect_only_objects(view_layer)
-    out = Flattened()
-    meshes: dict[int, MeshData] = {}
-    seen: set[str] = set()  # original objects that appear (own geometry or as a container)
-    copies: dict[tuple, int] = {}  # (instancer, object, kind) -> count, to name and account for copies
-    excluded: dict[str, str] = {}
+    walk = _Walk(_indirect_only_objects(view_layer))
     for instance in depsgraph.object_instances:
-        evaluated = instance.object
-        obj = evaluated.original
-        parent = instance.parent.original if instance.parent is not None else None
-        kind = _copy_kind(instance, obj, parent)
-        if kind == "own":
-            seen.add(obj.name)
-        owner = parent if kind != "own" else None
-        disabled = obj.hide_render or (owner is not None and owner.hide_render)
-        if evaluated.type == "LIGHT":
-            name = obj.name if owner is None else f"{owner.name} / {obj.name}"
-            if disabled:
-                out.skipped_lights.append((name, "disabled in renders"))
-            else:
-                out.lights.append(LightItem(name, evaluated, np.array(instance.matrix_world, dtype=np.float64)))
-            continue
+        _take(walk, instance)
+    _account_unseen(walk, view_layer)
+    out = walk.out
+    out.accounts = [Account(name, "excluded", reason) for name, reason in sorted(walk.excluded.items())]
+    return out
+
+
+@dataclass
+class _Walk:
+    """What the walk over the depsgraph's instances gathers: `out` the items, lights and notes so
+    far; `indirect` the objects in Indirect Only collections."""
+
+    indirect: set[str]
+    out: Flattened = field(default_factory=Flattened)
+    meshes: dict[int, MeshData] = field(default_factory=dict)  # evaluated mesh -> its read, shared by its copies
+    seen: set[str] = field(default_factory=set)  # original objects that appear (own geometry or as a container)
+    copies: dict[tuple, int] = field(default_factory=dict)  # (instancer, object, kind) -> count, to name and account for copies
+    excluded: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class _Instance:
+    """One of the depsgraph's object instances: the evaluated object, its original `obj`, `owner`
+    the original instancer of a copy (None for the object's own geometry) and the copy's `kind`
+    (see Item.copy)."""
+
+    instance: bpy.types.DepsgraphObjectInstance
+    evaluated: bpy.types.Object
+    obj: bpy.types.Object
+    owner: bpy.types.Object | None
+    kind: str
+
+    @property
+    def full_name(self) -> str:
+        return self.obj.name if self.owner is None else f"{self.owner.name} / {self.obj.name}"
+
+
+def _take(walk: _Walk, instance: bpy.types.DepsgraphObjectInstance) -> None:
+    """Take one instance: a light, an item, an object left out with its reason, or nothing (a
+    container whose mesh follows)."""
+    evaluated = instance.object
+    obj = evaluated.original
+    parent = instance.parent.original if instance.parent is not None else None
+    kind = _copy_kind(instance, obj, parent)
+    if kind == "own":
+        walk.seen.add(obj.name)
+    one = _Instance(instance, evaluated, obj, parent if kind != "own" else None, kind)
+    owner = one.owner
+    disabled = obj.hide_render or (owner is not None and owner.hide_render)
+    if evaluated.type == "LIGHT":
         if disabled:
-            excluded[obj.name if owner is None else f"{owner.name} / {obj.name}"] = "disabled in renders"
-            continue
-        if evaluated.type in OTHER_RENDERED:
-            excluded[obj.name] = f"{OTHER_RENDERED[evaluated.type]} is not a surface the bake can light"
-            continue
-        if evaluated.type != "MESH":  # a curve, text, surface or metaball's container: its mesh follows
-            continue
-        if not obj.visible_diffuse or (owner is not None and not owner.visible_diffuse):
-            excluded[obj.name] = "its Ray Visibility excludes Diffuse: it takes no part in diffuse light"
-            continue
-        mesh = evaluated.data
-        # An object's evaluated mesh lives as long as the depsgraph, so copies of it share one read;
-        # geometry instanced by Geometry Nodes (and a curve's own mesh) is temporary: read each time
-        shared = kind in ("collection", "particles") or not instance.is_instance
-        key = mesh.as_pointer()
-        if not shared:
-            data = mesh_data(mesh)
+            walk.out.skipped_lights.append((one.full_name, "disabled in renders"))
         else:
-            if key not in meshes:
-                meshes[key] = mesh_data(mesh)
-            data = meshes[key]
-        if len(data.polygon_sizes) == 0:
-            if kind == "own":
-                excluded[obj.name] = "no faces"
-            continue
-        if kind == "own" and obj.type in CARRIES_LIGHTMAP:
-            differences = render_differences(obj)
-            if differences:
-                out.notes.append(f"object '{obj.name}': baked as the viewport shows it; {'; '.join(differences)}: "
-                                 "renders show its lightmap only where they have the same faces")
-        materials = [slot.material.original.name if slot.material is not None else None
-                     for slot in evaluated.material_slots]
-        count_key = (owner.name if owner else None, obj.name, kind)
-        copies[count_key] = copies.get(count_key, 0) + 1
-        number = copies[count_key]
-        if owner is None:
-            name = obj.name
-        else:
-            name = f"{owner.name} / {obj.name}" + (f" #{number}" if kind != "collection" or number > 1 else "")
-        reason = _lightmap_reason(obj, owner, kind, materials, indirect)
-        if kind == "collection" and number > 1 and reason is None:
-            reason = (f"a second copy of '{obj.name}' under '{owner.name}' (nested instancing): it shows the first "
-                      "copy's light, one lightmap rectangle per instancer and object")
-        out.items.append(Item(name, obj.name, owner.name if owner else None, kind,
-                              np.array(instance.matrix_world, dtype=np.float64), data, materials, reason,
-                              checked_lightmap_scale(obj)))
+            walk.out.lights.append(LightItem(one.full_name, evaluated, np.array(instance.matrix_world, dtype=np.float64)))
+        return
+    if disabled:
+        walk.excluded[one.full_name] = "disabled in renders"
+        return
+    if evaluated.type in OTHER_RENDERED:
+        walk.excluded[obj.name] = f"{OTHER_RENDERED[evaluated.type]} is not a surface the bake can light"
+        return
+    if evaluated.type != "MESH":  # a curve, text, surface or metaball's container: its mesh follows
+        return
+    if not obj.visible_diffuse or (owner is not None and not owner.visible_diffuse):
+        walk.excluded[obj.name] = "its Ray Visibility excludes Diffuse: it takes no part in diffuse light"
+        return
+    data = _mesh_read(walk.meshes, one)
+    if len(data.polygon_sizes) == 0:
+        if kind == "own":
+            walk.excluded[obj.name] = "no faces"
+        return
+    walk.out.items.append(_item(walk, one, data))
+
+
+def _mesh_read(meshes: dict[int, MeshData], one: _Instance) -> MeshData:
+    """The instance's evaluated mesh as arrays, read once for all the copies that share it."""
+    mesh = one.evaluated.data
+    # An object's evaluated mesh lives as long as the depsgraph, so copies of it share one read;
+    # geometry instanced by Geometry Nodes (and a curve's own mesh) is temporary: read each time
+    shared = one.kind in ("collection", "particles") or not one.instance.is_instance
+    key = mesh.as_pointer()
+    if not shared:
+        return mesh_data(mesh)
+    if key not in meshes:
+        meshes[key] = mesh_data(mesh)
+    return meshes[key]
+
+
+def _item(walk: _Walk, one: _Instance, data: MeshData) -> Item:
+    """The item of an instance with faces: named after its instancer and number among its copies,
+    with why it gets no lightmap, if it gets none."""
+    obj, owner, kind = one.obj, one.owner, one.kind
+    if kind == "own" and obj.type in CARRIES_LIGHTMAP:
+        differences = render_differences(obj)
+        if differences:
+            walk.out.notes.append(f"object '{obj.name}': baked as the viewport shows it; {'; '.join(differences)}: "
+                                  "renders show its lightmap only where they have the same faces")
+    materials = [slot.material.original.name if slot.material is not None else None
+                 for slot in one.evaluated.material_slots]
+    count_key = (owner.name if owner else None, obj.name, kind)
+    walk.copies[count_key] = walk.copies.get(count_key, 0) + 1
+    number = walk.copies[count_key]
+    if owner is None:
+        name = obj.name
+    else:
+        name = f"{owner.name} / {obj.name}" + (f" #{number}" if kind != "collection" or number > 1 else "")
+    reason = _lightmap_reason(obj, owner, kind, materials, walk.indirect)
+    if kind == "collection" and number > 1 and reason is None:
+        reason = (f"a second copy of '{obj.name}' under '{owner.name}' (nested instancing): it shows the first "
+                  "copy's light, one lightmap rectangle per instancer and object")
+    return Item(name, obj.name, owner.name if owner else None, kind, np.array(one.instance.matrix_world, dtype=np.float64),
+                data, materials, reason, checked_lightmap_scale(obj))
+
+
+def _account_unseen(walk: _Walk, view_layer: bpy.types.ViewLayer) -> None:
+    """Account for the view layer's renderable objects that the depsgraph did not show."""
     for obj in view_layer.objects:
-        if obj is None or obj.name in seen or obj.name in excluded:
+        if obj is None or obj.name in walk.seen or obj.name in walk.excluded:
             continue
         if obj.type in SURFACE_TYPES or obj.type in OTHER_RENDERED:
             if obj.hide_render:
-                excluded[obj.name] = "disabled in renders"
+                walk.excluded[obj.name] = "disabled in renders"
             elif not obj.visible_get(view_layer=view_layer):
-                excluded[obj.name] = "hidden in the viewport"
+                walk.excluded[obj.name] = "hidden in the viewport"
             else:
-                excluded[obj.name] = "renders nothing (no faces)"
+                walk.excluded[obj.name] = "renders nothing (no faces)"
         elif obj.type == "LIGHT" and not obj.visible_get(view_layer=view_layer):
-            out.skipped_lights.append((obj.name, "hidden in the view layer"))
-    out.accounts = [Account(name, "excluded", reason) for name, reason in sorted(excluded.items())]
-    return out
+            walk.out.skipped_lights.append((obj.name, "hidden in the view layer"))
