@@ -44,14 +44,7 @@ def lamp_from_light(obj: bpy.types.Object, name: str, notes: list[str], matrix: 
     axis_u = matrix[:3, 0]
     power = float(light.energy) * 2.0 ** float(getattr(light, "exposure", 0.0))  # 4.2 has no exposure
     colour = np.array(light.color[:3], dtype=np.float64)
-    if getattr(light, "use_temperature", False):
-        notes.append(f"lamp '{name}': colour temperature not read; used its Color only")
-    if getattr(light, "use_nodes", False):
-        notes.append(f"lamp '{name}': light node tree ignored; used its Color and Power")
-    if abs(float(getattr(light, "diffuse_factor", 1.0)) - 1.0) > 1e-6:
-        notes.append(f"lamp '{name}': Diffuse factor ignored (EEVEE only; Cycles ignores it too)")
-    if not light.use_shadow or not obj.visible_shadow:
-        notes.append(f"lamp '{name}': casts no shadow in Blender; baked with shadows")
+    _note_settings_ignored(obj, name, notes)
     kind = light.type
     if kind in ("POINT", "SPOT"):
         lamp = Lamp(name=name, kind=kind.lower(), colour=colour, power=power, position=position,
@@ -69,25 +62,45 @@ def lamp_from_light(obj: bpy.types.Object, name: str, notes: list[str], matrix: 
         return Lamp(name=name, kind="sun", colour=colour, power=power, position=position,
                     direction=direction, radius=0.5 * float(light.angle), axis_u=axis_u)
     if kind == "AREA":
-        shape = light.shape
-        size_x = float(light.size) * scale[0]
-        size_y = float(light.size_y if shape in ("RECTANGLE", "ELLIPSE") else light.size) * scale[1]
-        if shape == "SQUARE" and not math.isclose(size_x, size_y):
-            shape = "RECTANGLE"
-        if shape == "DISK" and not math.isclose(size_x, size_y):
-            shape = "ELLIPSE"
-        if size_x <= 0 or size_y <= 0:
-            notes.append(f"lamp '{name}': zero size, not baked")
-            return None
-        area = size_x * size_y * (math.pi / 4 if shape in ("DISK", "ELLIPSE") else 1.0)
-        if not getattr(light, "normalize", True):
-            power *= area  # measured: with Normalize off the energy is per square metre
-        if float(getattr(light, "spread", math.pi)) < math.pi - 1e-6:
-            notes.append(f"lamp '{name}': Spread {math.degrees(light.spread):.0f} deg baked as 180 deg (Lambertian)")
-        return Lamp(name=name, kind="area", colour=colour, power=power, position=position,
-                    direction=direction, shape=shape.lower(), size=(size_x, size_y), axis_u=axis_u)
+        return _area_lamp(light, name, notes, scale,
+                          dict(colour=colour, power=power, position=position, direction=direction, axis_u=axis_u))
     notes.append(f"lamp '{name}': light type {kind} not supported")
     return None
+
+
+def _note_settings_ignored(obj: bpy.types.Object, name: str, notes: list[str]) -> None:
+    """Note the light's settings that the bake does not follow."""
+    light = obj.data
+    if getattr(light, "use_temperature", False):
+        notes.append(f"lamp '{name}': colour temperature not read; used its Color only")
+    if getattr(light, "use_nodes", False):
+        notes.append(f"lamp '{name}': light node tree ignored; used its Color and Power")
+    if abs(float(getattr(light, "diffuse_factor", 1.0)) - 1.0) > 1e-6:
+        notes.append(f"lamp '{name}': Diffuse factor ignored (EEVEE only; Cycles ignores it too)")
+    if not light.use_shadow or not obj.visible_shadow:
+        notes.append(f"lamp '{name}': casts no shadow in Blender; baked with shadows")
+
+
+def _area_lamp(light: bpy.types.AreaLight, name: str, notes: list[str], scale: np.ndarray, common: dict) -> Lamp | None:
+    """The engine Lamp of an area light whose object is scaled by `scale` along its axes; `common`
+    holds the fields every kind of lamp has (colour, power, position, direction, axis_u). None
+    (noted) for a light of zero size."""
+    shape = light.shape
+    size_x = float(light.size) * scale[0]
+    size_y = float(light.size_y if shape in ("RECTANGLE", "ELLIPSE") else light.size) * scale[1]
+    if shape == "SQUARE" and not math.isclose(size_x, size_y):
+        shape = "RECTANGLE"
+    if shape == "DISK" and not math.isclose(size_x, size_y):
+        shape = "ELLIPSE"
+    if size_x <= 0 or size_y <= 0:
+        notes.append(f"lamp '{name}': zero size, not baked")
+        return None
+    area = size_x * size_y * (math.pi / 4 if shape in ("DISK", "ELLIPSE") else 1.0)
+    if not getattr(light, "normalize", True):
+        common["power"] *= area  # measured: with Normalize off the energy is per square metre
+    if float(getattr(light, "spread", math.pi)) < math.pi - 1e-6:
+        notes.append(f"lamp '{name}': Spread {math.degrees(light.spread):.0f} deg baked as 180 deg (Lambertian)")
+    return Lamp(name=name, kind="area", shape=shape.lower(), size=(size_x, size_y), **common)
 
 
 def lamp_skip_reason(obj: bpy.types.Object) -> str | None:
