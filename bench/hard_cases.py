@@ -35,7 +35,7 @@ ENGINE_CHANGES = [
      "assembles the factor matrix once and solves it by GMRES, with a residual that never grows in the reported "
      "power norm, in a few dozen matrix products at any rho (gathering.Gathering)."),
     ("Degenerate geometry", "coincident layers (duplicate faces, an emitter laid on its ceiling) each reshot the whole "
-     "irradiance (+15% in a furnace): they now share their shooting area (sampling.share_coincident); texels straddling "
+     "irradiance (+15% in a furnace): they now share their shooting area (coincident.share_coincident); texels straddling "
      "a patch edge inside a chart stood for their own patch's part only, leaving strips the near field saw (-4.8% by a "
      "T-junction, -25% by an n-gon fan's corner): footprints now span such edges (sampling._internal_edges)."),
 ]

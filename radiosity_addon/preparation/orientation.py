@@ -43,6 +43,7 @@ from ..transport.direct import EmitterSet, ReceivingPoints, emitter_irradiance, 
 from ..transport.emitters import emitting_faces
 from ..transport.layers import lying_on
 from ..transport.visibility import Visibility
+from .materials import LUMINANCE
 from .winding import wound_parts
 
 PROBES_PER_SIDE = 12  # cosine-distributed rays from each side of each patch ...
@@ -62,7 +63,6 @@ DOWNWARD = 0.5  # meet geometry less often than this looks into the void under t
 BOTH_LIT = 0.2  # a face whose darker side still has this share of the other's light is lit on both
 BACK_REFLECTS = 0.05  # ... and from this share on, the side not baked still reflects light into the scene
 ROUNDING = 1e-6  # light estimated below this share of the brightest is rounding error: none
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
 @dataclass

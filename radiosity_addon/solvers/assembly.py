@@ -9,7 +9,8 @@ from collections.abc import Callable
 import numpy as np
 
 from ..transport.form_factors import MID_FIELD_RADII
-from ..transport.hierarchy import LinkFactors, build_tree, node_links, node_table, receiver_subtrees
+from ..transport.hierarchy import LinkFactors, node_links, node_table
+from ..transport.tree import build_tree, receiver_subtrees
 from .blocks import run_blocks
 from .kernel import ShotKernel
 

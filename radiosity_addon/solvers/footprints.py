@@ -41,7 +41,7 @@ class Footprints:
         self.area = polygon_area_3d(self.elements.footprint)
         fp = self.area
         # An element's area is its share of the shooting (smaller on coincident layers,
-        # sampling.share_coincident), its footprint its size: factors from a footprint scale by this.
+        # coincident.share_coincident), its footprint its size: factors from a footprint scale by this.
         self.shooting_scale = np.where(fp > 0, self.elements.area / np.where(fp > 0, fp, 1.0), 1.0)
         self.near_points, self.near_weights = footprint_quadrature(self.elements.footprint, NEAR_ORDER)
         self.mid_points, self.mid_weights = footprint_quadrature(self.elements.footprint, MID_ORDER)

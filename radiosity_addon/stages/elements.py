@@ -7,8 +7,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..elements.coincident import share_coincident
 from ..elements.merging import merge_elements, triangles_per_texel
-from ..elements.sampling import ElementSet, place_elements, share_coincident
+from ..elements.sampling import ElementSet, place_elements
 from ..geometry import triangle_normals
 from ..lightmaps.atlas import parametrize
 from ..lightmaps.atlas_worker import AtlasWorker

@@ -1,4 +1,4 @@
-"""The cluster hierarchy (hierarchy.py): its tree bounds, its links against the dense matrix, and
+"""The hierarchy (hierarchy.py, tree.py): its tree bounds, its links against the dense matrix, and
 hierarchical bakes against dense ones."""
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from radiosity_addon.solvers.kernel import ShotKernel
 from radiosity_addon.solvers.solver import solve
 from radiosity_addon.solvers.stop import StopRule
 from radiosity_addon.stages import lighting
-from radiosity_addon.transport import hierarchy
+from radiosity_addon.transport import hierarchy, tree
 
 RESULTS = Path(__file__).resolve().parents[2] / "bench" / "results"
 
@@ -39,9 +39,9 @@ def cornell_kernel(monkeypatch, spacing: float, visibility: str = "on"):
     return kernel, caught["reflectance"], caught["emission"]
 
 
-def tree_of(kernel: ShotKernel, emission: np.ndarray) -> hierarchy.ElementTree:
+def tree_of(kernel: ShotKernel, emission: np.ndarray) -> tree.ElementTree:
     v = kernel.elements
-    return hierarchy.build_tree(v.position, v.normal, v.area, np.sqrt(kernel.footprint_area / np.pi),
+    return tree.build_tree(v.position, v.normal, v.area, np.sqrt(kernel.footprint_area / np.pi),
                                     emission.max(axis=1) > 0)
 
 
