@@ -25,8 +25,10 @@ SECONDS_PER_LINK = 2e-6  # one node link (walk, sigma points, probe rays)
 SECONDS_PER_ENTRY = 1.5e-9  # one matrix entry or link of a gather
 SECONDS_PER_TEXEL = 4e-6  # interpolating and writing one texel
 PREPARING_SHARE = 0.05  # of the bar, before the plan is known
-PREVIEW_INTERVAL = 1.0  # seconds between previews, at least
-PREVIEW_BUDGET = 0.1  # previews may take at most this share of the bake's time so far
+# Seconds between previews, at least: the steps that make them (a batch of texels, a burst of shots) take
+# up to a quarter second more, so a new preview comes at least once a second.
+PREVIEW_INTERVAL = 0.6
+PREVIEW_BUDGET = 0.2  # previews may take at most this share of the bake's time so far
 
 
 @dataclass

@@ -49,9 +49,12 @@ class Stencil:
     receivers: int
 
     def apply(self, values: np.ndarray) -> np.ndarray:
-        out = np.zeros((self.receivers,) + values.shape[1:])
-        np.add.at(out, self.rows, self.weights[:, None] * values[self.cols])
-        return out
+        """(receivers, C) the weighted sums of `values` (elements, C), each channel by one bincount
+        (which adds in the entries' order, as np.add.at does, many times faster)."""
+        flat = values.reshape(len(values), -1)
+        return np.stack([np.bincount(self.rows, weights=self.weights * np.take(np.ascontiguousarray(flat[:, c]), self.cols),
+                                     minlength=self.receivers) for c in range(flat.shape[1])],
+                        axis=1).reshape((self.receivers,) + values.shape[1:])
 
 
 def _cell_keys(cells: np.ndarray) -> np.ndarray:

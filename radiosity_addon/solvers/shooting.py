@@ -34,6 +34,7 @@ class Shooting:
     interreflection: bool = True  # whether receivers shoot on what they gain
     progress: Callable[[int, float], None] | None = None
     should_cancel: Callable[[], bool] | None = None
+    received: np.ndarray | None = None  # (N, C) if kept: the irradiance shot so far, F (B - unshot)
 
     def residual(self) -> float:
         """The bound on the relative power still missing: unshot power x rho_max / (1 - rho_max) / emitted."""
@@ -107,8 +108,11 @@ class Shooting:
         self.unshot[shooter] = 0.0
         self.power[shooter] = 0.0
         receivers, factor = self.kernel.shot(shooter)
-        gained = self.reflectance[receivers] * (factor[:, None] * sent[None, :])
+        irradiance = factor[:, None] * sent[None, :]
+        gained = self.reflectance[receivers] * irradiance
         self.radiosity[receivers] += gained
+        if self.received is not None:
+            self.received[receivers] += irradiance
         if self.interreflection:
             self.unshot[receivers] += gained
             area = self.kernel.elements.area

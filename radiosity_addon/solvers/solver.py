@@ -20,8 +20,9 @@ import numpy as np
 from ..settings import BakeCancelled
 from .assembly import factor_matrix, gather, hierarchy_factors
 from .gathering import Gathering
+from .interim import InterimShots
 from .kernel import ShotKernel
-from .shooting import Shooting
+from .shooting import Shooting, shot_product
 from .stop import SolveResult, StopReason, StopRule, stop_words
 
 # Largest element count for which "auto" assembles the dense matrix rather than the node links. On
@@ -75,11 +76,22 @@ def solve(
     method = _checked_method(method, kernel, rule, interreflection and 0.0 < rho_max < 1.0)
     if method == "southwell":
         return shooting.run(history, started)
+    # Someone watches, or a time limit may end the assembly: shoot beside it (interim.py).
+    interim = InterimShots(shooting, on_iterate) if on_iterate is not None or rule.deadline is not None else None
+
+    def assembling(done: float) -> None:
+        if assembly_progress is not None:
+            assembly_progress(done)
+        if interim is not None:
+            interim.tick()
+
     try:
-        product, described, link_count = _factor_operator(kernel, method, emission, rule, assembly_progress, should_cancel)
+        product, described, link_count = _factor_operator(kernel, method, emission, rule, assembling, should_cancel)
     except BakeCancelled:
         if not rule.out_of_time() or (should_cancel is not None and should_cancel()):
             raise
+        if interim is not None and interim.shots:
+            return _shot_so_far(shooting, history, interim.shots)
         return _source_alone(shooting, source, history, method)
     done = Gathering(product, reflectance, source, area, is_reflector, emitted, rho_max, rule, progress, should_cancel,
                      on_iterate).run(history)
@@ -137,6 +149,18 @@ def _source_alone(shooting: Shooting, source: np.ndarray, history: list[tuple[in
                        residual=shooting.residual(), unshot_fraction=shooting.unshot_fraction(),
                        stop=stop, stop_reason=stop_words(stop, shooting.rule), converged=stop.converged,
                        history=history, method=method)
+
+
+def _shot_so_far(shooting: Shooting, history: list[tuple[int, float]], shots: int) -> SolveResult:
+    """The result when the time limit passed while the factors were assembled, after interim shots:
+    the light they shot, a shooting solve's result."""
+    kernel, stop, residual = shooting.kernel, StopReason.TIME_LIMIT, shooting.residual()
+    history.append((shots, residual))
+    return SolveResult(radiosity=shooting.radiosity, unshot=shooting.unshot, shots=shots,
+                       rays_cast=kernel.visibility.rays_cast if kernel.visibility is not None else 0,
+                       residual=residual, unshot_fraction=shooting.unshot_fraction(), stop=stop,
+                       stop_reason=stop_words(stop, shooting.rule, residual), converged=stop.converged,
+                       history=history, product=shot_product(kernel))
 
 
 def _iterative_method(kernel: ShotKernel, rule: StopRule, iterative: bool) -> str:

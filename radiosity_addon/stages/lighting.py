@@ -2,7 +2,6 @@
 element), then the bounces the solve adds, each previewed as it comes."""
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -20,7 +19,6 @@ from ..lightmaps.texel_light import (
 )
 from ..preparation.materials import LUMINANCE, REFLECTANCE_CAP
 from ..progress import (
-    PREVIEW_INTERVAL,
     SECONDS_PER_ENTRY,
     SECONDS_PER_LINK,
     SECONDS_PER_PAIR,
@@ -40,6 +38,8 @@ from ..transport.visibility import Visibility
 from .elements import ElementLayouts, Elements
 from .texels import Painter, Texels
 from .transport import Transport
+
+BATCH_SECONDS = 0.25  # texels lit between two chances of a preview, in seconds of work (when previews are shown)
 
 
 @dataclass
@@ -137,8 +137,8 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
 def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Tracker, previews: Previewer,
                    painter: Painter) -> TexelLight:
     """The texels' light, chunk by chunk. With no one watching, every chunk goes to the runner at once;
-    otherwise in batches of about PREVIEW_INTERVAL of work, each followed by a preview of the texels
-    lit so far (a chunk's light does not depend on the others', so the result is the same)."""
+    otherwise in batches of about BATCH_SECONDS of work, each followed by a preview of the texels
+    lit so far when one is due (a chunk's light does not depend on the others', so the result is the same)."""
     count = len(receivers)
     starts = list(range(0, count, TEXELS_PER_JOB))
     chunks = [receivers.select(slice(start, start + TEXELS_PER_JOB)) for start in starts]
@@ -146,14 +146,14 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
         return merged(runner(job, chunks, lambda done: tracker.tell(0.9 * done, "direct light"), tracker.should_cancel),
                       starts, count)
     parts: list[TexelLight] = []
-    batch = os.cpu_count() or 1
+    batch = 1
     while len(parts) < len(chunks):
         taken = chunks[len(parts):len(parts) + batch]
         began = time.perf_counter()
         parts += runner(job, taken, _share_of(tracker, len(parts) / len(chunks), len(taken) / len(chunks)),
                         tracker.should_cancel)
         took = time.perf_counter() - began
-        batch = max(1, int(len(taken) * 0.8 * PREVIEW_INTERVAL / max(took, 1e-3)))
+        batch = max(1, int(len(taken) * BATCH_SECONDS / max(took, 1e-3)))
         if len(parts) < len(chunks):
             lit = starts[len(parts)]
             so_far = merged(parts, starts[:len(parts)], lit)
@@ -191,7 +191,7 @@ def solve_bounces(laid: ElementLayouts, transport: Transport, light: Direct, set
         should_cancel=should_cancel,
         direct=reflected_direct,
         assembly_progress=lambda done: tracker.tell(tracker.assembly_share * done, f"form factors {100 * done:.0f}%"),
-        on_iterate=on_iterate,
+        on_iterate=on_iterate if previews.preview is not None else None,  # no one watches: no interim shots either
     )
     if not two_level and result.stop is StopReason.TIME_LIMIT_BEFORE_FIRST_BOUNCE:
         # Out of time before any bounce: the emitters still shoot once, so texels get their direct light.

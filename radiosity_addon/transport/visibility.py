@@ -8,6 +8,8 @@ down to rays that graze an edge.
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from ..geometry import tangent_frame
@@ -43,6 +45,12 @@ class Visibility:
         self._triangle_patch = None if triangle_patch is None else np.asarray(triangle_patch)
         self.rays_cast = 0
         self.rays_skipped = 0
+        self._counting = threading.Lock()  # threads trace at once (texel chunks, matrix blocks): counts add exactly
+
+    def _count(self, cast: int, skipped: int = 0) -> None:
+        with self._counting:
+            self.rays_cast += cast
+            self.rays_skipped += skipped
 
     def enclosed(self, points: np.ndarray, normals: np.ndarray, patches: np.ndarray | None = None) -> np.ndarray:
         """(M,) True where a surface point lies inside a closed object, such as a floor point under
@@ -71,7 +79,7 @@ class Visibility:
             todo = np.arange(len(points))
             for _ in range(4):  # at most a few crossings of the point's own patch
                 hit = self._scene.run(origin[todo], direction[todo], query="INTERSECT", output=True, dists=reach[todo].copy())
-                self.rays_cast += len(todo)
+                self._count(len(todo))
                 prim = np.asarray(hit["primID"])
                 found = prim >= 0
                 again = np.zeros(len(todo), dtype=bool)
@@ -96,7 +104,7 @@ class Visibility:
         direction = np.asarray(directions, dtype=np.float32)
         reach = np.full(len(start), 2.0, dtype=np.float32)  # past the unit-sized scene
         hit = self._scene.run(start, direction, query="INTERSECT", output=True, dists=reach)
-        self.rays_cast += len(start)
+        self._count(len(start))
         prim = np.asarray(hit["primID"]).astype(np.int64)
         front = np.zeros(len(prim), dtype=bool)
         found = prim >= 0
@@ -142,14 +150,14 @@ class Visibility:
             cast = np.flatnonzero(cast)
             direction, start, length = direction[cast], start[cast], length[cast]
         count = len(length)
-        self.rays_skipped += len(end) - count
+        self._count(0, len(end) - count)
         if not count:
             return result
         trim = np.where(length > np.float32(2.0 * self.offset), np.float32(self.offset) / length, np.float32(0.0))
         origins = start + trim[:, None] * direction
         dists = np.float32(1.0) - np.float32(2.0) * trim
         unblocked = np.asarray(self._scene.run(origins, direction, query="OCCLUDED", dists=dists)) < 0
-        self.rays_cast += count
+        self._count(count)
         if every:
             return unblocked
         result[cast] = unblocked

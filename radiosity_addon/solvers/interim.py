@@ -1,0 +1,46 @@
+"""Shots taken while a gathering solve's factors are assembled, so the light keeps coming in front of
+the artist: about once a second the assembly's calling thread (run_blocks' waiting loop) shoots from
+the brightest unshot elements for a moment, computing each shooter's factors as it shoots (the seed's
+progressive radiosity), and hands the light so far to the preview. When the time limit ends the
+assembly, that light is the bake's. Otherwise the gathering solve starts from the source light as it
+always does, so the finished light does not depend on the previews or on their timing.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .shooting import Shooting
+
+INTERVAL = 0.6  # seconds between bursts of shots, each a preview (progress.PREVIEW_INTERVAL)
+BURST = 0.15  # seconds of shooting per burst, taken from the assembly's own threads' time
+
+
+@dataclass
+class InterimShots:
+    """Progressive shooting beside the assembly (`tick` from its progress callback)."""
+
+    shooting: Shooting
+    on_iterate: Callable[[np.ndarray, np.ndarray], None] | None
+    shots: int = 0
+    last: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.shooting.received = np.zeros_like(self.shooting.radiosity)
+        self.last = time.perf_counter()
+
+    def tick(self) -> None:
+        """Shoot for BURST seconds if INTERVAL has passed since the last burst, then preview."""
+        now = time.perf_counter()
+        if now - self.last < INTERVAL:
+            return
+        shooting, end = self.shooting, now + BURST
+        while time.perf_counter() < end and shooting.stop_test(shooting.residual(), self.shots) is None:
+            shooting.shoot_once()
+            self.shots += 1
+        self.last = time.perf_counter()
+        if self.on_iterate is not None and self.shots:
+            self.on_iterate(shooting.radiosity, shooting.received)
