@@ -1,6 +1,15 @@
-"""What the live preview costs and how free the main thread stays, as the sidebar's bake runs it.
+"""How the bake refines in front of the artist, what the live preview costs, and how free the main
+thread stays, as the sidebar's bake runs it.
 
     .venv/bin/python -m bench.preview_bench [--runs 3] [--spacing 0.1] [--out bench/results/preview_bench.json]
+
+Progressive (`progressive`), for the demo at the default preset and the furnished blockout at about
+100,000 texels, `--runs` bakes each as the Bake button runs them (the scene read from the click on,
+the engine in a child process, frames made here): seconds from the click to the first lit preview,
+the longest wait between previews after it (the finished bake counting as the last), every preview's
+time, and the error of the time left shown from 10% of the progress on (|shown - true| / true, where
+at least a second is left); then the same scenes with a time limit of 1 s, from the click to the
+bake's end.
 
 On the demo box (scripts/demo_scene.py), the engine in a child process as the modal operator runs it
 (operators/bake.py BakeJob.start):
@@ -29,7 +38,7 @@ import bpy
 from bench import results
 from bench.results import RESULTS
 from scripts.bake_worker import load_extension
-from scripts.demo_scene import build_demo_scene
+from scripts.demo_scene import build_demo_scene, build_furniture_scene
 
 SLEEP = 0.01
 
@@ -65,6 +74,76 @@ def in_process(extension, read, settings, previews: bool) -> dict:
     return seen
 
 
+def clicked(extension, settings_of, time_limit: float | None = None) -> dict:
+    """One bake as the Bake button runs it, timed from the click: the scene read, the engine in a
+    child process with previews, frames made in the thread that reads it; this thread looks every
+    SLEEP seconds for a new frame, as the operator's timer does."""
+    bake_module = extension.operators.bake
+    shown = []
+
+    def listener(progress) -> None:
+        shown.append((time.perf_counter(), progress.fraction, progress.seconds_left))
+
+    bake_module.bakes.progress_listeners.append(listener)
+    try:
+        click = time.perf_counter()
+        settings = settings_of()
+        settings.time_limit = time_limit
+        read = extension.operators.scene_io.read_scene(bpy.context, settings)
+        job = bake_module.BakeJob(read, settings, previews=True)
+        job.start()
+        frames, number = [], None
+        while not job.done:
+            time.sleep(SLEEP)
+            frame = job.frame
+            if frame is not None and frame.number != number:
+                number = frame.number
+                frames.append(round(time.perf_counter() - click, 3))
+        end = time.perf_counter() - click
+    finally:
+        bake_module.bakes.progress_listeners.remove(listener)
+    assert job.error is None, job.error
+    report = job.result.report
+    errors = [abs(left - (click + end - at)) / (click + end - at) for at, fraction, left in shown
+              if fraction >= 0.1 and left is not None and click + end - at >= 1.0]
+    gaps = [b - a for a, b in zip(frames, frames[1:] + [end])]
+    return {"seconds": round(end, 3), "texels": report.texel_count, "points": report.vpl_count,
+            "first_preview": frames[0] if frames else None, "longest_gap": round(max(gaps), 3) if gaps else None,
+            "frames": frames, "time_left_error": round(max(errors), 3) if errors else None,
+            "time_left_checked": len(errors), "stop_reason": report.stop_reason}
+
+
+def progressive(extension, runs: int) -> dict:
+    """The demo at the default preset and the furnished blockout at about 100,000 texels (its Medium
+    preset's texel, 1.3 times wider), each baked `runs` times with previews, then once with a 1 s time limit."""
+    scenes = {}
+    for name in ("demo", "furniture"):
+        bpy.ops.wm.read_homefile(use_empty=True)
+        (build_demo_scene if name == "demo" else build_furniture_scene)()
+        props = bpy.context.scene.radiosity
+        if name == "furniture":
+            resolved = props.resolve(bpy.context.view_layer, quality="MEDIUM")
+            props.quality = "CUSTOM"
+            props.spacing, props.threshold, props.resolution = resolved.spacing, resolved.threshold, 1.0 / (1.3 * resolved.texel_size)
+        bpy.context.view_layer.update()
+        def settings_of(props=props):
+            return props.to_settings(bpy.context.view_layer)
+
+        bakes = [clicked(extension, settings_of) for _ in range(runs)]
+        limited = clicked(extension, settings_of, time_limit=1.0)
+        scenes[name] = {
+            "texels": bakes[0]["texels"], "points": bakes[0]["points"],
+            "first_preview": statistics.median(b["first_preview"] for b in bakes),
+            "longest_gap": statistics.median(b["longest_gap"] for b in bakes),
+            "time_left_error": statistics.median(b["time_left_error"] for b in bakes if b["time_left_error"] is not None)
+            if any(b["time_left_error"] is not None for b in bakes) else None,
+            "seconds": statistics.median(b["seconds"] for b in bakes),
+            "time_limit_1s_seconds": limited["seconds"], "time_limit_1s_stop": limited["stop_reason"],
+            "runs": bakes,
+        }
+    return scenes
+
+
 def in_thread(extension, read, settings) -> dict:
     job = extension.operators.bake.BakeJob(read, settings)
     thread = threading.Thread(target=job.run)
@@ -82,6 +161,8 @@ def main() -> None:
     args = parser.parse_args()
     bpy.ops.wm.read_homefile(use_empty=True)
     extension = load_extension()
+    refined = progressive(extension, args.runs)
+    bpy.ops.wm.read_homefile(use_empty=True)
     build_demo_scene()
     props = bpy.context.scene.radiosity
     props.quality, props.spacing, props.threshold = "CUSTOM", args.spacing, 0.001
@@ -118,11 +199,16 @@ def main() -> None:
         "worst_gap_thread": max(run["worst_gap"] for run in runs["engine in a thread"]),
         "mean_gap_thread": median("engine in a thread", "mean_gap"),
         "all_runs": runs,
+        "progressive": refined,
     }
     results.write(Path(args.out), measured, results.command_line(__spec__.name), indent=2)
     for key, value in measured.items():
-        if key != "all_runs":
+        if key not in ("all_runs", "progressive"):
             print(f"{key}: {value}")
+    for name, scene in refined.items():
+        print(f"{name}: {scene['texels']:,} texels, {scene['points']:,} points, {scene['seconds']:.1f} s; first preview "
+              f"{scene['first_preview']:.2f} s after the click, longest gap {scene['longest_gap']:.2f} s, time left "
+              f"off by {scene['time_left_error']} at worst from 10% on; with a 1 s limit {scene['time_limit_1s_seconds']:.1f} s")
     extension.unregister()
 
 

@@ -21,15 +21,19 @@ BURST = 0.15  # seconds of shooting per burst, taken from the assembly's own thr
 
 @dataclass
 class InterimShots:
-    """Progressive shooting beside the assembly (`tick` from its progress callback)."""
+    """Progressive shooting beside the assembly (`tick` from its progress callback). `unshot_sources`
+    (N,) marks the elements that emit: the light is previewed once each has shot (before, a preview
+    would show less of their light than the direct light's preview did)."""
 
     shooting: Shooting
     on_iterate: Callable[[np.ndarray, np.ndarray], None] | None
+    unshot_sources: np.ndarray
     shots: int = 0
     last: float = 0.0
 
     def __post_init__(self) -> None:
         self.shooting.received = np.zeros_like(self.shooting.radiosity)
+        self.unshot_sources = self.unshot_sources.copy()
         self.last = time.perf_counter()
 
     def tick(self) -> None:
@@ -39,8 +43,8 @@ class InterimShots:
             return
         shooting, end = self.shooting, now + BURST
         while time.perf_counter() < end and shooting.stop_test(shooting.residual(), self.shots) is None:
-            shooting.shoot_once()
+            self.unshot_sources[shooting.shoot_once()] = False
             self.shots += 1
         self.last = time.perf_counter()
-        if self.on_iterate is not None and self.shots:
+        if self.on_iterate is not None and self.shots and not self.unshot_sources.any():
             self.on_iterate(shooting.radiosity, shooting.received)

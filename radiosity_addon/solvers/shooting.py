@@ -101,8 +101,8 @@ class Shooting:
             return StopReason.SHOT_CAP
         return None
 
-    def shoot_once(self) -> None:
-        """The element with the most unshot power shoots it."""
+    def shoot_once(self) -> int:
+        """The element with the most unshot power shoots it; returns that element."""
         shooter = int(np.argmax(self.power))
         sent = self.unshot[shooter].copy()
         self.unshot[shooter] = 0.0
@@ -117,6 +117,7 @@ class Shooting:
             self.unshot[receivers] += gained
             area = self.kernel.elements.area
             self.power[receivers] += area[receivers] * gained.sum(axis=1)
+        return shooter
 
 
 def shot_product(kernel: ShotKernel) -> Callable[[np.ndarray], np.ndarray]:

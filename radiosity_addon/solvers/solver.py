@@ -77,16 +77,11 @@ def solve(
     if method == "southwell":
         return shooting.run(history, started)
     # Someone watches, or a time limit may end the assembly: shoot beside it (interim.py).
-    interim = InterimShots(shooting, on_iterate) if on_iterate is not None or rule.deadline is not None else None
-
-    def assembling(done: float) -> None:
-        if assembly_progress is not None:
-            assembly_progress(done)
-        if interim is not None:
-            interim.tick()
-
+    watched = on_iterate is not None or rule.deadline is not None
+    interim = InterimShots(shooting, on_iterate, emission.max(axis=1) > 0) if watched else None
     try:
-        product, described, link_count = _factor_operator(kernel, method, emission, rule, assembling, should_cancel)
+        product, described, link_count = _factor_operator(kernel, method, emission, rule,
+                                                          _ticking(assembly_progress, interim), should_cancel)
     except BakeCancelled:
         if not rule.out_of_time() or (should_cancel is not None and should_cancel()):
             raise
@@ -125,6 +120,18 @@ def _checked_method(method: str, kernel: ShotKernel, rule: StopRule, iterative: 
     if method == "auto":
         method = _iterative_method(kernel, rule, iterative)
     return method
+
+
+def _ticking(progress: Callable[[float], None] | None, interim: InterimShots | None) -> Callable[[float], None]:
+    """The assembly's progress callback: the caller's, then a chance for the interim shots."""
+
+    def assembling(done: float) -> None:
+        if progress is not None:
+            progress(done)
+        if interim is not None:
+            interim.tick()
+
+    return assembling
 
 
 def _factor_operator(kernel: ShotKernel, method: str, emission: np.ndarray, rule: StopRule,

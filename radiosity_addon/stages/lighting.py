@@ -93,7 +93,9 @@ def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSet
     painter = Painter(scene, laid.layouts, settings.store, elements, direct, open_share=open_share)
 
     def first_preview() -> list:
-        shown = direct
+        # Two-level: the light at the elements' centres, as texels take theirs (not the footprint means
+        # the solve needs), so the texels' previews after it only add light.
+        shown = direct_light(scene.lamps, scene.sky, emitters, element_points, visibility, full) if laid.two_level else direct
         if not laid.two_level:
             # Emitting surfaces light the elements in the solve's first sweep, after the factors are built;
             # the preview computes their light ahead (the bake itself does not use it).
@@ -102,7 +104,10 @@ def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSet
         value = shown if settings.store == "irradiance" else elements.emission + elements.reflectance * shown
         return replace(painter, store="radiosity").paint(value, None)
 
-    previews.show(first_preview, "Direct light", force=True)
+    # Where texels are as coarse as the elements (within float rounding of the sidebar's resolution),
+    # the texels' own direct light comes as soon: no coarser picture first.
+    if not laid.two_level or settings.texel_for() < 0.9 * settings.spacing:
+        previews.show(first_preview, "Direct light", force=True)
     return ElementLight(direct, emitters, painter)
 
 
@@ -126,6 +131,7 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
                           albedo=np.minimum(texels.receivers.reflectance, REFLECTANCE_CAP))
         texel = _lit_by_chunks(job, texels.receivers, texel_runner or local_texel_runner, tracker, previews, painter)
         painter = replace(painter, direct=texel.direct, stencil=texel.stencil, gathering=texel.gathering)
+        previews.show(lambda: painter.paint(None, None), "Direct light", force=True)  # every texel's, before any bounce
         report.gathering_texels = int(len(np.unique(texel.gathering.rows)))
         direct = Direct(light.irradiance, painter)
     report.rays_cast += transport.full.rays_cast if transport.full is not None else 0
