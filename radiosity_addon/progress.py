@@ -17,14 +17,17 @@ from dataclasses import dataclass
 from .settings import BakeCancelled
 
 PHASES = ("Preparing", "Direct light", "Bounces", "Writing textures")
-# Rough costs per unit of work on one core of the machines the accuracy study ran on; only their
-# ratios matter (they share out the bar between phases).
-SECONDS_PER_RAY = 1.5e-7
-SECONDS_PER_PAIR = 4e-7  # one factor pair of the dense matrix (kernel, visibility ray, both ways)
-SECONDS_PER_LINK = 2e-6  # one node link (walk, sigma points, probe rays)
+# Seconds per unit of work, as measured on this project's two-core machines (engine bakes of the
+# Cornell box, the doorway rooms with and without lamps and sky, and the office, 0.3-0.7 M texels, 2-19 k
+# elements): they share out the bar, and the time left scales them by the pace the bake shows.
+SECONDS_PER_RECEIVER = 6e-6  # a texel's (or element's) own work in the direct light: its neighbours, gathering
+SECONDS_PER_RAY = 5e-8  # one shadow ray of the direct light
+SECONDS_PER_PAIR = 1.5e-7  # one factor pair of the dense matrix (kernel, visibility ray, both ways)
+SECONDS_PER_LINK = 3e-6  # one node link (walk, sigma points, probe rays)
 SECONDS_PER_ENTRY = 1.5e-9  # one matrix entry or link of a gather
-SECONDS_PER_TEXEL = 4e-6  # interpolating and writing one texel
+SECONDS_PER_TEXEL = 6e-7  # interpolating and writing one texel
 PREPARING_SHARE = 0.05  # of the bar, before the plan is known
+MEASURED_SECONDS = 0.5  # of the planned phases, before the time left is told
 # Seconds between previews, at least: the steps that make them (a batch of texels, a burst of shots) take
 # up to a quarter second more, so a new preview comes at least once a second.
 PREVIEW_INTERVAL = 0.6
@@ -64,8 +67,11 @@ class Tracker:
         self.base = 0.0  # bar covered by the phases before this one
         self.fraction = 0.0
         self.residual = 1.0
-        self.planned_at: tuple[float, float] | None = None  # (time, fraction) when the plan was made
         self.assembly_share = 0.5  # of the Bounces phase: building the factors, before the gathers
+        self.expected: dict[str, float] = {}  # seconds each phase after Preparing should take, by the cost model
+        self.took: dict[str, float] = {}  # seconds each of those phases took, once over
+        self.phase_began = self.started
+        self.phase_done = 0.0  # share of the current phase done
 
     def plan(self, direct: float, assembly: float, solve: float, write: float) -> None:
         """Share the rest of the bar by the expected seconds of each later phase."""
@@ -76,13 +82,16 @@ class Tracker:
         self.assembly_share = assembly / (assembly + solve) if assembly + solve > 0 else 0.5
         self.shares = {PHASES[0]: self.fraction, PHASES[1]: remaining * direct / rest,
                        PHASES[2]: remaining * (assembly + solve) / rest, PHASES[3]: remaining * write / rest}
-        self.planned_at = (time.perf_counter(), self.fraction)
+        self.expected = {PHASES[1]: direct, PHASES[2]: assembly + solve, PHASES[3]: write}
 
     def begin(self, phase: str) -> None:
         """Move on to `phase` (the bar jumps to the end of the phases before it)."""
         index = PHASES.index(phase)
         self.base = sum(self.shares.get(p, 0.0) for p in PHASES[:index])
-        self.phase = phase
+        now = time.perf_counter()
+        if self.phase in self.expected:
+            self.took[self.phase] = now - self.phase_began
+        self.phase, self.phase_began, self.phase_done = phase, now, 0.0
         self.tell(0.0)
 
     def tell(self, done: float, detail: str = "", residual: float | None = None) -> None:
@@ -93,19 +102,34 @@ class Tracker:
             self.residual = residual
         share = self.shares.get(self.phase, 0.0)
         done = min(max(done, 0.0), 1.0)
+        self.phase_done = max(self.phase_done, done)
         end = self.phase == PHASES[-1] and done == 1.0  # the shares' sum may round below 1
         self.fraction = 1.0 if end else max(self.fraction, min(1.0, self.base + share * done))
         if self.callback is not None:
             self.callback(Progress(self.phase, self.fraction, self.seconds_left(), self.residual, detail))
 
     def seconds_left(self) -> float | None:
-        if self.planned_at is None:
+        """The time left: the current phase's rest at the pace it has gone (once a tenth is done), and
+        the phases after it as the cost model expects them, scaled by the square root of how the
+        phases so far compared with what the model expected (this machine, this scene). None until MEASURED_SECONDS of them
+        have passed."""
+        if not self.expected:
             return None
-        since, at = self.planned_at
-        covered = self.fraction - at
-        if covered < 0.05 * (1.0 - at):
+        elapsed = time.perf_counter() - self.phase_began
+        current = self.phase if self.phase in self.expected else None
+        measured = sum(self.took.values()) + (elapsed if current else 0.0)
+        modelled = sum(self.expected[p] for p in self.took) + (self.expected[current] * self.phase_done if current else 0.0)
+        if measured < MEASURED_SECONDS or modelled <= 0:
             return None
-        return (time.perf_counter() - since) * (1.0 - self.fraction) / covered
+        scale = measured / modelled
+        left = 0.0
+        if current is not None:
+            done = self.phase_done
+            left = elapsed * (1.0 - done) / done if done >= 0.1 else max(self.expected[current] * scale - elapsed, 0.0)
+        later = PHASES[PHASES.index(self.phase) + 1:]
+        # Half the pace seen so far carries to the phases to come: part of it is this machine (every
+        # phase shares it), part the model's error on the phases seen (which the next need not share).
+        return left + scale**0.5 * sum(self.expected.get(p, 0.0) for p in later)
 
     def out_of_time(self) -> bool:
         return self.deadline is not None and time.perf_counter() >= self.deadline

@@ -2,6 +2,7 @@
 element), then the bounces the solve adds, each previewed as it comes."""
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -23,6 +24,7 @@ from ..progress import (
     SECONDS_PER_LINK,
     SECONDS_PER_PAIR,
     SECONDS_PER_RAY,
+    SECONDS_PER_RECEIVER,
     SECONDS_PER_TEXEL,
     Previewer,
     Tracker,
@@ -36,7 +38,7 @@ from ..transport.direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingP
 from ..transport.emitters import emitter_set
 from ..transport.visibility import Visibility
 from .elements import ElementLayouts, Elements
-from .texels import Painter, Texels
+from .texels import Painter, PartPainter, Texels
 from .transport import Transport
 
 BATCH_SECONDS = 0.25  # texels lit between two chances of a preview, in seconds of work (when previews are shown)
@@ -67,7 +69,7 @@ def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, emi
     rays = SOFT_SAMPLES * sum(lamp.power > 0 for lamp in scene.lamps) + (SKY_SAMPLES if scene.sky.max() > 0 else 0)
     rays += 64 if emitters is not None and len(emitters) else 0
     dense = count <= DENSE_UP_TO
-    tracker.plan(direct=rays * (texel_count or count) * SECONDS_PER_RAY,
+    tracker.plan(direct=(texel_count or count) * (SECONDS_PER_RECEIVER + rays * SECONDS_PER_RAY),
                  assembly=0.5 * count * count * SECONDS_PER_PAIR if dense else 1000 * count * SECONDS_PER_LINK,
                  solve=14 * (count * count if dense else 1000 * count) * SECONDS_PER_ENTRY,
                  write=(texel_count or count) * SECONDS_PER_TEXEL)
@@ -129,8 +131,10 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
                        built=(visibility, full, tracer))
         painter = Painter(scene, texels.layouts, settings.store, transport.elements, np.zeros((0, 3)), texels.receivers,
                           albedo=np.minimum(texels.receivers.reflectance, REFLECTANCE_CAP))
-        texel = _lit_by_chunks(job, texels.receivers, texel_runner or local_texel_runner, tracker, previews, painter)
+        texel, lit = _lit_by_chunks(job, texels.receivers, texel_runner or local_texel_runner, tracker, previews, painter)
         painter = replace(painter, direct=texel.direct, stencil=texel.stencil, gathering=texel.gathering)
+        if lit < len(texels.receivers):  # the time limit: what is not wholly lit keeps the elements' light
+            painter = _cut_short(painter, lit, light, settings, report)
         previews.show(lambda: painter.paint(None, None), "Direct light", force=True)  # every texel's, before any bounce
         report.gathering_texels = int(len(np.unique(texel.gathering.rows)))
         direct = Direct(light.irradiance, painter)
@@ -141,30 +145,47 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
 
 
 def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Tracker, previews: Previewer,
-                   painter: Painter) -> TexelLight:
-    """The texels' light, chunk by chunk. With no one watching, every chunk goes to the runner at once;
-    otherwise in batches of about BATCH_SECONDS of work, each followed by a preview of the texels
-    lit so far when one is due (a chunk's light does not depend on the others', so the result is the same)."""
+                   painter: Painter) -> tuple[TexelLight, int]:
+    """The texels' light, chunk by chunk, and how many texels (a prefix) it holds. With no one watching
+    and no time limit, every chunk goes to the runner at once. Otherwise in batches of about
+    BATCH_SECONDS of work (a chunk a thread at least), each followed by a preview of the texels lit so far when
+    one is due, until the time limit passes (a chunk's light does not depend on the others')."""
     count = len(receivers)
     starts = list(range(0, count, TEXELS_PER_JOB))
     chunks = [receivers.select(slice(start, start + TEXELS_PER_JOB)) for start in starts]
-    if previews.preview is None:
+    if previews.preview is None and tracker.deadline is None:
         return merged(runner(job, chunks, lambda done: tracker.tell(0.9 * done, "direct light"), tracker.should_cancel),
-                      starts, count)
+                      starts, count), count
     parts: list[TexelLight] = []
-    batch = 1
-    while len(parts) < len(chunks):
+    batch = os.cpu_count() or 1
+    while len(parts) < len(chunks) and not tracker.out_of_time():
         taken = chunks[len(parts):len(parts) + batch]
         began = time.perf_counter()
         parts += runner(job, taken, _share_of(tracker, len(parts) / len(chunks), len(taken) / len(chunks)),
                         tracker.should_cancel)
         took = time.perf_counter() - began
-        batch = max(1, int(len(taken) * BATCH_SECONDS / max(took, 1e-3)))
+        batch = max(os.cpu_count() or 1, int(len(taken) * BATCH_SECONDS / max(took, 1e-3)))
         if len(parts) < len(chunks):
             lit = starts[len(parts)]
             so_far = merged(parts, starts[:len(parts)], lit)
             previews.show(lambda so_far=so_far, lit=lit: painter.paint_lit(so_far.direct, lit), "Direct light")
-    return merged(parts, starts, count)
+    lit = starts[len(parts)] if len(parts) < len(chunks) else count
+    return merged(parts, starts[:len(parts)], lit), lit
+
+
+def _cut_short(painter: Painter, lit: int, light: ElementLight, settings: BakeSettings, report: BakeReport) -> Painter:
+    """The painter when the time limit stopped the texels' light after the first `lit`: objects whose
+    texels are all lit keep their lightmaps; the others take the elements' light at the point spacing
+    (or, solved on merged elements, their texels lit so far)."""
+    receivers = painter.receivers
+    fine = replace(painter, receivers=receivers.select(slice(0, lit)), albedo=painter.albedo[:lit])
+    surfaces = len(painter.layouts)
+    complete = np.bincount(receivers.surface[:lit], minlength=surfaces) == np.bincount(receivers.surface, minlength=surfaces)
+    coarse = sum(1 for s in range(surfaces) if not complete[s] and light.painter.layouts[s] is not None
+                 and painter.scene.surfaces[s].lightmap)
+    report.notes.append(f"the time limit passed while the texels took their direct light: {lit:,} of {len(receivers):,} "
+                        f"lit; {coarse} objects keep the light at the point spacing")
+    return PartPainter(fine, light.painter, complete)
 
 
 def _share_of(tracker: Tracker, base: float, share: float) -> Callable[[float], None]:

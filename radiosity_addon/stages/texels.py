@@ -138,6 +138,35 @@ class Painter:
         return lightmaps(self.scene, self.layouts, self.receivers.surface[:lit], self.receivers.texel[:lit], value, 0)
 
 
+@dataclass
+class PartPainter:
+    """A two-level bake's painter when the time limit stopped the texels' light part way: objects
+    whose texels were all lit (`complete`) from `fine` (those texels), the others from the elements at
+    their own resolution (`coarse`: the elements' direct irradiance plus what they gather), where
+    they have a lightmap at the spacing."""
+
+    fine: Painter
+    coarse: Painter
+    complete: np.ndarray
+
+    @property
+    def receivers(self) -> Receivers:
+        return self.fine.receivers
+
+    @property
+    def store(self) -> str:
+        return self.fine.store
+
+    def paint(self, solved: np.ndarray | None, gathered: np.ndarray | None, dilation: int = 0,
+              final: bool = False) -> list[Lightmap | None]:
+        fine = self.fine.paint(solved, gathered, dilation, final)
+        elements = self.coarse.elements
+        incoming = self.coarse.direct if gathered is None else self.coarse.direct + as_rgb(gathered)
+        value = incoming if self.store == "irradiance" else elements.emission + elements.reflectance * incoming
+        coarse = replace(self.coarse, store="radiosity").paint(value, None, dilation, final)
+        return [f if self.complete[s] or c is None else c for s, (f, c) in enumerate(zip(fine, coarse))]
+
+
 def lightmaps(scene: Scene, layouts: list, surface_of: np.ndarray, texel: np.ndarray, value: np.ndarray,
               dilation: int, patch_of: np.ndarray | None = None) -> list[Lightmap | None]:
     """One lightmap per surface (None where it has no layout): `value` (M, 3) splatted into texel
