@@ -63,7 +63,8 @@ def bake(
     progress(Progress) follows the phases (progress.py); preview(lightmaps, phase) receives the
     lightmaps so far, about once a second, while the light is being solved. A time limit covers
     the whole bake: when it passes, the bake returns the light it has, never less than the
-    direct light, and its report says so. texel_runner lights the texels' chunks (texel_light.py:
+    direct light unless the texels' direct light alone would overrun the limit by more than two
+    seconds (objects not wholly lit then keep the elements' light), and its report says so. texel_runner lights the texels' chunks (texel_light.py:
     in this process's threads by default, or on a cluster)."""
     with AtlasWorker() as atlases:  # xatlas's own process (atlas_worker.py), for the whole bake
         return _bake(scene, settings, progress, should_cancel, preview, texel_runner, atlases)

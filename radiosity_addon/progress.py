@@ -131,8 +131,9 @@ class Tracker:
         # phase shares it), part the model's error on the phases seen (which the next need not share).
         return left + scale**0.5 * sum(self.expected.get(p, 0.0) for p in later)
 
-    def out_of_time(self) -> bool:
-        return self.deadline is not None and time.perf_counter() >= self.deadline
+    def out_of_time(self, grace: float = 0.0) -> bool:
+        """Whether the time limit passed `grace` seconds ago or more."""
+        return self.deadline is not None and time.perf_counter() >= self.deadline + grace
 
     def cancelled(self) -> bool:
         return self.should_cancel is not None and self.should_cancel()

@@ -48,3 +48,17 @@ class InterimShots:
         self.last = time.perf_counter()
         if self.on_iterate is not None and self.shots and not self.unshot_sources.any():
             self.on_iterate(shooting.radiosity, shooting.received)
+
+    def caught_up(self, on_iterate: Callable[[np.ndarray, np.ndarray], None]) -> Callable[[np.ndarray, np.ndarray], None]:
+        """The gathering solve's previews once its light holds as much power as the shots had shown
+        (it starts again from the source light): until then the preview keeps the shots' picture."""
+        area = self.shooting.kernel.elements.area
+        shown = float(area @ self.shooting.radiosity.sum(axis=1)) if self.shots else 0.0
+        passed = [shown <= 0.0]
+
+        def gated(radiosity: np.ndarray, gathered: np.ndarray) -> None:
+            passed[0] = passed[0] or float(area @ radiosity.sum(axis=1)) >= shown
+            if passed[0]:
+                on_iterate(radiosity, gathered)
+
+        return gated

@@ -88,8 +88,9 @@ def solve(
         if interim is not None and interim.shots:
             return _shot_so_far(shooting, history, interim.shots)
         return _source_alone(shooting, source, history, method)
+    shown = interim.caught_up(on_iterate) if interim is not None and on_iterate is not None else on_iterate
     done = Gathering(product, reflectance, source, area, is_reflector, emitted, rho_max, rule, progress, should_cancel,
-                     on_iterate).run(history)
+                     shown).run(history)
     return SolveResult(
         radiosity=done.radiosity,
         unshot=done.residual,

@@ -41,6 +41,10 @@ from .elements import ElementLayouts, Elements
 from .texels import Painter, PartPainter, Texels
 from .transport import Transport
 
+# Seconds past the time limit the texels may still take their direct light: a bake keeps at least its
+# direct light unless that alone would overrun the limit by more (the rest of the bake then takes
+# about a second more).
+DIRECT_GRACE = 2.0
 BATCH_SECONDS = 0.25  # texels lit between two chances of a preview, in seconds of work (when previews are shown)
 
 
@@ -149,7 +153,8 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
     """The texels' light, chunk by chunk, and how many texels (a prefix) it holds. With no one watching
     and no time limit, every chunk goes to the runner at once. Otherwise in batches of about
     BATCH_SECONDS of work (a chunk a thread at least), each followed by a preview of the texels lit so far when
-    one is due, until the time limit passes (a chunk's light does not depend on the others')."""
+    one is due, until DIRECT_GRACE seconds past the time limit (a chunk's light does not depend on
+    the others')."""
     count = len(receivers)
     starts = list(range(0, count, TEXELS_PER_JOB))
     chunks = [receivers.select(slice(start, start + TEXELS_PER_JOB)) for start in starts]
@@ -158,7 +163,7 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
                       starts, count), count
     parts: list[TexelLight] = []
     batch = os.cpu_count() or 1
-    while len(parts) < len(chunks) and not tracker.out_of_time():
+    while len(parts) < len(chunks) and not tracker.out_of_time(DIRECT_GRACE):
         taken = chunks[len(parts):len(parts) + batch]
         began = time.perf_counter()
         parts += runner(job, taken, _share_of(tracker, len(parts) / len(chunks), len(taken) / len(chunks)),

@@ -1,0 +1,82 @@
+"""The bake refines in front of the artist: previews as the light comes (the elements' light first,
+the texels as they are lit, shots while the factors are built), the same finished lightmaps whether
+or not anyone watches, and a time limit that cuts the texels' direct light short keeps every object lit."""
+from __future__ import annotations
+
+import numpy as np
+
+from radiosity_addon import scenes
+from radiosity_addon.bake import bake
+from radiosity_addon.settings import BakeSettings
+from radiosity_addon.solvers import interim
+from radiosity_addon.stages import lighting
+
+# Texels finer than the elements, so every kind of preview comes: about 60,000 texels, 1,500 elements.
+SETTINGS = BakeSettings(spacing=0.15, texel_size=0.015)
+
+
+def watched(monkeypatch, settings: BakeSettings = SETTINGS):
+    """A bake with previews as often as they can come (no interval), and what each showed."""
+    monkeypatch.setattr(interim, "INTERVAL", 0.0)
+    monkeypatch.setattr("radiosity_addon.progress.PREVIEW_INTERVAL", 0.0)
+    monkeypatch.setattr("radiosity_addon.progress.PREVIEW_BUDGET", 1.0)
+    monkeypatch.setattr(lighting, "BATCH_SECONDS", 0.0)
+    shown = []
+    result = bake(scenes.cornell_box(), settings, preview=lambda lightmaps, phase: shown.append((phase, lightmaps)))
+    return result, shown
+
+
+def test_previews_do_not_change_the_finished_lightmaps(monkeypatch):
+    alone = bake(scenes.cornell_box(), SETTINGS)
+    result, shown = watched(monkeypatch)
+    assert len(shown) >= 4 and result.report.previews == len(shown) == len(result.report.preview_seconds)
+    for a, b in zip(alone.lightmaps, result.lightmaps):
+        np.testing.assert_array_equal(a.pixels, b.pixels)
+        np.testing.assert_array_equal(a.uv, b.uv)
+
+
+def test_the_first_preview_is_the_elements_light_then_the_texels_as_they_are_lit(monkeypatch):
+    result, shown = watched(monkeypatch)
+    phases = [phase for phase, _ in shown]
+    assert phases[0] == "Direct light" and phases[-1] == "Bounces"
+    assert phases == sorted(phases, key=["Direct light", "Bounces"].index)
+    first, final = shown[0][1], result.lightmaps
+    assert all(a.width * a.height < b.width * b.height for a, b in zip(first, final))  # at the point spacing
+    covered = [sum(int((m.pixels[..., 3] > 0).sum()) for m in lightmaps) for phase, lightmaps in shown[1:]
+               if phase == "Direct light"]
+    assert len(covered) >= 3 and covered == sorted(covered) and covered[0] < covered[-1]  # texels lit chunk by chunk
+    seconds = result.report.preview_seconds
+    assert seconds == sorted(seconds) and seconds[-1] <= result.report.total_seconds
+    for _, lightmaps in shown:
+        assert all(np.isfinite(m.pixels).all() for m in lightmaps)
+
+
+def test_shots_while_the_factors_are_built_only_add_light(monkeypatch):
+    """The interim shots' previews (before the first gather) lie between the direct light and the
+    finished bake on every surface (their means), the texels' every lit value at least the direct's."""
+    result, shown = watched(monkeypatch)
+    bounces = [lightmaps for phase, lightmaps in shown if phase == "Bounces"]
+    direct = [lightmaps for phase, lightmaps in shown if phase == "Direct light"][-1]
+    assert len(bounces) >= 2
+
+    for before, after in zip([direct, *bounces], [*bounces, result.lightmaps]):
+        for a, b in zip(before, after):  # over the texels lit in both (the finished bake is dilated and stitched)
+            both = (a.pixels[..., 3] > 0) & (b.pixels[..., 3] > 0)
+            assert b.pixels[..., :3][both].mean() >= 0.99 * a.pixels[..., :3][both].mean(), a.name
+
+
+def test_a_time_limit_that_cuts_the_texels_short_keeps_every_object_lit(monkeypatch):
+    monkeypatch.setattr(lighting, "DIRECT_GRACE", 0.0)
+    monkeypatch.setattr(lighting, "BATCH_SECONDS", 0.0)
+    full = bake(scenes.cornell_box(), BakeSettings(spacing=SETTINGS.spacing, texel_size=SETTINGS.texel_size, store="irradiance"))
+    settings = BakeSettings(spacing=SETTINGS.spacing, texel_size=SETTINGS.texel_size, time_limit=1e-3, store="irradiance")
+    cut = bake(scenes.cornell_box(), settings)
+    assert cut.report.stopped_by_time_limit
+    assert any("the time limit passed while the texels took their direct light" in note for note in cut.report.notes)
+    for whole, short in zip(full.lightmaps, cut.lightmaps):
+        assert short is not None and np.isfinite(short.pixels).all()
+        lit = short.pixels[..., 3] > 0
+        assert lit.sum() > 50
+        # the elements' direct light alone: darker than the finished bake, not black
+        ratio = short.pixels[..., :3][lit].mean() / whole.pixels[..., :3][whole.pixels[..., 3] > 0].mean()
+        assert 0.2 < ratio < 1.05, (whole.name, ratio)
