@@ -92,9 +92,9 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     transport = decide_transport(laid, sampled, settings, report, should_cancel)
     clock.done("effects")
 
-    element_light = light_elements(laid, transport, settings, previews)
     texels = lay_out_texels(laid, transport.elements, settings, atlases, tracker, report)
     atlases.close()
+    element_light = light_elements(laid, transport, settings, previews)
     plan(tracker, laid.scene, len(transport.elements), texels, element_light.emitters)
     tracker.begin("Direct light")
     light = light_texels(laid, sampled, transport, texels, element_light, given.tracer, settings, tracker, previews,

@@ -28,9 +28,10 @@ SECONDS_PER_ENTRY = 1.5e-9  # one matrix entry or link of a gather
 SECONDS_PER_TEXEL = 6e-7  # interpolating and writing one texel
 PREPARING_SHARE = 0.05  # of the bar, before the plan is known
 MEASURED_SECONDS = 0.5  # of the planned phases, before the time left is told
-# Seconds between previews, at least: the steps that make them (a batch of texels, a burst of shots) take
-# up to a quarter second more, so a new preview comes at least once a second.
-PREVIEW_INTERVAL = 0.6
+PACE_SECONDS = 2.0  # a phase's pace is taken over its last this many seconds
+# Seconds between previews, at least: the steps that make them (a batch of texels, a burst of shots)
+# take up to a quarter second more, and the preview's budget below spaces them further on big lightmaps.
+PREVIEW_INTERVAL = 0.4
 PREVIEW_BUDGET = 0.2  # previews may take at most this share of the bake's time so far
 
 
@@ -72,6 +73,7 @@ class Tracker:
         self.took: dict[str, float] = {}  # seconds each of those phases took, once over
         self.phase_began = self.started
         self.phase_done = 0.0  # share of the current phase done
+        self.pace: list[tuple[float, float]] = []  # (time, share done) of the current phase, its last PACE_SECONDS
 
     def plan(self, direct: float, assembly: float, solve: float, write: float) -> None:
         """Share the rest of the bar by the expected seconds of each later phase."""
@@ -91,7 +93,7 @@ class Tracker:
         now = time.perf_counter()
         if self.phase in self.expected:
             self.took[self.phase] = now - self.phase_began
-        self.phase, self.phase_began, self.phase_done = phase, now, 0.0
+        self.phase, self.phase_began, self.phase_done, self.pace = phase, now, 0.0, [(now, 0.0)]
         self.tell(0.0)
 
     def tell(self, done: float, detail: str = "", residual: float | None = None) -> None:
@@ -102,14 +104,17 @@ class Tracker:
             self.residual = residual
         share = self.shares.get(self.phase, 0.0)
         done = min(max(done, 0.0), 1.0)
-        self.phase_done = max(self.phase_done, done)
+        if done > self.phase_done:
+            self.phase_done = done
+            now = time.perf_counter()
+            self.pace = [(at, share) for at, share in self.pace if at >= now - PACE_SECONDS] + [(now, done)]
         end = self.phase == PHASES[-1] and done == 1.0  # the shares' sum may round below 1
         self.fraction = 1.0 if end else max(self.fraction, min(1.0, self.base + share * done))
         if self.callback is not None:
             self.callback(Progress(self.phase, self.fraction, self.seconds_left(), self.residual, detail))
 
     def seconds_left(self) -> float | None:
-        """The time left: the current phase's rest at the pace it has gone (once a tenth is done), and
+        """The time left: the current phase's rest at the pace it has gone lately (once a tenth is done), and
         the phases after it as the cost model expects them, scaled by the square root of how the
         phases so far compared with what the model expected (this machine, this scene). None until MEASURED_SECONDS of them
         have passed."""
@@ -125,7 +130,13 @@ class Tracker:
         left = 0.0
         if current is not None:
             done = self.phase_done
-            left = elapsed * (1.0 - done) / done if done >= 0.1 else max(self.expected[current] * scale - elapsed, 0.0)
+            (then, before), (now, after) = (self.pace[0], self.pace[-1]) if self.pace else ((0.0, 0.0), (0.0, 0.0))
+            if done >= 0.1 and now - then >= 0.5 * PACE_SECONDS and after > before:  # the recent pace: past one-off costs
+                left = (now - then) * (1.0 - done) / (after - before)
+            elif done >= 0.1:
+                left = elapsed * (1.0 - done) / done
+            else:
+                left = max(self.expected[current] * scale - elapsed, 0.0)
         later = PHASES[PHASES.index(self.phase) + 1:]
         # Half the pace seen so far carries to the phases to come: part of it is this machine (every
         # phase shares it), part the model's error on the phases seen (which the next need not share).

@@ -15,7 +15,7 @@ import numpy as np
 
 from .shooting import Shooting
 
-INTERVAL = 0.6  # seconds between bursts of shots, each a preview (progress.PREVIEW_INTERVAL)
+INTERVAL = 0.4  # seconds between bursts of shots, each a preview (progress.PREVIEW_INTERVAL)
 BURST = 0.15  # seconds of shooting per burst, taken from the assembly's own threads' time
 
 

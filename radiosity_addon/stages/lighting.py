@@ -80,8 +80,8 @@ def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, emi
 
 
 def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSettings, previews: Previewer) -> ElementLight:
-    """Direct light over the elements, before any texel is laid out, and the first preview: the
-    elements' light at their own resolution (the lightmap at the spacing), in the first seconds."""
+    """Direct light over the elements, and the first preview: the elements' light at their own
+    resolution (the lightmap at the spacing), before any texel is lit."""
     scene, elements, visibility, full = laid.scene, transport.elements, transport.visibility, transport.full
     open_share = transport.kernel.open_share[:, None]
     element_points = ReceivingPoints.at(elements.position, elements.normal)
@@ -162,13 +162,15 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
         return merged(runner(job, chunks, lambda done: tracker.tell(0.9 * done, "direct light"), tracker.should_cancel),
                       starts, count), count
     parts: list[TexelLight] = []
-    batch = os.cpu_count() or 1
+    batch, pace = os.cpu_count() or 1, None  # pace: seconds per chunk so far
     while len(parts) < len(chunks) and not tracker.out_of_time(DIRECT_GRACE):
         taken = chunks[len(parts):len(parts) + batch]
         began = time.perf_counter()
-        parts += runner(job, taken, _share_of(tracker, len(parts) / len(chunks), len(taken) / len(chunks)),
+        expected = None if pace is None else pace * len(taken)
+        parts += runner(job, taken, _share_of(tracker, len(parts) / len(chunks), len(taken) / len(chunks), began, expected),
                         tracker.should_cancel)
         took = time.perf_counter() - began
+        pace = took / len(taken)
         batch = max(os.cpu_count() or 1, int(len(taken) * BATCH_SECONDS / max(took, 1e-3)))
         if len(parts) < len(chunks):
             lit = starts[len(parts)]
@@ -193,9 +195,17 @@ def _cut_short(painter: Painter, lit: int, light: ElementLight, settings: BakeSe
     return PartPainter(fine, light.painter, complete)
 
 
-def _share_of(tracker: Tracker, base: float, share: float) -> Callable[[float], None]:
-    """The progress of a batch of texels that starts `base` of the way through and is `share` of them."""
-    return lambda done: tracker.tell(0.9 * (base + done * share), "direct light")
+def _share_of(tracker: Tracker, base: float, share: float, began: float, expected: float | None) -> Callable[[float], None]:
+    """The progress of a batch of texels that starts `base` of the way through and is `share` of them:
+    the chunks done, or, while they run, the time spent over the `expected` seconds the batch should
+    take at the pace so far (so the bar and the time left move between chunks), short of its end."""
+
+    def tell(done: float) -> None:
+        if expected:
+            done = max(done, min(0.95, (time.perf_counter() - began) / expected))
+        tracker.tell(0.9 * (base + done * share), "direct light")
+
+    return tell
 
 
 def solve_bounces(laid: ElementLayouts, transport: Transport, light: Direct, settings: BakeSettings, tracker: Tracker,
