@@ -93,7 +93,7 @@ class Tracker:
         now = time.perf_counter()
         if self.phase in self.expected:
             self.took[self.phase] = now - self.phase_began
-        self.phase, self.phase_began, self.phase_done, self.pace = phase, now, 0.0, [(now, 0.0)]
+        self.phase, self.phase_began, self.phase_done, self.pace = phase, now, 0.0, []  # from its first step done on
         self.tell(0.0)
 
     def tell(self, done: float, detail: str = "", residual: float | None = None) -> None:
@@ -114,7 +114,8 @@ class Tracker:
             self.callback(Progress(self.phase, self.fraction, self.seconds_left(), self.residual, detail))
 
     def seconds_left(self) -> float | None:
-        """The time left: the current phase's rest at the pace it has gone lately (once a tenth is done), and
+        """The time left: the current phase's rest at the pace it has gone lately (over at least a
+        second; before that, the model's time for it at the earlier phases' pace), and
         the phases after it as the cost model expects them, scaled by the square root of how the
         phases so far compared with what the model expected (this machine, this scene). None until MEASURED_SECONDS of them
         have passed."""
@@ -124,19 +125,19 @@ class Tracker:
         current = self.phase if self.phase in self.expected else None
         measured = sum(self.took.values()) + (elapsed if current else 0.0)
         modelled = sum(self.expected[p] for p in self.took) + (self.expected[current] * self.phase_done if current else 0.0)
-        if measured < MEASURED_SECONDS or modelled <= 0:
+        if measured < MEASURED_SECONDS:
             return None
-        scale = measured / modelled
+        scale = measured / modelled if modelled > 0 else 1.0
         left = 0.0
         if current is not None:
             done = self.phase_done
             (then, before), (now, after) = (self.pace[0], self.pace[-1]) if self.pace else ((0.0, 0.0), (0.0, 0.0))
-            if done >= 0.1 and now - then >= 0.5 * PACE_SECONDS and after > before:  # the recent pace: past one-off costs
+            if now - then >= 0.5 * PACE_SECONDS and after > before:  # the recent pace: past one-off costs
                 left = (now - then) * (1.0 - done) / (after - before)
-            elif done >= 0.1:
-                left = elapsed * (1.0 - done) / done
-            else:
-                left = max(self.expected[current] * scale - elapsed, 0.0)
+            else:  # too early in the phase to tell its pace: the model, at the pace of the phases before
+                before = sum(self.expected[p] for p in self.took)
+                prior = (sum(self.took.values()) / before) ** 0.5 if before > 0 else 1.0
+                left = max(self.expected[current] * prior - elapsed, elapsed * (1.0 - done) / max(done, 1e-9) if done >= 0.5 else 0.0)
         later = PHASES[PHASES.index(self.phase) + 1:]
         # Half the pace seen so far carries to the phases to come: part of it is this machine (every
         # phase shares it), part the model's error on the phases seen (which the next need not share).
