@@ -67,13 +67,14 @@ def decide_transport(laid: ElementLayouts, sampled: Elements, settings: BakeSett
 
 
 def _convergence(settings: BakeSettings) -> EffectDecision:
+    """When the solve stops: a setting, not an automatic decision a user overrides (a preset's error
+    bound is no more forced than the display-step rule), so never marked forced."""
     return EffectDecision(
         "convergence",
         True,
         f"stop at residual {settings.threshold:g} from the settings"
         if settings.threshold is not None
         else "stop once the unshot light can change no texel by half an 8-bit display step",
-        forced=settings.threshold is not None,
     )
 
 
