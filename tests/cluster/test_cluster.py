@@ -141,6 +141,7 @@ def test_a_killed_bake_process_stops_the_remote_work(dask_cluster, tmp_path):
     script = textwrap.dedent(f"""
         import radiosity_addon.stages.lighting as module
         from radiosity_addon import cluster
+        from radiosity_addon.bake import bake
         from radiosity_addon.scenes import cornell_box
         from radiosity_addon.settings import BakeSettings
         module.TEXELS_PER_JOB = 256
@@ -148,8 +149,8 @@ def test_a_killed_bake_process_stops_the_remote_work(dask_cluster, tmp_path):
             if p.detail == "direct light":
                 open({str(marker)!r}, "w").close()
         with cluster.texel_runner({dask_cluster.address!r}) as runner:
-            module.bake(cornell_box(), BakeSettings(spacing=0.2, two_level="on", texel_size=0.02),
-                        texel_runner=runner, progress=progress)
+            bake(cornell_box(), BakeSettings(spacing=0.2, two_level="on", texel_size=0.02),
+                 texel_runner=runner, progress=progress)
     """)
     process = subprocess.Popen([sys.executable, "-c", script], cwd=Path(bake_module.__file__).parents[1])
     try:
