@@ -135,9 +135,10 @@ class Tracker:
             if now - then >= 0.5 * PACE_SECONDS and after > before:  # the recent pace: past one-off costs
                 left = (now - then) * (1.0 - done) / (after - before)
             else:  # too early in the phase to tell its pace: the model, at the pace of the phases before
-                before = sum(self.expected[p] for p in self.took)
-                prior = (sum(self.took.values()) / before) ** 0.5 if before > 0 else 1.0
-                left = max(self.expected[current] * prior - elapsed, elapsed * (1.0 - done) / max(done, 1e-9) if done >= 0.5 else 0.0)
+                expected_before = sum(self.expected[p] for p in self.took)
+                prior = (sum(self.took.values()) / expected_before) ** 0.5 if expected_before > 0 else 1.0
+                extrapolated = elapsed * (1.0 - done) / done if done >= 0.5 else 0.0
+                left = max(self.expected[current] * prior - elapsed, extrapolated)
         later = PHASES[PHASES.index(self.phase) + 1:]
         # Half the pace seen so far carries to the phases to come: part of it is this machine (every
         # phase shares it), part the model's error on the phases seen (which the next need not share).

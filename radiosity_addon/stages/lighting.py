@@ -38,7 +38,7 @@ from ..transport.direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingP
 from ..transport.emitters import emitter_set
 from ..transport.visibility import Visibility
 from .elements import ElementLayouts, Elements
-from .texels import Painter, PartPainter, Texels
+from .texels import Painter, PartPainter, Texels, stored
 from .transport import Transport
 
 # Seconds past the time limit the texels may still take their direct light: a bake keeps at least its
@@ -107,7 +107,7 @@ def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSet
             # the preview computes their light ahead (the bake itself does not use it).
             own = Scene(scene.surfaces[:laid.baked], scene.lamps, scene.sky)  # back sheets' emission is two-sidedness
             shown = direct + emitter_irradiance(emitter_set(own, settings.spacing), element_points, visibility)
-        value = shown if settings.store == "irradiance" else elements.emission + elements.reflectance * shown
+        value = stored(settings.store, shown, elements.emission, elements.reflectance)
         return replace(painter, store="radiosity").paint(value, None)
 
     # Where texels are as coarse as the elements (within float rounding of the sidebar's resolution),

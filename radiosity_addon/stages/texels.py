@@ -90,6 +90,12 @@ def _atlas_accounts(surfaces: list[Surface], layouts: list, settings: BakeSettin
     return accounts, notes
 
 
+def stored(store: str, incoming: np.ndarray, emission: np.ndarray, albedo: np.ndarray) -> np.ndarray:
+    """What a texel holds for the light arriving at it (BakeSettings.store): that light, or the light
+    leaving (emission plus albedo times it)."""
+    return incoming if store == "irradiance" else emission + albedo * incoming
+
+
 def as_rgb(values: np.ndarray) -> np.ndarray:
     """(N, C) values of a solve in three channels or in grey (C = 1) as (N, 3)."""
     return values if values.shape[1] == 3 else np.repeat(values, 3, axis=1)
@@ -127,14 +133,14 @@ class Painter:
         incoming = self.direct
         if solved is not None:
             incoming = incoming + self.stencil.apply(as_rgb(gathered)) + self.gathering.apply(as_rgb(solved))
-        value = incoming if self.store == "irradiance" else self.receivers.emission + self.albedo * incoming
+        value = stored(self.store, incoming, self.receivers.emission, self.albedo)
         return lightmaps(self.scene, self.layouts, self.receivers.surface, self.receivers.texel, value, dilation,
                          self.receivers.patch if final else None)
 
     def paint_lit(self, direct: np.ndarray, lit: int) -> list[Lightmap | None]:
         """Two-level, while the texels take their direct light: the first `lit` texels, lit by
         `direct` (lit, 3); the others stay empty."""
-        value = direct if self.store == "irradiance" else self.receivers.emission[:lit] + self.albedo[:lit] * direct
+        value = stored(self.store, direct, self.receivers.emission[:lit], self.albedo[:lit])
         return lightmaps(self.scene, self.layouts, self.receivers.surface[:lit], self.receivers.texel[:lit], value, 0)
 
 
@@ -162,7 +168,7 @@ class PartPainter:
         fine = self.fine.paint(solved, gathered, dilation, final)
         elements = self.coarse.elements
         incoming = self.coarse.direct if gathered is None else self.coarse.direct + as_rgb(gathered)
-        value = incoming if self.store == "irradiance" else elements.emission + elements.reflectance * incoming
+        value = stored(self.store, incoming, elements.emission, elements.reflectance)
         coarse = replace(self.coarse, store="radiosity").paint(value, None, dilation, final)
         return [f if self.complete[s] or c is None else c for s, (f, c) in enumerate(zip(fine, coarse))]
 
