@@ -11,10 +11,10 @@ built and the wall seconds of the operator (reading the scene, the engine, writi
 
 Then:
 - the clustered elements per area and their lightmap's texels beyond its area per patch
-  (estimates.MERGED_ELEMENTS, CHART_TEXELS) are fitted to the bakes of detailed meshes, and the seconds per unit
-  of work (estimates.SECONDS_PER_UNIT) to all the bakes by
-  non-negative least squares on the relative error (the bakes keep the panel's scene statistics,
-  so --rows FILE re-scores an edited estimate without baking again);
+  (estimates.MERGED_ELEMENTS, CHART_TEXELS) are fitted to the bakes of detailed meshes, and the cost
+  model's seconds per unit (costs.py, shared by the estimate and the progress bar) phase by phase
+  to the seconds each phase took (fit_costs; the bakes keep the panel's scene statistics, so
+  --rows FILE re-scores an edited estimate without baking again);
 - the time estimate is scored as a user meets it: bakes in order, each estimated by the fitted
   model times the Throughput of the bakes before it (the first is a range);
 - every number goes to --out with the table, and the table is printed.
@@ -119,7 +119,7 @@ def bake_one(name: str, quality: str) -> dict:
     return {"scene": name, "quality": quality, "spacing": resolved.spacing, "texel_size": resolved.texel_size,
             "stats": {"objects": [o.__dict__ for o in stats.objects], "lamps": stats.lamps, "sky": stats.sky},
             "estimated": counts.__dict__, "actual": actual.__dict__, "seconds": seconds,
-            "engine_seconds": report["seconds"], "solve_method": report["solve_method"]}
+            "engine_seconds": report["seconds"], "emitting_faces": report["emitting_faces"], "solve_method": report["solve_method"]}
 
 
 def fit_clustered(rows: list[dict], estimates) -> dict[str, float]:
@@ -144,17 +144,40 @@ def fit_clustered(rows: list[dict], estimates) -> dict[str, float]:
     return {"clustered_elements": 2 / (1 / min(points) + 1 / max(points)), "chart_texels": chart, "bakes": len(points)}
 
 
-def fit_costs(rows: list[dict], estimates) -> dict[str, float]:
-    """Seconds per unit of work minimising the relative error over the bakes (non-negative)."""
-    names = ["start", *estimates.WORK]
-    design = np.array([[1.0] + [estimates.work_units(estimates.Counts(**row["actual"]))[n] for n in estimates.WORK]
-                       for row in rows])
-    target = np.array([row["seconds"] for row in rows])
+def _relative_fit(columns: dict[str, list[float]], target: list[float]) -> dict[str, float]:
+    """Non-negative costs per unit of the named columns that minimise the relative error on `target`."""
+    design, target = np.array(list(columns.values()), dtype=float).T, np.array(target, dtype=float)
     weights = 1.0 / target
     scale = design.max(axis=0)
     scale[scale == 0] = 1.0
     solution = nonnegative_least_squares(design / scale * weights[:, None], target * weights)
-    return dict(zip(names, (solution / scale).tolist()))
+    return dict(zip(columns, (solution / scale).tolist()))
+
+
+def fit_costs(rows: list[dict], costs) -> dict[str, float]:
+    """costs.py's seconds per unit, each phase fitted to the seconds the report gives it: the direct
+    light to its receivers, rays and receivers x emitting faces, the dense solve to its element pairs (the gathers' share
+    GATHERS x SECONDS_PER_ENTRY per pair taken as given), writing textures to its texels, and the
+    preparation to what is left of the operator's wall time (non-negative least squares on the
+    relative error). The hierarchy's SECONDS_PER_LINK is not fitted here: no bake here passes the
+    dense limit."""
+    receivers = [row["actual"]["texels"] or row["actual"]["elements"] for row in rows]
+    rays = [r * row["actual"]["rays_per_receiver"] for r, row in zip(receivers, rows)]
+    emitting = [r * row.get("emitting_faces", 0) for r, row in zip(receivers, rows)]
+    direct = _relative_fit({"SECONDS_PER_RECEIVER": receivers, "SECONDS_PER_RAY": rays, "SECONDS_PER_EMITTING_FACE": emitting},
+                           [row["engine_seconds"]["direct"] for row in rows])
+    dense = [row for row in rows if row["actual"]["elements"] <= costs.DENSE_UP_TO]
+    gathers = costs.GATHERS * costs.SECONDS_PER_ENTRY
+    pair = _relative_fit({"pairs": [0.5 * row["actual"]["elements"] ** 2 for row in dense]},
+                         [max(row["engine_seconds"]["solve"] - gathers * row["actual"]["elements"] ** 2, 1e-3) for row in dense])
+    write = _relative_fit({"SECONDS_PER_TEXEL": receivers}, [row["engine_seconds"]["textures"] for row in rows])
+    fitted = {**direct, "SECONDS_PER_PAIR": pair["pairs"], **write}
+    left = [row["seconds"] - sum(row["engine_seconds"][phase] for phase in ("direct", "solve", "textures")) for row in rows]
+    patches = [row["actual"]["patches"] for row in rows]
+    preparing = _relative_fit({"SECONDS_TO_START": [1.0] * len(rows), "SECONDS_PER_PATCH": patches,
+                               "SECONDS_PER_PATCH_PAIR": [p * p if p <= costs.REACHABILITY_PATCH_LIMIT else 0.0 for p in patches],
+                               "SECONDS_PER_ELEMENT": [row["actual"]["elements"] for row in rows]}, left)
+    return {**preparing, **fitted}
 
 
 def nonnegative_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -222,17 +245,20 @@ def main() -> None:
                 raise SystemExit(f"{name} {quality} failed: {done.stderr[-2000:]}")
             rows.append(json.loads(line[4:]))
             print(f"{name} {quality}: {rows[-1]['actual']} in {rows[-1]['seconds']:.1f} s", flush=True)
-    costs, clustered = fit_costs(rows, estimates), fit_clustered(rows, estimates)
-    # the table scores the fitted model (estimates.py carries it, to its rounding)
-    estimates.SECONDS_PER_UNIT.update(costs)
+    from radiosity_addon import costs as cost_model
+
+    costs, clustered = fit_costs(rows, cost_model), fit_clustered(rows, estimates)
+    # the table scores the fitted model (costs.py carries it, to its rounding)
+    for name, value in costs.items():
+        setattr(cost_model, name, value)
     estimates.MERGED_ELEMENTS = round(clustered["clustered_elements"], 2)
     estimates.CHART_TEXELS = round(clustered["chart_texels"], 2)
     table = score(rows, estimates)
     within = sum(r["within"] for r in table)
-    results.write(out, {"seconds_per_unit": costs, "clustered": clustered, "bakes": rows, "table": table,
+    results.write(out, {"costs": costs, "clustered": clustered, "bakes": rows, "table": table,
                         "time_within_30_percent": within, "bakes_scored": len(table)}, results.command_line(__spec__.name),
                   indent=2)
-    print(f"fitted seconds per unit: {costs}")
+    print("fitted costs (costs.py): " + ", ".join(f"{name} = {value:.3g}" for name, value in costs.items()))
     print(f"fitted on the clustered bakes: {clustered}")
     print("| scene | preset | points est / real | texels est / real | time est | real | |")
     for r in table:

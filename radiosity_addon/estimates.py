@@ -2,8 +2,8 @@
 
 The quality presets carry what the accuracy study (bench/accuracy_study.py, bench/results/accuracy.csv)
 measured on the Cornell box against a Cycles reference. The points, texels and time a bake will take
-follow what the engine builds (`estimate_counts`) and a cost model fitted by bench/estimates_bench.py
-(bench/results/estimates.json), scaled by the machine's own measured throughput (`Throughput`: the ratio of
+follow what the engine builds (`estimate_counts`) and the cost model the progress bar shares too
+(costs.py, fitted by bench/estimates_bench.py), scaled by the machine's own measured throughput (`Throughput`: the ratio of
 measured to modelled time of its latest bakes); until a machine has baked, or while its bakes
 disagree, the time is a range. tests/engine/test_estimates.py checks the constants against the
 committed results, so a new study or bench that moves them fails until they follow.
@@ -17,6 +17,8 @@ import statistics
 from dataclasses import dataclass
 
 import numpy as np
+
+from .costs import phase_seconds
 
 # The study's Cornell box (radiosity_addon.scenes.cornell_box): a 2 x 2 x 2 room.
 STUDY_DIAGONAL = 12.0**0.5
@@ -171,34 +173,14 @@ def direct_rays(lamps: int, sky: bool, two_level: bool) -> int:
 
 # --- how long it will take -----------------------------------------------------------------------
 #
-# A bake's wall seconds as a sum of work units times seconds per unit (bench/estimates_bench.py fits
-# the seconds per unit on its bakes, bench/results/estimates.json): the patches (reading, orienting, the
-# atlas), the pairwise reachability test over patches (effects.reachable_patches, skipped past its
-# patch limit), the direct light's rays, the factor pairs of the solve (past the dense matrix's
-# limit the node links, growing as N^LARGE_EXPONENT, the engine bench's measured exponent), and
-# the texels written. A machine's own bakes then scale the sum (Throughput).
-WORK = ("patches", "patch pairs", "rays", "factor pairs", "texels")
-SECONDS_PER_UNIT = {"start": 0.826, "patches": 0.000354, "patch pairs": 8.09e-08, "rays": 1.92e-07, "factor pairs": 0.0, "texels": 0.0}
-LARGE_EXPONENT = 1.45
-
-
-def work_units(counts: Counts) -> dict[str, float]:
-    from .solvers.solver import DENSE_UP_TO
-    from .transport.effects import REACHABILITY_PATCH_LIMIT
-
-    n = float(counts.elements)
-    pairs = n * n if n <= DENSE_UP_TO else DENSE_UP_TO**2 * (n / DENSE_UP_TO) ** LARGE_EXPONENT
-    receivers = counts.texels or counts.elements
-    return {"patches": float(counts.patches),
-            "patch pairs": float(counts.patches) ** 2 if counts.patches <= REACHABILITY_PATCH_LIMIT else 0.0,
-            "rays": float(counts.rays_per_receiver * receivers), "factor pairs": pairs,
-            "texels": float(receivers)}
+# A bake's wall seconds by the one cost model (costs.py) the progress bar also shares its phases by; a
+# machine's own bakes then scale it (Throughput). The panel does not read materials, so the emitting
+# faces' cost in the direct light is left out: an emissive glTF map's asset takes longer than estimated.
 
 
 def model_seconds(counts: Counts) -> float:
     """Seconds of a whole bake of these counts on the machine the costs were fitted on."""
-    units = work_units(counts)
-    return SECONDS_PER_UNIT["start"] + sum(SECONDS_PER_UNIT[name] * units[name] for name in WORK)
+    return phase_seconds(counts.patches, counts.elements, counts.texels or counts.elements, counts.rays_per_receiver).total
 
 
 # How many of a machine's latest bakes its throughput is taken from, and how far their ratios may

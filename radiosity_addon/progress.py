@@ -3,9 +3,8 @@
 A bake runs four phases: Preparing (reading the geometry into elements and texels), Direct light
 (every texel's light straight from lamps, sky and emitters), Bounces (the radiosity solve) and
 Writing textures. Once the elements and texels are known, each phase gets a share of the bar in
-proportion to its expected work (counts of rays, factor pairs and gathers times rough costs per
-unit); within a phase the share done comes from the phase's own count, so the bar fills from 0 to
-1 without ever going back. The time left is measured, not predicted: the time spent since the
+proportion to its expected seconds by the cost model (costs.py); within a phase the share done comes
+from the phase's own count, so the bar fills from 0 to 1 without ever going back. The time left is measured, not predicted: the time spent since the
 plan was made over the share of the bar covered since, once enough of it is covered to tell.
 """
 from __future__ import annotations
@@ -17,15 +16,6 @@ from dataclasses import dataclass
 from .settings import BakeCancelled
 
 PHASES = ("Preparing", "Direct light", "Bounces", "Writing textures")
-# Seconds per unit of work, as measured on this project's two-core machines (engine bakes of the
-# Cornell box, the doorway rooms with and without lamps and sky, and the office, 0.3-0.7 M texels, 2-19 k
-# elements): they share out the bar, and the time left scales them by the pace the bake shows.
-SECONDS_PER_RECEIVER = 6e-6  # a texel's (or element's) own work in the direct light: its neighbours, gathering
-SECONDS_PER_RAY = 5e-8  # one shadow ray of the direct light
-SECONDS_PER_PAIR = 1.5e-7  # one factor pair of the dense matrix (kernel, visibility ray, both ways)
-SECONDS_PER_LINK = 3e-6  # one node link (walk, sigma points, probe rays)
-SECONDS_PER_ENTRY = 1.5e-9  # one matrix entry or link of a gather
-SECONDS_PER_TEXEL = 6e-7  # interpolating and writing one texel
 PREPARING_SHARE = 0.05  # of the bar, before the plan is known
 MEASURED_SECONDS = 0.5  # of the planned phases, before the time left is told
 PACE_SECONDS = 2.0  # a phase's pace is taken over its last this many seconds

@@ -37,6 +37,7 @@ class BakeReport:
     solve_method: str = ""  # "southwell" (shooting), "accelerated" (GMRES on the dense factor
     # matrix) or "hierarchical" (GMRES on node links)
     links: int = 0  # node and pair links (hierarchical solve)
+    emitting_faces: int = 0  # emitting faces whose light the texels take by rays (two-level bakes)
     rays_cast: int = 0
     rays_skipped: int = 0  # pairs too close to need a ray (coincident ray ends)
     residual: float = 0.0

@@ -9,6 +9,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..costs import phase_seconds
 from ..lightmaps.texel_light import (
     TEXELS_PER_JOB,
     TexelJob,
@@ -19,20 +20,11 @@ from ..lightmaps.texel_light import (
     merged,
 )
 from ..preparation.materials import LUMINANCE, REFLECTANCE_CAP
-from ..progress import (
-    SECONDS_PER_ENTRY,
-    SECONDS_PER_LINK,
-    SECONDS_PER_PAIR,
-    SECONDS_PER_RAY,
-    SECONDS_PER_RECEIVER,
-    SECONDS_PER_TEXEL,
-    Previewer,
-    Tracker,
-)
+from ..progress import Previewer, Tracker
 from ..report import BakeReport
 from ..scene import Scene
 from ..settings import BakeSettings
-from ..solvers.solver import DENSE_UP_TO, solve
+from ..solvers.solver import solve
 from ..solvers.stop import StopReason, StopRule
 from ..transport.direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, emitter_irradiance
 from ..transport.emitters import emitter_set
@@ -66,17 +58,15 @@ class Direct:
     painter: Painter
 
 
-def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, emitters: EmitterSet | None) -> None:
-    """The time each phase should take, from the cost model's unit costs (progress.py)."""
-    count = element_count
+def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, emitters: EmitterSet | None,
+         report: BakeReport) -> None:
+    """The time each phase should take, by the cost model (costs.py)."""
     texel_count = len(texels.receivers) if texels.receivers is not None else 0
+    report.emitting_faces = len(emitters) if emitters is not None else 0
     rays = SOFT_SAMPLES * sum(lamp.power > 0 for lamp in scene.lamps) + (SKY_SAMPLES if scene.sky.max() > 0 else 0)
-    rays += 64 if emitters is not None and len(emitters) else 0
-    dense = count <= DENSE_UP_TO
-    tracker.plan(direct=(texel_count or count) * (SECONDS_PER_RECEIVER + rays * SECONDS_PER_RAY),
-                 assembly=0.5 * count * count * SECONDS_PER_PAIR if dense else 1000 * count * SECONDS_PER_LINK,
-                 solve=14 * (count * count if dense else 1000 * count) * SECONDS_PER_ENTRY,
-                 write=(texel_count or count) * SECONDS_PER_TEXEL)
+    rays += 64 if report.emitting_faces else 0
+    expected = phase_seconds(0, element_count, texel_count or element_count, rays, report.emitting_faces)
+    tracker.plan(direct=expected.direct, assembly=expected.assembly, solve=expected.solve, write=expected.write)
 
 
 def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSettings, previews: Previewer) -> ElementLight:

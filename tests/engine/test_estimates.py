@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bench.accuracy_study import preset_fit
-from radiosity_addon import estimates
+from radiosity_addon import costs, estimates
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -126,11 +126,13 @@ def test_durations_read_as_an_artist_says_them():
 
 
 def test_the_costs_are_the_benchs_fit():
-    """estimates.SECONDS_PER_UNIT is what bench/estimates_bench.py fitted (bench/results/estimates.json), and
-    there the estimate met the real time: within 30% when one number, inside the range otherwise."""
+    """costs.py's seconds per unit are what bench/estimates_bench.py fitted (bench/results/estimates.json,
+    to the 2 significant digits they are written with), and there the estimate met the real time: within
+    30% when one number, inside the range otherwise."""
     data = json.loads((ROOT / "bench" / "results" / "estimates.json").read_text())
-    for name, value in data["seconds_per_unit"].items():
-        assert estimates.SECONDS_PER_UNIT[name] == pytest.approx(value, rel=0.01, abs=1e-12), name
+    assert len(data["costs"]) >= 8
+    for name, value in data["costs"].items():
+        assert getattr(costs, name) == pytest.approx(value, rel=0.05, abs=1e-12), name
     fitted = data["clustered"]
     assert estimates.MERGED_ELEMENTS == pytest.approx(fitted["clustered_elements"], abs=0.005)
     assert estimates.CHART_TEXELS == pytest.approx(fitted["chart_texels"], abs=0.005)
@@ -140,15 +142,32 @@ def test_the_costs_are_the_benchs_fit():
         assert abs(row["points_error"]) <= 0.3 or row["scene"] not in ("demo", "cornell"), row
 
 
-def test_time_estimate_past_the_dense_limit_follows_the_engine_bench():
-    """Past the dense matrix's limit the solve's work grows as N^LARGE_EXPONENT, the hierarchical
-    solve's largest exponent in the committed engine bench (to the 0.05 it is rounded to), without a jump."""
-    from radiosity_addon.solvers.solver import DENSE_UP_TO
+def test_the_estimate_and_the_progress_bar_share_one_cost_model():
+    """The sidebar's estimate of a bake is the sum of the phases the progress bar shares its bar by
+    (costs.phase_seconds), whatever the counts."""
+    for elements, texels, patches in ((800, 90_000, 18), (5_000, 0, 4_000), (40_000, 2_000_000, 250_000)):
+        counts = estimates.Counts(elements, texels, patches, 128)
+        phases = costs.phase_seconds(patches, elements, texels or elements, 128)
+        assert estimates.model_seconds(counts) == pytest.approx(phases.total)
+        assert min(phases.direct, phases.assembly, phases.solve, phases.write) > 0
 
-    edge = estimates.Counts(DENSE_UP_TO, 0, 10, 0)
-    beyond = estimates.Counts(2 * DENSE_UP_TO, 0, 10, 0)
-    assert estimates.work_units(beyond)["factor pairs"] == pytest.approx(2**estimates.LARGE_EXPONENT * DENSE_UP_TO**2)
-    assert estimates.work_units(estimates.Counts(DENSE_UP_TO + 1, 0, 10, 0))["factor pairs"] == pytest.approx(
-        estimates.work_units(edge)["factor pairs"], rel=1e-3)
+
+def test_the_hierarchys_links_follow_the_engine_bench():
+    """Past the dense matrix's limit the model's node links are the committed engine bench's: their
+    growth exponent between its two largest hierarchical bakes (to the 0.01 it is written to), their count
+    per element at the limit carried from the bake nearest it by that growth and the seconds per link
+    (gathers included) among those its bakes took, each to the 2 digits it is written with."""
     bench = json.loads((ROOT / "bench" / "results" / "engine_bench.json").read_text())
-    assert estimates.LARGE_EXPONENT == pytest.approx(bench["scaling_exponent"], abs=0.05)
+    hierarchical = [row for row in bench["scaling"] if row["method"] == "hierarchical"]
+    below, largest = hierarchical[-2:]
+    nearest = min(hierarchical, key=lambda row: abs(np.log(row["vpls"] / costs.DENSE_UP_TO)))
+    exponent = np.log(largest["links"] / below["links"]) / np.log(largest["vpls"] / below["vpls"])
+    assert costs.LINKS_EXPONENT == pytest.approx(exponent, abs=0.01)
+    per_element = nearest["links"] / nearest["vpls"] * (costs.DENSE_UP_TO / nearest["vpls"]) ** (exponent - 1)
+    assert costs.LINKS_PER_ELEMENT == pytest.approx(per_element, rel=0.01)
+    per_link = [row["solve_seconds"] / row["links"] for row in hierarchical]
+    assert min(per_link) <= costs.SECONDS_PER_LINK <= max(per_link)
+    assert costs.node_links(2 * costs.DENSE_UP_TO) == pytest.approx(2**costs.LINKS_EXPONENT * costs.node_links(costs.DENSE_UP_TO))
+    dense_edge, beyond = (costs.phase_seconds(0, n, 0, 0) for n in (costs.DENSE_UP_TO, costs.DENSE_UP_TO + 1))
+    assert beyond.assembly + beyond.solve == pytest.approx(costs.node_links(costs.DENSE_UP_TO + 1) * costs.SECONDS_PER_LINK)
+    assert dense_edge.assembly > 0

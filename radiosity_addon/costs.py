@@ -1,0 +1,79 @@
+"""What a bake's work costs: one model of seconds per unit of work, by phase, for the sidebar's estimate
+before a bake (estimates.model_seconds) and the progress bar's shares and time left during it
+(stages.lighting.plan, progress.Tracker).
+
+The phases' unit costs are fitted by bench/estimates_bench.py to the seconds each phase of its bakes took
+(the report's `seconds`: "direct", "solve", "textures"), and the preparation's to what is left of each
+bake's wall time (reading the scene in Blender, orienting, the atlases, the checks) on this project's
+two-core machines; tests/engine/test_estimates.py checks them against bench/results/estimates.json. A
+machine's own bakes then scale the whole (estimates.Throughput, and the pace the progress bar sees).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .solvers.solver import DENSE_UP_TO
+from .transport.effects import REACHABILITY_PATCH_LIMIT
+
+# Preparing: a start, each patch (reading, orienting, its chart in the atlas), each pair of patches of
+# the reachability test (effects.reachable_patches, skipped past its patch limit) and each element
+# (sampling, its footprint, the effects' tests).
+SECONDS_TO_START = 0.75
+SECONDS_PER_PATCH = 3.6e-4
+SECONDS_PER_PATCH_PAIR = 7.5e-8
+SECONDS_PER_ELEMENT = 1e-4
+# Direct light: each receiving texel (or element when there are no texels), each of its shadow rays, and
+# each emitting face whose light it takes (its form factor and a visibility test, grouped past
+# emitters.MAX_EMITTER_PATCHES: a glTF emissive map's faces).
+SECONDS_PER_RECEIVER = 3.6e-6
+SECONDS_PER_RAY = 9.9e-8
+SECONDS_PER_EMITTING_FACE = 1e-6
+# Bounces: the factors (the dense matrix's pairs, or past DENSE_UP_TO the hierarchy's node links) and the
+# gathers over them (GATHERS products, a threshold of 1e-3's usual count). bench/engine_bench.py's
+# hierarchical bakes from 4.9k to 71k elements: their links per element grow as N^(LINKS_EXPONENT - 1),
+# LINKS_PER_ELEMENT at the dense limit, and each link took 2.2 to 2.6 us of the solve, gathers included.
+SECONDS_PER_PAIR = 1.6e-7
+SECONDS_PER_LINK = 2.4e-6
+LINKS_PER_ELEMENT = 710
+LINKS_EXPONENT = 1.37
+SECONDS_PER_ENTRY = 1.5e-9
+GATHERS = 14
+# Writing textures: interpolating and writing each texel.
+SECONDS_PER_TEXEL = 1.1e-6
+
+
+@dataclass(frozen=True)
+class PhaseSeconds:
+    """Seconds each phase of a bake should take on the machines the costs were fitted on."""
+
+    preparing: float
+    direct: float
+    assembly: float  # of the Bounces: building the factors
+    solve: float  # of the Bounces: the gathers over them
+    write: float
+
+    @property
+    def total(self) -> float:
+        return self.preparing + self.direct + self.assembly + self.solve + self.write
+
+
+def phase_seconds(patches: int, elements: int, receivers: int, rays_per_receiver: int, emitting_faces: int = 0) -> PhaseSeconds:
+    """The phases of a bake of `patches` patches solved on `elements` elements, whose direct light
+    reaches `receivers` texels (or elements, when every texel is one) by `rays_per_receiver` rays
+    each and from `emitting_faces` emitting faces (the texels of a two-level bake; 0 where unknown)."""
+    n = float(elements)
+    dense = elements <= DENSE_UP_TO
+    entries = n * n if dense else node_links(elements)
+    pairs = float(patches) ** 2 if patches <= REACHABILITY_PATCH_LIMIT else 0.0
+    return PhaseSeconds(
+        preparing=SECONDS_TO_START + patches * SECONDS_PER_PATCH + pairs * SECONDS_PER_PATCH_PAIR + n * SECONDS_PER_ELEMENT,
+        direct=receivers * (SECONDS_PER_RECEIVER + rays_per_receiver * SECONDS_PER_RAY + emitting_faces * SECONDS_PER_EMITTING_FACE),
+        assembly=0.5 * n * n * SECONDS_PER_PAIR if dense else entries * (SECONDS_PER_LINK - GATHERS * SECONDS_PER_ENTRY),
+        solve=GATHERS * entries * SECONDS_PER_ENTRY,
+        write=receivers * SECONDS_PER_TEXEL,
+    )
+
+
+def node_links(elements: int) -> float:
+    """The hierarchy's node and pair links for `elements` elements (past the dense limit)."""
+    return LINKS_PER_ELEMENT * elements * (elements / DENSE_UP_TO) ** (LINKS_EXPONENT - 1)
