@@ -114,12 +114,12 @@ def bake_one(name: str, quality: str) -> dict:
     actual = estimates.Counts(report["vpl_count"], report["texel_count"] if report["two_level"] else 0,
                               report["patch_count"],
                               estimates.direct_rays(sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0),
-                                                    report["two_level"]))
+                                                    report["two_level"]), report["emitting_faces"])
     extension.unregister()
     return {"scene": name, "quality": quality, "spacing": resolved.spacing, "texel_size": resolved.texel_size,
             "stats": {"objects": [o.__dict__ for o in stats.objects], "lamps": stats.lamps, "sky": stats.sky},
             "estimated": counts.__dict__, "actual": actual.__dict__, "seconds": seconds,
-            "engine_seconds": report["seconds"], "emitting_faces": report["emitting_faces"], "solve_method": report["solve_method"]}
+            "engine_seconds": report["seconds"], "solve_method": report["solve_method"]}
 
 
 def fit_clustered(rows: list[dict], estimates) -> dict[str, float]:
@@ -163,7 +163,7 @@ def fit_costs(rows: list[dict], costs) -> dict[str, float]:
     dense limit."""
     receivers = [row["actual"]["texels"] or row["actual"]["elements"] for row in rows]
     rays = [r * row["actual"]["rays_per_receiver"] for r, row in zip(receivers, rows)]
-    emitting = [r * row.get("emitting_faces", 0) for r, row in zip(receivers, rows)]
+    emitting = [r * row["actual"].get("emitting_faces", 0) for r, row in zip(receivers, rows)]
     direct = _relative_fit({"SECONDS_PER_RECEIVER": receivers, "SECONDS_PER_RAY": rays, "SECONDS_PER_EMITTING_FACE": emitting},
                            [row["engine_seconds"]["direct"] for row in rows])
     dense = [row for row in rows if row["actual"]["elements"] <= costs.DENSE_UP_TO]

@@ -245,7 +245,7 @@ def _record_throughput(job: BakeJob) -> None:
     """Teach this machine's estimate how long this bake took, from the sidebar's click to the end."""
     report, scene = job.result.report, job.read.scene
     rays = direct_rays(sum(lamp.power > 0 for lamp in scene.lamps), bool(scene.sky.max() > 0), report.two_level)
-    counts = Counts(report.vpl_count, report.texel_count if report.two_level else 0, report.patch_count, rays)
+    counts = Counts(report.vpl_count, report.texel_count if report.two_level else 0, report.patch_count, rays, report.emitting_faces)
     throughput().record(counts, time.monotonic() - job.started)
 
 

@@ -18,28 +18,28 @@ from .transport.effects import REACHABILITY_PATCH_LIMIT
 # Preparing: a start, each patch (reading, orienting, its chart in the atlas), each pair of patches of
 # the reachability test (effects.reachable_patches, skipped past its patch limit) and each element
 # (sampling, its footprint, the effects' tests).
-SECONDS_TO_START = 0.75
-SECONDS_PER_PATCH = 3.6e-4
-SECONDS_PER_PATCH_PAIR = 7.5e-8
-SECONDS_PER_ELEMENT = 1e-4
+SECONDS_TO_START = 0.18
+SECONDS_PER_PATCH = 0.00027
+SECONDS_PER_PATCH_PAIR = 1.4e-07
+SECONDS_PER_ELEMENT = 0.00011
 # Direct light: each receiving texel (or element when there are no texels), each of its shadow rays, and
 # each emitting face whose light it takes (its form factor and a visibility test, grouped past
 # emitters.MAX_EMITTER_PATCHES: a glTF emissive map's faces).
-SECONDS_PER_RECEIVER = 3.6e-6
-SECONDS_PER_RAY = 9.9e-8
-SECONDS_PER_EMITTING_FACE = 1e-6
+SECONDS_PER_RECEIVER = 0.0
+SECONDS_PER_RAY = 1.8e-07
+SECONDS_PER_EMITTING_FACE = 9.6e-07
 # Bounces: the factors (the dense matrix's pairs, or past DENSE_UP_TO the hierarchy's node links) and the
 # gathers over them (GATHERS products, a threshold of 1e-3's usual count). bench/engine_bench.py's
 # hierarchical bakes from 4.9k to 71k elements: their links per element grow as N^(LINKS_EXPONENT - 1),
 # LINKS_PER_ELEMENT at the dense limit, and each link took 2.2 to 2.6 us of the solve, gathers included.
-SECONDS_PER_PAIR = 1.6e-7
+SECONDS_PER_PAIR = 2.5e-07
 SECONDS_PER_LINK = 2.4e-6
 LINKS_PER_ELEMENT = 710
 LINKS_EXPONENT = 1.37
 SECONDS_PER_ENTRY = 1.5e-9
 GATHERS = 14
 # Writing textures: interpolating and writing each texel.
-SECONDS_PER_TEXEL = 1.1e-6
+SECONDS_PER_TEXEL = 4.7e-07
 
 
 @dataclass(frozen=True)

@@ -79,7 +79,7 @@ def preset(key: str) -> QualityPreset:
 # worst relative error over the bench's bakes of detailed meshes), and its lightmap's texels beyond
 # its area over the texel size squared, per patch (its charts follow the patches; each holds at
 # least one texel however small: 0.13-0.15 on the decimated Sponza from 10 to 23 cm a texel).
-MERGED_ELEMENTS = 0.76
+MERGED_ELEMENTS = 0.77
 CHART_TEXELS = 0.14
 # A face's atlas texels are (sqrt(its area) / texel + FACE_BORDER)^2: xatlas puts chart borders on
 # texel centres (+1), and a side of over ten texels rounds up to whole texels (atlas.unstretch
@@ -129,6 +129,7 @@ class Counts:
     texels: int
     patches: int
     rays_per_receiver: int
+    emitting_faces: int = 0  # whose light the texels take (the report's; the panel does not read materials)
 
 
 def estimate_counts(stats: SceneStats, spacing: float, texel_size: float | None = None) -> Counts:
@@ -174,13 +175,15 @@ def direct_rays(lamps: int, sky: bool, two_level: bool) -> int:
 # --- how long it will take -----------------------------------------------------------------------
 #
 # A bake's wall seconds by the one cost model (costs.py) the progress bar also shares its phases by; a
-# machine's own bakes then scale it (Throughput). The panel does not read materials, so the emitting
-# faces' cost in the direct light is left out: an emissive glTF map's asset takes longer than estimated.
+# machine's own bakes then scale it (Throughput). The panel does not read materials, so its estimate
+# leaves the emitting faces' cost in the direct light out (an emissive glTF map's asset takes longer than
+# estimated); a finished bake's counts include them, so its recorded throughput stays the machine's.
 
 
 def model_seconds(counts: Counts) -> float:
     """Seconds of a whole bake of these counts on the machine the costs were fitted on."""
-    return phase_seconds(counts.patches, counts.elements, counts.texels or counts.elements, counts.rays_per_receiver).total
+    return phase_seconds(counts.patches, counts.elements, counts.texels or counts.elements, counts.rays_per_receiver,
+                         counts.emitting_faces).total
 
 
 # How many of a machine's latest bakes its throughput is taken from, and how far their ratios may
