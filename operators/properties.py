@@ -109,6 +109,15 @@ class RadiositySettings(bpy.types.PropertyGroup):
                     "(the residual bound of the solve). 0: automatic, when no texel could change by half an 8-bit "
                     "display step",
     )
+    # The panel's field for `threshold`, in percent as every other place shows it (the stored value
+    # stays the fraction scripts and the CLI set).
+    error_bound: FloatProperty(
+        name="Error Bound", subtype="PERCENTAGE", min=0.0, max=99.0, soft_max=10.0, precision=2, step=1,
+        get=lambda self: 100.0 * self.threshold, set=lambda self, value: setattr(self, "threshold", value / 100.0),
+        description="Stop once the light not yet bounced can add at most this share of the emitted light "
+                    "(the residual bound of the solve). 0: automatic, when no texel could change by half an 8-bit "
+                    "display step",
+    )
     visibility: EnumProperty(
         name="Shadows",
         items=[

@@ -1,7 +1,8 @@
 """Blender materials -> what the engine needs: diffuse reflectance and emitted exitance, flat or textured.
 
 Diffuse albedo follows Principled BSDF the way Cycles splits it: base colour x (1 - metallic) x
-(1 - transmission); specular, sheen and coat are not simulated. A material's graph is followed
+(1 - transmission); specular, metal, sheen and coat bounce no light in the bake (the baked material keeps
+their own shading, specular.py). A material's graph is followed
 through reroutes and node groups (emission inside a group is found). Images are decoded here too.
 Everything only reads.
 """
@@ -17,7 +18,7 @@ from . import names
 
 DEFAULT_REFLECTANCE = (0.8, 0.8, 0.8)  # Cycles renders a mesh (or face) without material in this grey
 PRINCIPLED_NOTE = ("Principled BSDF: diffuse albedo is base colour x (1 - metallic) x (1 - transmission); "
-                   "specular, sheen and coat are not simulated")
+                   "specular, metal, sheen and coat bounce no light (the baked material keeps their shading)")
 
 
 @dataclass

@@ -60,8 +60,8 @@ def _density(context: bpy.types.Context, texels_per_unit: float) -> str:
 
 
 def _share(fraction: float) -> str:
-    """A fraction of the emitted light, as a percentage an artist reads."""
-    return f"{100 * fraction:.3g}% of light"
+    """A fraction of the emitted light, in percent as the Error Bound field shows it (its tooltip says of what)."""
+    return f"{100 * fraction:.2g}%"
 
 
 def _pair(layout: bpy.types.UILayout, label: str, value: str) -> None:
@@ -132,7 +132,7 @@ class RADIOSITY_PT_bake(SidebarPanel, bpy.types.Panel):
         if props.quality == "CUSTOM":
             column.prop(props, "resolution", text="Resolution")
             column.prop(props, "spacing")
-            column.prop(props, "threshold")
+            column.prop(props, "error_bound")
         else:  # a preset's values follow the scene's size: show what a bake would use now
             values = column.column(align=True)
             values.enabled = False
@@ -237,8 +237,10 @@ class RADIOSITY_PT_report(SidebarPanel, bpy.types.Panel):
         _pair(column, "Error Bound", _share(props.last_residual))
         _pair(column, "Stopped", _stop_words(props.last_stop_reason))
         draw_not_baked(layout, props)
+        left_out = set(_report(props).get("skipped", []))  # what was left out; the notes are Details'
         for line in props.last_skipped.splitlines():
-            _wrapped(layout, _artist_words(line), icon="INFO")
+            if line in left_out:
+                _wrapped(layout, _artist_words(line), icon="INFO")
 
 
 class RADIOSITY_PT_report_details(SidebarPanel, bpy.types.Panel):
@@ -267,6 +269,10 @@ class RADIOSITY_PT_report_details(SidebarPanel, bpy.types.Panel):
             state = ("on" if effect["enabled"] else "off") + (" (forced)" if effect.get("forced") else " (auto)")
             _pair(layout, EFFECT_LABELS.get(effect["name"], effect["name"].title()), state)
             _wrapped(layout, _artist_words(effect["reason"]))
+        if report.get("notes"):
+            layout.separator()
+        for note in report.get("notes", []):
+            _wrapped(layout, _artist_words(note), icon="INFO")
 
 
 class RADIOSITY_PT_object(bpy.types.Panel):

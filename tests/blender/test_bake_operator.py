@@ -378,6 +378,12 @@ def test_quality_presets_follow_the_scene_size(extension):
     props.quality = "DRAFT"
     props.resolution = 25.0
     assert props.quality == "CUSTOM" and props.to_settings(view_layer).texel_size == pytest.approx(0.04)
+    # The Error Bound field is the threshold in percent, as the preset's row and Last Bake write it
+    props.quality = "DRAFT"
+    props.error_bound = 0.5
+    assert props.quality == "CUSTOM" and props.threshold == pytest.approx(0.005)
+    props.threshold = 0.02
+    assert props.error_bound == pytest.approx(2.0)
 
 
 class _Layout:
@@ -420,7 +426,7 @@ def test_panels_draw_the_estimate_and_the_error_bound(extension):
     assert os.path.isfile(throughput.path)
     labels.clear()
     panel.RADIOSITY_PT_report.draw(fake, bpy.context)
-    assert labels[labels.index("Error Bound") + 1] == f"{100 * props.last_residual:.3g}% of light", labels
+    assert labels[labels.index("Error Bound") + 1] == f"{100 * props.last_residual:.2g}%", labels
     assert "Not baked" not in labels  # every object of this scene got a lightmap
     mesh_object("Bare", [(0, 0, 3), (1, 0, 3), (1, 1, 3)], [(0, 1, 2)], None)
     assert bake() == {"FINISHED"}

@@ -329,11 +329,19 @@ def test_every_string_fits_before_during_and_after_a_bake(extension):
     assert len(list(after["RADIOSITY_PT_report_details"].items())) > 2 * len(extension.operators.bake.last_report(
         bpy.context.scene)["effects"])  # a state, a value and its reason per effect
 
-    # wrapped free text keeps every word of the line it wraps, in order
-    shown = " ".join(item.what["text"] for item in after["RADIOSITY_PT_report"].items()
-                     if item.kind == "label" and item.what["icon"] in ("INFO", "BLANK1"))
-    for line in props.last_skipped.splitlines():
-        assert " ".join(extension.ui.panel._artist_words(line).split()) in shown, line
+    # wrapped free text keeps every word of the line it wraps, in order: what was left out in Last Bake,
+    # the notes (how materials were read, the technical account) in its Details only
+    report = extension.operators.bake.last_report(bpy.context.scene)
+    assert report["notes"]
+    left_out = [line for line in props.last_skipped.splitlines() if line in report["skipped"]]  # beside Not Baked's
+    for panel, lines, absent in (("RADIOSITY_PT_report", left_out, report["notes"]),
+                                 ("RADIOSITY_PT_report_details", report["notes"], [])):
+        shown = " ".join(item.what["text"] for item in after[panel].items()
+                         if item.kind == "label" and item.what["icon"] in ("INFO", "BLANK1"))
+        for line in lines:
+            assert " ".join(extension.ui.panel._artist_words(line).split()) in shown, (panel, line)
+        for line in absent:
+            assert " ".join(extension.ui.panel._artist_words(line).split()) not in shown, (panel, line)
     listed = " ".join(item.what["text"] for item in after["RADIOSITY_PT_report"].items() if item.kind == "label")
     for line in props.last_not_baked.splitlines():
         assert " ".join(line.split()) in listed, line
@@ -404,7 +412,7 @@ def test_labels_use_the_artists_words_and_tooltips_the_terms(extension):
             assert getattr(getattr(bpy.ops, module), name).get_rna_type().description, item.what["operator"]
     # ... and the term of art is there, not on the panel
     rna = props.bl_rna.properties
-    terms = {"spacing": "VPL", "threshold": "residual", "visibility": "occlusion", "interreflection": "interreflection",
+    terms = {"spacing": "VPL", "threshold": "residual", "error_bound": "residual", "visibility": "occlusion", "interreflection": "interreflection",
              "show_points": "VPL"}
     for identifier, term in terms.items():
         assert term in rna[identifier].description, identifier
@@ -422,7 +430,7 @@ def test_last_bake_keeps_each_label_with_its_value(extension):
         ("Texels", f"{props.last_texels:,}"),
         ("Points", f"{props.last_elements:,}"),
         ("Time", f"{props.last_seconds:.1f} s"),
-        ("Error Bound", f"{100 * props.last_residual:.3g}% of light"),
+        ("Error Bound", f"{100 * props.last_residual:.2g}%"),
         ("Stopped", "converged"),
     ], found
     report = extension.operators.bake.last_report(bpy.context.scene)

@@ -75,7 +75,7 @@ def test_principled_albedo_default_grey_and_emission_in_a_group():
     np.testing.assert_allclose(found["Glow"].emission[0], np.array([1.0, 0.5, 0.25]) * 3.0 * math.pi, rtol=1e-6)
     np.testing.assert_allclose(found["Two Slots"].reflectance, [[0.5] * 3, [0.8] * 3], rtol=1e-6)
     notes = "\n".join(scene_read.notes)
-    assert "specular, sheen and coat are not simulated" in notes
+    assert "specular, metal, sheen and coat bounce no light" in notes
     assert "'Bumpy': normal and bump maps are not simulated" in notes
     assert "'Two Slots': empty material slot" in notes
 
