@@ -107,10 +107,13 @@ def clicked(extension, settings_of, time_limit: float | None = None) -> dict:
     errors = [abs(left - (click + end - at)) / (click + end - at) for at, fraction, left in shown
               if fraction >= 0.1 and left is not None and click + end - at >= 1.0]
     gaps = [b - a for a, b in zip(frames, frames[1:] + [end])]
+    # every update: seconds from the click, the bar, the time left shown and the true time left
+    trace = [(round(at - click, 3), round(fraction, 4), None if left is None else round(left, 3), round(click + end - at, 3))
+             for at, fraction, left in shown]
     return {"seconds": round(end, 3), "texels": report.texel_count, "points": report.vpl_count,
             "first_preview": frames[0] if frames else None, "longest_gap": round(max(gaps), 3) if gaps else None,
             "frames": frames, "time_left_error": round(max(errors), 3) if errors else None,
-            "time_left_checked": len(errors), "stop_reason": report.stop_reason}
+            "time_left_checked": len(errors), "stop_reason": report.stop_reason, "trace": trace}
 
 
 def progressive(extension, runs: int) -> dict:
