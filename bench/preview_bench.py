@@ -82,7 +82,7 @@ def clicked(extension, settings_of, time_limit: float | None = None) -> dict:
     shown = []
 
     def listener(progress) -> None:
-        shown.append((time.perf_counter(), progress.fraction, progress.seconds_left))
+        shown.append((time.perf_counter(), progress.fraction, progress.left_now()))
 
     bake_module.bakes.progress_listeners.append(listener)
     try:

@@ -158,7 +158,7 @@ class BakeJob:
         p = self.latest
         if p is None:
             return "Preparing 0%", ESTIMATING
-        left = duration(p.seconds_left) if p.seconds_left is not None else ESTIMATING
+        left = duration(p.left_now()) if p.seconds_left is not None else ESTIMATING
         return f"{p.phase} {100 * p.fraction:.0f}%", left
 
     def status(self) -> str:

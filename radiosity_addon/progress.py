@@ -4,14 +4,15 @@ A bake runs four phases: Preparing (reading the geometry into elements and texel
 (every texel's light straight from lamps, sky and emitters), Bounces (the radiosity solve) and
 Writing textures. Once the elements and texels are known, each phase gets a share of the bar in
 proportion to its expected seconds by the cost model (costs.py); within a phase the share done comes
-from the phase's own count, so the bar fills from 0 to 1 without ever going back. The time left is measured, not predicted: the time spent since the
-plan was made over the share of the bar covered since, once enough of it is covered to tell.
+from the phase's own count, so the bar fills from 0 to 1 without ever going back. The time left is
+the current phase's rest at the rate it goes (the model's, until the phase has been watched a while)
+and the later phases by the model, scaled by the pace seen so far.
 """
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .settings import BakeCancelled
 
@@ -19,10 +20,11 @@ PHASES = ("Preparing", "Direct light", "Bounces", "Writing textures")
 PREPARING_SHARE = 0.05  # of the bar, before the plan is known
 MEASURED_SECONDS = 0.5  # of the planned phases, before the time left is told
 PACE_SECONDS = 2.0  # a phase's pace is taken over its last this many seconds
+PRIOR_SECONDS = 1.0  # the cost model's rate for a phase counts as this many seconds of watching it
 # Seconds between previews, at least: the steps that make them (a batch of texels, a burst of shots)
 # take up to a quarter second more, and the preview's budget below spaces them further on big lightmaps.
 PREVIEW_INTERVAL = 0.4
-PREVIEW_BUDGET = 0.2  # previews may take at most this share of the bake's time so far
+PREVIEW_BUDGET = 0.2  # previews may take at most this share of the bake's time
 
 
 @dataclass
@@ -35,6 +37,7 @@ class Progress:
     residual:     bound on the light still missing from the solve, as a share of the emitted light
                   (1 before the first bounce).
     detail:       the technical step, for tooltips and logs ("form factors 40%", "gather 5").
+    made:         when it was made (time.time(): the same clock in the process that shows it).
     """
 
     phase: str
@@ -42,6 +45,12 @@ class Progress:
     seconds_left: float | None
     residual: float
     detail: str = ""
+    made: float = field(default_factory=lambda: time.time())
+
+    def left_now(self) -> float | None:
+        """The time left as of now: a message read a while after it was made (behind a preview in the
+        pipe, or between redraws) has that while less."""
+        return None if self.seconds_left is None else max(self.seconds_left - (time.time() - self.made), 0.0)
 
 
 class Tracker:
@@ -63,7 +72,9 @@ class Tracker:
         self.took: dict[str, float] = {}  # seconds each of those phases took, once over
         self.phase_began = self.started
         self.phase_done = 0.0  # share of the current phase done
-        self.pace: list[tuple[float, float]] = []  # (time, share done) of the current phase, its last PACE_SECONDS
+        # (time, share done) of the current phase: its last PACE_SECONDS (or half its time, when longer),
+        # and the point before them
+        self.pace: list[tuple[float, float]] = [(self.started, 0.0)]
 
     def plan(self, direct: float, assembly: float, solve: float, write: float) -> None:
         """Share the rest of the bar by the expected seconds of each later phase."""
@@ -83,7 +94,7 @@ class Tracker:
         now = time.perf_counter()
         if self.phase in self.expected:
             self.took[self.phase] = now - self.phase_began
-        self.phase, self.phase_began, self.phase_done, self.pace = phase, now, 0.0, []  # from its first step done on
+        self.phase, self.phase_began, self.phase_done, self.pace = phase, now, 0.0, [(now, 0.0)]
         self.tell(0.0)
 
     def tell(self, done: float, detail: str = "", residual: float | None = None) -> None:
@@ -97,18 +108,22 @@ class Tracker:
         if done > self.phase_done:
             self.phase_done = done
             now = time.perf_counter()
-            self.pace = [(at, share) for at, share in self.pace if at >= now - PACE_SECONDS] + [(now, done)]
+            window = max(PACE_SECONDS, 0.5 * (now - self.phase_began))  # the phase's later half, once long
+            recent = [k for k, (at, _) in enumerate(self.pace) if at >= now - window]
+            self.pace = self.pace[max(recent[0] - 1, 0) if recent else -1:] + [(now, done)]
         end = self.phase == PHASES[-1] and done == 1.0  # the shares' sum may round below 1
         self.fraction = 1.0 if end else max(self.fraction, min(1.0, self.base + share * done))
         if self.callback is not None:
             self.callback(Progress(self.phase, self.fraction, self.seconds_left(), self.residual, detail))
 
     def seconds_left(self) -> float | None:
-        """The time left: the current phase's rest at the pace it has gone lately (over at least a
-        second; before that, the model's time for it at the earlier phases' pace), and
-        the phases after it as the cost model expects them, scaled by the square root of how the
-        phases so far compared with what the model expected (this machine, this scene). None until MEASURED_SECONDS of them
-        have passed."""
+        """The time left: the current phase's rest at its rate, and the phases after it as the cost
+        model expects them, scaled by the square root of how the phases so far compared with what the
+        model expected (this machine, this scene). The current phase's rate blends the model's (at the
+        earlier phases' pace) with the rate seen over its last PACE_SECONDS of steps (the later half of
+        a long phase), the model counting as PRIOR_SECONDS of watching: the first second of a phase,
+        with its one-off costs, moves the figure only part of the way, and the longer a phase is watched
+        the less the model counts. The time since its last step is taken off. None until MEASURED_SECONDS of the planned phases have passed."""
         if not self.expected:
             return None
         elapsed = time.perf_counter() - self.phase_began
@@ -117,18 +132,16 @@ class Tracker:
         modelled = sum(self.expected[p] for p in self.took) + (self.expected[current] * self.phase_done if current else 0.0)
         if measured < MEASURED_SECONDS:
             return None
-        scale = measured / modelled if modelled > 0 else 1.0
+        scale = (PRIOR_SECONDS + measured) / (PRIOR_SECONDS + modelled)  # the model counts here too
         left = 0.0
         if current is not None:
-            done = self.phase_done
-            (then, before), (now, after) = (self.pace[0], self.pace[-1]) if self.pace else ((0.0, 0.0), (0.0, 0.0))
-            if now - then >= 0.5 * PACE_SECONDS and after > before:  # the recent pace: past one-off costs
-                left = (now - then) * (1.0 - done) / (after - before)
-            else:  # too early in the phase to tell its pace: the model, at the pace of the phases before
-                expected_before = sum(self.expected[p] for p in self.took)
-                prior = (sum(self.took.values()) / expected_before) ** 0.5 if expected_before > 0 else 1.0
-                extrapolated = elapsed * (1.0 - done) / done if done >= 0.5 else 0.0
-                left = max(self.expected[current] * prior - elapsed, extrapolated)
+            expected_before = sum(self.expected[p] for p in self.took)
+            prior = (sum(self.took.values()) / expected_before) ** 0.5 if expected_before > 0 else 1.0
+            model_rate = 1.0 / max(self.expected[current] * prior, 1e-6)  # of the phase per second
+            (then, before), (last, after) = self.pace[0], self.pace[-1]
+            rate = (PRIOR_SECONDS * model_rate + after - before) / (PRIOR_SECONDS + last - then)
+            # at that rate from the last step done on: the work since it goes on unseen
+            left = max((1.0 - self.phase_done) / rate - (time.perf_counter() - last), 0.0)
         later = PHASES[PHASES.index(self.phase) + 1:]
         # Half the pace seen so far carries to the phases to come: part of it is this machine (every
         # phase shares it), part the model's error on the phases seen (which the next need not share).
@@ -143,13 +156,15 @@ class Tracker:
 
 
 class Previewer:
-    """Calls `preview(lightmaps, phase)` with the bake so far, at most every PREVIEW_INTERVAL
-    seconds and only while previews have cost under PREVIEW_BUDGET of the time spent."""
+    """Calls `preview(lightmaps, phase)` with the bake so far, at most every PREVIEW_INTERVAL seconds
+    and, after a preview that took t seconds, not before t / PREVIEW_BUDGET more have passed: previews
+    take at most that share of any stretch of the bake, so its pace stays even (and the time left honest)."""
 
     def __init__(self, preview: Callable[[list, str], None] | None, started: float) -> None:
         self.preview = preview
         self.started = started
         self.last = -float("inf")
+        self.cost = 0.0  # seconds the last preview took
         self.spent = 0.0
         self.count = 0
         self.seconds: list[float] = []  # when each preview was ready, in seconds from the bake's start
@@ -157,8 +172,7 @@ class Previewer:
     def due(self) -> bool:
         if self.preview is None:
             return False
-        now = time.perf_counter()
-        return now - self.last >= PREVIEW_INTERVAL and self.spent <= PREVIEW_BUDGET * (now - self.started)
+        return time.perf_counter() - self.last >= max(PREVIEW_INTERVAL, self.cost / PREVIEW_BUDGET)
 
     def show(self, make: Callable[[], list], phase: str, force: bool = False) -> None:
         """Build the lightmaps with `make()` and send them, if a preview is due (or `force`)."""
@@ -169,5 +183,6 @@ class Previewer:
         self.seconds.append(round(time.perf_counter() - self.started, 3))
         self.preview(lightmaps, phase)
         self.last = time.perf_counter()
-        self.spent += self.last - began
+        self.cost = self.last - began
+        self.spent += self.cost
         self.count += 1

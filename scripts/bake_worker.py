@@ -134,7 +134,7 @@ class ProgressWriter:
         if progress.phase == self.phase and now - self.written < self.WRITE_EVERY and progress.fraction < 1.0:
             return
         self.written, self.phase = now, progress.phase
-        left = f", {self.duration(progress.seconds_left)} left" if progress.seconds_left is not None else ""
+        left = f", {self.duration(progress.left_now())} left" if progress.seconds_left is not None else ""
         _write_json(self.path, {"phase": progress.phase, "fraction": progress.fraction,
                                 "line": f"{progress.phase} {100 * progress.fraction:.0f}%{left}"})
 

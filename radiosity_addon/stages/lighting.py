@@ -153,6 +153,10 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
                       starts, count), count
     parts: list[TexelLight] = []
     batch, pace = os.cpu_count() or 1, None  # pace: seconds per chunk so far
+
+    def lit_so_far(done: int, lit: int) -> Callable[[], list]:  # the preview of the first `done` chunks, made if due
+        return lambda: painter.paint_lit(np.concatenate([part.direct for part in parts[:done]]), lit)
+
     while len(parts) < len(chunks) and not tracker.out_of_time(DIRECT_GRACE):
         taken = chunks[len(parts):len(parts) + batch]
         began = time.perf_counter()
@@ -164,8 +168,7 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
         batch = max(os.cpu_count() or 1, int(len(taken) * BATCH_SECONDS / max(took, 1e-3)))
         if len(parts) < len(chunks):
             lit = starts[len(parts)]
-            so_far = merged(parts, starts[:len(parts)], lit)
-            previews.show(lambda so_far=so_far, lit=lit: painter.paint_lit(so_far.direct, lit), "Direct light")
+            previews.show(lit_so_far(len(parts), lit), "Direct light")
     lit = starts[len(parts)] if len(parts) < len(chunks) else count
     return merged(parts, starts[:len(parts)], lit), lit
 

@@ -1,0 +1,83 @@
+"""The time left and the previews' pacing (progress.py), on a clock the tests drive: each tolerance
+follows from how the estimate blends the cost model's rate with the rate it sees."""
+from __future__ import annotations
+
+import pytest
+
+from radiosity_addon import progress
+from radiosity_addon.progress import PRIOR_SECONDS, Previewer, Progress, Tracker
+
+
+@pytest.fixture
+def clock(monkeypatch):
+    now = [1000.0]
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: now[0])
+    monkeypatch.setattr(progress.time, "time", lambda: now[0])
+    return now
+
+
+def run_phase(clock, tracker: Tracker, seconds: float, step: float = 0.1) -> None:
+    """The Direct light phase at a steady pace: done in `seconds`, a step reported every `step`."""
+    tracker.begin("Direct light")
+    for k in range(1, round(seconds / step) + 1):
+        clock[0] += step
+        tracker.tell(k * step / seconds)
+        if k * step >= 0.5 * seconds:
+            return
+
+
+@pytest.mark.parametrize("model_over_truth", [0.5, 2.0])
+def test_a_long_phase_the_model_misjudged_by_two_is_told_by_its_pace(clock, model_over_truth):
+    """A 20 s phase the model put at 10 s or 40 s, half done: the pace over the phase's later half
+    (5 s here) outweighs the model's PRIOR_SECONDS, so the rate is off by at most
+    PRIOR_SECONDS / (PRIOR_SECONDS + 5) x |truth / model - 1| (a sixth of 1, or of 1/2): the time left
+    within 17% of the true 10 s (no later phase: the model gives them nothing)."""
+    tracker = Tracker(None, None, None)
+    tracker.plan(direct=20.0 * model_over_truth, assembly=0.0, solve=0.0, write=0.0)
+    run_phase(clock, tracker, 20.0)
+    left = tracker.seconds_left()
+    bound = PRIOR_SECONDS / (PRIOR_SECONDS + 5.0) * abs(1 / model_over_truth - 1)
+    assert left == pytest.approx(10.0, rel=bound / (1 - bound) + 1e-9)
+    assert abs(left - 10.0) > 0.01  # the model still counts a little
+
+
+def test_a_phase_as_the_model_says_is_told_exactly_and_the_wait_since_its_last_step_counts(clock):
+    tracker = Tracker(None, None, None)
+    tracker.plan(direct=8.0, assembly=0.0, solve=0.0, write=0.0)
+    run_phase(clock, tracker, 8.0)
+    assert tracker.seconds_left() == pytest.approx(4.0)
+    clock[0] += 1.0  # a step under way, not yet reported
+    assert tracker.seconds_left() == pytest.approx(3.0)
+
+
+def test_the_time_left_of_a_message_read_late_is_what_is_left_when_read(clock):
+    told = Progress("Direct light", 0.5, 6.0, 1.0)
+    clock[0] += 2.5
+    assert told.left_now() == pytest.approx(3.5)
+    clock[0] += 10.0
+    assert told.left_now() == 0.0
+    assert Progress("Preparing", 0.0, None, 1.0).left_now() is None
+
+
+def test_after_a_preview_the_next_waits_its_cost_over_the_budget(clock):
+    """A preview that took t seconds is followed by at least t / PREVIEW_BUDGET seconds without one
+    (never less than PREVIEW_INTERVAL), so previews take at most that share of any stretch of the bake."""
+    sent = []
+    previewer = Previewer(lambda maps, phase: sent.append(phase), clock[0])
+
+    def slow():  # a preview that takes 0.3 s to make
+        clock[0] += 0.3
+        return []
+
+    previewer.show(slow, "Direct light")
+    assert len(sent) == 1
+    wait = 0.3 / progress.PREVIEW_BUDGET
+    clock[0] += wait - 0.01
+    assert not previewer.due()
+    clock[0] += 0.02
+    assert previewer.due()
+    previewer.show(lambda: [], "Direct light")  # a cheap one: the interval alone spaces the next
+    clock[0] += progress.PREVIEW_INTERVAL - 0.01
+    assert not previewer.due()
+    clock[0] += 0.02
+    assert previewer.due()
