@@ -57,17 +57,21 @@ class PhaseSeconds:
         return self.preparing + self.direct + self.assembly + self.solve + self.write
 
 
-def phase_seconds(patches: int, elements: int, receivers: int, rays_per_receiver: int, emitting_faces: int = 0) -> PhaseSeconds:
+def phase_seconds(patches: int, elements: int, receivers: int, rays_per_receiver: int, emitting_faces: int = 0,
+                  direct_per_receiver: float | None = None) -> PhaseSeconds:
     """The phases of a bake of `patches` patches solved on `elements` elements, whose direct light
     reaches `receivers` texels (or elements, when every texel is one) by `rays_per_receiver` rays
-    each and from `emitting_faces` emitting faces (the texels of a two-level bake; 0 where unknown)."""
+    each and from `emitting_faces` emitting faces (the texels of a two-level bake; 0 where unknown).
+    `direct_per_receiver`: the seconds a point's lamps, sky and emitters took in this very scene
+    (the bake times its elements' before planning), for the rays' and emitting faces' modelled cost."""
     n = float(elements)
     dense = elements <= DENSE_UP_TO
     entries = n * n if dense else node_links(elements)
     pairs = float(patches) ** 2 if patches <= REACHABILITY_PATCH_LIMIT else 0.0
     return PhaseSeconds(
         preparing=SECONDS_TO_START + patches * SECONDS_PER_PATCH + pairs * SECONDS_PER_PATCH_PAIR + n * SECONDS_PER_ELEMENT,
-        direct=receivers * (SECONDS_PER_RECEIVER + rays_per_receiver * SECONDS_PER_RAY + emitting_faces * SECONDS_PER_EMITTING_FACE),
+        direct=receivers * (SECONDS_PER_RECEIVER + (rays_per_receiver * SECONDS_PER_RAY + emitting_faces * SECONDS_PER_EMITTING_FACE
+                                                    if direct_per_receiver is None else direct_per_receiver)),
         assembly=0.5 * n * n * SECONDS_PER_PAIR if dense else entries * (SECONDS_PER_LINK - GATHERS * SECONDS_PER_ENTRY),
         solve=GATHERS * entries * SECONDS_PER_ENTRY,
         write=receivers * SECONDS_PER_TEXEL,

@@ -38,6 +38,7 @@ from .transport import Transport
 # about a second more).
 DIRECT_GRACE = 2.0
 BATCH_SECONDS = 0.25  # texels lit between two chances of a preview, in seconds of work (when previews are shown)
+TIMED_SECONDS = 0.05  # the elements' direct light timed at least this long gives the texels' cost per point
 
 
 @dataclass
@@ -48,6 +49,7 @@ class ElementLight:
     irradiance: np.ndarray
     emitters: EmitterSet | None
     painter: Painter
+    seconds_per_point: float | None = None  # the direct light's measured cost per point, where enough to tell
 
 
 @dataclass
@@ -58,15 +60,18 @@ class Direct:
     painter: Painter
 
 
-def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, emitters: EmitterSet | None,
-         report: BakeReport) -> None:
-    """The time each phase should take, by the cost model (costs.py)."""
+def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, light: ElementLight, report: BakeReport) -> None:
+    """The time each phase should take, by the cost model (costs.py); the texels' direct light at
+    the cost per point the elements' own just took, where that was enough work to time."""
     texel_count = len(texels.receivers) if texels.receivers is not None else 0
-    report.emitting_faces = len(emitters) if emitters is not None else 0
+    report.emitting_faces = len(light.emitters) if light.emitters is not None else 0
     rays = SOFT_SAMPLES * sum(lamp.power > 0 for lamp in scene.lamps) + (SKY_SAMPLES if scene.sky.max() > 0 else 0)
     rays += 64 if report.emitting_faces else 0
-    expected = phase_seconds(0, element_count, texel_count or element_count, rays, report.emitting_faces)
-    tracker.plan(direct=expected.direct, assembly=expected.assembly, solve=expected.solve, write=expected.write)
+    expected = phase_seconds(0, element_count, texel_count or element_count, rays, report.emitting_faces,
+                             direct_per_receiver=light.seconds_per_point)
+    # Every texel an element: the elements' direct light, just taken, was the texels' too.
+    tracker.plan(direct=expected.direct if texel_count else 0.0, assembly=expected.assembly, solve=expected.solve,
+                 write=expected.write)
 
 
 def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSettings, previews: Previewer) -> ElementLight:
@@ -75,14 +80,19 @@ def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSet
     scene, elements, visibility, full = laid.scene, transport.elements, transport.visibility, transport.full
     open_share = transport.kernel.open_share[:, None]
     element_points = ReceivingPoints.at(elements.position, elements.normal)
+    seconds_per_point = None  # measured where the texels will need it
     if laid.two_level:
         # The elements take their direct light from every source as the texels will (their mean over the
         # element: its footprint's Gauss points); the solve then carries only reflected light, B - E.
         emitters = emitter_set(scene, settings.spacing)
         points, weights = transport.kernel.area_points()
         flat = ReceivingPoints.at(points.reshape(-1, 3), np.repeat(elements.normal, points.shape[1], axis=0))
-        direct = np.einsum("np,npc->nc", weights, direct_light(scene.lamps, scene.sky, emitters, flat, visibility, full)
-                           .reshape(len(elements), points.shape[1], 3))
+        began = time.perf_counter()
+        at_points = direct_light(scene.lamps, scene.sky, emitters, flat, visibility, full)
+        took = time.perf_counter() - began
+        direct = np.einsum("np,npc->nc", weights, at_points.reshape(len(elements), points.shape[1], 3))
+        if took >= TIMED_SECONDS:
+            seconds_per_point = took / len(flat.points)
     else:
         emitters = None
         direct = direct_light(scene.lamps, scene.sky, EmitterSet.empty(), element_points, visibility, full)
@@ -104,7 +114,7 @@ def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSet
     # the texels' own direct light comes as soon: no coarser picture first.
     if not laid.two_level or settings.texel_for() < 0.9 * settings.spacing:
         previews.show(first_preview, "Direct light", force=True)
-    return ElementLight(direct, emitters, painter)
+    return ElementLight(direct, emitters, painter, seconds_per_point)
 
 
 def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, texels: Texels, light: ElementLight,
