@@ -296,13 +296,15 @@ class _Parts:
 @dataclass
 class _Standing:
     """What holds in every decision round: per part, its live area, whether it keeps its side
-    (`kept`) and whether it is a closed part inside out beyond doubt; per patch, whether its front
-    faces down into the void under the scene (`void_front`)."""
+    (`kept`), whether it is a closed part inside out beyond doubt and whether most of it faces down
+    into the void under the scene (`void_part`); per patch, whether its front faces down into the
+    void under the scene (`void_front`)."""
 
     part_area: np.ndarray
     kept: np.ndarray
     inside_out: np.ndarray
     void_front: np.ndarray
+    void_part: np.ndarray
 
 
 def _standing(patches: _Patches, sight: _Sight, parts: _Parts) -> _Standing:
@@ -323,8 +325,14 @@ def _standing(patches: _Patches, sight: _Sight, parts: _Parts) -> _Standing:
                   & back_encloses)
 
     # A front facing down into the void under the scene, with some light on its back (fixed for every round).
-    void_front = (sight.seen[0] < VOID) & (back_light > 0) & (patches.normal[:, 2] < -DOWNWARD)
-    return _Standing(part_area, kept, inside_out, void_front)
+    downward_void = live & (sight.seen[0] < VOID) & (patches.normal[:, 2] < -DOWNWARD)
+    void_front = downward_void & (back_light > 0)
+    # An open part most of whose area faces down into the void, lit somewhere on its back, is a floor
+    # wound downwards with what it joins (the decimated Sponza's courtyard floor and outer walls, one
+    # part): turned whole, whatever the rest's votes, as nobody looks up from under the scene.
+    void_part = (~parts.closed & (parts.total(np.where(downward_void, area, 0.0)) > 0.5 * part_area)
+                 & (parts.total(np.where(live, area * back_light, 0.0)) > 0))
+    return _Standing(part_area, kept, inside_out, void_front, void_part)
 
 
 def _decide(turned: np.ndarray, patches: _Patches, sight: _Sight, parts: _Parts, standing: _Standing) -> np.ndarray:
@@ -361,7 +369,8 @@ def _decide(turned: np.ndarray, patches: _Patches, sight: _Sight, parts: _Parts,
     lit_votes, lit_weight = parts.total(weight * wish), parts.total(weight)
     by_light = lit_weight > UNLIT * sight.brightest * part_area
     votes = np.where(by_light, lit_votes, parts.total(area * wish))
-    turn = np.where(parts.closed, standing.inside_out, (votes > TURN_VOTE * np.where(by_light, lit_weight, part_area)) & ~standing.kept)
+    turn = np.where(parts.closed, standing.inside_out,
+                    ((votes > TURN_VOTE * np.where(by_light, lit_weight, part_area)) | standing.void_part) & ~standing.kept)
     return turn[parts.part]
 
 

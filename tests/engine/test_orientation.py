@@ -284,3 +284,31 @@ def test_a_floor_wound_downwards_under_a_room_bakes_its_top():
     assert any("'floor'" in note and " turned" in note for note in result.report.notes), result.report.notes
     top = lit(result.lightmaps[0]) @ LUMINANCE
     assert top.mean() < 0.5 * GREY[0], top.mean()
+
+
+def test_a_courtyard_wound_outwards_its_floor_facing_the_void_is_turned_whole():
+    """An open 4 x 4 m courtyard with 0.8 m walls, floor and walls one part wound outwards (the
+    floor's front looks into the void below, the walls' fronts out into the open), under a uniform
+    sky of radiance 1 and a sun through its open top. Most of the part's area faces down into the
+    void (the floor's 16 of 28.8 m^2), so the part is turned whole, whatever the sunlit outsides of
+    its walls vote: it bakes the sides the courtyard's inside shows, as the courtyard wound inwards
+    does. Both bakes place the same elements and trace the same rays from them, so each element's
+    light agrees but for rounding (the order of sums, a ray grazing an edge): within 1e-5 of the
+    brightest (2.8e-6 seen)."""
+    faces = scenes.box_faces((-2, -2, 0), (2, 2, 0.8), inward=False)  # -x, +x, -y, +y, floor, ceiling
+    inward = scenes.box_faces((-2, -2, 0), (2, 2, 0.8), inward=True)
+    sun = Lamp("sun", "sun", power=3.0, direction=(0.3, 0.2, -1.0))
+    results = []
+    for quads in ([faces[k] for k in range(5)], [inward[k] for k in range(5)]):
+        courtyard = soup("courtyard", quads)
+        results.append(bake(Scene([courtyard], [sun], sky=(1.0, 1.0, 1.0)), BakeSettings(spacing=0.2)))
+    outwards, inwards = results
+    assert any("'courtyard'" in note and " turned" in note for note in outwards.report.notes), outwards.report.notes
+    assert not turned_notes(inwards), inwards.report.notes
+    def by_place(result):  # the elements' radiosity, in the order of their places
+        order = np.lexsort(np.round(result.element_positions, 6).T)
+        return result.element_radiosity[order] @ LUMINANCE
+
+    a, b = by_place(outwards), by_place(inwards)
+    assert len(a) == len(b)
+    assert a == pytest.approx(b, abs=1e-5 * b.max())
