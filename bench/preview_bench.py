@@ -113,19 +113,31 @@ def clicked(extension, settings_of, time_limit: float | None = None) -> dict:
             "time_left_checked": len(errors), "stop_reason": report.stop_reason}
 
 
+SCENES = ("demo", "furniture")
+
+
+def build_scene(name: str):
+    """Build one of SCENES in the current scene, set as this bench bakes it: the demo at the default
+    preset, the furnished blockout at about 100,000 texels (its Medium preset's texel, 1.3 times
+    wider); returns the scene's bake settings (its `radiosity` property group)."""
+    (build_demo_scene if name == "demo" else build_furniture_scene)()
+    props = bpy.context.scene.radiosity
+    if name == "furniture":
+        resolved = props.resolve(bpy.context.view_layer, quality="MEDIUM")
+        props.quality = "CUSTOM"
+        props.spacing, props.threshold, props.resolution = resolved.spacing, resolved.threshold, 1.0 / (1.3 * resolved.texel_size)
+    bpy.context.view_layer.update()
+    return props
+
+
 def progressive(extension, runs: int) -> dict:
     """The demo at the default preset and the furnished blockout at about 100,000 texels (its Medium
     preset's texel, 1.3 times wider), each baked `runs` times with previews, then once with a 1 s time limit."""
     scenes = {}
-    for name in ("demo", "furniture"):
+    for name in SCENES:
         bpy.ops.wm.read_homefile(use_empty=True)
-        (build_demo_scene if name == "demo" else build_furniture_scene)()
-        props = bpy.context.scene.radiosity
-        if name == "furniture":
-            resolved = props.resolve(bpy.context.view_layer, quality="MEDIUM")
-            props.quality = "CUSTOM"
-            props.spacing, props.threshold, props.resolution = resolved.spacing, resolved.threshold, 1.0 / (1.3 * resolved.texel_size)
-        bpy.context.view_layer.update()
+        props = build_scene(name)
+
         def settings_of(props=props):
             return props.to_settings(bpy.context.view_layer)
 
