@@ -320,6 +320,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         self._shown = 0  # the preview frame on screen
         bakes.running = job
         job.start()
+        preview.prepare(context.scene)  # the viewports' colour tables, while the engine starts
         self._timer = context.window_manager.event_timer_add(TICK_SECONDS, window=context.window)
         context.window_manager.modal_handler_add(self)
         context.workspace.status_text_set(job.status())
@@ -335,6 +336,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         if not job.done:
+            preview.prepare(context.scene)  # a viewport's shading or the colour management may have changed
             frame = job.frame
             if frame is not None and frame.number != self._shown:
                 self._shown = frame.number

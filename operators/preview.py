@@ -14,19 +14,30 @@ is no GPU in background mode).
 
 What it draws is what the baked material will show: a lightmap that stores the light arriving
 (irradiance / pi) is multiplied by each face's diffuse albedo and the face's own emitted radiance is
-added, as the baked material does (wiring.py); a texture's albedo is its face's mean colour here. The
-result is clipped to [0, 1] and written as scene-linear: the viewport's overlay buffer is sRGB-encoded,
-so the GPU applies the display curve (checked in a Blender 4.3 window: a texel of 0.5 shows as 185 of
-255). The scene's view transform is not applied, so the preview matches the bake under "Standard".
+added, as the baked material does (wiring.py); a texture's albedo is its face's mean colour here.
+That radiance goes through the viewport's colour management as the finished bake's does: the
+scene's view transform and look in Material Preview, all of the scene's colour settings (exposure,
+gamma, curves, white balance too) in Rendered and in Material Preview with the scene's lights or
+world, Standard in Solid (view_lut.kind_of, as Blender picks them). The shader looks the radiance up in a table of that colour management (view_lut.py: a 33^3
+lattice of scene-linear colours saved with `save_render` once per bake and read back) and writes
+display code values. The overlay buffer a POST_VIEW handler draws into is sRGB-encoded (a value of
+0.5 shows as 185 of 255 in a Blender 4.3 window), so the shader writes each code value's sRGB
+decoding and the display gets the code value. The table reproduces `save_render` within 0.65 of
+255 on Standard and on average 0.2 of 255 on AgX (tests/blender/test_view_lut.py bounds it). The
+preview leaves out the material's specular, which the baked material keeps.
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
 from ..radiosity_addon.lightmaps.textures import dilate
+from . import view_lut
+
+log = logging.getLogger(__name__)
 
 GROW_TEXELS = 2  # preview texels grown past chart borders
 # Drawn this share of the way towards the eye (perspective) or this share of the clip range nearer
@@ -90,9 +101,14 @@ class Frame:
     number: int
 
 
-# The largest texel value kept: a half float holds up to 65504, and albedo x texel clips at 1 anyway.
+# The largest texel value kept: a half float holds up to 65504; past the colour table's top node
+# (view_lut.decode(1), 257) every value shows alike anyway.
 TEXEL_MAX = 1e4
-# The preview's shader: a texel of light x the corner's albedo + its emission, clipped, scene-linear.
+# The preview's shader: a texel of light x the corner's albedo + its emission, the radiance the
+# baked material shows, through the viewport's colour management (the table of view_lut.py,
+# trilinearly, as view_lut.lookup), written as the linear value whose sRGB encoding is that display
+# code value: the overlay buffer a POST_VIEW handler draws into is sRGB-encoded (a value of 0.5
+# shows as 185 of 255 in a Blender 4.3 window), so the display gets the table's value.
 VERTEX_SOURCE = """
 void main()
 {
@@ -103,12 +119,42 @@ void main()
 }
 """
 FRAGMENT_SOURCE = """
+vec3 node(ivec3 n)
+{
+  return texelFetch(lut, ivec2(n.x + SIZE * n.y, n.z), 0).rgb;
+}
+
+vec3 view_transform(vec3 radiance)
+{
+  vec3 u = clamp(log2(max(radiance * exposure_scale, 0.0) / OFFSET + 1.0) / RANGE, 0.0, 1.0) * float(SIZE - 1);
+  ivec3 low = min(ivec3(u), ivec3(SIZE - 2));
+  vec3 f = u - vec3(low);
+  vec3 x00 = mix(node(low), node(low + ivec3(1, 0, 0)), f.x);
+  vec3 x10 = mix(node(low + ivec3(0, 1, 0)), node(low + ivec3(1, 1, 0)), f.x);
+  vec3 x01 = mix(node(low + ivec3(0, 0, 1)), node(low + ivec3(1, 0, 1)), f.x);
+  vec3 x11 = mix(node(low + ivec3(0, 1, 1)), node(low + ivec3(1, 1, 1)), f.x);
+  return mix(mix(x00, x10, f.y), mix(x01, x11, f.y), f.z);
+}
+
+vec3 srgb_decode(vec3 code)
+{
+  vec3 c = clamp(code, 0.0, 1.0);
+  return mix(c / 12.92, pow((c + 0.055) / 1.055, vec3(2.4)), step(0.04045, c));
+}
+
 void main()
 {
   vec4 texel = texture(image, uv_interp);
-  fragColor = vec4(clamp(albedo_interp * texel.rgb + emission_interp, 0.0, 1.0), texel.a);
+  fragColor = vec4(srgb_decode(view_transform(albedo_interp * texel.rgb + emission_interp)), texel.a);
 }
 """
+
+
+def fragment_source() -> str:
+    """The fragment shader with the colour table's constants (view_lut.py) written in."""
+    constants = (f"#define SIZE {view_lut.SIZE}\n#define OFFSET {view_lut.OFFSET!r}\n"
+                 f"#define RANGE {view_lut.RANGE!r}\n")
+    return constants + FRAGMENT_SOURCE
 
 
 def texel_values(light: np.ndarray) -> np.ndarray:
@@ -142,15 +188,51 @@ def make_frame(surfaces: Surfaces, lightmaps: list, phase: str, number: int, pre
 _frame: Frame | None = None
 _gpu: dict = {}  # what the draw handler made from the frame: its number, textures and batches
 _handle = None
+# The viewport colour managements' tables (view_lut.py) for this bake, by kind, made in the main
+# thread (save_render cannot run while drawing), and what they were made from.
+_tables: dict[str, np.ndarray] = {}
+_tables_of: tuple | None = None
+_wanted: set[str] = set()  # kinds a viewport drew without a table for
 
 
 def show(frame: Frame | None) -> None:
     """Draw this frame from now on (None: no preview)."""
-    global _frame
+    global _frame, _tables_of
     _frame = frame
     if frame is None:
         _gpu.clear()
+        _tables.clear()
+        _wanted.clear()
+        _tables_of = None
     _redraw()
+
+
+def prepare(scene) -> None:
+    """Main thread: make the colour tables the open 3D viewports show the scene through, again when
+    the scene's colour management changed (a few hundredths of a second each)."""
+    global _tables_of
+    made_of = view_lut.signature(scene)
+    if made_of != _tables_of:
+        _tables.clear()
+        _gpu.pop("luts", None)
+        _tables_of = made_of
+    window_manager = bpy.context.window_manager if bpy.context else None
+    kinds = set(_wanted)
+    for window in (window_manager.windows if window_manager else []):
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                kinds.add(view_lut.kind_of(scene, area.spaces.active.shading))
+    missing = kinds - set(_tables)
+    for kind in sorted(missing):
+        try:
+            _tables[kind] = view_lut.table(scene, kind)
+        except (RuntimeError, OSError, ValueError, TypeError):  # no colour management to read: Standard's curve
+            log.exception("the preview's colour table could not be made; it shows Standard's curve")
+            _tables[kind] = view_lut.srgb_encode(view_lut.lattice())
+    _wanted.clear()
+    if missing:
+        _gpu.pop("luts", None)
+        _redraw()
 
 
 def clear() -> None:
@@ -180,14 +262,16 @@ def _shader():
         interface.smooth("VEC3", "emission_interp")
         info = gpu.types.GPUShaderCreateInfo()
         info.push_constant("MAT4", "ModelViewProjectionMatrix")
+        info.push_constant("FLOAT", "exposure_scale")
         info.sampler(0, "FLOAT_2D", "image")
+        info.sampler(1, "FLOAT_2D", "lut")
         for slot, (kind, name) in enumerate((("VEC3", "pos"), ("VEC2", "texCoord"), ("VEC3", "albedo"),
                                              ("VEC3", "emission"))):
             info.vertex_in(slot, kind, name)
         info.vertex_out(interface)
         info.fragment_out(0, "VEC4", "fragColor")
         info.vertex_source(VERTEX_SOURCE)
-        info.fragment_source(FRAGMENT_SOURCE)
+        info.fragment_source(fragment_source())
         shader = _gpu["shader"] = gpu.shader.create_from_info(info)
     return shader
 
@@ -222,15 +306,35 @@ def towards_eye(share: float = DEPTH_NUDGE):
     return Matrix.Translation((0.0, 0.0, share * bpy.context.space_data.clip_end))
 
 
+def _lut(kind: str):
+    """The GPU texture of a colour table: the lattice unrolled, (SIZE^2) x SIZE texels, RGBA32F."""
+    import gpu
+
+    luts = _gpu.setdefault("luts", {})
+    if kind not in luts:
+        table = _tables[kind]
+        rgba = np.ones((len(table), 4), dtype=np.float32)
+        rgba[:, :3] = table
+        data = gpu.types.Buffer("FLOAT", rgba.size, rgba.ravel())
+        luts[kind] = gpu.types.GPUTexture((view_lut.SIZE ** 2, view_lut.SIZE), format="RGBA32F", data=data)
+    return luts[kind]
+
+
 def _draw() -> None:
     frame = _frame
     if frame is None or not frame.layers:
         return
     import gpu
 
+    scene = bpy.context.scene
+    kind = view_lut.kind_of(scene, bpy.context.space_data.shading)
+    if kind not in _tables:  # this viewport's shading changed: the next tick makes its table
+        _wanted.add(kind)
+        return
     if _gpu.get("number") != frame.number:
         _upload(frame)
     shader = _gpu["shader"]
+    lut = _lut(kind)
     gpu.state.depth_test_set("LESS_EQUAL")  # against the meshes' own depth: what they hide stays hidden
     gpu.state.depth_mask_set(False)
     gpu.state.blend_set("ALPHA")
@@ -238,7 +342,9 @@ def _draw() -> None:
         gpu.matrix.load_matrix(towards_eye() @ gpu.matrix.get_model_view_matrix())
         for texture, batch in _gpu["layers"]:
             shader.bind()
+            shader.uniform_float("exposure_scale", view_lut.exposure_scale(scene, kind))
             shader.uniform_sampler("image", texture)
+            shader.uniform_sampler("lut", lut)
             batch.draw(shader)
     gpu.state.blend_set("NONE")
     gpu.state.depth_mask_set(True)
@@ -258,3 +364,4 @@ def unregister() -> None:
         _handle = None
     _frame = None
     _gpu.clear()
+    _tables.clear()
