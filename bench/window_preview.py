@@ -38,7 +38,14 @@ preview's own and a 10 ms timer:
   is how the two are drawn (colour management, and the material's specular, which the preview
   leaves out).
 - `stalls` (every tick gap over 0.25 s, seconds after the click and length) and `longest_draw`
-  (the longest viewport drawing, PRE_VIEW to POST_VIEW handler).
+  (the longest viewport drawing, PRE_VIEW to POST_VIEW handler);
+- `after_end_vs_finished`: screenshots AFTER_END seconds after the main thread is free again at
+  the end, each against the finished picture (grid median |difference|): a grey picture while
+  shaders compile shows as a large difference;
+- `finish_seconds`: the operator's writing of the result (its `_finish`), and
+  `first_draw_after_finish`: the viewport's first drawing after it (the new materials' first).
+EEVEE's viewport samples are set to 1: on software GL each sample is a redraw of a second or more,
+which would otherwise fill every gap measured.
 Screenshots are of the X screen (`import -window root`), cropped to the 3D viewport and its sidebar.
 """
 from __future__ import annotations
@@ -63,6 +70,7 @@ TICK = 0.01
 GRID = (9, 6)  # colour sample points across the viewport
 PATCH = 2  # pixels each side of a sample point: 5x5 means
 STALL_AFTER_END = 3.0
+AFTER_END = (0.0, 0.3, 0.6, 1.2)  # screenshots this long after the main thread is free again at the end
 
 
 def arguments() -> argparse.Namespace:
@@ -248,6 +256,20 @@ def timings(watch: Watch, clicked: float) -> dict:
     }
 
 
+def timed_finish(bake_module, finishes: list):
+    """Time the Bake operator's `_finish` (writing the result into the file) each time it runs."""
+    finish = bake_module._finish
+
+    def timed(*args, **kwargs):
+        began = time.perf_counter()
+        try:
+            return finish(*args, **kwargs)
+        finally:
+            finishes.append((began, time.perf_counter() - began))
+
+    bake_module._finish = timed
+
+
 def one_bake(extension, watch: Watch, scene_name: str, view: str, shots: Path, measured: dict):
     """Bake the scene once from the viewport, screenshots early, mid-bake and finished; then the last
     preview over the finished bake and the finished bake alone. Fills `measured`."""
@@ -255,6 +277,7 @@ def one_bake(extension, watch: Watch, scene_name: str, view: str, shots: Path, m
     window, area, region = viewport()
     scene = bpy.context.scene
     scene.view_settings.view_transform = view
+    scene.eevee.taa_samples = 1  # one viewport sample: on software GL each one is a redraw of seconds
     yield 1.0
     prefix = shots / f"{scene_name}_{view.replace(' ', '_')}"
     pending, last, taken = [], None, set()
@@ -274,11 +297,18 @@ def one_bake(extension, watch: Watch, scene_name: str, view: str, shots: Path, m
             pending.append(screenshot(Path(f"{prefix}_2_mid.png"), window, area))
         yield 0.05
     began = time.perf_counter()
+    for number, after in enumerate(AFTER_END):  # the first pictures after the end: a grey shader-compile flash?
+        yield max(0.0, began + after - time.perf_counter())
+        pending.append(screenshot(Path(f"{prefix}_after_{number}.png"), window, area))
     while time.perf_counter() - began < 2.0 or bpy.app.is_job_running("SHADER_COMPILATION"):
         yield 0.1
     yield 0.5
     pending.append(screenshot(Path(f"{prefix}_3_finished.png"), window, area))
     measured.update(timings(watch, clicked))
+    finished_at, measured["finish_seconds"] = watch.finishes[-1]
+    after = [(a, b) for a, (b, _) in zip(watch.began, watch.draws) if a > finished_at]
+    measured["first_draw_after_finish"] = round(after[0][1] - after[0][0], 3) if after else None
+    measured["finish_seconds"] = round(measured["finish_seconds"], 3)
     measured["texels"], measured["points"] = job.result.report.texel_count, job.result.report.vpl_count
     # the finished lightmaps as a preview frame: the same light as the baked materials', drawn the preview's way
     baked = preview.make_frame(preview.Surfaces.of(job.read.scene, job.settings.store), job.result.lightmaps,
@@ -301,6 +331,10 @@ def one_bake(extension, watch: Watch, scene_name: str, view: str, shots: Path, m
                                                        Path(f"{prefix}_5_{name}_final.png"), sample_points(scene, area, region))
     for process in pending:
         process.wait()
+    points = sample_points(scene, area, region)
+    measured["after_end_vs_finished"] = [  # grid median |difference| of each picture after the end from the finished one
+        [after, colour_difference(Path(f"{prefix}_after_{number}.png"), Path(f"{prefix}_3_finished.png"),
+                                  points)["grid_median"]] for number, after in enumerate(AFTER_END)]
     print(f"window_preview: {scene_name} {view}: " + ", ".join(
         f"{k} {v}" for k, v in measured.items() if not k.startswith("colour") and k != "drawn_at"), flush=True)
     for name in ("last", "baked"):
@@ -328,6 +362,8 @@ def run(args: argparse.Namespace):
     extension = load(args.extension)
     watch = Watch(extension.operators.preview)
     watch.bakes = extension.operators.bake.bakes
+    watch.finishes = []
+    timed_finish(extension.operators.bake, watch.finishes)
     yield 1.0
     window, area, region = viewport()
     subprocess.run(["xdotool", "mousemove", str(window.width // 2), str(window.height // 2), "key", "Escape"],
