@@ -30,9 +30,9 @@ preview's own and a 10 ms timer:
 - `shader_compile`: seconds after the end during which Blender ran a shader compilation job;
 - colour (`colour_last`, `colour_baked`): after the bake, a preview frame is shown again over the
   finished materials and the window captured, then without it (the finished bake, once no shader
-  compiles): the difference in 8-bit display code values at a grid of viewport points inside the
-  camera frame (5x5-pixel means; the median and 90th percentile over the grid, which leave out
-  the few points on edges) and at each baked object's centre. `colour_last` shows the last preview
+  compiles): the difference in 8-bit display code values at points on the surfaces the camera sees
+  (each face's centre and points towards its corners, 5x5-pixel means; the median and 90th
+  percentile over them, which leave out the few on edges), and per object. `colour_last` shows the last preview
   frame drawn during the bake (its light may still lag the final one); `colour_baked` shows the
   finished lightmaps as a preview frame, the same light as the baked materials: what is left there
   is how the two are drawn (colour management, and the material's specular, which the preview
@@ -40,7 +40,7 @@ preview's own and a 10 ms timer:
 - `stalls` (every tick gap over 0.25 s, seconds after the click and length) and `longest_draw`
   (the longest viewport drawing, PRE_VIEW to POST_VIEW handler);
 - `after_end_vs_finished`: screenshots AFTER_END seconds after the main thread is free again at
-  the end, each against the finished picture (grid median |difference|): a grey picture while
+  the end, each against the finished picture (median |difference| over the points below): a grey picture while
   shaders compile shows as a large difference;
 - `finish_seconds`: the operator's writing of the result (its `_finish`), and
   `first_draw_after_finish`: the viewport's first drawing after it (the new materials' first).
@@ -67,7 +67,6 @@ from bench import results  # noqa: E402
 from bench.preview_bench import build_scene  # noqa: E402
 
 TICK = 0.01
-GRID = (9, 6)  # colour sample points across the viewport
 PATCH = 2  # pixels each side of a sample point: 5x5 means
 STALL_AFTER_END = 3.0
 AFTER_END = (0.0, 0.3, 0.6, 1.2)  # screenshots this long after the main thread is free again at the end
@@ -178,56 +177,63 @@ def open_sidebar_tab(window, area, name: str = "Radiosity"):
     print(f"window_preview: the sidebar's {name} tab was not found; it shows {sidebar.active_panel_category}")
 
 
-def sample_points(scene, area, region) -> dict[str, tuple[int, int]]:
-    """Viewport points to compare colours at, in the area's screenshot (from its top left): a grid
-    inside the camera's frame and each baked mesh's centre, as named points."""
+def sample_points(scene, area, region) -> dict[str, list[tuple[int, int]]]:
+    """Viewport points to compare colours at, in the area's screenshot (from its top left), by object:
+    on each face of each mesh, its centre and the points 60% of the way from it to each corner, where
+    they fall inside the camera's frame and the camera sees them (a ray from it hits them first)."""
     from bpy_extras.view3d_utils import location_3d_to_region_2d
 
     rv3d = area.spaces.active.region_3d
     camera = scene.camera
+    depsgraph = bpy.context.evaluated_depsgraph_get()
     frame = [location_3d_to_region_2d(region, rv3d, camera.matrix_world @ corner)
              for corner in camera.data.view_frame(scene=scene)]
-    low = (min(p.x for p in frame), min(p.y for p in frame))
-    high = (max(p.x for p in frame), max(p.y for p in frame))
-
-    def crop(x: float, y: float) -> tuple[int, int]:
-        return int(region.x - area.x + x), int(area.y + area.height - (region.y + y))
-
-    points = {}
-    for i in range(GRID[0]):
-        for j in range(GRID[1]):
-            x = low[0] + (high[0] - low[0]) * (0.1 + 0.8 * i / (GRID[0] - 1))
-            y = low[1] + (high[1] - low[1]) * (0.1 + 0.8 * j / (GRID[1] - 1))
-            points[f"grid {i},{j}"] = crop(x, y)
+    low = (min(p.x for p in frame) + 4, min(p.y for p in frame) + 4)
+    high = (max(p.x for p in frame) - 4, max(p.y for p in frame) - 4)
+    eye = camera.matrix_world.translation
+    points: dict[str, list[tuple[int, int]]] = {}
     for obj in scene.objects:
-        if obj.type == "MESH" and obj.data.polygons:
-            centre = obj.matrix_world @ (sum((v.co for v in obj.data.vertices), obj.data.vertices[0].co * 0)
-                                         / len(obj.data.vertices))
-            at = location_3d_to_region_2d(region, rv3d, centre)
-            if at is not None and low[0] < at.x < high[0] and low[1] < at.y < high[1]:
-                points[obj.name] = crop(at.x, at.y)
+        if obj.type != "MESH":
+            continue
+        world = obj.matrix_world
+        for polygon in obj.data.polygons:
+            centre = world @ polygon.center
+            for place in [centre] + [centre + 0.6 * (world @ obj.data.vertices[i].co - centre) for i in polygon.vertices]:
+                at = location_3d_to_region_2d(region, rv3d, place)
+                if at is None or not (low[0] < at.x < high[0] and low[1] < at.y < high[1]):
+                    continue
+                hit, location, _, _, hit_object, _ = scene.ray_cast(depsgraph, eye, (place - eye).normalized())
+                if hit and hit_object.name == obj.name and (location - place).length < 1e-3 * (place - eye).length:
+                    points.setdefault(obj.name, []).append(
+                        (int(region.x - area.x + at.x), int(area.y + area.height - (region.y + at.y))))
     return points
 
 
 def colour_difference(over: Path, final: Path, points: dict) -> dict:
-    """The last preview shown over the finished bake against the finished bake alone, in 8-bit code
-    values at each point (5x5 means): per point the largest channel's |difference| and the mean signed
-    difference; over the grid the median and 90th percentile, the named points by name."""
+    """The preview shown over the finished bake against the finished bake alone, in 8-bit code
+    values at each point (5x5 means): per point its largest channel's |difference| and its mean
+    signed difference; over every point the median and 90th percentile of the first, the mean of
+    the second; per object the median point's colours."""
     import numpy as np
 
     a, b = pixels(over), pixels(final)
-    per_point = {}
-    for name, (x, y) in points.items():
-        pa = a[y - PATCH:y + PATCH + 1, x - PATCH:x + PATCH + 1].reshape(-1, 3).mean(axis=0)
-        pb = b[y - PATCH:y + PATCH + 1, x - PATCH:x + PATCH + 1].reshape(-1, 3).mean(axis=0)
-        per_point[name] = {"preview": [round(float(v), 1) for v in pa], "final": [round(float(v), 1) for v in pb],
-                           "largest": round(float(np.abs(pa - pb).max()), 1), "signed": round(float((pa - pb).mean()), 1)}
-    grid = [p for name, p in per_point.items() if name.startswith("grid")]
-    return {"grid_median": statistics.median(p["largest"] for p in grid),
-            "grid_p90": round(float(np.percentile([p["largest"] for p in grid], 90)), 1),
-            "grid_signed_mean": round(statistics.fmean(p["signed"] for p in grid), 2),
-            "objects": {name: p for name, p in per_point.items() if not name.startswith("grid")},
-            "grid": {name: p for name, p in per_point.items() if name.startswith("grid")}}
+
+    def patch(image, x, y):
+        return image[y - PATCH:y + PATCH + 1, x - PATCH:x + PATCH + 1].reshape(-1, 3).mean(axis=0)
+
+    every, objects = [], {}
+    for name, places in points.items():
+        rows = [(patch(a, x, y), patch(b, x, y)) for x, y in places]
+        largest = [float(np.abs(pa - pb).max()) for pa, pb in rows]
+        every += [(big, float((pa - pb).mean())) for big, (pa, pb) in zip(largest, rows)]
+        middle = rows[int(np.argsort(largest)[len(largest) // 2])]
+        objects[name] = {"points": len(rows), "median_largest": round(statistics.median(largest), 1),
+                         "preview": [round(float(v), 1) for v in middle[0]],
+                         "final": [round(float(v), 1) for v in middle[1]]}
+    largest = [big for big, _ in every]
+    return {"points": len(every), "median": round(statistics.median(largest), 1),
+            "p90": round(float(np.percentile(largest, 90)), 1),
+            "signed_mean": round(statistics.fmean(signed for _, signed in every), 2), "objects": objects}
 
 
 def timings(watch: Watch, clicked: float) -> dict:
@@ -332,16 +338,16 @@ def one_bake(extension, watch: Watch, scene_name: str, view: str, shots: Path, m
     for process in pending:
         process.wait()
     points = sample_points(scene, area, region)
-    measured["after_end_vs_finished"] = [  # grid median |difference| of each picture after the end from the finished one
+    measured["after_end_vs_finished"] = [  # median |difference| of each picture after the end from the finished one
         [after, colour_difference(Path(f"{prefix}_after_{number}.png"), Path(f"{prefix}_3_finished.png"),
-                                  points)["grid_median"]] for number, after in enumerate(AFTER_END)]
+                                  points)["median"]] for number, after in enumerate(AFTER_END)]
     print(f"window_preview: {scene_name} {view}: " + ", ".join(
         f"{k} {v}" for k, v in measured.items() if not k.startswith("colour") and k != "drawn_at"), flush=True)
     for name in ("last", "baked"):
         colour = measured.get(f"colour_{name}")
         if colour:
-            print(f"window_preview:   {name} preview - final, grid median {colour['grid_median']}, p90 {colour['grid_p90']}, "
-                  f"signed mean {colour['grid_signed_mean']}; " + ", ".join(
+            print(f"window_preview:   {name} preview - final at {colour['points']} points: median {colour['median']}, "
+                  f"p90 {colour['p90']}, signed mean {colour['signed_mean']}; " + ", ".join(
                       f"{k} {p['preview']} vs {p['final']}" for k, p in colour["objects"].items()), flush=True)
 
 
@@ -371,6 +377,9 @@ def run(args: argparse.Namespace):
     yield 0.5
     space = area.spaces.active
     space.shading.type = "MATERIAL"
+    overlay = space.overlay  # no grid, axes, cursor or lamp outlines over the pictures compared
+    for name in ("show_floor", "show_axis_x", "show_axis_y", "show_cursor", "show_extras"):
+        setattr(overlay, name, False)
     yield from open_sidebar_tab(window, area)
     scenes = {}
     for scene_name in args.scenes:
