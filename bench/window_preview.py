@@ -25,8 +25,10 @@ preview's own and a 10 ms timer:
 - `first_drawn`: seconds from the click to the first preview drawn;
 - `longest_gap`: the longest wait between drawn previews, the first drawing after the bake ended
   (the finished picture) counting as the last;
-- `end_stall`: the main thread's longest stall from the last tick of the running bake to 3 s after
-  it (timer ticks' gaps past their 10 ms), and `running_stall`, the longest while the bake ran;
+- `bake_seconds`: from the click to the operator's writing of the result; `held_seconds`: how long
+  the operator kept the last preview over the written result after that;
+- `end_stall`: the main thread's longest stall from the writing of the result to 3 s after the
+  operator ended (timer ticks' gaps past their 10 ms), and `running_stall`, the longest before;
 - `shader_compile`: seconds after the end during which Blender ran a shader compilation job;
 - colour (`colour_last`, `colour_baked`): after the bake, a preview frame is shown again over the
   finished materials and the window captured, then without it (the finished bake, once no shader
@@ -240,7 +242,8 @@ def timings(watch: Watch, clicked: float) -> dict:
     """The frames drawn, the waits between them and the main thread's stalls (see the docstring)."""
     ticks = watch.ticks
     running = [i for i, (_, run, _) in enumerate(ticks) if run]
-    end = ticks[running[-1]][0]
+    end = ticks[running[-1]][0]  # the operator's last tick
+    written, writing = watch.finishes[-1]  # when it began writing the result, and for how long
     gaps = [(ticks[i][0], ticks[i + 1][0] - ticks[i][0] - TICK) for i in range(len(ticks) - 1)]
     drawn = sorted(watch.drawn.values())
     finished = next((t for t, number in watch.draws if t > end and number is None), None)
@@ -250,10 +253,11 @@ def timings(watch: Watch, clicked: float) -> dict:
         "frames_drawn": len(drawn),
         "first_drawn": round(drawn[0] - clicked, 3) if drawn else None,
         "longest_gap": round(max(waits), 3) if waits else None,
-        "bake_seconds": round(end - clicked, 3),
+        "bake_seconds": round(written - clicked, 3),
+        "held_seconds": round(end - written - writing, 3),
         "click_stall": round(max(g for t, g in gaps if t <= clicked + 0.5 and t >= clicked - 0.1), 3),
-        "running_stall": round(max((g for t, g in gaps if clicked + 0.5 < t < end), default=0.0), 3),
-        "end_stall": round(max(g for t, g in gaps if end - TICK <= t <= end + STALL_AFTER_END), 3),
+        "running_stall": round(max((g for t, g in gaps if clicked + 0.5 < t and t + g + TICK < written), default=0.0), 3),
+        "end_stall": round(max(g for t, g in gaps if t + g + TICK >= written and t <= end + STALL_AFTER_END), 3),
         "finished_drawn_after_end": round(finished - end, 3) if finished else None,
         "shader_compile": round(compiling[-1] - end, 3) if compiling else 0.0,
         "drawn_at": [round(t - clicked, 3) for t in drawn],
@@ -312,6 +316,7 @@ def one_bake(extension, watch: Watch, scene_name: str, view: str, shots: Path, m
     pending.append(screenshot(Path(f"{prefix}_3_finished.png"), window, area))
     measured.update(timings(watch, clicked))
     finished_at, measured["finish_seconds"] = watch.finishes[-1]
+    measured["written_after_click"] = round(finished_at - clicked, 3)
     after = [(a, b) for a, (b, _) in zip(watch.began, watch.draws) if a > finished_at]
     measured["first_draw_after_finish"] = round(after[0][1] - after[0][0], 3) if after else None
     measured["finish_seconds"] = round(measured["finish_seconds"], 3)
@@ -352,12 +357,13 @@ def one_bake(extension, watch: Watch, scene_name: str, view: str, shots: Path, m
 
 
 def docs_pictures(shots: Path) -> list[str]:
-    """The furnished blockout's three screenshots under AgX into docs/, halved in size."""
+    """The furnished blockout's three screenshots under AgX into docs/, at 60% of their size."""
     names = []
     for number, moment in ((1, "early"), (2, "mid"), (3, "finished")):
         source = shots / f"furniture_AgX_{number}_{moment}.png"
         target = results.DOCS / f"preview_{number}.png"
-        subprocess.run(["convert", str(source), "-resize", "60%", "-strip", "-colors", "255", str(target)], check=True)
+        subprocess.run(["convert", str(source), "-resize", "60%", "-strip", "-define", "png:compression-level=9",
+                        "-define", "png:compression-filter=5", str(target)], check=True)
         names.append(str(target))
     return names
 
@@ -384,6 +390,8 @@ def run(args: argparse.Namespace):
     scenes = {}
     for scene_name in args.scenes:
         for view in args.views:
+            with bpy.context.temp_override(window=window, area=area, region=region):
+                bpy.ops.radiosity.clear()  # the sidebar's Last Bake empty again
             build_scene(scene_name)
             space.region_3d.view_perspective = "CAMERA"
             measured = scenes.setdefault(scene_name, {}).setdefault(view, {})

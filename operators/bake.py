@@ -32,6 +32,7 @@ log = logging.getLogger(__name__)
 
 TICK_SECONDS = 0.1  # how often the modal operator looks at the running bake
 ESTIMATING = "estimating"  # the time left before the bake can tell it
+HOLD_SECONDS = 5.0  # the longest the last preview stays over the baked materials while their shaders compile
 
 
 class Bakes:
@@ -282,6 +283,35 @@ def _redraw(context: bpy.types.Context, region_type: str | None = None) -> None:
                 region.tag_redraw()
 
 
+def _finish_under_preview(operator: bpy.types.Operator, context: bpy.types.Context, job: BakeJob) -> set[str]:
+    """The bake is done. One tick shows that the bake is being written; the next writes it while
+    the last preview still covers the viewport, and the preview stays over the baked materials
+    until the viewport has drawn under it and then stopped drawing for a tick: EEVEE draws a
+    material grey while its shader compiles and keeps redrawing until it is compiled (Blender
+    4.3 reports no job for it to wait on), at most HOLD_SECONDS. Then the preview goes."""
+    if getattr(operator, "_written", None) is None:
+        if not getattr(operator, "_told", False) and context.workspace is not None and not bpy.app.background:
+            operator._told = True
+            context.workspace.status_text_set("Radiosity: writing the bake into the file")
+            return {"RUNNING_MODAL"}
+        outcome = _finish(context, job, operator)
+        if outcome != {"FINISHED"} or preview.current() is None or bpy.app.background:
+            operator._end(context)
+            _redraw(context)
+            return outcome
+        operator._written = [outcome, time.monotonic(), preview.draws(), -1]
+        _redraw(context)
+        return {"RUNNING_MODAL"}
+    outcome, since, at_swap, seen = operator._written
+    drawn = preview.draws()
+    if (drawn == at_swap or drawn != seen) and time.monotonic() - since < HOLD_SECONDS:
+        operator._written[3] = drawn
+        return {"RUNNING_MODAL"}
+    operator._end(context)
+    _redraw(context)
+    return outcome
+
+
 class RADIOSITY_OT_bake(bpy.types.Operator):
     """Bake progressive radiosity of everything visible that renders into lightmaps shown by its materials"""
 
@@ -344,10 +374,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             context.workspace.status_text_set(job.status())
             _redraw(context, "UI")  # the bar: the viewport itself redraws only for a new preview
             return {"RUNNING_MODAL"}
-        self._end(context)
-        outcome = _finish(context, job, self)
-        _redraw(context)
-        return outcome
+        return _finish_under_preview(self, context, job)
 
     def cancel(self, context: bpy.types.Context) -> None:
         """Blender ends the operator (its window closed, Blender quits): stop the bake, write nothing."""

@@ -5,7 +5,9 @@ that Cancel leaves the file exactly as it was and a save or an undo during a bak
 half-made lightmap. A `gpu` draw handler reads nothing of the file and writes nothing into it: it
 draws the engine's own copy of the baked surfaces (world-space triangles, read when the bake
 started) textured with each preview lightmap, in every shading mode. It is dropped on every exit
-(finished, cancelled, failed, file closed, add-on disabled).
+(cancelled, failed, file closed, add-on disabled; finished: once the viewport has drawn the baked
+materials under it and stopped redrawing, so that EEVEE's grey while it compiles their shaders
+never shows, bake.py `_finish_under_preview`).
 
 Frames are made off Blender's main thread (`make_frame`, in the thread that reads the bake's
 process): each preview lightmap grown past its charts (so filtering never pulls in black). The main
@@ -193,6 +195,7 @@ _handle = None
 _tables: dict[str, np.ndarray] = {}
 _tables_of: tuple | None = None
 _wanted: set[str] = set()  # kinds a viewport drew without a table for
+_drawn = [0]  # how many times a viewport has drawn a frame
 
 
 def show(frame: Frame | None) -> None:
@@ -237,6 +240,11 @@ def prepare(scene) -> None:
 
 def clear() -> None:
     show(None)
+
+
+def draws() -> int:
+    """How many times a viewport has drawn a preview frame so far (to tell that one has drawn since)."""
+    return _drawn[0]
 
 
 def current() -> Frame | None:
@@ -349,6 +357,7 @@ def _draw() -> None:
     gpu.state.blend_set("NONE")
     gpu.state.depth_mask_set(True)
     gpu.state.depth_test_set("NONE")
+    _drawn[0] += 1
 
 
 def register() -> None:
