@@ -297,7 +297,9 @@ def one_bake(extension, watch: Watch, scene_name: str, view: str, shots: Path, m
         bpy.ops.radiosity.bake("INVOKE_DEFAULT")
     job = bakes.last
     while bakes.running is not None:
-        last = preview.current() or last
+        shown = preview.current()
+        if shown is not None and shown.phase != "Finished":  # the bake's own previews, not the finished one
+            last = shown
         if watch.drawn and "early" not in taken:
             taken.add("early")
             pending.append(screenshot(Path(f"{prefix}_1_early.png"), window, area))

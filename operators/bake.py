@@ -90,6 +90,13 @@ class BakeJob:
         self.frame = preview.make_frame(self._surfaces, shown.lightmaps, shown.phase, shown.number, self.frame)
         self.preview_seconds += time.perf_counter() - began
 
+    def finished_frame(self) -> preview.Frame:
+        """The finished lightmaps as a preview frame (the last preview may not have all the light yet)."""
+        if self._surfaces is None:
+            self._surfaces = preview.Surfaces.of(self.read.scene, self.settings.store)
+        number = self.frame.number + 1 if self.frame is not None else 1
+        return preview.make_frame(self._surfaces, self.result.lightmaps, "Finished", number, self.frame)
+
     def _tell_preview(self, lightmaps: list, phase: str) -> None:
         for listener in bakes.preview_listeners:
             listener(lightmaps, phase)
@@ -284,15 +291,19 @@ def _redraw(context: bpy.types.Context, region_type: str | None = None) -> None:
 
 
 def _finish_under_preview(operator: bpy.types.Operator, context: bpy.types.Context, job: BakeJob) -> set[str]:
-    """The bake is done. One tick shows that the bake is being written; the next writes it while
-    the last preview still covers the viewport, and the preview stays over the baked materials
-    until the viewport has drawn under it and then stopped drawing for a tick: EEVEE draws a
-    material grey while its shader compiles and keeps redrawing until it is compiled (Blender
-    4.3 reports no job for it to wait on), at most HOLD_SECONDS. Then the preview goes."""
+    """The bake is done. One tick shows that the bake is being written and draws the finished
+    lightmaps as the preview; the next writes the bake while that preview covers the viewport, and
+    the preview stays over the baked materials until the viewport has drawn under it and then
+    stopped drawing for a tick: EEVEE draws a material grey while its shader compiles and keeps
+    redrawing until it is compiled (Blender 4.3 reports no job for it to wait on), at most
+    HOLD_SECONDS. Then the preview goes. A finished
+    bake's lightmaps are grown and clipped once more for this (about 0.04 s per 100,000 texels)."""
     if getattr(operator, "_written", None) is None:
         if not getattr(operator, "_told", False) and context.workspace is not None and not bpy.app.background:
             operator._told = True
             context.workspace.status_text_set("Radiosity: writing the bake into the file")
+            if job.result is not None and job.error is None and preview.current() is not None:
+                preview.show(job.finished_frame())  # what the baked materials will show, drawn the preview's way
             return {"RUNNING_MODAL"}
         outcome = _finish(context, job, operator)
         if outcome != {"FINISHED"} or preview.current() is None or bpy.app.background:
