@@ -255,7 +255,7 @@ def timings(watch: Watch, clicked: float) -> dict:
         "longest_gap": round(max(waits), 3) if waits else None,
         "bake_seconds": round(written - clicked, 3),
         "held_seconds": round(end - written - writing, 3),
-        "click_stall": round(max(g for t, g in gaps if t <= clicked + 0.5 and t >= clicked - 0.1), 3),
+        "click_stall": round(max([ticks[0][0] - clicked - TICK] + [g for t, g in gaps if t <= clicked + 0.5]), 3),
         "running_stall": round(max((g for t, g in gaps if clicked + 0.5 < t and t + g + TICK < written), default=0.0), 3),
         "end_stall": round(max(g for t, g in gaps if t + g + TICK >= written and t <= end + STALL_AFTER_END), 3),
         "finished_drawn_after_end": round(finished - end, 3) if finished else None,
