@@ -23,8 +23,9 @@ the viewport's context, as the button does. Measured, from a draw handler drawn 
 preview's own and a 10 ms timer:
 - `frames_drawn`: preview frames the viewport drew (a frame counts once, when first drawn);
 - `first_drawn`: seconds from the click to the first preview drawn;
-- `longest_gap`: the longest wait between drawn previews, the first drawing after the bake ended
-  (the finished picture) counting as the last;
+- `longest_gap`: the longest wait between drawn previews, the finished light counting as the last
+  (the finished lightmaps drawn as a preview where the operator does so, else the first drawing
+  after the bake ended);
 - `bake_seconds`: from the click to the operator's writing of the result; `held_seconds`: how long
   the operator kept the last preview over the written result after that;
 - `end_stall`: the main thread's longest stall from the writing of the result to 3 s after the
@@ -113,6 +114,7 @@ class Watch:
         self.preview = preview
         self.ticks: list[tuple[float, bool, bool]] = []  # (time, a bake running, a shader compiling)
         self.drawn: dict[int, float] = {}  # frame number: first drawn
+        self.phases: dict[int, str] = {}  # frame number: its phase
         self.draws: list[tuple[float, int | None]] = []
         self.began: list[float] = []  # each viewport drawing's start (its PRE_VIEW)
         self.handles = [bpy.types.SpaceView3D.draw_handler_add(self.begin, (), "WINDOW", "PRE_VIEW"),
@@ -134,10 +136,12 @@ class Watch:
         self.draws.append((now, number))
         if number is not None and number not in self.drawn:
             self.drawn[number] = now
+            self.phases[number] = self.preview.current().phase
 
     def reset(self) -> None:
         self.ticks.clear()
         self.drawn.clear()
+        self.phases.clear()
         self.draws.clear()
         self.began.clear()
 
@@ -248,7 +252,9 @@ def timings(watch: Watch, clicked: float) -> dict:
     drawn = sorted(watch.drawn.values())
     finished = next((t for t, number in watch.draws if t > end and number is None), None)
     compiling = [t for t, run, busy in ticks if t > end and busy]
-    waits = [b - a for a, b in zip(drawn, drawn[1:] + ([finished] if finished else []))]
+    # the finished light: the finished lightmaps drawn as a preview, else the baked materials' first picture
+    shown_finished = any(phase == "Finished" for phase in watch.phases.values())
+    waits = [b - a for a, b in zip(drawn, drawn[1:] + ([finished] if finished and not shown_finished else []))]
     return {
         "frames_drawn": len(drawn),
         "first_drawn": round(drawn[0] - clicked, 3) if drawn else None,
