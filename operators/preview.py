@@ -26,7 +26,11 @@ display code values. The overlay buffer a POST_VIEW handler draws into is sRGB-e
 0.5 shows as 185 of 255 in a Blender 4.3 window), so the shader writes each code value's sRGB
 decoding and the display gets the code value. The table reproduces `save_render` within 0.65 of
 255 on Standard and on average 0.2 of 255 on AgX (tests/blender/test_view_lut.py bounds it). The
-preview leaves out the material's specular, which the baked material keeps.
+preview leaves out the material's specular, which the baked material keeps. In a Blender 4.3
+window (bench/window_preview.py, Material Preview), the finished lightmaps drawn this way differ
+from the baked materials by 3.5 (demo) and 6.3 (furnished blockout) of 255 at the median visible
+point under AgX, 5.0 and 7.8 under Standard; when the preview wrote scene-linear values clipped
+to [0, 1], 6.8 and 24.3 under AgX (blown out), 5.0 and 8.7 under Standard.
 """
 from __future__ import annotations
 
