@@ -14,7 +14,8 @@ Options (after `--`): `--scenes demo furniture`, `--views AgX Standard` (the sce
 for each bake), `--extension DIR` (load the add-on from another checkout, to measure an older
 commit; its commit is stored), `--out FILE` (default bench/results/window_preview.json), `--docs`
 (save the furnished blockout's three preview screenshots to docs/preview_1.png .. preview_3.png),
-`--shots DIR` (every screenshot, default /tmp/window_preview).
+`--shots DIR` (every screenshot, default /tmp/window_preview), `--shading` (the viewport's shading,
+default MATERIAL), `--exposure` (the scene's exposure for every bake, default 0).
 
 Each scene (preview_bench.build_scene: the demo at the default preset, the furnished blockout at
 about 100,000 texels) is baked once per view transform in the 3D viewport, set to Material Preview
@@ -83,6 +84,8 @@ def arguments() -> argparse.Namespace:
     parser.add_argument("--out", default=str(results.RESULTS / "window_preview.json"))
     parser.add_argument("--docs", action="store_true")
     parser.add_argument("--shots", default="/tmp/window_preview")
+    parser.add_argument("--shading", default="MATERIAL", choices=["SOLID", "MATERIAL", "RENDERED"])
+    parser.add_argument("--exposure", type=float, default=0.0, help="the scene's exposure for every bake")
     argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
     return parser.parse_args(argv)
 
@@ -390,7 +393,7 @@ def run(args: argparse.Namespace):
                    check=False)  # the splash screen
     yield 0.5
     space = area.spaces.active
-    space.shading.type = "MATERIAL"
+    space.shading.type = args.shading
     overlay = space.overlay  # no grid, axes, cursor or lamp outlines over the pictures compared
     for name in ("show_floor", "show_axis_x", "show_axis_y", "show_cursor", "show_extras"):
         setattr(overlay, name, False)
@@ -401,6 +404,7 @@ def run(args: argparse.Namespace):
             with bpy.context.temp_override(window=window, area=area, region=region):
                 bpy.ops.radiosity.clear()  # the sidebar's Last Bake empty again
             build_scene(scene_name)
+            bpy.context.scene.view_settings.exposure = args.exposure
             space.region_3d.view_perspective = "CAMERA"
             measured = scenes.setdefault(scene_name, {}).setdefault(view, {})
             yield from one_bake(extension, watch, scene_name, view, Path(args.shots), measured)
@@ -408,7 +412,8 @@ def run(args: argparse.Namespace):
     commit = subprocess.run(["git", "-C", args.extension, "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip() or "unknown"
     data = {"blender": bpy.app.version_string, "gpu": f"{gpu.platform.backend_type_get()} {gpu.platform.renderer_get()}",
-            "extension_commit": commit, "shading": "MATERIAL, scene camera", "scenes": scenes}
+            "extension_commit": commit, "shading": f"{args.shading}, scene camera", "exposure": args.exposure,
+            "scenes": scenes}
     command = "blender --factory-startup -p 0 0 1600 1000 --python bench/window_preview.py -- " + " ".join(
         sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else [])
     results.write(Path(args.out), data, command.strip(), pictures=pictures, indent=1)
