@@ -19,7 +19,7 @@ default MATERIAL), `--exposure` (the scene's exposure for every bake, default 0)
 
 Each scene (preview_bench.build_scene: the demo at the default preset, the furnished blockout at
 about 100,000 texels) is baked once per view transform in the 3D viewport, set to Material Preview
-through the scene camera with the sidebar's Radiosity tab open, by the Bake operator invoked with
+(`--shading`) through the scene camera with the sidebar's Radiosity tab open, by the Bake operator invoked with
 the viewport's context, as the button does. Measured, from a draw handler drawn after the
 preview's own and a 10 ms timer:
 - `frames_drawn`: preview frames the viewport drew (a frame counts once, when first drawn);
@@ -28,23 +28,25 @@ preview's own and a 10 ms timer:
   (the finished lightmaps drawn as a preview where the operator does so, else the first drawing
   after the bake ended);
 - `bake_seconds`: from the click to the operator's writing of the result; `held_seconds`: how long
-  the operator kept the last preview over the written result after that;
+  the operator kept a preview (the finished lightmaps, where it draws them) over the written
+  result after that (negative: it ended before writing);
 - `end_stall`: the main thread's longest stall from the writing of the result to 3 s after the
   operator ended (timer ticks' gaps past their 10 ms), and `running_stall`, the longest before;
-- `shader_compile`: seconds after the end during which Blender ran a shader compilation job;
+- `shader_compile`: seconds after the end during which Blender reported a shader compilation job
+  (Blender 4.3.2 never did, even while its viewport said "Compiling shaders");
 - colour (`colour_last`, `colour_baked`): after the bake, a preview frame is shown again over the
   finished materials and the window captured, then without it (the finished bake, once no shader
   compiles): the difference in 8-bit display code values at points on the surfaces the camera sees
   (each face's centre and points towards its corners, 5x5-pixel means; the median and 90th
-  percentile over them, which leave out the few on edges), and per object. `colour_last` shows the last preview
-  frame drawn during the bake (its light may still lag the final one); `colour_baked` shows the
+  percentile over them, which leave out the few on edges), and per object. `colour_last` shows
+  the last preview frame drawn during the bake (its light may still lag the final one); `colour_baked` shows the
   finished lightmaps as a preview frame, the same light as the baked materials: what is left there
   is how the two are drawn (colour management, and the material's specular, which the preview
   leaves out).
 - `stalls` (every tick gap over 0.25 s, seconds after the click and length) and `longest_draw`
   (the longest viewport drawing, PRE_VIEW to POST_VIEW handler);
-- `after_end_vs_finished`: screenshots AFTER_END seconds after the main thread is free again at
-  the end, each against the finished picture (median |difference| over the points below): a grey picture while
+- `after_end_vs_finished`: screenshots AFTER_END seconds after the operator ended, each against
+  the finished picture (median |difference| over the colour points): a grey picture while
   shaders compile shows as a large difference;
 - `finish_seconds`: the operator's writing of the result (its `_finish`), and
   `first_draw_after_finish`: the viewport's first drawing after it (the new materials' first).
