@@ -32,6 +32,7 @@ log = logging.getLogger(__name__)
 
 TICK_SECONDS = 0.1  # how often the modal operator looks at the running bake
 ESTIMATING = "estimating"  # the time left before the bake can tell it
+HOLD_SECONDS = 5.0  # the longest the last preview stays over the baked materials while their shaders compile
 
 
 class Bakes:
@@ -88,6 +89,13 @@ class BakeJob:
             self._surfaces = preview.Surfaces.of(self.read.scene, self.settings.store)
         self.frame = preview.make_frame(self._surfaces, shown.lightmaps, shown.phase, shown.number, self.frame)
         self.preview_seconds += time.perf_counter() - began
+
+    def finished_frame(self) -> preview.Frame:
+        """The finished lightmaps as a preview frame (the last preview may not have all the light yet)."""
+        if self._surfaces is None:
+            self._surfaces = preview.Surfaces.of(self.read.scene, self.settings.store)
+        number = self.frame.number + 1 if self.frame is not None else 1
+        return preview.make_frame(self._surfaces, self.result.lightmaps, "Finished", number, self.frame)
 
     def _tell_preview(self, lightmaps: list, phase: str) -> None:
         for listener in bakes.preview_listeners:
@@ -282,6 +290,39 @@ def _redraw(context: bpy.types.Context, region_type: str | None = None) -> None:
                 region.tag_redraw()
 
 
+def _finish_under_preview(operator: bpy.types.Operator, context: bpy.types.Context, job: BakeJob) -> set[str]:
+    """The bake is done. One tick shows that the bake is being written and draws the finished
+    lightmaps as the preview; the next writes the bake while that preview covers the viewport, and
+    the preview stays over the baked materials until the viewport has drawn under it and then
+    stopped drawing for a tick: EEVEE draws a material grey while its shader compiles and keeps
+    redrawing until it is compiled (Blender 4.3 reports no job for it to wait on), at most
+    HOLD_SECONDS. Then the preview goes. A finished
+    bake's lightmaps are grown and clipped once more for this (about 0.04 s per 100,000 texels)."""
+    if getattr(operator, "_written", None) is None:
+        if not getattr(operator, "_told", False) and context.workspace is not None and not bpy.app.background:
+            operator._told = True
+            context.workspace.status_text_set("Radiosity: writing the bake into the file")
+            if job.result is not None and job.error is None and preview.current() is not None:
+                preview.show(job.finished_frame())  # what the baked materials will show, drawn the preview's way
+            return {"RUNNING_MODAL"}
+        outcome = _finish(context, job, operator)
+        if outcome != {"FINISHED"} or preview.current() is None or bpy.app.background:
+            operator._end(context)
+            _redraw(context)
+            return outcome
+        operator._written = [outcome, time.monotonic(), preview.draws(), -1]
+        _redraw(context)
+        return {"RUNNING_MODAL"}
+    outcome, since, at_swap, seen = operator._written
+    drawn = preview.draws()
+    if (drawn == at_swap or drawn != seen) and time.monotonic() - since < HOLD_SECONDS:
+        operator._written[3] = drawn
+        return {"RUNNING_MODAL"}
+    operator._end(context)
+    _redraw(context)
+    return outcome
+
+
 class RADIOSITY_OT_bake(bpy.types.Operator):
     """Bake progressive radiosity of everything visible that renders into lightmaps shown by its materials"""
 
@@ -320,6 +361,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         self._shown = 0  # the preview frame on screen
         bakes.running = job
         job.start()
+        preview.prepare(context.scene)  # the viewports' colour tables, while the engine starts
         self._timer = context.window_manager.event_timer_add(TICK_SECONDS, window=context.window)
         context.window_manager.modal_handler_add(self)
         context.workspace.status_text_set(job.status())
@@ -335,6 +377,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         if not job.done:
+            preview.prepare(context.scene)  # a viewport's shading or the colour management may have changed
             frame = job.frame
             if frame is not None and frame.number != self._shown:
                 self._shown = frame.number
@@ -342,10 +385,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             context.workspace.status_text_set(job.status())
             _redraw(context, "UI")  # the bar: the viewport itself redraws only for a new preview
             return {"RUNNING_MODAL"}
-        self._end(context)
-        outcome = _finish(context, job, self)
-        _redraw(context)
-        return outcome
+        return _finish_under_preview(self, context, job)
 
     def cancel(self, context: bpy.types.Context) -> None:
         """Blender ends the operator (its window closed, Blender quits): stop the bake, write nothing."""
