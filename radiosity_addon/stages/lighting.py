@@ -87,6 +87,9 @@ def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSet
         emitters = emitter_set(scene, settings.spacing)
         points, weights = transport.kernel.area_points()
         flat = ReceivingPoints.at(points.reshape(-1, 3), np.repeat(elements.normal, points.shape[1], axis=0))
+        for tracer in (visibility, full):
+            if tracer is not None:
+                tracer.warm()  # timed below: the rays, not the builds
         began = time.perf_counter()
         at_points = direct_light(scene.lamps, scene.sky, emitters, flat, visibility, full)
         took = time.perf_counter() - began

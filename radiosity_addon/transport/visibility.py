@@ -96,6 +96,11 @@ class Visibility:
             inside &= back
         return inside
 
+    def warm(self) -> None:
+        """Build the ray structure now (Embree builds it on a scene's first query), with one ray that
+        counts for nothing: work timed after this is the rays' own."""
+        self._scene.run(np.zeros((1, 3), dtype=np.float32), np.array([[0.0, 0.0, 1.0]], dtype=np.float32))
+
     def first_hits(self, points: np.ndarray, lift: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(M,) the triangle each ray from a surface point (lifted along `lift`) along its unit
         direction meets first (-1: none), whether it meets that triangle's front side (its
