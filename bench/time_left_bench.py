@@ -113,7 +113,7 @@ def main() -> None:
             print(f"{name}: {m['texels']:,} texels, {m['points']:,} points, {m['seconds']:.1f} s; time left off by "
                   f"{m['time_left_error']} at worst from 10% on (runs: {m['worst_per_run']})", flush=True)
     plot(measured, Path(args.picture))
-    results.write(Path(args.out), {"scenes": measured, "runs": args.runs, "picture": Path(args.picture).name},
+    results.write(Path(args.out), {"scenes": measured, "runs": args.runs, "pictures": [Path(args.picture).name]},
                   results.command_line(__spec__.name), indent=1)
     extension.unregister()
 
