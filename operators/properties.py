@@ -83,6 +83,10 @@ def _view_update(self: RadiositySettings, context: bpy.types.Context) -> None:
     apply_view(context.scene)
 
 
+ERROR_BOUND_TIP = ("Stop once the light not yet bounced can add at most this share of the emitted light (the "
+                   "residual bound of the solve). 0: automatic, when no texel could change by half an 8-bit display step")
+
+
 class RadiositySettings(bpy.types.PropertyGroup):
     spacing: FloatProperty(
         name="Point Spacing", default=0.1, min=0.0, soft_min=0.005, soft_max=1.0, precision=3, unit="LENGTH",
@@ -105,18 +109,14 @@ class RadiositySettings(bpy.types.PropertyGroup):
     )
     threshold: FloatProperty(
         name="Error Bound", default=0.01, min=0.0, max=0.99, precision=4, update=_custom_update,
-        description="Stop once the light not yet bounced can add at most this fraction of the emitted light "
-                    "(the residual bound of the solve). 0: automatic, when no texel could change by half an 8-bit "
-                    "display step",
+        description=ERROR_BOUND_TIP,
     )
     # The panel's field for `threshold`, in percent as every other place shows it (the stored value
     # stays the fraction scripts and the CLI set).
     error_bound: FloatProperty(
         name="Error Bound", subtype="PERCENTAGE", min=0.0, max=99.0, soft_max=10.0, precision=2, step=1,
         get=lambda self: 100.0 * self.threshold, set=lambda self, value: setattr(self, "threshold", value / 100.0),
-        description="Stop once the light not yet bounced can add at most this share of the emitted light "
-                    "(the residual bound of the solve). 0: automatic, when no texel could change by half an 8-bit "
-                    "display step",
+        description=ERROR_BOUND_TIP,
     )
     visibility: EnumProperty(
         name="Shadows",

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .solvers.solver import DENSE_UP_TO
+from .transport.direct import EMITTER_SAMPLES, SKY_SAMPLES, SOFT_SAMPLES
 from .transport.effects import REACHABILITY_PATCH_LIMIT
 
 # Preparing: a start, each patch (reading, orienting, its chart in the atlas), each pair of patches of
@@ -76,6 +77,12 @@ def phase_seconds(patches: int, elements: int, receivers: int, rays_per_receiver
         solve=GATHERS * entries * SECONDS_PER_ENTRY,
         write=receivers * SECONDS_PER_TEXEL,
     )
+
+
+def shadow_rays(lamps: int, sky: bool, emitting: bool) -> int:
+    """Shadow rays per receiver of the direct light (direct.py): per lamp that shines, for the sky,
+    and for the emitting faces."""
+    return SOFT_SAMPLES * lamps + (SKY_SAMPLES if sky else 0) + (EMITTER_SAMPLES if emitting else 0)
 
 
 def node_links(elements: int) -> float:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .costs import phase_seconds
+from .costs import phase_seconds, shadow_rays
 
 # The study's Cornell box (radiosity_addon.scenes.cornell_box): a 2 x 2 x 2 room.
 STUDY_DIAGONAL = 12.0**0.5
@@ -164,12 +164,10 @@ def _face_atlas(obj: ObjectStats, texel: float) -> float:
 
 
 def direct_rays(lamps: int, sky: bool, two_level: bool) -> int:
-    """Shadow rays per receiver of the direct light (direct.py): per lamp and for the sky; with
-    neither, a two-level bake's texels take the emitting surfaces' light by rays."""
-    from .transport.direct import SKY_SAMPLES, SOFT_SAMPLES
-
-    rays = SOFT_SAMPLES * lamps + (SKY_SAMPLES if sky else 0)
-    return rays or (64 if two_level else 0)
+    """Shadow rays per receiver of the direct light (costs.shadow_rays), as the panel guesses them
+    without reading materials: with neither lamps nor sky, a two-level bake's texels take the
+    emitting surfaces' light by rays."""
+    return shadow_rays(lamps, sky, emitting=two_level and not (lamps or sky))
 
 
 # --- how long it will take -----------------------------------------------------------------------

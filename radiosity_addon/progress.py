@@ -165,7 +165,6 @@ class Previewer:
         self.started = started
         self.last = -float("inf")
         self.cost = 0.0  # seconds the last preview took
-        self.spent = 0.0
         self.count = 0
         self.seconds: list[float] = []  # when each preview was ready, in seconds from the bake's start
 
@@ -184,5 +183,4 @@ class Previewer:
         self.preview(lightmaps, phase)
         self.last = time.perf_counter()
         self.cost = self.last - began
-        self.spent += self.cost
         self.count += 1

@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..costs import phase_seconds
+from ..costs import phase_seconds, shadow_rays
 from ..lightmaps.texel_light import (
     TEXELS_PER_JOB,
     TexelJob,
@@ -26,7 +26,7 @@ from ..scene import Scene
 from ..settings import BakeSettings
 from ..solvers.solver import solve
 from ..solvers.stop import StopReason, StopRule
-from ..transport.direct import SKY_SAMPLES, SOFT_SAMPLES, EmitterSet, ReceivingPoints, emitter_irradiance
+from ..transport.direct import EmitterSet, ReceivingPoints, emitter_irradiance
 from ..transport.emitters import emitter_set
 from ..transport.visibility import Visibility
 from .elements import ElementLayouts, Elements
@@ -65,8 +65,7 @@ def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, lig
     the cost per point the elements' own just took, where that was enough work to time."""
     texel_count = len(texels.receivers) if texels.receivers is not None else 0
     report.emitting_faces = len(light.emitters) if light.emitters is not None else 0
-    rays = SOFT_SAMPLES * sum(lamp.power > 0 for lamp in scene.lamps) + (SKY_SAMPLES if scene.sky.max() > 0 else 0)
-    rays += 64 if report.emitting_faces else 0
+    rays = shadow_rays(sum(lamp.power > 0 for lamp in scene.lamps), scene.sky.max() > 0, report.emitting_faces > 0)
     expected = phase_seconds(0, element_count, texel_count or element_count, rays, report.emitting_faces,
                              direct_per_receiver=light.seconds_per_point)
     # Every texel an element: the elements' direct light, just taken, was the texels' too.

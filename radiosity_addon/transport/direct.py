@@ -20,6 +20,7 @@ from .visibility import Visibility
 
 SOFT_SAMPLES = 64  # shadow samples over a lamp with a radius, a sun with an angle, or an area lamp
 SKY_SAMPLES = 64  # cosine-weighted directions per element for the sky
+EMITTER_SAMPLES = 64  # shadow rays per point shared out over the emitting faces (emitter_irradiance)
 ROUND_SHAPE_SIDES = 48  # disk and ellipse lamps as polygons for the exact factor
 
 
@@ -308,7 +309,7 @@ def polygon_samples(polygon: np.ndarray, count: int, samples: int, seed: int) ->
 
 
 def emitter_irradiance(emitters: EmitterSet, at: ReceivingPoints, visibility: Visibility | None, seed: int = 0,
-                       samples: int = 64) -> np.ndarray:
+                       samples: int = EMITTER_SAMPLES) -> np.ndarray:
     """(N, 3) irradiance the emitting polygons deliver: exitance x Lambert's exact factor from each
     point to each polygon it is in front of (either side for a two-sided emitter), times the share
     of the polygon the point sees, from `samples` shadow rays shared out over the polygons or their
