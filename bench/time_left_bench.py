@@ -79,10 +79,10 @@ def plot(measured: dict, path: Path) -> None:
     figure, axes = plt.subplots(1, len(shown), figsize=(3.2 * len(shown), 3.0), squeeze=False)
     for axis, (name, m) in zip(axes[0], shown.items()):
         run = m["runs"][0]
-        trace = [(at, left, true) for at, fraction, left, true in run["trace"] if left is not None]
+        trace = [(at, left, true) for at, fraction, left, true, *_ in run["trace"] if left is not None]
         axis.plot([t for t, _, _ in trace], [true for _, _, true in trace], "k-", lw=1, label="true")
         axis.plot([t for t, _, _ in trace], [left for _, left, _ in trace], "C0.", ms=2, label="shown")
-        ten = next((at for at, fraction, _, _ in run["trace"] if fraction >= 0.1), None)
+        ten = next((at for at, fraction, *_ in run["trace"] if fraction >= 0.1), None)
         if ten is not None:
             axis.axvline(ten, color="grey", lw=0.5, ls=":")
         axis.set_title(f"{name}: {m['texels']:,} texels\nworst {100 * m['time_left_error']:.0f}% from 10% on", fontsize=8)
