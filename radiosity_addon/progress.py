@@ -87,6 +87,11 @@ class Tracker:
                        PHASES[2]: remaining * (assembly + solve) / rest, PHASES[3]: remaining * write / rest}
         self.expected = {PHASES[1]: direct, PHASES[2]: assembly + solve, PHASES[3]: write}
 
+    def expect(self, phase: str, seconds: float) -> None:
+        """A phase to come should take `seconds`, as this bake measured it: the time left follows (the
+        bar's shares stay as planned)."""
+        self.expected[phase] = seconds
+
     def begin(self, phase: str) -> None:
         """Move on to `phase` (the bar jumps to the end of the phases before it)."""
         index = PHASES.index(phase)

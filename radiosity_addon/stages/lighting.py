@@ -20,7 +20,7 @@ from ..lightmaps.texel_light import (
     merged,
 )
 from ..preparation.materials import LUMINANCE, REFLECTANCE_CAP
-from ..progress import Previewer, Tracker
+from ..progress import PHASES, Previewer, Tracker
 from ..report import BakeReport
 from ..scene import Scene
 from ..settings import BakeSettings
@@ -60,17 +60,21 @@ class Direct:
     painter: Painter
 
 
-def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, light: ElementLight, report: BakeReport) -> None:
+def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, light: ElementLight, previews: Previewer,
+         report: BakeReport) -> None:
     """The time each phase should take, by the cost model (costs.py); the texels' direct light at
-    the cost per point the elements' own just took, where that was enough work to time."""
+    the cost per point the elements' own just took, where that was enough work to time. When
+    previews are drawn, the Direct light phase ends with one of every texel's light, which costs
+    about as much as writing the textures."""
     texel_count = len(texels.receivers) if texels.receivers is not None else 0
     report.emitting_faces = len(light.emitters) if light.emitters is not None else 0
     rays = shadow_rays(sum(lamp.power > 0 for lamp in scene.lamps), scene.sky.max() > 0, report.emitting_faces > 0)
     expected = phase_seconds(0, element_count, texel_count or element_count, rays, report.emitting_faces,
                              direct_per_receiver=light.seconds_per_point)
     # Every texel an element: the elements' direct light, just taken, was the texels' too.
-    tracker.plan(direct=expected.direct if texel_count else 0.0, assembly=expected.assembly, solve=expected.solve,
-                 write=expected.write)
+    last_preview = expected.write if texel_count and previews.preview is not None else 0.0
+    tracker.plan(direct=expected.direct + last_preview if texel_count else 0.0, assembly=expected.assembly,
+                 solve=expected.solve, write=expected.write)
 
 
 def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSettings, previews: Previewer) -> ElementLight:
@@ -123,7 +127,8 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
                  tracer: Visibility, settings: BakeSettings, tracker: Tracker, previews: Previewer, report: BakeReport,
                  texel_runner: TexelRunner | None) -> Direct:
     """Direct light at every texel (two-level: by chunks on `texel_runner`, a preview about once a
-    second of the texels lit so far); every texel an element, the elements' light is theirs."""
+    second of the texels lit so far, and one of them all, whose cost tells the writing's); every
+    texel an element, the elements' light is theirs."""
     if not laid.two_level:
         if texel_runner is not None:
             report.notes.append("the texel runner (a cluster) had nothing to do: every texel is a solve element in this bake")
@@ -142,6 +147,8 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
         if lit < len(texels.receivers):  # the time limit: what is not wholly lit keeps the elements' light
             painter = _cut_short(painter, lit, light, settings, report)
         previews.show(lambda: painter.paint(None, None), "Direct light", force=True)  # every texel's, before any bounce
+        if previews.preview is not None:
+            tracker.expect(PHASES[-1], max(tracker.expected.get(PHASES[-1], 0.0), previews.cost))
         report.gathering_texels = int(len(np.unique(texel.gathering.rows)))
         direct = Direct(light.irradiance, painter)
     report.rays_cast += transport.full.rays_cast if transport.full is not None else 0
@@ -154,35 +161,41 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
                    painter: Painter) -> tuple[TexelLight, int]:
     """The texels' light, chunk by chunk, and how many texels (a prefix) it holds. With no one watching
     and no time limit, every chunk goes to the runner at once. Otherwise in batches of about
-    BATCH_SECONDS of work (a chunk a thread at least), each followed by a preview of the texels lit so far when
-    one is due, until DIRECT_GRACE seconds past the time limit (a chunk's light does not depend on
-    the others')."""
+    BATCH_SECONDS of work (a chunk a thread at least), each followed by a preview of the texels lit so
+    far when one is due: in a shuffled order (chunks differ in cost along the lightmap, by object and
+    by lamp, so the pace seen early is the whole phase's), or, with a time limit, in order until
+    DIRECT_GRACE seconds past it (objects whole first; a chunk's light does not depend on the others')."""
     count = len(receivers)
     starts = list(range(0, count, TEXELS_PER_JOB))
     chunks = [receivers.select(slice(start, start + TEXELS_PER_JOB)) for start in starts]
     if previews.preview is None and tracker.deadline is None:
-        return merged(runner(job, chunks, lambda done: tracker.tell(0.9 * done, "direct light"), tracker.should_cancel),
+        return merged(runner(job, chunks, lambda done: tracker.tell(done, "direct light"), tracker.should_cancel),
                       starts, count), count
-    parts: list[TexelLight] = []
+    # of the phase: the rest is the preview of every texel's light after them (plan)
+    planned, write = tracker.expected.get(PHASES[1], 0.0), tracker.expected.get(PHASES[-1], 0.0)
+    of_phase = 1.0 - write / planned if previews.preview is not None and planned > write else 1.0
+    order = list(range(len(chunks))) if tracker.deadline is not None else np.random.default_rng(0).permutation(len(chunks)).tolist()
+    parts: dict[int, TexelLight] = {}
     batch, pace = os.cpu_count() or 1, None  # pace: seconds per chunk so far
 
-    def lit_so_far(done: int, lit: int) -> Callable[[], list]:  # the preview of the first `done` chunks, made if due
-        return lambda: painter.paint_lit(np.concatenate([part.direct for part in parts[:done]]), lit)
+    def lit_so_far(done: list[int]) -> Callable[[], list]:  # the preview of the chunks `done`, made if due
+        rows = np.concatenate([np.arange(starts[k], starts[k] + len(chunks[k].texel)) for k in done])
+        return lambda: painter.paint_lit(np.concatenate([parts[k].direct for k in done]), rows)
 
     while len(parts) < len(chunks) and not tracker.out_of_time(DIRECT_GRACE):
-        taken = chunks[len(parts):len(parts) + batch]
+        taken = order[len(parts):len(parts) + batch]
         began = time.perf_counter()
         expected = None if pace is None else pace * len(taken)
-        parts += runner(job, taken, _share_of(tracker, len(parts) / len(chunks), len(taken) / len(chunks), began, expected),
-                        tracker.should_cancel)
+        share = _share_of(tracker, of_phase, len(parts) / len(chunks), len(taken) / len(chunks), began, expected)
+        parts.update(zip(taken, runner(job, [chunks[k] for k in taken], share, tracker.should_cancel)))
         took = time.perf_counter() - began
         pace = took / len(taken)
         batch = max(os.cpu_count() or 1, int(len(taken) * BATCH_SECONDS / max(took, 1e-3)))
         if len(parts) < len(chunks):
-            lit = starts[len(parts)]
-            previews.show(lit_so_far(len(parts), lit), "Direct light")
-    lit = starts[len(parts)] if len(parts) < len(chunks) else count
-    return merged(parts, starts[:len(parts)], lit), lit
+            previews.show(lit_so_far(order[:len(parts)]), "Direct light")
+    done = sorted(parts)  # every chunk, or (a time limit) the first ones
+    lit = starts[len(done)] if len(done) < len(chunks) else count
+    return merged([parts[k] for k in done], [starts[k] for k in done], lit), lit
 
 
 def _cut_short(painter: Painter, lit: int, light: ElementLight, settings: BakeSettings, report: BakeReport) -> Painter:
@@ -200,15 +213,17 @@ def _cut_short(painter: Painter, lit: int, light: ElementLight, settings: BakeSe
     return PartPainter(fine, light.painter, complete)
 
 
-def _share_of(tracker: Tracker, base: float, share: float, began: float, expected: float | None) -> Callable[[float], None]:
-    """The progress of a batch of texels that starts `base` of the way through and is `share` of them:
+def _share_of(tracker: Tracker, of_phase: float, base: float, share: float, began: float,
+              expected: float | None) -> Callable[[float], None]:
+    """The progress of a batch of texels that starts `base` of the way through and is `share` of them
+    (the texels taking `of_phase` of the phase):
     the chunks done, or, while they run, the time spent over the `expected` seconds the batch should
     take at the pace so far (so the bar and the time left move between chunks), short of its end."""
 
     def tell(done: float) -> None:
         if expected:
             done = max(done, min(0.95, (time.perf_counter() - began) / expected))
-        tracker.tell(0.9 * (base + done * share), "direct light")
+        tracker.tell(of_phase * (base + done * share), "direct light")
 
     return tell
 

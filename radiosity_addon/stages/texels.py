@@ -137,11 +137,11 @@ class Painter:
         return lightmaps(self.scene, self.layouts, self.receivers.surface, self.receivers.texel, value, dilation,
                          self.receivers.patch if final else None)
 
-    def paint_lit(self, direct: np.ndarray, lit: int) -> list[Lightmap | None]:
-        """Two-level, while the texels take their direct light: the first `lit` texels, lit by
-        `direct` (lit, 3); the others stay empty."""
-        value = stored(self.store, direct, self.receivers.emission[:lit], self.albedo[:lit])
-        return lightmaps(self.scene, self.layouts, self.receivers.surface[:lit], self.receivers.texel[:lit], value, 0)
+    def paint_lit(self, direct: np.ndarray, rows: np.ndarray | slice) -> list[Lightmap | None]:
+        """Two-level, while the texels take their direct light: the texels `rows` (indices or a
+        slice), lit by `direct` (one row each); the others stay empty."""
+        value = stored(self.store, direct, self.receivers.emission[rows], self.albedo[rows])
+        return lightmaps(self.scene, self.layouts, self.receivers.surface[rows], self.receivers.texel[rows], value, 0)
 
 
 @dataclass
