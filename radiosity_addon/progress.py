@@ -20,8 +20,7 @@ PHASES = ("Preparing", "Direct light", "Bounces", "Writing textures")
 PREPARING_SHARE = 0.05  # of the bar, before the plan is known
 MEASURED_SECONDS = 0.5  # of the planned phases, before the time left is told
 PACE_SECONDS = 2.0  # a phase's pace is taken over its last this many seconds
-PRIOR_SECONDS = 1.0  # the cost model's seconds for the phases seen count as this many of watching them
-PRIOR_SHARE = 0.05  # the cost model's rate for the current phase counts as this share of it watched
+PRIOR_SECONDS = 1.0  # the cost model's rate for a phase counts as this many seconds of watching it
 # Seconds between previews, at least: the steps that make them (a batch of texels, a burst of shots)
 # take up to a quarter second more, and the preview's budget below spaces them further on big lightmaps.
 PREVIEW_INTERVAL = 0.4
@@ -127,10 +126,9 @@ class Tracker:
         model expects them, scaled by the square root of how the phases so far compared with what the
         model expected (this machine, this scene). The current phase's rate blends the model's (at the
         earlier phases' pace) with the rate seen over its last PACE_SECONDS of steps (the later half of
-        a long phase), the model counting as PRIOR_SHARE of the phase watched at its rate: the first
-        steps of a phase, with their one-off costs, move the figure only part of the way, the more of a
-        phase is watched the less the model counts, and a model off by a factor either way weighs as
-        much (as seconds of watching, a model too fast would outweigh a slow truth). The time since its last step is taken off. None until MEASURED_SECONDS of the planned phases have passed."""
+        a long phase), the model counting as PRIOR_SECONDS of watching: the first second of a phase,
+        with its one-off costs, moves the figure only part of the way, and the longer a phase is watched
+        the less the model counts. The time since its last step is taken off. None until MEASURED_SECONDS of the planned phases have passed."""
         if not self.expected:
             return None
         elapsed = time.perf_counter() - self.phase_began
@@ -146,7 +144,7 @@ class Tracker:
             prior = (sum(self.took.values()) / expected_before) ** 0.5 if expected_before > 0 else 1.0
             model_rate = 1.0 / max(self.expected[current] * prior, 1e-6)  # of the phase per second
             (then, before), (last, after) = self.pace[0], self.pace[-1]
-            rate = (PRIOR_SHARE + after - before) / (PRIOR_SHARE / model_rate + last - then)
+            rate = (PRIOR_SECONDS * model_rate + after - before) / (PRIOR_SECONDS + last - then)
             # at that rate from the last step done on: the work since it goes on unseen
             left = max((1.0 - self.phase_done) / rate - (time.perf_counter() - last), 0.0)
         later = PHASES[PHASES.index(self.phase) + 1:]

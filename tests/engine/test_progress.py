@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from radiosity_addon import progress
-from radiosity_addon.progress import PRIOR_SHARE, Previewer, Progress, Tracker
+from radiosity_addon.progress import PRIOR_SECONDS, Previewer, Progress, Tracker
 
 
 @pytest.fixture
@@ -29,16 +29,15 @@ def run_phase(clock, tracker: Tracker, seconds: float, step: float = 0.1) -> Non
 @pytest.mark.parametrize("model_over_truth", [0.5, 2.0])
 def test_a_long_phase_the_model_misjudged_by_two_is_told_by_its_pace(clock, model_over_truth):
     """A 20 s phase the model put at 10 s or 40 s, half done: the pace over the phase's later half
-    (5 s, a quarter of the phase here) outweighs the model's PRIOR_SHARE, so the seconds per share of
-    the phase are off by PRIOR_SHARE / (PRIOR_SHARE + 1/4) x |model / truth - 1| (a sixth of 1, or of
-    1/2), and so is the time left from the true 10 s (no later phase: the model gives them nothing);
-    the window holds one step more than its 5 s, a 0.1 s step of 5.1 s."""
+    (5 s here) outweighs the model's PRIOR_SECONDS, so the rate is off by at most
+    PRIOR_SECONDS / (PRIOR_SECONDS + 5) x |truth / model - 1| (a sixth of 1, or of 1/2): the time left
+    within 17% of the true 10 s (no later phase: the model gives them nothing)."""
     tracker = Tracker(None, None, None)
     tracker.plan(direct=20.0 * model_over_truth, assembly=0.0, solve=0.0, write=0.0)
     run_phase(clock, tracker, 20.0)
     left = tracker.seconds_left()
-    bound = PRIOR_SHARE / (PRIOR_SHARE + 0.25) * abs(model_over_truth - 1)
-    assert left == pytest.approx(10.0, rel=bound * 1.02)
+    bound = PRIOR_SECONDS / (PRIOR_SECONDS + 5.0) * abs(1 / model_over_truth - 1)
+    assert left == pytest.approx(10.0, rel=bound / (1 - bound) + 1e-9)
     assert abs(left - 10.0) > 0.01  # the model still counts a little
 
 
