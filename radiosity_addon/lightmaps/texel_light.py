@@ -61,25 +61,29 @@ def _cell_keys(cells: np.ndarray) -> np.ndarray:
     return (cells[:, 0] * 2097152 + cells[:, 1]) * 2097152 + cells[:, 2]
 
 
+NEAR_CELLS = np.array([(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)])  # 27 cells about one
+BLOCK_CELLS = np.array([(dx, dy, dz) for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)])  # 2 x 2 x 2 cells from one
+
+
 def _candidates(positions: np.ndarray, sorted_keys: np.ndarray, order: np.ndarray, origin: np.ndarray,
-                cell: float) -> tuple[np.ndarray, np.ndarray]:
-    """(receiver, element) pairs of elements in the 27 grid cells around each position."""
-    base = np.floor((positions - origin) / cell).astype(np.int64)
+                cell: float, cells: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(receiver, element) pairs of elements in the 27 grid cells around each position (or in
+    `cells`, (N, K, 3) the cells to look in for each position)."""
+    if cells is None:
+        cells = np.floor((positions - origin) / cell).astype(np.int64)[:, None] + NEAR_CELLS
     rows, cols = [], []
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            for dz in (-1, 0, 1):
-                key = _cell_keys(base + np.array([dx, dy, dz]))
-                start = np.searchsorted(sorted_keys, key, side="left")
-                stop = np.searchsorted(sorted_keys, key, side="right")
-                count = stop - start
-                total = int(count.sum())
-                if not total:
-                    continue
-                owner = np.repeat(np.arange(len(positions)), count)
-                first = np.repeat(start - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
-                rows.append(owner)
-                cols.append(order[first + np.arange(total)])
+    for k in range(cells.shape[1]):
+        key = _cell_keys(cells[:, k])
+        start = np.searchsorted(sorted_keys, key, side="left")
+        stop = np.searchsorted(sorted_keys, key, side="right")
+        count = stop - start
+        total = int(count.sum())
+        if not total:
+            continue
+        owner = np.repeat(np.arange(len(positions)), count)
+        first = np.repeat(start - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
+        rows.append(owner)
+        cols.append(order[first + np.arange(total)])
     if not rows:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     return np.concatenate(rows), np.concatenate(cols)
@@ -177,26 +181,50 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: ElementSet,
 
 def _landing_elements(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """For rays landing at `points` along `directions`: (ray, element) pairs of the nearest element
-    within `radius` (27 grid cells of that size around the point) facing back along each ray, in
-    chunks of at most CANDIDATES_PER_CHUNK candidate pairs."""
+    within `radius` facing back along each ray (the lowest-numbered of equals), in chunks of at most
+    CANDIDATES_PER_CHUNK candidate pairs. Each point looks first in the 2 x 2 x 2 grid cells of that
+    size nearest it, which hold every element closer than its distance to their border; a point
+    whose nearest there is not that close looks in all 27 cells around it."""
     sorted_keys, order, origin = _element_grid(elements, radius)
     per_cell = max(1.0, len(elements) / max(len(np.unique(sorted_keys)), 1))
     chunk = int(max(1024, CANDIDATES_PER_CHUNK / (27 * per_cell)))
     rays, picks = [], []
     for start in range(0, len(points), chunk):
-        stop = min(start + chunk, len(points))
-        ray, cols = _candidates(points[start:stop], sorted_keys, order, origin, radius)
-        offset = elements.position[cols] - points[start + ray]
-        distance2 = np.einsum("kd,kd->k", offset, offset)
-        keep = (np.einsum("kd,kd->k", elements.normal[cols], directions[start + ray]) < 0) & (distance2 < radius * radius)
-        ray, cols, distance2 = ray[keep], cols[keep], distance2[keep]
-        by = np.lexsort((distance2, ray))
-        ray, cols = ray[by], cols[by]
-        first = np.concatenate([[True], ray[1:] != ray[:-1]]) if len(ray) else np.zeros(0, dtype=bool)
-        rays.append(start + ray[first])
-        picks.append(cols[first])
+        at, towards = points[start:start + chunk], directions[start:start + chunk]
+        scaled = (at - origin) / radius
+        base = np.floor(scaled)
+        below = scaled - base < 0.5  # the block reaches one cell down on this axis, else one up
+        block = (base - below).astype(np.int64)[:, None] + BLOCK_CELLS
+        clear = radius * np.min(np.maximum(scaled - base, 1.0 - (scaled - base)), axis=1)  # to the block's border
+        ray, cols, distance2 = _nearest_facing_back(at, towards, elements, radius, _candidates(at, sorted_keys, order, origin, radius, block))
+        sure = distance2 < (clear[ray] * (1.0 - 1e-9)) ** 2
+        ray, cols = ray[sure], cols[sure]
+        again = np.setdiff1d(np.arange(len(at)), ray)
+        if len(again):
+            far, far_cols, _ = _nearest_facing_back(at[again], towards[again], elements, radius,
+                                                    _candidates(at[again], sorted_keys, order, origin, radius))
+            ray, cols = np.concatenate([ray, again[far]]), np.concatenate([cols, far_cols])
+            by = np.argsort(ray, kind="stable")
+            ray, cols = ray[by], cols[by]
+        rays.append(start + ray)
+        picks.append(cols)
     empty = np.zeros(0, dtype=np.int64)
     return (np.concatenate(rays), np.concatenate(picks)) if rays else (empty, empty)
+
+
+def _nearest_facing_back(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float,
+                         candidates: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Of the (ray, element) `candidates`, each ray's nearest element within `radius` facing back
+    along it (the lowest-numbered of equals): (ray, element, squared distance), by ray."""
+    ray, cols = candidates
+    offset = elements.position[cols] - points[ray]
+    distance2 = np.einsum("kd,kd->k", offset, offset)
+    keep = (np.einsum("kd,kd->k", elements.normal[cols], directions[ray]) < 0) & (distance2 < radius * radius)
+    ray, cols, distance2 = ray[keep], cols[keep], distance2[keep]
+    by = np.lexsort((cols, distance2, ray))
+    ray, cols, distance2 = ray[by], cols[by], distance2[by]
+    first = np.concatenate([[True], ray[1:] != ray[:-1]]) if len(ray) else np.zeros(0, dtype=bool)
+    return ray[first], cols[first], distance2[first]
 
 
 @dataclass

@@ -128,3 +128,35 @@ def test_a_bad_lightmap_scale_is_refused_naming_the_object(scale):
     scene = Scene([replace(floor, lightmap_scale=scale)], [Lamp("sun", "sun", power=3.0, direction=(0, 0, -1.0))])
     with pytest.raises(BakeInputError, match="object 'floor'.*lightmap scale"):
         bake(scene, BakeSettings(spacing=0.5, texel_size=0.05))
+
+
+@pytest.mark.parametrize("lattice", [False, True])
+def test_gathering_rays_land_on_the_nearest_element_facing_back(lattice):
+    """Where a gathering texel's ray lands, it takes the element nearest the landing point among
+    those within the radius that face back along the ray, the lowest-numbered of equals (a regular
+    lattice makes many equal): the grid search agrees with every pair measured."""
+    from types import SimpleNamespace
+
+    from radiosity_addon.lightmaps.texel_light import _landing_elements
+
+    class Elements(SimpleNamespace):
+        def __len__(self) -> int:
+            return len(self.position)
+
+    rng = np.random.default_rng(3)
+    if lattice:  # elements and landing points on one grid: distances tie exactly
+        grid = np.stack(np.meshgrid(*[np.arange(6.0)] * 3, indexing="ij"), axis=-1).reshape(-1, 3) * 0.5
+        position, points = grid, grid[rng.integers(0, len(grid), 400)] + 0.25
+    else:
+        position, points = rng.uniform(0, 4, (600, 3)), rng.uniform(-0.5, 4.5, (3000, 3))
+    normal = rng.normal(size=(len(position), 3))
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    directions = rng.normal(size=(len(points), 3))
+    radius = 0.7
+    ray, cols = _landing_elements(points, directions, Elements(position=position, normal=normal), radius)
+    distance2 = np.sum((points[:, None] - position[None]) ** 2, axis=2)
+    allowed = (directions @ normal.T < 0) & (distance2 < radius * radius)
+    expected = {i: int(np.flatnonzero(allowed[i] & (distance2[i] == distance2[i][allowed[i]].min()))[0])
+                for i in range(len(points)) if allowed[i].any()}
+    assert len(expected) > 0.5 * len(points)
+    assert dict(zip(ray.tolist(), cols.tolist())) == expected and len(ray) == len(expected)
