@@ -141,8 +141,8 @@ def _direct(lamps: list, sky: float, emitters: EmitterSet, at: ReceivingPoints, 
         total += lamp_irradiance(lamp, at, visibility, seed=seed + number, samples=1) @ LUMINANCE
     if sky > 0 and len(at.points):
         directions = _probe_directions(at.normals, seed, SKY_PROBES).reshape(-1, 3)
-        prim, _, _ = visibility.first_hits(np.repeat(at.points, SKY_PROBES, axis=0), np.repeat(at.lift, SKY_PROBES, axis=0), directions)
-        total += np.pi * sky * (prim < 0).reshape(-1, SKY_PROBES).mean(axis=1)
+        escaped = visibility.escapes(np.repeat(at.points, SKY_PROBES, axis=0), np.repeat(at.lift, SKY_PROBES, axis=0), directions)
+        total += np.pi * sky * escaped.reshape(-1, SKY_PROBES).mean(axis=1)
     return total
 
 

@@ -117,6 +117,14 @@ class Visibility:
         distance = np.asarray(hit["tfar"], dtype=np.float64) * self.diagonal + self.offset * self.diagonal
         return prim, front, distance
 
+    def escapes(self, points: np.ndarray, lift: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(M,) True where a ray from a surface point (lifted along `lift`) along its direction meets
+        nothing: `first_hits`' misses, by Embree's occlusion query, which stops at any hit."""
+        start = self.lift(points, lift)
+        reach = np.full(len(start), 2.0, dtype=np.float32)  # past the unit-sized scene
+        self._count(len(start))
+        return np.asarray(self._scene.run(start, np.asarray(directions, dtype=np.float32), query="OCCLUDED", dists=reach)) < 0
+
     def lift(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """(M, 3) float32 ray ends in Embree's coordinates: each point lifted off its surface by the
         offset along its normal (zero normals: not lifted). Precompute once for points queried often."""
