@@ -75,6 +75,7 @@ class Tracker:
         # (time, share done) of the current phase: its last PACE_SECONDS (or half its time, when longer),
         # and the point before them
         self.pace: list[tuple[float, float]] = [(self.started, 0.0)]
+        self.tail: tuple[float, float] | None = None  # the current phase's (share its steps reach, seconds of its rest)
 
     def plan(self, direct: float, assembly: float, solve: float, write: float) -> None:
         """Share the rest of the bar by the expected seconds of each later phase."""
@@ -92,6 +93,11 @@ class Tracker:
         bar's shares stay as planned)."""
         self.expected[phase] = seconds
 
+    def ends_with(self, counted: float, seconds: float) -> None:
+        """The current phase's steps take it to `counted` of the way; its rest is one step timed
+        apart (the last preview of a phase) that takes `seconds`, whatever the steps' rate."""
+        self.tail = (counted, seconds)
+
     def begin(self, phase: str) -> None:
         """Move on to `phase` (the bar jumps to the end of the phases before it)."""
         index = PHASES.index(phase)
@@ -99,7 +105,7 @@ class Tracker:
         now = time.perf_counter()
         if self.phase in self.expected:
             self.took[self.phase] = now - self.phase_began
-        self.phase, self.phase_began, self.phase_done, self.pace = phase, now, 0.0, [(now, 0.0)]
+        self.phase, self.phase_began, self.phase_done, self.pace, self.tail = phase, now, 0.0, [(now, 0.0)], None
         self.tell(0.0)
 
     def tell(self, done: float, detail: str = "", residual: float | None = None) -> None:
@@ -122,13 +128,15 @@ class Tracker:
             self.callback(Progress(self.phase, self.fraction, self.seconds_left(), self.residual, detail))
 
     def seconds_left(self) -> float | None:
-        """The time left: the current phase's rest at its rate, and the phases after it as the cost
-        model expects them, scaled by the square root of how the phases so far compared with what the
-        model expected (this machine, this scene). The current phase's rate blends the model's (at the
-        earlier phases' pace) with the rate seen over its last PACE_SECONDS of steps (the later half of
-        a long phase), the model counting as PRIOR_SECONDS of watching: the first second of a phase,
-        with its one-off costs, moves the figure only part of the way, and the longer a phase is watched
-        the less the model counts. The time since its last step is taken off. None until MEASURED_SECONDS of the planned phases have passed."""
+        """The time left: the current phase's rest at its rate (and its tail, `ends_with`, at its own
+        seconds), and the phases after it as the cost model expects them, scaled by the square root of
+        how the phases so far compared with what the model expected (this machine, this scene). The
+        current phase's rate blends the model's (at the earlier phases' pace) with the rate seen over
+        its last PACE_SECONDS of steps (the later half of a long phase), the model counting as
+        PRIOR_SECONDS of watching: the first second of a phase, with its one-off costs, moves the
+        figure only part of the way, and the longer a phase is watched the less the model counts. The
+        time since its last step is taken off. None until MEASURED_SECONDS of the planned phases have
+        passed."""
         if not self.expected:
             return None
         elapsed = time.perf_counter() - self.phase_began
@@ -145,8 +153,9 @@ class Tracker:
             model_rate = 1.0 / max(self.expected[current] * prior, 1e-6)  # of the phase per second
             (then, before), (last, after) = self.pace[0], self.pace[-1]
             rate = (PRIOR_SECONDS * model_rate + after - before) / (PRIOR_SECONDS + last - then)
-            # at that rate from the last step done on: the work since it goes on unseen
-            left = max((1.0 - self.phase_done) / rate - (time.perf_counter() - last), 0.0)
+            counted, tail = self.tail if self.tail is not None else (1.0, 0.0)
+            # at that rate from the last step done on (the work since it goes on unseen), and the tail
+            left = max(max(counted - self.phase_done, 0.0) / rate + tail - (time.perf_counter() - last), 0.0)
         later = PHASES[PHASES.index(self.phase) + 1:]
         # Half the pace seen so far carries to the phases to come: part of it is this machine (every
         # phase shares it), part the model's error on the phases seen (which the next need not share).

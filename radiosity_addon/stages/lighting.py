@@ -175,6 +175,12 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
     planned, write = tracker.expected.get(PHASES[1], 0.0), tracker.expected.get(PHASES[-1], 0.0)
     of_phase = 1.0 - write / planned if previews.preview is not None and planned > write else 1.0
     order = list(range(len(chunks))) if tracker.deadline is not None else np.random.default_rng(0).permutation(len(chunks)).tolist()
+
+    def last_preview_costs() -> None:  # as the previews so far did (the first: the elements' light)
+        if of_phase < 1.0:
+            tracker.ends_with(of_phase, previews.cost if previews.count else write)
+
+    last_preview_costs()
     parts: dict[int, TexelLight] = {}
     batch, pace = os.cpu_count() or 1, None  # pace: seconds per chunk so far
 
@@ -193,6 +199,7 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
         batch = max(os.cpu_count() or 1, int(len(taken) * BATCH_SECONDS / max(took, 1e-3)))
         if len(parts) < len(chunks):
             previews.show(lit_so_far(order[:len(parts)]), "Direct light")
+            last_preview_costs()
     done = sorted(parts)  # every chunk, or (a time limit) the first ones
     lit = starts[len(done)] if len(done) < len(chunks) else count
     return merged([parts[k] for k in done], [starts[k] for k in done], lit), lit

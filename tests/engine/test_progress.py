@@ -50,6 +50,24 @@ def test_a_phase_as_the_model_says_is_told_exactly_and_the_wait_since_its_last_s
     assert tracker.seconds_left() == pytest.approx(3.0)
 
 
+def test_a_phase_ending_in_a_step_timed_apart_counts_that_step_at_its_own_seconds(clock):
+    """Steps at the model's pace take the phase to 80%; its rest is one step (the last preview)
+    that takes 3 s, not the fifth of 8 s the pace would give it: half way, 30% of the phase at its
+    rate (2.4 s) and the 3 s are left; once the steps are done, the 3 s less the wait since."""
+    tracker = Tracker(None, None, None)
+    tracker.plan(direct=8.0, assembly=0.0, solve=0.0, write=0.0)
+    run_phase(clock, tracker, 8.0)
+    tracker.ends_with(0.8, 3.0)
+    assert tracker.seconds_left() == pytest.approx(0.3 * 8.0 + 3.0)
+    clock[0] += 2.4
+    tracker.tell(0.8)
+    assert tracker.seconds_left() == pytest.approx(3.0)
+    clock[0] += 2.5  # most of the last step waited for
+    assert tracker.seconds_left() == pytest.approx(0.5)
+    tracker.begin("Bounces")  # a new phase has no tail
+    assert tracker.tail is None
+
+
 def test_the_time_left_of_a_message_read_late_is_what_is_left_when_read(clock):
     told = Progress("Direct light", 0.5, 6.0, 1.0)
     clock[0] += 2.5
