@@ -1,7 +1,7 @@
 """Real assets rendered through their lightmaps against Cycles path tracing, per pixel: the figure an
 artist sees. One command:
 
-    python -m bench.real_assets_render [ASSET...] [--texel-size S] [--samples N] [--size WxH]
+    python -m bench.real_assets_render [ASSET...] [--texel-size S] [--samples N] [--size WxH] [--reference-cache DIR]
 
 ASSET is a glTF file (imported with Blender's own importer), `room` (the furnished room of
 bench/real_assets_blender.py) or `furniture` (the furniture blockout of scripts/demo_scene.py);
@@ -99,8 +99,9 @@ def measure(asset: str, cfg: argparse.Namespace, out: Path) -> dict:
                      for n in m.node_tree.nodes)
     for whole in (False, True) if principled else (False,):  # without one, both modes render the same
         mode = "whole_materials" if whole else "diffuse_only"
+        cache = None if cfg.reference_cache is None else str(Path(cfg.reference_cache) / f"{key}_{mode}")
         result = compare_renders(bpy.context.scene, cfg.samples, ours_samples=cfg.ours_samples, size=cfg.size,
-                                 whole_materials=whole)
+                                 whole_materials=whole, reference_cache=cache)
         picture = out / f"real_assets_render_{key}{'_whole' if whole else ''}.png"
         kind = "whole materials" if whole else "diffuse only (albedo rule)"
         side_by_side(result, str(picture), title=f"{key}: {what}; {kind}")
@@ -169,6 +170,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--ours-samples", type=int, default=16, help="samples per pixel of the baked view's renders")
     parser.add_argument("--size", default="400x250", help="render size WxH")
     parser.add_argument("--out", type=Path, help="pictures and JSON here instead of docs/ and bench/results/")
+    parser.add_argument("--reference-cache", help="keep Cycles' renders in this folder and reuse them on the next run "
+                                                  "(the reference does not depend on the bake)")
     parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     args.size = tuple(int(v) for v in args.size.lower().split("x"))
@@ -195,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
                   "--size", "x".join(map(str, args.size)), "--out", str(pictures)]
     if args.texel_size is not None:
         child_argv += ["--texel-size", repr(args.texel_size)]
+    if args.reference_cache is not None:
+        child_argv += ["--reference-cache", str(Path(args.reference_cache).resolve())]
     started = time.perf_counter()
     command = stamped_results.command_line(__spec__.name, argv)
     results = []

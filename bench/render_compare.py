@@ -280,9 +280,12 @@ class RenderComparison:
 
 
 def compare_renders(scene: bpy.types.Scene, samples: int, ours_samples: int = 16, size: tuple[int, int] | None = None,
-                    whole_materials: bool = False, normal_maps: bool = False, seeds: tuple[int, int] = (1, 2)) -> RenderComparison:
+                    whole_materials: bool = False, normal_maps: bool = False, seeds: tuple[int, int] = (1, 2),
+                    reference_cache: str | None = None) -> RenderComparison:
     """Ours (View = Baked, two seeds of `ours_samples`) against Cycles (View = Original, two seeds of
-    `samples`) from the scene's camera, diffuse only unless `whole_materials`."""
+    `samples`) from the scene's camera, diffuse only unless `whole_materials`. `reference_cache`: a
+    path prefix under which Cycles' renders are kept (.npy per seed) and read back on the next run
+    of the same scene and settings (the reference does not depend on the bake)."""
     import time
 
     if scene.camera is None:
@@ -294,12 +297,25 @@ def compare_renders(scene: bpy.types.Scene, samples: int, ours_samples: int = 16
         ours = [render(scene, ours_samples, seed, size, view="BAKED") for seed in seeds]
         seconds["ours"] = (time.perf_counter() - start) / len(seeds)
         start = time.perf_counter()
-        first, second = (render(scene, samples, seed, size, view="ORIGINAL") for seed in seeds)
+        first, second = (_reference(scene, samples, seed, size, reference_cache) for seed in seeds)
         seconds["cycles"] = (time.perf_counter() - start) / 2
     result, mask, edges = compare(ours, first, second)
     result.update(samples=samples, ours_samples=ours_samples, whole_materials=whole_materials,
                   size=list(first.shape[1::-1]), seconds=seconds)
     return RenderComparison(result, np.mean(ours, axis=0), 0.5 * (first + second), mask, edges, seconds)
+
+
+def _reference(scene: bpy.types.Scene, samples: int, seed: int, size: tuple[int, int] | None, cache: str | None) -> np.ndarray:
+    """Cycles' render (View = Original) of one seed, from `cache` when a run kept it there."""
+    if cache is None:
+        return render(scene, samples, seed, size, view="ORIGINAL")
+    path = f"{cache}_{samples}spp_{'x'.join(map(str, size)) if size else 'scene'}_seed{seed}.npy"
+    if os.path.exists(path):
+        return np.load(path)
+    image = render(scene, samples, seed, size, view="ORIGINAL")
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    np.save(path, image)
+    return image
 
 
 # --- the picture --------------------------------------------------------------------------------------
