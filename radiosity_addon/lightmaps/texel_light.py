@@ -175,11 +175,11 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: ElementSet,
     prim, _, distance = tracer.first_hits(origins, lift, directions)
     hit = np.flatnonzero(above & (prim >= 0))
     points = origins[hit] + distance[hit, None] * directions[hit]
-    ray, cols = _landing_elements(points, directions[hit], elements, INTERPOLATION_RADIUS * spacing)
+    ray, cols = nearest_facing_back(points, directions[hit], elements, INTERPOLATION_RADIUS * spacing)
     return Stencil(rows[hit[ray] // GATHER_RAYS], cols, np.full(len(cols), 1.0 / GATHER_RAYS), len(receivers))
 
 
-def _landing_elements(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def nearest_facing_back(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """For rays landing at `points` along `directions`: (ray, element) pairs of the nearest element
     within `radius` facing back along each ray (the lowest-numbered of equals), in chunks of at most
     CANDIDATES_PER_CHUNK candidate pairs. Each point looks first in the 2 x 2 x 2 grid cells of that
@@ -196,12 +196,12 @@ def _landing_elements(points: np.ndarray, directions: np.ndarray, elements: Elem
         below = scaled - base < 0.5  # the block reaches one cell down on this axis, else one up
         block = (base - below).astype(np.int64)[:, None] + BLOCK_CELLS
         clear = radius * np.min(np.maximum(scaled - base, 1.0 - (scaled - base)), axis=1)  # to the block's border
-        ray, cols, distance2 = _nearest_facing_back(at, towards, elements, radius, _candidates(at, sorted_keys, order, origin, radius, block))
+        ray, cols, distance2 = _nearest_of(at, towards, elements, radius, _candidates(at, sorted_keys, order, origin, radius, block))
         sure = distance2 < (clear[ray] * (1.0 - 1e-9)) ** 2
         ray, cols = ray[sure], cols[sure]
         again = np.setdiff1d(np.arange(len(at)), ray)
         if len(again):
-            far, far_cols, _ = _nearest_facing_back(at[again], towards[again], elements, radius,
+            far, far_cols, _ = _nearest_of(at[again], towards[again], elements, radius,
                                                     _candidates(at[again], sorted_keys, order, origin, radius))
             ray, cols = np.concatenate([ray, again[far]]), np.concatenate([cols, far_cols])
             by = np.argsort(ray, kind="stable")
@@ -212,7 +212,7 @@ def _landing_elements(points: np.ndarray, directions: np.ndarray, elements: Elem
     return (np.concatenate(rays), np.concatenate(picks)) if rays else (empty, empty)
 
 
-def _nearest_facing_back(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float,
+def _nearest_of(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float,
                          candidates: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Of the (ray, element) `candidates`, each ray's nearest element within `radius` facing back
     along it (the lowest-numbered of equals): (ray, element, squared distance), by ray."""

@@ -10,7 +10,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..costs import phase_seconds, shadow_rays
+from ..elements.sampling import ElementSet
 from ..lightmaps.texel_light import (
+    INTERPOLATION_RADIUS,
     TEXELS_PER_JOB,
     TexelJob,
     TexelLight,
@@ -18,6 +20,7 @@ from ..lightmaps.texel_light import (
     direct_light,
     local_texel_runner,
     merged,
+    nearest_facing_back,
 )
 from ..preparation.materials import LUMINANCE, REFLECTANCE_CAP
 from ..progress import PHASES, Previewer, Tracker
@@ -144,17 +147,49 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
                           albedo=np.minimum(texels.receivers.reflectance, REFLECTANCE_CAP))
         texel, lit = _lit_by_chunks(job, texels.receivers, texel_runner or local_texel_runner, tracker, previews, painter)
         painter = replace(painter, direct=texel.direct, stencil=texel.stencil, gathering=texel.gathering)
+        irradiance = light.irradiance
         if lit < len(texels.receivers):  # the time limit: what is not wholly lit keeps the elements' light
             painter = _cut_short(painter, lit, light, settings, report)
+        else:
+            irradiance = _stand_ins_lit_as_their_texels(irradiance, texels.receivers, texel.direct, transport.elements,
+                                                        settings.spacing)
         previews.show(lambda: painter.paint(None, None), "Direct light", force=True)  # every texel's, before any bounce
         if previews.preview is not None:
             tracker.expect(PHASES[-1], max(tracker.expected.get(PHASES[-1], 0.0), previews.cost))
         report.gathering_texels = int(len(np.unique(texel.gathering.rows)))
-        direct = Direct(light.irradiance, painter)
+        direct = Direct(irradiance, painter)
     report.rays_cast += transport.full.rays_cast if transport.full is not None else 0
     elements = transport.elements
     report.direct_power = float(elements.area @ (elements.reflectance * direct.irradiance).sum(axis=1))
     return direct
+
+
+def _stand_ins_lit_as_their_texels(irradiance: np.ndarray, receivers, direct: np.ndarray, elements: ElementSet,
+                                   spacing: float) -> np.ndarray:
+    """The elements' direct light, where an element's footprint only stands in for its area (a
+    merged element of a detailed mesh, lit at its one point: under sun and shadow at random, as
+    a quarter of the decimated Sponza's elements were dark where their texels were lit): the mean
+    of the texels it is the nearest of, among its surface's elements facing their way within
+    INTERPOLATION_RADIUS spacings (as the fine grid is restricted to the coarse in a two-grid solve).
+    Elements nearest to no texel keep their own."""
+    stand_in = ~np.asarray(elements.exact_footprint, dtype=bool)
+    if not stand_in.any():
+        return irradiance
+    out = irradiance.copy()
+    for surface in np.unique(elements.surface[stand_in]):
+        own = np.flatnonzero(stand_in & (elements.surface == surface))
+        texels = np.flatnonzero(receivers.surface == surface)
+        if not len(texels):
+            continue
+        # the element nearest each texel among those facing its way: facing back along the texel's inward normal
+        texel, pick = nearest_facing_back(receivers.position[texels], -receivers.normal[texels], elements.select(own),
+                                        INTERPOLATION_RADIUS * spacing)
+        count = np.bincount(pick, minlength=len(own))
+        summed = np.stack([np.bincount(pick, weights=direct[texels[texel], c], minlength=len(own)) for c in range(direct.shape[1])],
+                          axis=1)
+        lit = count > 0
+        out[own[lit]] = summed[lit] / count[lit, None]
+    return out
 
 
 def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Tracker, previews: Previewer,
