@@ -183,7 +183,7 @@ def _stand_ins_lit_as_their_texels(irradiance: np.ndarray, receivers, direct: np
             continue
         # the element nearest each texel among those facing its way: facing back along the texel's inward normal
         texel, pick = nearest_facing_back(receivers.position[texels], -receivers.normal[texels], elements.select(own),
-                                        INTERPOLATION_RADIUS * spacing)
+                                          INTERPOLATION_RADIUS * spacing)
         count = np.bincount(pick, minlength=len(own))
         summed = np.stack([np.bincount(pick, weights=direct[texels[texel], c], minlength=len(own)) for c in range(direct.shape[1])],
                           axis=1)
