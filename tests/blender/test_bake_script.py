@@ -67,8 +67,9 @@ PROGRESS_LINE = re.compile(r"radiosity bake: (Preparing|Direct light|Bounces|Wri
 
 def test_a_long_bake_prints_its_progress_on_stderr_unless_quiet(tmp_path):
     """A progress line every PROGRESS_EVERY (4) seconds, so never 5 s without one; a failure's line
-    (here a Ctrl-C) comes last; --quiet prints none."""
-    process = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.05", "--texel-size", "0.05", "--threshold", "1e-4",
+    (here a Ctrl-C) comes last; --quiet prints none. The bake (16k elements, 23 s here) is stopped
+    at its second line: long enough that a machine three times as fast still prints two."""
+    process = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.04", "--texel-size", "0.04", "--threshold", "1e-4",
                                 "--report", str(tmp_path / "r.json")], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                text=True)
     lines = []
