@@ -95,7 +95,7 @@ def test_a_long_bake_prints_its_progress_on_stderr_unless_quiet(tmp_path):
     assert shares == sorted(shares), shares
     assert not (tmp_path / "r.json").exists()
 
-    quiet = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.05", "--texel-size", "0.05", "--threshold", "1e-4", "--quiet"],
+    quiet = subprocess.Popen([sys.executable, str(SCRIPT), "--spacing", "0.04", "--texel-size", "0.04", "--threshold", "1e-4", "--quiet"],
                              stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         for line in quiet.stdout:  # the bake has begun: more than PROGRESS_EVERY of it, then Ctrl-C
