@@ -202,7 +202,7 @@ def nearest_facing_back(points: np.ndarray, directions: np.ndarray, elements: El
         again = np.setdiff1d(np.arange(len(at)), ray)
         if len(again):
             far, far_cols, _ = _nearest_of(at[again], towards[again], elements, radius,
-                                                    _candidates(at[again], sorted_keys, order, origin, radius))
+                                           _candidates(at[again], sorted_keys, order, origin, radius))
             ray, cols = np.concatenate([ray, again[far]]), np.concatenate([cols, far_cols])
             by = np.argsort(ray, kind="stable")
             ray, cols = ray[by], cols[by]
@@ -213,7 +213,7 @@ def nearest_facing_back(points: np.ndarray, directions: np.ndarray, elements: El
 
 
 def _nearest_of(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float,
-                         candidates: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                candidates: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Of the (ray, element) `candidates`, each ray's nearest element within `radius` facing back
     along it (the lowest-numbered of equals): (ray, element, squared distance), by ray."""
     ray, cols = candidates
