@@ -62,11 +62,28 @@ def factor_matrix(kernel: ShotKernel, progress: Callable[[float], None] | None =
 
     run_blocks([lambda a=int(a), b=int(b): assemble(a, b) for a, b in zip(edges[:-1], edges[1:])],
                kernel.workers, progress, should_cancel)
+    if kernel.measured is not None:  # rows measured by rays replace those receivers' own (added unscaled below)
+        matrix[kernel.measured.receivers] = 0.0
     area = kernel.elements.area
     delivered = gather(matrix, area, transpose=True)
     over = np.flatnonzero(delivered > area)
     matrix[:, over] *= (area[over] / delivered[over]).astype(np.float32)
+    if kernel.measured is not None:
+        np.add.at(matrix, (kernel.measured.rows, kernel.measured.cols), kernel.measured.factors.astype(np.float32))
     return matrix
+
+
+def power_gain(delivered: np.ndarray, area: np.ndarray, rho_max: float) -> tuple[np.ndarray, float]:
+    """How much more than it sends an element may deliver, sum_i A_i F_ij / A_j (`delivered` / area),
+    when rows measured by rays (which keep their receivers' row sums, so are not scaled to 1) take
+    a column past 1: (the column scale that brings every column within the limit (1 + 1 / rho_max) / 2,
+    the largest ratio left, at least 1). rho_max x that gain stays below 1, the contraction the
+    solve's bound needs."""
+    open_ = area > 0
+    ratio = np.where(open_, delivered / np.where(open_, area, 1.0), 0.0)
+    limit = 0.5 * (1.0 + 1.0 / rho_max) if rho_max > 0 else np.inf
+    scale = np.where(ratio > limit, limit / np.where(ratio > 0, ratio, 1.0), 1.0)
+    return scale, max(1.0, float(min(ratio.max(initial=0.0), limit)))
 
 
 def hierarchy_factors(kernel: ShotKernel, progress: Callable[[float], None] | None = None,
@@ -106,8 +123,21 @@ def hierarchy_factors(kernel: ShotKernel, progress: Callable[[float], None] | No
 
     blocks = [np.array([node]) for node in receiver_subtrees(tree, RECEIVERS_PER_BLOCK)]
     run_blocks([lambda b=b, r=r: assemble(b, r) for b, r in enumerate(blocks)], kernel.workers, progress, should_cancel)
-    return LinkFactors(tree, v.area, v.position, *(np.concatenate([parts[b][k] for b in range(len(blocks))]) for k in range(7)),
-                       workers=kernel.workers, should_cancel=should_cancel)
+    links = [np.concatenate([parts[b][k] for b in range(len(blocks))]) for k in range(7)]
+    if kernel.measured is None:
+        return LinkFactors(tree, v.area, v.position, *links, workers=kernel.workers, should_cancel=should_cancel)
+    # Rows measured by rays replace those receivers' own: the analytic links reach the others only,
+    # and are scaled as ever; the measured rows join as pair links, unscaled (their factors divided
+    # by the scale their shooter's radiosity is multiplied by).
+    measured, kept = kernel.measured, ~kernel.measured.replaced
+    own = kept[links[4]]
+    links[4:] = [links[4][own], links[5][own], links[6][own]]
+    scale = LinkFactors(tree, v.area, v.position, *links, kept=kept).scale
+    links[4:] = [np.concatenate([links[4], measured.rows.astype(np.int32)]),
+                 np.concatenate([links[5], measured.cols.astype(np.int32)]),
+                 np.concatenate([links[6], (measured.factors / scale[measured.cols]).astype(np.float32)])]
+    return LinkFactors(tree, v.area, v.position, *links, scale=scale, kept=kept, workers=kernel.workers,
+                       should_cancel=should_cancel)
 
 
 def gather(matrix: np.ndarray, x: np.ndarray, transpose: bool = False) -> np.ndarray:

@@ -29,6 +29,32 @@ EVALUATIONS_PER_CALL = 1 << 15
 
 
 @dataclass
+class MeasuredFactors:
+    """Rows of the factor operator measured by rays: for each receiver in `receivers` (sorted), the
+    entries (rows[k], cols[k]) = F(rows[k] <- cols[k]) = factors[k]. They replace those receivers'
+    analytic factors (`ShotKernel.measured`); each row sums to the share of its rays that
+    landed on an element, at most 1."""
+
+    receivers: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
+    factors: np.ndarray
+    count: int  # elements
+
+    @property
+    def replaced(self) -> np.ndarray:
+        """(N,) whether each element's factors are these."""
+        out = np.zeros(self.count, dtype=bool)
+        out[self.receivers] = True
+        return out
+
+    def column(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
+        """Receivers and factors F(j <- shooter) of one shooter's column."""
+        at = np.flatnonzero(self.cols == shooter)
+        return self.rows[at], self.factors[at]
+
+
+@dataclass
 class ShotKernel:
     """Form factors between elements, over their footprints (`Footprints`), and the gather cache.
 
@@ -52,6 +78,9 @@ class ShotKernel:
     # Pairs within this many radii get footprint-integrated factors, not the point-disc kernel
     # (MID_FIELD_RADII unless widened by `prepare` for a highly reflective scene); None: not chosen yet.
     mid_field_radii: float | None = None
+    # Rows measured by rays that replace some receivers' factors (the stand-ins', lightmaps/stand_ins.py);
+    # set before any factor is used.
+    measured: MeasuredFactors | None = None
     footprints: Footprints = field(init=False)
     _cache: dict = field(init=False, default_factory=dict)
     _cached_bytes: int = field(init=False, default=0)
@@ -219,14 +248,22 @@ class ShotKernel:
         return fwd, bwd
 
     def gather_factors(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
-        """Receivers of one shot and their form factors F(j <- shooter) (`pair_factors`), scaled
-        down if together they would deliver more power than the shooter sends (sum_j A_j F_j <= A_i)."""
+        """Receivers of one shot and their form factors F(j <- shooter) (`pair_factors`, or the
+        `measured` ones for the receivers they hold), scaled down if together they would deliver
+        more power than the shooter sends (sum_j A_j F_j <= A_i)."""
         v = self.elements
         front = np.flatnonzero((v.position - v.position[shooter]) @ v.normal[shooter] > 0.0)
         factor, _ = self.pair_factors(np.full(len(front), shooter), front, backward=False)
         lit = factor > 0.0
         receivers = front[lit]
         factor = factor[lit]
+        if self.measured is not None:
+            kept = ~self.measured.replaced[receivers]
+            rows, measured = self.measured.column(shooter)
+            receivers = np.concatenate([receivers[kept], rows])
+            factor = np.concatenate([factor[kept], measured])
+            by = np.argsort(receivers, kind="stable")
+            receivers, factor = receivers[by], factor[by]
         delivered = float(v.area[receivers] @ factor)
         if delivered > v.area[shooter]:
             factor = factor * (v.area[shooter] / delivered)

@@ -18,7 +18,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..settings import BakeCancelled
-from .assembly import factor_matrix, gather, hierarchy_factors
+from .assembly import factor_matrix, gather, hierarchy_factors, power_gain
 from .gathering import Gathering
 from .interim import InterimShots
 from .kernel import ShotKernel
@@ -80,8 +80,8 @@ def solve(
     watched = on_iterate is not None or rule.deadline is not None
     interim = InterimShots(shooting, on_iterate, emission.max(axis=1) > 0) if watched else None
     try:
-        product, described, link_count = _factor_operator(kernel, method, emission, rule,
-                                                          _ticking(assembly_progress, interim), should_cancel)
+        product, described, link_count, gain = _factor_operator(kernel, method, emission, reflectance, rule,
+                                                                _ticking(assembly_progress, interim), should_cancel)
     except BakeCancelled:
         if not rule.out_of_time() or (should_cancel is not None and should_cancel()):
             raise
@@ -89,8 +89,9 @@ def solve(
             return _shot_so_far(shooting, history, interim.shots)
         return _source_alone(shooting, source, history, method)
     shown = interim.caught_up(on_iterate) if interim is not None and on_iterate is not None else on_iterate
-    done = Gathering(product, reflectance, source, area, is_reflector, emitted, rho_max, rule, progress, should_cancel,
-                     shown).run(history)
+    # Measured rows may let an element deliver `gain` times what it sends: the bound's contraction is rho_max x gain.
+    done = Gathering(product, reflectance, source, area, is_reflector, emitted, rho_max * gain, rule,
+                     progress, should_cancel, shown).run(history)
     return SolveResult(
         radiosity=done.radiosity,
         unshot=done.residual,
@@ -135,17 +136,25 @@ def _ticking(progress: Callable[[float], None] | None, interim: InterimShots | N
     return assembling
 
 
-def _factor_operator(kernel: ShotKernel, method: str, emission: np.ndarray, rule: StopRule,
+def _factor_operator(kernel: ShotKernel, method: str, emission: np.ndarray, reflectance: np.ndarray, rule: StopRule,
                      assembly_progress: Callable[[float], None] | None,
-                     should_cancel: Callable[[], bool] | None) -> tuple[Callable[[np.ndarray], np.ndarray], str, int]:
+                     should_cancel: Callable[[], bool] | None) -> tuple[Callable[[np.ndarray], np.ndarray], str, int, float]:
     """The factor operator a gathering solve runs on: (x -> F x, its words for the stop reason, its
-    link count). The assembly stops (BakeCancelled) on a cancel or when the rule's deadline passes."""
+    link count, its `power_gain`). The assembly stops (BakeCancelled) on a cancel or when the rule's
+    deadline passes."""
     stop = (lambda: should_cancel() or rule.out_of_time()) if should_cancel is not None else rule.out_of_time
+    area, rho_max, gain = kernel.elements.area, float(reflectance.max()), 1.0
     if method == "accelerated":
         matrix = factor_matrix(kernel, assembly_progress, stop)
-        return (lambda x: gather(matrix, x)), "GMRES on the dense factor matrix", 0
+        if kernel.measured is not None:
+            scale, gain = power_gain(gather(matrix, area, transpose=True), area, rho_max)
+            matrix *= scale.astype(np.float32)[None, :]
+        return (lambda x: gather(matrix, x)), "GMRES on the dense factor matrix", 0, gain
     links = hierarchy_factors(kernel, assembly_progress, stop, source=emission.max(axis=1) > 0)
-    return links.product, f"GMRES on {links.links:,} node and pair links", links.links
+    if kernel.measured is not None:
+        scale, gain = power_gain(links.delivered(), area, rho_max)
+        links.scale = links.scale * scale
+    return links.product, f"GMRES on {links.links:,} node and pair links", links.links, gain
 
 
 def _source_alone(shooting: Shooting, source: np.ndarray, history: list[tuple[int, float]], method: str) -> SolveResult:

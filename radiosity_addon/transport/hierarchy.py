@@ -65,7 +65,8 @@ class LinkFactors:
     in the offsets on both sides for any radiosity over S (an emitter beside dark ceiling, a bright
     spot), not only for uniform radiosity. A pair link is one element pair's factor. Each element's
     outgoing factors are scaled by `scale` so that no element delivers more power than it sends
-    (sum_i A_i F_ij <= A_j), as the dense matrix's columns are.
+    (sum_i A_i F_ij <= A_j), as the dense matrix's columns are. Elements not `kept` take nothing
+    through the node links: their factors are their pair links alone (rows measured by rays).
     """
 
     tree: ElementTree
@@ -79,6 +80,7 @@ class LinkFactors:
     pair_shooter: np.ndarray  # (P,) int32
     pair_factor: np.ndarray  # (P,) float32
     scale: np.ndarray = None  # (N,)
+    kept: np.ndarray | None = None  # (N,) the receivers the node links reach; None: all
     workers: int = 0  # threads for a product; 0: one per CPU
     should_cancel: Callable[[], bool] | None = None  # polled during a product
 
@@ -156,18 +158,28 @@ class LinkFactors:
                     raise BakeCancelled("bake cancelled")
                 for future in [pool.submit(task, part) for task, part in tasks[s : s + workers]]:
                     future.result()
-        out = self._push_down(constant, slope.reshape(count, channels, 3)) + gathered
+        through_nodes = self._push_down(constant, slope.reshape(count, channels, 3))
+        out = (through_nodes if self.kept is None else through_nodes * self.kept[:, None]) + gathered
         return out[:, 0] if flat else out
 
     def delivered(self) -> np.ndarray:
         """(N,) sum_i A_i F_ij: the power each element delivers per unit radiosity (F^T A), scaled.
         Through a node link, member j of S delivers A_j A_R (f / A_S + g . (y_j - c_S)) (the
-        receiver offsets cancel: c_R is R's area-weighted centroid)."""
+        receiver offsets cancel: c_R is R's area-weighted centroid). With receivers not `kept`, R's
+        weight is its kept members' area W_R, and their offsets V_R = sum A_i (x_i - c_R) add
+        -A_j g . V_R."""
         t = self.tree
         n = len(self.area)
-        weight = t.area[self.receiver]
         safe = np.where(t.area > 0, t.area, 1.0)
-        per_area = np.where(t.area > 0, np.bincount(self.node, weights=weight * self.factor, minlength=len(t)) / safe, 0.0)
+        if self.kept is None:
+            weight, offset = t.area[self.receiver], 0.0
+        else:
+            kept_area = self.area * self.kept
+            summed = t.sum_up(np.column_stack([kept_area, kept_area[:, None] * self.position]))
+            weight = summed[self.receiver, 0]
+            moments = summed[self.receiver, 1:] - weight[:, None] * t.centroid[self.receiver]
+            offset = np.bincount(self.node, weights=np.einsum("ld,ld->l", self.gradient.astype(np.float64), moments), minlength=len(t))
+        per_area = np.where(t.area > 0, np.bincount(self.node, weights=weight * self.factor, minlength=len(t)) / safe, 0.0) - offset
         pull = np.stack([np.bincount(self.node, weights=weight * self.gradient[:, d], minlength=len(t)) for d in range(3)], axis=1)
         out = self._push_down(per_area[:, None], pull[:, None, :])[:, 0]
         out += np.bincount(self.pair_shooter, weights=self.area[self.pair_receiver] * self.pair_factor, minlength=n) / np.where(self.area > 0, self.area, 1.0)

@@ -136,6 +136,82 @@ def test_the_link_factors_keep_the_power_bound(monkeypatch):
     assert np.all(area @ full <= area * (1 + 1e-9))
 
 
+def _measured_rows(kernel, every: int = 5, seed: int = 3):
+    """Rows that replace every `every`-th receiver's factors: 12 distinct random shooters each, each
+    row summing to at most 1, as rays measure them (lightmaps/stand_ins.py)."""
+    from radiosity_addon.solvers.kernel import MeasuredFactors
+
+    n = len(kernel.elements)
+    rng = np.random.default_rng(seed)
+    receivers = np.arange(0, n, every)
+    rows = np.repeat(receivers, 12)
+    shooters = np.flatnonzero(kernel.elements.area > 0)  # rays land on elements with an open footprint
+    cols = np.concatenate([rng.choice(shooters, 12, replace=False) for _ in receivers])
+    factors = rng.random(len(rows)) / 12.0
+    return MeasuredFactors(receivers, rows, cols, factors, n)
+
+
+def test_measured_rows_replace_their_receivers_in_every_factor_operator(monkeypatch):
+    """Rows measured by rays replace those receivers' analytic factors in the dense matrix, in the
+    shooters' columns and in the links, as pair links; the node links reach only the other
+    receivers. With no node linked the links must equal the dense matrix to float32 rounding,
+    each column's scaling included (the analytic factors' only), and a shooter's column must be the
+    matrix's where neither scales it."""
+    kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
+    area = kernel.elements.area
+    analytic = gather(factor_matrix(kernel), area, transpose=True)
+    kernel.measured = _measured_rows(kernel)
+    replaced = kernel.measured.replaced
+    matrix = factor_matrix(kernel)
+    # columns no power bound scaled: neither the analytic ones (the matrix's) nor the combined (a shot's)
+    unscaled = (analytic < area * (1 - 1e-6)) & (gather(matrix, area, transpose=True) < area * (1 - 1e-6))
+    assert unscaled.sum() >= 20
+    for shooter in np.flatnonzero(unscaled)[:20]:
+        receivers, factor = kernel.shot(int(shooter))
+        column = np.zeros(len(area))
+        column[receivers] = factor
+        np.testing.assert_allclose(column, matrix[:, shooter], rtol=1e-6, atol=1e-12)
+    dense = np.zeros(len(area))
+    np.add.at(dense, kernel.measured.rows, kernel.measured.factors)
+    for j in kernel.measured.receivers[:20]:
+        assert matrix[j].astype(np.float64) @ np.ones(len(area)) <= dense[j] * (1 + 1e-6)
+    monkeypatch.setattr(hierarchy, "NODE_RADII", np.inf)
+    monkeypatch.setattr(hierarchy, "SOURCE_NODE_RADII", np.inf)
+    links = hierarchy_factors(kernel, source=emission.max(axis=1) > 0)
+    assert len(links.factor) == 0 and replaced.any()
+    x = np.random.default_rng(2).random((len(area), 3))
+    np.testing.assert_allclose(links.product(x), gather(matrix, x), rtol=2e-6)
+
+
+def test_link_factors_with_measured_rows_keep_the_power_bound(monkeypatch):
+    """`test_the_link_factors_keep_the_power_bound` with measured rows replacing some receivers'
+    (clusters linked): the node links' delivered power must count only the receivers they reach
+    (their area and their offsets from the node's centroid), to rounding. Measured rows are not
+    scaled, so a column may deliver more than it sends: `power_gain` brings every column within
+    (1 + 1 / rho) / 2 and says by how much at most, the contraction rho x gain < 1 the bound needs."""
+    from radiosity_addon.solvers.assembly import power_gain
+
+    kernel, _, emission = cornell_kernel(monkeypatch, 0.2)
+    kernel.measured = _measured_rows(kernel)
+    links = hierarchy_factors(kernel, source=emission.max(axis=1) > 0)
+    assert len(links.factor) > 0 and links.kept is not None
+    n = len(kernel.elements)
+    area = kernel.elements.area
+
+    def materialised() -> np.ndarray:
+        return np.concatenate([links.product(np.eye(n)[:, s : s + 128]) for s in range(0, n, 128)], axis=1)
+
+    full = materialised()
+    assert full.min() >= 0.0
+    np.testing.assert_allclose(area @ full, links.delivered(), rtol=1e-9, atol=1e-15)
+    rho = 0.9
+    scale, gain = power_gain(links.delivered(), area, rho)
+    assert (area @ full > area * (1 + 1e-6)).any() and gain > 1.0  # the random rows do take columns past 1
+    links.scale = links.scale * scale
+    full = materialised()
+    assert rho * gain < 1.0 and np.all(area @ full <= gain * area * (1 + 1e-9))
+
+
 def _dense_rmse_against_cycles(spacing: float) -> float:
     """Our dense solve's relative RMSE against Cycles on the Cornell box, from the accuracy study."""
     with open(RESULTS / "accuracy.csv") as f:
