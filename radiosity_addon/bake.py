@@ -95,7 +95,8 @@ def _bake(scene: Scene, settings: BakeSettings, progress, should_cancel, preview
     texels = lay_out_texels(laid, transport.elements, settings, atlases, tracker, report)
     atlases.close()
     element_light = light_elements(laid, transport, settings, previews)
-    plan(tracker, laid.scene, len(transport.elements), texels, element_light, previews, report)
+    plan(tracker, laid.scene, transport.elements, texels, element_light, previews, report,
+         transport.effects["interreflection"].enabled)
     tracker.begin("Direct light")
     light = light_texels(laid, sampled, transport, texels, element_light, given.tracer, settings, tracker, previews,
                          report, texel_runner)

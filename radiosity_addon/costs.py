@@ -41,6 +41,10 @@ SECONDS_PER_ENTRY = 1.5e-9
 GATHERS = 14
 # Writing textures: interpolating and writing each texel.
 SECONDS_PER_TEXEL = 4.7e-07
+# The stand-in elements' factors measured by their texels' rays (lightmaps/stand_ins.py): each ray, its
+# landing search included, in the bake's threads. Measured on the decimated Sponza at Draft: 616k rays
+# in 1.7 s on this project's two-core machines.
+SECONDS_PER_LANDING_RAY = 2.8e-06
 
 
 @dataclass(frozen=True)
@@ -88,3 +92,9 @@ def shadow_rays(lamps: int, sky: bool, emitting: bool) -> int:
 def node_links(elements: int) -> float:
     """The hierarchy's node and pair links for `elements` elements (past the dense limit)."""
     return LINKS_PER_ELEMENT * elements * (elements / DENSE_UP_TO) ** (LINKS_EXPONENT - 1)
+
+
+def measuring_seconds(stand_ins: int, texels_per_element: float, rays_per_texel: int, texels_per_stand_in: int) -> float:
+    """Seconds the stand-ins' measuring rays take: each casts `rays_per_texel` from up to
+    `texels_per_stand_in` of its texels (taken as the mean texels per element, capped)."""
+    return stand_ins * min(float(texels_per_element), float(texels_per_stand_in)) * rays_per_texel * SECONDS_PER_LANDING_RAY

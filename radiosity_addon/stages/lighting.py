@@ -9,10 +9,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..costs import phase_seconds, shadow_rays
+from ..costs import measuring_seconds, phase_seconds, shadow_rays
 from ..elements.sampling import ElementSet
+from ..lightmaps.stand_ins import TEXELS_PER_STAND_IN, StandInTexels, measured_factors, restricted_light
 from ..lightmaps.texel_light import (
-    INTERPOLATION_RADIUS,
+    GATHER_RAYS,
     TEXELS_PER_JOB,
     TexelJob,
     TexelLight,
@@ -20,7 +21,6 @@ from ..lightmaps.texel_light import (
     direct_light,
     local_texel_runner,
     merged,
-    nearest_facing_back,
 )
 from ..preparation.materials import LUMINANCE, REFLECTANCE_CAP
 from ..progress import PHASES, Previewer, Tracker
@@ -63,12 +63,13 @@ class Direct:
     painter: Painter
 
 
-def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, light: ElementLight, previews: Previewer,
-         report: BakeReport) -> None:
+def plan(tracker: Tracker, scene: Scene, elements: ElementSet, texels: Texels, light: ElementLight, previews: Previewer,
+         report: BakeReport, interreflection: bool) -> None:
     """The time each phase should take, by the cost model (costs.py); the texels' direct light at
-    the cost per point the elements' own just took, where that was enough work to time. When
-    previews are drawn, the Direct light phase ends with one of every texel's light, which costs
-    about as much as writing the textures."""
+    the cost per point the elements' own just took, where that was enough work to time. The Direct
+    light phase ends with the stand-ins' measured factors and, when previews are drawn, one preview
+    of every texel's light, which costs about as much as writing the textures."""
+    element_count = len(elements)
     texel_count = len(texels.receivers) if texels.receivers is not None else 0
     report.emitting_faces = len(light.emitters) if light.emitters is not None else 0
     rays = shadow_rays(sum(lamp.power > 0 for lamp in scene.lamps), scene.sky.max() > 0, report.emitting_faces > 0)
@@ -76,8 +77,17 @@ def plan(tracker: Tracker, scene: Scene, element_count: int, texels: Texels, lig
                              direct_per_receiver=light.seconds_per_point)
     # Every texel an element: the elements' direct light, just taken, was the texels' too.
     last_preview = expected.write if texel_count and previews.preview is not None else 0.0
-    tracker.plan(direct=expected.direct + last_preview if texel_count else 0.0, assembly=expected.assembly,
+    measuring = _measuring_seconds(elements, texel_count, interreflection)
+    tracker.plan(direct=expected.direct + last_preview + measuring if texel_count else 0.0, assembly=expected.assembly,
                  solve=expected.solve, write=expected.write)
+
+
+def _measuring_seconds(elements: ElementSet, texel_count: int, interreflection: bool) -> float:
+    """The cost model's seconds for the stand-ins' measured factors, taken once every texel is lit."""
+    stand_ins = int((~np.asarray(elements.exact_footprint, dtype=bool)).sum())
+    if not (texel_count and stand_ins and interreflection):
+        return 0.0
+    return measuring_seconds(stand_ins, texel_count / len(elements), GATHER_RAYS, TEXELS_PER_STAND_IN)
 
 
 def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSettings, previews: Previewer) -> ElementLight:
@@ -145,14 +155,19 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
                        built=(visibility, full, tracer))
         painter = Painter(scene, texels.layouts, settings.store, transport.elements, np.zeros((0, 3)), texels.receivers,
                           albedo=np.minimum(texels.receivers.reflectance, REFLECTANCE_CAP))
-        texel, lit = _lit_by_chunks(job, texels.receivers, texel_runner or local_texel_runner, tracker, previews, painter)
+        measuring = _measuring_seconds(transport.elements, len(texels.receivers), transport.effects["interreflection"].enabled)
+        texel, lit = _lit_by_chunks(job, texels.receivers, texel_runner or local_texel_runner, tracker, previews, painter,
+                                    measuring)
         painter = replace(painter, direct=texel.direct, stencil=texel.stencil, gathering=texel.gathering)
         irradiance = light.irradiance
         if lit < len(texels.receivers):  # the time limit: what is not wholly lit keeps the elements' light
             painter = _cut_short(painter, lit, light, settings, report)
-        else:
-            irradiance = _stand_ins_lit_as_their_texels(irradiance, texels.receivers, texel.direct, transport.elements,
-                                                        settings.spacing)
+        else:  # stand-in elements take their light and their factors from their texels
+            covered = StandInTexels.of(texels.receivers, transport.elements, settings.spacing)
+            irradiance = restricted_light(irradiance, texel.direct, covered)
+            if transport.effects["interreflection"].enabled:
+                transport.kernel.measured = measured_factors(texels.receivers, covered, transport.elements,
+                                                             settings.spacing, tracer, tracker.should_cancel)
         previews.show(lambda: painter.paint(None, None), "Direct light", force=True)  # every texel's, before any bounce
         if previews.preview is not None:
             tracker.expect(PHASES[-1], max(tracker.expected.get(PHASES[-1], 0.0), previews.cost))
@@ -164,56 +179,33 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
     return direct
 
 
-def _stand_ins_lit_as_their_texels(irradiance: np.ndarray, receivers, direct: np.ndarray, elements: ElementSet,
-                                   spacing: float) -> np.ndarray:
-    """The elements' direct light, where an element's footprint only stands in for its area (a
-    merged element of a detailed mesh, lit at its one point: under sun and shadow at random, as
-    a quarter of the decimated Sponza's elements were dark where their texels were lit): the mean
-    of the texels it is the nearest of, among its surface's elements facing their way within
-    INTERPOLATION_RADIUS spacings (as the fine grid is restricted to the coarse in a two-grid solve).
-    Elements nearest to no texel keep their own."""
-    stand_in = ~np.asarray(elements.exact_footprint, dtype=bool)
-    if not stand_in.any():
-        return irradiance
-    out = irradiance.copy()
-    for surface in np.unique(elements.surface[stand_in]):
-        own = np.flatnonzero(stand_in & (elements.surface == surface))
-        texels = np.flatnonzero(receivers.surface == surface)
-        if not len(texels):
-            continue
-        # the element nearest each texel among those facing its way: facing back along the texel's inward normal
-        texel, pick = nearest_facing_back(receivers.position[texels], -receivers.normal[texels], elements.select(own),
-                                          INTERPOLATION_RADIUS * spacing)
-        count = np.bincount(pick, minlength=len(own))
-        summed = np.stack([np.bincount(pick, weights=direct[texels[texel], c], minlength=len(own)) for c in range(direct.shape[1])],
-                          axis=1)
-        lit = count > 0
-        out[own[lit]] = summed[lit] / count[lit, None]
-    return out
-
-
 def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Tracker, previews: Previewer,
-                   painter: Painter) -> tuple[TexelLight, int]:
+                   painter: Painter, measuring: float) -> tuple[TexelLight, int]:
     """The texels' light, chunk by chunk, and how many texels (a prefix) it holds. With no one watching
     and no time limit, every chunk goes to the runner at once. Otherwise in batches of about
     BATCH_SECONDS of work (a chunk a thread at least), each followed by a preview of the texels lit so
     far when one is due: in a shuffled order (chunks differ in cost along the lightmap, by object and
     by lamp, so the pace seen early is the whole phase's), or, with a time limit, in order until
-    DIRECT_GRACE seconds past it (objects whole first; a chunk's light does not depend on the others')."""
+    DIRECT_GRACE seconds past it (objects whole first; a chunk's light does not depend on the others').
+    `measuring`: the modelled seconds of the stand-ins' measuring rays, which follow the chunks."""
     count = len(receivers)
     starts = list(range(0, count, TEXELS_PER_JOB))
     chunks = [receivers.select(slice(start, start + TEXELS_PER_JOB)) for start in starts]
-    if previews.preview is None and tracker.deadline is None:
-        return merged(runner(job, chunks, lambda done: tracker.tell(done, "direct light"), tracker.should_cancel),
-                      starts, count), count
-    # of the phase: the rest is the preview of every texel's light after them (plan)
+    # of the phase: the rest is the stand-ins' measuring rays and the preview of every texel's light after them (plan)
     planned, write = tracker.expected.get(PHASES[1], 0.0), tracker.expected.get(PHASES[-1], 0.0)
-    of_phase = 1.0 - write / planned if previews.preview is not None and planned > write else 1.0
+    write = write if previews.preview is not None else 0.0
+    rest = write + measuring
+    of_phase = 1.0 - rest / planned if planned > rest > 0 else 1.0
+    if previews.preview is None and tracker.deadline is None:
+        if of_phase < 1.0:
+            tracker.ends_with(of_phase, measuring)
+        return merged(runner(job, chunks, lambda done: tracker.tell(of_phase * done, "direct light"), tracker.should_cancel),
+                      starts, count), count
     order = list(range(len(chunks))) if tracker.deadline is not None else np.random.default_rng(0).permutation(len(chunks)).tolist()
 
     def last_preview_costs() -> None:  # as the previews so far did (the first: the elements' light)
         if of_phase < 1.0:
-            tracker.ends_with(of_phase, previews.cost if previews.count else write)
+            tracker.ends_with(of_phase, ((previews.cost if previews.count else write) if write else 0.0) + measuring)
 
     last_preview_costs()
     parts: dict[int, TexelLight] = {}

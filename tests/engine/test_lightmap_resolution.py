@@ -160,36 +160,3 @@ def test_gathering_rays_land_on_the_nearest_element_facing_back(lattice):
                 for i in range(len(points)) if allowed[i].any()}
     assert len(expected) > 0.5 * len(points)
     assert dict(zip(ray.tolist(), cols.tolist())) == expected and len(ray) == len(expected)
-
-
-def test_merged_elements_take_the_mean_direct_light_of_the_texels_nearest_them():
-    """A merged element's one point may sit in shadow while most of its area is lit: its direct
-    light becomes the mean over the texels it is the nearest of (of its surface, facing its way).
-    Two merged elements on a floor, a texel-exact one beside them (no texel's owner), one far off,
-    and a wall's texels (facing across: nobody's): each merged element takes the mean of the floor
-    texels on its side; the exact one, and the one no texel is nearest to, keep their own."""
-    from types import SimpleNamespace
-
-    from radiosity_addon.elements.sampling import ElementSet
-    from radiosity_addon.stages.lighting import _stand_ins_lit_as_their_texels
-
-    up, side = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
-    position = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [9.0, 9.0, 0.0]])
-    count = len(position)
-    elements = ElementSet(position=position, normal=np.tile(up, (count, 1)), area=np.ones(count),
-                          reflectance=np.zeros((count, 3)), emission=np.zeros((count, 3)),
-                          surface=np.array([0, 0, 0, 0]), patch=np.zeros(count, dtype=np.int64),
-                          texel=np.full(count, -1), footprint=np.zeros((count, 8, 3)),
-                          exact_footprint=np.array([False, False, True, False]))
-    own = np.arange(1.0, 5.0)[:, None] * np.ones(3)
-    xs = np.linspace(-0.4, 2.4, 15)  # floor texels, each nearest to the merged element at x = 0 or 1 (within 1.5)
-    floor = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
-    wall = np.array([[0.2, 0.0, 0.5], [0.3, 0.0, 0.6]])  # facing +x: never an element facing up
-    receivers = SimpleNamespace(position=np.vstack([floor, wall]), normal=np.vstack([np.tile(up, (15, 1)), np.tile(side, (2, 1))]),
-                                surface=np.zeros(17, dtype=np.int64))
-    direct = np.vstack([np.column_stack([xs] * 3), np.full((2, 3), 100.0)])
-    lit = _stand_ins_lit_as_their_texels(own, receivers, direct, elements, spacing=1.0)
-    nearest = (xs > 0.5).astype(int)
-    for element in (0, 1):
-        assert lit[element] == pytest.approx(np.full(3, xs[nearest == element].mean()))
-    assert (lit[2:] == own[2:]).all()

@@ -1,0 +1,112 @@
+"""What a stand-in element (a merged element of a detailed mesh: its square footprint only stands in
+for its area, elements/merging.py) takes from the texels it covers.
+
+A stand-in stands where its triangles' area is centred and faces along their mean normal: on a
+column, an arcade or a cornice that point may lie inside the stone or under an overhang, and one
+point and one normal say little of what its pieces see or of the light they take. Once every
+texel is lit, each stand-in takes from the texels it is the nearest element of (on its own surface,
+facing its way, within INTERPOLATION_RADIUS spacings: the fine grid restricted to the coarse one, as
+in a two-grid solve):
+- its direct light, their mean (`restricted_light`);
+- the form factors it receives by, measured by rays (`measured_factors`): GATHER_RAYS cosine rays
+  from each of up to TEXELS_PER_STAND_IN of its texels, each ray giving its share to the element
+  nearest to where it lands (texel_light.gather_stencil, as gathering texels take their light). Its
+  row of factors then covers what its surface sees, every direction that meets the scene and none
+  that escapes, as the analytic kernel between two points cannot.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..elements.sampling import ElementSet
+from ..solvers.blocks import run_blocks
+from ..solvers.kernel import MeasuredFactors
+from ..transport.visibility import Visibility
+from .receivers import Receivers
+from .texel_light import INTERPOLATION_RADIUS, Stencil, gather_stencil, nearest_facing_back
+
+TEXELS_PER_STAND_IN = 32  # texels whose rays measure a stand-in's factors: GATHER_RAYS each, 1024 rays in all
+TEXELS_PER_BLOCK = 4096  # texels whose rays one thread casts at a time
+
+
+@dataclass
+class StandInTexels:
+    """(texel, element) pairs: each texel of a stand-in's surface and the stand-in it is nearest to."""
+
+    texel: np.ndarray
+    element: np.ndarray
+
+    @classmethod
+    def of(cls, receivers: Receivers, elements: ElementSet, spacing: float) -> StandInTexels:
+        stand_in = ~np.asarray(elements.exact_footprint, dtype=bool)
+        texels, picks = [], []
+        for surface in np.unique(elements.surface[stand_in]):
+            own = np.flatnonzero(stand_in & (elements.surface == surface))
+            on = np.flatnonzero(receivers.surface == surface)
+            if not len(on):
+                continue
+            # the element nearest each texel among those facing its way: facing back along its inward normal
+            texel, pick = nearest_facing_back(receivers.position[on], -receivers.normal[on], elements.select(own),
+                                              INTERPOLATION_RADIUS * spacing)
+            texels.append(on[texel])
+            picks.append(own[pick])
+        empty = np.zeros(0, dtype=np.int64)
+        return cls(np.concatenate(texels) if texels else empty, np.concatenate(picks) if picks else empty)
+
+
+def restricted_light(irradiance: np.ndarray, texel_light: np.ndarray, covered: StandInTexels) -> np.ndarray:
+    """The elements' direct light (N, 3), each stand-in's the mean of its texels' (`texel_light`);
+    stand-ins nearest to no texel keep their own."""
+    if not len(covered.element):
+        return irradiance
+    count = np.bincount(covered.element, minlength=len(irradiance))
+    summed = np.stack([np.bincount(covered.element, weights=texel_light[covered.texel, c], minlength=len(irradiance))
+                       for c in range(irradiance.shape[1])], axis=1)
+    out = irradiance.copy()
+    lit = count > 0
+    out[lit] = summed[lit] / count[lit, None]
+    return out
+
+
+def measured_factors(receivers: Receivers, covered: StandInTexels, elements: ElementSet, spacing: float,
+                     tracer: Visibility, should_cancel: Callable[[], bool] | None = None) -> MeasuredFactors | None:
+    """The stand-ins' factors measured by their texels' rays (see the module's docstring): up to
+    TEXELS_PER_STAND_IN texels of each, evenly spread over its texels in their lightmap order.
+    `tracer` traces every triangle of the scene. None when no stand-in covers a texel."""
+    if not len(covered.element):
+        return None
+    by = np.lexsort((covered.texel, covered.element))
+    element, texel = covered.element[by], covered.texel[by]
+    start = np.searchsorted(element, element, side="left")
+    runs = np.bincount(element, minlength=len(elements))[element]
+    rank = np.arange(len(element)) - start
+    taken = min(TEXELS_PER_STAND_IN, int(runs.max()))
+    # rank k of n is taken where it is the nearest to one of `taken` evenly spaced places
+    wanted = np.floor((np.arange(taken)[None, :] + 0.5) * runs[:, None] / taken).astype(np.int64)
+    chosen = (wanted == rank[:, None]).any(axis=1)
+    element, texel = element[chosen], texel[chosen]
+    # rays land on elements with an open footprint (one wholly inside a closed object delivers nothing)
+    landing = np.flatnonzero(elements.area > 0)
+    open_elements = elements.select(landing)
+    parts: dict[int, Stencil] = {}
+
+    def cast(k: int, rows: np.ndarray) -> None:
+        parts[k] = gather_stencil(receivers, rows, open_elements, spacing, tracer)
+
+    blocks = [texel[start:start + TEXELS_PER_BLOCK] for start in range(0, len(texel), TEXELS_PER_BLOCK)]
+    run_blocks([lambda k=k, rows=rows: cast(k, rows) for k, rows in enumerate(blocks)], 0, None, should_cancel)
+    hit = np.concatenate([parts[k].rows for k in range(len(blocks))])  # receiver (texel) numbers
+    cols = landing[np.concatenate([parts[k].cols for k in range(len(blocks))])]
+    weights = np.concatenate([parts[k].weights for k in range(len(blocks))])
+    # each of an element's texels' rays, averaged over its texels
+    owner = np.full(len(receivers), -1, dtype=np.int64)
+    owner[texel] = element
+    per = np.bincount(element, minlength=len(elements)).astype(np.float64)
+    rows = owner[hit]
+    key = rows * len(elements) + cols
+    unique, inverse = np.unique(key, return_inverse=True)
+    factors = np.bincount(inverse, weights=weights / per[rows])
+    return MeasuredFactors(np.unique(element), unique // len(elements), unique % len(elements), factors, len(elements))

@@ -1,0 +1,121 @@
+"""Stand-in elements (merged elements of detailed meshes) take their direct light and their form
+factors from the texels they cover (lightmaps/stand_ins.py). Each test states the rule and derives
+its tolerance in its docstring."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from radiosity_addon import scenes
+from radiosity_addon.bake import bake
+from radiosity_addon.elements.sampling import ElementSet
+from radiosity_addon.lightmaps import stand_ins
+from radiosity_addon.lightmaps.receivers import Receivers
+from radiosity_addon.lightmaps.stand_ins import StandInTexels, measured_factors, restricted_light
+from radiosity_addon.scene import Scene
+from radiosity_addon.settings import BakeSettings
+from radiosity_addon.stages import lighting
+from radiosity_addon.transport.visibility import Visibility
+
+UP, SIDE, DOWN = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, -1.0])
+
+
+def element_set(position: np.ndarray, normal: np.ndarray, exact: np.ndarray) -> ElementSet:
+    count = len(position)
+    return ElementSet(position=position, normal=normal, area=np.ones(count), reflectance=np.zeros((count, 3)),
+                      emission=np.zeros((count, 3)), surface=np.zeros(count, dtype=np.int64),
+                      patch=np.zeros(count, dtype=np.int64), texel=np.full(count, -1), footprint=np.zeros((count, 8, 3)),
+                      exact_footprint=exact)
+
+
+def test_merged_elements_take_the_mean_direct_light_of_the_texels_nearest_them():
+    """A merged element's one point may sit in shadow while most of its area is lit: its direct
+    light becomes the mean over the texels it is the nearest of (of its surface, facing its way).
+    Two merged elements on a floor, a texel-exact one beside them (no texel's owner), one far off,
+    and a wall's texels (facing across: nobody's): each merged element takes the mean of the floor
+    texels on its side; the exact one, and the one no texel is nearest to, keep their own."""
+    position = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [9.0, 9.0, 0.0]])
+    elements = element_set(position, np.tile(UP, (4, 1)), np.array([False, False, True, False]))
+    own = np.arange(1.0, 5.0)[:, None] * np.ones(3)
+    xs = np.linspace(-0.4, 2.4, 15)  # floor texels, each nearest to the merged element at x = 0 or 1 (within 1.5)
+    floor = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
+    wall = np.array([[0.2, 0.0, 0.5], [0.3, 0.0, 0.6]])  # facing +x: never an element facing up
+    receivers = SimpleNamespace(position=np.vstack([floor, wall]), normal=np.vstack([np.tile(UP, (15, 1)), np.tile(SIDE, (2, 1))]),
+                                surface=np.zeros(17, dtype=np.int64))
+    direct = np.vstack([np.column_stack([xs] * 3), np.full((2, 3), 100.0)])
+    lit = restricted_light(own, direct, StandInTexels.of(receivers, elements, spacing=1.0))
+    nearest = (xs > 0.5).astype(int)
+    for element in (0, 1):
+        assert lit[element] == pytest.approx(np.full(3, xs[nearest == element].mean()))
+    assert (lit[2:] == own[2:]).all()
+
+
+def point_to_rectangle(a: float, b: float, c: float) -> float:
+    """Lambert's factor from a point to an a x b rectangle parallel to it, its normal through a
+    corner, at distance c (form_factors.md)."""
+    x, y = a / c, b / c
+    return (x / np.sqrt(1 + x * x) * np.arctan(y / np.sqrt(1 + x * x))
+            + y / np.sqrt(1 + y * y) * np.arctan(x / np.sqrt(1 + y * y))) / (2 * np.pi)
+
+
+def test_a_stand_in_receives_what_its_texels_see(monkeypatch):
+    """A stand-in on a floor under a 2 x 2 m ceiling square 1 m up, its texels spread over the unit
+    square below the ceiling's centre. Its measured row must sum to the share of its texels' cosine
+    rays that meet the ceiling: the mean over the texels of Lambert's factor to the square (each the
+    sum over the square's four corner rectangles, form_factors.md), each ray's share going to the
+    ceiling element nearest where it lands. 256 texels x GATHER_RAYS rays make a binomial share with
+    a standard deviation of sqrt(F (1 - F) / 8192) = 0.0055 at F = 0.5 (the rays are stratified, so
+    less): four of them bound it. Every landing ray finds a ceiling element (they tile the square
+    at 0.25 m, well within the landing radius), so the floor element itself takes nothing."""
+    monkeypatch.setattr(stand_ins, "TEXELS_PER_STAND_IN", 256)
+    side = 16
+    s = (np.arange(side) + 0.5) / side
+    u, v = (g.ravel() for g in np.meshgrid(s, s, indexing="ij"))
+    count = len(u)
+    texels = np.column_stack([u - 0.5, v - 0.5, np.zeros(count)])  # the unit square under the ceiling's centre
+    zeros = np.zeros(count, dtype=np.int64)
+    receivers = Receivers(position=texels, normal=np.tile(UP, (count, 1)), shading=np.tile(UP, (count, 1)), surface=zeros,
+                          patch=zeros, texel=np.arange(count), reflectance=np.zeros((count, 3)), emission=np.zeros((count, 3)),
+                          rotation=np.random.default_rng(5).random((count, 2)))
+    grid = (np.arange(8) + 0.5) / 8 * 2.0 - 1.0
+    gx, gy = (g.ravel() for g in np.meshgrid(grid, grid, indexing="ij"))
+    ceiling = np.column_stack([gx, gy, np.ones(len(gx))])
+    elements = element_set(np.vstack([[0.0, 0.0, 0.0], ceiling]), np.vstack([UP, np.tile(DOWN, (len(ceiling), 1))]),
+                           np.array([False] + [True] * len(ceiling)))
+    square = np.array([[-1.0, -1.0, 1.0], [1.0, -1.0, 1.0], [1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]])
+    tracer = Visibility(np.stack([square[[0, 1, 2]], square[[0, 2, 3]]]), scene_diagonal=4.0)
+    covered = StandInTexels.of(receivers, elements, spacing=1.0)
+    assert len(covered.texel) == count and (covered.element == 0).all()
+    measured = measured_factors(receivers, covered, elements, spacing=1.0, tracer=tracer)
+    assert list(measured.receivers) == [0] and (measured.rows == 0).all() and (measured.cols > 0).all()
+    exact = np.mean([sum(point_to_rectangle(abs(cx - x), abs(cy - y), 1.0) for cx in (-1, 1) for cy in (-1, 1))
+                     for x, y, _ in texels])
+    assert measured.factors.sum() == pytest.approx(exact, abs=4 * np.sqrt(exact * (1 - exact) / (count * 32)))
+
+
+def test_a_closed_mesh_of_stand_ins_measures_rows_summing_to_one(monkeypatch):
+    """The furnace of irregular triangles (test_real_meshes.py): every element is a stand-in, and in
+    a closed cube every ray from a texel meets a face and lands on an element facing it, so each
+    measured row sums to 1 (float64 rounding of 1 / 32 shares) where the analytic kernel's
+    square footprints err near the edges."""
+    from test_real_meshes import jittered_grid
+
+    faces = scenes.box_faces((0, 0, 0), (1, 1, 1), inward=True)
+    surfaces = [jittered_grid(f[0], f[1] - f[0], f[3] - f[0], 24, seed=k, name=f"face{k}", reflectance=(0.5,) * 3,
+                              emission=(1.0,) * 3) for k, f in enumerate(faces)]
+    caught = {}
+
+    def stop(kernel, *args, **kwargs):
+        caught["kernel"] = kernel
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(lighting, "solve", stop)
+    with pytest.raises(KeyboardInterrupt):
+        bake(Scene(surfaces), BakeSettings(spacing=1 / 8, texel_size=1 / 16))
+    kernel = caught["kernel"]
+    measured = kernel.measured
+    assert not kernel.elements.exact_footprint.any() and measured.replaced.all()
+    sums = np.bincount(measured.rows, weights=measured.factors, minlength=measured.count)
+    np.testing.assert_allclose(sums, 1.0, rtol=1e-12)
