@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..settings import BakeCancelled
-from .stop import HALF_DISPLAY_STEP, StopReason, StopRule
+from .stop import HALF_DISPLAY_STEP, StopReason, StopRule, display_peak
 
 GMRES_RESTART = 24  # Krylov vectors per GMRES cycle
 # Jacobi sweeps before GMRES: each adds one bounce of light, so a preview shows them one by one, and
@@ -83,7 +83,7 @@ class Gathering:
     def display_converged(self, xv: np.ndarray, r: np.ndarray) -> bool:
         if self.q >= 1.0:
             return False
-        peak = float(xv[self.is_reflector].max()) if self.is_reflector.any() else 0.0
+        peak = display_peak(xv, self.is_reflector)
         return peak > 0 and float(np.abs(r).max()) / (1.0 - self.q) < HALF_DISPLAY_STEP * peak
 
     # Early exit inside a GMRES cycle: ||r||_{A,1} = sum_j w_j (w_j |r_j|) <= ||w||_2 ||W r||_2 (Cauchy-
@@ -96,9 +96,9 @@ class Gathering:
         rule, emitted, channels = self.rule, self.emitted, self.emission.shape[1]
         if rule.power_threshold is not None:
             return rule.power_threshold * emitted / (self.amplification * channels * float(np.linalg.norm(self.weight))) if emitted > 0 else 0.0
-        if self.q >= 1.0 or not self.is_reflector.any():
+        if self.q >= 1.0:
             return 0.0
-        return HALF_DISPLAY_STEP * float(xv[self.is_reflector].max()) * (1.0 - self.q) * float(np.linalg.norm(self.weight))
+        return HALF_DISPLAY_STEP * display_peak(xv, self.is_reflector) * (1.0 - self.q) * float(np.linalg.norm(self.weight))
 
     def run(self, history: list[tuple[int, float]]) -> Gathered:
         """Gather from B = E until the rule stops it, appending (shots, residual) to `history` (a

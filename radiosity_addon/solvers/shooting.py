@@ -14,7 +14,7 @@ import numpy as np
 
 from ..settings import BakeCancelled
 from .kernel import ShotKernel
-from .stop import HALF_DISPLAY_STEP, SolveResult, StopReason, StopRule, stop_words
+from .stop import HALF_DISPLAY_STEP, SolveResult, StopReason, StopRule, display_peak, stop_words
 
 
 @dataclass
@@ -45,7 +45,7 @@ class Shooting:
         return float(self.power.sum()) / self.emitted if self.emitted > 0 else 0.0
 
     def display_converged(self) -> bool:
-        peak = float(self.radiosity[self.is_reflector].max()) if self.is_reflector.any() else 0.0
+        peak = display_peak(self.radiosity, self.is_reflector)
         return peak > 0 and float(self.unshot.max()) * self.amplification < HALF_DISPLAY_STEP * peak
 
     def run(self, history: list[tuple[int, float]], started: float) -> SolveResult:

@@ -19,6 +19,14 @@ import numpy as np
 HALF_DISPLAY_STEP = 0.5 / 255.0 / 12.92
 
 
+def display_peak(radiosity: np.ndarray, is_reflector: np.ndarray) -> float:
+    """The brightest value the display rule measures a change against: the brightest reflector's
+    radiosity, or, while no reflector has any light (every emitter facing away from the rest, say),
+    the brightest element's, so a solve with nothing left to reflect still stops."""
+    peak = float(radiosity[is_reflector].max()) if is_reflector.any() else 0.0
+    return peak if peak > 0 else float(radiosity.max(initial=0.0))
+
+
 @dataclass
 class StopRule:
     """When to stop shooting.
