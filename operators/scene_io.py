@@ -189,7 +189,9 @@ def read_scene(context: bpy.types.Context, settings: BakeSettings | None = None)
     instancers = sorted({item.instancer for item in flat.items if item.instancer is not None})
     for line in (a.line() for a in accounts if a.status != "baked"):
         log.info("%s", line)
-    return SceneRead(scene=Scene(surfaces=surfaces, lamps=lamps, sky=sky), lit=lit, materials=material_cache,
+    camera = context.scene.camera
+    viewpoint = np.array(camera.matrix_world.translation) if camera is not None else None
+    return SceneRead(scene=Scene(surfaces=surfaces, lamps=lamps, sky=sky, viewpoint=viewpoint), lit=lit, materials=material_cache,
                      accounts=accounts, notes=notes, instancers=instancers)
 
 

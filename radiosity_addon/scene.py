@@ -185,14 +185,19 @@ class Scene:
 
     sky: (3,) radiance of a uniform environment at infinity (Blender's world colour x strength);
     rays from an element that escape the scene receive it. Zero means no sky.
+    viewpoint: (3,) where the scene is looked at from (Blender's scene camera), or None: a face lit
+    on both sides bakes the side seen from there (preparation/orientation.py).
     """
 
     surfaces: list[Surface] = field(default_factory=list)
     lamps: list[Lamp] = field(default_factory=list)
     sky: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    viewpoint: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.sky = np.asarray(self.sky, dtype=np.float64).reshape(3)
+        if self.viewpoint is not None:
+            self.viewpoint = np.asarray(self.viewpoint, dtype=np.float64).reshape(3)
 
     def triangles(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every surface's triangles, (T, 3, 3) corner positions; (T,) the patch each comes from,

@@ -24,6 +24,10 @@ closed off by it: it gets no light and emits none.
 - A sheet lit on both sides (a wall between two lit rooms, a curtain) keeps its front unless its
   back sees clearly more of the scene and gets more light: the side kept is the one a viewer most
   likely faces, the artist's front or the inside of a room, and it is reported.
+- Where the scene is looked at from a viewpoint (Blender's scene camera), a face that emits no light
+  seen from there on the side not baked, when that side gets light and looks into the scene, bakes
+  that side instead (a lamp shade lit from inside, seen from outside): the camera sees the light of
+  the side it faces.
 - A part with a face that emits from its front only keeps its side: that side is meant.
 
 The sides not baked that still matter are marked for back sheets (prepare.back_sheets): a side
@@ -374,10 +378,11 @@ def _decide(turned: np.ndarray, patches: _Patches, sight: _Sight, parts: _Parts,
     return turn[parts.part]
 
 
-def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, seed: int = 0) -> Orientation:
+def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, seed: int = 0,
+           viewpoint: np.ndarray | None = None) -> Orientation:
     """Decide the side to bake of every patch (module docstring). `visibility` traces all of the
     scene's triangles, `patch_of_triangle` gives each triangle's patch in the numbering across
-    surfaces (`Scene.triangles`)."""
+    surfaces (`Scene.triangles`); `viewpoint`, where the scene is looked at from (or None)."""
     patches = _patches(scene, visibility, patch_of_triangle)
     sight = _look_out(scene, patches, visibility, patch_of_triangle, seed)
     parts = _Parts.of(scene)
@@ -387,11 +392,38 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     flip = np.zeros(len(patches.centre), dtype=bool)
     for _ in range(DECISION_ROUNDS):
         flip = _decide(flip, patches, sight, parts, standing)
-    return _orientation(scene, patches, sight, parts, flip)
+    decided = _orientation(scene, patches, sight, parts, flip)
+    if viewpoint is None:
+        return decided
+    # the faces whose side not baked gets light and looks into the scene (its old side then becomes
+    # a back sheet where its light matters, as `_orientation` decides again); an emitter's side is meant
+    front_light, back_light = sight.light
+    other_side, other_seen = np.where(flip, front_light, back_light), np.where(flip, sight.seen[0], sight.seen[1])
+    lit_other = (patches.live & (patches.exitance <= 0) & (other_side > UNLIT * sight.brightest)
+                 & (other_seen >= SEES_MORE))
+    seen_from_behind = _seen_from_behind(patches, lit_other, flip, viewpoint, visibility)
+    if not seen_from_behind.any():
+        return decided
+    viewed = _orientation(scene, patches, sight, parts, flip ^ seen_from_behind, seen_from_behind)
+    return viewed
 
 
-def _orientation(scene: Scene, patches: _Patches, sight: _Sight, parts: _Parts, flip: np.ndarray) -> Orientation:
-    """The decided turns `flip` per surface, with the other sides that still matter and the notes."""
+def _seen_from_behind(patches: _Patches, candidates: np.ndarray, flip: np.ndarray, viewpoint: np.ndarray,
+                      visibility: Visibility) -> np.ndarray:
+    """Which of the `candidates` patches are seen from the viewpoint on the side not baked: their
+    centre lies behind the baked side's plane and in sight of the viewpoint."""
+    baked_normal = np.where(flip[:, None], -patches.normal, patches.normal)
+    behind = np.flatnonzero(candidates & (np.einsum("pd,pd->p", viewpoint[None, :] - patches.centre, baked_normal) < 0))
+    out = np.zeros(len(flip), dtype=bool)
+    if len(behind):
+        out[behind] = visibility.visible(viewpoint, np.zeros(3), patches.centre[behind], -baked_normal[behind])
+    return out
+
+
+def _orientation(scene: Scene, patches: _Patches, sight: _Sight, parts: _Parts, flip: np.ndarray,
+                 viewed: np.ndarray | None = None) -> Orientation:
+    """The decided turns `flip` per surface, with the other sides that still matter and the notes;
+    `viewed`: the patches turned to the side the viewpoint sees."""
     live, exitance = patches.live, patches.exitance
     front_light, back_light = sight.light
     seen, brightest = sight.seen, sight.brightest
@@ -411,14 +443,21 @@ def _orientation(scene: Scene, patches: _Patches, sight: _Sight, parts: _Parts, 
         flips.append(flip[mine].copy())
         backs.append(back_lit[mine].copy())
         emitting_backs.append(back_emits[mine].copy())
-        notes += _notes(surface, flip[mine], flip[mine] & parts.closed[parts.part[mine]], both[mine])
+        turned_closed = flip[mine] & parts.closed[parts.part[mine]]
+        toward_viewer = viewed[mine] if viewed is not None else np.zeros(surface.patch_count, dtype=bool)
+        notes += _notes(surface, flip[mine] & ~toward_viewer, turned_closed & ~toward_viewer, both[mine] & ~toward_viewer,
+                        toward_viewer)
     return Orientation(flips, backs, emitting_backs, notes)
 
 
-def _notes(surface: Surface, flip: np.ndarray, turned_closed: np.ndarray, both: np.ndarray) -> list[str]:
+def _notes(surface: Surface, flip: np.ndarray, turned_closed: np.ndarray, both: np.ndarray, viewed: np.ndarray) -> list[str]:
     """One line per decision taken on the surface's patches: `flip` turned, `turned_closed` of them
-    as parts of a closed part, `both` lit on both sides."""
+    as parts of a closed part, `both` lit on both sides, `viewed` of those baked on the side the
+    viewpoint sees."""
     notes = []
+    if viewed.any():
+        notes.append(f"object '{surface.name}': {_faces(surface, viewed)} seen from the camera on their other side, "
+                     "which gets light: baked on the side the camera sees, and both sides show it")
     if turned_closed.any():
         notes.append(f"object '{surface.name}': {_faces(surface, turned_closed)} turned: a closed part wound inside out "
                      "(no light reaches its front, light reaches its back)")

@@ -77,7 +77,7 @@ def recentred(scene: Scene) -> tuple[Scene, np.ndarray]:
     centre = 0.5 * (positions.min(axis=0) + positions.max(axis=0))
     surfaces = [replace(s, positions=s.positions - centre) for s in scene.surfaces]
     lamps = [replace(lamp, position=lamp.position - centre) for lamp in scene.lamps]
-    return Scene(surfaces, lamps, scene.sky), centre
+    return Scene(surfaces, lamps, scene.sky, None if scene.viewpoint is None else scene.viewpoint - centre), centre
 
 
 def concave_quads_split(scene: Scene) -> tuple[Scene, list[np.ndarray]]:
@@ -89,7 +89,7 @@ def concave_quads_split(scene: Scene) -> tuple[Scene, list[np.ndarray]]:
         order[concave] = np.array([1, 2, 3, 0])
         surfaces.append(reorder(surface, order, np.zeros(surface.patch_count, dtype=bool)) if concave.any() else surface)
         orders.append(order)
-    return Scene(surfaces, scene.lamps, scene.sky), orders
+    return Scene(surfaces, scene.lamps, scene.sky, scene.viewpoint), orders
 
 
 def turned(scene: Scene, orders: list[np.ndarray], flips: list[np.ndarray]) -> tuple[Scene, list[np.ndarray]]:
@@ -116,7 +116,7 @@ def prepare(scene: Scene) -> tuple[Prepared, list[str], Visibility]:
     scene, orders = concave_quads_split(scene)
     tris, tri_patch, _ = scene.triangles()
     tracer = Visibility(tris, triangle_patch=tri_patch)
-    orientation = orient(scene, tracer, tri_patch)
+    orientation = orient(scene, tracer, tri_patch, viewpoint=scene.viewpoint)
     scene, orders = turned(scene, orders, orientation.flip)
     return Prepared(scene, orders, centre, orientation.back_lit, orientation.back_emits), orientation.notes, tracer
 

@@ -68,4 +68,4 @@ def _without_empty_surfaces(scene: Scene, settings: BakeSettings, report: BakeRe
             kept.append(index)
     if not kept or len(kept) == len(scene.surfaces):
         return scene, list(range(len(scene.surfaces)))
-    return Scene([scene.surfaces[i] for i in kept], scene.lamps, scene.sky), kept
+    return Scene([scene.surfaces[i] for i in kept], scene.lamps, scene.sky, scene.viewpoint), kept

@@ -312,3 +312,60 @@ def test_a_courtyard_wound_outwards_its_floor_facing_the_void_is_turned_whole():
     a, b = by_place(outwards), by_place(inwards)
     assert len(a) == len(b)
     assert a == pytest.approx(b, abs=1e-5 * b.max())
+
+
+@pytest.mark.parametrize("viewpoint", [None, (3.0, 0.0, 1.0), (-3.0, 0.0, 1.0)])
+def test_a_sheet_lit_on_both_sides_bakes_the_side_the_camera_sees(viewpoint):
+    """A 2 x 2 m sheet standing on a 10 x 10 m floor, its front facing +x, a sun of 10 W/m^2
+    travelling along (1, 0, -1) onto its back and the floor, a faint sky of 0.05. Both sides see the
+    floor alike, so without a viewpoint, or with one in front, the sheet keeps its front (a viewer
+    most likely faces it): there the sun never shines, and the texels hold the sky (at most 0.05 of
+    irradiance over pi) and the floor's light (a sunlit floor of reflectance 0.7 gives at most
+    0.7 x 10 x cos 45 / pi = 1.58 of radiance over the half of the front's hemisphere it fills),
+    under 0.9. From a viewpoint behind it, the camera sees the back: the back is baked (and said),
+    and its texels hold at least the sun's own irradiance, 10 cos 45 / pi = 2.25."""
+    floor = soup("floor", [[(-5, -5, 0), (5, -5, 0), (5, 5, 0), (-5, 5, 0)]])
+    sheet = soup("sheet", [[(0, -1, 0), (0, 1, 0), (0, 1, 2), (0, -1, 2)]])
+    sun = Lamp("sun", "sun", power=10.0, direction=(1.0, 0.0, -1.0))
+    scene = Scene([floor, sheet], [sun], sky=(0.05, 0.05, 0.05), viewpoint=viewpoint)
+    result = bake(scene, BakeSettings(spacing=0.25, store="irradiance"))
+    texels = lit(result.lightmaps[1]) @ LUMINANCE
+    seen = [note for note in result.report.notes if "'sheet'" in note and "seen from the camera" in note]
+    if viewpoint is not None and viewpoint[0] < 0:
+        assert seen, result.report.notes
+        assert texels.min() >= 10.0 * np.sqrt(0.5) / np.pi * (1 - 1e-6), texels.min()
+    else:
+        assert not seen, result.report.notes
+        assert texels.max() < 0.9, texels.max()
+
+
+@pytest.mark.parametrize("camera", [False, True])
+def test_a_shade_lit_from_inside_and_seen_from_outside_bakes_its_outside(camera):
+    """An open-ended 1 m square tube of four walls facing in (a lamp shade), a 100 W lamp at its
+    centre, a floor 1 m below it and a faint sky. Every point of the walls' inside gets at least the
+    lamp's irradiance at a wall's corner, 100 cos / (4 pi d^2) with d^2 = 0.75 and cos = 0.5 / 0.866,
+    over pi: 1.96. The +x wall's outside sees the sky (0.05) and the floor, whose irradiance is at
+    most 100 / (4 pi 1.5^2) = 3.5 under the tube, so of radiance at most 0.7 x 3.5 / pi = 0.78 over
+    at most half its hemisphere: under 0.5 in all. Without a camera the walls bake their fronts, the
+    inside; with a camera outside facing the +x wall, that wall bakes the outside it shows."""
+    walls = {"+x": [(0.5, -0.5, 0), (0.5, -0.5, 1), (0.5, 0.5, 1), (0.5, 0.5, 0)],
+             "-x": [(-0.5, -0.5, 0), (-0.5, 0.5, 0), (-0.5, 0.5, 1), (-0.5, -0.5, 1)],
+             "+y": [(-0.5, 0.5, 0), (0.5, 0.5, 0), (0.5, 0.5, 1), (-0.5, 0.5, 1)],
+             "-y": [(-0.5, -0.5, 0), (-0.5, -0.5, 1), (0.5, -0.5, 1), (0.5, -0.5, 0)]}
+    surfaces = [soup(f"wall {name}", [quad]) for name, quad in walls.items()]
+    for surface in surfaces:  # each faces the tube's axis
+        centre = surface.positions.mean(axis=0)
+        corners = surface.positions[surface.patch_corners[0]]
+        assert np.cross(corners[1] - corners[0], corners[2] - corners[0]) @ (centre * (-1.0, -1.0, 0.0)) > 0
+    floor = soup("floor", [[(-4, -4, -1), (4, -4, -1), (4, 4, -1), (-4, 4, -1)]])
+    lamp = Lamp("bulb", "point", power=100.0, position=(0.0, 0.0, 0.5))
+    scene = Scene(surfaces + [floor], [lamp], sky=(0.05, 0.05, 0.05), viewpoint=(3.0, 0.0, 0.5) if camera else None)
+    result = bake(scene, BakeSettings(spacing=0.1, store="irradiance"))
+    facing_camera = lit(result.lightmaps[0]) @ LUMINANCE
+    if camera:
+        assert any("'wall +x'" in note and "seen from the camera" in note for note in result.report.notes), result.report.notes
+        assert facing_camera.max() < 0.5, facing_camera.max()
+    else:
+        assert facing_camera.min() >= 100 * (0.5 / np.sqrt(0.75)) / (4 * np.pi * 0.75) / np.pi * (1 - 1e-6), facing_camera.min()
+    others = np.concatenate([lit(lightmap) @ LUMINANCE for lightmap in result.lightmaps[1:4]])
+    assert others.min() >= 100 * (0.5 / np.sqrt(0.75)) / (4 * np.pi * 0.75) / np.pi * (1 - 1e-6), others.min()
