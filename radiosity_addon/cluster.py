@@ -177,7 +177,8 @@ class DaskTexelRunner:
                     future.release()  # the result is here: a worker lost later need not redo it
                 progress(len(parts) / max(len(chunks), 1))
         except (OSError, CancelledError):  # distributed's CommClosedError, FuturesCancelledError (a list of every task)
-            if client.status == "running":
+            # The client learns of a lost scheduler a moment after its calls fail: ask the scheduler's port too.
+            if client.status == "running" and _still_there(self.address):
                 raise
             raise ClusterError(f"lost the connection to the Dask scheduler at {self.address} during the bake") from None
         finally:
@@ -294,3 +295,21 @@ def texel_runner(address: str | None) -> Iterator[DaskTexelRunner | None]:
         client.close()
         if local is not None:
             local.close()
+
+
+def _still_there(address: str, seconds: float = 2.0) -> bool:
+    """Whether a scheduler's address (tcp://host:port) still accepts connections over `seconds`: a
+    process killed a moment ago may take a few milliseconds more to close its port."""
+    import socket
+
+    host, _, port = address.rpartition("://")[2].rpartition(":")
+    deadline = time.monotonic() + seconds
+    while True:
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=0.5):
+                pass
+        except (OSError, ValueError):
+            return False
+        if time.monotonic() >= deadline:
+            return True
+        time.sleep(0.1)
