@@ -65,9 +65,15 @@ class LocalDask:
         """The bake's tasks the scheduler still knows."""
         from distributed import Client
 
-        with Client(self.address, timeout=START_SECONDS) as client:
-            return client.run_on_scheduler(
-                lambda dask_scheduler: [str(key) for key in dask_scheduler.tasks if "radiosity-texels" in str(key)])
+        for attempt in range(3):  # distributed's handshake can meet a busy scheduler's second message (its assert)
+            try:
+                with Client(self.address, timeout=START_SECONDS) as client:
+                    return client.run_on_scheduler(
+                        lambda dask_scheduler: [str(key) for key in dask_scheduler.tasks if "radiosity-texels" in str(key)])
+            except AssertionError:
+                if attempt == 2:
+                    raise
+                time.sleep(0.5)
 
     def stop(self) -> None:
         for process in self.processes:
