@@ -80,9 +80,8 @@ def measured_factors(receivers: Receivers, covered: StandInTexels, elements: Ele
         return None
     by = np.lexsort((covered.texel, covered.element))
     element, texel = covered.element[by], covered.texel[by]
-    start = np.searchsorted(element, element, side="left")
     runs = np.bincount(element, minlength=len(elements))[element]
-    rank = np.arange(len(element)) - start
+    rank = np.arange(len(element)) - np.searchsorted(element, element, side="left")
     taken = min(TEXELS_PER_STAND_IN, int(runs.max()))
     # rank k of n is taken where it is the nearest to one of `taken` evenly spaced places
     wanted = np.floor((np.arange(taken)[None, :] + 0.5) * runs[:, None] / taken).astype(np.int64)
@@ -96,7 +95,7 @@ def measured_factors(receivers: Receivers, covered: StandInTexels, elements: Ele
     def cast(k: int, rows: np.ndarray) -> None:
         parts[k] = gather_stencil(receivers, rows, open_elements, spacing, tracer)
 
-    blocks = [texel[start:start + TEXELS_PER_BLOCK] for start in range(0, len(texel), TEXELS_PER_BLOCK)]
+    blocks = [texel[first:first + TEXELS_PER_BLOCK] for first in range(0, len(texel), TEXELS_PER_BLOCK)]
     run_blocks([lambda k=k, rows=rows: cast(k, rows) for k, rows in enumerate(blocks)], 0, None, should_cancel)
     hit = np.concatenate([parts[k].rows for k in range(len(blocks))])  # receiver (texel) numbers
     cols = landing[np.concatenate([parts[k].cols for k in range(len(blocks))])]

@@ -404,8 +404,7 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     seen_from_behind = _seen_from_behind(patches, lit_other, flip, viewpoint, visibility)
     if not seen_from_behind.any():
         return decided
-    viewed = _orientation(scene, patches, sight, parts, flip ^ seen_from_behind, seen_from_behind)
-    return viewed
+    return _orientation(scene, patches, sight, parts, flip ^ seen_from_behind, seen_from_behind)
 
 
 def _seen_from_behind(patches: _Patches, candidates: np.ndarray, flip: np.ndarray, viewpoint: np.ndarray,

@@ -40,17 +40,19 @@ class MeasuredFactors:
     cols: np.ndarray
     factors: np.ndarray
     count: int  # elements
+    replaced: np.ndarray = field(init=False)  # (N,) whether each element's factors are these
+    _by_column: np.ndarray = field(init=False)  # the entries in the order of their columns
+    _column_starts: np.ndarray = field(init=False)  # (N + 1,) where each column's run starts in that order
 
-    @property
-    def replaced(self) -> np.ndarray:
-        """(N,) whether each element's factors are these."""
-        out = np.zeros(self.count, dtype=bool)
-        out[self.receivers] = True
-        return out
+    def __post_init__(self) -> None:
+        self.replaced = np.zeros(self.count, dtype=bool)
+        self.replaced[self.receivers] = True
+        self._by_column = np.argsort(self.cols, kind="stable")
+        self._column_starts = np.searchsorted(self.cols[self._by_column], np.arange(self.count + 1))
 
     def column(self, shooter: int) -> tuple[np.ndarray, np.ndarray]:
         """Receivers and factors F(j <- shooter) of one shooter's column."""
-        at = np.flatnonzero(self.cols == shooter)
+        at = self._by_column[self._column_starts[shooter]:self._column_starts[shooter + 1]]
         return self.rows[at], self.factors[at]
 
 

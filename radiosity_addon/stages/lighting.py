@@ -205,7 +205,7 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
 
     def last_preview_costs() -> None:  # as the previews so far did (the first: the elements' light)
         if of_phase < 1.0:
-            tracker.ends_with(of_phase, ((previews.cost if previews.count else write) if write else 0.0) + measuring)
+            tracker.ends_with(of_phase, (previews.cost if write and previews.count else write) + measuring)
 
     last_preview_costs()
     parts: dict[int, TexelLight] = {}
