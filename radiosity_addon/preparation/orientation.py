@@ -53,6 +53,9 @@ from .winding import wound_parts
 PROBES_PER_SIDE = 12  # cosine-distributed rays from each side of each patch ...
 PROBE_BUDGET = 4_000_000  # ... fewer (down to MIN_PROBES) where patches x 2 sides x probes would pass this
 MIN_PROBES = 4
+# Points met by the probe rays whose own direct light is estimated for the bounce, at most; past it
+# (a scene of some 100k faces) those on the smaller faces take the light at their face's centroid.
+BOUNCE_BUDGET = 500_000
 SEES_MORE = 0.25  # a side whose rays meet geometry this much more often than the other's is the one
 DARKER = 0.1  # ... failing that, a side lit less than this share of the other loses to it
 AGAINST = 0.6  # ... failing that, a face whose front rays meet this share of backs, and back rays of fronts, is turned
@@ -248,6 +251,7 @@ def _look_out(scene: Scene, patches: _Patches, visibility: Visibility, patch_of_
     met = np.full((2, count, probes), -1, dtype=np.int64)  # the patch each ray meets
     met_front = np.zeros((2, count, probes), dtype=bool)  # ... on the side its winding faces
     light = np.zeros((2, count))  # light arriving on each side: direct, and one bounce along the rays
+    rays = []
     for side, sign in ((0, 1.0), (1, -1.0)):
         facing = sign * normal[rows]
         directions = _probe_directions(facing, seed + side, probes).reshape(-1, 3)
@@ -257,19 +261,32 @@ def _look_out(scene: Scene, patches: _Patches, visibility: Visibility, patch_of_
         seen[side, rows] = hit.reshape(-1, probes).mean(axis=1)
         met[side, rows] = np.where(hit, patch_of_triangle[np.maximum(prim, 0)], -1).reshape(-1, probes)
         met_front[side, rows] = front.reshape(-1, probes)
-        own = _direct(lamps, sky, emitters, ReceivingPoints.at(centre[rows], facing), visibility, seed)
-        # One bounce: what each ray meets sends its emission and its albedo times its own direct light.
-        which = np.flatnonzero(hit)
+        light[side, rows] = _direct(lamps, sky, emitters, ReceivingPoints.at(centre[rows], facing), visibility, seed)
+        rays.append((origins, directions, prim, front, distance))
+    # One bounce: what each ray meets sends its emission and its albedo times its own direct light,
+    # estimated where it is met; past BOUNCE_BUDGET of those points, only on the largest faces met
+    # (where a centroid stands worst for the face), the others taking their face's, at its centroid.
+    met_area = np.concatenate([patches.area[patch_of_triangle[prim[prim >= 0]]] for _, _, prim, _, _ in rays])
+    least_area = (np.partition(met_area, len(met_area) - BOUNCE_BUDGET)[len(met_area) - BOUNCE_BUDGET]
+                  if len(met_area) > BOUNCE_BUDGET else -np.inf)
+    own = light.copy()
+    own[1, patches.covered] = 0.0  # a covered back gets no light
+    for side, (origins, directions, prim, front, distance) in enumerate(rays):
+        which = np.flatnonzero(prim >= 0)
         target = patch_of_triangle[prim[which]]
         target_side = np.where(front[which], 0, 1)
-        outward = np.where(front[which], 1.0, -1.0)[:, None] * normal[target]
-        # Each hit point taken a ray offset off its face, on the side the ray came from: a coplanar
-        # emitter lights neither side of the plane it lies in.
-        points = origins[which] + distance[which, None] * directions[which] + visibility.offset * visibility.diagonal * outward
+        arriving = own[target_side, target]
+        at_point = np.flatnonzero(patches.area[target] >= least_area)
+        if len(at_point):
+            where = which[at_point]
+            outward = np.where(front[where], 1.0, -1.0)[:, None] * normal[target[at_point]]
+            # Each hit point taken a ray offset off its face, on the side the ray came from: a coplanar
+            # emitter lights neither side of the plane it lies in.
+            points = origins[where] + distance[where, None] * directions[where] + visibility.offset * visibility.diagonal * outward
+            arriving[at_point] = _direct(lamps, sky, emitters, ReceivingPoints.at(points, outward), visibility, seed + 2)
         bounce = np.zeros(len(prim))
-        bounce[which] = (emits[target_side, target]
-                         + patches.albedo[target] * _direct(lamps, sky, emitters, ReceivingPoints.at(points, outward), visibility, seed + 2))
-        light[side, rows] = own + bounce.reshape(-1, probes).mean(axis=1)
+        bounce[which] = emits[target_side, target] + patches.albedo[target] * arriving
+        light[side, rows] += bounce.reshape(-1, probes).mean(axis=1)
     # A covered back meets the face it lies on and gets no light; light below rounding is none.
     covered = patches.covered
     seen[1, covered], light[1, covered], met[1, covered] = 1.0, 0.0, -1
