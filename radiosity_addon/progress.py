@@ -20,7 +20,7 @@ PHASES = ("Preparing", "Direct light", "Bounces", "Writing textures")
 PREPARING_SHARE = 0.05  # of the bar, before the plan is known
 MEASURED_SECONDS = 0.5  # of the planned phases, before the time left is told
 PACE_SECONDS = 2.0  # a phase's pace is taken over its last this many seconds
-PRIOR_SECONDS = 1.0  # the cost model's rate for a phase counts as this many seconds of watching it
+PRIOR_SECONDS = 0.5  # the cost model's time for a phase counts as this many seconds of watching it
 # Seconds between previews, at least: the steps that make them (a batch of texels, a burst of shots)
 # take up to a quarter second more, and the preview's budget below spaces them further on big lightmaps.
 PREVIEW_INTERVAL = 0.4
@@ -128,15 +128,15 @@ class Tracker:
             self.callback(Progress(self.phase, self.fraction, self.seconds_left(), self.residual, detail))
 
     def seconds_left(self) -> float | None:
-        """The time left: the current phase's rest at its rate (and its tail, `ends_with`, at its own
+        """The time left: the current phase's rest at its pace (and its tail, `ends_with`, at its own
         seconds), and the phases after it as the cost model expects them, scaled by the square root of
         how the phases so far compared with what the model expected (this machine, this scene). The
-        current phase's rate blends the model's (at the earlier phases' pace) with the rate seen over
-        its last PACE_SECONDS of steps (the later half of a long phase), the model counting as
-        PRIOR_SECONDS of watching: the first second of a phase, with its one-off costs, moves the
-        figure only part of the way, and the longer a phase is watched the less the model counts. The
-        time since its last step is taken off. None until MEASURED_SECONDS of the planned phases have
-        passed."""
+        current phase's rest is the model's (at the earlier phases' pace) and the one its pace over its
+        last PACE_SECONDS of steps (the later half of a long phase) gives, weighed as PRIOR_SECONDS
+        against the seconds the phase has been watched: the first moments of a phase, with their one-off
+        costs, move the figure only part of the way, and the longer a phase is watched the less the
+        model counts. The time since its last step is taken off. None until MEASURED_SECONDS of the
+        planned phases have passed."""
         if not self.expected:
             return None
         elapsed = time.perf_counter() - self.phase_began
@@ -150,12 +150,16 @@ class Tracker:
         if current is not None:
             expected_before = sum(self.expected[p] for p in self.took)
             prior = (sum(self.took.values()) / expected_before) ** 0.5 if expected_before > 0 else 1.0
-            model_rate = 1.0 / max(self.expected[current] * prior, 1e-6)  # of the phase per second
             (then, before), (last, after) = self.pace[0], self.pace[-1]
-            rate = (PRIOR_SECONDS * model_rate + after - before) / (PRIOR_SECONDS + last - then)
             counted, tail = self.tail if self.tail is not None else (1.0, 0.0)
-            # at that rate from the last step done on (the work since it goes on unseen), and the tail
-            left = max(max(counted - self.phase_done, 0.0) / rate + tail - (time.perf_counter() - last), 0.0)
+            rest = max(counted - self.phase_done, 0.0)  # of the phase, from the last step done on
+            by_model = rest * self.expected[current] * prior
+            watched = last - self.phase_began
+            if after > before and watched > 0:
+                by_pace = rest * (last - then) / (after - before)
+                by_model = (PRIOR_SECONDS * by_model + watched * by_pace) / (PRIOR_SECONDS + watched)
+            # the work since the last step goes on unseen; the tail follows at its own seconds
+            left = max(by_model + tail - (time.perf_counter() - last), 0.0)
         later = PHASES[PHASES.index(self.phase) + 1:]
         # Half the pace seen so far carries to the phases to come: part of it is this machine (every
         # phase shares it), part the model's error on the phases seen (which the next need not share).

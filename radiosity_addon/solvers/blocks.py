@@ -8,6 +8,11 @@ from collections.abc import Callable
 from ..settings import BakeCancelled
 
 
+def worker_count() -> int:
+    """Threads `run_blocks` uses by default: one per CPU, at most 8."""
+    return min(os.cpu_count() or 1, 8)
+
+
 def run_blocks(tasks: list[Callable[[], None]], workers: int, progress: Callable[[float], None] | None,
                should_cancel: Callable[[], bool] | None) -> None:
     """Run tasks in `workers` threads (0: one per CPU, at most 8; numpy and Embree release the GIL).
@@ -22,7 +27,7 @@ def run_blocks(tasks: list[Callable[[], None]], workers: int, progress: Callable
         if not stop.is_set():
             task()
 
-    with ThreadPoolExecutor(max_workers=workers or min(os.cpu_count() or 1, 8)) as pool:
+    with ThreadPoolExecutor(max_workers=workers or worker_count()) as pool:
         pending = {pool.submit(guarded, task) for task in tasks}
         total = max(len(pending), 1)
         try:

@@ -27,6 +27,7 @@ from ..progress import PHASES, Previewer, Tracker
 from ..report import BakeReport
 from ..scene import Scene
 from ..settings import BakeSettings
+from ..solvers.blocks import worker_count
 from ..solvers.solver import solve
 from ..solvers.stop import StopReason, StopRule
 from ..transport.direct import EmitterSet, ReceivingPoints, emitter_irradiance
@@ -42,6 +43,12 @@ from .transport import Transport
 DIRECT_GRACE = 2.0
 BATCH_SECONDS = 0.25  # texels lit between two chances of a preview, in seconds of work (when previews are shown)
 TIMED_SECONDS = 0.05  # the elements' direct light timed at least this long gives the texels' cost per point
+# Texels a chunk of the first batch holds in this process's threads when the batches are watched
+# (previews, a time limit): that batch, a chunk a thread, then takes under a second on the slowest
+# scene measured (the decimated Sponza, about 0.2 ms a texel a thread), so the bar moves and the pace
+# is seen from the start. Later chunks keep TEXELS_PER_JOB (smaller ones cost the small scenes a
+# third more time in all). A texel's light does not depend on its chunk.
+FIRST_CHUNK_TEXELS = 1 << 12
 
 
 @dataclass
@@ -73,8 +80,10 @@ def plan(tracker: Tracker, scene: Scene, elements: ElementSet, texels: Texels, l
     texel_count = len(texels.receivers) if texels.receivers is not None else 0
     report.emitting_faces = len(light.emitters) if light.emitters is not None else 0
     rays = shadow_rays(sum(lamp.power > 0 for lamp in scene.lamps), scene.sky.max() > 0, report.emitting_faces > 0)
+    # the elements' light was timed in one thread; the texels take theirs in a thread per core
+    per_texel = None if light.seconds_per_point is None else light.seconds_per_point / worker_count()
     expected = phase_seconds(0, element_count, texel_count or element_count, rays, report.emitting_faces,
-                             direct_per_receiver=light.seconds_per_point)
+                             direct_per_receiver=per_texel)
     # Every texel an element: the elements' direct light, just taken, was the texels' too.
     last_preview = expected.write if texel_count and previews.preview is not None else 0.0
     measuring = _measuring_seconds(elements, texel_count, interreflection)
@@ -157,7 +166,7 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
                           albedo=np.minimum(texels.receivers.reflectance, REFLECTANCE_CAP))
         measuring = _measuring_seconds(transport.elements, len(texels.receivers), transport.effects["interreflection"].enabled)
         texel, lit = _lit_by_chunks(job, texels.receivers, texel_runner or local_texel_runner, tracker, previews, painter,
-                                    measuring)
+                                    measuring, TEXELS_PER_JOB if texel_runner is not None else FIRST_CHUNK_TEXELS)
         painter = replace(painter, direct=texel.direct, stencil=texel.stencil, gathering=texel.gathering)
         irradiance = light.irradiance
         if lit < len(texels.receivers):  # the time limit: what is not wholly lit keeps the elements' light
@@ -180,28 +189,38 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
 
 
 def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Tracker, previews: Previewer,
-                   painter: Painter, measuring: float) -> tuple[TexelLight, int]:
+                   painter: Painter, measuring: float, first_chunk: int) -> tuple[TexelLight, int]:
     """The texels' light, chunk by chunk, and how many texels (a prefix) it holds. With no one watching
     and no time limit, every chunk goes to the runner at once. Otherwise in batches of about
     BATCH_SECONDS of work (a chunk a thread at least), each followed by a preview of the texels lit so
     far when one is due: in a shuffled order (chunks differ in cost along the lightmap, by object and
     by lamp, so the pace seen early is the whole phase's), or, with a time limit, in order until
     DIRECT_GRACE seconds past it (objects whole first; a chunk's light does not depend on the others').
-    `measuring`: the modelled seconds of the stand-ins' measuring rays, which follow the chunks."""
+    `measuring`: the modelled seconds of the stand-ins' measuring rays, which follow the chunks.
+    `first_chunk`: texels a chunk of the first batch holds, where batches are watched (the chunks
+    the first batch would take, a thread's each, are cut into pieces of that many)."""
     count = len(receivers)
-    starts = list(range(0, count, TEXELS_PER_JOB))
-    chunks = [receivers.select(slice(start, start + TEXELS_PER_JOB)) for start in starts]
+    watched = previews.preview is not None or tracker.deadline is not None
+    jobs = list(range(0, count, TEXELS_PER_JOB))
+    # in a shuffled order (with a time limit in order), the first batch's jobs cut into their pieces
+    ranked = list(range(len(jobs))) if tracker.deadline is not None else np.random.default_rng(0).permutation(len(jobs)).tolist()
+    first = set(ranked[:os.cpu_count() or 1]) if watched else set()
+    starts = [piece for k, start in enumerate(jobs)
+              for piece in range(start, min(start + TEXELS_PER_JOB, count), first_chunk if k in first else TEXELS_PER_JOB)]
+    ends = starts[1:] + [count]
+    chunks = [receivers.select(slice(start, end)) for start, end in zip(starts, ends)]
+    number = {start: index for index, start in enumerate(starts)}
+    order = [number[piece] for k in ranked for piece in starts if jobs[k] <= piece < jobs[k] + TEXELS_PER_JOB]
     # of the phase: the rest is the stand-ins' measuring rays and the preview of every texel's light after them (plan)
     planned, write = tracker.expected.get(PHASES[1], 0.0), tracker.expected.get(PHASES[-1], 0.0)
     write = write if previews.preview is not None else 0.0
     rest = write + measuring
     of_phase = 1.0 - rest / planned if planned > rest > 0 else 1.0
-    if previews.preview is None and tracker.deadline is None:
+    if not watched:
         if of_phase < 1.0:
             tracker.ends_with(of_phase, measuring)
         return merged(runner(job, chunks, lambda done: tracker.tell(of_phase * done, "direct light"), tracker.should_cancel),
                       starts, count), count
-    order = list(range(len(chunks))) if tracker.deadline is not None else np.random.default_rng(0).permutation(len(chunks)).tolist()
 
     def last_preview_costs() -> None:  # as the previews so far did (the first: the elements' light)
         if of_phase < 1.0:
@@ -209,21 +228,26 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
 
     last_preview_costs()
     parts: dict[int, TexelLight] = {}
-    batch, pace = os.cpu_count() or 1, None  # pace: seconds per chunk so far
+    threads, sizes = os.cpu_count() or 1, np.diff(starts + [count])
+    pace, lit_count = None, 0  # pace: seconds per texel so far; lit_count: texels lit so far
 
     def lit_so_far(done: list[int]) -> Callable[[], list]:  # the preview of the chunks `done`, made if due
         rows = np.concatenate([np.arange(starts[k], starts[k] + len(chunks[k].texel)) for k in done])
         return lambda: painter.paint_lit(np.concatenate([parts[k].direct for k in done]), rows)
 
     while len(parts) < len(chunks) and not tracker.out_of_time(DIRECT_GRACE):
-        taken = order[len(parts):len(parts) + batch]
+        # a chunk a thread at least, and as many more as take about BATCH_SECONDS at the pace so far
+        taken = order[len(parts):len(parts) + threads]
+        enough = 0 if pace is None else BATCH_SECONDS / max(pace, 1e-12)
+        while len(parts) + len(taken) < len(chunks) and sizes[taken].sum() + sizes[order[len(parts) + len(taken)]] <= enough:
+            taken.append(order[len(parts) + len(taken)])
+        texels = int(sizes[taken].sum())
         began = time.perf_counter()
-        expected = None if pace is None else pace * len(taken)
-        share = _share_of(tracker, of_phase, len(parts) / len(chunks), len(taken) / len(chunks), began, expected)
+        expected = None if pace is None else pace * texels
+        share = _share_of(tracker, of_phase, lit_count / count, texels / count, began, expected)
         parts.update(zip(taken, runner(job, [chunks[k] for k in taken], share, tracker.should_cancel)))
-        took = time.perf_counter() - began
-        pace = took / len(taken)
-        batch = max(os.cpu_count() or 1, int(len(taken) * BATCH_SECONDS / max(took, 1e-3)))
+        pace = (time.perf_counter() - began) / texels
+        lit_count += texels
         if len(parts) < len(chunks):
             previews.show(lit_so_far(order[:len(parts)]), "Direct light")
             last_preview_costs()

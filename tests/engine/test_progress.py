@@ -28,17 +28,16 @@ def run_phase(clock, tracker: Tracker, seconds: float, step: float = 0.1) -> Non
 
 @pytest.mark.parametrize("model_over_truth", [0.5, 2.0])
 def test_a_long_phase_the_model_misjudged_by_two_is_told_by_its_pace(clock, model_over_truth):
-    """A 20 s phase the model put at 10 s or 40 s, half done: the pace over the phase's later half
-    (5 s here) outweighs the model's PRIOR_SECONDS, so the rate is off by at most
-    PRIOR_SECONDS / (PRIOR_SECONDS + 5) x |truth / model - 1| (a sixth of 1, or of 1/2): the time left
-    within 17% of the true 10 s (no later phase: the model gives them nothing)."""
+    """A 20 s phase the model put at 10 s or 40 s, half done: the rest by its pace (10 s) weighs the
+    10 s watched against the model's PRIOR_SECONDS, so the time left is off by
+    PRIOR_SECONDS / (PRIOR_SECONDS + 10) x |model / truth - 1| of the true 10 s (no later phase: the
+    model gives them nothing)."""
     tracker = Tracker(None, None, None)
     tracker.plan(direct=20.0 * model_over_truth, assembly=0.0, solve=0.0, write=0.0)
     run_phase(clock, tracker, 20.0)
     left = tracker.seconds_left()
-    bound = PRIOR_SECONDS / (PRIOR_SECONDS + 5.0) * abs(1 / model_over_truth - 1)
-    assert left == pytest.approx(10.0, rel=bound / (1 - bound) + 1e-9)
-    assert abs(left - 10.0) > 0.01  # the model still counts a little
+    off = PRIOR_SECONDS / (PRIOR_SECONDS + 10.0) * (model_over_truth - 1)
+    assert left == pytest.approx(10.0 * (1 + off), rel=1e-9)
 
 
 def test_a_phase_as_the_model_says_is_told_exactly_and_the_wait_since_its_last_step_counts(clock):
