@@ -119,7 +119,16 @@ def bake_one(name: str, quality: str) -> dict:
     return {"scene": name, "quality": quality, "spacing": resolved.spacing, "texel_size": resolved.texel_size,
             "stats": {"objects": [o.__dict__ for o in stats.objects], "lamps": stats.lamps, "sky": stats.sky},
             "estimated": counts.__dict__, "actual": actual.__dict__, "seconds": seconds,
-            "engine_seconds": report["seconds"], "solve_method": report["solve_method"]}
+            "engine_seconds": report["seconds"], "solve_method": report["solve_method"],
+            "pixels": sum(a["width"] * a["height"] for a in report["atlases"])}
+
+
+def _clustered(row: dict) -> bool:
+    """Whether every object of the bake is solved on clustered elements (stand-ins)."""
+    from radiosity_addon.stages.elements import MERGE_ABOVE_TRIANGLES_PER_TEXEL
+
+    objects, spacing = row["stats"]["objects"], row["spacing"]
+    return all(o["area"] > 0 and o["patches"] / (o["area"] / spacing**2) > MERGE_ABOVE_TRIANGLES_PER_TEXEL for o in objects)
 
 
 def fit_clustered(rows: list[dict], estimates) -> dict[str, float]:
@@ -127,14 +136,12 @@ def fit_clustered(rows: list[dict], estimates) -> dict[str, float]:
     spacing squared with the least worst relative error (the harmonic mean of the extremes), and
     the lightmap's texels beyond its area over the texel size squared, per patch, by relative least
     squares."""
-    from radiosity_addon.stages.elements import MERGE_ABOVE_TRIANGLES_PER_TEXEL
-
     points, design, target = [], [], []
     for row in rows:
+        if not _clustered(row):
+            continue
         objects, spacing = row["stats"]["objects"], row["spacing"]
         cells = [o["area"] / spacing**2 for o in objects]
-        if not all(c > 0 and o["patches"] / c > MERGE_ABOVE_TRIANGLES_PER_TEXEL for o, c in zip(objects, cells)):
-            continue
         texels = row["actual"]["texels"]
         by_area = sum(o["area"] / (row["texel_size"] / o.get("lightmap_scale", 1.0)) ** 2 for o in objects)
         points.append(row["actual"]["elements"] / sum(cells))
@@ -156,11 +163,12 @@ def _relative_fit(columns: dict[str, list[float]], target: list[float]) -> dict[
 
 def fit_costs(rows: list[dict], costs) -> dict[str, float]:
     """costs.py's seconds per unit, each phase fitted to the seconds the report gives it: the direct
-    light to its receivers, rays and receivers x emitting faces, the dense solve to its element pairs (the gathers' share
-    GATHERS x SECONDS_PER_ENTRY per pair taken as given), writing textures to its texels, and the
-    preparation to what is left of the operator's wall time (non-negative least squares on the
-    relative error). The hierarchy's SECONDS_PER_LINK is not fitted here: no bake here passes the
-    dense limit."""
+    light to its receivers, rays and receivers x emitting faces; the dense solve to its element pairs,
+    elements and stand-ins (every element of a bake whose every object is clustered), the gathers'
+    share GATHERS x SECONDS_PER_ENTRY per pair taken as given; writing textures to its texels, the
+    images' pixels and the patches (their seams); and the preparation to what is left of the
+    operator's wall time (non-negative least squares on the relative error). The hierarchy's
+    SECONDS_PER_LINK is not fitted here: no bake here passes the dense limit."""
     receivers = [row["actual"]["texels"] or row["actual"]["elements"] for row in rows]
     rays = [r * row["actual"]["rays_per_receiver"] for r, row in zip(receivers, rows)]
     emitting = [r * row["actual"].get("emitting_faces", 0) for r, row in zip(receivers, rows)]
@@ -168,10 +176,15 @@ def fit_costs(rows: list[dict], costs) -> dict[str, float]:
                            [row["engine_seconds"]["direct"] for row in rows])
     dense = [row for row in rows if row["actual"]["elements"] <= costs.DENSE_UP_TO]
     gathers = costs.GATHERS * costs.SECONDS_PER_ENTRY
-    pair = _relative_fit({"pairs": [0.5 * row["actual"]["elements"] ** 2 for row in dense]},
+    pair = _relative_fit({"pairs": [0.5 * row["actual"]["elements"] ** 2 for row in dense],
+                          "elements": [row["actual"]["elements"] for row in dense],
+                          "stand_ins": [row["actual"]["elements"] if _clustered(row) else 0 for row in dense]},
                          [max(row["engine_seconds"]["solve"] - gathers * row["actual"]["elements"] ** 2, 1e-3) for row in dense])
-    write = _relative_fit({"SECONDS_PER_TEXEL": receivers}, [row["engine_seconds"]["textures"] for row in rows])
-    fitted = {**direct, "SECONDS_PER_PAIR": pair["pairs"], **write}
+    write = _relative_fit({"SECONDS_PER_TEXEL": receivers, "SECONDS_PER_PIXEL": [row["pixels"] for row in rows],
+                           "SECONDS_PER_SEAM_PATCH": [row["actual"]["patches"] for row in rows]},
+                          [row["engine_seconds"]["textures"] for row in rows])
+    fitted = {**direct, "SECONDS_PER_PAIR": pair["pairs"], "SECONDS_PER_SOLVED_ELEMENT": pair["elements"],
+              "SECONDS_PER_STAND_IN": pair["stand_ins"], **write}
     left = [row["seconds"] - sum(row["engine_seconds"][phase] for phase in ("direct", "solve", "textures")) for row in rows]
     patches = [row["actual"]["patches"] for row in rows]
     preparing = _relative_fit({"SECONDS_TO_START": [1.0] * len(rows), "SECONDS_PER_PATCH": patches,

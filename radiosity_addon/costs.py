@@ -19,28 +19,34 @@ from .transport.effects import REACHABILITY_PATCH_LIMIT
 # Preparing: a start, each patch (reading, orienting, its chart in the atlas), each pair of patches of
 # the reachability test (effects.reachable_patches, skipped past its patch limit) and each element
 # (sampling, its footprint, the effects' tests).
-SECONDS_TO_START = 0.18
-SECONDS_PER_PATCH = 0.00027
-SECONDS_PER_PATCH_PAIR = 1.4e-07
-SECONDS_PER_ELEMENT = 0.00011
+SECONDS_TO_START = 0.15
+SECONDS_PER_PATCH = 8.4e-05
+SECONDS_PER_PATCH_PAIR = 0.0
+SECONDS_PER_ELEMENT = 7.1e-05
 # Direct light: each receiving texel (or element when there are no texels), each of its shadow rays, and
 # each emitting face whose light it takes (its form factor and a visibility test, grouped past
 # emitters.MAX_EMITTER_PATCHES: a glTF emissive map's faces).
 SECONDS_PER_RECEIVER = 0.0
-SECONDS_PER_RAY = 1.8e-07
-SECONDS_PER_EMITTING_FACE = 9.6e-07
+SECONDS_PER_RAY = 1.5e-07
+SECONDS_PER_EMITTING_FACE = 6.4e-07
 # Bounces: the factors (the dense matrix's pairs, or past DENSE_UP_TO the hierarchy's node links) and the
 # gathers over them (GATHERS products, a threshold of 1e-3's usual count). bench/engine_bench.py's
 # hierarchical bakes from 4.9k to 71k elements: their links per element grow as N^(LINKS_EXPONENT - 1),
 # LINKS_PER_ELEMENT at the dense limit, and each link took 2.2 to 2.6 us of the solve, gathers included.
-SECONDS_PER_PAIR = 2.5e-07
+SECONDS_PER_PAIR = 3.7e-08
+SECONDS_PER_SOLVED_ELEMENT = 0.00023  # of the dense solve, beside its pairs: each element, and more for a stand-in
+SECONDS_PER_STAND_IN = 0.00072  # (an element merged from a detailed mesh's faces, whose footprint is its triangles)
 SECONDS_PER_LINK = 2.4e-6
 LINKS_PER_ELEMENT = 710
 LINKS_EXPONENT = 1.37
 SECONDS_PER_ENTRY = 1.5e-9
 GATHERS = 14
-# Writing textures: interpolating and writing each texel.
-SECONDS_PER_TEXEL = 4.7e-07
+# Writing textures: interpolating and writing each texel, growing each image past its charts' borders
+# (every pixel of the image, covered or not: a detailed mesh's atlas holds many more pixels than
+# texels) and stitching the charts' seams (by patch).
+SECONDS_PER_TEXEL = 0.0
+SECONDS_PER_PIXEL = 3.6e-07
+SECONDS_PER_SEAM_PATCH = 5.9e-06
 # The stand-in elements' factors measured by their texels' rays (lightmaps/stand_ins.py): each ray, its
 # landing search included, in the bake's threads. Measured on the decimated Sponza at Draft: 616k rays
 # in 1.7 s on this project's two-core machines.
@@ -63,12 +69,14 @@ class PhaseSeconds:
 
 
 def phase_seconds(patches: int, elements: int, receivers: int, rays_per_receiver: int, emitting_faces: int = 0,
-                  direct_per_receiver: float | None = None) -> PhaseSeconds:
+                  direct_per_receiver: float | None = None, pixels: int | None = None, stand_ins: int = 0) -> PhaseSeconds:
     """The phases of a bake of `patches` patches solved on `elements` elements, whose direct light
     reaches `receivers` texels (or elements, when every texel is one) by `rays_per_receiver` rays
     each and from `emitting_faces` emitting faces (the texels of a two-level bake; 0 where unknown).
     `direct_per_receiver`: the seconds a point's lamps, sky and emitters took in this very scene
-    (the bake times its elements' before planning), for the rays' and emitting faces' modelled cost."""
+    (the bake times its elements' before planning), for the rays' and emitting faces' modelled cost.
+    `pixels`: the lightmap images' pixels, once their atlases are made (before: one a receiver);
+    `stand_ins`: how many of the elements are stand-ins (merged from a detailed mesh's faces)."""
     n = float(elements)
     dense = elements <= DENSE_UP_TO
     entries = n * n if dense else node_links(elements)
@@ -77,9 +85,11 @@ def phase_seconds(patches: int, elements: int, receivers: int, rays_per_receiver
         preparing=SECONDS_TO_START + patches * SECONDS_PER_PATCH + pairs * SECONDS_PER_PATCH_PAIR + n * SECONDS_PER_ELEMENT,
         direct=receivers * (SECONDS_PER_RECEIVER + (rays_per_receiver * SECONDS_PER_RAY + emitting_faces * SECONDS_PER_EMITTING_FACE
                                                     if direct_per_receiver is None else direct_per_receiver)),
-        assembly=0.5 * n * n * SECONDS_PER_PAIR if dense else entries * (SECONDS_PER_LINK - GATHERS * SECONDS_PER_ENTRY),
+        assembly=(0.5 * n * n * SECONDS_PER_PAIR + n * SECONDS_PER_SOLVED_ELEMENT + stand_ins * SECONDS_PER_STAND_IN if dense
+                  else entries * (SECONDS_PER_LINK - GATHERS * SECONDS_PER_ENTRY)),
         solve=GATHERS * entries * SECONDS_PER_ENTRY,
-        write=receivers * SECONDS_PER_TEXEL,
+        write=receivers * SECONDS_PER_TEXEL + (receivers if pixels is None else pixels) * SECONDS_PER_PIXEL
+        + patches * SECONDS_PER_SEAM_PATCH,
     )
 
 

@@ -79,7 +79,7 @@ def preset(key: str) -> QualityPreset:
 # worst relative error over the bench's bakes of detailed meshes), and its lightmap's texels beyond
 # its area over the texel size squared, per patch (its charts follow the patches; each holds at
 # least one texel however small: 0.13-0.15 on the decimated Sponza from 10 to 23 cm a texel).
-MERGED_ELEMENTS = 0.77
+MERGED_ELEMENTS = 0.80
 CHART_TEXELS = 0.14
 # A face's atlas texels are (sqrt(its area) / texel + FACE_BORDER)^2: xatlas puts chart borders on
 # texel centres (+1), and a side of over ten texels rounds up to whole texels (atlas.unstretch

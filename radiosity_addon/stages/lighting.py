@@ -82,8 +82,9 @@ def plan(tracker: Tracker, scene: Scene, elements: ElementSet, texels: Texels, l
     rays = shadow_rays(sum(lamp.power > 0 for lamp in scene.lamps), scene.sky.max() > 0, report.emitting_faces > 0)
     # the elements' light was timed in one thread; the texels take theirs in a thread per core
     per_texel = None if light.seconds_per_point is None else light.seconds_per_point / worker_count()
-    expected = phase_seconds(0, element_count, texel_count or element_count, rays, report.emitting_faces,
-                             direct_per_receiver=per_texel)
+    pixels = sum(int(a["width"]) * int(a["height"]) for a in report.atlases)
+    expected = phase_seconds(report.patch_count, element_count, texel_count or element_count, rays, report.emitting_faces,
+                             direct_per_receiver=per_texel, pixels=pixels or None, stand_ins=_stand_ins(elements))
     # Every texel an element: the elements' direct light, just taken, was the texels' too.
     last_preview = expected.write if texel_count and previews.preview is not None else 0.0
     measuring = _measuring_seconds(elements, texel_count, interreflection)
@@ -93,10 +94,15 @@ def plan(tracker: Tracker, scene: Scene, elements: ElementSet, texels: Texels, l
 
 def _measuring_seconds(elements: ElementSet, texel_count: int, interreflection: bool) -> float:
     """The cost model's seconds for the stand-ins' measured factors, taken once every texel is lit."""
-    stand_ins = int((~np.asarray(elements.exact_footprint, dtype=bool)).sum())
+    stand_ins = _stand_ins(elements)
     if not (texel_count and stand_ins and interreflection):
         return 0.0
     return measuring_seconds(stand_ins, texel_count / len(elements), GATHER_RAYS, TEXELS_PER_STAND_IN)
+
+
+def _stand_ins(elements: ElementSet) -> int:
+    """How many elements stand in for the faces they merge (no exact footprint)."""
+    return int((~np.asarray(elements.exact_footprint, dtype=bool)).sum())
 
 
 def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSettings, previews: Previewer) -> ElementLight:
