@@ -6,7 +6,7 @@ Writing textures. Once the elements and texels are known, each phase gets a shar
 proportion to its expected seconds by the cost model (costs.py); within a phase the share done comes
 from the phase's own count, so the bar fills from 0 to 1 without ever going back. The time left is
 the current phase's rest at the rate it goes (the model's, until the phase has been watched a while)
-and the later phases by the model, scaled by the pace seen so far.
+and the later phases by the model.
 """
 from __future__ import annotations
 
@@ -129,41 +129,37 @@ class Tracker:
 
     def seconds_left(self) -> float | None:
         """The time left: the current phase's rest at its pace (and its tail, `ends_with`, at its own
-        seconds), and the phases after it as the cost model expects them, scaled by the square root of
-        how the phases so far compared with what the model expected (this machine, this scene). The
-        current phase's rest is the model's (at the earlier phases' pace) and the one its pace over its
-        last PACE_SECONDS of steps (the later half of a long phase) gives, weighed as PRIOR_SECONDS
-        against the seconds the phase has been watched: the first moments of a phase, with their one-off
-        costs, move the figure only part of the way, and the longer a phase is watched the less the
-        model counts. The time since its last step is taken off. None until MEASURED_SECONDS of the
-        planned phases have passed."""
+        seconds), and the phases after it as the cost model expects them. The current phase's rest is
+        the model's and the one its pace over its last PACE_SECONDS of steps (the later half of a long
+        phase) gives, weighed as PRIOR_SECONDS against the seconds the phase has been watched: the
+        first moments of a phase, with their one-off costs, move the figure only part of the way, and
+        the longer a phase is watched the less the model counts. The time since its last step is taken
+        off. None until MEASURED_SECONDS of the planned phases have passed.
+
+        The pace of one phase does not carry to the next: the Direct light's model is this machine's
+        own (timed on the elements), so what it misses is the phase's own work (texels that gather),
+        which the later phases, fitted on their own, do not share. Carried, it doubled the decimated
+        Sponza's 3 s of Bounces and Writing."""
         if not self.expected:
             return None
-        elapsed = time.perf_counter() - self.phase_began
         current = self.phase if self.phase in self.expected else None
-        measured = sum(self.took.values()) + (elapsed if current else 0.0)
-        modelled = sum(self.expected[p] for p in self.took) + (self.expected[current] * self.phase_done if current else 0.0)
+        measured = sum(self.took.values()) + (time.perf_counter() - self.phase_began if current else 0.0)
         if measured < MEASURED_SECONDS:
             return None
-        scale = (PRIOR_SECONDS + measured) / (PRIOR_SECONDS + modelled)  # the model counts here too
         left = 0.0
         if current is not None:
-            expected_before = sum(self.expected[p] for p in self.took)
-            prior = (sum(self.took.values()) / expected_before) ** 0.5 if expected_before > 0 else 1.0
             (then, before), (last, after) = self.pace[0], self.pace[-1]
             counted, tail = self.tail if self.tail is not None else (1.0, 0.0)
             rest = max(counted - self.phase_done, 0.0)  # of the phase, from the last step done on
-            by_model = rest * self.expected[current] * prior
+            seconds = rest * self.expected[current]
             watched = last - self.phase_began
             if after > before and watched > 0:
                 by_pace = rest * (last - then) / (after - before)
-                by_model = (PRIOR_SECONDS * by_model + watched * by_pace) / (PRIOR_SECONDS + watched)
+                seconds = (PRIOR_SECONDS * seconds + watched * by_pace) / (PRIOR_SECONDS + watched)
             # the work since the last step goes on unseen; the tail follows at its own seconds
-            left = max(by_model + tail - (time.perf_counter() - last), 0.0)
+            left = max(seconds + tail - (time.perf_counter() - last), 0.0)
         later = PHASES[PHASES.index(self.phase) + 1:]
-        # Half the pace seen so far carries to the phases to come: part of it is this machine (every
-        # phase shares it), part the model's error on the phases seen (which the next need not share).
-        return left + scale**0.5 * sum(self.expected.get(p, 0.0) for p in later)
+        return left + sum(self.expected.get(p, 0.0) for p in later)
 
     def out_of_time(self, grace: float = 0.0) -> bool:
         """Whether the time limit passed `grace` seconds ago or more."""
