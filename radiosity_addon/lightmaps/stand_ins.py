@@ -72,10 +72,12 @@ def restricted_light(irradiance: np.ndarray, texel_light: np.ndarray, covered: S
 
 
 def measured_factors(receivers: Receivers, covered: StandInTexels, elements: ElementSet, spacing: float,
-                     tracer: Visibility, should_cancel: Callable[[], bool] | None = None) -> MeasuredFactors | None:
+                     tracer: Visibility, should_cancel: Callable[[], bool] | None = None,
+                     progress: Callable[[float], None] | None = None) -> MeasuredFactors | None:
     """The stand-ins' factors measured by their texels' rays (see the module's docstring): up to
     TEXELS_PER_STAND_IN texels of each, evenly spread over its texels in their lightmap order.
-    `tracer` traces every triangle of the scene. None when no stand-in covers a texel."""
+    `tracer` traces every triangle of the scene; `progress(share done)` follows the rays' blocks.
+    None when no stand-in covers a texel."""
     if not len(covered.element):
         return None
     by = np.lexsort((covered.texel, covered.element))
@@ -96,7 +98,7 @@ def measured_factors(receivers: Receivers, covered: StandInTexels, elements: Ele
         parts[k] = gather_stencil(receivers, rows, open_elements, spacing, tracer)
 
     blocks = [texel[first:first + TEXELS_PER_BLOCK] for first in range(0, len(texel), TEXELS_PER_BLOCK)]
-    run_blocks([lambda k=k, rows=rows: cast(k, rows) for k, rows in enumerate(blocks)], 0, None, should_cancel)
+    run_blocks([lambda k=k, rows=rows: cast(k, rows) for k, rows in enumerate(blocks)], 0, progress, should_cancel)
     hit = np.concatenate([parts[k].rows for k in range(len(blocks))])  # receiver (texel) numbers
     cols = landing[np.concatenate([parts[k].cols for k in range(len(blocks))])]
     weights = np.concatenate([parts[k].weights for k in range(len(blocks))])

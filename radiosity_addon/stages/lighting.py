@@ -182,7 +182,8 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
             irradiance = restricted_light(irradiance, texel.direct, covered)
             if transport.effects["interreflection"].enabled:
                 transport.kernel.measured = measured_factors(texels.receivers, covered, transport.elements,
-                                                             settings.spacing, tracer, tracker.should_cancel)
+                                                             settings.spacing, tracer, tracker.should_cancel,
+                                                             _measuring_progress(tracker, measuring))
         previews.show(lambda: painter.paint(None, None), "Direct light", force=True)  # every texel's, before any bounce
         if previews.preview is not None:
             tracker.expect(PHASES[-1], max(tracker.expected.get(PHASES[-1], 0.0), previews.cost))
@@ -192,6 +193,19 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
     elements = transport.elements
     report.direct_power = float(elements.area @ (elements.reflectance * direct.irradiance).sum(axis=1))
     return direct
+
+
+def _measuring_progress(tracker: Tracker, measuring: float) -> Callable[[float], None]:
+    """The bar through the stand-ins' measuring rays, which follow the texels' chunks: their modelled
+    `measuring` seconds' share of the phase's rest (`Tracker.ends_with`), the rest of them left."""
+    counted, rest = tracker.tail if tracker.tail is not None else (1.0, 0.0)
+    share = (1.0 - counted) * min(measuring / rest, 1.0) if rest > 0 else 0.0
+
+    def tell(done: float) -> None:
+        tracker.ends_with(counted + share * done, max(rest - measuring * done, 0.0))
+        tracker.tell(counted + share * done, "stand-ins' factors")
+
+    return tell
 
 
 def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Tracker, previews: Previewer,

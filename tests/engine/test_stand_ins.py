@@ -88,7 +88,9 @@ def test_a_stand_in_receives_what_its_texels_see(monkeypatch):
     tracer = Visibility(np.stack([square[[0, 1, 2]], square[[0, 2, 3]]]), scene_diagonal=4.0)
     covered = StandInTexels.of(receivers, elements, spacing=1.0)
     assert len(covered.texel) == count and (covered.element == 0).all()
-    measured = measured_factors(receivers, covered, elements, spacing=1.0, tracer=tracer)
+    shares = []
+    measured = measured_factors(receivers, covered, elements, spacing=1.0, tracer=tracer, progress=shares.append)
+    assert shares and shares[-1] == 1.0 and shares == sorted(shares)  # the bar follows the rays' blocks to their end
     assert list(measured.receivers) == [0] and (measured.rows == 0).all() and (measured.cols > 0).all()
     exact = np.mean([sum(point_to_rectangle(abs(cx - x), abs(cy - y), 1.0) for cx in (-1, 1) for cy in (-1, 1))
                      for x, y, _ in texels])
