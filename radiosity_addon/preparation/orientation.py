@@ -409,9 +409,8 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     flip = np.zeros(len(patches.centre), dtype=bool)
     for _ in range(DECISION_ROUNDS):
         flip = _decide(flip, patches, sight, parts, standing)
-    decided = _orientation(scene, patches, sight, parts, flip)
     if viewpoint is None:
-        return decided
+        return _orientation(scene, patches, sight, parts, flip)
     # the faces whose side not baked gets light and looks into the scene (its old side then becomes
     # a back sheet where its light matters, as `_orientation` decides again); an emitter's side is meant
     front_light, back_light = sight.light
@@ -419,8 +418,6 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
     lit_other = (patches.live & (patches.exitance <= 0) & (other_side > UNLIT * sight.brightest)
                  & (other_seen >= SEES_MORE))
     seen_from_behind = _seen_from_behind(patches, lit_other, flip, viewpoint, visibility)
-    if not seen_from_behind.any():
-        return decided
     return _orientation(scene, patches, sight, parts, flip ^ seen_from_behind, seen_from_behind)
 
 

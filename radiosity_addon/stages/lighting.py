@@ -224,13 +224,15 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
     jobs = list(range(0, count, TEXELS_PER_JOB))
     # in a shuffled order (with a time limit in order), the first batch's jobs cut into their pieces
     ranked = list(range(len(jobs))) if tracker.deadline is not None else np.random.default_rng(0).permutation(len(jobs)).tolist()
-    first = set(ranked[:os.cpu_count() or 1]) if watched else set()
-    starts = [piece for k, start in enumerate(jobs)
-              for piece in range(start, min(start + TEXELS_PER_JOB, count), first_chunk if k in first else TEXELS_PER_JOB)]
-    ends = starts[1:] + [count]
-    chunks = [receivers.select(slice(start, end)) for start, end in zip(starts, ends)]
+    threads = os.cpu_count() or 1
+    first = set(ranked[:threads]) if watched else set()
+    pieces = [list(range(start, min(start + TEXELS_PER_JOB, count), first_chunk if k in first else TEXELS_PER_JOB))
+              for k, start in enumerate(jobs)]
+    starts = [piece for job_pieces in pieces for piece in job_pieces]
+    sizes = np.diff(starts + [count])
+    chunks = [receivers.select(slice(start, start + size)) for start, size in zip(starts, sizes)]
     number = {start: index for index, start in enumerate(starts)}
-    order = [number[piece] for k in ranked for piece in starts if jobs[k] <= piece < jobs[k] + TEXELS_PER_JOB]
+    order = [number[piece] for k in ranked for piece in pieces[k]]
     # of the phase: the rest is the stand-ins' measuring rays and the preview of every texel's light after them (plan)
     planned, write = tracker.expected.get(PHASES[1], 0.0), tracker.expected.get(PHASES[-1], 0.0)
     write = write if previews.preview is not None else 0.0
@@ -248,11 +250,10 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
 
     last_preview_costs()
     parts: dict[int, TexelLight] = {}
-    threads, sizes = os.cpu_count() or 1, np.diff(starts + [count])
     pace, lit_count = None, 0  # pace: seconds per texel so far; lit_count: texels lit so far
 
     def lit_so_far(done: list[int]) -> Callable[[], list]:  # the preview of the chunks `done`, made if due
-        rows = np.concatenate([np.arange(starts[k], starts[k] + len(chunks[k].texel)) for k in done])
+        rows = np.concatenate([np.arange(starts[k], starts[k] + sizes[k]) for k in done])
         return lambda: painter.paint_lit(np.concatenate([parts[k].direct for k in done]), rows)
 
     while len(parts) < len(chunks) and not tracker.out_of_time(DIRECT_GRACE):
