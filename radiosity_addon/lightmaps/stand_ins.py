@@ -13,6 +13,8 @@ in a two-grid solve):
   nearest to where it lands (texel_light.gather_stencil, as gathering texels take their light). Its
   row of factors then covers what its surface sees, every direction that meets the scene and none
   that escapes, as the analytic kernel between two points cannot.
+A stand-in no texel is nearest to (a back sheet's, whose side has no lightmap) casts the same rays
+from its own point, the point its direct light is taken at (`_with_own_points`).
 """
 from __future__ import annotations
 
@@ -71,13 +73,35 @@ def restricted_light(irradiance: np.ndarray, texel_light: np.ndarray, covered: S
     return out
 
 
+def _with_own_points(receivers: Receivers, covered: StandInTexels, elements: ElementSet,
+                     seed: int = 0) -> tuple[Receivers, StandInTexels]:
+    """The texels and the stand-ins they cover, with TEXELS_PER_STAND_IN receivers appended at the
+    own point of each stand-in no texel covers, facing its way, each with its own ray offsets (so
+    their rays spread over the hemisphere as those of as many texels do)."""
+    alone = ~np.asarray(elements.exact_footprint, dtype=bool) & (elements.area > 0)
+    alone[covered.element] = False
+    at = np.repeat(np.flatnonzero(alone), TEXELS_PER_STAND_IN)
+    if not len(at):
+        return receivers, covered
+    count = len(at)
+    extra = Receivers(position=elements.position[at], normal=elements.normal[at], shading=elements.normal[at],
+                      surface=elements.surface[at], patch=elements.patch[at], texel=np.full(count, -1, dtype=np.int64),
+                      reflectance=elements.reflectance[at], emission=elements.emission[at],
+                      rotation=np.random.default_rng(seed).random((count, 2)))
+    return (Receivers.concatenate([receivers, extra]),
+            StandInTexels(np.concatenate([covered.texel, len(receivers) + np.arange(count)]),
+                          np.concatenate([covered.element, at])))
+
+
 def measured_factors(receivers: Receivers, covered: StandInTexels, elements: ElementSet, spacing: float,
                      tracer: Visibility, should_cancel: Callable[[], bool] | None = None,
                      progress: Callable[[float], None] | None = None) -> MeasuredFactors | None:
     """The stand-ins' factors measured by their texels' rays (see the module's docstring): up to
     TEXELS_PER_STAND_IN texels of each, evenly spread over its texels in their lightmap order.
+    A stand-in no texel covers casts as many rays from its own point (the module's docstring).
     `tracer` traces every triangle of the scene; `progress(share done)` follows the rays' blocks.
-    None when no stand-in covers a texel."""
+    None when there is no stand-in."""
+    receivers, covered = _with_own_points(receivers, covered, elements)
     if not len(covered.element):
         return None
     by = np.lexsort((covered.texel, covered.element))

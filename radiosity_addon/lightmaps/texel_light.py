@@ -154,7 +154,8 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: ElementSet,
     """Weights by which each receiver in `rows` gathers the elements' reflected radiosity: GATHER_RAYS
     cosine rays about its shading normal (stratified, rotated by the receiver's own offsets), each giving 1 /
     GATHER_RAYS of the value of the element nearest to where it lands among those within an
-    interpolation radius that face back along it; a ray that escapes or finds none gives nothing
+    interpolation radius that face back along it, those facing the way of the side it meets first
+    (`nearest_facing_back`); a ray that escapes or finds none gives nothing
     (the sky is direct light). The irradiance gathered is then sum(weights x B) (radiosity leaving
     a Lambertian surface as seen along a ray, pi L, over the cosine-weighted rays). `tracer` traces
     every triangle of the scene."""
@@ -172,19 +173,26 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: ElementSet,
     lift = np.repeat(receivers.normal[rows], GATHER_RAYS, axis=0)
     above = np.einsum("kd,kd->k", directions, lift) > 0  # rays into the surface itself meet it
     origins = np.repeat(receivers.position[rows], GATHER_RAYS, axis=0)
-    prim, _, distance = tracer.first_hits(origins, lift, directions)
+    prim, front, distance = tracer.first_hits(origins, lift, directions)
     hit = np.flatnonzero(above & (prim >= 0))
     points = origins[hit] + distance[hit, None] * directions[hit]
-    ray, cols = nearest_facing_back(points, directions[hit], elements, INTERPOLATION_RADIUS * spacing)
+    ray, cols = nearest_facing_back(points, directions[hit], elements, INTERPOLATION_RADIUS * spacing,
+                                    tracer.side_normals(prim[hit], front[hit]))
     return Stencil(rows[hit[ray] // GATHER_RAYS], cols, np.full(len(cols), 1.0 / GATHER_RAYS), len(receivers))
 
 
-def nearest_facing_back(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def nearest_facing_back(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float,
+                        sides: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """For rays landing at `points` along `directions`: (ray, element) pairs of the nearest element
     within `radius` facing back along each ray (the lowest-numbered of equals), in chunks of at most
-    CANDIDATES_PER_CHUNK candidate pairs. Each point looks first in the 2 x 2 x 2 grid cells of that
-    size nearest it, which hold every element closer than its distance to their border; a point
-    whose nearest there is not that close looks in all 27 cells around it."""
+    CANDIDATES_PER_CHUNK candidate pairs. Given `sides` (M, 3), the unit normal of the side each ray
+    meets, the elements facing within ~45 degrees of it (NORMAL_COS) come first: the nearest of
+    them, else the nearest of the rest. A ray landing on the back of a thin wall then takes the light
+    of that side (its back sheet's) before that of another surface nearby, which may face the ray
+    too but lies in the light of its own side (a courtyard's sun seen from under an arcade).
+    Each point looks first in the 2 x 2 x 2 grid cells of that size nearest it, which hold every
+    element closer than its distance to their border; a point whose nearest there is not that close
+    (or, given `sides`, not facing its side's way) looks in all 27 cells around it."""
     sorted_keys, order, origin = _element_grid(elements, radius)
     per_cell = max(1.0, len(elements) / max(len(np.unique(sorted_keys)), 1))
     chunk = int(max(1024, CANDIDATES_PER_CHUNK / (27 * per_cell)))
@@ -196,13 +204,16 @@ def nearest_facing_back(points: np.ndarray, directions: np.ndarray, elements: El
         below = scaled - base < 0.5  # the block reaches one cell down on this axis, else one up
         block = (base - below).astype(np.int64)[:, None] + BLOCK_CELLS
         clear = radius * np.min(np.maximum(scaled - base, 1.0 - (scaled - base)), axis=1)  # to the block's border
-        ray, cols, distance2 = _nearest_of(at, towards, elements, radius, _candidates(at, sorted_keys, order, origin, radius, block))
-        sure = distance2 < (clear[ray] * (1.0 - 1e-9)) ** 2
+        side = None if sides is None else sides[start:start + chunk]
+        ray, cols, distance2, matched = _nearest_of(at, towards, elements, radius,
+                                                    _candidates(at, sorted_keys, order, origin, radius, block), side)
+        sure = (distance2 < (clear[ray] * (1.0 - 1e-9)) ** 2) & matched
         ray, cols = ray[sure], cols[sure]
         again = np.setdiff1d(np.arange(len(at)), ray)
         if len(again):
-            far, far_cols, _ = _nearest_of(at[again], towards[again], elements, radius,
-                                           _candidates(at[again], sorted_keys, order, origin, radius))
+            far, far_cols, _, _ = _nearest_of(at[again], towards[again], elements, radius,
+                                              _candidates(at[again], sorted_keys, order, origin, radius),
+                                              None if side is None else side[again])
             ray, cols = np.concatenate([ray, again[far]]), np.concatenate([cols, far_cols])
             by = np.argsort(ray, kind="stable")
             ray, cols = ray[by], cols[by]
@@ -213,18 +224,23 @@ def nearest_facing_back(points: np.ndarray, directions: np.ndarray, elements: El
 
 
 def _nearest_of(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float,
-                candidates: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                candidates: tuple[np.ndarray, np.ndarray], sides: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Of the (ray, element) `candidates`, each ray's nearest element within `radius` facing back
-    along it (the lowest-numbered of equals): (ray, element, squared distance), by ray."""
+    along it (the lowest-numbered of equals), given `sides` those facing the way of the side the ray
+    meets first (`nearest_facing_back`): (ray, element, squared distance, whether it faces that
+    way), by ray."""
     ray, cols = candidates
     offset = elements.position[cols] - points[ray]
     distance2 = np.einsum("kd,kd->k", offset, offset)
     keep = (np.einsum("kd,kd->k", elements.normal[cols], directions[ray]) < 0) & (distance2 < radius * radius)
     ray, cols, distance2 = ray[keep], cols[keep], distance2[keep]
-    by = np.lexsort((cols, distance2, ray))
-    ray, cols, distance2 = ray[by], cols[by], distance2[by]
+    matched = (np.ones(len(ray), dtype=bool) if sides is None
+               else np.einsum("kd,kd->k", elements.normal[cols], sides[ray]) > NORMAL_COS)
+    by = np.lexsort((cols, distance2, ~matched, ray))
+    ray, cols, distance2, matched = ray[by], cols[by], distance2[by], matched[by]
     first = np.concatenate([[True], ray[1:] != ray[:-1]]) if len(ray) else np.zeros(0, dtype=bool)
-    return ray[first], cols[first], distance2[first]
+    return ray[first], cols[first], distance2[first], matched[first]
 
 
 @dataclass

@@ -117,6 +117,13 @@ class Visibility:
         distance = np.asarray(hit["tfar"], dtype=np.float64) * self.diagonal + self.offset * self.diagonal
         return prim, front, distance
 
+    def side_normals(self, prim: np.ndarray, front: np.ndarray) -> np.ndarray:
+        """(M,) unit normals of the sides that `first_hits` met: each triangle's winding normal where
+        it met the front, the reverse where it met the back."""
+        normal = self._triangle_normal[prim]
+        normal = normal / np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+        return np.where(np.asarray(front, dtype=bool)[:, None], normal, -normal)
+
     def escapes(self, points: np.ndarray, lift: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """(M,) True where a ray from a surface point (lifted along `lift`) along its direction meets
         nothing: `first_hits`' misses, by Embree's occlusion query, which stops at any hit."""

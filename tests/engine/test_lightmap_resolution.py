@@ -130,14 +130,17 @@ def test_a_bad_lightmap_scale_is_refused_naming_the_object(scale):
         bake(scene, BakeSettings(spacing=0.5, texel_size=0.05))
 
 
+@pytest.mark.parametrize("sided", [False, True])
 @pytest.mark.parametrize("lattice", [False, True])
-def test_gathering_rays_land_on_the_nearest_element_facing_back(lattice):
+def test_gathering_rays_land_on_the_nearest_element_facing_back(lattice, sided):
     """Where a gathering texel's ray lands, it takes the element nearest the landing point among
     those within the radius that face back along the ray, the lowest-numbered of equals (a regular
-    lattice makes many equal): the grid search agrees with every pair measured."""
+    lattice makes many equal); given the side each ray meets, the nearest of those facing within
+    ~45 degrees of that side's normal if there is one, else the nearest of the rest: the grid search
+    agrees with every pair measured."""
     from types import SimpleNamespace
 
-    from radiosity_addon.lightmaps.texel_light import nearest_facing_back
+    from radiosity_addon.lightmaps.texel_light import NORMAL_COS, nearest_facing_back
 
     class Elements(SimpleNamespace):
         def __len__(self) -> int:
@@ -153,9 +156,17 @@ def test_gathering_rays_land_on_the_nearest_element_facing_back(lattice):
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     directions = rng.normal(size=(len(points), 3))
     radius = 0.7
-    ray, cols = nearest_facing_back(points, directions, Elements(position=position, normal=normal), radius)
+    sides = None
+    if sided:
+        sides = rng.normal(size=(len(points), 3))
+        sides /= np.linalg.norm(sides, axis=1, keepdims=True)
+    ray, cols = nearest_facing_back(points, directions, Elements(position=position, normal=normal), radius, sides)
     distance2 = np.sum((points[:, None] - position[None]) ** 2, axis=2)
     allowed = (directions @ normal.T < 0) & (distance2 < radius * radius)
+    if sided:  # those facing the side's way, where a ray has any
+        facing = allowed & (sides @ normal.T > NORMAL_COS)
+        allowed = np.where(facing.any(axis=1, keepdims=True), facing, allowed)
+        assert 0.05 * len(points) < facing.any(axis=1).sum() < 0.95 * allowed.any(axis=1).sum()
     expected = {i: int(np.flatnonzero(allowed[i] & (distance2[i] == distance2[i][allowed[i]].min()))[0])
                 for i in range(len(points)) if allowed[i].any()}
     assert len(expected) > 0.5 * len(points)

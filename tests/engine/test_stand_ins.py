@@ -14,6 +14,7 @@ from radiosity_addon.elements.sampling import ElementSet
 from radiosity_addon.lightmaps import stand_ins
 from radiosity_addon.lightmaps.receivers import Receivers
 from radiosity_addon.lightmaps.stand_ins import StandInTexels, measured_factors, restricted_light
+from radiosity_addon.lightmaps.texel_light import GATHER_RAYS
 from radiosity_addon.scene import Scene
 from radiosity_addon.settings import BakeSettings
 from radiosity_addon.stages import lighting
@@ -95,6 +96,33 @@ def test_a_stand_in_receives_what_its_texels_see(monkeypatch):
     exact = np.mean([sum(point_to_rectangle(abs(cx - x), abs(cy - y), 1.0) for cx in (-1, 1) for cy in (-1, 1))
                      for x, y, _ in texels])
     assert measured.factors.sum() == pytest.approx(exact, abs=4 * np.sqrt(exact * (1 - exact) / (count * 32)))
+
+
+def test_a_stand_in_no_texel_covers_measures_its_factors_from_its_own_point():
+    """A back sheet has no lightmap, so no texel is nearest to its stand-ins; each casts its rays from
+    its own point instead (where its direct light is taken), TEXELS_PER_STAND_IN x GATHER_RAYS of
+    them. One such stand-in 1 m under the centre of a 2 x 2 m ceiling square, with no texel at all:
+    its row sums to the share of its cosine rays that meet the square, Lambert's factor from that
+    point (the sum over the square's four corner rectangles, form_factors.md). 1024 stratified rays
+    make a binomial share with a standard deviation of at most sqrt(F (1 - F) / 1024) = 0.016;
+    four of them bound it. The analytic kernel it had before gave a sheet's stand-ins about half
+    the light their rays see on the decimated Sponza."""
+    grid = (np.arange(8) + 0.5) / 8 * 2.0 - 1.0
+    gx, gy = (g.ravel() for g in np.meshgrid(grid, grid, indexing="ij"))
+    ceiling = np.column_stack([gx, gy, np.ones(len(gx))])
+    elements = element_set(np.vstack([[0.0, 0.0, 0.0], ceiling]), np.vstack([UP, np.tile(DOWN, (len(ceiling), 1))]),
+                           np.array([False] + [True] * len(ceiling)))
+    square = np.array([[-1.0, -1.0, 1.0], [1.0, -1.0, 1.0], [1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]])
+    tracer = Visibility(np.stack([square[[0, 1, 2]], square[[0, 2, 3]]]), scene_diagonal=4.0)
+    none = np.zeros(0, dtype=np.int64)
+    receivers = Receivers(position=np.zeros((0, 3)), normal=np.zeros((0, 3)), shading=np.zeros((0, 3)), surface=none,
+                          patch=none, texel=none, reflectance=np.zeros((0, 3)), emission=np.zeros((0, 3)),
+                          rotation=np.zeros((0, 2)))
+    measured = measured_factors(receivers, StandInTexels(none, none), elements, spacing=1.0, tracer=tracer)
+    assert measured is not None and list(measured.receivers) == [0] and (measured.cols > 0).all()
+    exact = 4 * point_to_rectangle(1.0, 1.0, 1.0)
+    rays = stand_ins.TEXELS_PER_STAND_IN * GATHER_RAYS
+    assert measured.factors.sum() == pytest.approx(exact, abs=4 * np.sqrt(exact * (1 - exact) / rays))
 
 
 def test_a_closed_mesh_of_stand_ins_measures_rows_summing_to_one(monkeypatch):
