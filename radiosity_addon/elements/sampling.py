@@ -59,6 +59,11 @@ class ElementSet(Rows):
     footprint: np.ndarray
     exact_footprint: np.ndarray
 
+    @property
+    def stand_in(self) -> np.ndarray:
+        """(N,) the merged elements, whose footprint only stands in for their area."""
+        return ~np.asarray(self.exact_footprint, dtype=bool)
+
 
 def place_elements(surface: Surface, surface_index: int) -> ElementSet:
     """One element per lightmap texel whose centre falls on a patch of the surface, plus one at the

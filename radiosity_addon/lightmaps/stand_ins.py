@@ -43,7 +43,7 @@ class StandInTexels:
 
     @classmethod
     def of(cls, receivers: Receivers, elements: ElementSet, spacing: float) -> StandInTexels:
-        stand_in = ~np.asarray(elements.exact_footprint, dtype=bool)
+        stand_in = elements.stand_in
         texels, picks = [], []
         for surface in np.unique(elements.surface[stand_in]):
             own = np.flatnonzero(stand_in & (elements.surface == surface))
@@ -78,7 +78,7 @@ def _with_own_points(receivers: Receivers, covered: StandInTexels, elements: Ele
     """The texels and the stand-ins they cover, with TEXELS_PER_STAND_IN receivers appended at the
     own point of each stand-in no texel covers, facing its way, each with its own ray offsets (so
     their rays spread over the hemisphere as those of as many texels do)."""
-    alone = ~np.asarray(elements.exact_footprint, dtype=bool) & (elements.area > 0)
+    alone = elements.stand_in & (elements.area > 0)
     alone[covered.element] = False
     at = np.repeat(np.flatnonzero(alone), TEXELS_PER_STAND_IN)
     if not len(at):

@@ -102,7 +102,7 @@ def _measuring_seconds(elements: ElementSet, texel_count: int, interreflection: 
 
 def _stand_ins(elements: ElementSet) -> int:
     """How many elements stand in for the faces they merge (no exact footprint)."""
-    return int((~np.asarray(elements.exact_footprint, dtype=bool)).sum())
+    return int(elements.stand_in.sum())
 
 
 def light_elements(laid: ElementLayouts, transport: Transport, settings: BakeSettings, previews: Previewer) -> ElementLight:

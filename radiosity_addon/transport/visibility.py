@@ -118,7 +118,7 @@ class Visibility:
         return prim, front, distance
 
     def side_normals(self, prim: np.ndarray, front: np.ndarray) -> np.ndarray:
-        """(M,) unit normals of the sides that `first_hits` met: each triangle's winding normal where
+        """(M, 3) unit normals of the sides that `first_hits` met: each triangle's winding normal where
         it met the front, the reverse where it met the back."""
         normal = self._triangle_normal[prim]
         normal = normal / np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)

@@ -61,6 +61,18 @@ def point_to_rectangle(a: float, b: float, c: float) -> float:
             + y / np.sqrt(1 + y * y) * np.arctan(x / np.sqrt(1 + y * y))) / (2 * np.pi)
 
 
+def stand_in_under_ceiling() -> tuple[ElementSet, Visibility]:
+    """A stand-in at the origin facing up (element 0), and a 2 x 2 m ceiling square 1 m above it
+    facing down, tiled by 8 x 8 exact elements; the tracer of that square."""
+    grid = (np.arange(8) + 0.5) / 8 * 2.0 - 1.0
+    gx, gy = (g.ravel() for g in np.meshgrid(grid, grid, indexing="ij"))
+    ceiling = np.column_stack([gx, gy, np.ones(len(gx))])
+    elements = element_set(np.vstack([[0.0, 0.0, 0.0], ceiling]), np.vstack([UP, np.tile(DOWN, (len(ceiling), 1))]),
+                           np.array([False] + [True] * len(ceiling)))
+    square = np.array([[-1.0, -1.0, 1.0], [1.0, -1.0, 1.0], [1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]])
+    return elements, Visibility(np.stack([square[[0, 1, 2]], square[[0, 2, 3]]]), scene_diagonal=4.0)
+
+
 def test_a_stand_in_receives_what_its_texels_see(monkeypatch):
     """A stand-in on a floor under a 2 x 2 m ceiling square 1 m up, its texels spread over the unit
     square below the ceiling's centre. Its measured row must sum to the share of its texels' cosine
@@ -80,13 +92,7 @@ def test_a_stand_in_receives_what_its_texels_see(monkeypatch):
     receivers = Receivers(position=texels, normal=np.tile(UP, (count, 1)), shading=np.tile(UP, (count, 1)), surface=zeros,
                           patch=zeros, texel=np.arange(count), reflectance=np.zeros((count, 3)), emission=np.zeros((count, 3)),
                           rotation=np.random.default_rng(5).random((count, 2)))
-    grid = (np.arange(8) + 0.5) / 8 * 2.0 - 1.0
-    gx, gy = (g.ravel() for g in np.meshgrid(grid, grid, indexing="ij"))
-    ceiling = np.column_stack([gx, gy, np.ones(len(gx))])
-    elements = element_set(np.vstack([[0.0, 0.0, 0.0], ceiling]), np.vstack([UP, np.tile(DOWN, (len(ceiling), 1))]),
-                           np.array([False] + [True] * len(ceiling)))
-    square = np.array([[-1.0, -1.0, 1.0], [1.0, -1.0, 1.0], [1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]])
-    tracer = Visibility(np.stack([square[[0, 1, 2]], square[[0, 2, 3]]]), scene_diagonal=4.0)
+    elements, tracer = stand_in_under_ceiling()
     covered = StandInTexels.of(receivers, elements, spacing=1.0)
     assert len(covered.texel) == count and (covered.element == 0).all()
     shares = []
@@ -107,13 +113,7 @@ def test_a_stand_in_no_texel_covers_measures_its_factors_from_its_own_point():
     make a binomial share with a standard deviation of at most sqrt(F (1 - F) / 1024) = 0.016;
     four of them bound it. The analytic kernel it had before gave a sheet's stand-ins about half
     the light their rays see on the decimated Sponza."""
-    grid = (np.arange(8) + 0.5) / 8 * 2.0 - 1.0
-    gx, gy = (g.ravel() for g in np.meshgrid(grid, grid, indexing="ij"))
-    ceiling = np.column_stack([gx, gy, np.ones(len(gx))])
-    elements = element_set(np.vstack([[0.0, 0.0, 0.0], ceiling]), np.vstack([UP, np.tile(DOWN, (len(ceiling), 1))]),
-                           np.array([False] + [True] * len(ceiling)))
-    square = np.array([[-1.0, -1.0, 1.0], [1.0, -1.0, 1.0], [1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]])
-    tracer = Visibility(np.stack([square[[0, 1, 2]], square[[0, 2, 3]]]), scene_diagonal=4.0)
+    elements, tracer = stand_in_under_ceiling()
     none = np.zeros(0, dtype=np.int64)
     receivers = Receivers(position=np.zeros((0, 3)), normal=np.zeros((0, 3)), shading=np.zeros((0, 3)), surface=none,
                           patch=none, texel=none, reflectance=np.zeros((0, 3)), emission=np.zeros((0, 3)),
