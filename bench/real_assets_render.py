@@ -13,7 +13,8 @@ sky and camera of bench/real_assets.py's SETUPS; meshes without a material get a
 Each asset runs in its own process: set up, baked by the sidebar's operator at the default preset
 (Draft for Sponza, whose Medium bake takes minutes), with the preset's lightmap resolution, or, with
 --texel-size, at Custom from the preset with the Lightmap Resolution set to one texel per S. Then bench/render_compare.py renders it through its lightmaps and Cycles
-renders the scene from the same camera (two seeds, bounce limits and clamps lifted):
+renders the scene from the same camera (two seeds, bounce limits and clamps lifted; REFERENCE_SAMPLES
+a seed, and ours at the same samples, so that neither picture's pixel filter is coarser):
 - diffuse only (both with every Principled BSDF made diffuse by the bake's albedo rule): the pixel
   RMSE over the reference mean, the mean ratio, the share of pixels more than 25% off and the RMSE
   over the shadow-edge and contact pixels, with Cycles' own noise on the same figures;
@@ -43,6 +44,11 @@ from bench.results import DOCS, RESULTS, ROOT
 SCRATCH = ROOT / "out" / "real-assets-render"  # out/ is git-ignored
 BUILT = ("room", "furniture")
 PRESET = {"sponza": "DRAFT"}  # every other asset: the sidebar's default preset
+# Cycles' samples per pixel of each reference seed, enough for its noise to stay a few percent of the
+# picture: the room's ceiling lamp shines from inside an open shade, so most of its light comes by
+# paths Cycles finds rarely (17% noise at 256 samples, 6% at 2048). Every other asset: 256.
+REFERENCE_SAMPLES = {"room": 2048}
+DEFAULT_SAMPLES = 256
 
 
 def log(message: str) -> None:
@@ -100,7 +106,10 @@ def measure(asset: str, cfg: argparse.Namespace, out: Path) -> dict:
     for whole in (False, True) if principled else (False,):  # without one, both modes render the same
         mode = "whole_materials" if whole else "diffuse_only"
         cache = None if cfg.reference_cache is None else str(Path(cfg.reference_cache) / f"{key}_{mode}")
-        result = compare_renders(bpy.context.scene, cfg.samples, ours_samples=cfg.ours_samples, size=cfg.size,
+        samples = cfg.samples or REFERENCE_SAMPLES.get(key, DEFAULT_SAMPLES)
+        # ours at the reference's samples: the pixel filter then averages each pixel's textures and
+        # edges as finely in both (at 16, the helmet's fine albedo alone made 10% RMSE)
+        result = compare_renders(bpy.context.scene, samples, ours_samples=cfg.ours_samples or samples, size=cfg.size,
                                  whole_materials=whole, reference_cache=cache)
         picture = out / f"real_assets_render_{key}{'_whole' if whole else ''}.png"
         kind = "whole materials" if whole else "diffuse only (albedo rule)"
@@ -166,8 +175,10 @@ def parse(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--preset", default="MEDIUM", choices=("DRAFT", "MEDIUM", "HIGH", "REFERENCE"),
                         help="the preset of every asset but Sponza (Draft); default the sidebar's, Medium")
     parser.add_argument("--texel-size", type=float, help="bake through the engine with this lightmap texel size")
-    parser.add_argument("--samples", type=int, default=256, help="Cycles' samples per pixel of each reference seed")
-    parser.add_argument("--ours-samples", type=int, default=16, help="samples per pixel of the baked view's renders")
+    parser.add_argument("--samples", type=int, help="Cycles' samples per pixel of each reference seed (default: "
+                                                    f"{DEFAULT_SAMPLES}, the room {REFERENCE_SAMPLES['room']})")
+    parser.add_argument("--ours-samples", type=int, help="samples per pixel of the baked view's renders (default: "
+                                                         "the reference's)")
     parser.add_argument("--size", default="400x250", help="render size WxH")
     parser.add_argument("--out", type=Path, help="pictures and JSON here instead of docs/ and bench/results/")
     parser.add_argument("--reference-cache", help="keep Cycles' renders in this folder and reuse them on the next run "
@@ -194,8 +205,10 @@ def main(argv: list[str] | None = None) -> int:
     results_dir.mkdir(parents=True, exist_ok=True)
     SCRATCH.mkdir(parents=True, exist_ok=True)
     log_path = SCRATCH / "children.log"
-    child_argv = ["--preset", args.preset, "--samples", str(args.samples), "--ours-samples", str(args.ours_samples),
-                  "--size", "x".join(map(str, args.size)), "--out", str(pictures)]
+    child_argv = ["--preset", args.preset, "--size", "x".join(map(str, args.size)), "--out", str(pictures)]
+    for flag, value in (("--samples", args.samples), ("--ours-samples", args.ours_samples)):
+        if value is not None:
+            child_argv += [flag, str(value)]
     if args.texel_size is not None:
         child_argv += ["--texel-size", repr(args.texel_size)]
     if args.reference_cache is not None:
