@@ -28,6 +28,7 @@ from ..report import BakeReport
 from ..scene import Scene
 from ..settings import BakeSettings
 from ..solvers.blocks import worker_count
+from ..solvers.interim import watched_seconds
 from ..solvers.solver import solve
 from ..solvers.stop import StopReason, StopRule
 from ..transport.direct import EmitterSet, ReceivingPoints, emitter_irradiance
@@ -75,7 +76,9 @@ def plan(tracker: Tracker, scene: Scene, elements: ElementSet, texels: Texels, l
     """The time each phase should take, by the cost model (costs.py); the texels' direct light at
     the cost per point the elements' own just took, where that was enough work to time. The Direct
     light phase ends with the stand-ins' measured factors and, when previews are drawn, one preview
-    of every texel's light, which costs about as much as writing the textures."""
+    of every texel's light, which costs about as much as writing the textures. Where someone watches (or
+    a time limit may end it) the Bounces' assembly takes longer by the shots beside it and their
+    previews (interim.watched_seconds)."""
     element_count = len(elements)
     texel_count = len(texels.receivers) if texels.receivers is not None else 0
     report.emitting_faces = len(light.emitters) if light.emitters is not None else 0
@@ -88,7 +91,11 @@ def plan(tracker: Tracker, scene: Scene, elements: ElementSet, texels: Texels, l
     # Every texel an element: the elements' direct light, just taken, was the texels' too.
     last_preview = expected.write if texel_count and previews.preview is not None else 0.0
     measuring = _measuring_seconds(elements, texel_count, interreflection)
-    tracker.plan(direct=expected.direct + last_preview + measuring if texel_count else 0.0, assembly=expected.assembly,
+    assembly = expected.assembly
+    if interreflection and (previews.preview is not None or tracker.deadline is not None):
+        # shots beside the assembly, and their previews at about what writing the textures costs
+        assembly = watched_seconds(assembly, expected.write if previews.preview is not None else 0.0, previews.cost)
+    tracker.plan(direct=expected.direct + last_preview + measuring if texel_count else 0.0, assembly=assembly,
                  solve=expected.solve, write=expected.write)
 
 

@@ -2,10 +2,12 @@
 follows from how the estimate blends the cost model's rate with the rate it sees."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from radiosity_addon import progress
 from radiosity_addon.progress import PRIOR_SECONDS, Previewer, Progress, Tracker
+from radiosity_addon.solvers import interim
 
 
 @pytest.fixture
@@ -98,3 +100,57 @@ def test_after_a_preview_the_next_waits_its_cost_over_the_budget(clock):
     assert not previewer.due()
     clock[0] += 0.02
     assert previewer.due()
+
+STEP = 1 / 64  # seconds: the driven clock's steps below, and the intervals, in binary fractions so that they add exactly
+
+
+class TimedShots:
+    """What InterimShots needs of a Shooting, each shot taking a STEP of the driven clock."""
+
+    def __init__(self, clock):
+        self.clock = clock
+        self.radiosity = np.zeros((1, 3))
+
+    def stop_test(self, residual, shots):
+        return None
+
+    def residual(self):
+        return 1.0
+
+    def shoot_once(self):
+        self.clock[0] += STEP
+        return 0
+
+
+@pytest.mark.parametrize("assembly, preview, last_preview", [(0.3, 0.25, 0.0625), (0.5, 0.1875, 0.0625), (3.0, 0.3125, 0.0625),
+                                                             (2.0, 0.0, 0.0), (2.0, 0.5, 0.125)])
+def test_the_bounces_model_of_shots_and_previews_beside_the_assembly_is_what_they_take(clock, monkeypatch, assembly, preview,
+                                                                                       last_preview):
+    """interim.watched_seconds against the shots' own pacing (InterimShots.tick) and the previewer's:
+    the assembly's threads move on only while its calling thread waits (here in STEPs, a tick after
+    each, as run_blocks ticks after each wait), bursts and previews in between."""
+    monkeypatch.setattr(interim, "INTERVAL", 24 * STEP)
+    monkeypatch.setattr(interim, "BURST", 8 * STEP)
+    monkeypatch.setattr(progress, "PREVIEW_INTERVAL", 24 * STEP)
+    clock[0] = 1024.0
+    previewer = Previewer((lambda maps, phase: None) if preview else None, clock[0])
+
+    def costing(seconds):
+        def make():
+            clock[0] += seconds
+            return []
+        return make
+
+    previewer.show(costing(last_preview), "Direct light", force=True)  # the Direct light's last, just before
+    shots = interim.InterimShots(TimedShots(clock), lambda radiosity, received: previewer.show(costing(preview), "Bounces"),
+                                 np.zeros(1, dtype=bool))
+    began, work = clock[0], 0.0
+    while work < assembly:
+        clock[0] += STEP
+        work += STEP
+        if work < assembly:  # the last step ends the assembly
+            shots.tick()
+    took = clock[0] - began
+    assert took == pytest.approx(interim.watched_seconds(assembly, preview, last_preview), abs=STEP)
+    assert shots.shots >= 8 * int(assembly // (24 * STEP))  # a burst at least each interval of the assembly's own time
+    assert (previewer.count > 1) == (preview > 0 and assembly > 24 * STEP)  # previews came, where they could
