@@ -154,3 +154,24 @@ def test_the_bounces_model_of_shots_and_previews_beside_the_assembly_is_what_the
     assert took == pytest.approx(interim.watched_seconds(assembly, preview, last_preview), abs=STEP)
     assert shots.shots >= 8 * int(assembly // (24 * STEP))  # a burst at least each interval of the assembly's own time
     assert (previewer.count > 1) == (preview > 0 and assembly > 24 * STEP)  # previews came, where they could
+
+
+def test_the_stand_ins_measuring_rays_are_told_at_their_own_pace_once_blocks_are_done(clock):
+    """The Direct light's tail is the stand-ins' measuring rays, modelled at 0.2 s; they run three
+    times slower. Before a block is done the model's 0.2 s is left; half way, at 0.3 s, the rest is
+    the model's 0.1 s and the pace's 0.3 s weighed as PRIOR_SECONDS against the 0.3 s watched."""
+    from radiosity_addon.stages.lighting import _measuring_progress
+
+    tracker = Tracker(None, None, None)
+    tracker.plan(direct=8.0, assembly=0.0, solve=0.0, write=0.0)
+    run_phase(clock, tracker, 8.0)
+    tracker.tell(0.9)
+    tracker.ends_with(0.9, 0.2)
+    tell = _measuring_progress(tracker, 0.2)
+    tell(0.0)
+    assert tracker.seconds_left() == pytest.approx(0.2)
+    clock[0] += 0.3
+    tell(0.5)
+    left = tracker.seconds_left()
+    assert left == pytest.approx((PRIOR_SECONDS * 0.1 + 0.3 * 0.3) / (PRIOR_SECONDS + 0.3))
+    assert 0.1 < left < 0.3
