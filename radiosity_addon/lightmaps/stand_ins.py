@@ -122,7 +122,8 @@ def measured_factors(receivers: Receivers, covered: StandInTexels, elements: Ele
         parts[k] = gather_stencil(receivers, rows, open_elements, spacing, tracer)
 
     blocks = [texel[first:first + TEXELS_PER_BLOCK] for first in range(0, len(texel), TEXELS_PER_BLOCK)]
-    run_blocks([lambda k=k, rows=rows: cast(k, rows) for k, rows in enumerate(blocks)], 0, progress, should_cancel)
+    run_blocks([lambda k=k, rows=rows: cast(k, rows) for k, rows in enumerate(blocks)], 0, progress, should_cancel,
+               sizes=[len(rows) for rows in blocks])
     hit = np.concatenate([parts[k].rows for k in range(len(blocks))])  # receiver (texel) numbers
     cols = landing[np.concatenate([parts[k].cols for k in range(len(blocks))])]
     weights = np.concatenate([parts[k].weights for k in range(len(blocks))])

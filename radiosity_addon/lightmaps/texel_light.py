@@ -332,7 +332,8 @@ def local_texel_runner(job: TexelJob, chunks: list[Receivers], progress: Callabl
     def task(k: int) -> None:
         parts[k] = light_texels(job, chunks[k])
 
-    run_blocks([lambda k=k: task(k) for k in range(len(chunks))], 0, progress, should_cancel)
+    run_blocks([lambda k=k: task(k) for k in range(len(chunks))], 0, progress, should_cancel,
+               sizes=[len(chunk.position) for chunk in chunks])
     return [parts[k] for k in range(len(chunks))]
 
 

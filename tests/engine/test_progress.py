@@ -101,6 +101,7 @@ def test_after_a_preview_the_next_waits_its_cost_over_the_budget(clock):
     clock[0] += 0.02
     assert previewer.due()
 
+
 STEP = 1 / 64  # seconds: the driven clock's steps below, and the intervals, in binary fractions so that they add exactly
 
 
@@ -175,3 +176,18 @@ def test_the_stand_ins_measuring_rays_are_told_at_their_own_pace_once_blocks_are
     left = tracker.seconds_left()
     assert left == pytest.approx((PRIOR_SECONDS * 0.1 + 0.3 * 0.3) / (PRIOR_SECONDS + 0.3))
     assert 0.1 < left < 0.3
+
+
+def test_the_share_of_blocks_done_counts_those_under_way_by_the_time_the_finished_took(clock):
+    """Four blocks in two threads: the first ends at 1 s while the second, begun with it, is 0.9 s in
+    (0.9 of a block, by the first's time): 1.9 of 4 done, not 1. A block under way counts at most
+    PARTLY_DONE; before any block ends, none; blocks of other sizes, by their size."""
+    from radiosity_addon.solvers.blocks import PARTLY_DONE, _share_done
+
+    now = clock[0]
+    assert _share_done([1.0] * 4, {0: now - 0.5, 1: now - 0.5}, {}) == 0.0
+    assert _share_done([1.0] * 4, {0: now - 1.0, 1: now - 0.9}, {0: 1.0}) == pytest.approx(1.9 / 4)
+    assert _share_done([1.0] * 4, {0: now - 3.0, 1: now - 2.0}, {0: 1.0}) == pytest.approx((1 + PARTLY_DONE) / 4)
+    assert _share_done([1.0] * 4, {k: now - 1.0 for k in range(4)}, {k: 1.0 for k in range(4)}) == 1.0
+    # a block a quarter the size of the other ended in 0.25 s: the big one, 0.5 s in, is half done
+    assert _share_done([1.0, 4.0], {0: now - 0.5, 1: now - 0.5}, {0: 0.25}) == pytest.approx((1.0 + 2.0) / 5.0)
