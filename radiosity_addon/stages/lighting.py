@@ -45,10 +45,12 @@ DIRECT_GRACE = 2.0
 BATCH_SECONDS = 0.25  # texels lit between two chances of a preview, in seconds of work (when previews are shown)
 TIMED_SECONDS = 0.05  # the elements' direct light timed at least this long gives the texels' cost per point
 # Texels a chunk of the first batch holds in this process's threads when the batches are watched
-# (previews, a time limit): that batch, a chunk a thread, then takes under a second on the slowest
-# scene measured (the decimated Sponza, about 0.2 ms a texel a thread), so the bar moves and the pace
-# is seen from the start. Later chunks keep TEXELS_PER_JOB (smaller ones cost the small scenes a
-# third more time in all). A texel's light does not depend on its chunk.
+# (previews, a time limit): that batch, a piece of one chunk a thread, then takes under a second on the slowest
+# scene measured (the decimated Sponza, about 0.2 ms a texel a thread), so the first texels' preview
+# comes soon. Later chunks keep TEXELS_PER_JOB: smaller ones cost more a texel (on the furnished
+# room, chunks of 4096 texels took 40 us a texel in two threads against 25 us for 16,384, and gained
+# nothing from the second thread), which also makes the first batch's pace slower than the phase's.
+# A texel's light does not depend on its chunk.
 FIRST_CHUNK_TEXELS = 1 << 12
 
 
@@ -231,16 +233,17 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
     by lamp, so the pace seen early is the whole phase's), or, with a time limit, in order until
     DIRECT_GRACE seconds past it (objects whole first; a chunk's light does not depend on the others').
     `measuring`: the modelled seconds of the stand-ins' measuring rays, which follow the chunks.
-    `first_chunk`: texels a chunk of the first batch holds, where batches are watched (the chunks
-    the first batch would take, a thread's each, are cut into pieces of that many)."""
+    `first_chunk`: texels a chunk of the first batch holds, where batches are watched (the first
+    chunk in the order is cut into a piece of that many a thread, the first batch, and its rest;
+    the chunks lit stay a prefix of them in order, as a time limit needs)."""
     count = len(receivers)
     watched = previews.preview is not None or tracker.deadline is not None
     jobs = list(range(0, count, TEXELS_PER_JOB))
-    # in a shuffled order (with a time limit in order), the first batch's jobs cut into their pieces
+    # in a shuffled order (with a time limit in order), the first job cut into a piece a thread and its rest
     ranked = list(range(len(jobs))) if tracker.deadline is not None else np.random.default_rng(0).permutation(len(jobs)).tolist()
     threads = os.cpu_count() or 1
-    first = set(ranked[:threads]) if watched else set()
-    pieces = [list(range(start, min(start + TEXELS_PER_JOB, count), first_chunk if k in first else TEXELS_PER_JOB))
+    first = ranked[0] if watched else None
+    pieces = [list(range(start, min(start + TEXELS_PER_JOB, count), first_chunk))[:threads + 1] if k == first else [start]
               for k, start in enumerate(jobs)]
     starts = [piece for job_pieces in pieces for piece in job_pieces]
     sizes = np.diff(starts + [count])

@@ -3,10 +3,14 @@ the texels as they are lit, shots while the factors are built), the same finishe
 or not anyone watches, and a time limit that cuts the texels' direct light short keeps every object lit."""
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from radiosity_addon import scenes
 from radiosity_addon.bake import bake
+from radiosity_addon.lightmaps.texel_light import TEXELS_PER_JOB
+from radiosity_addon.progress import Tracker
 from radiosity_addon.settings import BakeSettings
 from radiosity_addon.solvers import interim
 from radiosity_addon.stages import lighting
@@ -80,3 +84,47 @@ def test_a_time_limit_that_cuts_the_texels_short_keeps_every_object_lit(monkeypa
         # the elements' direct light alone: darker than the finished bake, not black
         ratio = short.pixels[..., :3][lit].mean() / whole.pixels[..., :3][whole.pixels[..., 3] > 0].mean()
         assert 0.2 < ratio < 1.05, (whole.name, ratio)
+
+
+def test_only_the_first_batch_of_texels_is_cut_small_and_every_texel_is_lit_once(monkeypatch):
+    """Watched, the first batch lights a piece of FIRST_CHUNK_TEXELS a thread, cut from one chunk (so
+    the first texels' preview comes soon); that chunk's rest and every other chunk keep their
+    TEXELS_PER_JOB (small chunks cost more a texel)."""
+    batches = []
+    runner = lighting.local_texel_runner
+
+    def recording(job, chunks, progress, should_cancel):
+        batches.append([len(c.position) for c in chunks])
+        return runner(job, chunks, progress, should_cancel)
+
+    monkeypatch.setattr(lighting, "local_texel_runner", recording)
+    result, _ = watched(monkeypatch)
+    threads = os.cpu_count() or 1
+    jobs = -(-result.report.texel_count // TEXELS_PER_JOB)
+    assert jobs > threads  # the scene has chunks past the first batch's
+    assert batches[0] == [lighting.FIRST_CHUNK_TEXELS] * threads
+    later = [size for batch in batches[1:] for size in batch]
+    last = result.report.texel_count - (jobs - 1) * TEXELS_PER_JOB  # the last chunk's texels
+    whole = {TEXELS_PER_JOB, last} | {size - threads * lighting.FIRST_CHUNK_TEXELS for size in (TEXELS_PER_JOB, last)}
+    assert set(later) <= whole and len(later) == jobs  # a chunk each, or the cut one's rest
+    assert sum(batches[0]) + sum(later) == result.report.texel_count
+
+
+def test_a_time_limit_after_the_first_batch_keeps_the_texels_it_lit(monkeypatch):
+    """With a time limit the chunks go in order, so those lit are a prefix: out of time after the
+    first batch, the bake keeps exactly its pieces' texels (and says how many)."""
+    monkeypatch.setattr(lighting, "DIRECT_GRACE", 0.0)
+    runner = lighting.local_texel_runner
+
+    def then_out_of_time(job, chunks, progress, should_cancel):
+        lit = runner(job, chunks, progress, should_cancel)
+        monkeypatch.setattr(Tracker, "out_of_time", lambda self, grace=0.0: True)
+        return lit
+
+    monkeypatch.setattr(lighting, "local_texel_runner", then_out_of_time)
+    settings = BakeSettings(spacing=SETTINGS.spacing, texel_size=SETTINGS.texel_size, time_limit=600.0, store="irradiance")
+    cut = bake(scenes.cornell_box(), settings)
+    threads = os.cpu_count() or 1
+    assert f": {threads * lighting.FIRST_CHUNK_TEXELS:,} of {cut.report.texel_count:,} lit" in " ".join(cut.report.notes)
+    for lightmap in cut.lightmaps:
+        assert np.isfinite(lightmap.pixels).all() and (lightmap.pixels[..., 3] > 0).any()
