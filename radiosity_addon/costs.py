@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from . import progress
+from .solvers import interim
 from .solvers.solver import DENSE_UP_TO
 from .transport.direct import EMITTER_SAMPLES, SKY_SAMPLES, SOFT_SAMPLES
 from .transport.effects import REACHABILITY_PATCH_LIMIT
@@ -108,3 +110,26 @@ def measuring_seconds(stand_ins: int, texels_per_element: float, rays_per_texel:
     """Seconds the stand-ins' measuring rays take: each casts `rays_per_texel` from up to
     `texels_per_stand_in` of its texels (taken as the mean texels per element, capped)."""
     return stand_ins * min(float(texels_per_element), float(texels_per_stand_in)) * rays_per_texel * SECONDS_PER_LANDING_RAY
+
+
+def watched_seconds(assembly: float, preview: float, last_preview: float) -> float:
+    """Wall seconds of an assembly that takes `assembly` seconds alone, with the bursts of shots beside
+    it (solvers/interim.py) and, after a burst, a preview of `preview` seconds whenever one is due (progress.Previewer's
+    spacing; the one just before the assembly took `last_preview`). Neither the bursts nor the
+    previews let the assembly on: they run in its calling thread, hold the interpreter and share the
+    cores (on the demo at Medium, 0.48 s of assembly took 0.78 s beside a burst and a preview of
+    0.16 s). `preview` 0: no one watches, only the bursts (a time limit). With no interval between
+    bursts (a burst at every tick of the assembly's wait) the assembly's own seconds are returned:
+    how far it gets between ticks is not modelled."""
+    if interim.INTERVAL <= 0:
+        return max(assembly, 0.0)
+    wall, left, shown_at, cost, previewing = 0.0, max(assembly, 0.0), 0.0, last_preview, 0.0
+    while True:
+        moving = max(interim.INTERVAL - previewing, 0.0)  # the assembly's seconds before the next burst
+        if left <= moving:
+            return wall + previewing + left
+        left -= moving
+        wall += max(interim.INTERVAL, previewing) + interim.BURST  # to the end of that burst
+        previewing = 0.0
+        if preview > 0 and wall - shown_at >= max(progress.PREVIEW_INTERVAL, cost / progress.PREVIEW_BUDGET):
+            previewing, shown_at, cost = preview, wall + preview, preview

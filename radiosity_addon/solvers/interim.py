@@ -13,34 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import progress
 from .shooting import Shooting
 
 INTERVAL = 0.4  # seconds between bursts of shots, each a preview (progress.PREVIEW_INTERVAL)
 BURST = 0.15  # seconds of shooting per burst, taken from the assembly's own threads' time
-
-
-def watched_seconds(assembly: float, preview: float, last_preview: float) -> float:
-    """Wall seconds of an assembly that takes `assembly` seconds alone, with the bursts of shots beside
-    it and, after a burst, a preview of `preview` seconds whenever one is due (progress.Previewer's
-    spacing; the one just before the assembly took `last_preview`). Neither the bursts nor the
-    previews let the assembly on: they run in its calling thread, hold the interpreter and share the
-    cores (on the demo at Medium, 0.48 s of assembly took 0.78 s beside a burst and a preview of
-    0.16 s). `preview` 0: no one watches, only the bursts (a time limit). With no interval between
-    bursts (a burst at every tick of the assembly's wait) the assembly's own seconds are returned:
-    how far it gets between ticks is not modelled."""
-    if INTERVAL <= 0:
-        return max(assembly, 0.0)
-    wall, left, shown_at, cost, previewing = 0.0, max(assembly, 0.0), 0.0, last_preview, 0.0
-    while True:
-        moving = max(INTERVAL - previewing, 0.0)  # the assembly's seconds before the next burst
-        if left <= moving:
-            return wall + previewing + left
-        left -= moving
-        wall += max(INTERVAL, previewing) + BURST  # to the end of that burst
-        previewing = 0.0
-        if preview > 0 and wall - shown_at >= max(progress.PREVIEW_INTERVAL, cost / progress.PREVIEW_BUDGET):
-            previewing, shown_at, cost = preview, wall + preview, preview
 
 
 @dataclass

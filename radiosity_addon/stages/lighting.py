@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..costs import measuring_seconds, phase_seconds, shadow_rays
+from ..costs import measuring_seconds, phase_seconds, shadow_rays, watched_seconds
 from ..elements.sampling import ElementSet
 from ..lightmaps.stand_ins import TEXELS_PER_STAND_IN, StandInTexels, measured_factors, restricted_light
 from ..lightmaps.texel_light import (
@@ -28,7 +28,6 @@ from ..report import BakeReport
 from ..scene import Scene
 from ..settings import BakeSettings
 from ..solvers.blocks import worker_count
-from ..solvers.interim import watched_seconds
 from ..solvers.solver import solve
 from ..solvers.stop import StopReason, StopRule
 from ..transport.direct import EmitterSet, ReceivingPoints, emitter_irradiance
@@ -80,7 +79,7 @@ def plan(tracker: Tracker, scene: Scene, elements: ElementSet, texels: Texels, l
     light phase ends with the stand-ins' measured factors and, when previews are drawn, one preview
     of every texel's light, which costs about as much as writing the textures. Where someone watches (or
     a time limit may end it) the Bounces' assembly takes longer by the shots beside it and their
-    previews (interim.watched_seconds)."""
+    previews (costs.watched_seconds)."""
     element_count = len(elements)
     texel_count = len(texels.receivers) if texels.receivers is not None else 0
     report.emitting_faces = len(light.emitters) if light.emitters is not None else 0

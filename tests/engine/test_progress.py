@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from radiosity_addon import progress
+from radiosity_addon import costs, progress
 from radiosity_addon.progress import PRIOR_SECONDS, Previewer, Progress, Tracker
 from radiosity_addon.solvers import interim
 
@@ -127,7 +127,7 @@ class TimedShots:
                                                              (2.0, 0.0, 0.0), (2.0, 0.5, 0.125)])
 def test_the_bounces_model_of_shots_and_previews_beside_the_assembly_is_what_they_take(clock, monkeypatch, assembly, preview,
                                                                                        last_preview):
-    """interim.watched_seconds against the shots' own pacing (InterimShots.tick) and the previewer's:
+    """costs.watched_seconds against the shots' own pacing (InterimShots.tick) and the previewer's:
     the assembly's threads move on only while its calling thread waits (here in STEPs, a tick after
     each, as run_blocks ticks after each wait), bursts and previews in between."""
     monkeypatch.setattr(interim, "INTERVAL", 24 * STEP)
@@ -152,7 +152,7 @@ def test_the_bounces_model_of_shots_and_previews_beside_the_assembly_is_what_the
         if work < assembly:  # the last step ends the assembly
             shots.tick()
     took = clock[0] - began
-    assert took == pytest.approx(interim.watched_seconds(assembly, preview, last_preview), abs=STEP)
+    assert took == pytest.approx(costs.watched_seconds(assembly, preview, last_preview), abs=STEP)
     assert shots.shots >= 8 * int(assembly // (24 * STEP))  # a burst at least each interval of the assembly's own time
     assert (previewer.count > 1) == (preview > 0 and assembly > 24 * STEP)  # previews came, where they could
 
