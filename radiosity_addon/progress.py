@@ -27,6 +27,12 @@ PREVIEW_INTERVAL = 0.4
 PREVIEW_BUDGET = 0.2  # previews may take at most this share of the bake's time
 
 
+def weighed(modelled: float, by_pace: float, watched: float) -> float:
+    """Seconds left of work the cost model gives `modelled` and its pace so far `by_pace`, after it
+    was watched for `watched` seconds: the model counts as PRIOR_SECONDS of watching."""
+    return (PRIOR_SECONDS * modelled + watched * by_pace) / (PRIOR_SECONDS + watched)
+
+
 @dataclass
 class Progress:
     """What the progress callback receives.
@@ -155,7 +161,7 @@ class Tracker:
             watched = last - self.phase_began
             if after > before and watched > 0:
                 by_pace = rest * (last - then) / (after - before)
-                seconds = (PRIOR_SECONDS * seconds + watched * by_pace) / (PRIOR_SECONDS + watched)
+                seconds = weighed(seconds, by_pace, watched)
             # the work since the last step goes on unseen; the tail follows at its own seconds
             left = max(seconds + tail - (time.perf_counter() - last), 0.0)
         later = PHASES[PHASES.index(self.phase) + 1:]

@@ -41,9 +41,9 @@ def run_blocks(tasks: list[Callable[[], None]], workers: int, progress: Callable
             task()
             took[number] = time.perf_counter() - began[number]
 
+    weights = [1.0] * len(tasks) if sizes is None else [float(size) for size in sizes]
     with ThreadPoolExecutor(max_workers=workers or worker_count()) as pool:
         pending = {pool.submit(guarded, number, task) for number, task in enumerate(tasks)}
-        weights = [1.0] * len(tasks) if sizes is None else [float(size) for size in sizes]
         try:
             while pending:
                 finished, pending = wait(pending, timeout=0.1)

@@ -23,7 +23,7 @@ from ..lightmaps.texel_light import (
     merged,
 )
 from ..preparation.materials import LUMINANCE, REFLECTANCE_CAP
-from ..progress import PHASES, PRIOR_SECONDS, Previewer, Tracker
+from ..progress import PHASES, Previewer, Tracker, weighed
 from ..report import BakeReport
 from ..scene import Scene
 from ..settings import BakeSettings
@@ -207,7 +207,7 @@ def _measuring_progress(tracker: Tracker, measuring: float) -> Callable[[float],
     """The bar through the stand-ins' measuring rays, which follow the texels' chunks: their modelled
     `measuring` seconds' share of the phase's rest (`Tracker.ends_with`), the rest of them left: at the
     model's rate, then, once blocks of rays are done, at theirs, weighed against the model as the
-    tracker weighs a phase's pace (PRIOR_SECONDS)."""
+    tracker weighs a phase's pace (progress.weighed)."""
     counted, rest = tracker.tail if tracker.tail is not None else (1.0, 0.0)
     share = (1.0 - counted) * min(measuring / rest, 1.0) if rest > 0 else 0.0
     began = time.perf_counter()
@@ -216,7 +216,7 @@ def _measuring_progress(tracker: Tracker, measuring: float) -> Callable[[float],
         left = measuring * (1.0 - done)
         if done > 0:
             watched = time.perf_counter() - began
-            left = (PRIOR_SECONDS * left + watched * watched * (1.0 - done) / done) / (PRIOR_SECONDS + watched)
+            left = weighed(left, watched * (1.0 - done) / done, watched)
         tracker.ends_with(counted + share * done, max(rest - measuring, 0.0) + left)
         tracker.tell(counted + share * done, "stand-ins' factors")
 
