@@ -3,12 +3,15 @@
 Direct light (lamps, sky, emitting surfaces) is evaluated at every texel (direct.py), so shadows are
 as sharp as the texels. Bounced light varies slowly and comes from the solve: each element's
 irradiance from reflected light, F (B - E), is interpolated to the texels from the elements around
-them that face the same way, lie on the same surface sheet and are in view (one ray each, so no
-light leaks through a wall or past a contact line). A texel with too little such support (on an
-object smaller than the spacing, a column or a chair leg, whose few elements face every way) gathers
-instead: GATHER_RAYS cosine rays, each taking the reflected radiosity B - E of the element facing it
-nearest to where it lands. Both are fixed weights on the elements' values, computed once, so the
-texels follow the solve at the cost of two sparse products (the bake's previews use that).
+them that face the same way, lie on the same surface sheet, are in view (one ray each, so no
+light leaks through a wall or past a contact line) and see the same surroundings (`view_distances`:
+not the open floor beside a table for a texel under it). A texel with too little such support (on an
+object smaller than the spacing, a column or a chair leg, whose few elements face every way; under a
+table or a chair seat; beside a contact) gathers instead: GATHER_RAYS cosine rays, each taking the
+reflected radiosity B - E of the element facing it nearest to where it lands.
+Both are fixed weights on the elements' values, computed once, so the texels follow the solve at
+the cost of two sparse products (the bake's previews use that); the gathering texels' noise is
+filtered in texel space after (smoothing.py).
 """
 from __future__ import annotations
 
@@ -36,6 +39,13 @@ TEXELS_PER_JOB = 1 << 14  # texels lit by one task (a thread's, or a cluster wor
 CANDIDATES_PER_CHUNK = 1 << 22  # (texel, element) candidate pairs at once, at most (about 300 MB of temporaries)
 SUPPORT = 0.5  # a texel whose in-view neighbours weigh less than this (one element in the same plane weighs 1) gathers
 GATHER_RAYS = 32  # rays a gathering texel casts
+# An element gives a texel its bounced light only where the two see the same surroundings: their
+# distances to the first surface along the normal and four directions VIEW_TILT from it
+# (`view_distances`) agree within VIEW_AGREEMENT of the nearer (or of the interpolation radius,
+# whichever is larger). Under a table or beside a contact the texel's are short and the open
+# floor's long, so the lit elements beside a shadow do not brighten it.
+VIEW_TILT = np.pi / 3
+VIEW_AGREEMENT = 0.5
 
 
 @dataclass
@@ -97,12 +107,29 @@ def _element_grid(elements: ElementSet, cell: float) -> tuple[np.ndarray, np.nda
     return keys[order], order, origin
 
 
+def view_distances(tracer: Visibility, position: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(M, 5) distances from each point to the first surface along its `normal` and four directions
+    VIEW_TILT from it (two in each of its tangent directions); a ray that meets nothing counts as
+    twice the scene's size."""
+    u, v = tangent_frame(normal)
+    tilted = [np.cos(VIEW_TILT) * normal + np.sin(VIEW_TILT) * sign * t for t in (u, v) for sign in (1.0, -1.0)]
+    return np.stack([tracer.first_hits(position, normal, d)[2] for d in [normal] + tilted], axis=1)
+
+
+def same_surroundings(mine: np.ndarray, theirs: np.ndarray, radius: float) -> np.ndarray:
+    """(K,) whether each pair's view distances (K, 5) agree (VIEW_AGREEMENT)."""
+    return np.all(np.abs(mine - theirs) <= VIEW_AGREEMENT * np.maximum(np.minimum(mine, theirs), radius), axis=1)
+
+
 def interpolation_stencil(receivers: Receivers, elements: ElementSet, spacing: float, visibility: Visibility | None,
-                          support: float = SUPPORT) -> tuple[Stencil, np.ndarray]:
+                          support: float = SUPPORT, views: tuple[Visibility, np.ndarray] | None = None
+                          ) -> tuple[Stencil, np.ndarray]:
     """Weights that carry element values to the receivers: elements within INTERPOLATION_RADIUS
     spacings, facing within ~45 degrees of the receiver, off its tangent plane by at most half their
     distance (not a parallel sheet above or below), weighted by (1 - (d / R)^2)^2 times how well they
-    face the same way, the NEIGHBOURS best (and any tied with the last), and of those the ones a ray reaches. Also returns the
+    face the same way, the NEIGHBOURS best (and any tied with the last), and of those the ones a ray reaches
+    and, given `views` (a tracer of every triangle and the elements' `view_distances`), that see the
+    same surroundings. Also returns the
     receivers whose weights sum to less than `support` (to gather instead; `gather_stencil`); their
     rows are left out of the stencil."""
     radius = INTERPOLATION_RADIUS * spacing
@@ -136,6 +163,9 @@ def interpolation_stencil(receivers: Receivers, elements: ElementSet, spacing: f
         if visibility is not None and len(rows):
             ends = visibility.lift(position[rows], normal[rows])
             weight = weight * visibility.visible_lifted(ends, lifted[cols])
+        if views is not None and len(rows):
+            tracer, element_views = views
+            weight = weight * same_surroundings(view_distances(tracer, position, normal)[rows], element_views[cols], radius)
         total = np.bincount(rows, weights=weight, minlength=stop - start)
         strong = total >= support
         live = (weight > 0) & strong[rows]
@@ -267,12 +297,21 @@ class TexelJob:
     built: tuple[Visibility | None, Visibility | None, Visibility] | None = field(default=None, repr=False,
                                                                                   compare=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False, compare=False)
+    _element_views: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def __getstate__(self) -> dict:
-        return {**self.__dict__, "built": None, "_lock": None}
+        return {**self.__dict__, "built": None, "_lock": None, "_element_views": None}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state, _lock=threading.Lock())
+
+    def views(self) -> tuple[Visibility, np.ndarray]:
+        """The tracer of every triangle and the elements' view distances, computed on first use by this copy."""
+        tracer = self.tracers()[2]
+        with self._lock:
+            if self._element_views is None:
+                self._element_views = view_distances(tracer, self.elements.position, self.elements.normal)
+            return tracer, self._element_views
 
     def tracers(self) -> tuple[Visibility | None, Visibility | None, Visibility]:
         """The blockers', shadowing and every triangle's tracers, built on first use by this copy."""
@@ -314,7 +353,7 @@ def light_texels(job: TexelJob, receivers: Receivers) -> TexelLight:
     visibility, shadowing, tracer = job.tracers()
     at = ReceivingPoints(receivers.position, receivers.shading, receivers.normal)
     direct = direct_light(job.lamps, job.sky, job.emitters, at, visibility, shadowing)
-    stencil, weak = interpolation_stencil(receivers, job.elements, job.spacing, visibility)
+    stencil, weak = interpolation_stencil(receivers, job.elements, job.spacing, visibility, views=job.views())
     return TexelLight(direct, stencil, gather_stencil(receivers, weak, job.elements, job.spacing, tracer))
 
 
