@@ -8,7 +8,7 @@ light leaks through a wall or past a contact line) and see the same surroundings
 not the open floor beside a table for a texel under it). A texel with too little such support (on an
 object smaller than the spacing, a column or a chair leg, whose few elements face every way; under a
 table or a chair seat; beside a contact) gathers instead: GATHER_RAYS cosine rays, each taking the
-reflected radiosity B - E of the element facing it nearest to where it lands.
+reflected radiosity B - E of the element facing it nearest to where it lands (and in view of it).
 Both are fixed weights on the elements' values, computed once, so the texels follow the solve at
 the cost of two sparse products (the bake's previews use that); the gathering texels' noise is
 filtered in texel space after (smoothing.py).
@@ -185,7 +185,7 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: ElementSet,
     cosine rays about its shading normal (stratified, rotated by the receiver's own offsets), each giving 1 /
     GATHER_RAYS of the value of the element nearest to where it lands among those within an
     interpolation radius that face back along it, those facing the way of the side it meets first
-    (`nearest_facing_back`); a ray that escapes or finds none gives nothing
+    (`nearest_facing_back`), if the landing point sees it; a ray that escapes or finds none gives nothing
     (the sky is direct light). The irradiance gathered is then sum(weights x B) (radiosity leaving
     a Lambertian surface as seen along a ray, pi L, over the cosine-weighted rays). `tracer` traces
     every triangle of the scene."""
@@ -206,8 +206,14 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: ElementSet,
     prim, front, distance = tracer.first_hits(origins, lift, directions)
     hit = np.flatnonzero(above & (prim >= 0))
     points = origins[hit] + distance[hit, None] * directions[hit]
-    ray, cols = nearest_facing_back(points, directions[hit], elements, INTERPOLATION_RADIUS * spacing,
-                                    tracer.side_normals(prim[hit], front[hit]))
+    sides = tracer.side_normals(prim[hit], front[hit])
+    ray, cols = nearest_facing_back(points, directions[hit], elements, INTERPOLATION_RADIUS * spacing, sides)
+    # An element the landing point cannot see (across the foot of a wall) gives nothing. The landing
+    # point lies up to a ray offset past the surface (first_hits counts the origin's lift along the
+    # ray), so it is lifted twice.
+    landing = points[ray] + tracer.offset * tracer.diagonal * sides[ray]
+    seen = tracer.visible_lifted(tracer.lift(landing, sides[ray]), tracer.lift(elements.position[cols], elements.normal[cols]))
+    ray, cols = ray[seen], cols[seen]
     return Stencil(rows[hit[ray] // GATHER_RAYS], cols, np.full(len(cols), 1.0 / GATHER_RAYS), len(receivers))
 
 
