@@ -11,6 +11,7 @@ import numpy as np
 
 from ..costs import measuring_seconds, phase_seconds, shadow_rays, watched_seconds
 from ..elements.sampling import ElementSet
+from ..lightmaps.smoothing import smoothing
 from ..lightmaps.stand_ins import TEXELS_PER_STAND_IN, StandInTexels, measured_factors, restricted_light
 from ..lightmaps.texel_light import (
     GATHER_RAYS,
@@ -21,6 +22,7 @@ from ..lightmaps.texel_light import (
     direct_light,
     local_texel_runner,
     merged,
+    view_distances,
 )
 from ..preparation.materials import LUMINANCE, REFLECTANCE_CAP
 from ..progress import PHASES, Previewer, Tracker, weighed
@@ -183,6 +185,13 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
                                     measuring, TEXELS_PER_JOB if texel_runner is not None else FIRST_CHUNK_TEXELS)
         painter = replace(painter, direct=texel.direct, stencil=texel.stencil, gathering=texel.gathering)
         irradiance = light.irradiance
+        gathering = np.unique(texel.gathering.rows)
+        if lit == len(texels.receivers) and len(gathering):  # their bounced light filtered (smoothing.py)
+            receivers = texels.receivers
+            sizes = np.array([settings.texel_for(surface.lightmap_scale) for surface in scene.surfaces])
+            views = view_distances(job.views()[0], receivers.position[gathering], receivers.normal[gathering])
+            painter = replace(painter, smoothing=smoothing(receivers, [layout[1] if layout else None for layout in texels.layouts],
+                                                           sizes[receivers.surface], gathering, views, visibility))
         if lit < len(texels.receivers):  # the time limit: what is not wholly lit keeps the elements' light
             painter = _cut_short(painter, lit, light, settings, report)
         else:  # stand-in elements take their light and their factors from their texels

@@ -117,6 +117,7 @@ class Painter:
     receivers: Receivers | None = None
     stencil: object = None
     gathering: object = None
+    smoothing: object = None  # the gathering texels' filter (lightmaps/smoothing.py)
     albedo: np.ndarray | None = None  # the texels' reflectance, capped
     open_share: np.ndarray | None = None  # (N, 1) the elements' share outside closed objects
 
@@ -132,7 +133,8 @@ class Painter:
                              dilation, self.elements.patch if final else None)
         incoming = self.direct
         if solved is not None:
-            incoming = incoming + self.stencil.apply(as_rgb(gathered)) + self.gathering.apply(as_rgb(solved))
+            bounced = self.stencil.apply(as_rgb(gathered)) + self.gathering.apply(as_rgb(solved))
+            incoming = incoming + (bounced if self.smoothing is None else self.smoothing.apply(bounced))
         value = stored(self.store, incoming, self.receivers.emission, self.albedo)
         return lightmaps(self.scene, self.layouts, self.receivers.surface, self.receivers.texel, value, dilation,
                          self.receivers.patch if final else None)
