@@ -8,7 +8,7 @@ light leaks through a wall or past a contact line) and see the same surroundings
 not the open floor beside a table for a texel under it). A texel with too little such support (on an
 object smaller than the spacing, a column or a chair leg, whose few elements face every way; under a
 table or a chair seat; beside a contact) gathers instead: GATHER_RAYS cosine rays, each taking the
-reflected radiosity B - E of the element facing it nearest to where it lands (and in view of it).
+reflected radiosity B - E of the element facing it nearest to where it lands (of those in view of it, where any is).
 Both are fixed weights on the elements' values, computed once, so the texels follow the solve at
 the cost of two sparse products (the bake's previews use that); the gathering texels' noise is
 filtered in texel space after (smoothing.py).
@@ -185,7 +185,7 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: ElementSet,
     cosine rays about its shading normal (stratified, rotated by the receiver's own offsets), each giving 1 /
     GATHER_RAYS of the value of the element nearest to where it lands among those within an
     interpolation radius that face back along it, those facing the way of the side it meets first
-    (`nearest_facing_back`), if the landing point sees it; a ray that escapes or finds none gives nothing
+    (`nearest_facing_back`), the nearest the landing point sees where it sees any; a ray that escapes or finds none gives nothing
     (the sky is direct light). The irradiance gathered is then sum(weights x B) (radiosity leaving
     a Lambertian surface as seen along a ray, pi L, over the cosine-weighted rays). `tracer` traces
     every triangle of the scene."""
@@ -207,14 +207,38 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: ElementSet,
     hit = np.flatnonzero(above & (prim >= 0))
     points = origins[hit] + distance[hit, None] * directions[hit]
     sides = tracer.side_normals(prim[hit], front[hit])
-    ray, cols = nearest_facing_back(points, directions[hit], elements, INTERPOLATION_RADIUS * spacing, sides)
-    # An element the landing point cannot see (across the foot of a wall) gives nothing. The landing
-    # point lies up to a ray offset past the surface (first_hits counts the origin's lift along the
-    # ray), so it is lifted twice.
-    landing = points[ray] + tracer.offset * tracer.diagonal * sides[ray]
-    seen = tracer.visible_lifted(tracer.lift(landing, sides[ray]), tracer.lift(elements.position[cols], elements.normal[cols]))
-    ray, cols = ray[seen], cols[seen]
+    radius = INTERPOLATION_RADIUS * spacing
+    ray, cols = nearest_facing_back(points, directions[hit], elements, radius, sides)
+    cols = _in_view_of_landing(points, directions[hit], sides, elements, radius, tracer, ray, cols)
     return Stencil(rows[hit[ray] // GATHER_RAYS], cols, np.full(len(cols), 1.0 / GATHER_RAYS), len(receivers))
+
+
+def _in_view_of_landing(points: np.ndarray, directions: np.ndarray, sides: np.ndarray, elements: ElementSet, radius: float,
+                        tracer: Visibility, ray: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """The picks `cols` of the rays `ray` (landing at `points` along `directions` on the sides `sides`),
+    each replaced, where the landing point cannot see it (an element across the foot of a wall, on
+    the sunlit outside of a room's wall), by the nearest it can see among those within `radius`
+    facing back (`nearest_facing_back`'s order); kept where it sees none (a merged element's point
+    may lie off every face it stands for). The landing point lies up to a ray offset past the
+    surface (first_hits counts the origin's lift along the ray), so it is lifted twice."""
+    start = tracer.lift(points + tracer.offset * tracer.diagonal * sides, sides)
+    ends = tracer.lift(elements.position, elements.normal)
+    unseen = np.flatnonzero(~tracer.visible_lifted(start[ray], ends[cols]))
+    if not len(unseen):
+        return cols
+    cols = cols.copy()
+    sorted_keys, order, origin = _element_grid(elements, radius)
+    per_cell = max(1.0, len(elements) / max(len(np.unique(sorted_keys)), 1))
+    chunk = int(max(1024, CANDIDATES_PER_CHUNK / (27 * per_cell)))
+    for first in range(0, len(unseen), chunk):
+        picks = unseen[first:first + chunk]
+        rays = ray[picks]
+        pair_ray, pair_col = _candidates(points[rays], sorted_keys, order, origin, radius)
+        seen = tracer.visible_lifted(start[rays][pair_ray], ends[pair_col])
+        found, found_cols, _, _ = _nearest_of(points[rays], directions[rays], elements, radius,
+                                              (pair_ray[seen], pair_col[seen]), sides[rays])
+        cols[picks[found]] = found_cols
+    return cols
 
 
 def nearest_facing_back(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float,
