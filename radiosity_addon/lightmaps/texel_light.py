@@ -185,7 +185,7 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: ElementSet,
     cosine rays about its shading normal (stratified, rotated by the receiver's own offsets), each giving 1 /
     GATHER_RAYS of the value of the element nearest to where it lands among those within an
     interpolation radius that face back along it, those facing the way of the side it meets first
-    (`nearest_facing_back`), the nearest the landing point sees where it sees any; a ray that escapes or finds none gives nothing
+    (`nearest_facing_back`), of those the landing point sees (`_in_view_of_landing`); a ray that escapes or finds none gives nothing
     (the sky is direct light). The irradiance gathered is then sum(weights x B) (radiosity leaving
     a Lambertian surface as seen along a ray, pi L, over the cosine-weighted rays). `tracer` traces
     every triangle of the scene."""
@@ -210,6 +210,7 @@ def gather_stencil(receivers: Receivers, rows: np.ndarray, elements: ElementSet,
     radius = INTERPOLATION_RADIUS * spacing
     ray, cols = nearest_facing_back(points, directions[hit], elements, radius, sides)
     cols = _in_view_of_landing(points, directions[hit], sides, elements, radius, tracer, ray, cols)
+    ray, cols = ray[cols >= 0], cols[cols >= 0]
     return Stencil(rows[hit[ray] // GATHER_RAYS], cols, np.full(len(cols), 1.0 / GATHER_RAYS), len(receivers))
 
 
@@ -218,12 +219,14 @@ def _in_view_of_landing(points: np.ndarray, directions: np.ndarray, sides: np.nd
     """The picks `cols` of the rays `ray` (landing at `points` along `directions` on the sides `sides`),
     each replaced, where the landing point cannot see it (an element across the foot of a wall, on
     the sunlit outside of a room's wall), by the nearest it can see among those within `radius`
-    facing back (`nearest_facing_back`'s order); kept where it sees none (a merged element's point
-    may lie off every face it stands for). The landing point lies up to a ray offset past the
-    surface (first_hits counts the origin's lift along the ray), so it is lifted twice."""
+    facing back (`nearest_facing_back`'s order), or -1 where it sees none. A stand-in (a merged
+    element, whose point may lie off every face it stands for) counts as seen. The landing point
+    lies up to a ray offset past the surface (first_hits counts the origin's lift along the ray),
+    so it is lifted twice."""
     start = tracer.lift(points + tracer.offset * tracer.diagonal * sides, sides)
     ends = tracer.lift(elements.position, elements.normal)
-    unseen = np.flatnonzero(~tracer.visible_lifted(start[ray], ends[cols]))
+    exact = np.flatnonzero(~elements.stand_in[cols])
+    unseen = exact[~tracer.visible_lifted(start[ray[exact]], ends[cols[exact]])]
     if not len(unseen):
         return cols
     cols = cols.copy()
@@ -234,9 +237,12 @@ def _in_view_of_landing(points: np.ndarray, directions: np.ndarray, sides: np.nd
         picks = unseen[first:first + chunk]
         rays = ray[picks]
         pair_ray, pair_col = _candidates(points[rays], sorted_keys, order, origin, radius)
-        seen = tracer.visible_lifted(start[rays][pair_ray], ends[pair_col])
+        seen = elements.stand_in[pair_col].copy()
+        tested = np.flatnonzero(~seen)
+        seen[tested] = tracer.visible_lifted(start[rays][pair_ray[tested]], ends[pair_col[tested]])
         found, found_cols, _, _ = _nearest_of(points[rays], directions[rays], elements, radius,
                                               (pair_ray[seen], pair_col[seen]), sides[rays])
+        cols[picks] = -1
         cols[picks[found]] = found_cols
     return cols
 
