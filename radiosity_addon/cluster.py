@@ -184,6 +184,11 @@ class DaskTexelRunner:
         finally:
             with suppress(Exception):  # a cancel or a failure stops the rest (nothing to stop without a scheduler)
                 client.cancel(futures + [shipped], force=True)
+                # The cancel is a call of its own and can pass submits still queued on the client's
+                # stream; the scheduler skips keys it has not heard of. Releases go down that stream
+                # after the submits, so the scheduler forgets every task, however busy.
+                for future in futures:
+                    future.release()
         self.placement = [placement[k] for k in range(len(chunks))]
         return [parts[k] for k in range(len(chunks))]
 

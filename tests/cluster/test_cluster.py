@@ -131,6 +131,11 @@ def test_a_cancel_stops_the_remote_work(dask_cluster, small_chunks):
         with pytest.raises(BakeCancelled):
             bake(cornell_box(), SETTINGS, texel_runner=runner, progress=progress, should_cancel=lambda: bool(lit))
         assert len(lit) == 1  # it stopped after a first task, with many left
+        # nothing lingers: the scheduler hears of the releases a moment later, by the client's
+        # stream, so its tasks go within seconds however busy the machine (a bound no load reaches)
+        deadline = time.monotonic() + 10.0
+        while dask_cluster.texel_tasks() and time.monotonic() < deadline:
+            time.sleep(0.1)
         assert dask_cluster.texel_tasks() == []
 
 
