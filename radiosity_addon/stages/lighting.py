@@ -188,10 +188,10 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
         gathering = np.unique(texel.gathering.rows)
         if lit == len(texels.receivers) and len(gathering):  # their bounced light filtered (smoothing.py)
             receivers = texels.receivers
-            sizes = np.array([settings.texel_for(surface.lightmap_scale) for surface in scene.surfaces])
-            views = view_distances(job.views()[0], receivers.position[gathering], receivers.normal[gathering])
+            texel_sides = np.array([settings.texel_for(surface.lightmap_scale) for surface in scene.surfaces])
+            views = view_distances(job.tracers()[2], receivers.position[gathering], receivers.normal[gathering])
             painter = replace(painter, smoothing=smoothing(receivers, [layout[1] if layout else None for layout in texels.layouts],
-                                                           sizes[receivers.surface], gathering, views, visibility))
+                                                           texel_sides[receivers.surface], gathering, views, visibility))
         if lit < len(texels.receivers):  # the time limit: what is not wholly lit keeps the elements' light
             painter = _cut_short(painter, lit, light, settings, report)
         else:  # stand-in elements take their light and their factors from their texels
