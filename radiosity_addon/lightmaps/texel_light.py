@@ -46,6 +46,7 @@ GATHER_RAYS = 32  # rays a gathering texel casts
 # floor's long, so the lit elements beside a shadow do not brighten it.
 VIEW_TILT = np.pi / 3
 VIEW_AGREEMENT = 0.5
+LANDING_TRIES = 8  # elements a gathering ray tries after its pick, nearest first, for one its landing point sees
 
 
 @dataclass
@@ -218,11 +219,12 @@ def _in_view_of_landing(points: np.ndarray, directions: np.ndarray, sides: np.nd
                         tracer: Visibility, ray: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """The picks `cols` of the rays `ray` (landing at `points` along `directions` on the sides `sides`),
     each replaced, where the landing point cannot see it (an element across the foot of a wall, on
-    the sunlit outside of a room's wall), by the nearest it can see among those within `radius`
-    facing back (`nearest_facing_back`'s order), or -1 where it sees none. A stand-in (a merged
-    element, whose point may lie off every face it stands for) counts as seen. The landing point
-    lies up to a ray offset past the surface (first_hits counts the origin's lift along the ray),
-    so it is lifted twice."""
+    the sunlit outside of a room's wall), by the nearest it can see of the next LANDING_TRIES within
+    `radius` facing back (`nearest_facing_back`'s order), or -1 where it sees none of them. A
+    stand-in (a merged element, whose point may lie off every face it stands for) counts as seen.
+    The landing point lies up to a ray offset past the surface (first_hits counts the origin's lift
+    along the ray), so it is lifted twice. The candidates are tried in rounds, the next of each ray
+    still without one, so a ray costs as many visibility tests as it takes to find one."""
     start = tracer.lift(points + tracer.offset * tracer.diagonal * sides, sides)
     ends = tracer.lift(elements.position, elements.normal)
     exact = np.flatnonzero(~elements.stand_in[cols])
@@ -237,13 +239,19 @@ def _in_view_of_landing(points: np.ndarray, directions: np.ndarray, sides: np.nd
         picks = unseen[first:first + chunk]
         rays = ray[picks]
         pair_ray, pair_col = _candidates(points[rays], sorted_keys, order, origin, radius)
-        seen = elements.stand_in[pair_col].copy()
-        tested = np.flatnonzero(~seen)
-        seen[tested] = tracer.visible_lifted(start[rays][pair_ray[tested]], ends[pair_col[tested]])
-        found, found_cols, _, _ = _nearest_of(points[rays], directions[rays], elements, radius,
-                                              (pair_ray[seen], pair_col[seen]), sides[rays])
-        cols[picks] = -1
-        cols[picks[found]] = found_cols
+        other = pair_col != cols[picks][pair_ray]  # the pick itself was tried
+        by, col, _, _ = _ranked(points[rays], directions[rays], elements, radius, (pair_ray[other], pair_col[other]), sides[rays])
+        rank = np.arange(len(by)) - np.searchsorted(by, by)
+        found = np.full(len(picks), -1)
+        for k in range(LANDING_TRIES):
+            tried = np.flatnonzero((rank == k) & (found[by] < 0))
+            if not len(tried):
+                break
+            seen = elements.stand_in[col[tried]].copy()
+            tested = np.flatnonzero(~seen)
+            seen[tested] = tracer.visible_lifted(start[rays[by[tried[tested]]]], ends[col[tried[tested]]])
+            found[by[tried[seen]]] = col[tried[seen]]
+        cols[picks] = found
     return cols
 
 
@@ -295,7 +303,39 @@ def _nearest_of(points: np.ndarray, directions: np.ndarray, elements: ElementSet
     """Of the (ray, element) `candidates`, each ray's nearest element within `radius` facing back
     along it (the lowest-numbered of equals), given `sides` those facing the way of the side the ray
     meets first (`nearest_facing_back`): (ray, element, squared distance, whether it faces that
-    way), by ray."""
+    way), by ray. `_ranked`'s first of each ray, by a minimum over each ray's candidates (sorting
+    them all took most of a gathering texel's time where elements crowd)."""
+    ray, cols, distance2, matched = _facing_back(points, directions, elements, radius, candidates, sides)
+    if not len(ray):
+        return ray, cols, distance2, matched
+    by = np.argsort(ray, kind="stable")
+    ray, cols, distance2, matched = ray[by], cols[by], distance2[by], matched[by]
+    starts = np.flatnonzero(np.concatenate([[True], ray[1:] != ray[:-1]]))
+    owner = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, len(ray))))
+    score = np.where(matched, distance2, distance2 + 4.0 * radius * radius)  # every match before the rest
+    tied = score == np.minimum.reduceat(score, starts)[owner]
+    lowest = np.minimum.reduceat(np.where(tied, cols, np.iinfo(np.int64).max), starts)
+    first = np.flatnonzero(tied & (cols == lowest[owner]))  # an element is in one cell: once per ray
+    return ray[first], cols[first], distance2[first], matched[first]
+
+
+def _ranked(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float,
+            candidates: tuple[np.ndarray, np.ndarray], sides: np.ndarray | None = None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The (ray, element) `candidates` within `radius` facing back along their ray (`_facing_back`),
+    by ray and, for each, nearest first (the lowest-numbered of equals), given `sides` those facing
+    the way of the side the ray meets first before the rest."""
+    ray, cols, distance2, matched = _facing_back(points, directions, elements, radius, candidates, sides)
+    by = np.lexsort((cols, distance2, ~matched, ray))
+    return ray[by], cols[by], distance2[by], matched[by]
+
+
+def _facing_back(points: np.ndarray, directions: np.ndarray, elements: ElementSet, radius: float,
+                 candidates: tuple[np.ndarray, np.ndarray], sides: np.ndarray | None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The (ray, element) `candidates` within `radius` of the ray's landing point and facing back
+    along it: (ray, element, squared distance, whether it faces within ~45 degrees of the ray's
+    side, NORMAL_COS; all do without `sides`)."""
     ray, cols = candidates
     offset = elements.position[cols] - points[ray]
     distance2 = np.einsum("kd,kd->k", offset, offset)
@@ -303,10 +343,7 @@ def _nearest_of(points: np.ndarray, directions: np.ndarray, elements: ElementSet
     ray, cols, distance2 = ray[keep], cols[keep], distance2[keep]
     matched = (np.ones(len(ray), dtype=bool) if sides is None
                else np.einsum("kd,kd->k", elements.normal[cols], sides[ray]) > NORMAL_COS)
-    by = np.lexsort((cols, distance2, ~matched, ray))
-    ray, cols, distance2, matched = ray[by], cols[by], distance2[by], matched[by]
-    first = np.concatenate([[True], ray[1:] != ray[:-1]]) if len(ray) else np.zeros(0, dtype=bool)
-    return ray[first], cols[first], distance2[first], matched[first]
+    return ray, cols, distance2, matched
 
 
 @dataclass
@@ -412,12 +449,14 @@ def local_texel_runner(job: TexelJob, chunks: list[Receivers], progress: Callabl
     return [parts[k] for k in range(len(chunks))]
 
 
-def merged(parts: list[TexelLight], starts: list[int], count: int) -> TexelLight:
-    """Chunks' results (chunk k's rows start at starts[k]) as one result over `count` texels."""
+def merged(parts: list[TexelLight], rows: list[np.ndarray], count: int) -> TexelLight:
+    """Chunks' results (chunk k's row r is texel rows[k][r]) as one result over `count` texels."""
     def stencils(which: str) -> Stencil:
         items = [getattr(p, which) for p in parts]
-        return Stencil(np.concatenate([st.rows + start for st, start in zip(items, starts)]) if items else np.zeros(0, dtype=np.int64),
+        return Stencil(np.concatenate([of[st.rows] for st, of in zip(items, rows)]) if items else np.zeros(0, dtype=np.int64),
                        np.concatenate([st.cols for st in items]) if items else np.zeros(0, dtype=np.int64),
                        np.concatenate([st.weights for st in items]) if items else np.zeros(0), count)
-    direct = np.concatenate([p.direct for p in parts]) if parts else np.zeros((0, 3))
+    direct = np.zeros((count, 3))
+    for part, of in zip(parts, rows):
+        direct[of] = part.direct
     return TexelLight(direct, stencils("stencil"), stencils("gathering"))

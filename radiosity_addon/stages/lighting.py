@@ -53,6 +53,10 @@ TIMED_SECONDS = 0.05  # the elements' direct light timed at least this long give
 # nothing from the second thread), which also makes the first batch's pace slower than the phase's.
 # A texel's light does not depend on its chunk.
 FIRST_CHUNK_TEXELS = 1 << 12
+# Texels lit together in a chunk's every run (`_texel_order`): on the demo at Medium, chunks of runs of
+# 1024 differed in cost a texel by 18% (standard deviation over mean), against 76% for whole chunks
+# of neighbours, and took as long in all.
+SHUFFLED_BLOCK = 1 << 10
 
 
 @dataclass
@@ -234,30 +238,28 @@ def _measuring_progress(tracker: Tracker, measuring: float) -> Callable[[float],
 
 def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Tracker, previews: Previewer,
                    painter: Painter, measuring: float, first_chunk: int) -> tuple[TexelLight, int]:
-    """The texels' light, chunk by chunk, and how many texels (a prefix) it holds. With no one watching
-    and no time limit, every chunk goes to the runner at once. Otherwise in batches of about
-    BATCH_SECONDS of work (a chunk a thread at least), each followed by a preview of the texels lit so
-    far when one is due: in a shuffled order (chunks differ in cost along the lightmap, by object and
-    by lamp, so the pace seen early is the whole phase's), or, with a time limit, in order until
-    DIRECT_GRACE seconds past it (objects whole first; a chunk's light does not depend on the others').
-    `measuring`: the modelled seconds of the stand-ins' measuring rays, which follow the chunks.
-    `first_chunk`: texels a chunk of the first batch holds, where batches are watched (the first
-    chunk in the order is cut into a piece of that many a thread, the first batch, and its rest;
-    the chunks lit stay a prefix of them in order, as a time limit needs)."""
+    """The texels' light, chunk by chunk, and how many texels it holds (with a time limit, a prefix).
+    A chunk is SHUFFLED_BLOCK runs of texels from all over the lightmaps (`_texel_order`: texels
+    differ in cost by object and by lamp, and most where they gather, so each chunk's pace is the
+    whole phase's), or, with a time limit, the texels in order until DIRECT_GRACE seconds past it
+    (objects whole first; a texel's light does not depend on its chunk). With no one watching and
+    no time limit, every chunk goes to the runner at once. Otherwise in batches of about
+    BATCH_SECONDS of work (a chunk a thread at least), each followed by a preview of the texels lit
+    so far when one is due. `measuring`: the modelled seconds of the stand-ins' measuring rays,
+    which follow the chunks. `first_chunk`: texels a chunk of the first batch holds, where batches
+    are watched (the first chunk is cut into a piece of that many a thread, the first batch, and
+    its rest)."""
     count = len(receivers)
     watched = previews.preview is not None or tracker.deadline is not None
+    order = _texel_order(count, shuffled=tracker.deadline is None)
     jobs = list(range(0, count, TEXELS_PER_JOB))
-    # in a shuffled order (with a time limit in order), the first job cut into a piece a thread and its rest
-    ranked = list(range(len(jobs))) if tracker.deadline is not None else np.random.default_rng(0).permutation(len(jobs)).tolist()
     threads = os.cpu_count() or 1
-    first = ranked[0] if watched else None
-    pieces = [list(range(start, min(start + TEXELS_PER_JOB, count), first_chunk))[:threads + 1] if k == first else [start]
-              for k, start in enumerate(jobs)]
+    pieces = [list(range(start, min(start + TEXELS_PER_JOB, count), first_chunk))[:threads + 1] if k == 0 and watched
+              else [start] for k, start in enumerate(jobs)]
     starts = [piece for job_pieces in pieces for piece in job_pieces]
-    sizes = np.diff(starts + [count])
-    chunks = [receivers.select(slice(start, start + size)) for start, size in zip(starts, sizes)]
-    number = {start: index for index, start in enumerate(starts)}
-    order = [number[piece] for k in ranked for piece in pieces[k]]
+    rows = [order[start:stop] for start, stop in zip(starts, starts[1:] + [count])]
+    sizes = np.array([len(r) for r in rows])
+    chunks = [receivers.select(r) for r in rows]
     # of the phase: the rest is the stand-ins' measuring rays and the preview of every texel's light after them (plan)
     planned, write = tracker.expected.get(PHASES[1], 0.0), tracker.expected.get(PHASES[-1], 0.0)
     write = write if previews.preview is not None else 0.0
@@ -267,39 +269,47 @@ def _lit_by_chunks(job: TexelJob, receivers, runner: TexelRunner, tracker: Track
         if of_phase < 1.0:
             tracker.ends_with(of_phase, measuring)
         return merged(runner(job, chunks, lambda done: tracker.tell(of_phase * done, "direct light"), tracker.should_cancel),
-                      starts, count), count
+                      rows, count), count
 
     def last_preview_costs() -> None:  # as the previews so far did (the first: the elements' light)
         if of_phase < 1.0:
             tracker.ends_with(of_phase, (previews.cost if write and previews.count else write) + measuring)
 
     last_preview_costs()
-    parts: dict[int, TexelLight] = {}
+    parts: list[TexelLight] = []
     pace, lit_count = None, 0  # pace: seconds per texel so far; lit_count: texels lit so far
 
-    def lit_so_far(done: list[int]) -> Callable[[], list]:  # the preview of the chunks `done`, made if due
-        rows = np.concatenate([np.arange(starts[k], starts[k] + sizes[k]) for k in done])
-        return lambda: painter.paint_lit(np.concatenate([parts[k].direct for k in done]), rows)
+    def lit_so_far(done: int) -> Callable[[], list]:  # the preview of the first `done` chunks, made if due
+        return lambda: painter.paint_lit(np.concatenate([part.direct for part in parts[:done]]), np.concatenate(rows[:done]))
 
     while len(parts) < len(chunks) and not tracker.out_of_time(DIRECT_GRACE):
         # a chunk a thread at least, and as many more as take about BATCH_SECONDS at the pace so far
-        taken = order[len(parts):len(parts) + threads]
+        taken = min(len(parts) + threads, len(chunks))
         enough = 0 if pace is None else BATCH_SECONDS / max(pace, 1e-12)
-        while len(parts) + len(taken) < len(chunks) and sizes[taken].sum() + sizes[order[len(parts) + len(taken)]] <= enough:
-            taken.append(order[len(parts) + len(taken)])
-        texels = int(sizes[taken].sum())
+        while taken < len(chunks) and sizes[len(parts):taken + 1].sum() <= enough:
+            taken += 1
+        texels = int(sizes[len(parts):taken].sum())
         began = time.perf_counter()
         expected = None if pace is None else pace * texels
         share = _share_of(tracker, of_phase, lit_count / count, texels / count, began, expected)
-        parts.update(zip(taken, runner(job, [chunks[k] for k in taken], share, tracker.should_cancel)))
+        parts += runner(job, chunks[len(parts):taken], share, tracker.should_cancel)
         pace = (time.perf_counter() - began) / texels
         lit_count += texels
         if len(parts) < len(chunks):
-            previews.show(lit_so_far(order[:len(parts)]), "Direct light")
+            previews.show(lit_so_far(len(parts)), "Direct light")
             last_preview_costs()
-    done = sorted(parts)  # every chunk, or (a time limit) the first ones
-    lit = starts[len(done)] if len(done) < len(chunks) else count
-    return merged([parts[k] for k in done], [starts[k] for k in done], lit), lit
+    lit = count if len(parts) == len(chunks) else starts[len(parts)]  # with a time limit, the first `lit` in order
+    return merged(parts, rows[:len(parts)], lit), lit
+
+
+def _texel_order(count: int, shuffled: bool) -> np.ndarray:
+    """The order in which `count` texels are lit: runs of SHUFFLED_BLOCK neighbouring texels (rays from
+    neighbours go much the same way) in a fixed random order, or in order."""
+    if not shuffled:
+        return np.arange(count)
+    blocks = np.random.default_rng(0).permutation(-(-count // SHUFFLED_BLOCK))
+    order = (blocks[:, None] * SHUFFLED_BLOCK + np.arange(SHUFFLED_BLOCK)).reshape(-1)
+    return order[order < count]
 
 
 def _cut_short(painter: Painter, lit: int, light: ElementLight, settings: BakeSettings, report: BakeReport) -> Painter:

@@ -110,6 +110,28 @@ def test_only_the_first_batch_of_texels_is_cut_small_and_every_texel_is_lit_once
     assert sum(batches[0]) + sum(later) == result.report.texel_count
 
 
+def test_each_chunk_of_texels_holds_runs_from_all_over_the_lightmaps(monkeypatch):
+    """Watched without a time limit, a chunk is runs of SHUFFLED_BLOCK neighbouring texels from all
+    over the lightmaps (so the pace of the first chunks is the phase's): every whole chunk reaches
+    across most of the box on every axis, where a chunk of texels in order lies on a wall or two."""
+    chunks = []
+    runner = lighting.local_texel_runner
+
+    def recording(job, batch, progress, should_cancel):
+        chunks.extend(batch)
+        return runner(job, batch, progress, should_cancel)
+
+    monkeypatch.setattr(lighting, "local_texel_runner", recording)
+    result, _ = watched(monkeypatch)
+    whole = [c for c in chunks if len(c.position) == TEXELS_PER_JOB]
+    extent = np.ptp(np.concatenate([c.position for c in chunks]), axis=0)
+    assert whole and all((np.ptp(c.position, axis=0) > 0.8 * extent).all() for c in whole)
+    order = lighting._texel_order(result.report.texel_count, shuffled=True)
+    np.testing.assert_array_equal(np.sort(order), np.arange(result.report.texel_count))
+    starts = order[np.flatnonzero(np.diff(order) != 1) + 1]  # where a run begins, past the first
+    assert len(starts) and (starts % lighting.SHUFFLED_BLOCK == 0).all()  # runs of neighbours, not in order
+
+
 def test_a_time_limit_after_the_first_batch_keeps_the_texels_it_lit(monkeypatch):
     """With a time limit the chunks go in order, so those lit are a prefix: out of time after the
     first batch, the bake keeps exactly its pieces' texels (and says how many)."""
