@@ -17,7 +17,8 @@ import numpy as np
 
 from ..transport.visibility import Visibility
 from .receivers import Receivers
-from .texel_light import NORMAL_COS, Stencil, same_surroundings
+from .stencil import Stencil
+from .texel_light import NORMAL_COS, same_surroundings
 
 SMOOTHING_TEXELS = 3  # the filter's radius, in texels of the lightmap
 

@@ -28,7 +28,8 @@ from ..solvers.blocks import run_blocks
 from ..solvers.kernel import MeasuredFactors
 from ..transport.visibility import Visibility
 from .receivers import Receivers
-from .texel_light import INTERPOLATION_RADIUS, Stencil, gather_stencil, nearest_facing_back
+from .stencil import Stencil
+from .texel_light import INTERPOLATION_RADIUS, gather_stencil, nearest_facing_back
 
 TEXELS_PER_STAND_IN = 32  # texels whose rays measure a stand-in's factors: GATHER_RAYS each, 1024 rays in all
 TEXELS_PER_BLOCK = 512  # texels whose rays one thread casts at a time: blocks of about 0.1 s, whose pace the bar follows

@@ -28,7 +28,9 @@ from ..scene import Lamp
 from ..solvers.blocks import run_blocks
 from ..transport.direct import EmitterSet, ReceivingPoints, emitter_irradiance, lamp_irradiance, sky_irradiance
 from ..transport.visibility import Visibility
+from .hot_elements import texel_rays
 from .receivers import Receivers
+from .stencil import Stencil
 
 # Elements within this many spacings of a texel may give it their bounced light.
 INTERPOLATION_RADIUS = 1.5
@@ -47,25 +49,6 @@ GATHER_RAYS = 32  # rays a gathering texel casts
 VIEW_TILT = np.pi / 3
 VIEW_AGREEMENT = 0.5
 LANDING_TRIES = 8  # elements a gathering ray tries after its pick, nearest first, for one its landing point sees
-
-
-@dataclass
-class Stencil:
-    """Interpolation weights from elements to receivers: entry k gives receiver rows[k] the share
-    weights[k] of element cols[k]'s value; each receiver's weights sum to 1 (or it has none)."""
-
-    rows: np.ndarray
-    cols: np.ndarray
-    weights: np.ndarray
-    receivers: int
-
-    def apply(self, values: np.ndarray) -> np.ndarray:
-        """(receivers, C) the weighted sums of `values` (elements, C), each channel by one bincount
-        (which adds in the entries' order, as np.add.at does, many times faster)."""
-        flat = values.reshape(len(values), -1)
-        return np.stack([np.bincount(self.rows, weights=self.weights * np.take(np.ascontiguousarray(flat[:, c]), self.cols),
-                                     minlength=self.receivers) for c in range(flat.shape[1])],
-                        axis=1).reshape((self.receivers,) + values.shape[1:])
 
 
 def _cell_keys(cells: np.ndarray) -> np.ndarray:
@@ -353,9 +336,9 @@ class TexelJob:
     the rays test. blockers: triangles that can block a segment between two surface points (None:
     occlusion is off); shadowing: those that can shadow lamps and the sky (None: none can); every
     triangle of the scene for the gathering rays; diagonal: the scene's size, which sets the rays'
-    offsets. The tracers built from them (`tracers`) stay with this copy of the job: the bake hands
-    in its own, a cluster worker builds them once for every chunk it lights (Embree scenes never
-    pickle)."""
+    offsets; hot: the elements that light the texels by their rays (hot_elements.py). The tracers
+    built from them (`tracers`) stay with this copy of the job: the bake hands in its own, a cluster
+    worker builds them once for every chunk it lights (Embree scenes never pickle)."""
 
     lamps: list[Lamp]
     sky: np.ndarray
@@ -366,6 +349,7 @@ class TexelJob:
     shadowing: np.ndarray | None
     triangles: np.ndarray
     diagonal: float
+    hot: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # elements lighting texels by their rays
     token: str = field(default_factory=lambda: uuid.uuid4().hex)
     built: tuple[Visibility | None, Visibility | None, Visibility] | None = field(default=None, repr=False,
                                                                                   compare=False)
@@ -397,12 +381,14 @@ class TexelJob:
 
 @dataclass
 class TexelLight:
-    """What a chunk of texels takes: (R, 3) direct irradiance, and its rows of the interpolation
-    and gathering stencils (rows numbered within the chunk)."""
+    """What a chunk of texels takes: (R, 3) direct irradiance, its rows of the interpolation
+    and gathering stencils, and its light from each hot element it sees (hot_elements.texel_rays;
+    rows numbered within the chunk)."""
 
     direct: np.ndarray
     stencil: Stencil
     gathering: Stencil
+    hot: Stencil
 
 
 def direct_light(lamps: list[Lamp], sky: np.ndarray, emitters: EmitterSet, at: ReceivingPoints,
@@ -427,7 +413,8 @@ def light_texels(job: TexelJob, receivers: Receivers) -> TexelLight:
     at = ReceivingPoints(receivers.position, receivers.shading, receivers.normal)
     direct = direct_light(job.lamps, job.sky, job.emitters, at, visibility, shadowing)
     stencil, weak = interpolation_stencil(receivers, job.elements, job.spacing, visibility, views=job.views())
-    return TexelLight(direct, stencil, gather_stencil(receivers, weak, job.elements, job.spacing, tracer))
+    hot = texel_rays(receivers.position, receivers.shading, receivers.normal, job.elements, job.hot, visibility)
+    return TexelLight(direct, stencil, gather_stencil(receivers, weak, job.elements, job.spacing, tracer), hot)
 
 
 # How texel chunks get lit: runner(job, chunks, progress(share done), should_cancel()) -> one
@@ -459,4 +446,4 @@ def merged(parts: list[TexelLight], rows: list[np.ndarray], count: int) -> Texel
     direct = np.zeros((count, 3))
     for part, of in zip(parts, rows):
         direct[of] = part.direct
-    return TexelLight(direct, stencils("stencil"), stencils("gathering"))
+    return TexelLight(direct, stencils("stencil"), stencils("gathering"), stencils("hot"))

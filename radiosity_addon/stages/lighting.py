@@ -11,10 +11,12 @@ import numpy as np
 
 from ..costs import measuring_seconds, phase_seconds, shadow_rays, watched_seconds
 from ..elements.sampling import ElementSet
+from ..lightmaps.hot_elements import corrections, hot_elements
 from ..lightmaps.smoothing import smoothing
 from ..lightmaps.stand_ins import TEXELS_PER_STAND_IN, StandInTexels, measured_factors, restricted_light
 from ..lightmaps.texel_light import (
     GATHER_RAYS,
+    INTERPOLATION_RADIUS,
     TEXELS_PER_JOB,
     TexelJob,
     TexelLight,
@@ -178,13 +180,15 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
         direct = Direct(light.irradiance, light.painter)
     else:
         scene, tris, visibility, full = laid.scene, sampled.triangles, transport.visibility, transport.full
+        bounces = transport.effects["interreflection"].enabled
+        hot = hot_elements(transport.elements, light.irradiance) if bounces and visibility is not None else np.zeros(0, dtype=np.int64)
         job = TexelJob(scene.lamps, scene.sky, light.emitters, transport.elements, settings.spacing,
                        tris[transport.blockers] if visibility is not None else None,
                        tris[transport.shadowing] if full is not None else None, tris, laid.diagonal,
-                       built=(visibility, full, tracer))
+                       hot=hot, built=(visibility, full, tracer))
         painter = Painter(scene, texels.layouts, settings.store, transport.elements, np.zeros((0, 3)), texels.receivers,
                           albedo=np.minimum(texels.receivers.reflectance, REFLECTANCE_CAP))
-        measuring = _measuring_seconds(transport.elements, len(texels.receivers), transport.effects["interreflection"].enabled)
+        measuring = _measuring_seconds(transport.elements, len(texels.receivers), bounces)
         texel, lit = _lit_by_chunks(job, texels.receivers, texel_runner or local_texel_runner, tracker, previews, painter,
                                     measuring, TEXELS_PER_JOB if texel_runner is not None else FIRST_CHUNK_TEXELS)
         painter = replace(painter, direct=texel.direct, stencil=texel.stencil, gathering=texel.gathering)
@@ -196,12 +200,16 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
             views = view_distances(job.tracers()[2], receivers.position[gathering], receivers.normal[gathering])
             painter = replace(painter, smoothing=smoothing(receivers, [layout[1] if layout else None for layout in texels.layouts],
                                                            texel_sides[receivers.surface], gathering, views, visibility))
+        if len(hot) and lit == len(texels.receivers):  # the hot elements' light by the texels' rays
+            painter = replace(painter, gathering=corrections(texels.receivers.position, transport.elements, hot,
+                                                             INTERPOLATION_RADIUS * settings.spacing, visibility,
+                                                             texel.stencil, texel.gathering, texel.hot))
         if lit < len(texels.receivers):  # the time limit: what is not wholly lit keeps the elements' light
             painter = _cut_short(painter, lit, light, settings, report)
         else:  # stand-in elements take their light and their factors from their texels
             covered = StandInTexels.of(texels.receivers, transport.elements, settings.spacing)
             irradiance = restricted_light(irradiance, texel.direct, covered)
-            if transport.effects["interreflection"].enabled:
+            if bounces:
                 transport.kernel.measured = measured_factors(texels.receivers, covered, transport.elements,
                                                              settings.spacing, tracer, tracker.should_cancel,
                                                              _measuring_progress(tracker, measuring))

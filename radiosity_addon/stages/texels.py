@@ -133,7 +133,8 @@ class Painter:
                              dilation, self.elements.patch if final else None)
         incoming = self.direct
         if solved is not None:
-            bounced = self.stencil.apply(as_rgb(gathered)) + self.gathering.apply(as_rgb(solved))
+            # never below none (the hot elements' shadows take off what their elements brought, hot_elements.py)
+            bounced = np.maximum(self.stencil.apply(as_rgb(gathered)) + self.gathering.apply(as_rgb(solved)), 0.0)
             incoming = incoming + (bounced if self.smoothing is None else self.smoothing.apply(bounced))
         value = stored(self.store, incoming, self.receivers.emission, self.albedo)
         return lightmaps(self.scene, self.layouts, self.receivers.surface, self.receivers.texel, value, dilation,
