@@ -70,6 +70,7 @@ class ElementLight:
     emitters: EmitterSet | None
     painter: Painter
     seconds_per_point: float | None = None  # the direct light's measured cost per point, where enough to tell
+    bounce_seconds: tuple[float, float] | None = None  # the Bounces' modelled assembly and gathers, alone (plan)
 
 
 @dataclass
@@ -87,7 +88,8 @@ def plan(tracker: Tracker, scene: Scene, elements: ElementSet, texels: Texels, l
     light phase ends with the stand-ins' measured factors and, when previews are drawn, one preview
     of every texel's light, which costs about as much as writing the textures. Where someone watches (or
     a time limit may end it) the Bounces' assembly takes longer by the shots beside it and their
-    previews (costs.watched_seconds)."""
+    previews (costs.watched_seconds), each taken to cost what writing the textures does until the
+    preview of every texel's light is timed (`light_texels`)."""
     element_count = len(elements)
     texel_count = len(texels.receivers) if texels.receivers is not None else 0
     report.emitting_faces = len(light.emitters) if light.emitters is not None else 0
@@ -100,6 +102,7 @@ def plan(tracker: Tracker, scene: Scene, elements: ElementSet, texels: Texels, l
     # Every texel an element: the elements' direct light, just taken, was the texels' too.
     last_preview = expected.write if texel_count and previews.preview is not None else 0.0
     measuring = _measuring_seconds(elements, texel_count, interreflection)
+    light.bounce_seconds = (expected.assembly, expected.solve) if interreflection else None
     assembly = expected.assembly
     if interreflection and (previews.preview is not None or tracker.deadline is not None):
         # shots beside the assembly, and their previews at about what writing the textures costs
@@ -216,6 +219,9 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
         previews.show(lambda: painter.paint(None, None), "Direct light", force=True)  # every texel's, before any bounce
         if previews.preview is not None:
             tracker.expect(PHASES[-1], max(tracker.expected.get(PHASES[-1], 0.0), previews.cost))
+            if light.bounce_seconds is not None:  # the Bounces' previews cost what that one did, not the writing's model
+                assembly, gathers = light.bounce_seconds
+                tracker.expect(PHASES[2], watched_seconds(assembly, previews.cost, previews.cost) + gathers)
         report.gathering_texels = int(len(np.unique(texel.gathering.rows)))
         direct = Direct(irradiance, painter)
     report.rays_cast += transport.full.rays_cast if transport.full is not None else 0
