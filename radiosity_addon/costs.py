@@ -53,6 +53,12 @@ SECONDS_PER_SEAM_PATCH = 5.9e-06
 # landing search included, in the bake's threads. Measured on the decimated Sponza at Draft: 616k rays
 # in 1.7 s on this project's two-core machines.
 SECONDS_PER_LANDING_RAY = 2.8e-06
+# What follows the texels' last chunk (stages.lighting._refined): each gathering texel's smoothing
+# (its view rays and its neighbours in the lightmap), and each texel's corrections for each hot
+# element. Measured on the real-asset bench's furnished room at Medium: 71k gathering texels smoothed
+# in 0.79 s, 1.03M texels corrected for 8 hot elements in 0.80 s.
+SECONDS_PER_SMOOTHED_TEXEL = 1.1e-05
+SECONDS_PER_HOT_TEXEL = 9.7e-08
 
 
 @dataclass(frozen=True)
@@ -110,6 +116,11 @@ def measuring_seconds(stand_ins: int, texels_per_element: float, rays_per_texel:
     """Seconds the stand-ins' measuring rays take: each casts `rays_per_texel` from up to
     `texels_per_stand_in` of its texels (taken as the mean texels per element, capped)."""
     return stand_ins * min(float(texels_per_element), float(texels_per_stand_in)) * rays_per_texel * SECONDS_PER_LANDING_RAY
+
+
+def refining_seconds(gathering: int, texels: int, hot: int) -> float:
+    """Seconds of the gathering texels' smoothing and the hot elements' corrections."""
+    return gathering * SECONDS_PER_SMOOTHED_TEXEL + texels * hot * SECONDS_PER_HOT_TEXEL
 
 
 def watched_seconds(assembly: float, preview: float, last_preview: float) -> float:

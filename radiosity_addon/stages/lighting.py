@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..costs import measuring_seconds, phase_seconds, shadow_rays, watched_seconds
+from ..costs import measuring_seconds, phase_seconds, refining_seconds, shadow_rays, watched_seconds
 from ..elements.sampling import ElementSet
 from ..lightmaps.hot_elements import corrections, hot_elements
 from ..lightmaps.smoothing import smoothing
@@ -196,17 +196,8 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
                                     measuring, TEXELS_PER_JOB if texel_runner is not None else FIRST_CHUNK_TEXELS)
         painter = replace(painter, direct=texel.direct, stencil=texel.stencil, gathering=texel.gathering)
         irradiance = light.irradiance
-        gathering = np.unique(texel.gathering.rows)
-        if lit == len(texels.receivers) and len(gathering):  # their bounced light filtered (smoothing.py)
-            receivers = texels.receivers
-            texel_sides = np.array([settings.texel_for(surface.lightmap_scale) for surface in scene.surfaces])
-            views = view_distances(job.tracers()[2], receivers.position[gathering], receivers.normal[gathering])
-            painter = replace(painter, smoothing=smoothing(receivers, [layout[1] if layout else None for layout in texels.layouts],
-                                                           texel_sides[receivers.surface], gathering, views, visibility))
-        if len(hot) and lit == len(texels.receivers):  # the hot elements' light by the texels' rays
-            painter = replace(painter, gathering=corrections(texels.receivers.position, transport.elements, hot,
-                                                             INTERPOLATION_RADIUS * settings.spacing, visibility,
-                                                             texel.stencil, texel.gathering, texel.hot))
+        if lit == len(texels.receivers):
+            painter = _refined(painter, texel, job, texels, settings, tracker)
         if lit < len(texels.receivers):  # the time limit: what is not wholly lit keeps the elements' light
             painter = _cut_short(painter, lit, light, settings, report)
         else:  # stand-in elements take their light and their factors from their texels
@@ -222,12 +213,35 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
             if light.bounce_seconds is not None:  # the Bounces' previews cost what that one did, not the writing's model
                 assembly, gathers = light.bounce_seconds
                 tracker.expect(PHASES[2], watched_seconds(assembly, previews.cost, previews.cost) + gathers)
-        report.gathering_texels = int(len(np.unique(texel.gathering.rows)))
+        report.gathering_texels = int(len(np.unique(texel.gathering.rows)))  # the hot elements' entries aside
         direct = Direct(irradiance, painter)
     report.rays_cast += transport.full.rays_cast if transport.full is not None else 0
     elements = transport.elements
     report.direct_power = float(elements.area @ (elements.reflectance * direct.irradiance).sum(axis=1))
     return direct
+
+
+def _refined(painter: Painter, texel: TexelLight, job: TexelJob, texels: Texels, settings: BakeSettings,
+             tracker: Tracker) -> Painter:
+    """Every texel lit: the gathering texels' bounced light filtered (smoothing.py) and the hot
+    elements' light by the texels' own rays (hot_elements.py). Both run after the last chunk, so the
+    time left counts their modelled seconds (costs.refining_seconds) beside the phase's tail."""
+    receivers, visibility = texels.receivers, job.tracers()[0]
+    gathering = np.unique(texel.gathering.rows)
+    tail = tracker.tail or (1.0, 0.0)
+    tracker.ends_with(tail[0], tail[1] + refining_seconds(len(gathering), len(receivers), len(job.hot)))
+    tracker.tell(tracker.phase_done, "smoothing")
+    if len(gathering):
+        sides = np.array([settings.texel_for(surface.lightmap_scale) for surface in painter.scene.surfaces])
+        views = view_distances(job.tracers()[2], receivers.position[gathering], receivers.normal[gathering])
+        painter = replace(painter, smoothing=smoothing(receivers, [layout[1] if layout else None for layout in texels.layouts],
+                                                       sides[receivers.surface], gathering, views, visibility))
+    if len(job.hot):
+        painter = replace(painter, gathering=corrections(receivers.position, job.elements, job.hot,
+                                                         INTERPOLATION_RADIUS * settings.spacing, visibility,
+                                                         texel.stencil, texel.gathering, texel.hot))
+    tracker.ends_with(*tail)
+    return painter
 
 
 def _measuring_progress(tracker: Tracker, measuring: float) -> Callable[[float], None]:

@@ -150,3 +150,16 @@ def test_a_time_limit_after_the_first_batch_keeps_the_texels_it_lit(monkeypatch)
     assert f": {threads * lighting.FIRST_CHUNK_TEXELS:,} of {cut.report.texel_count:,} lit" in " ".join(cut.report.notes)
     for lightmap in cut.lightmaps:
         assert np.isfinite(lightmap.pixels).all() and (lightmap.pixels[..., 3] > 0).any()
+
+
+def test_the_time_left_counts_the_filters_after_the_last_chunk_of_texels(monkeypatch):
+    """The gathering texels' smoothing and the hot elements' corrections run after the last chunk:
+    while they run, the time left holds their modelled seconds (here made 100 s); once done, the
+    phase's tail is what it was."""
+    monkeypatch.setattr(lighting, "refining_seconds", lambda gathering, texels, hot: 100.0)
+    told = []
+    bake(scenes.cornell_box(), SETTINGS, progress=lambda p: told.append(p),
+         preview=lambda lightmaps, phase: None)
+    at = next(k for k, p in enumerate(told) if p.detail == "smoothing")
+    assert told[at].seconds_left is not None and told[at].seconds_left >= 100.0
+    assert all(p.seconds_left is None or p.seconds_left < 100.0 for p in told[at + 1:])
