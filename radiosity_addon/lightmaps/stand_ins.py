@@ -13,8 +13,10 @@ in a two-grid solve):
   nearest to where it lands (texel_light.gather_stencil, as gathering texels take their light). Its
   row of factors then covers what its surface sees, every direction that meets the scene and none
   that escapes, as the analytic kernel between two points cannot.
-A stand-in no texel is nearest to (a back sheet's, whose side has no lightmap) casts the same rays
-from its own point, the point its direct light is taken at (`_with_own_points`).
+A stand-in no texel is nearest to (a back sheet's, whose side has no lightmap) takes its direct
+light at the centres of the faces nearest to it (`FacePoints`: its own point may lie off them,
+inside a lampshade nearer the bulb than any of its faces), and casts the same rays from its own
+point (`_with_own_points`).
 """
 from __future__ import annotations
 
@@ -72,6 +74,69 @@ def restricted_light(irradiance: np.ndarray, texel_light: np.ndarray, covered: S
     lit = count > 0
     out[lit] = summed[lit] / count[lit, None]
     return out
+
+
+FACE_POINTS = 64  # faces whose centres give a stand-in no texel covers its direct light
+
+
+@dataclass
+class FacePoints:
+    """For the stand-ins no texel covers (a back sheet's, whose side has no lightmap): the centres of
+    the faces nearest them (up to FACE_POINTS each, evenly spread over them in the faces' order),
+    their normals, areas and stand-in. A stand-in's own point may lie off its faces (inside a
+    lampshade, nearer the bulb than any of its faces), so its direct light is taken there, as a
+    covered stand-in's is at its texels."""
+
+    position: np.ndarray
+    normal: np.ndarray
+    area: np.ndarray
+    element: np.ndarray
+
+    @classmethod
+    def of(cls, triangles: np.ndarray, triangle_surface: np.ndarray, elements: ElementSet, covered: StandInTexels,
+           spacing: float) -> FacePoints:
+        """`triangles` (T, 3, 3) every surface's, `triangle_surface` (T,) the surface of each."""
+        alone = elements.stand_in & (elements.area > 0)
+        alone[covered.element] = False
+        empty = np.zeros(0, dtype=np.int64)
+        found = [], [], [], []
+        for surface in np.unique(elements.surface[alone]):
+            own = np.flatnonzero(elements.stand_in & (elements.surface == surface))
+            corners = triangles[triangle_surface == surface]
+            cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+            twice = np.linalg.norm(cross, axis=1)
+            live = twice > 0
+            corners, cross, twice = corners[live], cross[live], twice[live]
+            centre, normal = corners.mean(axis=1), cross / twice[:, None]
+            face, pick = nearest_facing_back(centre, -normal, elements.select(own), INTERPOLATION_RADIUS * spacing)
+            element = own[pick]
+            keep = alone[element]
+            face, element = face[keep], element[keep]
+            by = np.lexsort((face, element))
+            face, element = face[by], element[by]
+            runs = np.bincount(element, minlength=len(elements))[element]
+            rank = np.arange(len(element)) - np.searchsorted(element, element)
+            wanted = np.floor((np.arange(FACE_POINTS)[None, :] + 0.5) * runs[:, None] / FACE_POINTS).astype(np.int64)
+            chosen = (wanted == rank[:, None]).any(axis=1)
+            for part, values in zip(found, (centre[face[chosen]], normal[face[chosen]], 0.5 * twice[face[chosen]],
+                                            element[chosen])):
+                part.append(values)
+        if not found[0]:
+            return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), empty)
+        return cls(*(np.concatenate(part) for part in found))
+
+    def restricted(self, irradiance: np.ndarray, face_light: np.ndarray) -> np.ndarray:
+        """The elements' direct light (N, 3), each of these stand-ins' the area-weighted mean of its
+        faces' (`face_light`, one row a point)."""
+        if not len(self.element):
+            return irradiance
+        weight = np.bincount(self.element, weights=self.area, minlength=len(irradiance))
+        summed = np.stack([np.bincount(self.element, weights=self.area * face_light[:, c], minlength=len(irradiance))
+                           for c in range(irradiance.shape[1])], axis=1)
+        out = irradiance.copy()
+        lit = weight > 0
+        out[lit] = summed[lit] / weight[lit, None]
+        return out
 
 
 def _with_own_points(receivers: Receivers, covered: StandInTexels, elements: ElementSet,

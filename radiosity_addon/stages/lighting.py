@@ -13,7 +13,7 @@ from ..costs import measuring_seconds, phase_seconds, refining_seconds, shadow_r
 from ..elements.sampling import ElementSet
 from ..lightmaps.hot_elements import corrections, hot_elements
 from ..lightmaps.smoothing import smoothing
-from ..lightmaps.stand_ins import TEXELS_PER_STAND_IN, StandInTexels, measured_factors, restricted_light
+from ..lightmaps.stand_ins import TEXELS_PER_STAND_IN, FacePoints, StandInTexels, measured_factors, restricted_light
 from ..lightmaps.texel_light import (
     GATHER_RAYS,
     INTERPOLATION_RADIUS,
@@ -192,9 +192,12 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
         painter = Painter(scene, texels.layouts, settings.store, transport.elements, np.zeros((0, 3)), texels.receivers,
                           albedo=np.minimum(texels.receivers.reflectance, REFLECTANCE_CAP))
         measuring = _measuring_seconds(transport.elements, len(texels.receivers), bounces)
+        shown = previews.count
         texel, lit = _lit_by_chunks(job, texels.receivers, texel_runner or local_texel_runner, tracker, previews, painter,
                                     measuring, TEXELS_PER_JOB if texel_runner is not None else FIRST_CHUNK_TEXELS)
         painter = replace(painter, direct=texel.direct, stencil=texel.stencil, gathering=texel.gathering)
+        if previews.count > shown:  # at the cost of the texels lit so far's preview, for the steps that follow
+            _rebudget_bounces(tracker, light, previews)
         irradiance = light.irradiance
         if lit == len(texels.receivers):
             painter = _refined(painter, texel, job, texels, settings, tracker)
@@ -203,6 +206,11 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
         else:  # stand-in elements take their light and their factors from their texels
             covered = StandInTexels.of(texels.receivers, transport.elements, settings.spacing)
             irradiance = restricted_light(irradiance, texel.direct, covered)
+            faces = FacePoints.of(sampled.triangles, np.searchsorted(sampled.patch_base, sampled.triangle_patch, side="right") - 1,
+                                  transport.elements, covered, settings.spacing)
+            if len(faces.element):  # the stand-ins no texel covers: at their faces (a back sheet's)
+                at = ReceivingPoints(faces.position, faces.normal, faces.normal)
+                irradiance = faces.restricted(irradiance, direct_light(scene.lamps, scene.sky, light.emitters, at, visibility, full))
             if bounces:
                 transport.kernel.measured = measured_factors(texels.receivers, covered, transport.elements,
                                                              settings.spacing, tracer, tracker.should_cancel,
@@ -210,15 +218,21 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
         previews.show(lambda: painter.paint(None, None), "Direct light", force=True)  # every texel's, before any bounce
         if previews.preview is not None:
             tracker.expect(PHASES[-1], max(tracker.expected.get(PHASES[-1], 0.0), previews.cost))
-            if light.bounce_seconds is not None:  # the Bounces' previews cost what that one did, not the writing's model
-                assembly, gathers = light.bounce_seconds
-                tracker.expect(PHASES[2], watched_seconds(assembly, previews.cost, previews.cost) + gathers)
+            _rebudget_bounces(tracker, light, previews)
         report.gathering_texels = int(len(np.unique(texel.gathering.rows)))  # the hot elements' entries aside
         direct = Direct(irradiance, painter)
     report.rays_cast += transport.full.rays_cast if transport.full is not None else 0
     elements = transport.elements
     report.direct_power = float(elements.area @ (elements.reflectance * direct.irradiance).sum(axis=1))
     return direct
+
+
+def _rebudget_bounces(tracker: Tracker, light: ElementLight, previews: Previewer) -> None:
+    """The Bounces' expected seconds with their previews at the cost of the last preview of the texels
+    (not the writing's model, which the plan had to take): the shots' previews paint the same texels."""
+    if light.bounce_seconds is not None and previews.preview is not None:
+        assembly, gathers = light.bounce_seconds
+        tracker.expect(PHASES[2], watched_seconds(assembly, previews.cost, previews.cost) + gathers)
 
 
 def _refined(painter: Painter, texel: TexelLight, job: TexelJob, texels: Texels, settings: BakeSettings,
