@@ -53,6 +53,28 @@ def test_merged_elements_take_the_mean_direct_light_of_the_texels_nearest_them()
     assert (lit[2:] == own[2:]).all()
 
 
+def test_a_stand_in_no_texel_covers_takes_the_mean_direct_light_of_its_faces():
+    """A back sheet's stand-in has no texel, and its own point may lie off its faces (inside a
+    lampshade, nearer the bulb): its direct light becomes the area-weighted mean over the centres
+    of the faces nearest it (FACE_POINTS at most). A 1 m floor of two triangles under a stand-in
+    0.3 m above it: a light of 1 at the first face's centre and 3 at the second's gives 2; a
+    covered stand-in, and one with no face near it, keep their own."""
+    position = np.array([[0.0, 0.0, 0.3], [5.0, 5.0, 0.0], [0.45, 0.45, 0.0]])
+    elements = element_set(position, np.tile(UP, (3, 1)), np.array([False, False, False]))
+    a, b, c, d = (-0.5, -0.5, 0.0), (0.5, -0.5, 0.0), (0.5, 0.5, 0.0), (-0.5, 0.5, 0.0)
+    triangles = np.array([[a, b, c], [a, c, d]])
+    covered = StandInTexels(np.array([0]), np.array([2]))  # element 2 has a texel
+    faces = stand_ins.FacePoints.of(triangles, np.zeros(2, dtype=np.int64), elements, covered, spacing=0.5)
+    assert sorted(faces.element.tolist()) == [0, 0]
+    np.testing.assert_allclose(faces.normal, np.tile(UP, (2, 1)))
+    np.testing.assert_allclose(np.sort(faces.position, axis=0), np.sort(triangles.mean(axis=1), axis=0))
+    own = np.arange(1.0, 4.0)[:, None] * np.ones(3)
+    light = np.where((faces.position[:, 0] > faces.position[:, 1])[:, None], 1.0, 3.0) * np.ones(3)
+    lit = faces.restricted(own, light)
+    np.testing.assert_allclose(lit[0], 2.0)
+    assert (lit[1:] == own[1:]).all()
+
+
 def point_to_rectangle(a: float, b: float, c: float) -> float:
     """Lambert's factor from a point to an a x b rectangle parallel to it, its normal through a
     corner, at distance c (form_factors.md)."""
