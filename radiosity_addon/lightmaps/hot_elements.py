@@ -11,9 +11,10 @@ shadow ray from each texel to each, and its point-to-disc factor (`point_factors
 The solve keeps its own factors. A texel that interpolates keeps the light its elements give it and
 takes, for each hot element, the difference its own ray makes: that element's light there by its
 ray less the interpolation of the same at its elements (`corrections`). Where the texel and its
-elements all see the element the difference is only the interpolation's, and is left out. A texel that gathers takes a hot element's
-light from its ray instead of from its gathering rays that land on it (32 rays make a small bright
-source noisy). Both are fixed weights on the solved values, so previews follow the solve as before.
+elements all see the element the difference is only the interpolation's, and is left out. A texel
+that gathers takes a hot element's light from its ray instead of from its gathering rays that land
+on it (32 rays make a small bright source noisy). Both are fixed weights on the solved values, so
+previews follow the solve as before.
 """
 from __future__ import annotations
 
@@ -61,8 +62,8 @@ def point_factors(points: np.ndarray, normals: np.ndarray, elements: ElementSet,
 def texel_rays(points: np.ndarray, normals: np.ndarray, lift: np.ndarray, elements: ElementSet, hot: np.ndarray,
                visibility: Visibility | None) -> Stencil:
     """Each point's light from each hot element it sees (`point_factors` times a shadow ray, ends
-    lifted as interpolation_stencil lifts them): rows the points, cols the elements. None without
-    occlusion (no shadows: the elements' interpolated light is the texels')."""
+    lifted as interpolation_stencil lifts them): rows the points, cols the elements. Empty without
+    occlusion (`visibility` None: no shadows, the elements' interpolated light is the texels')."""
     if visibility is None or not len(hot) or not len(points):
         return Stencil(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), len(points))
     factor = point_factors(points, normals, elements, hot)

@@ -65,15 +65,33 @@ class StandInTexels:
 def restricted_light(irradiance: np.ndarray, texel_light: np.ndarray, covered: StandInTexels) -> np.ndarray:
     """The elements' direct light (N, 3), each stand-in's the mean of its texels' (`texel_light`);
     stand-ins nearest to no texel keep their own."""
-    if not len(covered.element):
+    return _means(irradiance, covered.element, texel_light[covered.texel], np.ones(len(covered.element)))
+
+
+def _means(irradiance: np.ndarray, element: np.ndarray, light: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """The elements' direct light (N, 3), each element in `element` (one per row of `light`) taking
+    the `weight`-weighted mean of its rows; the others keep their own."""
+    if not len(element):
         return irradiance
-    count = np.bincount(covered.element, minlength=len(irradiance))
-    summed = np.stack([np.bincount(covered.element, weights=texel_light[covered.texel, c], minlength=len(irradiance))
+    total = np.bincount(element, weights=weight, minlength=len(irradiance))
+    summed = np.stack([np.bincount(element, weights=weight * light[:, c], minlength=len(irradiance))
                        for c in range(irradiance.shape[1])], axis=1)
     out = irradiance.copy()
-    lit = count > 0
-    out[lit] = summed[lit] / count[lit, None]
+    lit = total > 0
+    out[lit] = summed[lit] / total[lit, None]
     return out
+
+
+def _evenly_spread(element: np.ndarray, most: int) -> np.ndarray:
+    """Of rows sorted by `element`, whether each is taken: up to `most` of each element's, rank k of
+    n taken where it is the nearest to one of `most` evenly spaced places among them."""
+    if not len(element):
+        return np.zeros(0, dtype=bool)
+    runs = np.bincount(element)[element]
+    rank = np.arange(len(element)) - np.searchsorted(element, element, side="left")
+    taken = min(most, int(runs.max()))
+    wanted = np.floor((np.arange(taken)[None, :] + 0.5) * runs[:, None] / taken).astype(np.int64)
+    return (wanted == rank[:, None]).any(axis=1)
 
 
 FACE_POINTS = 64  # faces whose centres give a stand-in no texel covers its direct light
@@ -114,10 +132,7 @@ class FacePoints:
             face, element = face[keep], element[keep]
             by = np.lexsort((face, element))
             face, element = face[by], element[by]
-            runs = np.bincount(element, minlength=len(elements))[element]
-            rank = np.arange(len(element)) - np.searchsorted(element, element)
-            wanted = np.floor((np.arange(FACE_POINTS)[None, :] + 0.5) * runs[:, None] / FACE_POINTS).astype(np.int64)
-            chosen = (wanted == rank[:, None]).any(axis=1)
+            chosen = _evenly_spread(element, FACE_POINTS)
             for part, values in zip(found, (centre[face[chosen]], normal[face[chosen]], 0.5 * twice[face[chosen]],
                                             element[chosen])):
                 part.append(values)
@@ -128,15 +143,7 @@ class FacePoints:
     def restricted(self, irradiance: np.ndarray, face_light: np.ndarray) -> np.ndarray:
         """The elements' direct light (N, 3), each of these stand-ins' the area-weighted mean of its
         faces' (`face_light`, one row a point)."""
-        if not len(self.element):
-            return irradiance
-        weight = np.bincount(self.element, weights=self.area, minlength=len(irradiance))
-        summed = np.stack([np.bincount(self.element, weights=self.area * face_light[:, c], minlength=len(irradiance))
-                           for c in range(irradiance.shape[1])], axis=1)
-        out = irradiance.copy()
-        lit = weight > 0
-        out[lit] = summed[lit] / weight[lit, None]
-        return out
+        return _means(irradiance, self.element, face_light, self.area)
 
 
 def _with_own_points(receivers: Receivers, covered: StandInTexels, elements: ElementSet,
@@ -172,12 +179,7 @@ def measured_factors(receivers: Receivers, covered: StandInTexels, elements: Ele
         return None
     by = np.lexsort((covered.texel, covered.element))
     element, texel = covered.element[by], covered.texel[by]
-    runs = np.bincount(element, minlength=len(elements))[element]
-    rank = np.arange(len(element)) - np.searchsorted(element, element, side="left")
-    taken = min(TEXELS_PER_STAND_IN, int(runs.max()))
-    # rank k of n is taken where it is the nearest to one of `taken` evenly spaced places
-    wanted = np.floor((np.arange(taken)[None, :] + 0.5) * runs[:, None] / taken).astype(np.int64)
-    chosen = (wanted == rank[:, None]).any(axis=1)
+    chosen = _evenly_spread(element, TEXELS_PER_STAND_IN)
     element, texel = element[chosen], texel[chosen]
     # rays land on elements with an open footprint (one wholly inside a closed object delivers nothing)
     landing = np.flatnonzero(elements.area > 0)
