@@ -25,9 +25,11 @@ closed off by it: it gets no light and emits none.
   back sees clearly more of the scene and gets more light: the side kept is the one a viewer most
   likely faces, the artist's front or the inside of a room, and it is reported.
 - Where the scene is looked at from a viewpoint (Blender's scene camera), a face that emits no light
-  seen from there on the side not baked, when that side gets light and looks into the scene, bakes
-  that side instead (a lamp shade lit from inside, seen from outside): the camera sees the light of
-  the side it faces.
+  seen from there on the side not baked bakes that side instead, however dark it is: the camera sees
+  the light of the side it faces (a lamp shade lit from inside, seen from outside; a wall in shade
+  whose back the sun lights). A face counts as seen where a ray from the viewpoint meets it, or its
+  centre or a point halfway from it to a corner is in sight. The side no longer baked becomes a
+  back sheet where its light matters.
 - A part with a face that emits from its front only keeps its side: that side is meant.
 
 The sides not baked that still matter are marked for back sheets (prepare.back_sheets): a side
@@ -69,6 +71,7 @@ VOID = 0.1  # a side facing down (its normal's z below -DOWNWARD, Blender's up b
 DOWNWARD = 0.5  # meet geometry less often than this looks into the void under the scene (a floor's underside)
 BOTH_LIT = 0.2  # a face whose darker side still has this share of the other's light is lit on both
 BACK_REFLECTS = 0.05  # ... and from this share on, the side not baked still reflects light into the scene
+VIEW_RAYS = 1 << 18  # rays from the viewpoint over the sphere: about 0.4 degrees apart
 ROUNDING = 1e-6  # light estimated below this share of the brightest is rounding error: none
 
 
@@ -92,10 +95,8 @@ def _patch_frames(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centroids, unit normals (vector areas) and areas of every patch, numbered across surfaces."""
     centres, normals, areas = [], [], []
     for surface in scene.surfaces:
-        idx = surface.patch_corners.copy()
-        tri = idx[:, 3] < 0
-        idx[tri, 3] = idx[tri, 0]
-        xyz = surface.positions[idx]  # (P, 4, 3)
+        tri = surface.patch_corners[:, 3] < 0
+        xyz = _corner_points(surface)
         vector = 0.5 * np.cross(xyz[:, 2] - xyz[:, 0], xyz[:, 3] - xyz[:, 1])
         area = np.linalg.norm(vector, axis=1)
         centre = np.where(tri[:, None], xyz[:, :3].mean(axis=1), xyz.mean(axis=1))
@@ -411,26 +412,53 @@ def orient(scene: Scene, visibility: Visibility, patch_of_triangle: np.ndarray, 
         flip = _decide(flip, patches, sight, parts, standing)
     if viewpoint is None:
         return _orientation(scene, patches, sight, parts, flip)
-    # the faces whose side not baked gets light and looks into the scene (its old side then becomes
-    # a back sheet where its light matters, as `_orientation` decides again); an emitter's side is meant
-    front_light, back_light = sight.light
-    other_side, other_seen = np.where(flip, front_light, back_light), np.where(flip, sight.seen[0], sight.seen[1])
-    lit_other = (patches.live & (patches.exitance <= 0) & (other_side > UNLIT * sight.brightest)
-                 & (other_seen >= SEES_MORE))
-    seen_from_behind = _seen_from_behind(patches, lit_other, flip, viewpoint, visibility)
+    # the faces the viewpoint sees on the side not baked (their old side then becomes a back sheet
+    # where its light matters, as `_orientation` decides again); an emitter's side is meant
+    candidates = patches.live & (patches.exitance <= 0)
+    seen_from_behind = _seen_from_behind(scene, patches, candidates, flip, viewpoint, visibility, patch_of_triangle)
     return _orientation(scene, patches, sight, parts, flip ^ seen_from_behind, seen_from_behind)
 
 
-def _seen_from_behind(patches: _Patches, candidates: np.ndarray, flip: np.ndarray, viewpoint: np.ndarray,
-                      visibility: Visibility) -> np.ndarray:
-    """Which of the `candidates` patches are seen from the viewpoint on the side not baked: their
-    centre lies behind the baked side's plane and in sight of the viewpoint."""
-    baked_normal = np.where(flip[:, None], -patches.normal, patches.normal)
-    behind = np.flatnonzero(candidates & (np.einsum("pd,pd->p", viewpoint[None, :] - patches.centre, baked_normal) < 0))
+def _seen_from_behind(scene: Scene, patches: _Patches, candidates: np.ndarray, flip: np.ndarray, viewpoint: np.ndarray,
+                      visibility: Visibility, patch_of_triangle: np.ndarray) -> np.ndarray:
+    """Which of the `candidates` patches are seen from the viewpoint on the side not baked: one of
+    VIEW_RAYS rays spread over every direction from the viewpoint meets that side first (a wall seen
+    through an arch), or the patch lies behind the baked side's plane and its centre or a point
+    halfway from it to one of its corners is in sight (a face too small for the rays to find)."""
+    directions = _sphere_directions(VIEW_RAYS)
+    prim, front, _ = visibility.first_hits(np.broadcast_to(viewpoint, directions.shape), np.zeros_like(directions), directions)
+    met = prim >= 0
     out = np.zeros(len(flip), dtype=bool)
-    if len(behind):
-        out[behind] = visibility.visible(viewpoint, np.zeros(3), patches.centre[behind], -baked_normal[behind])
+    patch, on_front = patch_of_triangle[prim[met]], front[met]
+    out[patch[on_front == flip[patch]]] = True  # the side met is the one not baked
+    out &= candidates
+    baked_normal = np.where(flip[:, None], -patches.normal, patches.normal)
+    behind = np.flatnonzero(candidates & ~out & (np.einsum("pd,pd->p", viewpoint[None, :] - patches.centre, baked_normal) < 0))
+    if not len(behind):
+        return out
+    corners = np.concatenate([_corner_points(s) for s in scene.surfaces])[behind]
+    centre = patches.centre[behind]
+    for points in [centre] + [0.5 * (centre + corners[:, k]) for k in range(4)]:
+        look = ~out[behind]
+        if look.any():
+            out[behind[look]] = visibility.visible(viewpoint, np.zeros(3), points[look], -baked_normal[behind[look]])
     return out
+
+
+def _sphere_directions(count: int) -> np.ndarray:
+    """(count, 3) unit directions spread evenly over the sphere (a Fibonacci lattice)."""
+    k = np.arange(count) + 0.5
+    z = 1.0 - 2.0 * k / count
+    r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * k
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def _corner_points(surface: Surface) -> np.ndarray:
+    """(P, 4, 3) each patch's corners, a triangle's first again in place of a fourth."""
+    idx = surface.patch_corners.copy()
+    idx[idx[:, 3] < 0, 3] = idx[idx[:, 3] < 0, 0]
+    return surface.positions[idx]
 
 
 def _orientation(scene: Scene, patches: _Patches, sight: _Sight, parts: _Parts, flip: np.ndarray,

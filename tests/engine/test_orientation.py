@@ -340,6 +340,33 @@ def test_a_sheet_lit_on_both_sides_bakes_the_side_the_camera_sees(viewpoint):
 
 
 @pytest.mark.parametrize("camera", [False, True])
+def test_a_sheet_whose_back_the_sun_lights_bakes_the_dark_side_the_camera_sees(camera):
+    """A 2 x 2 m sheet at the edge of a 10 x 5 m floor, its front facing +x, out over nothing; a sun
+    of 10 W/m^2 travelling along (1, 0, -1) onto its back and the floor behind it, and no sky. No light
+    reaches the front: nothing lies before it. Without a camera the sheet bakes its lit back (it sees
+    the floor, the front sees nothing), its texels at least the sun's 10 cos 45 / pi = 2.25. With a
+    camera in front, the camera sees the front: the front is baked (and said), and its lightmap holds
+    no light at all (no light can reach it: it gets no points), as Cycles shows it from there. Its back still reflects the sun onto the floor (a back
+    sheet), so the floor's light is the same either way, to the solve's stop rule (1e-3)."""
+    floor = soup("floor", [[(-5, -5, 0), (0, -5, 0), (0, 5, 0), (-5, 5, 0)]])
+    sheet = soup("sheet", [[(0, -1, 0), (0, 1, 0), (0, 1, 2), (0, -1, 2)]])
+    sun = Lamp("sun", "sun", power=10.0, direction=(1.0, 0.0, -1.0))
+    results = [bake(Scene([floor, sheet], [sun], sky=(0.0, 0.0, 0.0), viewpoint=(3.0, 0.0, 1.0) if seen else None),
+                    BakeSettings(spacing=0.25, store="irradiance")) for seen in (False, True)]
+    result = results[camera]
+    seen = [note for note in result.report.notes if "'sheet'" in note and "seen from the camera" in note]
+    if camera:
+        assert seen, result.report.notes
+        assert result.lightmaps[1].pixels[..., :3].max() == 0.0
+    else:
+        assert not seen, result.report.notes
+        texels = lit(result.lightmaps[1]) @ LUMINANCE
+        assert texels.min() >= 10.0 * np.sqrt(0.5) / np.pi * (1 - 1e-6), texels.min()
+    floors = [lit(r.lightmaps[0]) @ LUMINANCE for r in results]
+    assert floors[1].mean() == pytest.approx(floors[0].mean(), rel=1e-3)
+
+
+@pytest.mark.parametrize("camera", [False, True])
 def test_a_shade_lit_from_inside_and_seen_from_outside_bakes_its_outside(camera):
     """An open-ended 1 m square tube of four walls facing in (a lamp shade), a 100 W lamp at its
     centre, a floor 1 m below it and a faint sky. Every point of the walls' inside gets at least the
