@@ -82,7 +82,7 @@ def clicked(extension, settings_of, time_limit: float | None = None) -> dict:
     shown = []
 
     def listener(progress) -> None:
-        shown.append((time.perf_counter(), progress.fraction, progress.left_now(), progress.phase))
+        shown.append((time.perf_counter(), progress.fraction, progress.left_now(), progress.phase, progress.detail))
 
     bake_module.bakes.progress_listeners.append(listener)
     try:
@@ -104,12 +104,12 @@ def clicked(extension, settings_of, time_limit: float | None = None) -> dict:
         bake_module.bakes.progress_listeners.remove(listener)
     assert job.error is None, job.error
     report = job.result.report
-    errors = [abs(left - (click + end - at)) / (click + end - at) for at, fraction, left, _ in shown
+    errors = [abs(left - (click + end - at)) / (click + end - at) for at, fraction, left, *_ in shown
               if fraction >= 0.1 and left is not None and click + end - at >= 1.0]
     gaps = [b - a for a, b in zip(frames, frames[1:] + [end])]
-    # every update: seconds from the click, the bar, the time left shown, the true time left, the phase
+    # every update: seconds from the click, the bar, the time left shown, the true time left, the phase, its step
     trace = [(round(at - click, 3), round(fraction, 4), None if left is None else round(left, 3), round(click + end - at, 3),
-              phase) for at, fraction, left, phase in shown]
+              phase, detail) for at, fraction, left, phase, detail in shown]
     return {"seconds": round(end, 3), "texels": report.texel_count, "points": report.vpl_count,
             "first_preview": frames[0] if frames else None, "longest_gap": round(max(gaps), 3) if gaps else None,
             "frames": frames, "time_left_error": round(max(errors), 3) if errors else None,
