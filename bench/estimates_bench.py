@@ -163,8 +163,8 @@ def _relative_fit(columns: dict[str, list[float]], target: list[float]) -> dict[
 
 def fit_costs(rows: list[dict], costs) -> dict[str, float]:
     """costs.py's seconds per unit, each phase fitted to the seconds the report gives it: the direct
-    light to its receivers, rays and receivers x emitting faces; the dense solve to its element pairs,
-    elements and stand-ins (every element of a bake whose every object is clustered), the gathers'
+    light to its receivers, rays and receivers x emitting faces; the dense solve to a start (setting
+    up the factors and the solve, whatever the size), its element pairs, elements and stand-ins (every element of a bake whose every object is clustered), the gathers'
     share GATHERS x SECONDS_PER_ENTRY per pair taken as given; writing textures to its texels, the
     images' pixels and the patches (their seams); and the preparation to what is left of the
     operator's wall time (non-negative least squares on the relative error). The hierarchy's
@@ -176,14 +176,14 @@ def fit_costs(rows: list[dict], costs) -> dict[str, float]:
                            [row["engine_seconds"]["direct"] for row in rows])
     dense = [row for row in rows if row["actual"]["elements"] <= costs.DENSE_UP_TO]
     gathers = costs.GATHERS * costs.SECONDS_PER_ENTRY
-    pair = _relative_fit({"pairs": [0.5 * row["actual"]["elements"] ** 2 for row in dense],
+    pair = _relative_fit({"start": [1.0] * len(dense), "pairs": [0.5 * row["actual"]["elements"] ** 2 for row in dense],
                           "elements": [row["actual"]["elements"] for row in dense],
                           "stand_ins": [row["actual"]["elements"] if _clustered(row) else 0 for row in dense]},
                          [max(row["engine_seconds"]["solve"] - gathers * row["actual"]["elements"] ** 2, 1e-3) for row in dense])
     write = _relative_fit({"SECONDS_PER_TEXEL": receivers, "SECONDS_PER_PIXEL": [row["pixels"] for row in rows],
                            "SECONDS_PER_SEAM_PATCH": [row["actual"]["patches"] for row in rows]},
                           [row["engine_seconds"]["textures"] for row in rows])
-    fitted = {**direct, "SECONDS_PER_PAIR": pair["pairs"], "SECONDS_PER_SOLVED_ELEMENT": pair["elements"],
+    fitted = {**direct, "SECONDS_TO_SOLVE": pair["start"], "SECONDS_PER_PAIR": pair["pairs"], "SECONDS_PER_SOLVED_ELEMENT": pair["elements"],
               "SECONDS_PER_STAND_IN": pair["stand_ins"], **write}
     left = [row["seconds"] - sum(row["engine_seconds"][phase] for phase in ("direct", "solve", "textures")) for row in rows]
     patches = [row["actual"]["patches"] for row in rows]

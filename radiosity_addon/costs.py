@@ -31,13 +31,14 @@ SECONDS_PER_ELEMENT = 7.1e-05
 SECONDS_PER_RECEIVER = 0.0
 SECONDS_PER_RAY = 1.5e-07
 SECONDS_PER_EMITTING_FACE = 6.4e-07
-# Bounces: the factors (the dense matrix's pairs, or past DENSE_UP_TO the hierarchy's node links) and the
-# gathers over them (GATHERS products, a threshold of 1e-3's usual count). bench/engine_bench.py's
+# Bounces: the factors (the dense solve's start and the matrix's pairs, or past DENSE_UP_TO the hierarchy's
+# node links) and the gathers over them (GATHERS products, a threshold of 1e-3's usual count). bench/engine_bench.py's
 # hierarchical bakes from 4.9k to 71k elements: their links per element grow as N^(LINKS_EXPONENT - 1),
 # LINKS_PER_ELEMENT at the dense limit, and each link took 2.2 to 2.6 us of the solve, gathers included.
-SECONDS_PER_PAIR = 3.7e-08
-SECONDS_PER_SOLVED_ELEMENT = 0.00023  # of the dense solve, beside its pairs: each element, and more for a stand-in
-SECONDS_PER_STAND_IN = 0.00072  # (an element merged from a detailed mesh's faces, whose footprint is its triangles)
+SECONDS_TO_SOLVE = 0.17  # the dense solve's start, whatever its size (its threads, the kernel's tables, the solver's set-up)
+SECONDS_PER_PAIR = 9.6e-08
+SECONDS_PER_SOLVED_ELEMENT = 5.9e-05  # of the dense solve, beside its pairs: each element, and more for a stand-in
+SECONDS_PER_STAND_IN = 0.00064  # (an element merged from a detailed mesh's faces, whose footprint is its triangles)
 SECONDS_PER_LINK = 2.4e-6
 LINKS_PER_ELEMENT = 710
 LINKS_EXPONENT = 1.37
@@ -93,8 +94,8 @@ def phase_seconds(patches: int, elements: int, receivers: int, rays_per_receiver
         preparing=SECONDS_TO_START + patches * SECONDS_PER_PATCH + pairs * SECONDS_PER_PATCH_PAIR + n * SECONDS_PER_ELEMENT,
         direct=receivers * (SECONDS_PER_RECEIVER + (rays_per_receiver * SECONDS_PER_RAY + emitting_faces * SECONDS_PER_EMITTING_FACE
                                                     if direct_per_receiver is None else direct_per_receiver)),
-        assembly=(0.5 * n * n * SECONDS_PER_PAIR + n * SECONDS_PER_SOLVED_ELEMENT + stand_ins * SECONDS_PER_STAND_IN if dense
-                  else entries * (SECONDS_PER_LINK - GATHERS * SECONDS_PER_ENTRY)),
+        assembly=((SECONDS_TO_SOLVE if elements else 0.0) + 0.5 * n * n * SECONDS_PER_PAIR + n * SECONDS_PER_SOLVED_ELEMENT
+                  + stand_ins * SECONDS_PER_STAND_IN if dense else entries * (SECONDS_PER_LINK - GATHERS * SECONDS_PER_ENTRY)),
         solve=GATHERS * entries * SECONDS_PER_ENTRY,
         write=receivers * SECONDS_PER_TEXEL + (receivers if pixels is None else pixels) * SECONDS_PER_PIXEL
         + patches * SECONDS_PER_SEAM_PATCH,
