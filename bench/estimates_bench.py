@@ -164,8 +164,9 @@ def _relative_fit(columns: dict[str, list[float]], target: list[float]) -> dict[
 def fit_costs(rows: list[dict], costs) -> dict[str, float]:
     """costs.py's seconds per unit, each phase fitted to the seconds the report gives it: the direct
     light to its receivers, rays and receivers x emitting faces; the dense solve to a start (setting
-    up the factors and the solve, whatever the size), its element pairs, elements and stand-ins (every element of a bake whose every object is clustered), the gathers'
-    share GATHERS x SECONDS_PER_ENTRY per pair taken as given; writing textures to its texels, the
+    up the factors and the solve, whatever the size), its element pairs, elements and stand-ins
+    (every element of a bake whose every object is clustered), the gathers' share GATHERS x
+    SECONDS_PER_ENTRY per pair taken as given; writing textures to its texels, the
     images' pixels and the patches (their seams); and the preparation to what is left of the
     operator's wall time (non-negative least squares on the relative error). The hierarchy's
     SECONDS_PER_LINK is not fitted here: no bake here passes the dense limit."""

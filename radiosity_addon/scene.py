@@ -90,6 +90,11 @@ class Surface:
     def is_quad(self) -> np.ndarray:
         return self.patch_corners[:, 3] != NO_CORNER
 
+    def corner_positions(self) -> np.ndarray:
+        """(P, 4, 3) each patch's corners, a triangle's first again in place of a fourth."""
+        idx = np.where(self.is_quad[:, None] | (np.arange(4) < 3), self.patch_corners, self.patch_corners[:, :1])
+        return self.positions[idx]
+
     def triangles(self) -> tuple[np.ndarray, np.ndarray]:
         """Split patches into triangles: (T, 3) vertex indices and (T,) patch index, plus the
         corner slots used (needed to look up per-corner UVs)."""

@@ -95,8 +95,8 @@ def _patch_frames(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centroids, unit normals (vector areas) and areas of every patch, numbered across surfaces."""
     centres, normals, areas = [], [], []
     for surface in scene.surfaces:
-        tri = surface.patch_corners[:, 3] < 0
-        xyz = _corner_points(surface)
+        tri = ~surface.is_quad
+        xyz = surface.corner_positions()
         vector = 0.5 * np.cross(xyz[:, 2] - xyz[:, 0], xyz[:, 3] - xyz[:, 1])
         area = np.linalg.norm(vector, axis=1)
         centre = np.where(tri[:, None], xyz[:, :3].mean(axis=1), xyz.mean(axis=1))
@@ -436,7 +436,7 @@ def _seen_from_behind(scene: Scene, patches: _Patches, candidates: np.ndarray, f
     behind = np.flatnonzero(candidates & ~out & (np.einsum("pd,pd->p", viewpoint[None, :] - patches.centre, baked_normal) < 0))
     if not len(behind):
         return out
-    corners = np.concatenate([_corner_points(s) for s in scene.surfaces])[behind]
+    corners = np.concatenate([s.corner_positions() for s in scene.surfaces])[behind]
     centre = patches.centre[behind]
     for points in [centre] + [0.5 * (centre + corners[:, k]) for k in range(4)]:
         look = ~out[behind]
@@ -452,13 +452,6 @@ def _sphere_directions(count: int) -> np.ndarray:
     r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
     phi = np.pi * (3.0 - np.sqrt(5.0)) * k
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
-
-
-def _corner_points(surface: Surface) -> np.ndarray:
-    """(P, 4, 3) each patch's corners, a triangle's first again in place of a fourth."""
-    idx = surface.patch_corners.copy()
-    idx[idx[:, 3] < 0, 3] = idx[idx[:, 3] < 0, 0]
-    return surface.positions[idx]
 
 
 def _orientation(scene: Scene, patches: _Patches, sight: _Sight, parts: _Parts, flip: np.ndarray,

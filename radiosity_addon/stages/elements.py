@@ -162,9 +162,7 @@ def _drop_unreachable(scene: Scene, elements: ElementSet, setting: str) -> tuple
     shoot nothing and only cost time. Their texels stay empty (black, transparent)."""
     corners, normals, sources, offsets = [], [], [], [0]
     for surface in scene.surfaces:
-        idx = surface.patch_corners.copy()
-        idx[idx[:, 3] < 0, 3] = idx[idx[:, 3] < 0, 0]
-        xyz = surface.positions[idx]
+        xyz = surface.corner_positions()
         cross = np.cross(xyz[:, 1] - xyz[:, 0], xyz[:, 2] - xyz[:, 0])
         length = np.linalg.norm(cross, axis=1)
         corners.append(xyz)

@@ -339,8 +339,7 @@ def test_a_sheet_lit_on_both_sides_bakes_the_side_the_camera_sees(viewpoint):
         assert texels.max() < 0.9, texels.max()
 
 
-@pytest.mark.parametrize("camera", [False, True])
-def test_a_sheet_whose_back_the_sun_lights_bakes_the_dark_side_the_camera_sees(camera):
+def test_a_sheet_whose_back_the_sun_lights_bakes_the_dark_side_the_camera_sees():
     """A 2 x 2 m sheet at the edge of a 10 x 5 m floor, its front facing +x, out over nothing; a sun
     of 10 W/m^2 travelling along (1, 0, -1) onto its back and the floor behind it, and no sky. No light
     reaches the front: nothing lies before it. Without a camera the sheet bakes its lit back (it sees
@@ -353,15 +352,13 @@ def test_a_sheet_whose_back_the_sun_lights_bakes_the_dark_side_the_camera_sees(c
     sun = Lamp("sun", "sun", power=10.0, direction=(1.0, 0.0, -1.0))
     results = [bake(Scene([floor, sheet], [sun], sky=(0.0, 0.0, 0.0), viewpoint=(3.0, 0.0, 1.0) if seen else None),
                     BakeSettings(spacing=0.25, store="irradiance")) for seen in (False, True)]
-    result = results[camera]
-    seen = [note for note in result.report.notes if "'sheet'" in note and "seen from the camera" in note]
-    if camera:
-        assert seen, result.report.notes
-        assert result.lightmaps[1].pixels[..., :3].max() == 0.0
-    else:
-        assert not seen, result.report.notes
-        texels = lit(result.lightmaps[1]) @ LUMINANCE
-        assert texels.min() >= 10.0 * np.sqrt(0.5) / np.pi * (1 - 1e-6), texels.min()
+    unseen, viewed = results
+    said = [[note for note in r.report.notes if "'sheet'" in note and "seen from the camera" in note] for r in results]
+    assert not said[0], unseen.report.notes
+    texels = lit(unseen.lightmaps[1]) @ LUMINANCE
+    assert texels.min() >= 10.0 * np.sqrt(0.5) / np.pi * (1 - 1e-6), texels.min()
+    assert said[1], viewed.report.notes
+    assert viewed.lightmaps[1].pixels[..., :3].max() == 0.0
     floors = [lit(r.lightmaps[0]) @ LUMINANCE for r in results]
     assert floors[1].mean() == pytest.approx(floors[0].mean(), rel=1e-3)
 
