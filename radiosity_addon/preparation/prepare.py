@@ -111,13 +111,17 @@ def turned(scene: Scene, orders: list[np.ndarray], flips: list[np.ndarray]) -> t
 
 def prepare(scene: Scene) -> tuple[Prepared, list[str], Visibility]:
     """The scene normalised for the bake (module docstring), report lines on the faces turned, and a
-    tracer of all its triangles (the turned faces' windings do not matter to it)."""
+    tracer of all its triangles as turned: the side a ray meets (`Visibility.first_hits`,
+    `side_normals`) is the turned winding's, the side that is baked."""
     scene, centre = recentred(scene)
     scene, orders = concave_quads_split(scene)
     tris, tri_patch, _ = scene.triangles()
     tracer = Visibility(tris, triangle_patch=tri_patch)
     orientation = orient(scene, tracer, tri_patch, viewpoint=scene.viewpoint)
-    scene, orders = turned(scene, orders, orientation.flip)
+    if any(flip.any() for flip in orientation.flip):
+        scene, orders = turned(scene, orders, orientation.flip)
+        tris, tri_patch, _ = scene.triangles()
+        tracer = Visibility(tris, triangle_patch=tri_patch)
     return Prepared(scene, orders, centre, orientation.back_lit, orientation.back_emits), orientation.notes, tracer
 
 

@@ -134,6 +134,25 @@ def test_a_closed_room_wound_outwards_with_its_lamp_inside_is_turned_and_bakes_a
     np.testing.assert_array_equal(expected.lightmaps[0].pixels, got.lightmaps[0].pixels)
 
 
+def test_the_tracer_after_orientation_meets_a_turned_face_on_its_baked_side():
+    """A closed room wound outwards with its lamp inside is turned (above). The tracer the bake's
+    gathering rays use (prepare's) is built from the turned faces: a ray from inside meets every
+    wall on its front, the side baked, and its side normal faces into the room. (Built from the
+    artist's winding it would report the back of every wall, and rays would land by the side not
+    baked.)"""
+    from radiosity_addon.preparation.prepare import prepare
+
+    lamp = Lamp("bulb", "point", power=20.0, position=(0.4, 0.55, 0.6))
+    room = wound_the_other_way(soup("room", scenes.box_faces((0, 0, 0), (1, 1, 1), inward=True)))
+    prepared, notes, tracer = prepare(Scene([room], [lamp]))
+    assert any("turned" in note for note in notes)
+    directions = np.vstack([np.eye(3), -np.eye(3)])
+    origins = np.zeros((6, 3))  # the room's centre: prepare recentres the scene on its box
+    prim, front, _ = tracer.first_hits(origins, directions, directions)
+    assert (prim >= 0).all() and front.all()
+    np.testing.assert_allclose(tracer.side_normals(prim, front), -directions, atol=1e-12)
+
+
 def test_a_closed_part_lit_on_its_front_keeps_its_winding_whatever_its_back_gets():
     """A closed box wound outwards standing on a floor, lit by a lamp outside it and holding a lamp
     inside it too: its front is lit, so its winding is the artist's and nothing turns, though its
