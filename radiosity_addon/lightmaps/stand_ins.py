@@ -13,6 +13,9 @@ in a two-grid solve):
   nearest to where it lands (texel_light.gather_stencil, as gathering texels take their light). Its
   row of factors then covers what its surface sees, every direction that meets the scene and none
   that escapes, as the analytic kernel between two points cannot.
+Its texels inside a closed object (a floor's under a column's foot) are left out where it keeps
+others: rays land only on its open part, so it stands for that part's light and rays
+(`StandInTexels.open_parts`), as an exact element keeps its footprint's open part.
 A stand-in no texel is nearest to (a back sheet's, whose side has no lightmap) takes its direct
 light at the centres of the faces nearest to it (`FacePoints`: its own point may lie off them,
 inside a lampshade nearer the bulb than any of its faces), and casts the same rays from its own
@@ -45,7 +48,11 @@ class StandInTexels:
     element: np.ndarray
 
     @classmethod
-    def of(cls, receivers: Receivers, elements: ElementSet, spacing: float) -> StandInTexels:
+    def of(cls, receivers: Receivers, elements: ElementSet, spacing: float, tracer: Visibility | None = None) -> StandInTexels:
+        """Given `tracer` (every triangle of the scene), a stand-in's texels inside a closed object
+        (`Visibility.enclosed`: a floor's under a column's foot) are left out of it wherever it keeps
+        one outside: a ray can only land on its open part, so the light it stands for, and the rows
+        its texels measure, are the open part's (as `Footprints` keeps an element's open part)."""
         stand_in = elements.stand_in
         texels, picks = [], []
         for surface in np.unique(elements.surface[stand_in]):
@@ -59,7 +66,16 @@ class StandInTexels:
             texels.append(on[texel])
             picks.append(own[pick])
         empty = np.zeros(0, dtype=np.int64)
-        return cls(np.concatenate(texels) if texels else empty, np.concatenate(picks) if picks else empty)
+        covered = cls(np.concatenate(texels) if texels else empty, np.concatenate(picks) if picks else empty)
+        return covered if tracer is None else covered.open_parts(receivers, tracer)
+
+    def open_parts(self, receivers: Receivers, tracer: Visibility) -> StandInTexels:
+        """The pairs without the texels inside a closed object, of the stand-ins keeping one outside."""
+        inside = tracer.enclosed(receivers.position[self.texel], receivers.normal[self.texel])
+        count = int(self.element.max(initial=-1)) + 1
+        keeps_one = np.bincount(self.element[~inside], minlength=count) > 0
+        kept = ~inside | ~keeps_one[self.element]
+        return StandInTexels(self.texel[kept], self.element[kept])
 
 
 def restricted_light(irradiance: np.ndarray, texel_light: np.ndarray, covered: StandInTexels) -> np.ndarray:

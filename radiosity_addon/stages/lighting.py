@@ -204,7 +204,7 @@ def light_texels(laid: ElementLayouts, sampled: Elements, transport: Transport, 
         if lit < len(texels.receivers):  # the time limit: what is not wholly lit keeps the elements' light
             painter = _cut_short(painter, lit, light, settings, report)
         else:  # stand-in elements take their light and their factors from their texels
-            covered = StandInTexels.of(texels.receivers, transport.elements, settings.spacing)
+            covered = StandInTexels.of(texels.receivers, transport.elements, settings.spacing, tracer)
             irradiance = restricted_light(irradiance, texel.direct, covered)
             faces = FacePoints.of(sampled.triangles, np.searchsorted(sampled.patch_base, sampled.triangle_patch, side="right") - 1,
                                   transport.elements, covered, settings.spacing)

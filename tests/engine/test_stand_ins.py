@@ -53,6 +53,39 @@ def test_merged_elements_take_the_mean_direct_light_of_the_texels_nearest_them()
     assert (lit[2:] == own[2:]).all()
 
 
+def closed_boxes(*corners) -> Visibility:
+    """A tracer of closed boxes wound outwards, each given by its (low, high) corners."""
+    triangles = []
+    for low, high in corners:
+        for a, b, c, d in scenes.box_faces(low, high, inward=False):
+            triangles += [[a, b, c], [a, c, d]]
+    return Visibility(np.asarray(triangles, dtype=float))
+
+
+def test_a_stand_in_takes_its_light_and_its_rays_from_its_texels_outside_closed_objects():
+    """A ray can only land on a stand-in's open part, so it stands for that part's light: given
+    the scene's tracer, its texels inside a closed object (a floor's under a block standing on it:
+    Visibility.enclosed) are left out of it, unless it has no other (then it keeps them, and
+    stays nearest to its texels). Two stand-ins on a floor with texels every 0.2 m (those at
+    x < 0.5 nearest the first), a block over x < 0.25 holding four of the first's five, and a third
+    stand-in whose only texels are inside a block of their own: the first keeps its one texel
+    outside, the second all of its own, the third both of its."""
+    position = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [9.0, 9.0, 0.0]])
+    elements = element_set(position, np.tile(UP, (3, 1)), np.zeros(3, dtype=bool))
+    xs = np.linspace(-0.4, 2.4, 15)
+    floor = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
+    buried = np.array([[8.9, 9.0, 0.0], [9.1, 9.0, 0.0]])
+    receivers = SimpleNamespace(position=np.vstack([floor, buried]), normal=np.tile(UP, (17, 1)),
+                                surface=np.zeros(17, dtype=np.int64))
+    tracer = closed_boxes(((-0.5, -0.5, -0.1), (0.25, 0.5, 0.5)), ((8.5, 8.5, -0.1), (9.5, 9.5, 0.5)))
+    every = StandInTexels.of(receivers, elements, spacing=1.0)
+    opened = StandInTexels.of(receivers, elements, spacing=1.0, tracer=tracer)
+    assert sorted(every.texel[every.element == 0]) == [0, 1, 2, 3, 4]
+    assert sorted(opened.texel[opened.element == 0]) == [4]
+    assert sorted(opened.texel[opened.element == 1]) == sorted(every.texel[every.element == 1]) == list(range(5, 15))
+    assert sorted(opened.texel[opened.element == 2]) == [15, 16]
+
+
 def test_a_stand_in_no_texel_covers_takes_the_mean_direct_light_of_its_faces():
     """A back sheet's stand-in has no texel, and its own point may lie off its faces (inside a
     lampshade, nearer the bulb): its direct light becomes the area-weighted mean over the centres
